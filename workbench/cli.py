@@ -1,0 +1,57 @@
+"""The `workbench` console script: one subcommand per verb (tyro dataclass CLIs).
+
+Each verb lives in ``workbench/commands/<verb>.py`` as a dataclass of its flags plus a
+``run(args)`` function; heavy imports happen inside ``run`` so ``--help`` stays fast.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+
+import tyro
+
+#: verb -> (module under workbench.commands, dataclass name)
+VERBS = {
+    "scene": ("scene", "SceneArgs"),
+    "collect": ("collect", "CollectArgs"),
+    "replay": ("replay", "ReplayArgs"),
+    "train-policy": ("train_policy", "TrainPolicyArgs"),
+    "train-critic": ("train_critic", "TrainCriticArgs"),
+    "eval": ("eval", "EvalArgs"),
+    "experiment": ("experiment", "ExperimentArgs"),
+    "serve": ("serve", "ServeArgs"),
+    "export": ("export", "ExportArgs"),
+    "pipeline": ("pipeline", "PipelineArgs"),
+}
+
+
+def _available() -> dict[str, tuple[object, type]]:
+    out = {}
+    for verb, (mod_name, cls_name) in VERBS.items():
+        try:
+            mod = importlib.import_module(f"workbench.commands.{mod_name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"workbench.commands.{mod_name}":
+                continue  # verb not built yet
+            raise
+        out[verb] = (mod, getattr(mod, cls_name))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    verbs = _available()
+    args = tyro.extras.subcommand_cli_from_dict({v: cls for v, (_, cls) in verbs.items()}, args=argv,
+                                                prog="workbench")
+    for mod, cls in verbs.values():
+        if isinstance(args, cls):
+            try:
+                mod.run(args)
+            except (ValueError, FileNotFoundError, FileExistsError) as exc:
+                print(f"workbench: error: {exc}", file=sys.stderr)
+                return 2
+            return 0
+    raise AssertionError("unreachable: tyro returned an unknown dataclass")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

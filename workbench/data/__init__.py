@@ -1,0 +1,1 @@
+"""Task-side data: demonstration episodes as the learner sees them, and context-chunk samples."""

@@ -1,0 +1,114 @@
+"""Read demonstration runs written in ManiSkill's trajectory format (h5 + json).
+
+Layout of a run folder: ``<run>/demos/trajectory.<obs_mode>.pd_joint_delta_pos.physx_cpu.h5``
+and the ``.json`` beside it. Inside the h5, ``traj_<i>/obs/<key>`` holds the flat observation
+dict the env returns (depth as uint16 millimetres, converted back to float metres here),
+``traj_<i>/actions`` (T, 10) and ``traj_<i>/rewards`` (T,) the sparse task reward.
+
+:func:`load_episodes` is what the method's learning code calls: it never returns the
+behaviour label. :func:`load_behavior_labels` is for baselines and diagnostics only.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from workbench.data.episodes import DEPTH_KEYS, LABEL_KEY, Episode, validate_obs_keys
+
+DEPTH_SCALE = 1000.0  # uint16 millimetres on disk
+
+
+def find_trajectory(run_dir: Path | str, obs_mode: str = "depth") -> Path:
+    """The trajectory h5 of a run (``<run>/demos/trajectory.<obs_mode>.*.h5``)."""
+    run_dir = Path(run_dir)
+    demos = run_dir / "demos"
+    hits = sorted(demos.glob(f"trajectory.{obs_mode}.*.h5"))
+    if not hits:
+        raise FileNotFoundError(f"{demos}: no trajectory.{obs_mode}.*.h5 (run `workbench collect --run-dir {run_dir}` first)")
+    return hits[0]
+
+
+def _open(path: Path) -> h5py.File:
+    try:
+        return h5py.File(path, "r")
+    except OSError as exc:  # truncated or not HDF5 at all
+        raise ValueError(f"{path}: not a readable HDF5 trajectory file ({exc.__class__.__name__}: {exc})") from None
+
+
+def load_episodes(path: Path | str, depth_shape: tuple[int, int] | None = None,
+                  episode_ids: list[int] | None = None) -> list[Episode]:
+    """Episodes of one trajectory file, without behaviour labels.
+
+    ``depth_shape`` set: depth keys must exist with that shape (one-line error naming the key).
+    """
+    path = Path(path)
+    meta = json.loads(path.with_suffix(".json").read_text()) if path.with_suffix(".json").exists() else None
+    eps = []
+    with _open(path) as f:
+        ids = episode_ids
+        if ids is None:
+            ids = [e["episode_id"] for e in meta["episodes"]] if meta else sorted(
+                int(k.split("_")[1]) for k in f.keys() if k.startswith("traj_"))
+        for i in ids:
+            key = f"traj_{i}"
+            if key not in f:
+                raise ValueError(f"{path}: group '{key}' missing (file truncated or json out of sync)")
+            g = f[key]
+            try:
+                obs = {}
+                for k, v in g["obs"].items():
+                    arr = v[()]
+                    if k in DEPTH_KEYS:
+                        arr = arr.astype(np.float32) / DEPTH_SCALE
+                        if arr.ndim == 4:  # (T, H, W, 1) as ManiSkill writes camera textures
+                            arr = arr[..., 0]
+                    obs[k] = arr.astype(np.float32)
+                actions = g["actions"][()].astype(np.float32)
+                rewards = g["rewards"][()].astype(np.float32) if "rewards" in g else np.zeros(len(actions), np.float32)
+            except (KeyError, OSError) as exc:
+                raise ValueError(f"{path}: '{key}' unreadable ({exc})") from None
+            validate_obs_keys(obs, depth_shape, f"{path}:{key}")
+            eps.append(Episode(obs=obs, actions=actions, rewards=rewards.reshape(-1), episode_id=int(i)))
+    return eps
+
+
+def load_behavior_labels(path: Path | str) -> dict[int, str]:
+    """episode_id -> hidden behaviour label. Baselines and diagnostics only: the method never calls this."""
+    meta = json.loads(Path(path).with_suffix(".json").read_text())
+    return {int(e["episode_id"]): e[LABEL_KEY] for e in meta["episodes"] if LABEL_KEY in e}
+
+
+def write_episodes(path: Path | str, episodes: list[Episode], labels: list[str] | None = None,
+                   env_info: dict | None = None) -> Path:
+    """Write episodes in the trajectory layout above (used for synthetic datasets and tests).
+    Written to a temporary name and renamed: an existing file is never overwritten in place."""
+    path = Path(path)
+    if path.exists():
+        raise FileExistsError(f"{path}: exists; refusing to overwrite a dataset")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    meta = {"env_info": env_info or {}, "episodes": []}
+    with h5py.File(tmp, "w") as f:
+        for j, ep in enumerate(episodes):
+            g = f.create_group(f"traj_{ep.episode_id}")
+            og = g.create_group("obs")
+            for k, v in ep.obs.items():
+                if k in DEPTH_KEYS:
+                    v = np.clip(np.round(v * DEPTH_SCALE), 0, 65535).astype(np.uint16)
+                og.create_dataset(k, data=v, compression="gzip" if k in DEPTH_KEYS else None)
+            g.create_dataset("actions", data=ep.actions.astype(np.float32))
+            g.create_dataset("rewards", data=ep.rewards.astype(np.float32))
+            g.create_dataset("terminated", data=np.zeros(ep.length, bool))
+            g.create_dataset("truncated", data=np.zeros(ep.length, bool))
+            rec = {"episode_id": ep.episode_id, "elapsed_steps": ep.length, "control_mode": "pd_joint_delta_pos"}
+            if labels is not None:
+                rec[LABEL_KEY] = labels[j]
+            meta["episodes"].append(rec)
+    tmp_json = path.with_suffix(".json.tmp")
+    tmp_json.write_text(json.dumps(meta, indent=1))
+    tmp.rename(path)
+    tmp_json.rename(path.with_suffix(".json"))
+    return path

@@ -1,0 +1,66 @@
+"""Demonstration episodes as the learning code sees them.
+
+An :class:`Episode` holds what a learner may read: observations, actions and
+the sparse task reward. The behaviour label of a demo lives only in the
+trajectory JSON (``episodes[i]["behavior"]``, see :data:`LABEL_KEY`) and is
+read by :func:`workbench.data.demos.load_behavior_labels`, which only
+baselines and diagnostics call.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: The JSON key, inside ``episodes[i]`` of a trajectory file, that holds the hidden behaviour label.
+LABEL_KEY = "behavior"
+
+#: Low-dimensional observation keys, in the order the models concatenate them.
+STATE_KEYS = ("object_pos", "target_pos", "arm_qpos", "is_grasped")
+STATE_DIMS = {"object_pos": 3, "target_pos": 3, "arm_qpos": 7, "is_grasped": 1}
+#: Depth camera observation keys (float metres, shape (H, W)).
+DEPTH_KEYS = ("head_depth", "hand_depth")
+ACTION_DIM = 10
+#: Index of the gripper command inside the 10-number action.
+GRIPPER_INDEX = 9
+
+
+@dataclass
+class Episode:
+    """One demonstration: ``obs[k]`` has T+1 rows (the reset observation, then one per step),
+    ``actions`` and ``rewards`` have T rows. ``rewards[t]`` is the sparse task reward
+    received after ``actions[t]``."""
+
+    obs: dict[str, np.ndarray]
+    actions: np.ndarray
+    rewards: np.ndarray
+    episode_id: int = 0
+
+    def __post_init__(self) -> None:
+        t = len(self.actions)
+        if self.actions.ndim != 2 or self.actions.shape[1] != ACTION_DIM:
+            raise ValueError(f"episode {self.episode_id}: actions must have shape (T, {ACTION_DIM}), got {self.actions.shape}")
+        if self.rewards.shape != (t,):
+            raise ValueError(f"episode {self.episode_id}: rewards must have shape ({t},), got {self.rewards.shape}")
+        for key, value in self.obs.items():
+            if len(value) != t + 1:
+                raise ValueError(f"episode {self.episode_id}: obs key '{key}' has {len(value)} rows, expected T+1={t + 1}")
+
+    @property
+    def length(self) -> int:
+        return len(self.actions)
+
+
+def validate_obs_keys(obs: dict[str, np.ndarray], depth_shape: tuple[int, int] | None, where: str) -> None:
+    """Raise a one-line ValueError naming the first missing or mis-shaped key."""
+    for key in STATE_KEYS:
+        if key not in obs:
+            raise ValueError(f"{where}: observation key '{key}' missing (expected keys {STATE_KEYS + DEPTH_KEYS})")
+        if obs[key].shape[1:] != (STATE_DIMS[key],):
+            raise ValueError(f"{where}: observation key '{key}' has shape {obs[key].shape[1:]}, expected ({STATE_DIMS[key]},)")
+    if depth_shape is not None:
+        for key in DEPTH_KEYS:
+            if key not in obs:
+                raise ValueError(f"{where}: observation key '{key}' missing (expected keys {STATE_KEYS + DEPTH_KEYS})")
+            if obs[key].shape[1:] != tuple(depth_shape):
+                raise ValueError(f"{where}: observation key '{key}' has shape {obs[key].shape[1:]}, expected {tuple(depth_shape)}")

@@ -1,0 +1,132 @@
+"""Configuration of the critic Q(s, a) and of its training by in-sample planning.
+
+One dataclass holds both, because the checkpoint must say how its return targets were made
+(aggregation, gamma, candidates, MC-dropout passes) as well as how to rebuild the network.
+``context``, ``horizon``, ``depth_keys`` and ``depth_shape`` are copied from the policy whose
+candidates the critic scores: the critic must see the same context and chunk shapes.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Literal
+
+from workbench.data.episodes import DEPTH_KEYS
+
+Aggregation = Literal["uncertainty", "softmax", "none"]
+AGGREGATIONS: tuple[str, ...] = ("uncertainty", "softmax", "none")
+
+
+@dataclass
+class CriticConfig:
+    # --- shapes shared with the policy -------------------------------------------------
+    context: int = 2
+    """C: observations in a context (the policy's)."""
+    horizon: int = 8
+    """H: actions in a chunk (the policy's)."""
+    depth_keys: tuple[str, ...] = DEPTH_KEYS
+    """Depth cameras the critic looks at; empty for a state-only critic."""
+    depth_shape: tuple[int, int] = (64, 64)
+    """(H, W) of every depth image."""
+    depth_max_m: float = 10.0
+    """Depth beyond this is clipped before normalisation (same meaning as the policy's)."""
+
+    # --- network -----------------------------------------------------------------------
+    d_model: int = 64
+    """Width of the observation tokens from the shared ObservationEncoder."""
+    hidden_dim: int = 256
+    """Width of the Q head."""
+    head_layers: int = 2
+    """Hidden layers of the Q head after the first (each preceded by dropout)."""
+    cnn_channels: tuple[int, ...] = (16, 32, 64, 64)
+    """Channels of the depth CNN's stride-2 convolutions."""
+    dropout: float = 0.1
+    """Dropout probability inside the Q head: on while training, and for the MC-dropout passes."""
+
+    # --- in-sample planning ------------------------------------------------------------
+    aggregation: Aggregation = "uncertainty"
+    """V_{n+} from the K candidates: ``uncertainty`` (weights 1/variance over MC dropout, the
+    paper), ``softmax`` (SfBC), ``none`` (plain discounted returns, no planning)."""
+    gamma: float = 0.99
+    """Per-step discount; a chunk of H steps is discounted by gamma**H (see planning.py)."""
+    num_candidates: int = 16
+    """K: policy samples at every next context."""
+    mc_passes: int = 8
+    """M: Monte-Carlo dropout passes per candidate for its variance."""
+    softmax_temperature: float = 1.0
+    """Temperature of the softmax aggregation, in units of the std of the current return
+    targets (SfBC applies its softmax to normalised values)."""
+    variance_eps: float = 1e-8
+    """Added to each MC-dropout variance before inverting it (return units squared)."""
+    resample_candidates: bool = True
+    """True: fresh policy candidates at the start of every planning iteration (cached for that
+    iteration). False: the candidates of iteration 1 are reused for all iterations (SfBC)."""
+    flow_steps: int | None = None
+    """ODE steps for the policy's candidates; None: the policy's own default."""
+
+    # --- training ------------------------------------------------------------------------
+    iterations: int = 3
+    """Planning iterations after iteration 0 (iteration 0 trains on plain returns)."""
+    epochs_per_iteration: int = 10
+    """Passes over all samples of critic MSE training per iteration."""
+    batch_size: int = 256
+    """Samples per critic training step."""
+    value_batch_size: int = 256
+    """Next contexts per batch when sampling candidates and computing V_{n+}."""
+    lr: float = 3e-4
+    """AdamW learning rate (a fresh optimiser each iteration: the targets change)."""
+    weight_decay: float = 1e-4
+    """AdamW weight decay."""
+    stride: int = 1
+    """Decision times every ``stride`` steps; must divide ``horizon`` so that n+ is a sample."""
+    return_std_floor: float = 0.1
+    """Lower bound of the return std used to normalise targets (mostly-zero returns)."""
+    seed: int = 0
+    """Seeds candidate sampling, dropout, shuffling and initialisation."""
+
+    extra: dict = field(default_factory=dict)
+    """Free-form provenance (policy path, scale preset...), saved with the checkpoint."""
+
+    def __post_init__(self) -> None:
+        self.depth_keys = tuple(self.depth_keys)
+        self.depth_shape = tuple(self.depth_shape)
+        self.cnn_channels = tuple(self.cnn_channels)
+        if self.aggregation not in AGGREGATIONS:
+            raise ValueError(f"aggregation must be one of {AGGREGATIONS}, got {self.aggregation!r}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+        if self.aggregation == "uncertainty" and (self.dropout <= 0.0 or self.mc_passes < 2):
+            raise ValueError("aggregation 'uncertainty' needs dropout > 0 and mc_passes >= 2 "
+                             f"(got dropout={self.dropout}, mc_passes={self.mc_passes})")
+        if not 0.0 < self.gamma <= 1.0:
+            raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")
+        if self.num_candidates < 1:
+            raise ValueError(f"num_candidates must be >= 1, got {self.num_candidates}")
+        if self.softmax_temperature <= 0:
+            raise ValueError(f"softmax_temperature must be > 0, got {self.softmax_temperature}")
+        if self.stride < 1 or self.horizon % self.stride:
+            raise ValueError(f"stride ({self.stride}) must divide horizon ({self.horizon}) so that the "
+                             "next chunk n+ starts on a sample")
+        if self.iterations < 0 or self.epochs_per_iteration < 0:
+            raise ValueError(f"iterations and epochs_per_iteration must be >= 0, got "
+                             f"{self.iterations}, {self.epochs_per_iteration}")
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        for k in ("depth_keys", "depth_shape", "cnn_channels"):
+            d[k] = list(d[k])
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict) -> "CriticConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"critic config: unknown keys {unknown}")
+        return cls(**d)
+
+    #: Fields that change what the return targets mean; a resumed run must keep them.
+    TARGET_FIELDS = ("context", "horizon", "depth_keys", "depth_shape", "aggregation", "gamma",
+                     "num_candidates", "mc_passes", "softmax_temperature", "variance_eps",
+                     "resample_candidates", "flow_steps", "stride", "dropout", "d_model",
+                     "hidden_dim", "head_layers", "cnn_channels", "seed", "epochs_per_iteration",
+                     "batch_size", "lr", "weight_decay", "return_std_floor", "value_batch_size")

@@ -1,0 +1,144 @@
+"""Normalisation of observations and actions, fitted on the training episodes.
+
+Every statistic is stored as an affine map ``normalised = (raw - shift) / scale``:
+
+* ``mean_std``: shift = mean, scale = std (standardised, used for the low-dim state);
+* ``min_max``: shift = (max + min) / 2, scale = (max - min) / 2 (maps the data range onto
+  [-1, 1], used for actions as in diffusion-policy code bases).
+
+Dimensions whose spread is below ``EPS`` (constant in the data, e.g. an unused joint) get
+scale 1, so they normalise to ``raw - shift`` instead of exploding.
+
+Depth images (float metres) are first clipped to ``[0, depth_max_m]`` (far/invalid pixels),
+then standardised with one scalar mean/std per camera.
+
+The statistics live as buffers of :class:`Normalizer`, so a module that owns one stores them
+in its ``state_dict`` and therefore inside its checkpoint.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Literal, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from workbench.data.episodes import ACTION_DIM, DEPTH_KEYS, STATE_DIMS, STATE_KEYS, Episode
+
+NormMode = Literal["mean_std", "min_max"]
+EPS = 1e-6
+STATE_DIM = sum(STATE_DIMS[k] for k in STATE_KEYS)
+
+
+def concat_state(obs: dict, keys: Sequence[str] = STATE_KEYS):
+    """The low-dim state: ``STATE_KEYS`` concatenated in order along the last axis
+    (numpy arrays or torch tensors)."""
+    parts = [obs[k] for k in keys]
+    if isinstance(parts[0], torch.Tensor):
+        return torch.cat([p.to(torch.float32) for p in parts], dim=-1)
+    return np.concatenate([np.asarray(p, np.float32) for p in parts], axis=-1)
+
+
+def affine_stats(x: np.ndarray, mode: NormMode) -> tuple[np.ndarray, np.ndarray]:
+    """(shift, scale) over axis 0 of ``x`` (N, D) for the given mode."""
+    x = np.asarray(x, np.float64)
+    if mode == "mean_std":
+        shift, scale = x.mean(0), x.std(0)
+    elif mode == "min_max":
+        lo, hi = x.min(0), x.max(0)
+        shift, scale = (hi + lo) / 2, (hi - lo) / 2
+    else:
+        raise ValueError(f"normalisation mode must be 'mean_std' or 'min_max', got {mode!r}")
+    scale = np.where(scale < EPS, 1.0, scale)
+    return shift.astype(np.float32), scale.astype(np.float32)
+
+
+@dataclass
+class NormalizationStats:
+    """Affine statistics of one training set (see the module docstring)."""
+
+    state_shift: np.ndarray  # (STATE_DIM,)
+    state_scale: np.ndarray
+    action_shift: np.ndarray  # (ACTION_DIM,)
+    action_scale: np.ndarray
+    depth_shift: np.ndarray  # (num cameras,)
+    depth_scale: np.ndarray
+    depth_max_m: float
+    state_mode: str
+    action_mode: str
+
+    def to_json(self) -> dict:
+        return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in asdict(self).items()}
+
+
+def fit_normalization(episodes: list[Episode], state_mode: NormMode = "mean_std", action_mode: NormMode = "min_max",
+                      depth_max_m: float = 10.0, depth_keys: Sequence[str] = DEPTH_KEYS,
+                      max_depth_frames: int = 2000, seed: int = 0) -> NormalizationStats:
+    """Fit the statistics on ``episodes`` (the training split only). Depth statistics use at
+    most ``max_depth_frames`` randomly chosen frames per camera (they are scalars)."""
+    if not episodes:
+        raise ValueError("cannot fit normalisation statistics on zero episodes")
+    states = np.concatenate([concat_state(ep.obs) for ep in episodes])
+    actions = np.concatenate([ep.actions for ep in episodes])
+    s_shift, s_scale = affine_stats(states, state_mode)
+    a_shift, a_scale = affine_stats(actions, action_mode)
+    rng = np.random.default_rng(seed)
+    d_shift, d_scale = [], []
+    for key in depth_keys:
+        frames = np.concatenate([ep.obs[key] for ep in episodes]) if key in episodes[0].obs else None
+        if frames is None:
+            raise ValueError(f"observation key '{key}' missing: cannot fit depth statistics")
+        if len(frames) > max_depth_frames:
+            frames = frames[rng.choice(len(frames), max_depth_frames, replace=False)]
+        clipped = np.clip(frames, 0.0, depth_max_m).reshape(-1, 1)
+        m, s = affine_stats(clipped, "mean_std")
+        d_shift.append(m[0])
+        d_scale.append(s[0])
+    return NormalizationStats(s_shift, s_scale, a_shift, a_scale, np.asarray(d_shift, np.float32),
+                              np.asarray(d_scale, np.float32), float(depth_max_m), state_mode, action_mode)
+
+
+class Normalizer(nn.Module):
+    """Applies :class:`NormalizationStats` to torch tensors. Starts as the identity map
+    (depth clipped to ``depth_max_m``); :meth:`load_stats` sets the fitted values. The
+    statistics are buffers: they follow ``.to(device)`` and are saved in ``state_dict``."""
+
+    def __init__(self, depth_keys: Sequence[str] = DEPTH_KEYS, state_dim: int = STATE_DIM,
+                 action_dim: int = ACTION_DIM, depth_max_m: float = 10.0):
+        super().__init__()
+        self.depth_keys = tuple(depth_keys)
+        self.depth_max_m = float(depth_max_m)
+        self.register_buffer("state_shift", torch.zeros(state_dim))
+        self.register_buffer("state_scale", torch.ones(state_dim))
+        self.register_buffer("action_shift", torch.zeros(action_dim))
+        self.register_buffer("action_scale", torch.ones(action_dim))
+        self.register_buffer("depth_shift", torch.zeros(len(self.depth_keys)))
+        self.register_buffer("depth_scale", torch.ones(len(self.depth_keys)))
+
+    @torch.no_grad()
+    def load_stats(self, stats: NormalizationStats) -> None:
+        if abs(stats.depth_max_m - self.depth_max_m) > 1e-9:
+            raise ValueError(f"normalisation stats were fitted with depth_max_m={stats.depth_max_m}, "
+                             f"the model uses {self.depth_max_m}")
+        for name in ("state_shift", "state_scale", "action_shift", "action_scale", "depth_shift", "depth_scale"):
+            buf = getattr(self, name)
+            value = torch.as_tensor(getattr(stats, name), dtype=buf.dtype)
+            if value.shape != buf.shape:
+                raise ValueError(f"normalisation stat '{name}' has shape {tuple(value.shape)}, expected {tuple(buf.shape)}")
+            buf.copy_(value)
+
+    def normalize_obs(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Raw obs (each (B, C, ...)) -> ``{"state": (B, C, STATE_DIM), depth key: (B, C, H, W)}``
+        normalised."""
+        out = {"state": (concat_state(obs) - self.state_shift) / self.state_scale}
+        for i, key in enumerate(self.depth_keys):
+            depth = obs[key].to(torch.float32).clamp(0.0, self.depth_max_m)
+            out[key] = (depth - self.depth_shift[i]) / self.depth_scale[i]
+        return out
+
+    def normalize_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        return (actions - self.action_shift) / self.action_scale
+
+    def unnormalize_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        return actions * self.action_scale + self.action_shift

@@ -1,0 +1,450 @@
+"""The shared ManiSkill env of every workbench task: a procedural home, Fetch, one object, a target.
+
+Observation (flat dict, every value batched with a leading num_envs=1 axis, as ManiSkill does):
+
+=============  ==========  ==========================================================
+key            shape       meaning
+=============  ==========  ==========================================================
+object_pos     (3,)        object centre in the robot base frame (x forward, y left, z up)
+target_pos     (3,)        current place target (resting object centre) in the base frame
+arm_qpos       (7,)        Fetch arm joint positions (shoulder_pan .. wrist_roll)
+is_grasped     (1,)        1.0 while the object is held (truth in both grasp modes)
+head_depth     (R, R)      ``fetch_head`` depth, float metres clipped to ``max_depth`` (obs modes with depth)
+hand_depth     (R, R)      ``fetch_hand`` depth, same
+=============  ==========  ==========================================================
+
+Action (10 numbers in [-1, 1]): ``[v, omega, 7 arm joint deltas, gripper]``; mapped onto
+ManiSkill's ``pd_joint_delta_pos`` of Fetch (v x1 m/s, omega x3.14 rad/s, arm x0.1 rad, body held
+at zero delta so the torso stays up). The gripper is binary after thresholding: >= 0 opens,
+< 0 closes.
+
+Grasping: ``grasp_mode="physical"`` uses the gripper's friction only; ``grasp_mode="magic"``
+(Habitat style, the paper's simulator) attaches the object (or the drawer handle) with a rigid
+SAPIEN drive when the gripper closes within :data:`MAGIC_GRASP_DIST` of it, and releases it when
+the gripper opens. It happens inside ``env.step`` so recorded actions replay exactly.
+
+Reward: sparse task reward, 1 on the step the object comes to rest released at the current
+target. With ``num_targets > 1`` a new target is issued after each success without reset; the
+episode succeeds after the last one (``info["targets_done"]`` counts).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import sapien
+import sapien.physx as physx
+import torch
+from mani_skill.agents.robots.fetch import FETCH_WHEELS_COLLISION_BIT
+from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.utils.building.ground import build_ground
+from mani_skill.utils.structs.pose import Pose
+from gymnasium import spaces
+
+from workbench.scenes.builder import BuiltHome, build_home, build_object, build_target_marker
+from workbench.scenes.layout import HomeLayout, Receptacle, generate_layout
+
+ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "upperarm_roll_joint", "elbow_flex_joint",
+              "forearm_roll_joint", "wrist_flex_joint", "wrist_roll_joint")
+BASE_JOINTS = ("root_x_axis_joint", "root_y_axis_joint", "root_z_rotation_joint")
+GRIPPER_JOINTS = ("l_gripper_finger_joint", "r_gripper_finger_joint")
+TORSO_JOINT = "torso_lift_joint"
+TORSO_UP = 0.386
+#: Arm pose for driving around: tucked above the base, the object (if held) above the base.
+ARM_TUCKED = np.array([1.32, 1.40, -0.20, 1.72, 0.0, 1.66, 0.0])
+#: Arm pose for carrying a held object in front of the robot, clear of furniture.
+ARM_CARRY = np.array([0.0, -0.6, 0.0, 1.6, 0.0, 0.6, 0.0])
+GRIPPER_OPEN = 0.05
+MAGIC_GRASP_DIST = 0.06  # m between the finger centre and the object/handle for a magic grasp
+FINGERTIP_OFFSET = 0.031  # fingertips sit this far past the gripper_link origin (FEASIBILITY)
+PLACE_TOLERANCE_XY = 0.10  # m
+PLACE_TOLERANCE_Z = 0.03  # m above the resting height
+REST_SPEED = 0.05  # m/s: "resting"
+ACTION_DIM = 10
+TASK_IDS = ("nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place")
+
+
+@dataclass
+class ObjectSpec:
+    kind: str  # box | cylinder
+    size: np.ndarray  # full extents (x, y, z); cylinder: (r, r, h)
+
+    @property
+    def rest_height(self) -> float:
+        """Height of the centre above a supporting surface."""
+        return float(self.size[2] / 2)
+
+
+def sample_object_spec(rng: np.random.Generator) -> ObjectSpec:
+    """Gripper-sized objects: 3.5-5 cm cubes-ish boxes or 2-2.5 cm radius cylinders."""
+    if rng.random() < 0.6:
+        s = rng.uniform(0.035, 0.05, 3)
+        s[2] = rng.uniform(0.04, 0.06)
+        return ObjectSpec("box", s)
+    r = rng.uniform(0.02, 0.025)
+    return ObjectSpec("cylinder", np.array([r, r, rng.uniform(0.05, 0.08)]))
+
+
+def yaw_to_quat(yaw: float) -> list[float]:
+    return [float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2))]
+
+
+def wrap_angle(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def check_positive(name: str, value, minimum=1) -> None:
+    if value is None or value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+
+
+class HomeEnv(BaseEnv):
+    """Base class of all workbench envs (tasks and sub-task envs). Subclasses define
+    :meth:`_sample_episode` (start distribution) and :meth:`_subtask_success`."""
+
+    SUPPORTED_ROBOTS = ["fetch"]
+    SUPPORTED_REWARD_MODES = ("sparse", "none")
+    agent: object
+
+    def __init__(self, *args, robot_uids="fetch", layout_seed: int = 0, num_targets: int = 1,
+                 depth_resolution: int = 64, max_depth: float = 4.0, grasp_mode: str = "magic",
+                 num_distractors: int | None = None, **kwargs):
+        check_positive("layout_seed", layout_seed, 0)
+        check_positive("num_targets", num_targets, 1)
+        check_positive("depth_resolution", depth_resolution, 1)
+        if grasp_mode not in ("magic", "physical"):
+            raise ValueError(f"grasp_mode must be 'magic' or 'physical', got {grasp_mode!r}")
+        self.layout_seed = int(layout_seed)
+        self.num_targets = int(num_targets)
+        self.depth_resolution = int(depth_resolution)
+        self.max_depth = float(max_depth)
+        self.grasp_mode = grasp_mode
+        self.num_distractors = num_distractors
+        self.layout: HomeLayout | None = None
+        self._magic_drive = None
+        self._magic_held = None  # "object" | "handle" | None
+        self._targets_done = 0
+        self._reward_now = 0.0
+        self._target_xyz = np.zeros(3)
+        self._target_receptacle = 0
+        sensor_configs = dict(width=self.depth_resolution, height=self.depth_resolution)
+        sensor_configs.update(kwargs.pop("sensor_configs", {}) or {})
+        kwargs.setdefault("sim_backend", "physx_cpu")
+        kwargs.setdefault("render_backend", "sapien_cpu")
+        kwargs.setdefault("control_mode", "pd_joint_delta_pos")
+        kwargs.setdefault("reward_mode", "sparse")
+        if kwargs["control_mode"] != "pd_joint_delta_pos":
+            raise ValueError(f"control_mode must be 'pd_joint_delta_pos', got {kwargs['control_mode']!r}")
+        super().__init__(*args, robot_uids=robot_uids, sensor_configs=sensor_configs, **kwargs)
+        # the workbench's own 10-number action space; the 13-number Fetch one stays internal
+        self.single_action_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (self.num_envs, ACTION_DIM), np.float32)
+
+    # ------------------------------------------------------------------ ManiSkill hooks
+    @property
+    def _default_sim_config(self):
+        from mani_skill.utils.structs.types import SimConfig
+
+        return SimConfig(sim_freq=100, control_freq=20)
+
+    @property
+    def _default_human_render_camera_configs(self):
+        from mani_skill.sensors.camera import CameraConfig
+        from mani_skill.utils import sapien_utils
+
+        pose = sapien_utils.look_at(eye=[-2.0, -2.0, 3.0], target=[1.0, 1.0, 0.0])
+        return CameraConfig("render_camera", pose=pose, width=512, height=512, fov=1.2, near=0.01, far=100)
+
+    def _load_agent(self, options: dict):
+        super()._load_agent(options, sapien.Pose())
+
+    def _load_scene(self, options: dict):
+        self.layout = generate_layout(self.layout_seed)
+        self.ground = build_ground(self.scene, floor_width=int(max(self.layout.extent) * 2 + 4),
+                                   xy_origin=tuple((self.layout.extent / 2).tolist()))
+        self.ground.set_collision_group_bit(group=2, bit_idx=FETCH_WHEELS_COLLISION_BIT, bit=1)
+        self.home: BuiltHome = build_home(self.scene, self.layout)
+        rng = np.random.default_rng(self.layout_seed + 7919)  # object shapes belong to the layout
+        self.object_spec = sample_object_spec(rng)
+        self.obj, self.obj_mesh = build_object(self.scene, self.object_spec.kind, self.object_spec.size, "object")
+        n_d = self.num_distractors if self.num_distractors is not None else int(rng.integers(0, 3))
+        self.distractor_specs = [sample_object_spec(rng) for _ in range(n_d)]
+        self.distractors = [build_object(self.scene, s.kind, s.size, f"distractor_{i}", color=(0.2, 0.35, 0.9))[0]
+                            for i, s in enumerate(self.distractor_specs)]
+        self.target_marker = build_target_marker(self.scene)
+        self._hidden_objects.append(self.target_marker)
+        joints = {j.name: i for i, j in enumerate(self.agent.robot.get_active_joints())}
+        self._arm_idx = torch.tensor([joints[n] for n in ARM_JOINTS])
+        self._base_idx = torch.tensor([joints[n] for n in BASE_JOINTS])
+        self._gripper_idx = torch.tensor([joints[n] for n in GRIPPER_JOINTS])
+        self._torso_idx = joints[TORSO_JOINT]
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        self._release_magic()
+        self._targets_done = 0
+        self._reward_now = 0.0
+        rng = np.random.default_rng(int(self._episode_seed[0]))
+        self._target_rng = np.random.default_rng(int(self._episode_seed[0]) + 1)
+        # park the distractors on random receptacles first, then let the task place the rest
+        self._distractor_slots = []
+        self._sample_episode(rng, options)
+        self._place_distractors(rng)
+        self._update_marker()
+
+    # ------------------------------------------------------------------ episode construction helpers
+    def _sample_episode(self, rng: np.random.Generator, options: dict) -> None:
+        raise NotImplementedError
+
+    def set_robot(self, base_pose: np.ndarray, arm_qpos: np.ndarray = ARM_TUCKED, gripper: float = GRIPPER_OPEN) -> None:
+        """Teleport the robot: base (x, y, yaw), arm joints, finger opening; zero velocities."""
+        qpos = self.agent.robot.get_qpos().clone()
+        qpos[:, self._base_idx] = torch.tensor(base_pose, dtype=qpos.dtype)
+        qpos[:, self._arm_idx] = torch.tensor(arm_qpos, dtype=qpos.dtype)
+        qpos[:, self._gripper_idx] = gripper
+        qpos[:, self._torso_idx] = TORSO_UP
+        self.agent.reset(qpos)  # sets qpos, zero qvel, drive targets = qpos
+        self.agent.robot.set_qpos(qpos)
+
+    def set_object_pose(self, xyz: np.ndarray, yaw: float = 0.0, actor=None) -> None:
+        actor = actor or self.obj
+        actor.set_pose(Pose.create_from_pq(p=torch.tensor(xyz, dtype=torch.float32)[None], q=torch.tensor(yaw_to_quat(yaw))[None]))
+        actor.set_linear_velocity(torch.zeros(1, 3))
+        actor.set_angular_velocity(torch.zeros(1, 3))
+
+    def set_drawer(self, opening: float) -> None:
+        """Drawer joint position in metres (0 = closed)."""
+        q = self.home.cabinet.get_qpos().clone()
+        q[:] = opening
+        self.home.cabinet.set_qpos(q)
+        self.home.cabinet.set_qvel(torch.zeros_like(q))
+
+    def drawer_opening(self) -> float:
+        return float(self.home.cabinet.get_qpos()[0, 0])
+
+    def object_on_receptacle(self, rng: np.random.Generator, rec_index: int) -> np.ndarray:
+        """A resting object centre on receptacle ``rec_index`` within the robot's top-down reach
+        band (0.12-0.25 m back from the front edge)."""
+        rec = self.layout.receptacles[rec_index]
+        along = rng.uniform(-(rec.length / 2 - 0.12), rec.length / 2 - 0.12)
+        p = rec.surface_point(along, rng.uniform(0.12, 0.25))
+        p[2] += self.object_spec.rest_height + 0.002
+        return p
+
+    def object_in_drawer(self, rng: np.random.Generator) -> np.ndarray:
+        """A resting object centre in the front part of the (closed) drawer tray, in world frame;
+        the front part is what an opened drawer exposes."""
+        cab = self.layout.cabinet
+        back = rng.uniform(0.08, 0.16)  # from the drawer front, inside the tray
+        side = rng.uniform(-0.12, 0.12)
+        xy = cab.center_xy + cab.front * (cab.depth / 2 - back) + cab.side * side
+        return np.array([xy[0], xy[1], cab.tray_height + self.object_spec.rest_height + 0.002])
+
+    def set_target(self, rec_index: int, rng: np.random.Generator) -> None:
+        self._target_receptacle = rec_index
+        self._target_xyz = self.object_on_receptacle(rng, rec_index)
+        self._target_xyz[2] -= 0.002
+        self._update_marker()
+
+    def _update_marker(self) -> None:
+        p = self._target_xyz.copy()
+        p[2] -= self.object_spec.rest_height - 0.003
+        self.target_marker.set_pose(Pose.create_from_pq(p=torch.tensor(p, dtype=torch.float32)[None]))
+
+    def _place_distractors(self, rng: np.random.Generator) -> None:
+        for actor, spec in zip(self.distractors, self.distractor_specs):
+            rec_i = int(rng.integers(len(self.layout.receptacles)))
+            rec = self.layout.receptacles[rec_i]
+            # keep 0.15 m from the object and the target, on the back half of the surface
+            for _ in range(20):
+                p = rec.surface_point(rng.uniform(-(rec.length / 2 - 0.08), rec.length / 2 - 0.08), rng.uniform(0.32, rec.depth - 0.06))
+                p[2] += spec.rest_height + 0.002
+                far = [np.linalg.norm(p[:2] - q[:2]) > 0.15 for q in (self._target_xyz, self.object_world())]
+                if all(far):
+                    break
+            self.set_object_pose(p, float(rng.uniform(-np.pi, np.pi)), actor)
+
+    def hold_object(self) -> None:
+        """Put the object in the closed gripper (start states that begin holding)."""
+        self.agent.robot.set_qpos(self.agent.robot.get_qpos())
+        tcp = self.finger_center()
+        self.set_object_pose(tcp, float(self.base_pose()[2]))
+        qpos = self.agent.robot.get_qpos().clone()
+        width = float(min(self.object_spec.size[0], self.object_spec.size[1]))
+        qpos[:, self._gripper_idx] = max(width / 2 - 0.004, 0.0) if self.grasp_mode == "physical" else width / 2
+        self.agent.robot.set_qpos(qpos)
+        self.agent.controller.controllers["gripper"].reset()
+        if self.grasp_mode == "magic":
+            self._attach("object")
+        self._gripper_closed_cmd = True
+
+    # ------------------------------------------------------------------ state accessors (privileged)
+    def base_pose(self) -> np.ndarray:
+        return self.agent.robot.get_qpos()[0, self._base_idx].cpu().numpy().astype(np.float64)
+
+    def arm_qpos(self) -> np.ndarray:
+        return self.agent.robot.get_qpos()[0, self._arm_idx].cpu().numpy().astype(np.float64)
+
+    def object_world(self) -> np.ndarray:
+        return self.obj.pose.p[0].cpu().numpy().astype(np.float64)
+
+    def target_world(self) -> np.ndarray:
+        return self._target_xyz.copy()
+
+    def finger_center(self) -> np.ndarray:
+        a = self.agent
+        return ((a.finger1_link.pose.p + a.finger2_link.pose.p) / 2)[0].cpu().numpy().astype(np.float64)
+
+    def handle_world(self) -> np.ndarray:
+        link_pose = self.home.drawer_link.pose
+        p = link_pose * Pose.create_from_pq(p=torch.tensor(self.home.handle_local, dtype=torch.float32)[None])
+        return p.p[0].cpu().numpy().astype(np.float64)
+
+    def is_holding(self) -> bool:
+        if self.grasp_mode == "magic":
+            return self._magic_held == "object"
+        return bool(self.agent.is_grasping(self.obj)[0])
+
+    def holding_handle(self) -> bool:
+        return self._magic_held == "handle"
+
+    def current_target_receptacle(self) -> Receptacle:
+        return self.layout.receptacles[self._target_receptacle]
+
+    # ------------------------------------------------------------------ magic grasp
+    def _attach(self, what: str) -> None:
+        self._release_magic()
+        gripper = self.agent.tcp._objs[0]  # gripper_link component
+        if what == "object":
+            body = self.obj._objs[0].find_component_by_type(physx.PhysxRigidDynamicComponent)
+        else:
+            body = self.home.drawer_link._objs[0]
+        rel = gripper.entity_pose.inv() * body.entity_pose
+        drive = physx.PhysxDriveComponent(body)
+        drive.parent = gripper
+        drive.pose_in_parent = rel
+        drive.pose_in_child = sapien.Pose()
+        for setter in (drive.set_limit_x, drive.set_limit_y, drive.set_limit_z):
+            setter(0, 0)
+        drive.set_limit_twist(0, 0)
+        drive.set_limit_cone(0, 0)
+        body.entity.add_component(drive)
+        self._magic_drive = drive
+        self._magic_held = what
+
+    def _release_magic(self) -> None:
+        if self._magic_drive is not None:
+            self._magic_drive.entity.remove_component(self._magic_drive)
+        self._magic_drive = None
+        self._magic_held = None
+
+    def _magic_grasp_update(self, gripper_cmd: float) -> None:
+        if gripper_cmd >= 0:
+            self._release_magic()
+            return
+        if self._magic_held is not None:
+            return
+        fc = self.finger_center()
+        if np.linalg.norm(fc - self.object_world()) < MAGIC_GRASP_DIST:
+            self._attach("object")
+        elif np.linalg.norm(fc - self.handle_world()) < MAGIC_GRASP_DIST:
+            self._attach("handle")
+
+    # ------------------------------------------------------------------ step
+    def _step_action(self, action):
+        if action is None:
+            return super()._step_action(None)
+        a = torch.as_tensor(action, dtype=torch.float32, device=self.device)
+        if a.shape[-1] != ACTION_DIM:
+            raise ValueError(f"action must have {ACTION_DIM} numbers [v, omega, 7 arm deltas, gripper], got shape {tuple(a.shape)}")
+        a = a.reshape(-1, ACTION_DIM).clamp(-1, 1)
+        grip = torch.where(a[:, 9:10] >= 0, 1.0, -1.0)
+        full = torch.cat([a[:, 2:9], grip, torch.zeros(len(a), 3), a[:, 0:2]], dim=1)
+        if self.grasp_mode == "magic":
+            self._magic_grasp_update(float(grip[0, 0]))
+        super()._step_action(full)
+        return a
+
+    def _after_control_step(self):
+        self._reward_now = 0.0
+        if self._targets_done < self.num_targets and self._placed_at_target():
+            self._targets_done += 1
+            self._reward_now = 1.0
+            if self._targets_done < self.num_targets:
+                self._issue_next_target()
+
+    def _issue_next_target(self) -> None:
+        others = [i for i in range(len(self.layout.receptacles)) if i != self._target_receptacle]
+        self.set_target(int(self._target_rng.choice(others)), self._target_rng)
+
+    def _placed_at_target(self) -> bool:
+        p = self.object_world()
+        d_xy = np.linalg.norm(p[:2] - self._target_xyz[:2])
+        d_z = abs(p[2] - self._target_xyz[2])
+        slow = float(torch.linalg.norm(self.obj.linear_velocity[0])) < REST_SPEED
+        return bool(d_xy < PLACE_TOLERANCE_XY and d_z < PLACE_TOLERANCE_Z and slow and not self.is_holding()
+                    and self._magic_held is None)
+
+    def evaluate(self) -> dict:
+        holding = self.is_holding()
+        task_success = self._targets_done >= self.num_targets
+        info = dict(
+            task_success=torch.tensor([task_success]),
+            targets_done=torch.tensor([self._targets_done]),
+            is_grasped=torch.tensor([holding]),
+            drawer_opening=torch.tensor([self.drawer_opening()]),
+        )
+        info["success"] = torch.tensor([bool(self._subtask_success(info))])
+        return info
+
+    def _subtask_success(self, info: dict) -> bool:
+        """Tasks succeed when all targets are done; sub-task envs override."""
+        return bool(info["task_success"][0])
+
+    def compute_sparse_reward(self, obs, action, info):
+        return torch.tensor([self._reward_now], dtype=torch.float32)
+
+    # ------------------------------------------------------------------ observations
+    def get_obs(self, info: dict | None = None, unflattened: bool = False):
+        if self._obs_mode == "none":
+            return dict()
+        base = self.agent.base_link.pose
+        inv = base.inv()
+        obj_rel = (inv * self.obj.pose).p
+        tgt = Pose.create_from_pq(p=torch.tensor(self._target_xyz, dtype=torch.float32)[None])
+        tgt_rel = (inv * tgt).p
+        obs = dict(
+            object_pos=obj_rel.float(),
+            target_pos=tgt_rel.float(),
+            arm_qpos=self.agent.robot.get_qpos()[:, self._arm_idx].float(),
+            is_grasped=torch.tensor([[float(self.is_holding())]]),
+        )
+        if self.renders_depth:
+            obs.update(self.render_depth())
+        return obs
+
+    @property
+    def renders_depth(self) -> bool:
+        return bool(self.obs_mode_struct.visual.depth)
+
+    def render_depth(self) -> dict[str, torch.Tensor]:
+        """Both depth cameras as float metres (B, R, R), clipped to ``max_depth``; "no hit" = max."""
+        sensor = self._get_obs_sensor_data()
+        out = {}
+        for cam, key in (("fetch_head", "head_depth"), ("fetch_hand", "hand_depth")):
+            d = sensor[cam]["depth"][..., 0].float() / 1000.0
+            d = torch.where(d <= 0, torch.full_like(d, self.max_depth), d)
+            out[key] = d.clamp(0, self.max_depth)
+        return out
+
+    # ------------------------------------------------------------------ layout switching
+    def reset(self, seed=None, options=None):
+        options = dict(options or {})
+        if "layout_seed" in options:
+            new = int(options.pop("layout_seed"))
+            check_positive("layout_seed", new, 0)
+            if new != self.layout_seed:
+                self.layout_seed = new
+                options["reconfigure"] = True
+        if options.get("reconfigure"):
+            self._release_magic()
+        return super().reset(seed=seed, options=options)
