@@ -23,6 +23,9 @@ Grasping: ``grasp_mode="physical"`` uses the gripper's friction only; ``grasp_mo
 SAPIEN drive when the gripper closes within :data:`MAGIC_GRASP_DIST` of it, and releases it when
 the gripper opens. It happens inside ``env.step`` so recorded actions replay exactly.
 
+Seeding: with ``exact_resets`` (default) a seeded reset rebuilds the scene, so the same
+(layout seed, episode seed) and actions give bit-identical states whatever ran before.
+
 Reward: sparse task reward, 1 on the step the object comes to rest released at the current
 target. With ``num_targets > 1`` a new target is issued after each success without reset; the
 episode succeeds after the last one (``info["targets_done"]`` counts).
@@ -108,7 +111,7 @@ class HomeEnv(BaseEnv):
 
     def __init__(self, *args, robot_uids="fetch", layout_seed: int = 0, num_targets: int = 1,
                  depth_resolution: int = 64, max_depth: float = 4.0, grasp_mode: str = "magic",
-                 num_distractors: int | None = None, **kwargs):
+                 num_distractors: int | None = None, exact_resets: bool = True, **kwargs):
         check_positive("layout_seed", layout_seed, 0)
         check_positive("num_targets", num_targets, 1)
         check_positive("depth_resolution", depth_resolution, 1)
@@ -120,6 +123,7 @@ class HomeEnv(BaseEnv):
         self.max_depth = float(max_depth)
         self.grasp_mode = grasp_mode
         self.num_distractors = num_distractors
+        self.exact_resets = exact_resets
         self.layout: HomeLayout | None = None
         self._magic_drive = None
         self._magic_held = None  # "object" | "handle" | None
@@ -143,9 +147,9 @@ class HomeEnv(BaseEnv):
     # ------------------------------------------------------------------ ManiSkill hooks
     @property
     def _default_sim_config(self):
-        from mani_skill.utils.structs.types import SimConfig
+        from mani_skill.utils.structs.types import SceneConfig, SimConfig
 
-        return SimConfig(sim_freq=100, control_freq=20)
+        return SimConfig(sim_freq=100, control_freq=20, scene_config=SceneConfig(enable_enhanced_determinism=True))
 
     @property
     def _default_human_render_camera_configs(self):
@@ -445,6 +449,11 @@ class HomeEnv(BaseEnv):
             if new != self.layout_seed:
                 self.layout_seed = new
                 options["reconfigure"] = True
+        if self.exact_resets and seed is not None:
+            # PhysX keeps solver/contact caches across plain resets, so episode k after other
+            # episodes drifts ~1e-5 m from the same episode in a fresh env; rebuilding the scene
+            # (~0.2-0.7 s) makes a seeded reset bit-identical, which exact replay relies on.
+            options["reconfigure"] = True
         if options.get("reconfigure"):
             self._release_magic()
         return super().reset(seed=seed, options=options)

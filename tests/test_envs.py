@@ -1,0 +1,238 @@
+"""The workbench envs: make/reset/step, observation contract, action bounds, seeding, success,
+drawer, chained targets, layout splits and bad input."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+import workbench.scenes  # noqa: F401  (registers the envs)
+from workbench.scenes.layout import TRAIN_LAYOUTS, UNSEEN_LAYOUTS, generate_layout
+from workbench.scenes.make import make_env
+from workbench.scenes.tasks import SUBTASK_ENV_IDS, TASK_ENV_IDS
+
+ZERO = np.zeros(10, np.float32)
+RELEASE = np.r_[np.zeros(9), 1.0].astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def depth_env():
+    env = make_env("nav-pick-nav-place", layout_seed=1, obs_mode="depth", depth_resolution=32)
+    yield env
+    env.close()
+
+
+@pytest.fixture(scope="module")
+def place_env():
+    env = make_env("place", layout_seed=2, obs_mode="state_dict")
+    yield env
+    env.close()
+
+
+@pytest.mark.parametrize("name", sorted(TASK_ENV_IDS) + sorted(SUBTASK_ENV_IDS))
+def test_every_env_makes_resets_and_steps(name):
+    env = make_env(name, layout_seed=4, obs_mode="state_dict")
+    try:
+        obs, info = env.reset(seed=3)
+        for _ in range(3):
+            obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert set(obs) == {"object_pos", "target_pos", "arm_qpos", "is_grasped"}
+        assert reward.shape == (1,)
+        assert {"success", "task_success", "targets_done", "is_grasped"} <= set(info)
+        u = env.unwrapped
+        assert u.layout.is_free(u.base_pose()[:2], radius=0.25), "robot starts inside an obstacle"
+    finally:
+        env.close()
+
+
+def test_depth_observation_contract(depth_env):
+    obs, _ = depth_env.reset(seed=0)
+    shapes = {k: (tuple(v.shape), v.dtype) for k, v in obs.items()}
+    assert shapes == {
+        "object_pos": ((1, 3), torch.float32), "target_pos": ((1, 3), torch.float32),
+        "arm_qpos": ((1, 7), torch.float32), "is_grasped": ((1, 1), torch.float32),
+        "head_depth": ((1, 32, 32), torch.float32), "hand_depth": ((1, 32, 32), torch.float32),
+    }
+    for key in ("head_depth", "hand_depth"):
+        d = obs[key]
+        assert float(d.min()) >= 0 and float(d.max()) <= depth_env.unwrapped.max_depth
+        assert float(d.std()) > 0.01, f"{key} is flat: the camera sees nothing"
+
+
+def test_object_and_target_are_in_the_base_frame(place_env):
+    obs, _ = place_env.reset(seed=5)
+    u = place_env.unwrapped
+    x, y, yaw = u.base_pose()
+    rel = u.target_world()[:2] - np.array([x, y])
+    expected = np.array([np.cos(yaw) * rel[0] + np.sin(yaw) * rel[1], -np.sin(yaw) * rel[0] + np.cos(yaw) * rel[1]])
+    np.testing.assert_allclose(obs["target_pos"][0, :2].numpy(), expected, atol=1e-3)
+    # place starts facing the target's receptacle, the target ahead of the robot
+    assert obs["target_pos"][0, 0] > 0.3
+
+
+def test_action_space_and_bounds(place_env):
+    space = place_env.unwrapped.single_action_space
+    assert space.shape == (10,) and np.all(space.low == -1) and np.all(space.high == 1)
+    place_env.reset(seed=0)
+    u = place_env.unwrapped
+    q0 = u.arm_qpos()
+    big = np.zeros(10, np.float32)
+    big[2] = 50.0  # far out of bounds: clipped to one 0.1 rad step of shoulder_pan
+    for _ in range(3):
+        place_env.step(big)
+    assert abs((u.arm_qpos() - q0)[0]) < 0.35
+    with pytest.raises(ValueError, match="10 numbers"):
+        place_env.step(np.zeros(13, np.float32))
+
+
+def test_base_velocity_moves_the_robot_forward():
+    env = make_env("nav_to_place", layout_seed=2, obs_mode="state_dict")
+    try:
+        env.reset(seed=4)
+        u = env.unwrapped
+        b0 = u.base_pose()
+        for _ in range(4):
+            env.step(np.r_[0.3, np.zeros(9)].astype(np.float32))
+        b1 = u.base_pose()
+        forward = (b1[:2] - b0[:2]) @ np.array([np.cos(b0[2]), np.sin(b0[2])])
+        assert forward > 0.02
+    finally:
+        env.close()
+
+
+def test_same_seed_same_observations(place_env):
+    def rollout(seed):
+        obs, _ = place_env.reset(seed=seed)
+        out = [obs["target_pos"].clone()]
+        rng = np.random.default_rng(0)
+        for _ in range(5):
+            obs, *_ = place_env.step(rng.uniform(-1, 1, 10).astype(np.float32))
+            out.append(torch.cat([obs["object_pos"], obs["arm_qpos"]], 1))
+        return out
+
+    a, b, c = rollout(7), rollout(7), rollout(8)
+    assert all(torch.equal(x, y) for x, y in zip(a, b))
+    assert not torch.equal(a[0], c[0])
+
+
+def test_object_on_target_gives_success_and_reward(place_env):
+    place_env.reset(seed=1)
+    u = place_env.unwrapped
+    _, r, term, _, info = place_env.step(RELEASE)  # open the gripper: released away from the target
+    assert float(r[0]) == 0 and not bool(info["task_success"][0])
+    # elsewhere: on the floor far from the target
+    u.set_object_pose(u.target_world() + np.array([0.5, 0.5, 0]))
+    _, r, _, _, info = place_env.step(RELEASE)
+    assert float(r[0]) == 0 and not bool(info["success"][0])
+    u.set_object_pose(u.target_world())
+    _, r, term, _, info = place_env.step(RELEASE)
+    assert float(r[0]) == 1.0 and bool(info["success"][0]) and bool(term[0])
+
+
+def test_holding_blocks_success(place_env):
+    """The object held at the target is not placed: success needs the release."""
+    place_env.reset(seed=2)
+    u = place_env.unwrapped
+    assert u.is_holding()
+    grip = np.r_[np.zeros(9), -1.0].astype(np.float32)
+    u.set_object_pose(u.target_world())
+    _, r, _, _, info = place_env.step(grip)
+    assert float(r[0]) == 0 and bool(info["is_grasped"][0])
+
+
+def test_drawer_opens_when_its_joint_is_driven():
+    env = make_env("open_drawer", layout_seed=3, obs_mode="state_dict")
+    try:
+        env.reset(seed=0)
+        u = env.unwrapped
+        assert u.drawer_opening() == pytest.approx(0.0, abs=1e-4)
+        joint = u.home.drawer_joint
+        joint.set_drive_properties(stiffness=2000.0, damping=200.0)
+        joint.set_drive_target(torch.tensor([0.3]))
+        for _ in range(40):
+            env.step(ZERO)
+        assert u.drawer_opening() > 0.25
+        obj_in_drawer = u.object_world()
+        cab = u.layout.cabinet
+        # the object rides along in the tray
+        assert (obj_in_drawer[:2] - cab.center_xy) @ cab.front > 0.1
+    finally:
+        env.close()
+
+
+def test_chained_targets_issue_a_new_target_without_reset():
+    env = make_env("place", layout_seed=2, obs_mode="state_dict", num_targets=2)
+    try:
+        env.reset(seed=3)
+        u = env.unwrapped
+        env.step(RELEASE)
+        first = u.target_world()
+        u.set_object_pose(first)
+        _, r, term, _, info = env.step(RELEASE)
+        assert float(r[0]) == 1 and int(info["targets_done"][0]) == 1
+        assert not bool(term[0]) and not bool(info["task_success"][0])
+        second = u.target_world()
+        assert np.linalg.norm(second[:2] - first[:2]) > 0.2
+        u.set_object_pose(second)
+        _, r, term, _, info = env.step(RELEASE)
+        assert float(r[0]) == 1 and int(info["targets_done"][0]) == 2 and bool(term[0])
+    finally:
+        env.close()
+
+
+def test_layout_and_episode_seeds_are_separate(place_env):
+    place_env.reset(seed=0, options={"layout_seed": 2})
+    u = place_env.unwrapped
+    walls = [w.center.copy() for w in u.layout.walls]
+    t0 = u.target_world()
+    place_env.reset(seed=1)
+    assert np.array_equal(np.stack(walls), np.stack([w.center for w in u.layout.walls]))
+    assert not np.allclose(t0, u.target_world())
+
+
+def test_layout_splits_are_disjoint_and_layouts_differ():
+    assert set(range(TRAIN_LAYOUTS.start, TRAIN_LAYOUTS.start + 10)).isdisjoint(UNSEEN_LAYOUTS)
+    assert TRAIN_LAYOUTS.stop <= UNSEEN_LAYOUTS.start
+    a, b = generate_layout(0), generate_layout(UNSEEN_LAYOUTS.start)
+    assert not np.allclose(a.extent, b.extent)
+    again = generate_layout(0)
+    assert np.array_equal(a.occupancy, again.occupancy)
+
+
+def test_every_layout_has_reachable_stand_poses():
+    from scipy.ndimage import label
+
+    for seed in range(20):
+        lay = generate_layout(seed)
+        assert 2 <= len(lay.rooms) <= 4 and 2 <= len(lay.receptacles) <= 4
+        assert 0.3 <= lay.cabinet.tray_height <= 0.55
+        assert all(0.5 <= r.height <= 0.75 for r in lay.receptacles)
+        comp, _ = label(~lay.inflated())
+        poses = [r.stand_pose(r.center_xy) for r in lay.receptacles] + [lay.cabinet.open_stand_pose()]
+        ids = {int(comp[tuple(lay.to_cell(p[:2]))]) for p in poses}
+        assert 0 not in ids and len(ids) == 1, f"layout {seed}: stand poses not in one free component"
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(layout_seed=-1), "layout_seed"), (dict(depth_resolution=0), "depth_resolution"),
+    (dict(num_targets=0), "num_targets"),
+])
+def test_bad_arguments_name_the_argument(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        make_env("place", obs_mode="state_dict", **kwargs)
+
+
+def test_unknown_task_is_a_one_line_error():
+    with pytest.raises(ValueError, match="unknown task"):
+        make_env("nav-fly", obs_mode="state_dict")
+
+
+def test_scene_cli_rejects_bad_input_with_one_line_error():
+    proc = subprocess.run([sys.executable, "-m", "workbench.cli", "scene", "--layout-seed", "-3"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0
+    lines = [l for l in proc.stderr.strip().splitlines() if l.strip()]
+    assert lines[-1].startswith("workbench: error:") and "--layout-seed" in lines[-1]

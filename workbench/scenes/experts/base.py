@@ -1,0 +1,140 @@
+"""The expert protocol shared by the six scripted behaviour experts, and their action helpers.
+
+An expert is privileged: it reads the simulator state through the accessors of
+:class:`~workbench.scenes.home_env.HomeEnv` (``env.unwrapped``) and the free-space map of the
+layout. It emits exactly the env's 10-number action ``[v, omega, 7 arm deltas, gripper]``
+every step. ``reset(env)`` is called after the env's reset (or, in an oracle composition, when
+the previous mode has finished); ``done`` turns true once the expert has finished its behaviour
+(the sub-task env's success check should then hold) or ``failed`` once it gave up.
+
+Diversity: :class:`NoiseConfig` adds bounded Gaussian noise to the base and arm channels and
+draws a per-episode speed factor; the gripper channel is never noised (a flipped sign would
+drop the object). Noise is seeded (``reset(env, seed)``), so a collection is reproducible.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from workbench.scenes.home_env import ACTION_DIM, ARM_TUCKED
+
+ARM_SCALE = 0.1  # rad per unit arm action (pd_joint_delta_pos)
+V_SCALE = 1.0  # m/s per unit linear action
+OMEGA_SCALE = 3.14  # rad/s per unit angular action
+CONTINUOUS_JOINTS = np.array([False, False, True, False, True, False, True])  # the three roll joints
+GRIPPER_OPEN = 1.0
+GRIPPER_CLOSE = -1.0
+
+
+@dataclass
+class NoiseConfig:
+    """Bounded action noise for diverse demonstrations (units: normalised action)."""
+
+    base_std: float = 0.0
+    """Std of the Gaussian added to v and omega while the base moves."""
+    arm_std: float = 0.0
+    """Std of the Gaussian added to the 7 arm deltas while the arm moves."""
+    bound: float = 0.1
+    """Each noise sample is clipped to +-bound."""
+    speed_range: tuple[float, float] = (1.0, 1.0)
+    """Per-episode speed factor drawn uniformly from this range (scales arm and base speeds)."""
+
+    @classmethod
+    def diverse(cls) -> "NoiseConfig":
+        """The collection default: small noise that keeps the experts' success rates."""
+        return cls(base_std=0.04, arm_std=0.04, bound=0.1, speed_range=(0.75, 1.0))
+
+
+@runtime_checkable
+class Expert(Protocol):
+    mode: str
+
+    def reset(self, env, seed: int | None = None) -> None: ...
+
+    def act(self, env) -> np.ndarray: ...
+
+    @property
+    def done(self) -> bool: ...
+
+    @property
+    def failed(self) -> bool: ...
+
+
+def wrapped_error(goal: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """goal - q per arm joint, wrapped for the continuous roll joints only (the limited joints
+    span more than pi, so wrapping them would flip the direction)."""
+    d = np.asarray(goal, np.float64) - np.asarray(q, np.float64)
+    return np.where(CONTINUOUS_JOINTS, (d + np.pi) % (2 * np.pi) - np.pi, d)
+
+
+def compose_action(v: float = 0.0, omega: float = 0.0, arm: np.ndarray | None = None,
+                   gripper: float = GRIPPER_OPEN) -> np.ndarray:
+    """The 10-number action from physical units: v (m/s), omega (rad/s), arm deltas (rad)."""
+    a = np.zeros(ACTION_DIM, np.float32)
+    a[0] = v / V_SCALE
+    a[1] = omega / OMEGA_SCALE
+    if arm is not None:
+        a[2:9] = np.asarray(arm) / ARM_SCALE
+    a[9] = gripper
+    return np.clip(a, -1.0, 1.0)
+
+
+class ExpertBase:
+    """Noise, seeding and bookkeeping shared by the experts."""
+
+    mode = ""
+
+    def __init__(self, noise: NoiseConfig | None = None, seed: int = 0):
+        self.noise = noise or NoiseConfig()
+        self.seed = int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        self.speed = 1.0
+        self._done = False
+        self._failed = False
+        self.steps = 0
+
+    @property
+    def done(self) -> bool:
+        return self._done
+
+    @property
+    def failed(self) -> bool:
+        return self._failed
+
+    def reset(self, env, seed: int | None = None) -> None:
+        self.rng = np.random.default_rng(self.seed if seed is None else [self.seed, int(seed)])
+        lo, hi = self.noise.speed_range
+        self.speed = float(self.rng.uniform(lo, hi))
+        self._done = False
+        self._failed = False
+        self.steps = 0
+
+    def act(self, env) -> np.ndarray:
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ helpers
+    def noisy(self, action: np.ndarray, base_moving: bool, arm_moving: bool) -> np.ndarray:
+        a = action.copy()
+        n = self.noise
+        if base_moving and n.base_std > 0:
+            a[0:2] += np.clip(self.rng.normal(0, n.base_std, 2), -n.bound, n.bound)
+        if arm_moving and n.arm_std > 0:
+            a[2:9] += np.clip(self.rng.normal(0, n.arm_std, 7), -n.bound, n.bound)
+        return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+    def arm_step(self, q: np.ndarray, goal: np.ndarray, max_speed: float = 1.0) -> np.ndarray:
+        """Arm deltas (rad) of a P-controller towards ``goal``, saturating each joint at
+        ``max_speed`` x speed factor x 0.1 rad per step."""
+        lim = ARM_SCALE * max_speed * self.speed
+        return np.clip(wrapped_error(goal, q), -lim, lim)
+
+
+def arm_error(env, goal: np.ndarray) -> float:
+    return float(np.max(np.abs(wrapped_error(goal, env.unwrapped.arm_qpos()))))
+
+
+def hold_tucked(q: np.ndarray) -> np.ndarray:
+    """Arm deltas that keep the arm in (or bring it back to) the tucked pose."""
+    return np.clip(wrapped_error(ARM_TUCKED, q), -ARM_SCALE, ARM_SCALE)

@@ -1,0 +1,515 @@
+"""Manipulation experts: pick from a receptacle, open the drawer, pick from the open drawer, place.
+
+Each is a short sequence of stages run one after another (a stage starts when the previous one
+finished, so it reads the state it actually finds):
+
+* base stages turn in place / drive straight (the base cannot move sideways) to put the object
+  in the arm's comfortable reach (0.5-0.6 m ahead, FEASIBILITY: 0.45-0.70 m for top-down grasps);
+* arm stages solve IK once at their start (damped least squares, :mod:`.ik`) and then run a
+  joint-space P-controller ``clip((q_goal - q) / 0.1, -1, 1)`` to the solution;
+* gripper stages hold the arm and set the gripper for a few steps.
+
+Grasp geometry: the finger centre (what the magic grasp measures) is the ``gripper_link``
+origin; the fingertip pads reach ``FINGERTIP_OFFSET`` further along the gripper's x axis, so
+grasps put the origin ``GRASP_BACKOFF`` short of the object centre along the approach axis
+(good for physical grasps, well inside ``MAGIC_GRASP_DIST`` for magic ones). Top-down grasps are
+tried first; where IK cannot reach (low drawer trays) the approach pitches up in steps.
+
+Every pick/open expert ends with the arm back in ``ARM_TUCKED`` (the next mode's start pose):
+it first lifts straight up, then draws the hand back over the base, then tucks.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from workbench.scenes.experts.base import (ARM_SCALE, GRIPPER_CLOSE, GRIPPER_OPEN, ExpertBase, compose_action,
+                                            wrapped_error)
+from workbench.scenes.experts.ik import ArmIK, forward_rotation
+from workbench.scenes.home_env import ARM_TUCKED
+
+GRASP_BACKOFF = 0.015  # origin this far short of the object centre along the approach axis
+PREGRASP = 0.12  # m: approach from this far back along the approach axis
+LIFT_HEIGHT = 0.15  # m above the grasp point before retracting
+REACH = 0.56  # m ahead of the base centre where the object should be for grasping
+#: approach pitches tried in order: straight down first, flatter where the arm cannot reach
+PITCHES = (np.pi / 2, 1.25, 1.0, 0.75, 0.5)
+#: hand drawn back over the front of the base (base frame x, z) before tucking
+RETRACT_POINT = np.array([0.25, 0.0, 1.05])
+
+
+def _wrap(a: float) -> float:
+    return float((a + np.pi) % (2 * np.pi) - np.pi)
+
+
+def _full_qpos(env) -> np.ndarray:
+    return env.unwrapped.agent.robot.get_qpos()[0].cpu().numpy().astype(np.float64)
+
+
+def _base_to_world(env, p_base: np.ndarray) -> np.ndarray:
+    """A point given in the base's heading frame (x ahead, y left) with a world height."""
+    x, y, yaw = env.unwrapped.base_pose()
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([x + c * p_base[0] - s * p_base[1], y + s * p_base[0] + c * p_base[1], p_base[2]])
+
+
+@dataclass
+class Stage:
+    """One step of a manipulation script. ``start`` runs when the stage begins; ``step``
+    returns (action in physical units, finished)."""
+
+    name: str
+    max_steps: int = 120
+    steps: int = 0
+
+    def start(self, env, ex: "ManipulationExpert") -> bool:
+        return True  # False: the expert fails (e.g. IK found no solution)
+
+    def step(self, env, ex: "ManipulationExpert"):
+        raise NotImplementedError
+
+
+@dataclass
+class Turn(Stage):
+    """Turn in place to the yaw returned by ``yaw_fn(env)``."""
+
+    yaw_fn: Callable = None
+    tol: float = 0.01
+
+    def start(self, env, ex):
+        self.yaw = float(self.yaw_fn(env))
+        return True
+
+    def step(self, env, ex):
+        err = _wrap(self.yaw - env.unwrapped.base_pose()[2])
+        omega = float(np.clip(3.0 * err, -1.2 * ex.speed, 1.2 * ex.speed))
+        done = abs(err) < self.tol
+        return dict(omega=0.0 if done else omega), done
+
+
+@dataclass
+class Drive(Stage):
+    """Drive straight along the current heading by ``distance_fn(env)`` metres (negative = back)."""
+
+    distance_fn: Callable = None
+    tol: float = 0.004
+    max_speed: float = 0.3
+
+    def start(self, env, ex):
+        b = env.unwrapped.base_pose()
+        self.origin = b[:2].copy()
+        self.heading = np.array([np.cos(b[2]), np.sin(b[2])])
+        self.distance = float(self.distance_fn(env))
+        return True
+
+    def step(self, env, ex):
+        moved = float((env.unwrapped.base_pose()[:2] - self.origin) @ self.heading)
+        rem = self.distance - moved
+        v = float(np.clip(2.0 * rem, -self.max_speed * ex.speed, self.max_speed * ex.speed))
+        done = abs(rem) < self.tol
+        return dict(v=0.0 if done else v), done
+
+
+@dataclass
+class BackOut(Stage):
+    """Drive backwards at ``speed`` until ``until_fn(env)`` holds (pulling the drawer)."""
+
+    until_fn: Callable = None
+    speed: float = 0.12
+    gripper: float = GRIPPER_CLOSE
+
+    def step(self, env, ex):
+        if self.until_fn(env):
+            return dict(v=0.0, gripper=self.gripper), True
+        return dict(v=-self.speed, gripper=self.gripper), False
+
+
+@dataclass
+class Gripper(Stage):
+    """Hold the arm still and command the gripper for ``hold`` steps."""
+
+    command: float = GRIPPER_CLOSE
+    hold: int = 6
+
+    def start(self, env, ex):
+        ex.gripper = self.command
+        return True
+
+    def step(self, env, ex):
+        return dict(), self.steps >= self.hold
+
+
+@dataclass
+class ArmTo(Stage):
+    """Move the arm to the IK solution for the gripper pose from ``target_fn(env, ex)`` ->
+    (position, [rotation candidates]); or to fixed joints ``joints``."""
+
+    target_fn: Callable = None
+    joints: np.ndarray | None = None
+    tol: float = 0.015
+    max_speed: float = 0.6
+    settle: int = 0
+    _goal: np.ndarray = field(default=None, repr=False)
+
+    def start(self, env, ex):
+        if self.joints is not None:
+            self._goal = np.asarray(self.joints, float)
+            return True
+        position, rotations = self.target_fn(env, ex)
+        q = _full_qpos(env)
+        if ex.last_solution is not None:  # continue from the last solved arm configuration
+            q[ex.ik.arm_index] = ex.last_solution
+        best = None
+        for rot in rotations:
+            res = ex.ik.solve(q, position, rot)
+            if res.converged:
+                best = res
+                break
+        if best is None:
+            return False
+        self._goal = best.arm_qpos
+        ex.last_solution = best.arm_qpos.copy()
+        return True
+
+    def step(self, env, ex):
+        q = env.unwrapped.arm_qpos()
+        err = np.max(np.abs(wrapped_error(self._goal, q)))
+        arm = ex.arm_step(q, self._goal, self.max_speed)
+        if err < self.tol:
+            self.settle -= 1
+            return dict(arm=arm, arm_moving=False), self.settle < 0
+        return dict(arm=arm, arm_moving=True), False
+
+
+class ManipulationExpert(ExpertBase):
+    """Runs its stage list; ``done`` after the last stage, ``failed`` if a stage cannot start
+    (no IK solution) or runs past its step budget."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.ik: ArmIK | None = None
+        self._ik_robot = None
+
+    def build_stages(self, env) -> list[Stage]:
+        raise NotImplementedError
+
+    def reset(self, env, seed: int | None = None) -> None:
+        super().reset(env, seed)
+        robot = env.unwrapped.agent.robot
+        if self.ik is None or self._ik_robot is not robot:  # a reconfigured scene makes a new robot
+            self.ik = ArmIK(robot)
+            self._ik_robot = robot
+        self.gripper = GRIPPER_CLOSE if env.unwrapped.is_holding() or env.unwrapped.holding_handle() else GRIPPER_OPEN
+        self.last_solution = None
+        self.stages = self.build_stages(env)
+        self.index = -1
+        self.stage_log: list[str] = []
+        self._advance(env)
+
+    def _advance(self, env) -> None:
+        self.index += 1
+        while self.index < len(self.stages):
+            st = self.stages[self.index]
+            st.steps = 0
+            if not st.start(env, self):
+                self._failed = True
+                self.stage_log.append(f"{st.name}: cannot start")
+                return
+            return
+        self._done = True
+
+    def act(self, env) -> np.ndarray:
+        self.steps += 1
+        q = env.unwrapped.arm_qpos()
+        hold = np.zeros(7)
+        if self._done or self._failed or self.index >= len(self.stages):
+            return compose_action(0.0, 0.0, hold, self.gripper)
+        st = self.stages[self.index]
+        st.steps += 1
+        out, finished = st.step(env, self)
+        if "gripper" in out:
+            self.gripper = out["gripper"]
+        arm = out.get("arm", hold)
+        action = compose_action(out.get("v", 0.0), out.get("omega", 0.0), arm, self.gripper)
+        action = self.noisy(action, base_moving=False, arm_moving=out.get("arm_moving", False))
+        if finished:
+            self._advance(env)
+        elif st.steps >= st.max_steps:
+            self._failed = True
+            self.stage_log.append(f"{st.name}: over {st.max_steps} steps")
+        return action
+
+
+# ---------------------------------------------------------------------------------- shared stage builders
+def _face(point_fn):
+    def yaw(env):
+        b = env.unwrapped.base_pose()
+        p = point_fn(env)
+        return np.arctan2(p[1] - b[1], p[0] - b[0])
+    return yaw
+
+
+def _approach_distance(point_fn, reach: float, max_move: float):
+    def dist(env):
+        b = env.unwrapped.base_pose()
+        d = float(np.linalg.norm(point_fn(env)[:2] - b[:2]))
+        return float(np.clip(d - reach, -max_move, max_move))
+    return dist
+
+
+def _grasp_rotations(env, point: np.ndarray, closing_yaws=None) -> list[np.ndarray]:
+    """Approach rotations toward ``point`` from the base: top-down (fingers along each closing
+    yaw candidate) first, then pitched approaches along the base-to-point heading."""
+    b = env.unwrapped.base_pose()
+    heading = float(np.arctan2(point[1] - b[1], point[0] - b[0]))
+    rots = []
+    for pitch in PITCHES:
+        rots.append(forward_rotation(heading, pitch))
+        if closing_yaws is not None and pitch == PITCHES[0]:
+            rots = [_top_down(y) for y in closing_yaws] + rots
+    return rots
+
+
+def _top_down(closing_yaw: float) -> np.ndarray:
+    from workbench.scenes.experts.ik import top_down_rotation
+
+    return top_down_rotation(closing_yaw)
+
+
+def _box_closing_yaws(env) -> list[float]:
+    """Finger closing directions along the object's faces (boxes) nearest to the robot's
+    sideways axis, so the wrist turns least."""
+    u = env.unwrapped
+    q = u.obj.pose.q[0].cpu().numpy()
+    obj_yaw = 2 * np.arctan2(q[3], q[0])
+    side = u.base_pose()[2] + np.pi / 2
+    if u.object_spec.kind == "cylinder":
+        return [side]
+    cands = [obj_yaw + k * np.pi / 2 for k in range(4)]
+    cands.sort(key=lambda y: abs(_wrap(2 * (y - side)) / 2))  # gripper is symmetric under pi
+    return [side + _wrap(2 * (cands[0] - side)) / 2, side + _wrap(2 * (cands[1] - side)) / 2]
+
+
+def _along_approach(offset: float):
+    """Target fn: the grasp point moved ``offset`` along the chosen approach axis (negative = back)."""
+    def fn(env, ex):
+        rot = ex.grasp_rotation
+        return ex.grasp_point + rot[:, 0] * offset, [rot]
+    return fn
+
+
+def _lift(height: float):
+    def fn(env, ex):
+        return ex.grasp_point + np.array([0, 0, height]), [ex.grasp_rotation]
+    return fn
+
+
+def _retract(env, ex):
+    p = _base_to_world(env, RETRACT_POINT)
+    return p, [ex.grasp_rotation, None]
+
+
+def _retreat_and_tuck(lift: float = LIFT_HEIGHT) -> list[Stage]:
+    return [
+        ArmTo("lift", target_fn=_lift(lift), max_speed=0.5, tol=0.03),
+        ArmTo("retract", target_fn=_retract, max_speed=0.6, tol=0.05),
+        ArmTo("tuck", joints=ARM_TUCKED, max_speed=0.7, tol=0.03),
+    ]
+
+
+class _GraspPlanner(Stage):
+    """Choose the grasp: the approach rotation IK can reach and the grasp point."""
+
+    def __init__(self, name, point_fn, backoff=GRASP_BACKOFF, closing=True):
+        super().__init__(name, max_steps=2)
+        self.point_fn, self.backoff, self.closing = point_fn, backoff, closing
+
+    def start(self, env, ex):
+        obj = self.point_fn(env)
+        yaws = _box_closing_yaws(env) if self.closing else None
+        q = _full_qpos(env)
+        for rot in _grasp_rotations(env, obj, yaws):
+            grasp = obj - rot[:, 0] * self.backoff
+            pre = grasp - rot[:, 0] * PREGRASP
+            a = ex.ik.solve(q, pre, rot)
+            if not a.converged:
+                continue
+            q2 = q.copy()
+            q2[ex.ik.arm_index] = a.arm_qpos
+            b = ex.ik.solve(q2, grasp, rot)
+            if b.converged:
+                ex.grasp_rotation, ex.grasp_point = rot, grasp
+                return True
+        return False
+
+    def step(self, env, ex):
+        return dict(), True
+
+
+# ---------------------------------------------------------------------------------- the experts
+class PickExpert(ManipulationExpert):
+    """Pick the object from a receptacle top: face it, set the distance, grasp, lift, tuck."""
+
+    mode = "pick"
+    reach = REACH
+
+    def object_point(self, env):
+        return env.unwrapped.object_world()
+
+    def build_stages(self, env):
+        obj = self.object_point
+        return [
+            Turn("face", yaw_fn=_face(obj)),
+            Drive("approach", distance_fn=_approach_distance(obj, self.reach, 0.12)),
+            Turn("face again", yaw_fn=_face(obj)),
+            _GraspPlanner("plan grasp", obj),
+            ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=0.7, tol=0.02),
+            ArmTo("descend", target_fn=_along_approach(0.0), max_speed=0.3, tol=0.008, settle=2),
+            Gripper("close", command=GRIPPER_CLOSE, hold=6),
+            *_retreat_and_tuck(),
+        ]
+
+
+class PickFromDrawerExpert(PickExpert):
+    """Pick the object from the open drawer: drive up to it (the start may be 0.35 m back),
+    grasp from above (pitched where the tray is low), lift clear of the drawer, tuck."""
+
+    mode = "pick_from_drawer"
+
+    def build_stages(self, env):
+        obj = self.object_point
+        return [
+            Turn("face", yaw_fn=_face(obj)),
+            Drive("approach", distance_fn=_approach_distance(obj, self.reach, 0.45)),
+            Turn("face again", yaw_fn=_face(obj)),
+            _GraspPlanner("plan grasp", obj),
+            ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=0.7, tol=0.02),
+            ArmTo("descend", target_fn=_along_approach(0.0), max_speed=0.3, tol=0.008, settle=2),
+            Gripper("close", command=GRIPPER_CLOSE, hold=6),
+            *_retreat_and_tuck(lift=0.22),
+        ]
+
+
+HANDLE_REACH = 0.70  # handle this far ahead of the base centre when grasping it
+PULL_OPENING = 0.31  # pull until the drawer is this far open (OPEN_MIN = 0.28, travel 0.35)
+
+
+class OpenDrawerExpert(ManipulationExpert):
+    """Open the drawer: square up to the cabinet axis (so backing up pulls straight), set the
+    distance, grasp the vertical bar handle with a horizontal (or pitched) gripper, back the
+    base out until the drawer is open, release, back the hand off, tuck."""
+
+    mode = "open_drawer"
+
+    def build_stages(self, env):
+        cab = env.unwrapped.layout.cabinet
+        axis_yaw = _wrap(cab.yaw + np.pi)
+
+        def handle(env):
+            return env.unwrapped.handle_world()
+
+        def dist(env):
+            u = env.unwrapped
+            b = u.base_pose()
+            ahead = float((handle(env)[:2] - b[:2]) @ np.array([np.cos(b[2]), np.sin(b[2])]))
+            return float(np.clip(ahead - HANDLE_REACH, -0.2, 0.2))
+
+        def plan(env, ex):
+            h = handle(env)
+            q = _full_qpos(env)
+            for pitch in (0.0, 0.35, 0.7, 0.9):
+                rot = forward_rotation(axis_yaw, pitch)
+                grasp = h - rot[:, 0] * 0.01
+                pre = grasp - rot[:, 0] * PREGRASP
+                a = ex.ik.solve(q, pre, rot)
+                if not a.converged:
+                    continue
+                q2 = q.copy()
+                q2[ex.ik.arm_index] = a.arm_qpos
+                if ex.ik.solve(q2, grasp, rot).converged:
+                    ex.grasp_rotation, ex.grasp_point = rot, grasp
+                    return True
+            return False
+
+        planner = Stage("plan handle grasp", max_steps=2)
+        planner.start = lambda env, ex: plan(env, ex)
+        planner.step = lambda env, ex: (dict(), True)
+
+        def released_point(env, ex):  # back the hand off the handle along the approach axis
+            rot = ex.grasp_rotation
+            p = env.unwrapped.finger_center() - rot[:, 0] * 0.10
+            return p, [rot]
+
+        def raise_point(env, ex):
+            rot = ex.grasp_rotation
+            p = env.unwrapped.finger_center() + np.array([0, 0, 0.12])
+            return p, [rot, None]
+
+        return [
+            Turn("square up", yaw_fn=lambda env: axis_yaw, tol=0.006),
+            Drive("set distance", distance_fn=dist),
+            Turn("square up again", yaw_fn=lambda env: axis_yaw, tol=0.006),
+            planner,
+            ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=0.7, tol=0.02),
+            ArmTo("reach handle", target_fn=_along_approach(0.0), max_speed=0.3, tol=0.008, settle=2),
+            Gripper("close", command=GRIPPER_CLOSE, hold=6),
+            BackOut("pull", until_fn=lambda env: env.unwrapped.drawer_opening() >= PULL_OPENING, max_steps=200),
+            Gripper("release", command=GRIPPER_OPEN, hold=5),
+            ArmTo("back off", target_fn=released_point, max_speed=0.4, tol=0.03),
+            ArmTo("raise", target_fn=raise_point, max_speed=0.5, tol=0.05),
+            ArmTo("retract", target_fn=_retract, max_speed=0.6, tol=0.05),
+            ArmTo("tuck", joints=ARM_TUCKED, max_speed=0.7, tol=0.03),
+        ]
+
+
+class PlaceExpert(ManipulationExpert):
+    """Place the held object at the target: face it, set the distance, carry the object above
+    the target, lower it, release, lift the hand, tuck."""
+
+    mode = "place"
+    reach = REACH
+    drop = 0.012  # release with the object this far above its resting height
+
+    def build_stages(self, env):
+        tgt = lambda env: env.unwrapped.target_world()  # noqa: E731
+
+        def plan(env, ex):
+            u = env.unwrapped
+            t = _full_qpos(env)
+            g = ex.ik.ee_pose(t)
+            # the held object's offset in the gripper frame (rigid for magic grasps)
+            offset = g[:3, :3].T @ (u.object_world() - g[:3, 3])
+            target = u.target_world() + np.array([0, 0, self.drop])
+            side = u.base_pose()[2] + np.pi / 2
+            b = u.base_pose()
+            heading = float(np.arctan2(target[1] - b[1], target[0] - b[0]))
+            cands = [_top_down(side), _top_down(side + np.pi)] + [forward_rotation(heading, p) for p in PITCHES[1:]]
+            for rot in cands:
+                place = target - rot @ offset
+                pre = place + np.array([0, 0, 0.10])
+                a = ex.ik.solve(t, pre, rot)
+                if not a.converged:
+                    continue
+                q2 = t.copy()
+                q2[ex.ik.arm_index] = a.arm_qpos
+                if ex.ik.solve(q2, place, rot).converged:
+                    ex.grasp_rotation, ex.grasp_point = rot, place
+                    return True
+            return False
+
+        planner = Stage("plan place", max_steps=2)
+        planner.start = lambda env, ex: plan(env, ex)
+        planner.step = lambda env, ex: (dict(), True)
+
+        return [
+            Turn("face", yaw_fn=_face(tgt)),
+            Drive("approach", distance_fn=_approach_distance(tgt, self.reach, 0.12)),
+            Turn("face again", yaw_fn=_face(tgt)),
+            planner,
+            ArmTo("above target", target_fn=_lift(0.10), max_speed=0.6, tol=0.02),
+            ArmTo("lower", target_fn=_lift(0.0), max_speed=0.25, tol=0.008, settle=2),
+            Gripper("release", command=GRIPPER_OPEN, hold=8),
+            *_retreat_and_tuck(lift=0.12),
+        ]
