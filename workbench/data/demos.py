@@ -61,7 +61,7 @@ def load_episodes(path: Path | str, depth_shape: tuple[int, int] | None = None,
                 obs = {}
                 for k, v in g["obs"].items():
                     arr = v[()]
-                    if k in DEPTH_KEYS:
+                    if k in DEPTH_KEYS and np.issubdtype(arr.dtype, np.integer):
                         arr = arr.astype(np.float32) / DEPTH_SCALE
                         if arr.ndim == 4:  # (T, H, W, 1) as ManiSkill writes camera textures
                             arr = arr[..., 0]
