@@ -31,6 +31,14 @@ if ! mesa_ok; then
   mesa_ok || { echo "setup: mesa-vulkan-drivers >= 24.3 could not be installed" >&2; exit 1; }
 fi
 
+# Debian's Chromium drives the browser test of the viser page (Playwright uses it as is;
+# `playwright install` would download a browser build, which this project never does).
+if [ ! -x /usr/bin/chromium ]; then
+  echo "[setup] installing chromium for the browser test"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium >/dev/null
+fi
+
 if [ ! -x "$VENV/bin/python" ]; then
   echo "[setup] creating $VENV"
   python3 -m venv "$VENV"
