@@ -13,11 +13,11 @@ Iteration 0 trains Q on the plain discounted returns. Each planning iteration i 
 
 Output folder (``<run>/critic-<aggregation>``)::
 
-    model.safetensors, config.json    the critic after the last finished iteration
-    checkpoints/iter_<i>/             the critic after iteration i
+    checkpoints/step-<i>/             the critic after iteration i (LATEST names the newest;
+                                      ``Critic.from_checkpoint(<this folder>)`` loads it)
     returns/iter_<i>.npz              return targets of iteration i (see :func:`write_returns`)
     candidates/iter_<i>.npy|.json     the candidate cache of the running iteration
-    state.json                        config and the last finished iteration (resume)
+    state.json                        config and dataset size, checked on resume
     tb/                               TensorBoard scalars
 
 Resume (``resume=True``) keeps every finished iteration untouched and restarts the unfinished
@@ -41,7 +41,8 @@ from tqdm.auto import tqdm
 from workbench.data.episodes import ACTION_DIM, STATE_KEYS, Episode
 from workbench.data.samples import SampleIndex, build_sample_index
 from workbench.models.critic.config import CriticConfig
-from workbench.models.critic.model import Critic
+from workbench.models.checkpoint import latest_checkpoint
+from workbench.models.critic.model import CHECKPOINT_SUBDIR, Critic
 from workbench.models.normalization import fit_normalization
 from workbench.models.planning import (
     CandidateSampler,
@@ -66,8 +67,8 @@ def returns_path(out_dir: Path | str, iteration: int) -> Path:
     return Path(out_dir) / "returns" / f"iter_{iteration}.npz"
 
 
-def checkpoint_dir(out_dir: Path | str, iteration: int) -> Path:
-    return Path(out_dir) / "checkpoints" / f"iter_{iteration}"
+def checkpoint_root(out_dir: Path | str) -> Path:
+    return Path(out_dir) / CHECKPOINT_SUBDIR
 
 
 def _atomic_json(path: Path, obj: dict) -> None:
@@ -130,9 +131,16 @@ def read_returns(path: Path | str) -> tuple[dict, dict[int, EpisodeReturns]]:
 
 
 def finished_iterations(out_dir: Path | str) -> list[int]:
-    """Iterations whose return file exists, ascending."""
+    """Finished iterations (return file written and critic checkpointed), ascending. A return
+    file beyond the newest checkpoint belongs to an iteration still training."""
     d = Path(out_dir) / "returns"
-    return sorted(int(p.stem.split("_")[1]) for p in d.glob("iter_*.npz")) if d.exists() else []
+    if not d.exists():
+        return []
+    latest = latest_checkpoint(checkpoint_root(out_dir))
+    if latest is None:
+        return []
+    last = int(json.loads((latest / "config.json").read_text())["step"])
+    return sorted(i for i in (int(p.stem.split("_")[1]) for p in d.glob("iter_*.npz")) if i <= last)
 
 
 # --------------------------------------------------------------------------------------------
@@ -150,6 +158,8 @@ def cached_candidates(sampler: CandidateSampler, episodes: Sequence[Episode], co
     ``cache_dir/iter_<cache_id>.npy``; batch b is drawn with a generator seeded by
     (seed, cache_id, b), so a cache continued after a kill equals one made in one go."""
     shape = (len(contexts), config.num_candidates, config.horizon, ACTION_DIM)
+    if len(contexts) == 0:
+        return np.zeros(shape, np.float16)
     cache_dir.mkdir(parents=True, exist_ok=True)
     data_path, prog_path = cache_dir / f"iter_{cache_id}.npy", cache_dir / f"iter_{cache_id}.json"
     filled = 0
@@ -195,7 +205,7 @@ def _train_epochs(critic: Critic, episodes: Sequence[Episode], index: SampleInde
     """MSE of the normalised Q onto the normalised targets; returns the last epoch's mean loss."""
     rng = np.random.default_rng(_seed(config.seed, iteration, 1))
     torch.manual_seed(_seed(config.seed, iteration, 2))
-    opt = torch.optim.AdamW(critic.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    opt = torch.optim.AdamW(critic.parameters(), lr=config.lr, weight_decay=config.weight_decay, foreach=True)
     mean, std = float(critic.return_mean), float(critic.return_std)
     targets = torch.as_tensor((returns - mean) / std, dtype=torch.float32)
     n = len(index)
@@ -219,9 +229,10 @@ def _train_epochs(critic: Critic, episodes: Sequence[Episode], index: SampleInde
             loss.backward()
             torch.nn.utils.clip_grad_norm_(critic.parameters(), 1.0)
             opt.step()
-            total += float(loss) * len(rows)
-            if writer is not None:
-                writer.add_scalar("critic/loss", float(loss),
+            loss_value = loss.item()
+            total += loss_value * len(rows)
+            if writer is not None and step % 10 == 0:
+                writer.add_scalar("critic/loss", loss_value,
                                   (iteration * config.epochs_per_iteration + epoch) * steps_per_epoch + step)
         last = total / max(n, 1)
     critic.eval()
@@ -236,6 +247,10 @@ def _check_resume(state: dict, config: CriticConfig, index: SampleIndex, episode
         if old.get(key) != new.get(key):
             raise ValueError(f"{state_path}: cannot resume, '{key}' was {old.get(key)!r} and is now "
                              f"{new.get(key)!r} (use a new run folder or the old value)")
+    old_policy, new_policy = old.get("extra", {}).get("policy_step"), new.get("extra", {}).get("policy_step")
+    if old_policy != new_policy:
+        raise ValueError(f"{state_path}: cannot resume, the critic was trained on candidates of the policy at step "
+                         f"{old_policy} and the policy is now at step {new_policy}")
     ids = [ep.episode_id for ep in episodes]
     if state["num_samples"] != len(index) or state["episode_ids"] != ids:
         raise ValueError(f"{state_path}: cannot resume, the demonstrations changed "
@@ -263,14 +278,15 @@ def train_critic(episodes: Sequence[Episode], sampler: CandidateSampler | None, 
     if state_path.exists():
         if not resume:
             raise FileExistsError(f"{out_dir}: a critic run exists; pass --resume to continue it or remove the folder")
-        state = json.loads(state_path.read_text())
-        _check_resume(state, config, index, episodes, state_path)
-        completed = int(state["completed"])
-    out_dir.mkdir(parents=True, exist_ok=True)
-
-    if completed >= 0:
-        critic = Critic.from_checkpoint(checkpoint_dir(out_dir, completed), device)
+        _check_resume(json.loads(state_path.read_text()), config, index, episodes, state_path)
+        if latest_checkpoint(checkpoint_root(out_dir)) is not None:
+            critic = Critic.from_checkpoint(checkpoint_root(out_dir), device)
+            completed = critic.checkpoint_step  # the checkpoint is written last: it marks a finished iteration
     else:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        _atomic_json(state_path, {"config": config.to_json(), "num_samples": len(index),
+                                  "episode_ids": [ep.episode_id for ep in episodes]})
+    if completed < 0:
         torch.manual_seed(_seed(config.seed, 0, 0))
         stats = fit_normalization(episodes, depth_keys=config.depth_keys, depth_max_m=config.depth_max_m,
                                   seed=config.seed)
@@ -302,11 +318,7 @@ def train_critic(episodes: Sequence[Episode], sampler: CandidateSampler | None, 
             if next_value is not None:
                 writer.add_scalar("planning/next_value_mean", float(np.nanmean(next_value)), it)
                 writer.add_scalar("planning/gain_over_plain", float((returns - plain).mean()), it)
-            meta = {"iteration": it}
-            critic.save(checkpoint_dir(out_dir, it), meta)
-            critic.save(out_dir, meta)
-            _atomic_json(state_path, {"config": config.to_json(), "completed": it, "num_samples": len(index),
-                                      "episode_ids": [ep.episode_id for ep in episodes]})
+            critic.save(checkpoint_root(out_dir), it, {"iteration": it, "epoch_loss": loss})
             _drop_stale_candidates(out_dir / "candidates", keep=(it + 1 if config.resample_candidates else 1))
         writer.flush()
     finally:

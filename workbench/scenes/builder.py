@@ -117,7 +117,7 @@ def _build_cabinet(scene, cab: Cabinet):
         drawer.add_box_collision(pose=sapien.Pose(p=c), half_size=[HANDLE_OFFSET / 2, 0.008, 0.008])
         drawer.add_box_visual(pose=sapien.Pose(p=c), half_size=[HANDLE_OFFSET / 2, 0.008, 0.008], material=HANDLE_COLOR)
     drawer.set_joint_properties("prismatic", limits=[[0.0, DRAWER_TRAVEL]], pose_in_parent=sapien.Pose(),
-                                pose_in_child=sapien.Pose(), friction=0.0, damping=10.0)
+                                pose_in_child=sapien.Pose(), friction=3.0, damping=20.0)
     cabinet = ab.build(name="cabinet", fix_root_link=True)
     drawer_link = [l for l in cabinet.get_links() if l.name.endswith("drawer")][0]
     return cabinet, drawer_link, handle_local

@@ -49,8 +49,26 @@ class DecimationConfig:
     """How far each visual mesh is simplified."""
 
     face_fraction: float = 0.04  # keep this fraction of each mesh's triangles ...
-    min_faces: int = 300  # ... but never fewer than this; meshes this small are kept whole
-    aggressiveness: float = 3.0  # fast_simplification ``agg``: lower keeps shape better, slower
+    min_faces: int = 400  # ... but never fewer than this; meshes this small are kept whole
+    aggressiveness: float = 3.0  # fast_simplification ``agg``: lower keeps shape better (7 was visibly worse)
+    #: mesh file stems kept whole (none by default: keeping the gripper and fingers whole, 4.7k more
+    #: triangles, did not change the depth error, which sits on the arm and body links)
+    keep_whole: tuple[str, ...] = ()
+
+
+def decimation_config(face_fraction: float | None = None, aggressiveness: float | None = None,
+                      keep_whole: tuple[str, ...] | None = None) -> DecimationConfig:
+    """The default :class:`DecimationConfig` with the given fields replaced (None keeps the default)."""
+    base = DecimationConfig()
+    cfg = DecimationConfig(face_fraction=base.face_fraction if face_fraction is None else float(face_fraction),
+                           min_faces=base.min_faces,
+                           aggressiveness=base.aggressiveness if aggressiveness is None else float(aggressiveness),
+                           keep_whole=base.keep_whole if keep_whole is None else tuple(keep_whole))
+    if not 0 < cfg.face_fraction <= 1:
+        raise ValueError(f"face_fraction must be in (0, 1], got {cfg.face_fraction}")
+    if cfg.aggressiveness < 0:
+        raise ValueError(f"aggressiveness must be >= 0, got {cfg.aggressiveness}")
+    return cfg
 
 
 def cache_root() -> Path:
@@ -128,7 +146,7 @@ def _generate(out_dir: Path, config: DecimationConfig) -> dict[str, tuple[int, i
                     continue
                 if str(src) not in done:
                     v, f = load_visual_mesh(src)
-                    v2, f2 = decimate(v, f, config)
+                    v2, f2 = (v, f) if src.stem in config.keep_whole else decimate(v, f, config)
                     name = f"meshes/{src.stem}_visual_lowpoly.stl"
                     write_binary_stl(out_dir / name, v2, f2)
                     done[str(src)] = name
@@ -178,3 +196,78 @@ def lavapipe_env(threads: int) -> dict[str, str]:
     if threads < 0:
         raise ValueError(f"lavapipe threads must be >= 0, got {threads}")
     return {"LP_NUM_THREADS": str(int(threads))}
+
+
+# ---------------------------------------------------------------------------------- checking depth
+DEPTH_KEYS = ("head_depth", "hand_depth")
+
+
+def random_robot_state(env, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float]:
+    """A robot configuration for checking renders: (base x, y, yaw; 7 arm joints; finger opening).
+
+    Half the bases stay at the episode's start (facing furniture, object in view), half are
+    anywhere free; arms are uniform within the joint limits (roll joints in [-pi, pi]) or a
+    perturbed tucked/carry pose, which is where the arm fills the head camera's view."""
+    from workbench.scenes.home_env import ARM_CARRY, ARM_TUCKED
+
+    u = env.unwrapped
+    base = u.base_pose() if rng.random() < 0.5 else u.layout.sample_free_pose(rng)
+    limits = u.agent.robot.get_qlimits()[0][u._arm_idx].cpu().numpy().astype(np.float64)
+    lo, hi = np.clip(limits[:, 0], -np.pi, np.pi), np.clip(limits[:, 1], -np.pi, np.pi)
+    if rng.random() < 0.5:
+        arm = rng.uniform(lo, hi)
+    else:
+        arm = np.clip((ARM_TUCKED if rng.random() < 0.5 else ARM_CARRY) + rng.normal(0, 0.35, 7), lo, hi)
+    return np.asarray(base, dtype=np.float64), arm, float(rng.uniform(0.0, 0.05))
+
+
+def set_robot_state(env, state: tuple[np.ndarray, np.ndarray, float]) -> None:
+    base, arm, gripper = state
+    env.unwrapped.set_robot(base, arm, gripper)
+
+
+def depth_images(env) -> dict[str, np.ndarray]:
+    """Both depth cameras of the current state as (R, R) float metres."""
+    return {k: v[0].cpu().numpy() for k, v in env.unwrapped.render_depth().items()}
+
+
+def robot_pixel_masks(env) -> dict[str, np.ndarray]:
+    """Per camera, the pixels where the robot is what the camera sees: the depth changes when the
+    robot's visuals are hidden (one extra render, cheap because the robot is what costs)."""
+    import sapien
+
+    u = env.unwrapped
+    bodies = [link._objs[0].entity.find_component_by_type(sapien.render.RenderBodyComponent) for link in u.agent.robot.links]
+    bodies = [b for b in bodies if b is not None]
+    shown = depth_images(env)
+    old = [b.visibility for b in bodies]
+    try:
+        for b in bodies:
+            b.visibility = 0.0
+        hidden = depth_images(env)
+    finally:
+        for b, v in zip(bodies, old):
+            b.visibility = v
+    return {k: np.abs(shown[k] - hidden[k]) > 1e-6 for k in shown}
+
+
+def visual_triangle_counts(env) -> dict[str, int]:
+    """Triangles drawn per robot link, and ``"scene"`` for everything else (what a frame costs)."""
+    import sapien
+
+    u = env.unwrapped
+    robot = {link._objs[0].entity: link.name for link in u.agent.robot.links}
+    counts: dict[str, int] = {"scene": 0}
+    for entity in u.scene.sub_scenes[0].entities:
+        body = entity.find_component_by_type(sapien.render.RenderBodyComponent)
+        if body is None:
+            continue
+        n = 0
+        for shape in body.render_shapes:
+            if isinstance(shape, sapien.render.RenderShapeTriangleMesh):
+                n += sum(len(p.triangles) for p in shape.parts)
+            else:  # primitives: SAPIEN tessellates them, count them as a box
+                n += 12
+        key = robot.get(entity, "scene")
+        counts[key] = counts.get(key, 0) + n
+    return counts

@@ -37,8 +37,9 @@ class CriticConfig:
     """Width of the Q head."""
     head_layers: int = 2
     """Hidden layers of the Q head after the first (each preceded by dropout)."""
-    cnn_channels: tuple[int, ...] = (16, 32, 64, 64)
-    """Channels of the depth CNN's stride-2 convolutions."""
+    cnn_channels: tuple[int, ...] = (8, 16, 32, 32)
+    """Channels of the depth CNN's stride-2 convolutions (narrower than the policy's: the critic
+    encodes every next context of the dataset once per planning iteration)."""
     dropout: float = 0.1
     """Dropout probability inside the Q head: on while training, and for the MC-dropout passes."""
 

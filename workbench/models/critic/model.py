@@ -21,25 +21,26 @@ predictions in return units stay the same (Pop-Art's "preserving outputs").
 """
 from __future__ import annotations
 
-import json
-import os
 from pathlib import Path
 
 import torch
 from torch import nn
-from safetensors.torch import load_file, save_file
 from torch.nn import functional as F
 
-from workbench.data.episodes import ACTION_DIM
+from workbench.data.episodes import ACTION_DIM, STATE_KEYS
 from workbench.models.critic.config import CriticConfig
+from workbench.models.checkpoint import load_checkpoint, save_checkpoint
 from workbench.models.encoders import ObservationEncoder
 from workbench.models.normalization import NormalizationStats, Normalizer
 
-WEIGHTS_NAME = "model.safetensors"
-CONFIG_NAME = "config.json"
+CHECKPOINT_KIND = "critic"
+#: Inside a critic folder, the checkpoint root (one ``step-<iteration>`` per planning iteration).
+CHECKPOINT_SUBDIR = "checkpoints"
 
 
 class Critic(nn.Module):
+    """Q(s, a) on raw observation contexts ``{key: (B, C, ...)}`` and raw chunks (B, K, H, 10)."""
+
     def __init__(self, config: CriticConfig, stats: NormalizationStats | None = None):
         super().__init__()
         self.config = config
@@ -60,6 +61,12 @@ class Critic(nn.Module):
     # --- pieces ------------------------------------------------------------------------------
     def encode_obs(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         """Raw observation context (each (B, C, ...)) -> (B, hidden_dim) features."""
+        for key in STATE_KEYS + self.config.depth_keys:
+            if key not in obs:
+                raise ValueError(f"critic: observation key '{key}' missing (expects {STATE_KEYS + self.config.depth_keys})")
+            if obs[key].shape[1] != self.config.context:
+                raise ValueError(f"critic: observation key '{key}' has {obs[key].shape[1]} frames, the critic's "
+                                 f"context is {self.config.context}")
         tokens = self.encoder(self.normalizer.normalize_obs(obs))
         return self.obs_proj(tokens.flatten(1))
 
@@ -126,36 +133,22 @@ class Critic(nn.Module):
         self.return_std.fill_(std)
 
     # --- checkpoints ---------------------------------------------------------------------------
-    def save(self, directory: Path | str, extra: dict | None = None) -> Path:
-        """Write ``model.safetensors`` + ``config.json`` into ``directory`` atomically (temp
-        files, then rename: an existing checkpoint is replaced, never written in place)."""
-        directory = Path(directory)
-        directory.mkdir(parents=True, exist_ok=True)
-        tensors = {k: v.detach().to("cpu").contiguous() for k, v in self.state_dict().items()}
-        meta = {"kind": "critic", "config": self.config.to_json(), **(extra or {})}
-        tmp_w = directory / (WEIGHTS_NAME + ".tmp")
-        tmp_c = directory / (CONFIG_NAME + ".tmp")
-        save_file(tensors, str(tmp_w))
-        tmp_c.write_text(json.dumps(meta, indent=1))
-        os.replace(tmp_w, directory / WEIGHTS_NAME)
-        os.replace(tmp_c, directory / CONFIG_NAME)
-        return directory
+    def save(self, root: Path | str, step: int, extra: dict | None = None, keep_last: int = 0) -> Path:
+        """Atomic checkpoint ``<root>/step-<step>`` (:mod:`workbench.models.checkpoint`: weights,
+        normalisation and return statistics in ``model.safetensors``, the config in JSON);
+        ``keep_last=0`` keeps every earlier one (the critic of every planning iteration)."""
+        return save_checkpoint(root, kind=CHECKPOINT_KIND, step=step, config=self.config.to_json(),
+                               tensors={"model": self.state_dict()}, extra=extra, keep_last=keep_last)
 
     @classmethod
     def from_checkpoint(cls, path: Path | str, device: torch.device | str = "cpu") -> "Critic":
-        """Load a critic from its directory (or its ``model.safetensors``), in eval mode."""
-        path = Path(path)
-        directory = path.parent if path.suffix == ".safetensors" else path
-        weights, cfg_path = directory / WEIGHTS_NAME, directory / CONFIG_NAME
-        for f in (weights, cfg_path):
-            if not f.exists():
-                raise FileNotFoundError(f"{f}: missing (not a critic checkpoint; run `workbench train-critic`)")
-        meta = json.loads(cfg_path.read_text())
-        if meta.get("kind") != "critic" or "config" not in meta:
-            raise ValueError(f"{cfg_path}: not a critic checkpoint (kind={meta.get('kind')!r})")
-        critic = cls(CriticConfig.from_json(meta["config"]))
-        state = load_file(str(weights))
-        missing, unexpected = critic.load_state_dict(state, strict=False)
-        if missing or unexpected:
-            raise ValueError(f"{weights}: weights do not fit the config (missing {missing[:3]}, unexpected {unexpected[:3]})")
+        """Load a critic in eval mode. ``path``: a critic folder (``<run>/critic-<aggregation>``,
+        its newest iteration), its ``checkpoints`` root, or one ``step-*`` folder."""
+        ckpt = load_checkpoint(path, device, kind=CHECKPOINT_KIND, subdir=CHECKPOINT_SUBDIR)
+        critic = cls(CriticConfig.from_json(ckpt.config))
+        try:
+            critic.load_state_dict(ckpt.tensors["model"])
+        except RuntimeError as exc:
+            raise ValueError(f"{ckpt.path}: weights do not fit its config ({str(exc).splitlines()[0]})") from None
+        critic.checkpoint_step = ckpt.step
         return critic.to(device).eval()

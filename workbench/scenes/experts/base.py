@@ -128,7 +128,10 @@ class ExpertBase:
         """Arm deltas (rad) of a P-controller towards ``goal``, saturating each joint at
         ``max_speed`` x speed factor x 0.1 rad per step."""
         lim = ARM_SCALE * max_speed * self.speed
-        return np.clip(wrapped_error(goal, q), -lim, lim)
+        err = wrapped_error(goal, q)
+        peak = float(np.max(np.abs(err)))
+        # scale the whole step (not joint by joint) so the arm moves on a straight joint-space line
+        return err * (min(1.0, lim / peak) if peak > 0 else 1.0)
 
 
 def arm_error(env, goal: np.ndarray) -> float:

@@ -32,6 +32,11 @@ def wrap(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
+def wrap_error(goal: np.ndarray, q: np.ndarray, continuous: np.ndarray) -> np.ndarray:
+    d = goal - q
+    return np.where(continuous, wrap(d), d)
+
+
 def rotation_log(r: np.ndarray) -> np.ndarray:
     """Axis-angle vector of a rotation matrix (world-frame error ``R_goal @ R.T``)."""
     cos = np.clip((np.trace(r) - 1) / 2, -1.0, 1.0)
@@ -92,9 +97,13 @@ class ArmIK:
 
     def solve(self, full_qpos: np.ndarray, position: np.ndarray, rotation: np.ndarray | None = None,
               rotation_weight: float = 0.5, iterations: int = 150, position_tol: float = 0.003,
-              rotation_tol: float = 0.03, max_step: float = 0.3) -> IKResult:
+              rotation_tol: float = 0.03, max_step: float = 0.3, rest: np.ndarray | None = None,
+              rest_gain: float = 0.1) -> IKResult:
         """Arm joints that bring the ``gripper_link`` origin to ``position`` (world) and its
-        orientation to ``rotation`` (3x3 world, optional), starting from ``full_qpos``."""
+        orientation to ``rotation`` (3x3 world, optional), starting from ``full_qpos``.
+
+        ``rest`` (7,): a posture the redundant freedom is pulled towards (null-space term), so
+        the solution keeps the roll joints near it instead of drifting."""
         q = np.asarray(full_qpos, np.float64).copy()
         start = q[self.arm_index].copy()
         pos_err = rot_err = np.inf
@@ -120,7 +129,11 @@ class ArmIK:
                 j = np.vstack([j[:3], rotation_weight * j[3:]])
                 e = np.concatenate([e_pos, rotation_weight * e_rot])
             jjt = j @ j.T + (self.damping ** 2) * np.eye(len(j))
-            dq = j.T @ np.linalg.solve(jjt, e)
+            j_pinv = j.T @ np.linalg.inv(jjt)
+            dq = j_pinv @ e
+            if rest is not None:
+                bias = rest_gain * wrap_error(np.asarray(rest), q[self.arm_index], self.continuous)
+                dq += (np.eye(7) - j_pinv @ j) @ bias
             norm = np.linalg.norm(dq)
             if norm > max_step:
                 dq *= max_step / norm

@@ -31,13 +31,42 @@ from workbench.scenes.experts.ik import ArmIK, forward_rotation
 from workbench.scenes.home_env import ARM_TUCKED
 
 GRASP_BACKOFF = 0.015  # origin this far short of the object centre along the approach axis
+CART_STEP = 0.03  # m between IK waypoints on straight gripper moves
 PREGRASP = 0.12  # m: approach from this far back along the approach axis
 LIFT_HEIGHT = 0.15  # m above the grasp point before retracting
 REACH = 0.56  # m ahead of the base centre where the object should be for grasping
 #: approach pitches tried in order: straight down first, flatter where the arm cannot reach
 PITCHES = (np.pi / 2, 1.25, 1.0, 0.75, 0.5)
-#: hand drawn back over the front of the base (base frame x, z) before tucking
-RETRACT_POINT = np.array([0.25, 0.0, 1.05])
+#: IK seeds / null-space rest postures: reaching forward and down, and reaching straight ahead
+REACH_DOWN = np.array([0.0, 0.35, 0.0, 1.1, 0.0, 0.12, 0.0])
+REACH_AHEAD = np.array([0.0, 0.2, 0.0, 0.6, 0.0, -0.8, 0.0])
+ROLL = np.array([False, False, True, False, True, False, True])
+
+
+def solve_ik(ex, env, position, rotation, seed_q=None):
+    """Best IK solution over a few seeds: converged, least roll and least joint motion."""
+    q_full = _full_qpos(env)
+    current = q_full[ex.ik.arm_index].copy()
+    seeds = [s for s in (seed_q, current, REACH_DOWN, REACH_AHEAD) if s is not None]
+    best, best_cost = None, np.inf
+    for s in seeds:
+        q = q_full.copy()
+        q[ex.ik.arm_index] = s
+        rest = np.where(ROLL, 0.0, s)
+        res = ex.ik.solve(q, position, rotation, rest=rest)
+        if not res.converged:
+            continue
+        motion = wrapped_error(res.arm_qpos, current)
+        cost = float(np.sum(motion ** 2) + 2.0 * np.sum(res.arm_qpos[ROLL] ** 2))
+        if cost < best_cost:
+            best, best_cost = res, cost
+        if seed_q is not None and s is seed_q:
+            break  # continuing from the previous solution keeps the motion smooth
+    return best
+
+
+#: arm raised and swung to the tucked side, the waypoint between any lifted pose and the tuck
+PRE_TUCK = np.array([1.32, -0.4, -0.2, 1.72, 0.0, 1.66, 0.0])
 
 
 def _wrap(a: float) -> float:
@@ -151,32 +180,51 @@ class ArmTo(Stage):
     tol: float = 0.015
     max_speed: float = 0.6
     settle: int = 0
+    cartesian: bool = False  # follow a straight gripper line (IK every CART_STEP) instead of a joint line
     _goal: np.ndarray = field(default=None, repr=False)
+    _integral: np.ndarray = field(default=None, repr=False)
+    _waypoints: list = field(default_factory=list, repr=False)
 
     def start(self, env, ex):
         if self.joints is not None:
             self._goal = np.asarray(self.joints, float)
             return True
         position, rotations = self.target_fn(env, ex)
-        q = _full_qpos(env)
-        if ex.last_solution is not None:  # continue from the last solved arm configuration
-            q[ex.ik.arm_index] = ex.last_solution
-        best = None
-        for rot in rotations:
-            res = ex.ik.solve(q, position, rot)
-            if res.converged:
-                best = res
-                break
-        if best is None:
-            return False
-        self._goal = best.arm_qpos
-        ex.last_solution = best.arm_qpos.copy()
+        self._waypoints = []
+        if self.cartesian:
+            q = _full_qpos(env)
+            if ex.last_solution is not None:
+                q[ex.ik.arm_index] = ex.last_solution
+            start = ex.ik.ee_pose(q)[:3, 3]
+            n = max(1, int(np.ceil(np.linalg.norm(position - start) / CART_STEP)))
+            points = [start + (position - start) * k / n for k in range(1, n + 1)]
+        else:
+            points = [position]
+        for p in points:
+            best = None
+            for rot in rotations:
+                best = solve_ik(ex, env, p, rot, ex.last_solution)
+                if best is not None:
+                    break
+            if best is None:
+                return False
+            ex.last_solution = best.arm_qpos.copy()
+            self._waypoints.append(best.arm_qpos)
+        self._goal = self._waypoints.pop(0)
         return True
 
     def step(self, env, ex):
         q = env.unwrapped.arm_qpos()
-        err = np.max(np.abs(wrapped_error(self._goal, q)))
-        arm = ex.arm_step(q, self._goal, self.max_speed)
+        e = wrapped_error(self._goal, q)
+        err = np.max(np.abs(e))
+        # integral term: the arm's PD drives sag under gravity, so a pure P-command stalls short
+        if self._integral is None or self.steps <= 1:
+            self._integral = np.zeros(7)
+        self._integral = np.clip(self._integral + 0.3 * e * (np.abs(e) < 0.15), -0.08, 0.08)
+        arm = ex.arm_step(q, self._goal + self._integral, self.max_speed)
+        if self._waypoints and err < 0.04:
+            self._goal = self._waypoints.pop(0)
+            return dict(arm=arm, arm_moving=True), False
         if err < self.tol:
             self.settle -= 1
             return dict(arm=arm, arm_moving=False), self.settle < 0
@@ -306,17 +354,20 @@ def _lift(height: float):
     return fn
 
 
-def _retract(env, ex):
-    p = _base_to_world(env, RETRACT_POINT)
-    return p, [ex.grasp_rotation, None]
-
-
 def _retreat_and_tuck(lift: float = LIFT_HEIGHT) -> list[Stage]:
     return [
-        ArmTo("lift", target_fn=_lift(lift), max_speed=0.5, tol=0.03),
-        ArmTo("retract", target_fn=_retract, max_speed=0.6, tol=0.05),
-        ArmTo("tuck", joints=ARM_TUCKED, max_speed=0.7, tol=0.03),
+        ArmTo("lift", target_fn=_lift(lift), max_speed=0.5, tol=0.03, cartesian=True),
+        ArmTo("swing aside", joints=PRE_TUCK, max_speed=0.8, tol=0.08),
+        ArmTo("tuck", joints=ARM_TUCKED, max_speed=0.8, tol=0.03),
     ]
+
+
+def _reachable(ex, env, pre, grasp, rot) -> bool:
+    a = solve_ik(ex, env, pre, rot)
+    if a is None:
+        return False
+    b = solve_ik(ex, env, grasp, rot, a.arm_qpos)
+    return b is not None
 
 
 class _GraspPlanner(Stage):
@@ -329,17 +380,10 @@ class _GraspPlanner(Stage):
     def start(self, env, ex):
         obj = self.point_fn(env)
         yaws = _box_closing_yaws(env) if self.closing else None
-        q = _full_qpos(env)
         for rot in _grasp_rotations(env, obj, yaws):
             grasp = obj - rot[:, 0] * self.backoff
             pre = grasp - rot[:, 0] * PREGRASP
-            a = ex.ik.solve(q, pre, rot)
-            if not a.converged:
-                continue
-            q2 = q.copy()
-            q2[ex.ik.arm_index] = a.arm_qpos
-            b = ex.ik.solve(q2, grasp, rot)
-            if b.converged:
+            if _reachable(ex, env, pre, grasp, rot):
                 ex.grasp_rotation, ex.grasp_point = rot, grasp
                 return True
         return False
@@ -365,8 +409,8 @@ class PickExpert(ManipulationExpert):
             Drive("approach", distance_fn=_approach_distance(obj, self.reach, 0.12)),
             Turn("face again", yaw_fn=_face(obj)),
             _GraspPlanner("plan grasp", obj),
-            ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=0.7, tol=0.02),
-            ArmTo("descend", target_fn=_along_approach(0.0), max_speed=0.3, tol=0.008, settle=2),
+            ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=1.0, tol=0.02),
+            ArmTo("descend", target_fn=_along_approach(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
             Gripper("close", command=GRIPPER_CLOSE, hold=6),
             *_retreat_and_tuck(),
         ]
@@ -385,8 +429,8 @@ class PickFromDrawerExpert(PickExpert):
             Drive("approach", distance_fn=_approach_distance(obj, self.reach, 0.45)),
             Turn("face again", yaw_fn=_face(obj)),
             _GraspPlanner("plan grasp", obj),
-            ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=0.7, tol=0.02),
-            ArmTo("descend", target_fn=_along_approach(0.0), max_speed=0.3, tol=0.008, settle=2),
+            ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=1.0, tol=0.02),
+            ArmTo("descend", target_fn=_along_approach(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
             Gripper("close", command=GRIPPER_CLOSE, hold=6),
             *_retreat_and_tuck(lift=0.22),
         ]
@@ -418,17 +462,11 @@ class OpenDrawerExpert(ManipulationExpert):
 
         def plan(env, ex):
             h = handle(env)
-            q = _full_qpos(env)
             for pitch in (0.0, 0.35, 0.7, 0.9):
                 rot = forward_rotation(axis_yaw, pitch)
                 grasp = h - rot[:, 0] * 0.01
                 pre = grasp - rot[:, 0] * PREGRASP
-                a = ex.ik.solve(q, pre, rot)
-                if not a.converged:
-                    continue
-                q2 = q.copy()
-                q2[ex.ik.arm_index] = a.arm_qpos
-                if ex.ik.solve(q2, grasp, rot).converged:
+                if _reachable(ex, env, pre, grasp, rot):
                     ex.grasp_rotation, ex.grasp_point = rot, grasp
                     return True
             return False
@@ -452,15 +490,15 @@ class OpenDrawerExpert(ManipulationExpert):
             Drive("set distance", distance_fn=dist),
             Turn("square up again", yaw_fn=lambda env: axis_yaw, tol=0.006),
             planner,
-            ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=0.7, tol=0.02),
-            ArmTo("reach handle", target_fn=_along_approach(0.0), max_speed=0.3, tol=0.008, settle=2),
+            ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=1.0, tol=0.02),
+            ArmTo("reach handle", target_fn=_along_approach(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
             Gripper("close", command=GRIPPER_CLOSE, hold=6),
             BackOut("pull", until_fn=lambda env: env.unwrapped.drawer_opening() >= PULL_OPENING, max_steps=200),
             Gripper("release", command=GRIPPER_OPEN, hold=5),
-            ArmTo("back off", target_fn=released_point, max_speed=0.4, tol=0.03),
-            ArmTo("raise", target_fn=raise_point, max_speed=0.5, tol=0.05),
-            ArmTo("retract", target_fn=_retract, max_speed=0.6, tol=0.05),
-            ArmTo("tuck", joints=ARM_TUCKED, max_speed=0.7, tol=0.03),
+            ArmTo("back off", target_fn=released_point, max_speed=0.4, tol=0.03, cartesian=True),
+            ArmTo("raise", target_fn=raise_point, max_speed=0.5, tol=0.05, cartesian=True),
+            ArmTo("swing aside", joints=PRE_TUCK, max_speed=0.8, tol=0.08),
+            ArmTo("tuck", joints=ARM_TUCKED, max_speed=0.8, tol=0.03),
         ]
 
 
@@ -489,12 +527,7 @@ class PlaceExpert(ManipulationExpert):
             for rot in cands:
                 place = target - rot @ offset
                 pre = place + np.array([0, 0, 0.10])
-                a = ex.ik.solve(t, pre, rot)
-                if not a.converged:
-                    continue
-                q2 = t.copy()
-                q2[ex.ik.arm_index] = a.arm_qpos
-                if ex.ik.solve(q2, place, rot).converged:
+                if _reachable(ex, env, pre, place, rot):
                     ex.grasp_rotation, ex.grasp_point = rot, place
                     return True
             return False
@@ -509,7 +542,7 @@ class PlaceExpert(ManipulationExpert):
             Turn("face again", yaw_fn=_face(tgt)),
             planner,
             ArmTo("above target", target_fn=_lift(0.10), max_speed=0.6, tol=0.02),
-            ArmTo("lower", target_fn=_lift(0.0), max_speed=0.25, tol=0.008, settle=2),
+            ArmTo("lower", target_fn=_lift(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
             Gripper("release", command=GRIPPER_OPEN, hold=8),
             *_retreat_and_tuck(lift=0.12),
         ]

@@ -1,0 +1,107 @@
+"""`workbench eval`: every method end-to-end on 2 episodes, the results schema, resume, aggregation."""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from eval_fixtures import DEPTH, make_tiny_baselines, make_tiny_run
+from workbench.commands.eval import evaluate_method
+from workbench.evaluation import EvalSpec, aggregate, episode_path, load_results, validate_results
+
+torch.set_num_threads(1)
+TASK = "nav-place"
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    d = make_tiny_run(tmp_path_factory.mktemp("run"))
+    return make_tiny_baselines(d)
+
+
+@pytest.fixture(scope="module")
+def depth_env():
+    from workbench.scenes.make import make_env
+
+    env = make_env(TASK, layout_seed=0, obs_mode="depth", depth_resolution=DEPTH)
+    yield env
+    env.close()
+
+
+def spec(method, **kw):
+    return EvalSpec(task=TASK, method=method, seeds=kw.pop("seeds", [0, 1]), episodes=2,
+                    max_steps=kw.pop("max_steps", 12), num_layouts=1, scale="smoke", **kw)
+
+
+@pytest.mark.parametrize("method", ["ours", "single", "random", "softmax", "oracle-bc", "skill-transformer"])
+def test_learned_methods_end_to_end(run_dir, depth_env, method, tmp_path):
+    out = tmp_path / "results.json"
+    res = evaluate_method(spec(method), run_dir, out=out, progress=False, num_candidates=4, env=depth_env)
+    validate_results(load_results(out))
+    assert res["method"] == method and res["seeds"] == [0, 1] and res["episodes_per_seed"] == 2
+    assert len(res["episodes"]) == 4 and len(res["per_seed"]) == 2
+    for rec in res["episodes"]:
+        assert rec["steps"] <= 12 and rec["success"] in (False, True)
+        assert rec["success"] or rec["failure_reason"]
+        assert (rec["layout_seed"], rec["episode_seed"]) == (0, 100_000_000 + rec["episode_index"])
+    if method == "skill-transformer":  # deterministic: evaluated once, copied to seed 1
+        assert all(r.get("copied_from_seed") == 0 for r in res["episodes"] if r["seed"] == 1)
+
+
+def test_oracle_expert_succeeds_on_easy_episodes(run_dir, tmp_path):
+    res = evaluate_method(spec("oracle-expert", seeds=[0], max_steps=1500), run_dir, out=tmp_path / "r.json",
+                          progress=False)
+    assert res["success_rate_mean"] == 100.0, res["failure_reasons"]
+    assert all(r["steps"] < 1500 for r in res["episodes"])
+
+
+def test_resume_skips_finished_episodes(run_dir, depth_env, tmp_path):
+    s = spec("single")
+    first = evaluate_method(s, run_dir, out=tmp_path / "a.json", progress=False, env=depth_env)
+    eval_dir = Path(first["eval_dir"])
+    kept = episode_path(eval_dir, 0, 0)
+    redo = episode_path(eval_dir, 1, 1)
+    os.utime(kept, (1, 1))  # mark: a rerun that rewrote it would change the mtime
+    redo.unlink()
+    (redo.parent / (redo.name + ".tmp123")).write_text("{half a reco")  # a kill mid-write
+    second = evaluate_method(s, run_dir, out=tmp_path / "b.json", progress=False, env=depth_env)
+    assert os.stat(kept).st_mtime == 1
+    assert redo.exists() and json.loads(redo.read_text())["seed"] == 1
+    strip = lambda rs: [{k: v for k, v in r.items() if k != "wall_s"} for r in rs]  # noqa: E731
+    assert strip(first["episodes"]) == strip(second["episodes"])  # seeded: the re-run episode is identical
+
+
+def test_aggregation_and_schema():
+    s = EvalSpec(task="nav-pick-nav-place", method="ours", seeds=[0, 1, 2], episodes=4, num_targets=3)
+    recs = []
+    done = {0: [3, 1, 0, 2], 1: [3, 3, 0, 1], 2: [1, 0, 0, 0]}
+    for seed, ds in done.items():
+        for j, d in enumerate(ds):
+            recs.append({"seed": seed, "episode_index": j, "steps": 10, "success": d == 3, "targets_done": d,
+                         "failure_reason": None if d == 3 else "step limit 9: object never grasped"})
+    agg = aggregate(s, recs)
+    rates = [25.0, 50.0, 0.0]
+    assert [p["success_rate"] for p in agg["per_seed"]] == rates
+    assert agg["success_rate_mean"] == pytest.approx(25.0)
+    assert agg["success_rate_std"] == pytest.approx(np.std(rates, ddof=1))
+    assert agg["targets_rate_mean"] == pytest.approx([np.mean([75, 75, 25]), np.mean([50, 50, 0]), 25.0])
+    assert agg["failure_reasons"] == {"object never grasped": 9}
+    with pytest.raises(ValueError, match="success_rate_std"):
+        validate_results({"schema": "workbench.eval/1", "task": "x", "method": "ours", "scale": "cpu", "seeds": [0],
+                          "episodes_per_seed": 1, "success_rate_mean": 1.0, "per_seed": [], "episodes": []})
+    with pytest.raises(ValueError, match="--num-targets"):
+        EvalSpec(task="nav-place", method="ours", num_targets=6)
+
+
+def test_cli_exit_zero(run_dir, tmp_path):
+    from workbench.cli import main
+
+    out = tmp_path / "cli.json"
+    rc = main(["eval", "--run-dir", str(run_dir), "--task", TASK, "--method", "oracle-expert", "--seeds", "1",
+               "--episodes", "1", "--max-steps", "5", "--out", str(out), "--no-progress"])
+    assert rc == 0 and load_results(out)["success_rate_mean"] == 0.0
+    assert main(["eval", "--run-dir", str(tmp_path / "nope"), "--task", TASK, "--out", str(out)]) == 2

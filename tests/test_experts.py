@@ -1,0 +1,68 @@
+"""Scripted experts: IK accuracy, navigation success on seeded start states, oracle plans."""
+import numpy as np
+import pytest
+
+import gymnasium as gym
+import workbench.scenes.experts as E
+from workbench.scenes.experts.ik import ArmIK, top_down_rotation
+from workbench.scenes.experts.plans import TASK_PLANS
+from workbench.scenes.tasks import TASK_MODES
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = gym.make(E.ANY_EPISODE_ENV_ID, obs_mode="state_dict")
+    yield e
+    e.close()
+
+
+def test_ik_reaches_a_top_down_pose_in_the_simulator(env):
+    import torch
+
+    env.reset(seed=3, options={"layout_seed": 1, "episode": "pick"})
+    u = env.unwrapped
+    robot = u.agent.robot
+    ik = ArmIK(robot)
+    q = robot.get_qpos()[0].numpy().astype(np.float64)
+    b = u.base_pose()
+    target = np.array([b[0] + 0.55 * np.cos(b[2]), b[1] + 0.55 * np.sin(b[2]), 0.8])
+    res = ik.solve(q, target, top_down_rotation(b[2] + np.pi / 2))
+    assert res.converged
+    q[ik.arm_index] = res.arm_qpos
+    robot.set_qpos(torch.tensor(q[None], dtype=torch.float32))
+    assert np.linalg.norm(u.finger_center() - target) < 0.01
+
+
+@pytest.mark.parametrize("mode", ["nav_to_pick", "nav_to_place"])
+def test_navigation_expert_succeeds_on_seeded_starts(env, mode):
+    for s in range(2):
+        env.reset(seed=500 + s, options={"layout_seed": 10 + s, "episode": mode})
+        ex = E.make_expert(mode, E.NoiseConfig.diverse(), seed=s)
+        ex.reset(env, seed=s)
+        for _ in range(600):
+            _, _, _, _, info = env.step(ex.act(env))
+            if ex.done or ex.failed:
+                break
+        assert ex.done and bool(info["success"][0]), f"{mode} seed {s}"
+
+
+def test_expert_actions_are_in_range_and_seeded(env):
+    acts = []
+    for _ in range(2):
+        env.reset(seed=7, options={"layout_seed": 2, "episode": "nav_to_pick"})
+        ex = E.make_expert("nav_to_pick", E.NoiseConfig.diverse(), seed=1)
+        ex.reset(env, seed=7)
+        acts.append(np.array([ex.act(env) for _ in range(5) if env.step(np.zeros(10)) is not None]))
+    assert acts[0].shape == (5, 10) and np.all(np.abs(acts[0]) <= 1)
+    np.testing.assert_array_equal(acts[0], acts[1])
+
+
+def test_task_plans_follow_the_task_modes():
+    for task, plan in TASK_PLANS.items():
+        assert plan.sequence(1) == list(TASK_MODES[task])
+        assert plan.sequence(3)[-4:] == ["nav_to_pick", "pick", "nav_to_place", "place"]
+
+
+def test_unknown_mode_is_a_one_line_error():
+    with pytest.raises(ValueError, match="unknown behaviour mode"):
+        E.make_expert("fly")

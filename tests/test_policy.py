@@ -1,0 +1,353 @@
+"""The flow-matching policy: multi-modality, training, checkpoints, resume, input checks, CLI."""
+from __future__ import annotations
+
+import inspect
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from workbench.data.demos import write_episodes
+from workbench.data.episodes import ACTION_DIM, GRIPPER_INDEX, Episode
+from workbench.data.samples import build_sample_index, gather
+from workbench.models.encoders import ObservationEncoder
+from workbench.models.normalization import Normalizer, fit_normalization
+from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig, obs_to_torch, save_policy_checkpoint
+from workbench.models.train_policy import PolicyTrainConfig, train_policy
+
+torch.set_num_threads(1)  # tiny models; one thread also keeps a shared 2-core machine from thrashing
+DEPTH = (16, 16)
+TRAJ = "trajectory.depth.pd_joint_delta_pos.physx_cpu.h5"
+
+
+def tiny_config(**kw) -> FlowPolicyConfig:
+    values = dict(depth_shape=DEPTH, cnn_channels=(8, 16), d_model=32, num_heads=2, denoiser_layers=2,
+                  integration_steps=4)
+    values.update(kw)
+    return FlowPolicyConfig(**values)
+
+
+def synthetic_episodes(n: int = 6, length: int = 12, depth_shape=DEPTH, seed: int = 0) -> list[Episode]:
+    """Episodes in the real layout whose actions are a fixed function of the state (so a policy
+    can learn them) and whose depth views depend on the object position."""
+    rng = np.random.default_rng(seed)
+    w = np.random.default_rng(123).normal(size=(3, ACTION_DIM)).astype(np.float32)
+    eps = []
+    for i in range(n):
+        p = rng.uniform(-1, 1, 3).astype(np.float32)
+        ps, acts = [p], []
+        for _ in range(length):
+            a = np.tanh(p @ w)
+            a[GRIPPER_INDEX] = 1.0 if p[2] > 0 else -1.0
+            acts.append(a)
+            p = (p - 0.1 * a[:3]).astype(np.float32)
+            ps.append(p)
+        ps = np.stack(ps)
+        ramp = np.linspace(0.5, 2.5, depth_shape[1], dtype=np.float32)
+        obs = {"object_pos": ps, "target_pos": np.tile(np.float32([1.0, 0.5, 0.7]), (length + 1, 1)),
+               "arm_qpos": np.tile(ps[:, :1], (1, 7)) * 0.5, "is_grasped": (ps[:, 2:3] > 0).astype(np.float32),
+               "head_depth": (ramp[None, None, :] + 0.3 * ps[:, 0, None, None]).repeat(depth_shape[0], 1),
+               "hand_depth": np.ones((length + 1, *depth_shape), np.float32) * (1.0 + 0.2 * ps[:, 1, None, None])}
+        rewards = np.zeros(length, np.float32)
+        if i % 2 == 0:
+            rewards[-1] = 1.0
+        eps.append(Episode({k: v.astype(np.float32) for k, v in obs.items()}, np.stack(acts).astype(np.float32),
+                           rewards, episode_id=i))
+    return eps
+
+
+def write_run(run_dir: Path, episodes: list[Episode]) -> Path:
+    return write_episodes(run_dir / "demos" / TRAJ, episodes, labels=["mode_a", "mode_b"] * (len(episodes) // 2)
+                          + ["mode_a"] * (len(episodes) % 2))
+
+
+def fixed_batch(eps, cfg, rows) -> dict:
+    index = build_sample_index(eps, cfg.context, cfg.horizon, cfg.stride)
+    b = gather(eps, index, np.asarray(rows))
+    return {"obs": obs_to_torch(b["obs"], "cpu"), "actions": torch.as_tensor(b["actions"])}
+
+
+# --------------------------------------------------------------------------------------------
+# Multi-modality: the reason for a generative policy
+# --------------------------------------------------------------------------------------------
+class ChunkRegressor(nn.Module):
+    """A deterministic behaviour-cloning regressor on the same encoder: context -> one chunk, MSE."""
+
+    def __init__(self, cfg: FlowPolicyConfig):
+        super().__init__()
+        self.normalizer = Normalizer(cfg.depth_keys, depth_max_m=cfg.depth_max_m)
+        self.encoder = ObservationEncoder(cfg.d_model, cfg.context, cfg.depth_shape, cfg.depth_keys,
+                                          cnn_channels=cfg.cnn_channels)
+        self.head = nn.Sequential(nn.Flatten(), nn.Linear(self.encoder.num_tokens * cfg.d_model, 128), nn.SiLU(),
+                                  nn.Linear(128, cfg.horizon * ACTION_DIM))
+        self.horizon = cfg.horizon
+
+    def forward(self, obs):
+        out = self.head(self.encoder(self.normalizer.normalize_obs(obs))).reshape(-1, self.horizon, ACTION_DIM)
+        return self.normalizer.unnormalize_actions(out)
+
+
+def test_samples_cover_every_mode_where_a_regressor_collapses_to_the_mean():
+    torch.manual_seed(0)
+    cfg = tiny_config(depth_shape=(8, 8), d_model=64, num_heads=4, horizon=4, integration_steps=10)
+    rng = np.random.default_rng(0)
+    centres = rng.uniform(-0.8, 0.8, size=(4, cfg.horizon, ACTION_DIM)).astype(np.float32)
+    # one episode-shaped context that every sample shares: the same observation, 4 different chunks
+    modes = rng.integers(0, 4, 100)  # the statistics see chunks of every mode
+    actions = (centres[modes] + rng.normal(0, 0.02, (100, cfg.horizon, ACTION_DIM))).reshape(-1, ACTION_DIM)
+    length = len(actions)
+    obs_row = {k: v[:1] for k, v in synthetic_episodes(1, 2, (8, 8))[0].obs.items()}
+    ep = Episode({k: np.repeat(v, length + 1, 0) for k, v in obs_row.items()}, actions.astype(np.float32),
+                 np.zeros(length, np.float32))
+    stats = fit_normalization([ep], depth_max_m=cfg.depth_max_m)
+    obs1 = {k: torch.as_tensor(np.repeat(v[None], cfg.context, 1)) for k, v in obs_row.items()}  # (1, C, ...)
+
+    def batch(n):
+        m = rng.integers(0, 4, n)
+        chunks = centres[m] + rng.normal(0, 0.02, (n, cfg.horizon, ACTION_DIM)).astype(np.float32)
+        return {k: v.expand(n, *v.shape[1:]) for k, v in obs1.items()}, torch.as_tensor(chunks)
+
+    policy = FlowMatchingPolicy(cfg)
+    policy.set_normalization(stats)
+    regressor = ChunkRegressor(cfg)
+    regressor.normalizer.load_stats(stats)
+    opt_p = torch.optim.AdamW(policy.parameters(), 2e-3)
+    opt_r = torch.optim.AdamW(regressor.parameters(), 2e-3)
+    gen = torch.Generator().manual_seed(0)
+    for step in range(500):
+        obs, chunks = batch(64)
+        loss = policy.loss({"obs": obs, "actions": chunks}, generator=gen)
+        opt_p.zero_grad()
+        loss.backward()
+        opt_p.step()
+        if step < 300:
+            mse = (regressor(obs) - chunks).pow(2).mean()
+            opt_r.zero_grad()
+            mse.backward()
+            opt_r.step()
+
+    samples = policy.sample(obs1, 64, generator=torch.Generator().manual_seed(1))[0]  # (K, H, 10)
+    rms = (samples[:, None] - torch.as_tensor(centres)[None]).pow(2).mean((2, 3)).sqrt()  # (K, modes)
+    nearest, dist = rms.argmin(1), rms.min(1).values
+    counts = [int(((nearest == m) & (dist < 0.1)).sum()) for m in range(4)]
+    assert min(counts) >= 0.1 * 64, f"samples per mode (within 0.1 RMS of its centre): {counts}"
+
+    with torch.no_grad():
+        pred = regressor(obs1)[0]
+    mean = torch.as_tensor(centres).mean(0)
+    to_mean = float((pred - mean).pow(2).mean().sqrt())
+    to_modes = (pred[None] - torch.as_tensor(centres)).pow(2).mean((1, 2)).sqrt()
+    mode_gap = float((mean[None] - torch.as_tensor(centres)).pow(2).mean((1, 2)).sqrt().min())
+    assert to_mean < 0.05 and float(to_modes.min()) > 0.8 * mode_gap, (to_mean, to_modes.tolist())
+
+
+# --------------------------------------------------------------------------------------------
+# Network properties
+# --------------------------------------------------------------------------------------------
+def test_k_candidates_share_the_memory_exactly_and_run_in_one_forward_per_step():
+    torch.manual_seed(0)
+    eps = synthetic_episodes(2)
+    policy = FlowMatchingPolicy(tiny_config())
+    policy.set_normalization(fit_normalization(eps))
+    for p in policy.parameters():  # non-zero gates and outputs, so every path matters
+        nn.init.normal_(p, std=0.1) if p.ndim > 1 else nn.init.normal_(p, std=0.05)
+    obs = fixed_batch(eps, policy.config, [0, 5, 9])["obs"]  # B = 3 contexts
+    with torch.no_grad():
+        cache = policy.encode(obs)
+        x = torch.randn(3, 5, policy.config.horizon, ACTION_DIM)
+        t = torch.rand(3, 5)
+        together = policy.velocity(x, t, cache)
+        alone = torch.cat([policy.velocity(x[:, k:k + 1], t[:, k:k + 1], cache) for k in range(5)], 1)
+    torch.testing.assert_close(together, alone, atol=1e-5, rtol=1e-5)  # chunks never see each other
+
+    calls = {"encoder": 0, "denoiser": []}
+    policy.encoder.register_forward_hook(lambda m, i, o: calls.__setitem__("encoder", calls["encoder"] + 1))
+    policy.action_out.register_forward_hook(lambda m, i, o: calls["denoiser"].append(tuple(o.shape)))
+    out = policy.sample(obs, 7, generator=torch.Generator().manual_seed(0), steps=6)
+    assert out.shape == (3, 7, policy.config.horizon, ACTION_DIM) and float(out.abs().max()) <= 1.0
+    assert not out.is_inference() and not out.requires_grad
+    assert calls["encoder"] == 1 and calls["denoiser"] == [(3, 7, policy.config.horizon, ACTION_DIM)] * 6
+    policy.config.integrator = "midpoint"
+    calls["denoiser"].clear()
+    policy.sample(obs, 2, steps=3)
+    assert len(calls["denoiser"]) == 6  # two evaluations per midpoint step
+
+
+def test_wrong_observation_keys_or_shapes_give_one_line_errors():
+    eps = synthetic_episodes(2)
+    policy = FlowMatchingPolicy(tiny_config())
+    obs = fixed_batch(eps, policy.config, [0, 1])["obs"]
+    cases = [({k: v for k, v in obs.items() if k != "hand_depth"}, "'hand_depth' missing"),
+             (dict(obs, arm_qpos=obs["arm_qpos"][..., :6]), "'arm_qpos' has shape"),
+             (dict(obs, head_depth=obs["head_depth"][:, :, :8]), "'head_depth' has shape"),
+             (dict(obs, object_pos=obs["object_pos"][:1]), "'object_pos' has batch size"),
+             ({k: v[:, :1] for k, v in obs.items()}, "'object_pos' has shape")]  # context of 1, not C=2
+    for bad, message in cases:
+        with pytest.raises(ValueError, match=message) as info:
+            policy.sample(bad, 2)
+        assert "\n" not in str(info.value)
+    with pytest.raises(ValueError, match="'actions' has shape"):
+        policy.loss({"obs": obs, "actions": torch.zeros(2, 3, ACTION_DIM)})
+
+
+def test_the_policy_code_never_reads_behaviour_labels():
+    import workbench.commands.train_policy as command
+    import workbench.models.policy.model as model
+    import workbench.models.train_policy as loop
+
+    for module in (command, loop, model):
+        source = inspect.getsource(module)
+        assert "load_behavior_labels" not in source and "LABEL_KEY" not in source, module.__name__
+
+
+# --------------------------------------------------------------------------------------------
+# Training, checkpoints, resume
+# --------------------------------------------------------------------------------------------
+def small_train(**kw) -> PolicyTrainConfig:
+    values = dict(steps=6, batch_size=16, lr=2e-3, warmup_steps=2, checkpoint_every=3, log_every=1,
+                  val_fraction=0.2, val_batches=2, ema_decay=0.9)
+    values.update(kw)
+    return PolicyTrainConfig(**values)
+
+
+def test_loss_falls_on_a_dataset_in_the_real_format(tmp_path):
+    from workbench.data.demos import load_episodes
+
+    path = write_run(tmp_path / "run", synthetic_episodes(8, 16))
+    eps = load_episodes(path, depth_shape=DEPTH)
+    cfg = tiny_config()
+    result = train_policy(eps, tmp_path / "run" / "policy", cfg,
+                          small_train(steps=150, batch_size=32, log_every=25, checkpoint_every=150), progress=False)
+    first, last = result.losses[0][1], result.losses[-1][1]
+    assert last < 0.5 * first, result.losses
+    assert result.val_loss is not None and result.val_loss < first
+    assert list((tmp_path / "run" / "policy" / "tb").glob("events.out.tfevents.*"))
+
+
+def test_save_then_load_gives_identical_samples(tmp_path):
+    torch.manual_seed(0)
+    eps = synthetic_episodes(3)
+    policy = FlowMatchingPolicy(tiny_config())
+    policy.set_normalization(fit_normalization(eps))
+    opt = torch.optim.AdamW(policy.parameters(), 1e-2)
+    for step in range(3):
+        loss = policy.loss(fixed_batch(eps, policy.config, [step, step + 4, step + 8]))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    ema = FlowMatchingPolicy(policy.config)
+    ema.load_state_dict(policy.state_dict())
+    with torch.no_grad():
+        for p in ema.parameters():
+            p.mul_(0.5)  # EMA weights differ from the training weights
+    save_policy_checkpoint(tmp_path / "policy", policy, ema, opt, step=3)
+    loaded = FlowMatchingPolicy.from_checkpoint(tmp_path, "cpu")  # the run folder
+    assert loaded.config == policy.config and loaded.checkpoint_step == 3 and not loaded.training
+    obs = fixed_batch(eps, policy.config, [1, 2])["obs"]
+    a = ema.sample(obs, 8, generator=torch.Generator().manual_seed(5))
+    b = loaded.sample(obs, 8, generator=torch.Generator().manual_seed(5))
+    assert torch.equal(a, b)  # loads the EMA weights, bit for bit
+    assert not torch.equal(b, policy.sample(obs, 8, generator=torch.Generator().manual_seed(5)))
+    assert not torch.equal(b, loaded.sample(obs, 8, generator=torch.Generator().manual_seed(6)))
+    torch.testing.assert_close(loaded.normalizer.action_scale, policy.normalizer.action_scale)
+    # without an EMA entry the training weights are loaded
+    save_policy_checkpoint(tmp_path / "plain", policy, step=1)
+    plain = FlowMatchingPolicy.from_checkpoint(tmp_path / "plain")
+    assert torch.equal(plain.sample(obs, 4, generator=torch.Generator().manual_seed(0)),
+                       policy.sample(obs, 4, generator=torch.Generator().manual_seed(0)))
+
+
+def _all_state(root: Path) -> dict[str, torch.Tensor]:
+    from workbench.models.checkpoint import load_checkpoint
+
+    ck = load_checkpoint(root)
+    out = {f"{s}.{k}": v for s, sd in ck.tensors.items() for k, v in sd.items()}
+    for pid, st in ck.optimizer_state["state"].items():
+        out.update({f"opt.{pid}.{k}": torch.as_tensor(v) for k, v in st.items()})
+    return out
+
+
+def test_resume_continues_exactly_where_the_uninterrupted_run_would_be(tmp_path):
+    eps = synthetic_episodes(5)
+    cfg = tiny_config()
+    straight = train_policy(eps, tmp_path / "a", cfg, small_train(steps=6), progress=False)
+    first = train_policy(eps, tmp_path / "b", cfg, small_train(steps=3), progress=False)
+    assert first.step == 3
+    with pytest.raises(FileExistsError, match="--resume"):
+        train_policy(eps, tmp_path / "b", cfg, small_train(steps=6), progress=False)
+    with pytest.raises(ValueError, match="'lr' was 0.002"):
+        train_policy(eps, tmp_path / "b", cfg, small_train(steps=6, lr=1e-3), resume=True, progress=False)
+    with pytest.raises(ValueError, match="'d_model' was 32"):
+        train_policy(eps, tmp_path / "b", tiny_config(d_model=16), small_train(steps=6), resume=True, progress=False)
+    resumed = train_policy(eps, tmp_path / "b", cfg, small_train(steps=6), resume=True, progress=False)
+    assert resumed.step == 6 and [s for s, _ in resumed.losses] == [4, 5, 6]
+    assert [loss for _, loss in resumed.losses] == [loss for _, loss in straight.losses[3:]]
+    a, b = _all_state(tmp_path / "a"), _all_state(tmp_path / "b")
+    assert a.keys() == b.keys() and any(k.startswith("opt.") for k in a)
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    # nothing left to do: a second resume returns at once
+    assert train_policy(eps, tmp_path / "b", cfg, small_train(steps=6), resume=True, progress=False).step == 6
+
+
+# --------------------------------------------------------------------------------------------
+# The command
+# --------------------------------------------------------------------------------------------
+def test_cli_run_end_to_end(tmp_path, capsys):
+    from workbench.commands.train_policy import TrainPolicyArgs, run
+
+    run_dir = tmp_path / "run"
+    write_run(run_dir, synthetic_episodes(4, 10))
+    args = TrainPolicyArgs(run_dir=run_dir, scale="smoke", steps=4, checkpoint_every=2, log_every=2, progress=False,
+                           threads=2)
+    run(args)
+    assert "policy at step 4" in capsys.readouterr().out
+    policy = FlowMatchingPolicy.from_checkpoint(run_dir, "cpu")
+    assert policy.checkpoint_step == 4 and policy.config.depth_shape == DEPTH  # taken from the dataset
+    assert policy.config.d_model == 64  # the smoke preset
+    obs = fixed_batch(synthetic_episodes(1, 4), policy.config, [2])["obs"]
+    assert policy.sample(obs, 3).shape == (1, 3, policy.config.horizon, ACTION_DIM)
+    assert list((run_dir / "policy" / "tb").glob("events.out.tfevents.*"))
+    with pytest.raises(FileExistsError, match="--resume"):
+        run(args)
+    args.resume, args.steps = True, 6
+    run(args)
+    assert FlowMatchingPolicy.from_checkpoint(run_dir).checkpoint_step == 6
+    assert sorted(p.name for p in (run_dir / "policy").glob("step-*")) == ["step-00000004", "step-00000006"]
+
+
+def test_cli_rejects_datasets_with_wrong_keys_or_shapes(tmp_path):
+    from workbench.commands.train_policy import TrainPolicyArgs, run
+
+    eps = synthetic_episodes(2, 5)
+    for name, edit, message in [
+        ("missing", lambda ep: ep.obs.pop("hand_depth"), "'hand_depth' missing"),
+        ("state", lambda ep: ep.obs.__setitem__("arm_qpos", ep.obs["arm_qpos"][:, :6]), "'arm_qpos' has shape"),
+        ("depth", lambda ep: ep.obs.__setitem__("hand_depth", ep.obs["hand_depth"][:, :8]), "'hand_depth' has shape"),
+    ]:
+        bad = synthetic_episodes(2, 5)
+        edit(bad[1])
+        write_run(tmp_path / name, bad)
+        with pytest.raises(ValueError, match=message) as info:
+            run(TrainPolicyArgs(run_dir=tmp_path / name, scale="smoke", steps=1, progress=False))
+        assert "\n" not in str(info.value) and "traj_1" in str(info.value)
+    with pytest.raises(FileNotFoundError, match="collect"):
+        (tmp_path / "empty").mkdir()
+        run(TrainPolicyArgs(run_dir=tmp_path / "empty", progress=False))
+    assert eps  # the helper itself is deterministic and valid
+    write_run(tmp_path / "ok", eps)
+    with pytest.raises(ValueError, match="train-policy flags: FlowPolicyConfig.horizon"):
+        run(TrainPolicyArgs(run_dir=tmp_path / "ok", scale="smoke", horizon=0, progress=False))
+
+
+def test_cli_parses_with_tyro():
+    import tyro
+
+    from workbench.commands.train_policy import TrainPolicyArgs
+
+    args = tyro.cli(TrainPolicyArgs, args=["--run-dir", "runs/x", "--scale", "smoke", "--device", "cpu", "--resume",
+                                           "--seed", "3", "--steps", "10", "--integrator", "midpoint"])
+    assert args.scale == "smoke" and args.resume and args.seed == 3 and args.steps == 10
+    assert args.integrator == "midpoint" and args.horizon is None

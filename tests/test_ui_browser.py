@@ -1,0 +1,206 @@
+"""The real page in a real browser: Playwright driving Debian's chromium (SwiftShader WebGL).
+
+One server for the whole module (building the SAPIEN scene is the slow part), on a tiny but real
+run: synthetic demonstrations in the on-disk format, a flow-matching policy trained a few steps
+on them and a critic trained with two planning iterations. Checks: the page loads and shows the
+scene, "Step" produces a new decision with new candidates, the selector toggle moves the
+highlighted chunk, the Export tab writes the figure files and the scene HTML, and a run without
+checkpoints still opens with the smoke-pipeline button. A screenshot goes to test-artifacts/.
+"""
+from __future__ import annotations
+
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                  "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
+RES = 32  # depth resolution of the tiny run (the env renders what the policy was trained on)
+
+
+def make_tiny_run(run_dir: Path, seed: int = 0, num_episodes: int = 6, length: int = 20, res: int = RES) -> Path:
+    """A small real run: synthetic demos, a policy trained 5 steps, a critic (uncertainty) with
+    2 planning iterations. About 10 s on 2 cores."""
+    import torch
+
+    from workbench.data.demos import load_episodes, write_episodes
+    from workbench.data.episodes import Episode
+    from workbench.data.samples import build_sample_index, gather
+    from workbench.models.critic import CriticConfig
+    from workbench.models.normalization import fit_normalization
+    from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig, save_policy_checkpoint
+    from workbench.models.train_critic import train_critic
+
+    torch.set_num_threads(2)
+    rng = np.random.default_rng(seed)
+    behaviours = ["nav_to_pick", "pick", "nav_to_place", "place"]
+    eps, labels = [], []
+    for e in range(num_episodes):
+        t = length + int(rng.integers(0, 12))
+        obs = {"object_pos": rng.normal(size=(t + 1, 3)), "target_pos": rng.normal(size=(t + 1, 3)),
+               "arm_qpos": rng.normal(scale=0.3, size=(t + 1, 7)), "is_grasped": (rng.random((t + 1, 1)) > 0.5) * 1.0,
+               "head_depth": rng.uniform(0.3, 4.0, (t + 1, res, res)), "hand_depth": rng.uniform(0.1, 2.0, (t + 1, res, res))}
+        obs = {k: v.astype(np.float32) for k, v in obs.items()}
+        rewards = np.zeros(t, np.float32)
+        rewards[-1] = float(e % 2 == 0)
+        eps.append(Episode(obs, np.clip(rng.normal(scale=0.5, size=(t, 10)), -1, 1).astype(np.float32), rewards, e))
+        labels.append(behaviours[e % len(behaviours)])
+    path = write_episodes(Path(run_dir) / "demos" / "trajectory.depth.pd_joint_delta_pos.physx_cpu.h5", eps, labels)
+    eps = load_episodes(path)
+    cfg = FlowPolicyConfig(d_model=32, num_heads=2, cnn_channels=(8, 16), denoiser_layers=1, integration_steps=4,
+                           depth_shape=(res, res))
+    torch.manual_seed(seed)
+    policy = FlowMatchingPolicy(cfg)
+    policy.set_normalization(fit_normalization(eps))
+    index = build_sample_index(eps, context=cfg.context, horizon=cfg.horizon)
+    opt = torch.optim.AdamW(policy.parameters(), lr=1e-3)
+    for _ in range(5):
+        b = gather(eps, index, rng.choice(len(index), 8))
+        loss = policy.loss({"obs": {k: torch.as_tensor(v) for k, v in b["obs"].items()},
+                            "actions": torch.as_tensor(b["actions"])})
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    save_policy_checkpoint(Path(run_dir) / "policy", policy.eval(), step=5)
+    ccfg = CriticConfig(d_model=16, hidden_dim=32, cnn_channels=(8, 16), iterations=2, epochs_per_iteration=1,
+                        num_candidates=4, mc_passes=2, batch_size=64, value_batch_size=64, depth_shape=(res, res))
+    train_critic(eps, policy, ccfg, Path(run_dir) / "critic-uncertainty", progress=False)
+    return Path(run_dir)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def app(tmp_path_factory):
+    if not CHROMIUM.exists():
+        pytest.skip("/usr/bin/chromium missing (apt-get install chromium)")
+    pytest.importorskip("playwright.sync_api", reason="playwright missing (pip install playwright)")
+    from workbench.panels.server import WorkbenchApp
+
+    root = tmp_path_factory.mktemp("ui")
+    run = make_tiny_run(root / "runs" / "tiny")
+    (root / "runs" / "empty").mkdir()
+    app = WorkbenchApp(run, port=_free_port(), runs_root=root / "runs").start()
+    assert app.session.wait_ready(600), "scene session did not start"
+    assert app.session.decision is not None, app.session.state.message
+    yield app
+    app.stop()
+
+
+@pytest.fixture(scope="module")
+def page(app):
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS, headless=True)
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        page.goto(app.url())
+        page.get_by_text("Implicit-behaviour workbench").wait_for(timeout=60_000)
+        deadline = time.time() + 60
+        while not app.server.get_clients() and time.time() < deadline:
+            time.sleep(0.2)
+        yield page
+        browser.close()
+
+
+def _wait(cond, timeout=60.0, what="condition"):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if cond():
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _tab(page, name):
+    page.get_by_role("tab", name=name).click()
+
+
+def test_page_loads_with_scene(app, page):
+    assert app.server.get_clients(), "browser never connected"
+    _wait(lambda: app.scene_panel.mirror._nodes, what="scene meshes")
+    assert len(app.scene_panel.mirror._nodes) > 20  # Fetch links + walls, furniture, object, target
+    page.get_by_text("policy ✓").first.wait_for(timeout=30_000)
+    canvas = page.locator("canvas").first
+    canvas.wait_for(timeout=30_000)
+    assert canvas.bounding_box()["width"] > 300
+
+
+def test_step_changes_candidates(app, page):
+    _tab(page, "Candidates")
+    before = app.session.decision
+    page.get_by_text(f"Decision {before.number}").first.wait_for(timeout=30_000)
+    _tab(page, "Scene")
+    page.get_by_role("button", name="Step", exact=True).click()
+    _wait(lambda: app.session.decision.number == before.number + 1, 120, "a new decision after Step")
+    after = app.session.decision
+    assert after.t == before.t + len(before.candidates[0])  # executed the whole chosen chunk
+    assert not np.allclose(after.candidates, before.candidates)
+    _tab(page, "Candidates")
+    page.get_by_text(f"Decision {after.number}").first.wait_for(timeout=30_000)
+    pts = np.asarray(app.candidates_panel._handles["base"].points)
+    assert pts.shape == ((len(after.candidates) - 1) * len(after.candidates[0]), 2, 3)
+
+
+def test_selector_toggle_moves_highlight(app, page):
+    _tab(page, "Candidates")
+    start = app.session.decision
+    chosen_pts = np.asarray(app.candidates_panel._handles["chosen_base"].points).copy()
+    # "single" executes candidate 0; "random" a uniform pick: at least one differs from the critic's argmax
+    for selector in ("single", "random", "uncertainty"):
+        page.get_by_role("button", name=selector, exact=True).click()
+        _wait(lambda: app.session.decision.selector == selector, 30, f"selector {selector}")
+        d = app.session.decision
+        page.get_by_text(f"chosen #{d.chosen} by {selector}").first.wait_for(timeout=30_000)
+        assert d.number == start.number and np.array_equal(d.candidates, start.candidates)  # same candidates
+        if d.chosen != start.chosen:
+            moved = np.asarray(app.candidates_panel._handles["chosen_base"].points)
+            assert not np.allclose(moved, chosen_pts) or np.allclose(d.candidates[d.chosen, :, :2],
+                                                                       start.candidates[start.chosen, :, :2])
+            break
+    else:
+        pytest.fail("no selector changed the chosen candidate")
+
+
+def test_export_writes_files(app, page):
+    _tab(page, "Export")
+    exports = app.run_dir / "exports"
+    page.get_by_role("button", name="Candidates → PNG / SVG / PDF").click()
+    _wait(lambda: all((exports / f"fig_candidates.{x}").exists() for x in ("png", "svg", "pdf")), 60, "candidate figures")
+    page.get_by_role("button", name="Returns → PNG / SVG / PDF").click()
+    _wait(lambda: all((exports / f"fig_returns.{x}").exists() for x in ("png", "svg", "pdf")), 60, "return figures")
+    page.get_by_role("button", name="Scene → HTML").click()
+    _wait(lambda: (exports / "fig_scene.html").exists(), 60, "scene html")
+    assert (exports / "fig_candidates.pdf").read_bytes()[:4] == b"%PDF"
+    assert b"<svg" in (exports / "fig_candidates.svg").read_bytes()[:2000]
+    assert "__VISER_EMBED_DATA__" in (exports / "fig_scene.html").read_text()
+    page.get_by_text("fig_scene.html").first.wait_for(timeout=30_000)
+
+
+def test_screenshot_and_untrained_run(app, page):
+    ARTIFACTS.mkdir(exist_ok=True)
+    _tab(page, "Candidates")
+    time.sleep(1.0)  # let the canvas draw the latest ghosts
+    page.screenshot(path=str(ARTIFACTS / "ui_candidates.png"))
+    # a folder outside runs/ is refused; an untrained one inside opens with the pipeline button
+    page.get_by_text("Run folder").first.click()
+    app.open_run("/etc")
+    assert "outside" in app.run_msg.content
+    app.open_run(str(app.runs_root / "empty"))
+    _wait(lambda: not app.session.agent_ready and app.session.state.t == 0 and app.session.env is not None, 120,
+          "the untrained run")
+    _tab(page, "Candidates")
+    page.get_by_text("No trained policy in this run").first.wait_for(timeout=30_000)
+    _tab(page, "Jobs")
+    page.get_by_role("button", name="Run smoke pipeline").wait_for(timeout=30_000)
+    page.screenshot(path=str(ARTIFACTS / "ui_untrained.png"))

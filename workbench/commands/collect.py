@@ -1,0 +1,61 @@
+"""`workbench collect`: scripted-expert demonstrations in ManiSkill's trajectory format."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal, Optional
+
+
+@dataclass
+class CollectArgs:
+    """Run the scripted experts in the sub-task envs (state mode), keep the successful demos and
+    render their depth by replay into <run>/demos/trajectory.depth.pd_joint_delta_pos.physx_cpu.h5."""
+
+    run_dir: Path
+    """Run folder; demos go to <run-dir>/demos/ (full-task demos to <run-dir>/demos/full_task/)."""
+    scale: Literal["smoke", "cpu", "paper"] = "smoke"
+    """Preset: smoke = 2 demos per mode on 2 layouts; cpu = 150 per mode on 50 layouts; paper = 6,400 per mode on 1,000 layouts."""
+    modes: Optional[tuple[str, ...]] = None
+    """Behaviour modes to collect (default all six; with --full-task: the tasks, default all three)."""
+    per_mode: Optional[int] = None
+    """Demos kept per mode (overrides the preset)."""
+    num_layouts: Optional[int] = None
+    """Training layouts the demos are spread over (overrides the preset)."""
+    workers: int = 2
+    """Worker processes."""
+    resume: bool = False
+    """Continue an interrupted collection in the same run folder (finished shards are kept)."""
+    full_task: bool = False
+    """Collect complete-task demos from the oracle composition with a per-step skill label (traj_<i>/skill)."""
+    grasp_mode: Literal["magic", "physical"] = "magic"
+    """Grasp model of the env (magic = Habitat-style attach)."""
+    depth_resolution: int = 64
+    """Depth image side in pixels."""
+    noise: bool = True
+    """Bounded expert action noise for diverse demos."""
+    seed: int = 0
+    """Expert noise seed."""
+
+
+def run(args: CollectArgs) -> None:
+    from workbench.data.collect import SCALES, CollectConfig, collect
+    from workbench.scenes.tasks import BEHAVIOR_MODES, TASK_ENV_IDS
+
+    preset = SCALES[args.scale]
+    valid = tuple(TASK_ENV_IDS) if args.full_task else BEHAVIOR_MODES
+    modes = tuple(args.modes) if args.modes else valid
+    for m in modes:
+        if m not in valid:
+            raise ValueError(f"--modes: unknown {'task' if args.full_task else 'mode'} {m!r}; expected some of {list(valid)}")
+    for name, v in (("--per-mode", args.per_mode), ("--num-layouts", args.num_layouts)):
+        if v is not None and v < 1:
+            raise ValueError(f"{name} must be >= 1, got {v}")
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    cfg = CollectConfig(run_dir=args.run_dir, modes=modes, per_mode=args.per_mode or preset["per_mode"],
+                        num_layouts=args.num_layouts or preset["num_layouts"], shard_size=preset["shard_size"],
+                        workers=args.workers, resume=args.resume, full_task=args.full_task,
+                        grasp_mode=args.grasp_mode, depth_resolution=args.depth_resolution, noise=args.noise,
+                        seed=args.seed)
+    path = collect(cfg)
+    print(f"wrote {path}")

@@ -1,0 +1,108 @@
+"""`workbench eval`: headless evaluation of one method on one task, resumable, results.json.
+
+Exit status 0 whenever the evaluation ran, whatever the success rate. Finished episodes are
+kept under ``<run>/eval/<name>/episodes/`` and are not re-run after a kill; see
+:mod:`workbench.evaluation` for the episode split and the results schema.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal, Optional
+
+#: scale -> (episodes per seed, step limit). The paper: 100 episodes, 5,000 steps.
+SCALES = {"smoke": (2, 400), "cpu": (10, 2500), "paper": (100, 5000)}
+
+
+@dataclass
+class EvalArgs:
+    """Evaluate a method on a task over seeds x episodes (same episodes for every method)."""
+
+    run_dir: Path
+    """Run folder holding the checkpoints (policy/, critic-<aggregation>/, baselines/)."""
+    task: Literal["nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place"] = "nav-pick-nav-place"
+    """Task to evaluate."""
+    method: Literal["ours", "single", "random", "softmax", "oracle-expert", "oracle-bc", "skill-transformer"] = "ours"
+    """ours: K candidates + uncertainty critic; single: 1 candidate, no critic; random: K, random pick;
+    softmax: K + softmax-trained critic; oracle-expert / oracle-bc: privileged plan + experts / BC skills;
+    skill-transformer: the skill-labeled full-task imitation baseline."""
+    seeds: int = 3
+    """Number of evaluation seeds (0 .. seeds-1); each runs all episodes."""
+    episodes: Optional[int] = None
+    """Episodes per seed (default from --scale: smoke 2, cpu 10, paper 100)."""
+    num_targets: int = 1
+    """Chained targets per episode (1..5); success is reported up to each target."""
+    episode_seed_start: int = 100_000_000
+    """Episode seed of the first evaluation episode (episode j uses start + j)."""
+    unseen_layouts: bool = False
+    """Evaluate in layouts never trained on (layout seeds >= 1,000,000) instead of the training layouts."""
+    video: bool = False
+    """Write an mp4 per episode (head depth + top-down view) under <run>/eval/<name>/videos/."""
+    out: Path = Path("results.json")
+    """Where to write the results JSON (a copy also lands in <run>/eval/<name>/results.json)."""
+    max_steps: Optional[int] = None
+    """Episode step limit in control steps (default from --scale: smoke 400, cpu 2500, paper 5000 = the paper's)."""
+    scale: Literal["smoke", "cpu", "paper"] = "cpu"
+    """Preset for --episodes and --max-steps."""
+    num_layouts: Optional[int] = None
+    """Training layouts the episodes cycle through (default: those of the run's demos, else 4)."""
+    num_candidates: int = 16
+    """K: candidates per decision for ours/random/softmax."""
+    execute_horizon: Optional[int] = None
+    """Actions of each chosen chunk executed before the next decision (default: H, the whole chunk)."""
+    grasp_mode: Literal["magic", "physical"] = "magic"
+    """Grasping in the eval env (use the mode the demos were collected in)."""
+    device: str = "cpu"
+    """Torch device of the models (cpu or cuda)."""
+    name: Optional[str] = None
+    """Label replacing the method in the eval folder name (e.g. a task-specific agent's run)."""
+    progress: bool = True
+    """Show the progress bar."""
+
+
+def run(args: EvalArgs) -> None:
+    from workbench.evaluation import EvalSpec, layouts_of_run
+
+    if args.seeds < 1:
+        raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
+    if not args.run_dir.exists():
+        raise FileNotFoundError(f"--run-dir {args.run_dir}: no such folder")
+    episodes, max_steps = SCALES[args.scale]
+    spec = EvalSpec(task=args.task, method=args.method, seeds=list(range(args.seeds)),
+                    episodes=args.episodes or episodes, num_targets=args.num_targets,
+                    episode_seed_start=args.episode_seed_start, unseen_layouts=args.unseen_layouts,
+                    num_layouts=args.num_layouts or layouts_of_run(args.run_dir) or 4,
+                    max_steps=args.max_steps or max_steps, scale=args.scale, label=args.name)
+    results = evaluate_method(spec, args.run_dir, out=args.out, video=args.video, device=args.device,
+                              num_candidates=args.num_candidates, execute_horizon=args.execute_horizon,
+                              grasp_mode=args.grasp_mode, progress=args.progress)
+    print(f"{spec.name}: success {results['success_rate_mean']:.1f} ± {results['success_rate_std']:.1f} % "
+          f"over {len(spec.seeds)} seeds x {spec.episodes} episodes -> {args.out}")
+
+
+def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = False, device: str = "cpu",
+                    num_candidates: int = 16, execute_horizon: int | None = None, grasp_mode: str = "magic",
+                    progress: bool = True, policy_run_dir: Path | None = None, env=None) -> dict:
+    """Build the actor of ``spec.method`` from ``policy_run_dir`` (default ``run_dir``) and run
+    :func:`workbench.evaluation.evaluate` with records under ``run_dir/eval/<name>``."""
+    from workbench.evaluation import evaluate
+    from workbench.runners.actors import ActorOptions, actor_depth_resolution, build_actor, set_torch_threads
+    from workbench.scenes.make import make_env
+
+    set_torch_threads(device)
+    opts = ActorOptions(num_candidates=num_candidates, execute_horizon=execute_horizon, device=device)
+    src = Path(policy_run_dir or run_dir)
+
+    def make_actor():
+        return build_actor(spec.method, src, spec.task, opts)
+
+    def make_task_env(actor, with_video: bool):
+        res = actor_depth_resolution(actor)
+        depth = actor.needs_depth or with_video
+        return make_env(spec.task, layout_seed=spec.episode(0)[0], obs_mode="depth" if depth else "state_dict",
+                        num_targets=spec.num_targets, depth_resolution=res or 64, grasp_mode=grasp_mode)
+
+    info = {"policy_run_dir": str(src), "num_candidates": num_candidates, "execute_horizon": execute_horizon,
+            "grasp_mode": grasp_mode, "device": device}
+    return evaluate(spec, make_actor, make_task_env, Path(run_dir) / "eval" / spec.name, out=out, video=video,
+                    progress=progress, run_dir=run_dir, actor_info=info, env=env)

@@ -1,0 +1,101 @@
+"""`workbench export`: the Export panel's files, headless (same builders, same <run>/exports/)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+
+@dataclass
+class ExportArgs:
+    """Write the candidates figure, the return figure (PNG, SVG, PDF) or the 3D scene (HTML) of a run."""
+
+    run_dir: Path = Path("runs/smoke")
+    """Run folder (policy/, critic-*/, demos/); files go to <run-dir>/exports/."""
+    what: Literal["candidates", "returns", "scene"] = "candidates"
+    """candidates: the first decision of an episode; returns: one demo's return targets; scene: 3D HTML."""
+    name: str = ""
+    """File stem (sanitised); default: the value of --what."""
+    task: Literal["nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place"] = "nav-pick-nav-place"
+    """Task of the episode (candidates, scene)."""
+    layout_seed: int = 0
+    """Layout seed (candidates, scene)."""
+    episode_seed: int = 0
+    """Episode seed (candidates, scene)."""
+    selector: Literal["uncertainty", "softmax", "random", "single"] = "uncertainty"
+    """Candidate selector (candidates, scene)."""
+    num_candidates: int = 16
+    """K candidates of the decision (candidates, scene)."""
+    decisions: int = 1
+    """Decisions to run before exporting (1 = the one at the episode's start)."""
+    aggregation: Literal["uncertainty", "softmax", "none"] = "uncertainty"
+    """Critic folder critic-<aggregation> whose return files are drawn (returns)."""
+    episode: int = -1
+    """Demonstration id (returns); -1 = the first listed."""
+    mode: Literal["line", "heatmap"] = "line"
+    """Return figure style (returns)."""
+    iteration: int = -1
+    """Draw planning iterations 0..this one (returns); -1 = all."""
+    device: str = "cpu"
+    """Torch device of policy and critic."""
+
+
+def _export_returns(args: ExportArgs, stem: str) -> list[Path]:
+    from workbench.figures import returns_figure
+    from workbench.panels.export import export_returns_figure
+    from workbench.panels.returns import load_episode_iterations, load_returns_data
+
+    data = load_returns_data(args.run_dir)
+    if args.aggregation not in data.iterations:
+        raise FileNotFoundError(f"{args.run_dir}/critic-{args.aggregation}/returns: no iter_*.npz (run train-critic)")
+    demos = {d.episode_id: d for d in data.demos}
+    eid = args.episode if args.episode >= 0 else (data.demos[0].episode_id if data.demos else -1)
+    if eid not in demos:
+        raise ValueError(f"--episode {args.episode}: not in {args.run_dir} (ids {sorted(demos)[:10]} ...)")
+    its = [i for i in data.iterations[args.aggregation] if args.iteration < 0 or i <= args.iteration]
+    per_it = load_episode_iterations(args.run_dir, args.aggregation, eid, its)
+    if not per_it:
+        raise ValueError(f"demo {eid} has no return targets in critic-{args.aggregation}")
+    fig = returns_figure(per_it, eid, mode=args.mode, label=demos[eid].label, aggregation=args.aggregation)
+    return export_returns_figure(fig, args.run_dir, stem)
+
+
+def _export_with_scene(args: ExportArgs, stem: str) -> list[Path]:
+    import socket
+
+    from workbench.panels.export import export_candidates, export_scene_html
+    from workbench.panels.scene import EpisodeSettings
+    from workbench.panels.server import WorkbenchApp
+
+    with socket.socket() as s:  # a private port for the throw-away server
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    app = WorkbenchApp(args.run_dir, port=port, device=args.device, num_candidates=args.num_candidates,
+                       selector=args.selector, settings=EpisodeSettings(args.task, args.layout_seed, args.episode_seed))
+    try:
+        app.start()
+        if not app.session.wait_ready(900):
+            raise RuntimeError("the simulator did not start within 15 minutes")
+        for _ in range(args.decisions - 1):
+            app.session.call(lambda s: s._cmd_step(), timeout=900)
+        if args.what == "scene":
+            return [export_scene_html(app.server, args.run_dir, stem)]
+        view = app.session.decision
+        if view is None:
+            raise FileNotFoundError(f"{args.run_dir}: no decision to draw ({app.session.models.message})")
+        return export_candidates(view, args.run_dir, stem)
+    finally:
+        app.stop()
+
+
+def run(args: ExportArgs) -> None:
+    if not args.run_dir.exists():
+        raise FileNotFoundError(f"--run-dir {args.run_dir}: no such folder")
+    if args.num_candidates < 1 or args.decisions < 1:
+        raise ValueError("--num-candidates and --decisions must be >= 1")
+    from workbench.panels.export import sanitize_name
+
+    stem = sanitize_name(args.name or args.what, args.what)
+    paths = _export_returns(args, stem) if args.what == "returns" else _export_with_scene(args, stem)
+    for p in paths:
+        print(f"wrote {p}")

@@ -1,0 +1,188 @@
+"""`workbench train-policy`: train the multi-modal flow-matching policy on a run's demos.
+
+Reads ``<run>/demos`` (observations and actions only: the behaviour labels are never read)
+and writes ``<run>/policy/`` (checkpoints with model, EMA weights, optimizer and step;
+TensorBoard logs in ``tb/``). ``--resume`` continues the last checkpoint exactly; without it
+an existing checkpoint is an error. Architecture and optimisation defaults come from
+``--scale``; every flag given explicitly overrides its preset. See
+:mod:`workbench.models.train_policy` and :mod:`workbench.models.policy.model`.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal, Optional
+
+#: scale -> (FlowPolicyConfig values, PolicyTrainConfig values) over the dataclass defaults.
+SCALES: dict[str, tuple[dict, dict]] = {
+    # a minute or two on 2 CPU cores
+    "smoke": (dict(d_model=64, num_heads=4, denoiser_layers=2, cnn_channels=(8, 16, 32)),
+              dict(steps=300, batch_size=32, warmup_steps=30, ema_decay=0.99, checkpoint_every=100, log_every=10)),
+    # hours on 2 CPU cores (the default architecture)
+    "cpu": ({}, dict(steps=40_000, batch_size=64, warmup_steps=500, checkpoint_every=1000, log_every=50)),
+    # GPU
+    "paper": (dict(d_model=256, num_heads=8, condition_layers=2, denoiser_layers=6, cnn_channels=(32, 64, 128, 128)),
+              dict(steps=200_000, batch_size=256, warmup_steps=2000, ema_decay=0.9995, checkpoint_every=5000,
+                   log_every=100)),
+}
+_POLICY_FLAGS = ("context", "horizon", "stride", "d_model", "num_heads", "condition_layers", "denoiser_layers",
+                 "integration_steps", "integrator", "depth_max_m")
+_TRAIN_FLAGS = ("steps", "batch_size", "lr", "ema_decay", "checkpoint_every", "log_every", "val_fraction")
+
+
+@dataclass
+class TrainPolicyArgs:
+    """Train the flow-matching policy on the unlabeled demos of a run."""
+
+    run_dir: Path
+    """Run folder: reads <run>/demos (from `workbench collect`), writes <run>/policy."""
+    scale: Literal["smoke", "cpu", "paper"] = "cpu"
+    """Preset of architecture and steps (smoke: a minute or two on CPU, cpu: hours on 2 cores, paper: GPU)."""
+    device: Literal["cpu", "cuda"] = "cpu"
+    """Torch device."""
+    resume: bool = False
+    """Continue from the last checkpoint in <run>/policy (same optimizer state and step)."""
+    seed: int = 0
+    """Seed of initialisation, batches, noise and the train/validation split."""
+    steps: Optional[int] = None
+    """Total optimisation steps (default: the preset's; on --resume it may be raised to train longer)."""
+    batch_size: Optional[int] = None
+    """Samples per step (default: the preset's)."""
+    lr: Optional[float] = None
+    """Peak AdamW learning rate (default 3e-4)."""
+    ema_decay: Optional[float] = None
+    """Decay of the EMA weights used for sampling (default: the preset's)."""
+    checkpoint_every: Optional[int] = None
+    """Steps between checkpoints (default: the preset's)."""
+    log_every: Optional[int] = None
+    """Steps between TensorBoard points (default: the preset's)."""
+    val_fraction: Optional[float] = None
+    """Fraction of episodes held out for the validation loss (default 0.05)."""
+    context: Optional[int] = None
+    """C: observations per context (default 2)."""
+    horizon: Optional[int] = None
+    """H: actions per chunk (default 8)."""
+    stride: Optional[int] = None
+    """Steps between training samples of an episode (default 1)."""
+    d_model: Optional[int] = None
+    """Transformer width (default: the preset's)."""
+    num_heads: Optional[int] = None
+    """Attention heads (default: the preset's)."""
+    condition_layers: Optional[int] = None
+    """Self-attention layers over the condition tokens (default: the preset's)."""
+    denoiser_layers: Optional[int] = None
+    """Denoiser blocks over the action tokens (default: the preset's)."""
+    integration_steps: Optional[int] = None
+    """Default ODE steps per decision stored with the policy (default 10)."""
+    integrator: Optional[Literal["euler", "midpoint"]] = None
+    """Default ODE integrator stored with the policy (default euler)."""
+    depth_max_m: Optional[float] = None
+    """Depth clip in metres before normalisation (default 10)."""
+    max_episodes: Optional[int] = None
+    """Train on the first N episodes of the dataset only."""
+    threads: Optional[int] = None
+    """torch CPU threads (default: torch's choice)."""
+    progress: bool = True
+    """Show the tqdm progress bar."""
+
+
+def build_configs(args: TrainPolicyArgs, depth_shape: tuple[int, int], depth_keys: tuple[str, ...]):
+    """(FlowPolicyConfig, PolicyTrainConfig) of a fresh run: preset, then explicit flags."""
+    from workbench.models.policy import FlowPolicyConfig
+    from workbench.models.train_policy import PolicyTrainConfig
+
+    if args.scale not in SCALES:
+        raise ValueError(f"--scale must be one of {tuple(SCALES)}, got {args.scale!r}")
+    policy_values, train_values = (dict(v) for v in SCALES[args.scale])
+    policy_values.update({k: getattr(args, k) for k in _POLICY_FLAGS if getattr(args, k) is not None})
+    train_values.update({k: getattr(args, k) for k in _TRAIN_FLAGS if getattr(args, k) is not None})
+    try:
+        return (FlowPolicyConfig(depth_shape=depth_shape, depth_keys=depth_keys, **policy_values),
+                PolicyTrainConfig(seed=args.seed, **train_values))
+    except ValueError as exc:
+        raise ValueError(f"train-policy flags: {exc}") from None
+
+
+def resumed_configs(args: TrainPolicyArgs, checkpoint: Path):
+    """The configs stored in ``checkpoint`` with the explicitly given flags applied on top (an
+    architecture flag that disagrees is then reported by the training loop)."""
+    from workbench.models.policy import FlowPolicyConfig
+    from workbench.models.train_policy import PolicyTrainConfig
+
+    meta = json.loads((checkpoint / "config.json").read_text())
+    policy_values = dict(meta["config"])
+    policy_values.update({k: getattr(args, k) for k in _POLICY_FLAGS if getattr(args, k) is not None})
+    train_values = dict(meta.get("extra", {}).get("train_config", {}))
+    train_values.update({k: getattr(args, k) for k in _TRAIN_FLAGS if getattr(args, k) is not None})
+    train_values["seed"] = args.seed
+    try:
+        return FlowPolicyConfig.from_dict(policy_values), PolicyTrainConfig.from_dict(train_values)
+    except ValueError as exc:
+        raise ValueError(f"train-policy flags: {exc}") from None
+
+
+def load_demos(run_dir: Path, depth_keys: tuple[str, ...], depth_shape: tuple[int, int] | None, max_episodes: int | None):
+    """The run's episodes (never labels) with every observation key checked; the depth shape is
+    the dataset's unless given. Returns (trajectory path, episodes, depth shape)."""
+    from workbench.data.demos import find_trajectory, load_episodes
+    from workbench.data.episodes import validate_obs_keys
+
+    path = find_trajectory(run_dir)
+    episodes = load_episodes(path)
+    if max_episodes is not None:
+        if max_episodes < 1:
+            raise ValueError(f"--max-episodes must be >= 1, got {max_episodes}")
+        episodes = episodes[:max_episodes]
+    if not episodes:
+        raise ValueError(f"{path}: holds no episodes")
+    if depth_shape is None:
+        first = episodes[0]
+        for key in depth_keys:
+            if key not in first.obs:
+                raise ValueError(f"{path}:traj_{first.episode_id}: observation key '{key}' missing")
+        depth_shape = tuple(int(s) for s in first.obs[depth_keys[0]].shape[1:])
+    for ep in episodes:
+        validate_obs_keys(ep.obs, depth_shape, f"{path}:traj_{ep.episode_id}")
+    return path, episodes, tuple(depth_shape)
+
+
+def run(args: TrainPolicyArgs) -> None:
+    import torch
+
+    from workbench.data.episodes import DEPTH_KEYS
+    from workbench.models.checkpoint import latest_checkpoint
+    from workbench.models.policy.model import RUN_SUBDIR
+    from workbench.models.train_policy import train_policy
+
+    run_dir = Path(args.run_dir)
+    if not run_dir.is_dir():
+        raise FileNotFoundError(f"--run-dir {run_dir}: no such folder")
+    if args.device == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda: no CUDA device is available here")
+    if args.threads is not None:
+        if args.threads < 1:
+            raise ValueError(f"--threads must be >= 1, got {args.threads}")
+        torch.set_num_threads(args.threads)
+    out = run_dir / RUN_SUBDIR
+    existing = latest_checkpoint(out) if out.is_dir() else None
+    if existing is not None and not args.resume:
+        raise FileExistsError(f"{out}: already holds a policy checkpoint ({existing.name}); pass --resume to "
+                              "continue it or choose another --run-dir")
+    if existing is not None:
+        policy_config, train_config = resumed_configs(args, existing)
+        path, episodes, _ = load_demos(run_dir, policy_config.depth_keys, policy_config.depth_shape, args.max_episodes)
+    else:
+        if args.resume:
+            print(f"--resume: {out} has no checkpoint yet; starting a new policy")
+        path, episodes, depth_shape = load_demos(run_dir, DEPTH_KEYS, None, args.max_episodes)
+        policy_config, train_config = build_configs(args, depth_shape, DEPTH_KEYS)
+    print(f"train-policy: {len(episodes)} episodes from {path}; depth {policy_config.depth_shape}; "
+          f"C={policy_config.context} H={policy_config.horizon} stride={policy_config.stride}; "
+          f"{train_config.steps} steps of {train_config.batch_size} on {args.device}")
+    result = train_policy(episodes, out, policy_config, train_config, device=args.device, resume=args.resume,
+                          progress=args.progress, extra={"scale": args.scale, "trajectory": str(path)})
+    last = f"train loss {result.losses[-1][1]:.4f}" if result.losses else "nothing left to train"
+    val = f", val loss {result.val_loss:.4f}" if result.val_loss is not None else ""
+    print(f"policy at step {result.step}: {last}{val} -> {result.checkpoint}")
+

@@ -1,0 +1,313 @@
+"""Collect the unlabeled sub-task demonstration dataset (and skill-labeled full-task demos).
+
+Two passes per shard, so failed demos never cost rendering:
+
+1. the expert runs in a state-only env (``obs_mode="state_dict"``); only successful episodes
+   keep their action sequence;
+2. those actions are replayed in a fresh depth env with the same reset arguments (replay is
+   exact), recording the env's observations with depth as uint16 millimetres.
+
+Everything is written in ManiSkill's trajectory format (``traj_<i>/obs/<key>``, ``actions``,
+``rewards``, ``terminated``, ``truncated``, ``success``; json ``env_info`` + ``episodes`` with
+``reset_kwargs``). All modes share one env id, ``workbench/AnyEpisode-v0``, whose reset option
+``episode`` picks the mode, so ``python -m mani_skill.trajectory.replay_trajectory`` replays the
+merged file (with ``workbench.scenes.experts`` imported to register the env; ``workbench
+replay`` does that). The behaviour label is only in json ``episodes[i]["behavior"]``.
+
+Crash safety: work is split into shards of a few demos; a worker writes a shard under a
+temporary name and renames it when complete, so after a kill ``resume`` keeps every finished
+shard and redoes only unfinished ones. The merged trajectory is also written to a temporary name
+and renamed; nothing finished is rewritten in place.
+"""
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from workbench.data.demos import DEPTH_SCALE
+from workbench.data.episodes import DEPTH_KEYS, LABEL_KEY
+
+TRAJ_NAME = "trajectory.depth.pd_joint_delta_pos.physx_cpu"
+SHARDS_DIR = "shards"
+FULL_TASK_DIR = "full_task"
+SEED_RECORD = "episode_seeds.json"
+#: per-kind episode seed blocks (training seeds); eval uses seeds >= EVAL_SEED_START
+KIND_ORDER = ("nav_to_pick", "pick", "open_drawer", "pick_from_drawer", "nav_to_place", "place",
+              "nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place")
+SEED_BLOCK = 1_000_000
+EVAL_SEED_START = 100_000_000
+ATTEMPTS_PER_DEMO = 4  # seed budget per kept demo in a shard (experts that fail use up a seed)
+
+SCALES = {
+    "smoke": dict(per_mode=2, num_layouts=2, shard_size=1),
+    "cpu": dict(per_mode=150, num_layouts=50, shard_size=5),
+    "paper": dict(per_mode=6400, num_layouts=1000, shard_size=20),
+}
+
+
+@dataclass
+class CollectConfig:
+    run_dir: Path
+    modes: tuple[str, ...]
+    per_mode: int
+    num_layouts: int
+    shard_size: int = 5
+    workers: int = 2
+    resume: bool = False
+    full_task: bool = False
+    grasp_mode: str = "magic"
+    depth_resolution: int = 64
+    noise: bool = True
+    seed: int = 0
+    step_limit: int = 600
+
+
+@dataclass
+class Shard:
+    kind: str
+    index: int  # shard number within the kind
+    first_demo: int
+    demos: int
+    path: str
+    cfg: dict = field(default_factory=dict)
+
+
+def kind_seed_base(kind: str) -> int:
+    return KIND_ORDER.index(kind) * SEED_BLOCK
+
+
+def shards_for(cfg: CollectConfig, out_dir: Path) -> list[Shard]:
+    out = []
+    for kind in cfg.modes:
+        n = 0
+        k = 0
+        while n < cfg.per_mode:
+            m = min(cfg.shard_size, cfg.per_mode - n)
+            out.append(Shard(kind, k, n, m, str(out_dir / SHARDS_DIR / f"{kind}_{k:05d}.h5")))
+            n += m
+            k += 1
+    return out
+
+
+# ---------------------------------------------------------------------------------- env + expert
+def _make(obs_mode: str, cfg: dict):
+    import gymnasium as gym
+
+    from workbench.scenes.experts import ANY_EPISODE_ENV_ID
+
+    kw = dict(obs_mode=obs_mode, grasp_mode=cfg["grasp_mode"], depth_resolution=cfg["depth_resolution"])
+    return gym.make(ANY_EPISODE_ENV_ID, **kw), kw
+
+
+def _policy(kind: str, cfg: dict, seed: int):
+    from workbench.scenes.experts import TASK_PLANS, NoiseConfig, OracleComposition, make_expert
+
+    noise = NoiseConfig.diverse() if cfg["noise"] else NoiseConfig()
+    if kind in TASK_PLANS:
+        return OracleComposition(TASK_PLANS[kind], noise=noise, seed=seed)
+    return make_expert(kind, noise, seed)
+
+
+def run_expert(env, kind: str, layout_seed: int, episode_seed: int, cfg: dict) -> dict:
+    """Run the expert (or oracle composition) of ``kind`` once; returns actions, skills, success."""
+    reset_kwargs = dict(seed=int(episode_seed), options={"layout_seed": int(layout_seed), "episode": kind})
+    env.reset(**reset_kwargs)
+    pol = _policy(kind, cfg, cfg["seed"])
+    pol.reset(env, seed=episode_seed)
+    actions, info = [], {}
+    limit = cfg["step_limit"] if kind not in ("nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place") else 5000
+    for _ in range(limit):
+        a = pol.act(env)
+        actions.append(a)
+        _, _, _, _, info = env.step(a)
+        if pol.done or pol.failed:
+            break
+    success = bool(info.get("success", [False])[0]) and not pol.failed
+    skills = list(getattr(pol, "skills", []))
+    return dict(actions=np.array(actions, np.float32), skills=skills, success=success, reset_kwargs=reset_kwargs)
+
+
+def _obs_numpy(obs: dict) -> dict:
+    out = {}
+    for k, v in obs.items():
+        a = v[0].cpu().numpy() if hasattr(v, "cpu") else np.asarray(v)[0]
+        if k in DEPTH_KEYS:
+            a = np.clip(np.round(a * DEPTH_SCALE), 0, 65535).astype(np.uint16)
+        out[k] = a
+    return out
+
+
+def render_episode(env, demo: dict) -> dict | None:
+    """Replay ``demo['actions']`` in the depth env; None if the replay does not succeed."""
+    obs, _ = env.reset(**demo["reset_kwargs"])
+    frames = [_obs_numpy(obs)]
+    rewards, info = [], {}
+    for a in demo["actions"]:
+        obs, r, term, trunc, info = env.step(a)
+        frames.append(_obs_numpy(obs))
+        rewards.append(float(r[0]) if hasattr(r, "__len__") else float(r))
+    if not bool(info.get("success", [False])[0]):
+        return None
+    return dict(obs={k: np.stack([f[k] for f in frames]) for k in frames[0]}, rewards=np.array(rewards, np.float32))
+
+
+def _write_shard(path: Path, episodes: list[dict], env_info: dict) -> None:
+    """Write one shard (ManiSkill trajectory layout) to a temp name, then rename."""
+    tmp = path.with_name(path.stem + f".tmp{os.getpid()}.h5")
+    meta = {"env_info": env_info, "episodes": []}
+    with h5py.File(tmp, "w") as f:
+        for i, ep in enumerate(episodes):
+            g = f.create_group(f"traj_{i}")
+            og = g.create_group("obs")
+            for k, v in ep["obs"].items():
+                og.create_dataset(k, data=v, compression="gzip" if k in DEPTH_KEYS else None)
+            t = len(ep["actions"])
+            g.create_dataset("actions", data=ep["actions"].astype(np.float32))
+            g.create_dataset("rewards", data=ep["rewards"].astype(np.float32))
+            g.create_dataset("terminated", data=np.zeros(t, bool))
+            g.create_dataset("truncated", data=np.zeros(t, bool))
+            succ = np.zeros(t, bool)
+            succ[-1] = True
+            g.create_dataset("success", data=succ)
+            if ep.get("skills"):
+                from workbench.scenes.tasks import BEHAVIOR_MODES
+
+                g.create_dataset("skill", data=np.array([BEHAVIOR_MODES.index(s) for s in ep["skills"][:t]], np.int8))
+            meta["episodes"].append(dict(
+                episode_id=i, episode_seed=ep["reset_kwargs"]["seed"], reset_kwargs=ep["reset_kwargs"],
+                control_mode="pd_joint_delta_pos", elapsed_steps=t, layout_seed=ep["reset_kwargs"]["options"]["layout_seed"],
+                **{LABEL_KEY: ep["kind"]}))
+    tmp_json = tmp.with_suffix(".json")
+    tmp_json.write_text(json.dumps(meta, indent=1))
+    os.replace(tmp_json, path.with_suffix(".json"))
+    os.replace(tmp, path)
+
+
+_ENVS: dict = {}
+
+
+def _worker_envs(cfg: dict):
+    key = (cfg["grasp_mode"], cfg["depth_resolution"])
+    if key not in _ENVS:
+        state_env, _ = _make("state_dict", cfg)
+        depth_env, kw = _make("depth", cfg)
+        _ENVS[key] = (state_env, depth_env, kw)
+    return _ENVS[key]
+
+
+def collect_shard(shard: Shard) -> dict:
+    """Run one shard to completion and write it; returns counts for the progress bar."""
+    from workbench.scenes.experts import ANY_EPISODE_ENV_ID
+    from workbench.scenes.layout import TRAIN_LAYOUTS
+
+    cfg = shard.cfg
+    state_env, depth_env, kw = _worker_envs(cfg)
+    base = kind_seed_base(shard.kind) + shard.first_demo * ATTEMPTS_PER_DEMO
+    kept, attempts, steps = [], 0, 0
+    for j in range(shard.demos * ATTEMPTS_PER_DEMO):
+        if len(kept) == shard.demos:
+            break
+        seed = base + j
+        layout = TRAIN_LAYOUTS[seed % cfg["num_layouts"]]
+        attempts += 1
+        demo = run_expert(state_env, shard.kind, layout, seed, cfg)
+        if not demo["success"]:
+            continue
+        rendered = render_episode(depth_env, demo)
+        if rendered is None:
+            continue
+        steps += len(demo["actions"])
+        kept.append(dict(demo, **rendered, kind=shard.kind))
+    env_info = dict(env_id=ANY_EPISODE_ENV_ID, max_episode_steps=5000,
+                    env_kwargs=dict(kw, control_mode="pd_joint_delta_pos", sim_backend="physx_cpu",
+                                    render_backend="sapien_cpu", reward_mode="sparse"))
+    _write_shard(Path(shard.path), kept, env_info)
+    return dict(kind=shard.kind, kept=len(kept), attempts=attempts, steps=steps)
+
+
+def _is_complete(path: Path) -> bool:
+    if not (path.exists() and path.with_suffix(".json").exists()):
+        return False
+    try:
+        with h5py.File(path, "r"):
+            return True
+    except OSError:
+        return False
+
+
+def merge(paths: list[Path], out: Path) -> Path:
+    """Merge finished shards into ``out`` (temp name + rename; ``out`` must not exist)."""
+    from mani_skill.trajectory.merge_trajectory import merge_trajectories
+
+    if out.exists():
+        raise FileExistsError(f"{out}: exists; refusing to overwrite a dataset (use a new --run-dir)")
+    tmp = out.with_name(out.name.replace(".h5", ".merging.h5"))
+    merge_trajectories(str(tmp), [str(p) for p in paths])
+    os.replace(tmp.with_suffix(".json"), out.with_suffix(".json"))
+    os.replace(tmp, out)
+    return out
+
+
+def collect(cfg: CollectConfig, progress: bool = True) -> Path:
+    """Collect (or resume) the dataset of ``cfg``; returns the merged trajectory h5 path."""
+    from tqdm import tqdm
+
+    out_dir = Path(cfg.run_dir) / "demos"
+    if cfg.full_task:
+        out_dir = out_dir / FULL_TASK_DIR
+    final = out_dir / f"{TRAJ_NAME}.h5"
+    if final.exists():
+        raise FileExistsError(f"{final}: exists; the collection is finished (use a new --run-dir)")
+    shard_dir = out_dir / SHARDS_DIR
+    if shard_dir.exists() and any(shard_dir.glob("*.h5")) and not cfg.resume:
+        raise FileExistsError(f"{shard_dir}: holds shards of an unfinished collection; pass --resume to continue it")
+    shard_dir.mkdir(parents=True, exist_ok=True)
+    for stale in shard_dir.glob("*.tmp*"):  # a killed worker's partial shard
+        stale.unlink()
+    cfg_dict = asdict(cfg)
+    cfg_dict["run_dir"] = str(cfg.run_dir)
+    shards = shards_for(cfg, out_dir)
+    for s in shards:
+        s.cfg = cfg_dict
+    todo = [s for s in shards if not _is_complete(Path(s.path))]
+    stats = {k: [0, 0] for k in cfg.modes}
+    t0 = time.time()
+    bar = tqdm(total=sum(s.demos for s in shards), initial=sum(s.demos for s in shards if s not in todo),
+               desc="collect", unit="demo", disable=not progress)
+
+    def update(res):
+        stats[res["kind"]][0] += res["kept"]
+        stats[res["kind"]][1] += res["attempts"]
+        bar.update(res["kept"])
+        rate = sum(v[0] for v in stats.values()) / max(time.time() - t0, 1e-6)
+        bar.set_postfix_str(f"{rate:.2f} demo/s " + " ".join(f"{k}:{v[0]}/{v[1]}" for k, v in stats.items() if v[1]))
+
+    if cfg.workers <= 1 or len(todo) <= 1:
+        for s in todo:
+            update(collect_shard(s))
+    else:
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(cfg.workers) as pool:
+            for res in pool.imap_unordered(collect_shard, todo):
+                update(res)
+    bar.close()
+    record = out_dir / SEED_RECORD
+    seeds: dict[str, list[int]] = {}
+    layouts: set[int] = set()
+    for s in shards:
+        meta = json.loads(Path(s.path).with_suffix(".json").read_text())
+        for e in meta["episodes"]:
+            seeds.setdefault(s.kind, []).append(int(e["episode_seed"]))
+            layouts.add(int(e["layout_seed"]))
+    tmp = record.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(dict(train_episode_seeds=seeds, train_layouts=sorted(layouts),
+                                   eval_episode_seed_start=EVAL_SEED_START, expert_stats=stats), indent=1))
+    os.replace(tmp, record)
+    return merge([Path(s.path) for s in shards], final)

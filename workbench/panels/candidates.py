@@ -1,0 +1,200 @@
+"""Candidates panel: the K chunks of the current decision as ghost trajectories.
+
+Each candidate is drawn twice in the 3D scene: its commanded base path on the floor and its
+end-effector path (both from :func:`workbench.runners.kinematics.chunk_ghosts`), coloured by the
+critic's Q on a viridis scale (legend in the panel); the chosen chunk is drawn thicker in magenta.
+All K paths of a kind are one ``add_line_segments`` node whose ``points``/``colors`` are replaced
+at each decision (about a millisecond for K=16, see benchmarks/ui_latency.py).
+
+The selector toggle re-runs the choice on the same candidates (``ChunkAgent.rescore``); before
+any action of the chunk has run, the new choice is also what gets executed.
+"""
+from __future__ import annotations
+
+import html
+import time
+
+import numpy as np
+
+from workbench.panels.scene import SELECTORS, DecisionView, SceneSession
+
+CHOSEN_RGB = (222, 45, 190)  # magenta: outside the viridis range, readable on the grey floor
+NO_SCORE_RGB = (90, 150, 220)
+BASE_Z = 0.015  # base ghosts float just above the floor
+COLORMAP = "viridis"
+
+
+def score_colors(scores: np.ndarray | None, k: int) -> np.ndarray:
+    """(K, 3) uint8 colours: viridis over [min, max] of the scores (flat blue without scores)."""
+    if scores is None:
+        return np.tile(np.array(NO_SCORE_RGB, np.uint8), (k, 1))
+    from matplotlib import colormaps
+
+    s = np.asarray(scores, np.float64)
+    span = s.max() - s.min()
+    u = (s - s.min()) / span if span > 1e-12 else np.full_like(s, 0.5)
+    return (colormaps[COLORMAP](u)[:, :3] * 255).round().astype(np.uint8)
+
+
+def path_segments(paths: np.ndarray, colors: np.ndarray, z_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Polylines (K, P, 3) -> line segments (K*(P-1), 2, 3) and per-point colours (K*(P-1), 2, 3)."""
+    p = np.asarray(paths, np.float32).copy()
+    p[..., 2] += z_offset
+    seg = np.stack([p[:, :-1], p[:, 1:]], axis=2).reshape(-1, 2, 3)
+    col = np.repeat(np.asarray(colors, np.uint8)[:, None, None, :], p.shape[1] - 1, axis=1)
+    col = np.broadcast_to(col, (p.shape[0], p.shape[1] - 1, 2, 3)).reshape(-1, 2, 3)
+    return seg, np.ascontiguousarray(col)
+
+
+def legend_html(scores: np.ndarray | None) -> str:
+    if scores is None:
+        return "<div style='font-size:0.85em'>no critic: candidates uncoloured</div>"
+    from matplotlib import colormaps
+
+    stops = ", ".join(
+        "rgb({},{},{}) {:.0f}%".format(*(np.array(colormaps[COLORMAP](u)[:3]) * 255).astype(int), 100 * u)
+        for u in np.linspace(0, 1, 6))
+    lo, hi = float(np.min(scores)), float(np.max(scores))
+    r, g, b = CHOSEN_RGB
+    return (
+        "<div style='font-size:0.85em;line-height:1.4'>"
+        f"<div>critic Q (colour of each ghost)</div>"
+        f"<div style='height:12px;border-radius:3px;background:linear-gradient(90deg,{stops})'></div>"
+        f"<div style='display:flex;justify-content:space-between'><span>{lo:.3f}</span><span>{hi:.3f}</span></div>"
+        f"<div><span style='display:inline-block;width:22px;height:5px;background:rgb({r},{g},{b});"
+        "vertical-align:middle'></span> chosen chunk &nbsp; thin: base path on the floor &nbsp; "
+        "dots: end-effector path</div></div>")
+
+
+def scores_html(view: DecisionView, max_rows: int = 32) -> str:
+    """The K scores, best first, each with a bar in its ghost's colour; the chosen row highlighted."""
+    k = len(view.candidates)
+    if view.scores is None:
+        return f"<div>{k} candidates, no critic scores; chosen <b>#{view.chosen}</b> ({view.selector})</div>"
+    colors = score_colors(view.scores, k)
+    order = np.argsort(-view.scores)
+    lo, hi = float(view.scores.min()), float(view.scores.max())
+    rows = []
+    for rank, i in enumerate(order[:max_rows], 1):
+        frac = (view.scores[i] - lo) / (hi - lo) if hi > lo else 1.0
+        r, g, b = (int(c) for c in colors[i])
+        chosen = i == view.chosen
+        style = f"background:rgba({CHOSEN_RGB[0]},{CHOSEN_RGB[1]},{CHOSEN_RGB[2]},0.15);font-weight:600" if chosen else ""
+        mark = " ◀ chosen" if chosen else ""
+        rows.append(f"<tr style='{style}'><td style='text-align:right'>{rank}</td><td>#{i}</td>"
+                    f"<td style='text-align:right;font-family:monospace'>{view.scores[i]:.4f}</td>"
+                    f"<td style='width:45%'><div style='height:9px;width:{8 + 92 * frac:.0f}%;background:rgb({r},{g},{b});"
+                    f"border-radius:2px'></div></td><td>{mark}</td></tr>")
+    head = "<tr><th>rank</th><th>cand.</th><th>Q</th><th></th><th></th></tr>"
+    return ("<table style='width:100%;font-size:0.82em;border-collapse:collapse'>" + head + "".join(rows) + "</table>")
+
+
+class CandidatesPanel:
+    def __init__(self, app, container):
+        self.app = app
+        server = app.server
+        self.view: DecisionView | None = None
+        self.last_update_ms = 0.0  # decision result -> scene nodes + GUI updated (benchmarked)
+        self._handles: dict[str, object] = {}
+        with container:
+            self.notice = server.gui.add_markdown("")
+            self.summary = server.gui.add_markdown("*no decision yet*")
+            self.selector = server.gui.add_button_group("Selector", list(SELECTORS),
+                                                        hint="re-runs the choice on the same candidates")
+            self.num_candidates = server.gui.add_number("Candidates K", app.session.num_candidates, min=1, max=64,
+                                                        step=1, hint="applies from the next decision")
+            self.show_base = server.gui.add_checkbox("Base paths", True)
+            self.show_ee = server.gui.add_checkbox("End-effector paths", True)
+            self.legend = server.gui.add_html(legend_html(None))
+            with server.gui.add_folder("Scores", expand_by_default=True):
+                self.table = server.gui.add_html("")
+        self.selector.on_click(lambda ev: app.session.submit("set_selector", str(ev.target.value)))
+        self.num_candidates.on_update(lambda _: app.session.submit("set_num_candidates", int(self.num_candidates.value)))
+        self.show_base.on_update(lambda _: self._set_visible())
+        self.show_ee.on_update(lambda _: self._set_visible())
+        app.session.add_listener(self)
+
+    # listener hooks (worker thread)
+    def on_scene_built(self, session: SceneSession) -> None:
+        self._handles = {}  # the mirror cleared the scene's nodes of the old layout only; ours are re-made lazily
+        self._clear()
+
+    def on_state(self, session: SceneSession, state) -> None:
+        if not session.agent_ready:
+            self.notice.content = ("⚠️ **No trained policy in this run.** " + html.escape(session.models.message)
+                                   + "\n\nThe scene steps with zero actions. Start the smoke pipeline in the **Jobs** tab.")
+        elif set(session.available_selectors()) != set(SELECTORS):
+            missing = [s for s in SELECTORS if s not in session.available_selectors()]
+            self.notice.content = f"Selectors without a matching critic: {', '.join(missing)}"
+        else:
+            self.notice.content = ""
+        if self.view is not None and state.t == 0 and session.decision is None:
+            self.view = None
+            self._clear()
+
+    def on_decision(self, session: SceneSession, view: DecisionView) -> None:
+        self.show(view)
+
+    # drawing
+    def _clear(self) -> None:
+        for name in ("base", "ee", "chosen_base", "chosen_ee", "ee_dots"):
+            h = self._handles.pop(name, None)
+            if h is not None:
+                h.remove()
+        self.summary.content = "*no decision yet*"
+        self.table.content = ""
+
+    def _set_visible(self) -> None:
+        for name, h in self._handles.items():
+            h.visible = bool(self.show_ee.value if "ee" in name else self.show_base.value)
+
+    def _lines(self, name: str, seg: np.ndarray, col: np.ndarray, thickness: float) -> None:
+        h = self._handles.get(name)
+        if h is not None and np.shape(h.points) == seg.shape:
+            h.points = seg
+            h.colors = col
+        else:
+            if h is not None:
+                h.remove()
+            visible = bool(self.show_ee.value if "ee" in name else self.show_base.value)
+            self._handles[name] = self.app.server.scene.add_line_segments(
+                f"/candidates/{name}", seg, col, thickness=thickness, visible=visible)
+
+    def show(self, view: DecisionView) -> float:
+        """Draw a decision; returns the milliseconds from ``view.result_time`` to the last update."""
+        self.view = view
+        k = len(view.candidates)
+        colors = score_colors(view.scores, k)
+        others = np.array([i for i in range(k) if i != view.chosen], int)
+        scene = self.app.server.scene
+        with self.app.server.atomic():
+            if len(others):
+                seg, col = path_segments(view.base_paths[others], colors[others], BASE_Z)
+                self._lines("base", seg, col, 0.012)
+                seg, col = path_segments(view.ee_paths[others], colors[others])
+                self._lines("ee", seg, col, 0.008)
+            chosen_rgb = np.array([CHOSEN_RGB], np.uint8)
+            seg, col = path_segments(view.base_paths[[view.chosen]], chosen_rgb, BASE_Z + 0.002)
+            self._lines("chosen_base", seg, col, 0.035)
+            seg, col = path_segments(view.ee_paths[[view.chosen]], chosen_rgb)
+            self._lines("chosen_ee", seg, col, 0.02)
+            dots = view.ee_paths[:, -1].astype(np.float32)
+            dot_col = colors.copy()
+            dot_col[view.chosen] = CHOSEN_RGB
+            h = self._handles.get("ee_dots")
+            if h is not None and np.shape(h.points) == dots.shape:
+                h.points, h.colors = dots, dot_col
+            else:
+                if h is not None:
+                    h.remove()
+                self._handles["ee_dots"] = scene.add_point_cloud("/candidates/ee_dots", dots, dot_col,
+                                                                 point_size=0.035, point_shape="circle",
+                                                                 visible=bool(self.show_ee.value))
+            q = "" if view.scores is None else f" · Q = {view.scores[view.chosen]:.4f}"
+            self.summary.content = (f"**Decision {view.number}** at t = {view.t} · K = {k} · "
+                                    f"chosen **#{view.chosen}** by **{view.selector}**{q} · "
+                                    f"decided in {view.decide_ms:.0f} ms")
+            self.legend.content = legend_html(view.scores)
+            self.table.content = scores_html(view)
+        self.last_update_ms = (time.perf_counter() - view.result_time) * 1000.0 if view.result_time else 0.0
+        return self.last_update_ms

@@ -1,0 +1,205 @@
+"""Returns panel: one demonstration's per-step return targets before and after in-sample planning.
+
+Reads ``<run>/critic-<aggregation>/returns/iter_<i>.npz`` (written by train-critic; iteration 0
+is the plain discounted return, i.e. "no planning") and the trajectory JSON of ``<run>/demos``
+for episode lengths. The hidden behaviour label is read (``load_behavior_labels``) only to filter
+and caption the list: a diagnostic, never an input of the method.
+"""
+from __future__ import annotations
+
+import json
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+ALL = "(all)"
+
+
+@dataclass
+class DemoInfo:
+    episode_id: int
+    length: int
+    label: str | None
+
+    def option(self) -> str:
+        lab = f" · {self.label}" if self.label else ""
+        return f"demo {self.episode_id}{lab} · {self.length} steps"
+
+
+@dataclass
+class ReturnsData:
+    """Everything the panel shows of one run (loaded once per refresh)."""
+
+    run_dir: Path
+    demos: list[DemoInfo] = field(default_factory=list)
+    aggregations: list[str] = field(default_factory=list)
+    iterations: dict[str, list[int]] = field(default_factory=dict)
+    message: str = ""
+
+    def filtered(self, label: str = ALL, min_len: int = 0, max_len: int | None = None, aggregation: str | None = None
+                 ) -> list[DemoInfo]:
+        return [d for d in self.demos
+                if (label == ALL or d.label == label) and d.length >= min_len and (max_len is None or d.length <= max_len)]
+
+    def labels(self) -> list[str]:
+        return sorted({d.label for d in self.demos if d.label})
+
+
+def return_iterations(critic_dir: Path) -> list[int]:
+    """Iterations with a return file, ascending (an iteration still training already has its targets)."""
+    its = []
+    for p in (critic_dir / "returns").glob("iter_*.npz"):
+        try:
+            its.append(int(p.stem.split("_", 1)[1]))
+        except ValueError:
+            continue
+    return sorted(its)
+
+
+def load_returns_data(run_dir: Path | str) -> ReturnsData:
+    run_dir = Path(run_dir)
+    data = ReturnsData(run_dir)
+    for d in sorted(run_dir.glob("critic-*")):
+        its = return_iterations(d)
+        if its:
+            agg = d.name.split("-", 1)[1]
+            data.aggregations.append(agg)
+            data.iterations[agg] = its
+    labels: dict[int, str] = {}
+    lengths: dict[int, int] = {}
+    try:
+        from workbench.data.demos import find_trajectory, load_behavior_labels
+
+        traj = find_trajectory(run_dir)
+        meta = json.loads(traj.with_suffix(".json").read_text())
+        lengths = {int(e["episode_id"]): int(e.get("elapsed_steps", 0)) for e in meta.get("episodes", [])}
+        labels = load_behavior_labels(traj)  # diagnostic only: filter and caption
+    except (FileNotFoundError, ValueError, KeyError, json.JSONDecodeError) as exc:
+        data.message = f"no demonstrations listed ({exc})"
+    if not lengths and data.aggregations:
+        # no trajectory JSON: take the episodes (and their last decision time) from a return file
+        from workbench.models.train_critic import read_returns, returns_path
+
+        agg = data.aggregations[0]
+        _, eps = read_returns(returns_path(run_dir / f"critic-{agg}", data.iterations[agg][0]))
+        lengths = {e: int(er.t.max()) + 1 for e, er in eps.items()}
+    data.demos = [DemoInfo(e, n, labels.get(e)) for e, n in sorted(lengths.items())]
+    if not data.aggregations:
+        data.message = (data.message + "; " if data.message else "") + f"no return files under {run_dir}/critic-*/returns (run train-critic)"
+    return data
+
+
+def load_episode_iterations(run_dir: Path | str, aggregation: str, episode_id: int, iterations: list[int]) -> dict:
+    """{iteration: EpisodeReturns} of one episode."""
+    from workbench.models.train_critic import read_returns, returns_path
+
+    out = {}
+    for it in iterations:
+        _, eps = read_returns(returns_path(Path(run_dir) / f"critic-{aggregation}", it))
+        if episode_id in eps:
+            out[it] = eps[episode_id]
+    return out
+
+
+class ReturnsPanel:
+    def __init__(self, app, container):
+        self.app = app
+        gui = app.server.gui
+        self._lock = threading.Lock()
+        self.data = ReturnsData(app.run_dir)
+        with container:
+            self.message = gui.add_markdown("")
+            self.aggregation = gui.add_dropdown("Critic", ["-"], initial_value="-")
+            with gui.add_folder("Filter demos"):
+                self.label = gui.add_dropdown("Hidden label", [ALL], initial_value=ALL,
+                                              hint="behaviour label, shown as a diagnostic only")
+                self.min_len = gui.add_number("Min length", 0, min=0, step=1)
+                self.max_len = gui.add_number("Max length", 100000, min=0, step=1)
+            self.demo = gui.add_dropdown("Demonstration", ["-"], initial_value="-")
+            self.mode = gui.add_button_group("View", ["line", "heatmap"])
+            self.iteration = gui.add_slider("Planning iteration", 0, 1, 1, 0, hint="show iterations 0 .. this one")
+            self.refresh = gui.add_button("Refresh", icon="refresh", hint="re-read the return files")
+            self.image = gui.add_image(np.full((8, 8, 3), 255, np.uint8), label="returns", format="png")
+            self.caption = gui.add_markdown("")
+        self._mode = "line"
+        self.refresh.on_click(lambda _: self.reload())
+        self.aggregation.on_update(lambda _: self._on_aggregation())
+        for h in (self.label, self.min_len, self.max_len):
+            h.on_update(lambda _: self._refilter())
+        self.demo.on_update(lambda _: self.redraw())
+        self.iteration.on_update(lambda _: self.redraw())
+        self.mode.on_click(lambda ev: self._set_mode(str(ev.target.value)))
+        self.reload()
+
+    def on_run_changed(self, run_dir: Path) -> None:
+        self.reload()
+
+    def _set_mode(self, mode: str) -> None:
+        self._mode = mode
+        self.redraw()
+
+    def reload(self) -> None:
+        self.data = load_returns_data(self.app.run_dir)
+        self.message.content = f"⚠️ {self.data.message}" if self.data.message else ""
+        aggs = self.data.aggregations or ["-"]
+        self.aggregation.options = aggs
+        if self.aggregation.value not in aggs:
+            self.aggregation.value = aggs[0]
+        self.label.options = [ALL] + self.data.labels()
+        if self.data.demos:
+            self.max_len.value = max(d.length for d in self.data.demos)
+        self._on_aggregation()
+
+    def _on_aggregation(self) -> None:
+        its = self.data.iterations.get(str(self.aggregation.value), [0])
+        top = max(its)
+        self.iteration.max = max(top, 1)
+        self.iteration.value = top
+        self._refilter()
+
+    def _refilter(self) -> None:
+        demos = self.data.filtered(str(self.label.value), int(self.min_len.value), int(self.max_len.value))
+        options = [d.option() for d in demos] or ["-"]
+        self.demo.options = options
+        if self.demo.value not in options:
+            self.demo.value = options[0]
+        self.redraw()
+
+    def selected_demo(self) -> DemoInfo | None:
+        for d in self.data.demos:
+            if d.option() == self.demo.value:
+                return d
+        return None
+
+    def current_figure(self):
+        """The figure on screen (also what the Export panel writes), or None."""
+        from workbench.figures import returns_figure
+
+        demo = self.selected_demo()
+        agg = str(self.aggregation.value)
+        if demo is None or agg not in self.data.iterations:
+            return None
+        its = [i for i in self.data.iterations[agg] if i <= int(self.iteration.value)]
+        per_it = load_episode_iterations(self.data.run_dir, agg, demo.episode_id, its)
+        if not per_it:
+            return None
+        return returns_figure(per_it, demo.episode_id, mode=self._mode, label=demo.label, aggregation=agg)
+
+    def redraw(self) -> None:
+        from workbench.figures import figure_to_rgb
+
+        with self._lock:
+            try:
+                fig = self.current_figure()
+            except ValueError as exc:
+                self.caption.content = f"⚠️ {exc}"
+                return
+            if fig is None:
+                self.caption.content = "*nothing to show: pick a critic run with return files and a demonstration*"
+                return
+            self.image.image = figure_to_rgb(fig, dpi=120)
+            demo = self.selected_demo()
+            self.caption.content = (f"demo {demo.episode_id}: return targets up to planning iteration "
+                                    f"{int(self.iteration.value)} ({self._mode}); iteration 0 = plain returns, no planning")

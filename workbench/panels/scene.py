@@ -1,0 +1,627 @@
+"""The shared SAPIEN session and the Scene panel.
+
+:class:`SceneSession` owns the env, the decision-time agent and a worker thread. Everything that
+touches the simulator runs in that thread; GUI callbacks only :meth:`~SceneSession.submit`
+commands, so a slow step never blocks the page or another tab. Listeners registered with
+:meth:`~SceneSession.add_listener` are called in the worker thread after each step, each
+decision and each (re)build of the scene.
+
+Stepping: the agent decides a chunk of H actions from the context of the last C observations
+(start-padded by repeating the first one, the convention of :mod:`workbench.data.samples`) and the
+session executes its first ``execute_horizon`` actions. *Step* runs to the next decision and
+stops there, before executing any of it, so the candidates on screen are those of the state on
+screen and a selector toggle still changes what will be executed. Without a policy checkpoint the
+robot executes zero actions (it stands still), one chunk length per *Step*.
+
+:class:`SceneMirror` mirrors every render body of the SAPIEN scene into viser meshes once and then
+only moves the nodes whose pose changed.
+"""
+from __future__ import annotations
+
+import queue
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+TASKS = ("nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place")
+SELECTORS = ("uncertainty", "softmax", "random", "single")
+ROBOT_GREY = (198, 203, 210)  # Fetch's meshes are textured white; a light grey reads better
+FLOOR_COLOR = (146, 143, 134)  # darker than walls and furniture tops, so paths read
+
+
+@dataclass
+class EpisodeSettings:
+    """What the Scene panel's reset uses."""
+
+    task: str = "nav-pick-nav-place"
+    layout_seed: int = 0
+    episode_seed: int = 0
+    num_targets: int = 1
+
+
+@dataclass
+class DecisionView:
+    """One decision as the panels show it (no env references: safe to use from any thread)."""
+
+    number: int  # decisions since the last reset, from 1
+    t: int  # env step at which it was made
+    candidates: np.ndarray  # (K, H, 10)
+    scores: np.ndarray | None  # (K,) critic Q, None without a critic
+    chosen: int
+    selector: str
+    context: dict[str, np.ndarray]  # the (C, ...) observations the policy saw
+    base_pose: np.ndarray  # (3,) x, y, yaw at decision time
+    arm_qpos: np.ndarray  # (7,)
+    base_paths: np.ndarray  # (K, H+1, 3) world xyz
+    ee_paths: np.ndarray  # (K, H+1, 3) world xyz
+    object_world: np.ndarray  # (3,)
+    target_world: np.ndarray  # (3,)
+    layout: Any  # HomeLayout (plain geometry, for the top-down figure)
+    settings: EpisodeSettings
+    decide_ms: float
+    result_time: float = 0.0  # time.perf_counter() when the decision came back
+    raw: Any = None  # the agent's Decision (for agent.rescore)
+
+
+@dataclass
+class SceneState:
+    settings: EpisodeSettings
+    t: int = 0
+    playing: bool = False
+    targets_done: int = 0
+    success: bool = False
+    finished: bool = False
+    return_sum: float = 0.0
+    step_ms: float = 0.0
+    message: str = ""
+    obs: dict[str, np.ndarray] = field(default_factory=dict)  # latest obs, batch dim dropped
+    base_pose: np.ndarray = field(default_factory=lambda: np.zeros(3))  # x, y, yaw now
+
+
+# ------------------------------------------------------------------------------------ models
+@dataclass
+class LoadedModels:
+    policy: Any = None
+    critics: dict[str, Any] = field(default_factory=dict)  # aggregation -> Critic
+    message: str = ""
+
+
+def load_models(run_dir: Path, device: str = "cpu") -> LoadedModels:
+    """Policy from ``<run>/policy`` and every critic ``<run>/critic-<aggregation>`` that exists.
+    Missing pieces are reported in ``message``, never raised: the page still opens."""
+    out = LoadedModels()
+    notes = []
+    policy_dir = Path(run_dir) / "policy"
+    if policy_dir.exists():
+        try:
+            from workbench.models.policy import FlowMatchingPolicy
+
+            out.policy = FlowMatchingPolicy.from_checkpoint(policy_dir, device)
+        except (FileNotFoundError, ValueError, KeyError) as exc:
+            notes.append(f"policy not loaded ({exc})")
+    else:
+        notes.append(f"no policy checkpoint in {policy_dir} (run train-policy or the smoke pipeline)")
+    for agg in ("uncertainty", "softmax", "none"):
+        d = Path(run_dir) / f"critic-{agg}"
+        if d.is_dir() and any(d.iterdir()):
+            try:
+                from workbench.models.critic import Critic
+
+                out.critics[agg] = Critic.from_checkpoint(d, device)
+            except (FileNotFoundError, ValueError, KeyError) as exc:
+                notes.append(f"critic-{agg} not loaded ({exc})")
+    if not out.critics:
+        notes.append(f"no critic checkpoint in {run_dir}/critic-* (run train-critic)")
+    out.message = "; ".join(notes)
+    return out
+
+
+def critic_for_selector(models: LoadedModels, selector: str):
+    """The critic whose aggregation matches the selector; random/single take any (scores for display)."""
+    if selector in ("uncertainty", "softmax"):
+        return models.critics.get(selector)
+    for agg in ("uncertainty", "softmax", "none"):
+        if agg in models.critics:
+            return models.critics[agg]
+    return None
+
+
+# ------------------------------------------------------------------------------------ session
+class SceneSession:
+    """One env + agent shared by every browser tab, driven by a worker thread."""
+
+    def __init__(self, run_dir: Path, device: str = "cpu", num_candidates: int = 16, selector: str = "uncertainty",
+                 depth_resolution: int = 64, seed: int = 0, settings: EpisodeSettings | None = None,
+                 max_rate_hz: float = 20.0):
+        self.run_dir = Path(run_dir)
+        self.device = device
+        self.num_candidates = int(num_candidates)
+        self.selector = selector
+        self.depth_resolution = depth_resolution
+        self.seed = seed
+        self.max_rate_hz = max_rate_hz
+        self.settings = settings or EpisodeSettings()
+        self.state = SceneState(settings=self.settings, message="starting the simulator ...")
+        self.models = LoadedModels(message="models not loaded yet")
+        self.decision: DecisionView | None = None
+        self.env = None
+        self._env_key: tuple | None = None
+        self._agents: dict[str, Any] = {}
+        self._actions: list[np.ndarray] = []  # the rest of the chunk being executed
+        self._chunk_started = False
+        self._history: list[dict[str, np.ndarray]] = []
+        self._commands: queue.Queue = queue.Queue()
+        self._listeners: list[Any] = []
+        self._stop = threading.Event()
+        self._ready = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="scene-session", daemon=True)
+        self._lock = threading.Lock()
+        self._decision_count = 0
+
+    # -- public API (any thread) --------------------------------------------------------------
+    def start(self) -> "SceneSession":
+        self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 10.0) -> None:
+        self._stop.set()
+        self._commands.put(None)
+        self._thread.join(timeout)
+
+    def wait_ready(self, timeout: float = 300.0) -> bool:
+        return self._ready.wait(timeout)
+
+    def add_listener(self, listener) -> None:
+        """``listener`` may define ``on_scene_built(session)``, ``on_state(session, state)`` and
+        ``on_decision(session, view)``; all are called in the worker thread."""
+        self._listeners.append(listener)
+
+    def submit(self, name: str, *args) -> None:
+        """Queue a command for the worker: reset(settings) | play | pause | step | step_action |
+        set_selector(name) | set_num_candidates(k) | reload_models(run_dir)."""
+        if name not in self._COMMANDS:
+            raise ValueError(f"unknown scene command {name!r}")
+        self._commands.put((name, args))
+
+    def call(self, fn: Callable[["SceneSession"], Any], timeout: float = 120.0) -> Any:
+        """Run ``fn(session)`` in the worker thread (it owns the env) and return its result."""
+        done = threading.Event()
+        box: dict[str, Any] = {}
+
+        def job(session):
+            try:
+                box["value"] = fn(session)
+            except Exception as exc:  # noqa: BLE001 - handed back to the caller
+                box["error"] = exc
+            finally:
+                done.set()
+
+        self._commands.put(("_call", (job,)))
+        if not done.wait(timeout):
+            raise TimeoutError("the scene worker did not answer in time")
+        if "error" in box:
+            raise box["error"]
+        return box.get("value")
+
+    @property
+    def agent_ready(self) -> bool:
+        return self.models.policy is not None
+
+    # -- worker ---------------------------------------------------------------------------------
+    _COMMANDS = ("reset", "play", "pause", "step", "step_action", "set_selector", "set_num_candidates",
+                 "reload_models", "_call")
+
+    def _loop(self) -> None:
+        import torch
+
+        torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
+        try:
+            self._reload_models(self.run_dir)
+            self._reset(self.settings)
+        except Exception as exc:  # noqa: BLE001 - shown on the page, the server keeps running
+            self._set_message(f"scene failed to start: {exc}")
+            traceback.print_exc()
+        self._ready.set()
+        next_step = time.perf_counter()
+        while not self._stop.is_set():
+            try:
+                timeout = None if not self.state.playing else max(0.0, next_step - time.perf_counter())
+                item = self._commands.get(timeout=timeout)
+            except queue.Empty:
+                item = ("_tick", ())
+            if item is None:
+                break
+            name, args = item
+            try:
+                if name == "_tick":
+                    if self.state.playing:
+                        next_step = time.perf_counter() + 1.0 / self.max_rate_hz
+                        self._step_action()
+                else:
+                    getattr(self, "_cmd_" + name.lstrip("_"))(*args)
+            except Exception as exc:  # noqa: BLE001 - a bad step must not kill the session
+                self.state.playing = False
+                self._set_message(f"{name} failed: {exc.__class__.__name__}: {exc}")
+                traceback.print_exc()
+        if self.env is not None:
+            self.env.close()
+
+    def _emit(self, method: str, *args) -> None:
+        for listener in list(self._listeners):
+            fn = getattr(listener, method, None)
+            if fn is not None:
+                try:
+                    fn(self, *args)
+                except Exception:  # noqa: BLE001 - one panel's bug must not stop the others
+                    traceback.print_exc()
+
+    def _set_message(self, msg: str) -> None:
+        self.state.message = msg
+        self._emit("on_state", self.state)
+
+    # commands
+    def _cmd_call(self, job) -> None:
+        job(self)
+
+    def _cmd_reset(self, settings: EpisodeSettings) -> None:
+        self.state.playing = False
+        self._reset(settings)
+
+    def _cmd_play(self) -> None:
+        if self.env is None:
+            return
+        if self.state.finished:
+            self._set_message("episode finished: reset to run another")
+            return
+        self.state.playing = True
+        self._set_message("playing")
+
+    def _cmd_pause(self) -> None:
+        self.state.playing = False
+        self._set_message("paused")
+
+    def _cmd_step(self) -> None:
+        """Execute the rest of the current chunk, then make (and show) the next decision."""
+        self.state.playing = False
+        if self.env is None or self.state.finished:
+            self._set_message("episode finished: reset to run another" if self.env is not None else "no env")
+            return
+        if not self._actions and not self.agent_ready:
+            self._actions = [np.zeros(10, np.float32)] * self._chunk_length()
+        while self._actions and not self.state.finished:
+            self._step_action(decide=False)
+        if not self.state.finished and self.agent_ready:
+            self._decide()
+        self._set_message(f"stepped to t={self.state.t}")
+
+    def _cmd_step_action(self) -> None:
+        self.state.playing = False
+        if self.env is not None and not self.state.finished:
+            self._step_action()
+
+    def _cmd_set_selector(self, selector: str) -> None:
+        if selector not in SELECTORS:
+            raise ValueError(f"selector must be one of {SELECTORS}, got {selector!r}")
+        self.selector = selector
+        if self.decision is not None and self.agent_ready:
+            self._rescore(selector)
+        else:
+            self._set_message(f"selector {selector}")
+
+    def _cmd_set_num_candidates(self, k: int) -> None:
+        self.num_candidates = max(1, int(k))
+        self._build_agents()
+        self._set_message(f"K = {self.num_candidates} from the next decision")
+
+    def _cmd_reload_models(self, run_dir: Path) -> None:
+        self._reload_models(Path(run_dir))
+        self._reset(self.settings)
+
+    # internals
+    def _reload_models(self, run_dir: Path) -> None:
+        self.run_dir = Path(run_dir)
+        self.models = load_models(self.run_dir, self.device)
+        self._build_agents()
+
+    def _build_agents(self) -> None:
+        self._agents = {}
+        if self.models.policy is None:
+            return
+        from workbench.runners.agent import ChunkAgent
+
+        for sel in SELECTORS:
+            critic = critic_for_selector(self.models, sel)
+            if critic is None and sel not in ("random", "single"):
+                continue
+            self._agents[sel] = ChunkAgent(self.models.policy, critic=critic, selector=sel,
+                                           num_candidates=self.num_candidates, seed=self.seed, device=self.device)
+
+    def available_selectors(self) -> list[str]:
+        return list(self._agents)
+
+    def _chunk_length(self) -> int:
+        if self.models.policy is not None:
+            return int(self.models.policy.config.horizon)
+        return 8
+
+    def _context_length(self) -> int:
+        return int(self.models.policy.config.context) if self.models.policy is not None else 2
+
+    def _reset(self, settings: EpisodeSettings) -> None:
+        from workbench.scenes.make import make_env
+
+        t0 = time.perf_counter()
+        rebuilt = False
+        # the depth cameras render at the resolution the policy was trained on
+        if self.models.policy is not None:
+            res = int(self.models.policy.config.depth_shape[0])
+        else:  # no policy: nothing to match, keep the env we have
+            res = self._env_key[2] if self._env_key is not None else self.depth_resolution
+        key = (settings.task, settings.num_targets, res)
+        if self.env is None or key != self._env_key:
+            if self.env is not None:
+                self.env.close()
+                self.env = None
+            self._set_message(f"building {settings.task} (layout {settings.layout_seed}) ...")
+            self.env = make_env(settings.task, layout_seed=settings.layout_seed, obs_mode="depth",
+                                num_targets=settings.num_targets, depth_resolution=res)
+            self._env_key = key
+            rebuilt = True
+        old_layout = self.env.unwrapped.layout_seed
+        obs, _ = self.env.reset(seed=settings.episode_seed, options={"layout_seed": settings.layout_seed})
+        rebuilt = rebuilt or old_layout != settings.layout_seed or getattr(self, "_built_for", None) is not self.env
+        self._built_for = self.env
+        self.settings = replace(settings)
+        self.state = SceneState(settings=self.settings)
+        self._history = [self._np_obs(obs)]
+        self.state.obs = self._history[-1]
+        self.state.base_pose = self.env.unwrapped.base_pose()
+        self._actions = []
+        self.decision = None
+        self._decision_count = 0
+        for agent in self._agents.values():
+            agent.reset(obs)
+        if rebuilt:  # new bodies: the mirror is rebuilt; otherwise on_state moves the old ones
+            self._emit("on_scene_built")
+        self.state.message = (f"reset {settings.task} layout {settings.layout_seed} episode {settings.episode_seed} "
+                              f"in {time.perf_counter() - t0:.1f} s")
+        if self.models.message:
+            self.state.message += " · " + self.models.message
+        self._emit("on_state", self.state)
+        if self.agent_ready:
+            self._decide()
+
+    @staticmethod
+    def _np_obs(obs: dict) -> dict[str, np.ndarray]:
+        return {k: v[0].detach().cpu().numpy() if hasattr(v, "detach") else np.asarray(v)[0] for k, v in obs.items()}
+
+    def context(self) -> dict[str, np.ndarray]:
+        """The last C observations, start-padded by repeating the first (samples.py convention)."""
+        c = self._context_length()
+        idx = np.clip(np.arange(len(self._history) - c, len(self._history)), 0, None)
+        return {k: np.stack([self._history[i][k] for i in idx]) for k in self._history[-1]}
+
+    def _decide(self) -> None:
+        agent = self._agents.get(self.selector)
+        if agent is None:
+            self._set_message(f"selector {self.selector!r} unavailable (needs critic-{self.selector}); "
+                              f"available: {', '.join(self._agents) or 'none'}")
+            self._actions = [np.zeros(10, np.float32)] * self._chunk_length()
+            return
+        t0 = time.perf_counter()
+        decision = agent.decide(self.context())
+        t1 = time.perf_counter()
+        self._decision_count += 1
+        self._publish_decision(decision, (t1 - t0) * 1000.0, t1)
+
+    def _rescore(self, selector: str) -> None:
+        agent = self._agents.get(selector)
+        if agent is None:
+            self._set_message(f"selector {selector!r} unavailable (needs critic-{selector})")
+            return
+        t0 = time.perf_counter()
+        decision = agent.rescore(self.decision.raw, selector)
+        t1 = time.perf_counter()
+        if self._chunk_started:
+            # actions of the old choice already ran: the new choice applies from the next decision
+            self._set_message(f"selector {selector}: shown now, executed from the next decision")
+            self._publish_decision(decision, (t1 - t0) * 1000.0, t1, keep_actions=True)
+        else:
+            self._publish_decision(decision, (t1 - t0) * 1000.0, t1)
+
+    def _publish_decision(self, decision, decide_ms: float, result_time: float, keep_actions: bool = False) -> None:
+        from workbench.runners.kinematics import chunk_ghosts
+
+        u = self.env.unwrapped
+        base_pose, arm_qpos = u.base_pose(), u.arm_qpos()
+        cands = np.asarray(decision.candidates, np.float32)
+        base_paths, ee_paths = chunk_ghosts(base_pose, arm_qpos, cands, u)
+        scores = None if decision.scores is None else np.asarray(decision.scores, np.float32)
+        view = DecisionView(
+            number=self._decision_count, t=self.state.t, candidates=cands, scores=scores, chosen=int(decision.chosen),
+            selector=str(decision.selector), context={k: np.asarray(v) for k, v in decision.context.items()},
+            base_pose=base_pose, arm_qpos=arm_qpos, base_paths=base_paths, ee_paths=ee_paths,
+            object_world=u.object_world(), target_world=u.target_world(), layout=u.layout,
+            settings=replace(self.settings), decide_ms=decide_ms, result_time=result_time, raw=decision)
+        self.decision = view
+        if not keep_actions:
+            execute = getattr(self._agents.get(self.selector), "execute_horizon", None) or cands.shape[1]
+            self._actions = [a for a in cands[view.chosen][: int(execute)]]
+            self._chunk_started = False
+        self._emit("on_decision", view)
+
+    def _step_action(self, decide: bool = True) -> None:
+        if self.state.finished:
+            self.state.playing = False
+            return
+        if not self._actions:
+            if decide and self.agent_ready:
+                self._decide()
+            if not self._actions:
+                self._actions = [np.zeros(10, np.float32)] * self._chunk_length()
+        action = self._actions.pop(0)
+        self._chunk_started = True
+        t0 = time.perf_counter()
+        obs, reward, terminated, truncated, info = self.env.step(action[None])
+        s = self.state
+        s.step_ms = (time.perf_counter() - t0) * 1000.0
+        s.t += 1
+        s.return_sum += float(np.asarray(reward).reshape(-1)[0])
+        s.targets_done = int(np.asarray(info["targets_done"]).reshape(-1)[0])
+        s.success = bool(np.asarray(info["task_success"]).reshape(-1)[0])
+        s.finished = bool(np.asarray(terminated).reshape(-1)[0] or np.asarray(truncated).reshape(-1)[0] or s.success)
+        self._history.append(self._np_obs(obs))
+        self._history = self._history[-16:]
+        s.obs = self._history[-1]
+        s.base_pose = self.env.unwrapped.base_pose()
+        if s.finished:
+            s.playing = False
+            s.message = f"episode finished at t={s.t}: {'success' if s.success else 'time limit'}"
+        self._emit("on_state", s)
+        if s.playing and not self._actions and self.agent_ready and not s.finished:
+            self._decide()
+
+
+# ------------------------------------------------------------------------------------ mirror
+def _entity_meshes(entity) -> list[tuple[tuple[int, int, int], np.ndarray, np.ndarray]]:
+    """(colour, vertices, faces) per colour of one entity's render body, in the entity frame."""
+    import sapien
+    from mani_skill.utils.geometry.trimesh_utils import get_render_shape_meshes
+
+    body = entity.find_component_by_type(sapien.render.RenderBodyComponent)
+    if body is None:
+        return []
+    groups: dict[tuple, list] = {}
+    for shape in body.render_shapes:
+        mat = getattr(shape, "material", None)
+        if mat is None and getattr(shape, "parts", None):
+            mat = shape.parts[0].material
+        rgb = tuple(int(round(255 * c)) for c in (mat.base_color[:3] if mat is not None else (0.8, 0.8, 0.8)))
+        for m in get_render_shape_meshes(shape):
+            groups.setdefault(rgb, []).append(m)
+    out = []
+    for rgb, meshes in groups.items():
+        verts, faces, n = [], [], 0
+        for m in meshes:
+            verts.append(np.asarray(m.vertices, np.float32))
+            faces.append(np.asarray(m.faces, np.uint32) + n)
+            n += len(m.vertices)
+        out.append((rgb, np.concatenate(verts), np.concatenate(faces)))
+    return out
+
+
+class SceneMirror:
+    """Viser meshes for every render body of the env's SAPIEN scene under ``root``."""
+
+    def __init__(self, server, root: str = "/world"):
+        self.server = server
+        self.root = root
+        self._nodes: list[tuple[Any, Any, np.ndarray, np.ndarray]] = []
+        self._robot_names: set[str] = set()
+
+    def build(self, env_unwrapped) -> None:
+        scene = self.server.scene
+        scene.remove_by_name(self.root)
+        self._nodes = []
+        robot_links = {link.name for link in env_unwrapped.agent.robot.get_links()}
+        sub = env_unwrapped.scene.sub_scenes[0]
+        for i, entity in enumerate(sub.entities):
+            parts = _entity_meshes(entity)
+            if not parts:
+                continue
+            name = "".join(c if c.isalnum() or c in "_-" else "_" for c in entity.name) or "entity"
+            pose = entity.pose
+            frame = scene.add_frame(f"{self.root}/{i:03d}_{name}", show_axes=False, position=pose.p, wxyz=pose.q)
+            for j, (rgb, verts, faces) in enumerate(parts):
+                if entity.name in robot_links and rgb == (255, 255, 255):
+                    rgb = ROBOT_GREY
+                if "ground" in entity.name:
+                    rgb = FLOOR_COLOR
+                scene.add_mesh_simple(f"{self.root}/{i:03d}_{name}/m{j}", verts, faces, color=rgb,
+                                      flat_shading=False, cast_shadow=False, receive_shadow="ground" in entity.name)
+            self._nodes.append((entity, frame, np.array(pose.p, np.float64), np.array(pose.q, np.float64)))
+
+    def update(self) -> int:
+        """Move the nodes whose body moved; returns how many moved."""
+        moved = 0
+        with self.server.atomic():
+            for n, (entity, frame, p_old, q_old) in enumerate(self._nodes):
+                pose = entity.pose
+                p, q = np.asarray(pose.p, np.float64), np.asarray(pose.q, np.float64)
+                if np.abs(p - p_old).max() > 1e-5 or np.abs(q - q_old).max() > 1e-5:
+                    frame.position = p
+                    frame.wxyz = q
+                    self._nodes[n] = (entity, frame, p, q)
+                    moved += 1
+        return moved
+
+
+# ------------------------------------------------------------------------------------ panel
+class ScenePanel:
+    """Episode settings, transport buttons and the live scene (plus target/object markers)."""
+
+    def __init__(self, app, container):
+        self.app = app
+        server = app.server
+        self.mirror = SceneMirror(server)
+        s = app.session.settings
+        with container:
+            with server.gui.add_folder("Episode"):
+                self.task = server.gui.add_dropdown("Task", TASKS, initial_value=s.task)
+                self.layout_seed = server.gui.add_number("Layout seed", s.layout_seed, min=0, step=1,
+                                                         hint="seeds >= 1,000,000 are unseen layouts")
+                self.episode_seed = server.gui.add_number("Episode seed", s.episode_seed, min=0, step=1)
+                self.num_targets = server.gui.add_slider("Chained targets", 1, 5, 1, s.num_targets,
+                                                         hint="a new target after each success, no reset")
+                self.reset_btn = server.gui.add_button("Reset", icon="refresh", hint="apply the settings above")
+            with server.gui.add_folder("Run"):
+                self.play_btn = server.gui.add_button("Play", icon="player-play", color="green")
+                self.pause_btn = server.gui.add_button("Pause", icon="player-pause")
+                self.step_btn = server.gui.add_button("Step", icon="player-track-next",
+                                                      hint="execute the chosen chunk, stop at the next decision")
+                self.step1_btn = server.gui.add_button("Step 1 action", icon="chevron-right")
+                self.info = server.gui.add_markdown("*starting ...*")
+            self.camera = server.gui.add_button_group("Camera", ["top", "close", "house"],
+                                                      hint="aims this tab's camera (other tabs keep theirs)")
+        self.reset_btn.on_click(lambda _: app.session.submit("reset", self.current_settings()))
+        self.play_btn.on_click(lambda _: app.session.submit("play"))
+        self.pause_btn.on_click(lambda _: app.session.submit("pause"))
+        self.step_btn.on_click(lambda _: app.session.submit("step"))
+        self.step1_btn.on_click(lambda _: app.session.submit("step_action"))
+        self.camera.on_click(lambda ev: ev.client is not None and app.aim_camera(ev.client, str(ev.target.value)))
+        self._target = None
+        app.session.add_listener(self)
+
+    def current_settings(self) -> EpisodeSettings:
+        return EpisodeSettings(task=str(self.task.value), layout_seed=int(self.layout_seed.value),
+                               episode_seed=int(self.episode_seed.value), num_targets=int(self.num_targets.value))
+
+    # listener hooks (worker thread)
+    def on_scene_built(self, session: SceneSession) -> None:
+        self.mirror.build(session.env.unwrapped)
+        scene = self.app.server.scene
+        self._target = scene.add_icosphere("/markers/target", radius=0.06, color=(30, 200, 80), opacity=0.45,
+                                           position=tuple(session.env.unwrapped.target_world()))
+        self._target_label = scene.add_label("/markers/target/label", "target", position=(0.0, 0.0, 0.12))
+        self._update_markers(session)
+
+    def _update_markers(self, session: SceneSession) -> None:
+        if self._target is not None:
+            p = session.env.unwrapped.target_world()
+            if np.abs(np.asarray(self._target.position) - p).max() > 1e-4:
+                self._target.position = tuple(p)
+
+    def on_state(self, session: SceneSession, state: SceneState) -> None:
+        if session.env is not None and self.mirror._nodes:
+            self.mirror.update()
+            self._update_markers(session)
+        n = state.settings.num_targets
+        self.info.content = (f"**t = {state.t}** · targets {state.targets_done}/{n} · "
+                             f"{'success' if state.success else ('finished' if state.finished else ('playing' if state.playing else 'paused'))}"
+                             f" · step {state.step_ms:.0f} ms")
+        self.app.set_status(state)

@@ -1,0 +1,166 @@
+"""The workbench app: one viser server, one shared :class:`SceneSession`, one tab per panel.
+
+Every browser tab sees the same run and the same simulation (the GUI is the server's, shared by
+all clients); each tab keeps its own camera. The server binds 127.0.0.1 unless told otherwise
+(reach it with ``ssh -L 8080:localhost:8080``). Run folders typed into the page must lie inside
+``runs/``; a folder given on the command line is trusted as is.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from workbench.panels.scene import EpisodeSettings, SceneSession, SceneState
+
+RUNS_ROOT = Path("runs")
+
+
+def check_run_dir(requested: Path | str, cli_run_dir: Path | str | None = None, runs_root: Path | str = RUNS_ROOT
+                  ) -> Path:
+    """The run folder to open: the one given on the command line, or one inside ``runs_root``
+    (symlinks resolved, so ``runs/x -> /etc`` does not get out). Raises a one-line ValueError."""
+    req = Path(requested).expanduser()
+    if cli_run_dir is not None and req.resolve() == Path(cli_run_dir).expanduser().resolve():
+        return req
+    root = Path(runs_root).resolve()
+    target = req.resolve()
+    if target == root or root not in target.parents:
+        raise ValueError(f"run folder {str(requested)!r} is outside {runs_root}/ (only folders given on the "
+                         "command line may be elsewhere)")
+    return req
+
+
+class WorkbenchApp:
+    """Build the page around a run folder. ``start()`` returns once the server listens; the
+    simulator starts in the background (the page shows its progress)."""
+
+    def __init__(self, run_dir: Path | str, host: str = "127.0.0.1", port: int = 8080, device: str = "cpu",
+                 num_candidates: int = 16, selector: str = "uncertainty", runs_root: Path | str = RUNS_ROOT,
+                 settings: EpisodeSettings | None = None, workbench_exe: str | None = None, verbose: bool = False):
+        import viser
+
+        self.cli_run_dir = Path(run_dir)
+        self.run_dir = Path(run_dir)
+        self.runs_root = Path(runs_root)
+        self.host, self.port = host, port
+        self.server = viser.ViserServer(host=host, port=port, label="workbench", verbose=verbose)
+        # "fixed" docks the panel at the right edge (viser 1.1 deprecates the word, not the layout);
+        # with the floating panel Playwright's clicks on the tabs never complete
+        self.server.gui.configure_theme(control_layout="fixed", control_width="large", show_logo=False,
+                                        show_share_button=False, brand_color=(60, 110, 190))
+        self.server.scene.set_up_direction("+z")
+        # the default studio lighting washes the light-grey home out; dimmer, no shadows (SwiftShader)
+        self.server.scene.configure_environment_map(environment_intensity=0.35)
+        self.server.scene.configure_default_lights(enabled=True, cast_shadow=False)
+        self.session = SceneSession(self.run_dir, device=device, num_candidates=num_candidates, selector=selector,
+                                    settings=settings)
+        self._status_lock = threading.Lock()
+        self._last_state: SceneState | None = None
+        self._build_page(workbench_exe)
+        self.server.on_client_connect(self._on_connect)
+
+    # ------------------------------------------------------------------ page
+    def _build_page(self, workbench_exe: str | None) -> None:
+        from workbench.panels.candidates import CandidatesPanel
+        from workbench.panels.depth import DepthPanel
+        from workbench.panels.export import ExportPanel
+        from workbench.panels.jobs import JobsPanel
+        from workbench.panels.returns import ReturnsPanel
+        from workbench.panels.scene import ScenePanel
+
+        gui = self.server.gui
+        gui.add_markdown("### Implicit-behaviour workbench")
+        self.status = gui.add_markdown(self._status_text(None))
+        with gui.add_folder("Run folder", expand_by_default=False):
+            self.run_text = gui.add_text("Run folder", str(self.run_dir), hint="inside runs/ (or the one given with --run-dir)")
+            self.run_open = gui.add_button("Open run", icon="folder-open")
+            self.run_msg = gui.add_markdown("")
+        self.run_open.on_click(lambda _: self.open_run(self.run_text.value))
+        tabs = gui.add_tab_group()
+        self.scene_panel = ScenePanel(self, tabs.add_tab("Scene", icon="home"))
+        self.candidates_panel = CandidatesPanel(self, tabs.add_tab("Candidates", icon="route"))
+        self.depth_panel = DepthPanel(self, tabs.add_tab("Depth", icon="photo"))
+        self.returns_panel = ReturnsPanel(self, tabs.add_tab("Returns", icon="chart-line"))
+        self.jobs_panel = JobsPanel(self, tabs.add_tab("Jobs", icon="player-play"), workbench_exe=workbench_exe)
+        self.export_panel = ExportPanel(self, tabs.add_tab("Export", icon="download"))
+
+    def _status_text(self, state: SceneState | None) -> str:
+        run = f"`{self.run_dir}`"
+        if state is None:
+            return f"{run} · starting the simulator ..."
+        m = self.session.models
+        pol = "policy ✓" if m.policy is not None else "policy ✗"
+        cri = ("critic " + "/".join(m.critics)) if m.critics else "critic ✗"
+        d = self.session.decision
+        dec = f" · decision {d.number} ({d.selector}, #{d.chosen})" if d is not None else ""
+        s = state.settings
+        line = (f"{run} · {pol} · {cri} · {s.task} L{s.layout_seed}/E{s.episode_seed} · t {state.t}"
+                f" · targets {state.targets_done}/{s.num_targets}{dec}")
+        if state.message:
+            line += f"  \n<small>{state.message}</small>"
+        return line
+
+    def set_status(self, state: SceneState) -> None:
+        self._last_state = state
+        self.status.content = self._status_text(state)
+
+    def open_run(self, path: str) -> None:
+        try:
+            run = check_run_dir(path, self.cli_run_dir, self.runs_root)
+        except ValueError as exc:
+            self.run_msg.content = f"⚠️ {exc}"
+            return
+        run.mkdir(parents=True, exist_ok=True)
+        self.run_dir = run
+        self.run_msg.content = f"opened `{run}`"
+        self.session.submit("reload_models", run)
+        for panel in (self.returns_panel, self.jobs_panel, self.export_panel):
+            panel.on_run_changed(run)
+
+    def _on_connect(self, client) -> None:
+        self.aim_camera(client, "top")
+
+    def aim_camera(self, client, view: str = "top") -> None:
+        """Point one tab's camera at the robot: ``top`` (steep, sees the ghosts over the walls),
+        ``close`` (oblique, near the robot) or ``house`` (the whole layout from above)."""
+        try:
+            bx, by = (float(v) for v in self.session.state.base_pose[:2])
+            if view == "house" and self.session.env is not None:
+                ex, ey = self.session.env.unwrapped.layout.extent[:2]
+                look, pos = (ex / 2, ey / 2, 0.0), (ex / 2, ey / 2 - 0.35 * ey, 1.25 * max(ex, ey))
+            elif view == "close":
+                look, pos = (bx, by, 0.6), (bx - 1.6, by - 1.6, 2.4)
+            else:
+                look, pos = (bx, by, 0.3), (bx, by - 1.3, 4.2)
+            with client.atomic():
+                client.camera.up_direction = (0.0, 0.0, 1.0)
+                client.camera.position = pos
+                client.camera.look_at = look
+        except Exception:  # noqa: BLE001 - a camera hint is not worth failing a connection for
+            pass
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> "WorkbenchApp":
+        self.session.start()
+        return self
+
+    def url(self) -> str:
+        return f"http://{self.host}:{self.server.get_port()}"
+
+    def serve_forever(self) -> None:
+        print(f"workbench: serving {self.run_dir} at {self.url()} (ctrl-c to stop)", flush=True)
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self.stop()
+
+    def stop(self) -> None:
+        self.jobs_panel.stop()
+        self.session.stop()
+        self.server.stop()

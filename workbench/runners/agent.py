@@ -1,0 +1,177 @@
+"""The decision-time agent of the method: K candidate chunks, critic selection, chunk execution.
+
+How a chunk is executed (the paper: "the chunk with the highest predicted value is selected for
+execution"; its appendix, which we do not have, fixes the rest, so this is our documented choice):
+
+* At a decision the agent builds the context of the last C observations (the current one and
+  C-1 before it; at episode start the missing ones repeat the reset observation, exactly like
+  :func:`workbench.data.samples.context_window` pads training samples), draws K chunks of H
+  actions from the policy in **one batched** ``policy.sample`` call, and lets the critic pick
+  one through :func:`workbench.models.planning.select_candidate`.
+* The chosen chunk's first ``execute_horizon`` actions (default: all H) are then executed **in
+  order**, one per :meth:`ChunkAgent.act` call, open loop; the next decision happens when they
+  are used up. ``execute_horizon = H`` matches the critic's training samples, whose next context
+  ``s_{n+}`` ends H steps after the decision.
+
+Observations: :meth:`ChunkAgent.act` must be given the observation the env returned last (the
+reset one first). Steps whose observation can never enter a decision context may be passed as
+``None`` (the rollout then skips rendering the depth cameras for them);
+:meth:`ChunkAgent.needs_observation` says whether the *next* observation will be needed.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from workbench.models.planning import SELECTORS, select_candidate
+
+
+@dataclass
+class Decision:
+    """One decision: the context it saw, the K candidates, their critic scores and the pick."""
+
+    context: dict[str, np.ndarray]
+    """Observation context, each key (C, ...) float32 (oldest frame first)."""
+    candidates: np.ndarray
+    """(K, H, 10) raw actions in [-1, 1]."""
+    scores: np.ndarray | None
+    """(K,) critic Q of each candidate, or None without a critic."""
+    chosen: int
+    """Index of the executed candidate."""
+    selector: str
+    """The rule that picked it (uncertainty | softmax | random | single | max)."""
+
+    @property
+    def chunk(self) -> np.ndarray:
+        """The chosen chunk (H, 10)."""
+        return self.candidates[self.chosen]
+
+
+def obs_to_numpy(obs: dict[str, Any]) -> dict[str, np.ndarray]:
+    """The env's flat obs dict (torch tensors with batch dim 1) -> float32 arrays without it."""
+    out = {}
+    for k, v in obs.items():
+        if isinstance(v, torch.Tensor):
+            v = v.detach().cpu().numpy()
+        v = np.asarray(v, np.float32)
+        out[k] = v[0] if v.ndim >= 1 and v.shape[0] == 1 else v
+    return out
+
+
+class ChunkAgent:
+    """Flow-matching policy + critic acting in an env, one action per :meth:`act` call.
+
+    ``selector``: ``uncertainty``/``softmax``/``max`` pick the highest critic Q (the first two
+    also check the critic's training aggregation), ``random`` a uniform pick, ``single``
+    candidate 0 (use it with ``num_candidates=1``: the policy alone). ``seed`` seeds the
+    policy's noise and the random pick, so an episode is reproducible.
+    """
+
+    def __init__(self, policy, critic=None, selector: str = "uncertainty", num_candidates: int = 16,
+                 execute_horizon: int | None = None, seed: int = 0, device: str | torch.device = "cpu",
+                 integration_steps: int | None = None):
+        if selector not in SELECTORS:
+            raise ValueError(f"selector must be one of {SELECTORS}, got {selector!r}")
+        if num_candidates < 1:
+            raise ValueError(f"num_candidates must be >= 1, got {num_candidates}")
+        if critic is None and selector not in ("random", "single"):
+            raise ValueError(f"selector {selector!r} needs a critic")
+        self.policy = policy
+        self.critic = critic
+        self.selector = selector
+        self.num_candidates = int(num_candidates)
+        self.context = int(policy.config.context)
+        self.horizon = int(policy.config.horizon)
+        self.execute_horizon = self.horizon if execute_horizon is None else int(execute_horizon)
+        if not 1 <= self.execute_horizon <= self.horizon:
+            raise ValueError(f"execute_horizon must be in [1, H={self.horizon}], got {execute_horizon}")
+        self.device = torch.device(device)
+        self.integration_steps = integration_steps
+        self.seed = int(seed)
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(self.seed)
+        self._buffer: deque = deque(maxlen=self.context)
+        self._queue: deque = deque()
+        self._first = False
+        self.last_decision: Decision | None = None
+        self.num_decisions = 0
+        self.step = 0
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, obs: dict[str, Any], seed: int | None = None) -> None:
+        """Start an episode at the reset observation ``obs`` (fills the context with C copies,
+        the training padding). ``seed`` re-seeds the agent's random draws."""
+        if seed is not None:
+            self.seed = int(seed)
+        self.generator.manual_seed(self.seed)
+        first = obs_to_numpy(obs)
+        self._buffer = deque([first] * self.context, maxlen=self.context)
+        self._queue.clear()
+        self._first = True
+        self.last_decision = None
+        self.num_decisions = 0
+        self.step = 0
+
+    def needs_observation(self) -> bool:
+        """Whether the observation after the action :meth:`act` just returned will be part of a
+        decision context (it will be when the next decision is at most C-1 steps later)."""
+        return len(self._queue) <= self.context - 1
+
+    def act(self, obs: dict[str, Any] | None) -> np.ndarray:
+        """The next action (10,) for the current observation ``obs`` (the one the env returned
+        last; ``None`` for a step the agent said it does not need)."""
+        if not self._buffer:
+            raise RuntimeError("ChunkAgent.act before reset(obs)")
+        if self._first:
+            self._first = False  # obs is the reset observation already in the buffer
+        else:
+            self._buffer.append(None if obs is None else obs_to_numpy(obs))
+        if not self._queue:
+            self.queue(self.decide())
+        self.step += 1
+        return self._queue.popleft()
+
+    def queue(self, decision: Decision) -> None:
+        """Execute ``decision``: its chosen chunk's first ``execute_horizon`` actions, in order."""
+        self._queue = deque(np.asarray(a, np.float32) for a in decision.chunk[: self.execute_horizon])
+        self.last_decision = decision
+        self.num_decisions += 1
+
+    # ------------------------------------------------------------------ decisions
+    def current_context(self) -> dict[str, np.ndarray]:
+        frames = list(self._buffer)
+        if any(f is None for f in frames):
+            raise RuntimeError("decision context contains a skipped observation (act(None) at a needed step)")
+        return {k: np.stack([f[k] for f in frames]) for k in frames[-1]}
+
+    def _torch_context(self, context: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+        return {k: torch.as_tensor(v, dtype=torch.float32, device=self.device).unsqueeze(0) for k, v in context.items()}
+
+    def decide(self, context: dict[str, np.ndarray] | None = None) -> Decision:
+        """Sample K candidates for ``context`` (default: the agent's current one) in one batched
+        policy call and select one; does not change what the agent executes (see :meth:`queue`)."""
+        context = self.current_context() if context is None else context
+        obs = self._torch_context(context)
+        kwargs = {} if self.integration_steps is None else {"steps": self.integration_steps}
+        candidates = self.policy.sample(obs, num_samples=self.num_candidates, generator=self.generator, **kwargs)
+        return self._select(context, obs, candidates, self.selector)
+
+    def rescore(self, decision: Decision, selector: str) -> Decision:
+        """The same candidates picked by another selector (the UI's toggle)."""
+        obs = self._torch_context(decision.context)
+        cand = torch.as_tensor(decision.candidates, dtype=torch.float32, device=self.device).unsqueeze(0)
+        return self._select(decision.context, obs, cand, selector)
+
+    def _select(self, context, obs, candidates: torch.Tensor, selector: str) -> Decision:
+        critic = self.critic  # with random/single the scores are still Q, for display
+        index, scores = select_candidate(critic, obs, candidates, selector=selector, generator=self.generator)
+        return Decision(context=context, candidates=candidates[0].detach().cpu().numpy().astype(np.float32),
+                        scores=None if critic is None else scores[0].detach().cpu().numpy().astype(np.float32),
+                        chosen=int(index[0]), selector=selector)
+
+
+__all__ = ["ChunkAgent", "Decision", "obs_to_numpy"]
