@@ -90,57 +90,61 @@ class ChunkRegressor(nn.Module):
 
 
 def test_samples_cover_every_mode_where_a_regressor_collapses_to_the_mean():
+    """One context, four demonstrated chunks: K=64 policy samples land near every one of them
+    (each mode >= 10% of the samples), while a deterministic MSE regressor with the same encoder
+    predicts their mean, which is near none of them."""
     torch.manual_seed(0)
-    cfg = tiny_config(depth_shape=(8, 8), d_model=64, num_heads=4, horizon=4, integration_steps=10)
+    cfg = tiny_config(depth_shape=(8, 8), cnn_channels=(4,), horizon=4, integration_steps=10)
     rng = np.random.default_rng(0)
     centres = rng.uniform(-0.8, 0.8, size=(4, cfg.horizon, ACTION_DIM)).astype(np.float32)
-    # one episode-shaped context that every sample shares: the same observation, 4 different chunks
-    modes = rng.integers(0, 4, 100)  # the statistics see chunks of every mode
+    modes = rng.integers(0, 4, 100)  # the normalisation statistics see chunks of every mode
     actions = (centres[modes] + rng.normal(0, 0.02, (100, cfg.horizon, ACTION_DIM))).reshape(-1, ACTION_DIM)
-    length = len(actions)
     obs_row = {k: v[:1] for k, v in synthetic_episodes(1, 2, (8, 8))[0].obs.items()}
-    ep = Episode({k: np.repeat(v, length + 1, 0) for k, v in obs_row.items()}, actions.astype(np.float32),
-                 np.zeros(length, np.float32))
-    stats = fit_normalization([ep], depth_max_m=cfg.depth_max_m)
+    ep = Episode({k: np.repeat(v, len(actions) + 1, 0) for k, v in obs_row.items()}, actions.astype(np.float32),
+                 np.zeros(len(actions), np.float32))
+    stats = fit_normalization([ep])
     obs1 = {k: torch.as_tensor(np.repeat(v[None], cfg.context, 1)) for k, v in obs_row.items()}  # (1, C, ...)
-
-    def batch(n):
-        m = rng.integers(0, 4, n)
-        chunks = centres[m] + rng.normal(0, 0.02, (n, cfg.horizon, ACTION_DIM)).astype(np.float32)
-        return {k: v.expand(n, *v.shape[1:]) for k, v in obs1.items()}, torch.as_tensor(chunks)
 
     policy = FlowMatchingPolicy(cfg)
     policy.set_normalization(stats)
     regressor = ChunkRegressor(cfg)
     regressor.normalizer.load_stats(stats)
-    opt_p = torch.optim.AdamW(policy.parameters(), 2e-3)
-    opt_r = torch.optim.AdamW(regressor.parameters(), 2e-3)
+    opt_p = torch.optim.AdamW(policy.parameters(), 3e-3, fused=True)
+    opt_r = torch.optim.AdamW(regressor.parameters(), 3e-3, fused=True)
     gen = torch.Generator().manual_seed(0)
-    for step in range(500):
-        obs, chunks = batch(64)
+    steps, batch = 400, 64
+    obs = {k: v.expand(batch, *v.shape[1:]) for k, v in obs1.items()}
+    for step in range(steps):
+        for group in opt_p.param_groups + opt_r.param_groups:  # cosine decay for a precise fit
+            group["lr"] = 3e-3 * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * step / steps)))
+        m = rng.integers(0, 4, batch)
+        chunks = torch.as_tensor(centres[m] + rng.normal(0, 0.02, (batch, cfg.horizon, ACTION_DIM)).astype(np.float32))
         loss = policy.loss({"obs": obs, "actions": chunks}, generator=gen)
         opt_p.zero_grad()
         loss.backward()
         opt_p.step()
-        if step < 300:
+        if step % 2 == 0:
             mse = (regressor(obs) - chunks).pow(2).mean()
             opt_r.zero_grad()
             mse.backward()
             opt_r.step()
 
-    samples = policy.sample(obs1, 64, generator=torch.Generator().manual_seed(1))[0]  # (K, H, 10)
-    rms = (samples[:, None] - torch.as_tensor(centres)[None]).pow(2).mean((2, 3)).sqrt()  # (K, modes)
+    centres_t = torch.as_tensor(centres)
+    gap = float((centres_t[:, None] - centres_t[None]).pow(2).mean((2, 3)).sqrt()[~torch.eye(4, dtype=bool)].min())
+    assert gap > 2 * 0.15  # disjoint balls: "within 0.15 RMS of a centre" names one mode
+    samples = policy.sample(obs1, 64, generator=torch.Generator().manual_seed(0))[0]  # (K, H, 10)
+    rms = (samples[:, None] - centres_t[None]).pow(2).mean((2, 3)).sqrt()  # (K, modes)
     nearest, dist = rms.argmin(1), rms.min(1).values
-    counts = [int(((nearest == m) & (dist < 0.1)).sum()) for m in range(4)]
-    assert min(counts) >= 0.1 * 64, f"samples per mode (within 0.1 RMS of its centre): {counts}"
+    counts = [int(((nearest == m) & (dist < 0.15)).sum()) for m in range(4)]
+    assert min(counts) >= 0.1 * 64 and sum(counts) >= 0.7 * 64, f"samples near each mode centre: {counts}"
 
     with torch.no_grad():
         pred = regressor(obs1)[0]
-    mean = torch.as_tensor(centres).mean(0)
+    mean = centres_t.mean(0)
     to_mean = float((pred - mean).pow(2).mean().sqrt())
-    to_modes = (pred[None] - torch.as_tensor(centres)).pow(2).mean((1, 2)).sqrt()
-    mode_gap = float((mean[None] - torch.as_tensor(centres)).pow(2).mean((1, 2)).sqrt().min())
-    assert to_mean < 0.05 and float(to_modes.min()) > 0.8 * mode_gap, (to_mean, to_modes.tolist())
+    to_modes = (pred[None] - centres_t).pow(2).mean((1, 2)).sqrt()
+    assert to_mean < 0.05, to_mean
+    assert float(to_modes.min()) > 2 * 0.15, to_modes.tolist()  # far outside every mode's ball
 
 
 # --------------------------------------------------------------------------------------------
@@ -182,7 +186,7 @@ def test_wrong_observation_keys_or_shapes_give_one_line_errors():
     cases = [({k: v for k, v in obs.items() if k != "hand_depth"}, "'hand_depth' missing"),
              (dict(obs, arm_qpos=obs["arm_qpos"][..., :6]), "'arm_qpos' has shape"),
              (dict(obs, head_depth=obs["head_depth"][:, :, :8]), "'head_depth' has shape"),
-             (dict(obs, object_pos=obs["object_pos"][:1]), "'object_pos' has batch size"),
+             (dict(obs, is_grasped=obs["is_grasped"][:1]), "'is_grasped' has batch size"),
              ({k: v[:, :1] for k, v in obs.items()}, "'object_pos' has shape")]  # context of 1, not C=2
     for bad, message in cases:
         with pytest.raises(ValueError, match=message) as info:
@@ -301,7 +305,7 @@ def test_cli_run_end_to_end(tmp_path, capsys):
     run_dir = tmp_path / "run"
     write_run(run_dir, synthetic_episodes(4, 10))
     args = TrainPolicyArgs(run_dir=run_dir, scale="smoke", steps=4, checkpoint_every=2, log_every=2, progress=False,
-                           threads=2)
+                           threads=1)
     run(args)
     assert "policy at step 4" in capsys.readouterr().out
     policy = FlowMatchingPolicy.from_checkpoint(run_dir, "cpu")

@@ -69,7 +69,8 @@ def critic_done(run_dir: Path, aggregation: str) -> bool:
     if not state.exists():
         return False
     cfg = json.loads(state.read_text()).get("config", {})
-    iterations = int(cfg.get("iterations", 0)) if aggregation != "none" else 0
+    # every aggregation (``none`` included) trains the same number of iterations
+    iterations = int(cfg.get("iterations", 0))
     done = finished_iterations(out)
     return bool(done) and max(done) >= iterations
 

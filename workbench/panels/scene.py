@@ -102,8 +102,8 @@ def load_models(run_dir: Path, device: str = "cpu") -> LoadedModels:
             from workbench.models.policy import FlowMatchingPolicy
 
             out.policy = FlowMatchingPolicy.from_checkpoint(policy_dir, device)
-        except (FileNotFoundError, ValueError, KeyError) as exc:
-            notes.append(f"policy not loaded ({exc})")
+        except (FileNotFoundError, ValueError, KeyError, RuntimeError) as exc:  # RuntimeError: stale architecture
+            notes.append(f"policy not loaded ({str(exc).splitlines()[0]})")
     else:
         notes.append(f"no policy checkpoint in {policy_dir} (run train-policy or the smoke pipeline)")
     for agg in ("uncertainty", "softmax", "none"):
@@ -113,8 +113,8 @@ def load_models(run_dir: Path, device: str = "cpu") -> LoadedModels:
                 from workbench.models.critic import Critic
 
                 out.critics[agg] = Critic.from_checkpoint(d, device)
-            except (FileNotFoundError, ValueError, KeyError) as exc:
-                notes.append(f"critic-{agg} not loaded ({exc})")
+            except (FileNotFoundError, ValueError, KeyError, RuntimeError) as exc:
+                notes.append(f"critic-{agg} not loaded ({str(exc).splitlines()[0]})")
     if not out.critics:
         notes.append(f"no critic checkpoint in {run_dir}/critic-* (run train-critic)")
     out.message = "; ".join(notes)

@@ -52,9 +52,6 @@ class WorkbenchApp:
         self.server.gui.configure_theme(control_layout="fixed", control_width="large", show_logo=False,
                                         show_share_button=False, brand_color=(60, 110, 190))
         self.server.scene.set_up_direction("+z")
-        # the default studio lighting washes the light-grey home out; dimmer, no shadows (SwiftShader)
-        self.server.scene.configure_environment_map(environment_intensity=0.35)
-        self.server.scene.configure_default_lights(enabled=True, cast_shadow=False)
         self.session = SceneSession(self.run_dir, device=device, num_candidates=num_candidates, selector=selector,
                                     settings=settings)
         self._status_lock = threading.Lock()

@@ -41,7 +41,7 @@ from mani_skill.agents.robots.fetch import Fetch
 LOWPOLY_UID = "fetch_lowpoly"
 STOCK_URDF = Path(PACKAGE_ASSET_DIR) / "robots" / "fetch" / "fetch.urdf"
 #: bump when the generated files change meaning, so old caches are not reused
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,7 @@ class DecimationConfig:
 
     face_fraction: float = 0.04  # keep this fraction of each mesh's triangles ...
     min_faces: int = 400  # ... but never fewer than this; meshes this small are kept whole
+    passes: int = 3  # simplifier calls at most per mesh
     aggressiveness: float = 3.0  # fast_simplification ``agg``: lower keeps shape better (7 was visibly worse)
     #: mesh file stems kept whole (none by default: keeping the gripper and fingers whole, 4.7k more
     #: triangles, did not change the depth error, which sits on the arm and body links)
@@ -61,7 +62,7 @@ def decimation_config(face_fraction: float | None = None, aggressiveness: float 
     """The default :class:`DecimationConfig` with the given fields replaced (None keeps the default)."""
     base = DecimationConfig()
     cfg = DecimationConfig(face_fraction=base.face_fraction if face_fraction is None else float(face_fraction),
-                           min_faces=base.min_faces,
+                           min_faces=base.min_faces, passes=base.passes,
                            aggressiveness=base.aggressiveness if aggressiveness is None else float(aggressiveness),
                            keep_whole=base.keep_whole if keep_whole is None else tuple(keep_whole))
     if not 0 < cfg.face_fraction <= 1:
@@ -112,7 +113,14 @@ def decimate(verts: np.ndarray, faces: np.ndarray, config: DecimationConfig) -> 
     target = max(config.min_faces, int(round(config.face_fraction * len(faces))))
     if len(faces) <= target:
         return verts, faces
-    v, f = fast_simplification.simplify(verts, faces.astype(np.int32), target_count=target, agg=config.aggressiveness)
+    v, f = verts, faces.astype(np.int32)
+    # at a low aggressiveness one call can stop short of the target (its iteration cap): a few
+    # more passes on the result get there on most meshes (base_link: 2695 -> 1199 faces)
+    for _ in range(config.passes):
+        if len(f) <= 1.1 * target:
+            break
+        v, f = fast_simplification.simplify(v, f, target_count=target, agg=config.aggressiveness)
+        f = np.asarray(f, dtype=np.int32)
     return np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64)
 
 

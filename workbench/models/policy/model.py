@@ -118,6 +118,30 @@ class DenoiserBlock(nn.Module):
         return x + g_m.unsqueeze(2) * self.mlp(y)
 
 
+class ConditionBlock(nn.Module):
+    """Pre-norm self-attention + MLP over the condition tokens (run once per decision). Written
+    out rather than ``nn.TransformerEncoderLayer`` so that train and eval mode compute the same
+    numbers (that layer switches to a fused fast path in eval mode)."""
+
+    def __init__(self, d_model: int, num_heads: int, ffn_mult: int, dropout: float):
+        super().__init__()
+        self.num_heads = num_heads
+        self.dropout = dropout
+        self.norm_attn = nn.LayerNorm(d_model)
+        self.qkv = nn.Linear(d_model, 3 * d_model)
+        self.attn_out = nn.Linear(d_model, d_model)
+        self.norm_mlp = nn.LayerNorm(d_model)
+        self.mlp = nn.Sequential(nn.Linear(d_model, ffn_mult * d_model), nn.GELU(), nn.Dropout(dropout),
+                                 nn.Linear(ffn_mult * d_model, d_model))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, m, d = x.shape
+        q, k, v = self.qkv(self.norm_attn(x)).reshape(b, m, 3, self.num_heads, d // self.num_heads).permute(2, 0, 3, 1, 4)
+        y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
+        x = x + self.attn_out(y.transpose(1, 2).reshape(b, m, d))
+        return x + self.mlp(self.norm_mlp(x))
+
+
 class ConditionCache:
     """What one decision computes once: the memory and every block's keys/values."""
 
@@ -140,9 +164,8 @@ class FlowMatchingPolicy(nn.Module):
         self.normalizer = Normalizer(config.depth_keys, depth_max_m=config.depth_max_m)
         self.encoder = ObservationEncoder(d, config.context, config.depth_shape, config.depth_keys,
                                           cnn_channels=config.cnn_channels, dropout=config.dropout)
-        self.condition = nn.ModuleList(
-            nn.TransformerEncoderLayer(d, config.num_heads, config.ffn_mult * d, config.dropout, activation="gelu",
-                                       batch_first=True, norm_first=True) for _ in range(config.condition_layers))
+        self.condition = nn.ModuleList(ConditionBlock(d, config.num_heads, config.ffn_mult, config.dropout)
+                                       for _ in range(config.condition_layers))
         self.memory_norm = nn.LayerNorm(d)
         self.action_in = nn.Linear(ACTION_DIM, d)
         self.action_pos = nn.Parameter(torch.randn(config.horizon, d) * 0.02)

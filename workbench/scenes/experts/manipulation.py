@@ -67,6 +67,13 @@ def solve_ik(ex, env, position, rotation, seed_q=None):
 
 #: arm raised and swung to the tucked side, the waypoint between any lifted pose and the tuck
 PRE_TUCK = np.array([1.32, -0.4, -0.2, 1.72, 0.0, 1.66, 0.0])
+#: Collision-free transit into / out of Fetch's tight tuck (found by sweeping the joint-space
+#: lines with the held object against the robot's own links): the straight line PRE_TUCK ->
+#: ARM_TUCKED lowers the shoulder with the wrist folded and drives the fingers (and a held
+#: object) into the torso lift link near shoulder_lift ~0.25. Unfolding the wrist first, lowering
+#: the shoulder with the gripper pointing along the forearm, and folding the wrist last is clear.
+UNFOLD_HIGH = np.array([1.32, -0.4, -0.2, 1.72, 0.0, 0.0, 0.0])
+UNFOLD_LOW = np.array([1.32, 1.40, -0.2, 1.72, 0.0, 0.0, 0.0])
 
 
 def _wrap(a: float) -> float:
@@ -354,12 +361,26 @@ def _lift(height: float):
     return fn
 
 
-def _retreat_and_tuck(lift: float = LIFT_HEIGHT) -> list[Stage]:
+def _tuck() -> list[Stage]:
+    """From a raised arm into ARM_TUCKED along the collision-free waypoints (see UNFOLD_HIGH)."""
     return [
-        ArmTo("lift", target_fn=_lift(lift), max_speed=0.5, tol=0.03, cartesian=True),
-        ArmTo("swing aside", joints=PRE_TUCK, max_speed=0.8, tol=0.08),
+        ArmTo("swing aside", joints=UNFOLD_HIGH, max_speed=0.8, tol=0.1),
+        ArmTo("lower unfolded", joints=UNFOLD_LOW, max_speed=0.8, tol=0.1),
         ArmTo("tuck", joints=ARM_TUCKED, max_speed=0.8, tol=0.03),
     ]
+
+
+def _untuck() -> list[Stage]:
+    """Out of ARM_TUCKED to the raised pre-pose PRE_TUCK: the tuck path reversed."""
+    return [
+        ArmTo("unfold", joints=UNFOLD_LOW, max_speed=0.8, tol=0.1),
+        ArmTo("raise unfolded", joints=UNFOLD_HIGH, max_speed=0.8, tol=0.1),
+        ArmTo("pre-pose", joints=PRE_TUCK, max_speed=0.8, tol=0.1),
+    ]
+
+
+def _retreat_and_tuck(lift: float = LIFT_HEIGHT) -> list[Stage]:
+    return [ArmTo("lift", target_fn=_lift(lift), max_speed=0.5, tol=0.03, cartesian=True), *_tuck()]
 
 
 def _reachable(ex, env, pre, grasp, rot) -> bool:
@@ -408,6 +429,7 @@ class PickExpert(ManipulationExpert):
             Turn("face", yaw_fn=_face(obj)),
             Drive("approach", distance_fn=_approach_distance(obj, self.reach, 0.12)),
             Turn("face again", yaw_fn=_face(obj)),
+            *_untuck(),
             _GraspPlanner("plan grasp", obj),
             ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=1.0, tol=0.02),
             ArmTo("descend", target_fn=_along_approach(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
@@ -428,6 +450,7 @@ class PickFromDrawerExpert(PickExpert):
             Turn("face", yaw_fn=_face(obj)),
             Drive("approach", distance_fn=_approach_distance(obj, self.reach, 0.45)),
             Turn("face again", yaw_fn=_face(obj)),
+            *_untuck(),
             _GraspPlanner("plan grasp", obj),
             ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=1.0, tol=0.02),
             ArmTo("descend", target_fn=_along_approach(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
@@ -489,6 +512,7 @@ class OpenDrawerExpert(ManipulationExpert):
             Turn("square up", yaw_fn=lambda env: axis_yaw, tol=0.006),
             Drive("set distance", distance_fn=dist),
             Turn("square up again", yaw_fn=lambda env: axis_yaw, tol=0.006),
+            *_untuck(),
             planner,
             ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=1.0, tol=0.02),
             ArmTo("reach handle", target_fn=_along_approach(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
@@ -497,8 +521,7 @@ class OpenDrawerExpert(ManipulationExpert):
             Gripper("release", command=GRIPPER_OPEN, hold=5),
             ArmTo("back off", target_fn=released_point, max_speed=0.4, tol=0.03, cartesian=True),
             ArmTo("raise", target_fn=raise_point, max_speed=0.5, tol=0.05, cartesian=True),
-            ArmTo("swing aside", joints=PRE_TUCK, max_speed=0.8, tol=0.08),
-            ArmTo("tuck", joints=ARM_TUCKED, max_speed=0.8, tol=0.03),
+            *_tuck(),
         ]
 
 
@@ -540,6 +563,7 @@ class PlaceExpert(ManipulationExpert):
             Turn("face", yaw_fn=_face(tgt)),
             Drive("approach", distance_fn=_approach_distance(tgt, self.reach, 0.12)),
             Turn("face again", yaw_fn=_face(tgt)),
+            *_untuck(),
             planner,
             ArmTo("above target", target_fn=_lift(0.10), max_speed=0.6, tol=0.02),
             ArmTo("lower", target_fn=_lift(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
