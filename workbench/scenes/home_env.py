@@ -105,7 +105,7 @@ class HomeEnv(BaseEnv):
     """Base class of all workbench envs (tasks and sub-task envs). Subclasses define
     :meth:`_sample_episode` (start distribution) and :meth:`_subtask_success`."""
 
-    SUPPORTED_ROBOTS = ["fetch"]
+    SUPPORTED_ROBOTS = ["fetch", "fetch_lowpoly"]  # fetch_lowpoly: same robot, decimated visuals (fast_render.py)
     SUPPORTED_REWARD_MODES = ("sparse", "none")
     agent: object
 
@@ -432,10 +432,15 @@ class HomeEnv(BaseEnv):
 
     def render_depth(self) -> dict[str, torch.Tensor]:
         """Both depth cameras as float metres (B, R, R), clipped to ``max_depth``; "no hit" = max."""
-        sensor = self._get_obs_sensor_data()
+        # capture and read depth only (the generic sensor path also reads colour in state modes)
+        for obj in self._hidden_objects:
+            obj.hide_visual()
+        self.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+        self.capture_sensor_data()
         out = {}
         for cam, key in (("fetch_head", "head_depth"), ("fetch_hand", "hand_depth")):
-            d = sensor[cam]["depth"][..., 0].float() / 1000.0
+            raw = self.scene.sensors[cam].get_obs(rgb=False, depth=True, position=False, segmentation=False)
+            d = raw["depth"][..., 0].float() / 1000.0
             d = torch.where(d <= 0, torch.full_like(d, self.max_depth), d)
             out[key] = d.clamp(0, self.max_depth)
         return out
