@@ -50,7 +50,10 @@ class DecimationConfig:
 
     face_fraction: float = 0.04  # keep this fraction of each mesh's triangles ...
     min_faces: int = 400  # ... but never fewer than this; meshes this small are kept whole
-    passes: int = 3  # simplifier calls at most per mesh
+    #: simplifier calls at most per mesh: at a low aggressiveness one call can stop short of the
+    #: target (base_link 2695 faces for a 1199 target); 3 passes reach it but cost depth accuracy
+    #: (robot pixels within 1 cm 99.2% -> 96.7%, hand camera 99.8% -> 99.0%), so one by default
+    passes: int = 1
     aggressiveness: float = 3.0  # fast_simplification ``agg``: lower keeps shape better (7 was visibly worse)
     #: mesh file stems kept whole (none by default: keeping the gripper and fingers whole, 4.7k more
     #: triangles, did not change the depth error, which sits on the arm and body links)
@@ -114,8 +117,7 @@ def decimate(verts: np.ndarray, faces: np.ndarray, config: DecimationConfig) -> 
     if len(faces) <= target:
         return verts, faces
     v, f = verts, faces.astype(np.int32)
-    # at a low aggressiveness one call can stop short of the target (its iteration cap): a few
-    # more passes on the result get there on most meshes (base_link: 2695 -> 1199 faces)
+    # further passes restart the simplifier on its own result (see DecimationConfig.passes)
     for _ in range(config.passes):
         if len(f) <= 1.1 * target:
             break
