@@ -27,6 +27,8 @@ def _run(job):
         d = run_expert(env, kind, s % 1000, SEED_START + s, cfg)
         ok += d["success"]
         lens.append(len(d["actions"]))
+        # one line per episode, so a long run killed part-way still leaves its tally
+        print(f"EP {kind} {s} {int(d['success'])} {len(d['actions'])}", flush=True)
     env.close()
     return kind, ok, len(seeds), float(np.mean(lens)), time.time() - t0
 
@@ -38,17 +40,18 @@ def main():
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--kinds", nargs="*", default=list(MODES + TASKS))
     p.add_argument("--no-noise", action="store_true")
+    p.add_argument("--first", type=int, default=0, help="first start index (extend an earlier run with new seeds)")
     a = p.parse_args()
     jobs = []
     for k in a.kinds:  # split each kind in two halves so both workers stay busy
-        seeds = list(range(a.n))
+        seeds = list(range(a.first, a.first + a.n))
         jobs += [(k, seeds[i::a.workers], a.grasp, not a.no_noise) for i in range(a.workers)]
     agg = {}
     with mp.get_context("spawn").Pool(a.workers) as pool:
         for kind, ok, n, mean_len, secs in pool.imap_unordered(_run, jobs):
             r = agg.setdefault(kind, [0, 0, 0.0, 0.0])
             r[0] += ok; r[1] += n; r[2] += mean_len * n; r[3] += secs
-    print(f"grasp={a.grasp}  noise={not a.no_noise}  N={a.n}")
+    print(f"grasp={a.grasp}  noise={not a.no_noise}  N={a.n}  starts {a.first}..{a.first + a.n - 1}")
     print(f"{'kind':26s} {'success':>10s} {'rate':>7s} {'mean steps':>11s} {'s/episode':>10s}")
     for k in a.kinds:
         ok, n, sl, secs = agg[k]

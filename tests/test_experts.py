@@ -46,6 +46,28 @@ def test_navigation_expert_succeeds_on_seeded_starts(env, mode):
         assert ex.done and bool(info["success"][0]), f"{mode} seed {s}"
 
 
+#: (mode, start index) pairs seen to succeed with NoiseConfig.diverse(); seed 1000+i on layout i.
+#: pick and place succeed on every start tried; the drawer modes are not yet at 95%
+#: (see benchmarks/expert_success.py), so these pin starts that work as a regression check.
+MANIPULATION_STARTS = [("pick", 0), ("place", 1), ("open_drawer", 3), ("pick_from_drawer", 0)]
+
+
+@pytest.mark.parametrize("mode,start", MANIPULATION_STARTS)
+def test_manipulation_expert_succeeds_and_ends_tucked(env, mode, start):
+    env.reset(seed=1000 + start, options={"layout_seed": start, "episode": mode})
+    ex = E.make_expert(mode, E.NoiseConfig.diverse(), seed=start)
+    ex.reset(env, seed=start)
+    info = {}
+    for _ in range(600):
+        a = ex.act(env)
+        assert a.shape == (10,) and np.all(np.abs(a) <= 1)
+        _, _, _, _, info = env.step(a)
+        if ex.done or ex.failed:
+            break
+    assert ex.done and not ex.failed, f"{mode} start {start}: {getattr(ex, 'stage_log', '')}"
+    assert bool(info["success"][0]), f"{mode} start {start}: sub-task check failed"
+
+
 def test_expert_actions_are_in_range_and_seeded(env):
     acts = []
     for _ in range(2):

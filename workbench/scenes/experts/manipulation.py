@@ -15,8 +15,11 @@ grasps put the origin ``GRASP_BACKOFF`` short of the object centre along the app
 (good for physical grasps, well inside ``MAGIC_GRASP_DIST`` for magic ones). Top-down grasps are
 tried first; where IK cannot reach (low drawer trays) the approach pitches up in steps.
 
-Every pick/open expert ends with the arm back in ``ARM_TUCKED`` (the next mode's start pose):
-it first lifts straight up, then draws the hand back over the base, then tucks.
+Arm transit: every expert leaves the tuck through TUCK_VIA to the raised pre-pose PRE_TUCK
+(after the base stages, so the arm is compact while the base moves) and every pick/open expert
+ends back in ``ARM_TUCKED`` (the next mode's start pose): it lifts straight up, swings the raised
+arm to PRE_TUCK, then folds through TUCK_VIA. The direct PRE_TUCK -> ARM_TUCKED line jams the
+fingers (and a held object) on the torso lift link; see TUCK_VIA.
 """
 from __future__ import annotations
 
@@ -43,9 +46,11 @@ REACH_AHEAD = np.array([0.0, 0.2, 0.0, 0.6, 0.0, -0.8, 0.0])
 ROLL = np.array([False, False, True, False, True, False, True])
 
 
-def solve_ik(ex, env, position, rotation, seed_q=None):
-    """Best IK solution over a few seeds: converged, least roll and least joint motion."""
-    q_full = _full_qpos(env)
+def solve_ik(ex, env, position, rotation, seed_q=None, q_full=None):
+    """Best IK solution over a few seeds: converged, least roll and least joint motion.
+    ``q_full``: the robot's full joint vector to solve from (default: the current one; a shifted
+    base lets a planner test a stand-off before driving there)."""
+    q_full = _full_qpos(env) if q_full is None else q_full
     current = q_full[ex.ik.arm_index].copy()
     seeds = [s for s in (seed_q, current, REACH_DOWN, REACH_AHEAD) if s is not None]
     best, best_cost = None, np.inf
@@ -67,13 +72,12 @@ def solve_ik(ex, env, position, rotation, seed_q=None):
 
 #: arm raised and swung to the tucked side, the waypoint between any lifted pose and the tuck
 PRE_TUCK = np.array([1.32, -0.4, -0.2, 1.72, 0.0, 1.66, 0.0])
-#: Collision-free transit into / out of Fetch's tight tuck (found by sweeping the joint-space
-#: lines with the held object against the robot's own links): the straight line PRE_TUCK ->
-#: ARM_TUCKED lowers the shoulder with the wrist folded and drives the fingers (and a held
-#: object) into the torso lift link near shoulder_lift ~0.25. Unfolding the wrist first, lowering
-#: the shoulder with the gripper pointing along the forearm, and folding the wrist last is clear.
-UNFOLD_HIGH = np.array([1.32, -0.4, -0.2, 1.72, 0.0, 0.0, 0.0])
-UNFOLD_LOW = np.array([1.32, 1.40, -0.2, 1.72, 0.0, 0.0, 0.0])
+#: Collision-free transit into / out of Fetch's tight tuck (found by sweeping joint-space lines
+#: with and without a held object, teleporting the arm and reading PhysX contacts): the
+#: straight line PRE_TUCK -> ARM_TUCKED lowers the shoulder with the wrist folded and drives the
+#: fingers (and a held object) into the torso lift link near shoulder_lift ~0.25; passing through
+#: TUCK_VIA (wrist half unfolded, shoulder half lowered) keeps the hand clear of the torso.
+TUCK_VIA = np.array([1.32, 0.6, -0.2, 1.72, 0.0, 0.6, 0.0])
 
 
 def _wrap(a: float) -> float:
@@ -207,13 +211,22 @@ class ArmTo(Stage):
             points = [start + (position - start) * k / n for k in range(1, n + 1)]
         else:
             points = [position]
-        for p in points:
+        first_seed = ex.last_solution
+        for i, p in enumerate(points):
             best = None
             for rot in rotations:
-                best = solve_ik(ex, env, p, rot, ex.last_solution)
+                # the previous waypoint's solution first (smooth); the line's start solution
+                # next: the planner checked the end from there, and a chain of waypoint
+                # solutions can drift onto an IK branch that cannot reach it (low handles)
+                for seed in (ex.last_solution, first_seed):
+                    best = solve_ik(ex, env, p, rot, seed)
+                    if best is not None:
+                        break
                 if best is not None:
                     break
             if best is None:
+                if i < len(points) - 1:
+                    continue  # an intermediate waypoint may be skipped, the end may not
                 return False
             ex.last_solution = best.arm_qpos.copy()
             self._waypoints.append(best.arm_qpos)
@@ -355,6 +368,17 @@ def _along_approach(offset: float):
     return fn
 
 
+ABOVE_DRAWER = 0.15  # m above the pregrasp point: clear of the drawer walls during the arm transit
+
+
+def _above_pregrasp(height: float):
+    """Target fn: ``height`` above the pregrasp point, in the grasp orientation if reachable."""
+    def fn(env, ex):
+        rot = ex.grasp_rotation
+        return ex.grasp_point - rot[:, 0] * PREGRASP + np.array([0, 0, height]), [rot, None]
+    return fn
+
+
 def _lift(height: float):
     def fn(env, ex):
         return ex.grasp_point + np.array([0, 0, height]), [ex.grasp_rotation]
@@ -362,20 +386,22 @@ def _lift(height: float):
 
 
 def _tuck() -> list[Stage]:
-    """From a raised arm into ARM_TUCKED along the collision-free waypoints (see UNFOLD_HIGH)."""
+    """From a raised arm into ARM_TUCKED along the collision-free waypoints (see TUCK_VIA).
+    The swing to PRE_TUCK is kept even after the drawer handle, where the wrist is flexed the
+    other way (~3.3 rad of wrist travel, hence the larger step budget): going from the handle
+    straight to TUCK_VIA jammed the hand on the open drawer (0/6 starts)."""
     return [
-        ArmTo("swing aside", joints=UNFOLD_HIGH, max_speed=0.8, tol=0.1),
-        ArmTo("lower unfolded", joints=UNFOLD_LOW, max_speed=0.8, tol=0.1),
-        ArmTo("tuck", joints=ARM_TUCKED, max_speed=0.8, tol=0.03),
+        ArmTo("swing aside", joints=PRE_TUCK, max_speed=1.0, tol=0.1, max_steps=170),
+        ArmTo("fold", joints=TUCK_VIA, max_speed=1.0, tol=0.1),
+        ArmTo("tuck", joints=ARM_TUCKED, max_speed=1.0, tol=0.03),
     ]
 
 
 def _untuck() -> list[Stage]:
     """Out of ARM_TUCKED to the raised pre-pose PRE_TUCK: the tuck path reversed."""
     return [
-        ArmTo("unfold", joints=UNFOLD_LOW, max_speed=0.8, tol=0.1),
-        ArmTo("raise unfolded", joints=UNFOLD_HIGH, max_speed=0.8, tol=0.1),
-        ArmTo("pre-pose", joints=PRE_TUCK, max_speed=0.8, tol=0.1),
+        ArmTo("unfold", joints=TUCK_VIA, max_speed=1.0, tol=0.1),
+        ArmTo("pre-pose", joints=PRE_TUCK, max_speed=1.0, tol=0.1),
     ]
 
 
@@ -383,12 +409,14 @@ def _retreat_and_tuck(lift: float = LIFT_HEIGHT) -> list[Stage]:
     return [ArmTo("lift", target_fn=_lift(lift), max_speed=0.5, tol=0.03, cartesian=True), *_tuck()]
 
 
-def _reachable(ex, env, pre, grasp, rot) -> bool:
-    a = solve_ik(ex, env, pre, rot)
+def _reachable(ex, env, pre, grasp, rot, q_full=None, strict: float | None = None) -> bool:
+    """IK reaches ``pre`` and then ``grasp`` (from the pre solution); ``strict``: the grasp's
+    position error must also be below this (m), a margin for the later waypoint solves."""
+    a = solve_ik(ex, env, pre, rot, q_full=q_full)
     if a is None:
         return False
-    b = solve_ik(ex, env, grasp, rot, a.arm_qpos)
-    return b is not None
+    b = solve_ik(ex, env, grasp, rot, a.arm_qpos, q_full=q_full)
+    return b is not None and (strict is None or b.position_error < strict)
 
 
 class _GraspPlanner(Stage):
@@ -452,14 +480,26 @@ class PickFromDrawerExpert(PickExpert):
             Turn("face again", yaw_fn=_face(obj)),
             *_untuck(),
             _GraspPlanner("plan grasp", obj),
-            ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=1.0, tol=0.02),
+            # the joint line from PRE_TUCK straight to the pregrasp sweeps the fingers through the
+            # drawer's walls and pushes it shut (contacts drawer/r_gripper_finger_link, 0.28 ->
+            # 0.13 m); arrive high above the pregrasp first, then go down on a straight line
+            ArmTo("above drawer", target_fn=_above_pregrasp(ABOVE_DRAWER), max_speed=1.0, tol=0.03),
+            ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=0.6, tol=0.02, cartesian=True),
             ArmTo("descend", target_fn=_along_approach(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
             Gripper("close", command=GRIPPER_CLOSE, hold=6),
             *_retreat_and_tuck(lift=0.22),
         ]
 
 
-HANDLE_REACH = 0.70  # handle this far ahead of the base centre when grasping it
+HANDLE_REACH = 0.65  # handle this far ahead of the base centre when grasping it (handles >= 0.5 m);
+#: 0.70 left the arm fully stretched and 1.5 cm short of some handles (2 of 11 starts failed)
+
+
+def handle_reach(height: float) -> float:
+    """How far ahead of the base centre to grasp a handle at ``height`` (world z): lower handles
+    need the base closer (a 0.41 m handle 0.70 m ahead is 1.6 cm out of the arm's reach)."""
+    return float(np.clip(HANDLE_REACH - 0.8 * (0.5 - height), 0.6, HANDLE_REACH))
+
 PULL_OPENING = 0.31  # pull until the drawer is this far open (OPEN_MIN = 0.28, travel 0.35)
 
 
@@ -477,22 +517,54 @@ class OpenDrawerExpert(ManipulationExpert):
         def handle(env):
             return env.unwrapped.handle_world()
 
-        def dist(env):
+        chosen = {}
+
+        def ahead_of_base(env):
+            b = env.unwrapped.base_pose()
+            return float((handle(env)[:2] - b[:2]) @ np.array([np.cos(b[2]), np.sin(b[2])]))
+
+        def choose_reach(env, ex):
+            """The stand-off (handle distance ahead of the base) at which IK reaches the handle
+            with margin, tested on the base shifted there before driving (the arm's reach for a
+            horizontal grasp depends on the handle height: a fixed 0.70 m or 0.65 m each left
+            some handles ~1.5 cm out of reach)."""
             u = env.unwrapped
-            b = u.base_pose()
-            ahead = float((handle(env)[:2] - b[:2]) @ np.array([np.cos(b[2]), np.sin(b[2])]))
-            return float(np.clip(ahead - HANDLE_REACH, -0.2, 0.2))
+            h, b = handle(env), u.base_pose()
+            heading = np.array([np.cos(b[2]), np.sin(b[2])])
+            ahead = ahead_of_base(env)
+            for reach in (handle_reach(h[2]), 0.70, 0.66, 0.62, 0.58):
+                q = _full_qpos(env)
+                q[u._base_idx.numpy()[:2]] = b[:2] + heading * float(np.clip(ahead - reach, -0.2, 0.2))
+                for pitch in (0.0, 0.35, 0.7, 0.9):
+                    rot = forward_rotation(axis_yaw, pitch)
+                    grasp = h - rot[:, 0] * 0.01
+                    if _reachable(ex, env, grasp - rot[:, 0] * PREGRASP, grasp, rot, q_full=q, strict=0.004):
+                        chosen["reach"], chosen["pitch"] = reach, pitch
+                        return True
+            chosen["reach"], chosen["pitch"] = handle_reach(h[2]), 0.0
+            return True  # nothing reaches with margin: try the default; the grasp plan decides
+
+        def dist(env):
+            return float(np.clip(ahead_of_base(env) - chosen["reach"], -0.2, 0.2))
 
         def plan(env, ex):
             h = handle(env)
-            for pitch in (0.0, 0.35, 0.7, 0.9):
-                rot = forward_rotation(axis_yaw, pitch)
-                grasp = h - rot[:, 0] * 0.01
-                pre = grasp - rot[:, 0] * PREGRASP
-                if _reachable(ex, env, pre, grasp, rot):
-                    ex.grasp_rotation, ex.grasp_point = rot, grasp
-                    return True
+            # the pitch the stand-off was chosen for first: a pitch that passes here only
+            # barely (the arm's start differs from the chooser's) can fail the later waypoints
+            pitches = [chosen["pitch"]] + [p for p in (0.0, 0.35, 0.7, 0.9) if p != chosen["pitch"]]
+            for strict in (0.004, None):
+                for pitch in pitches:
+                    rot = forward_rotation(axis_yaw, pitch)
+                    grasp = h - rot[:, 0] * 0.01
+                    pre = grasp - rot[:, 0] * PREGRASP
+                    if _reachable(ex, env, pre, grasp, rot, strict=strict):
+                        ex.grasp_rotation, ex.grasp_point = rot, grasp
+                        return True
             return False
+
+        chooser = Stage("choose stand-off", max_steps=2)
+        chooser.start = lambda env, ex: choose_reach(env, ex)
+        chooser.step = lambda env, ex: (dict(), True)
 
         planner = Stage("plan handle grasp", max_steps=2)
         planner.start = lambda env, ex: plan(env, ex)
@@ -510,11 +582,13 @@ class OpenDrawerExpert(ManipulationExpert):
 
         return [
             Turn("square up", yaw_fn=lambda env: axis_yaw, tol=0.006),
+            chooser,
             Drive("set distance", distance_fn=dist),
             Turn("square up again", yaw_fn=lambda env: axis_yaw, tol=0.006),
             *_untuck(),
             planner,
-            ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=1.0, tol=0.02),
+            # the handle grasp flexes the wrist the other way (~3.3 rad of wrist travel, ~110 steps)
+            ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=1.0, tol=0.02, max_steps=170),
             ArmTo("reach handle", target_fn=_along_approach(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
             Gripper("close", command=GRIPPER_CLOSE, hold=6),
             BackOut("pull", until_fn=lambda env: env.unwrapped.drawer_opening() >= PULL_OPENING, max_steps=200),
