@@ -8,8 +8,12 @@ RUN ?= runs/demo
 setup:
 	bash scripts/setup.sh
 
+# The main job: the smoke pipeline (collect -> train-policy -> train-critic; finished stages are
+# skipped on a rerun), then the viser page on 127.0.0.1:$(PORT) (ssh -L $(PORT):localhost:$(PORT)).
+PORT ?= 8080
 run: setup
-	$(VENV)/bin/workbench scene --layout-seed 0 --out $(RUN)/scene.png
+	$(VENV)/bin/workbench pipeline --run-dir $(RUN) --scale smoke
+	$(VENV)/bin/workbench serve --run-dir $(RUN) --port $(PORT)
 
 test: setup
 	$(PY) -m pytest -q -x tests
