@@ -7,8 +7,9 @@ Prints ms per decision (encode once + ``--steps`` integration steps, B=1 context
 candidates) for K in {1, 8, 16, 32}, the encode-only time, a few integration variants at
 K=16, and training samples/s (a model step on a fixed batch, and the full step with
 ``gather`` from in-memory episodes as the training loop does). Latency is the median over
-``--reps`` repetitions, with the minimum beside it: on a shared machine the minimum is the
-better estimate of what the code costs. Weights are random (latency does not depend on them).
+``--reps`` repetitions, with the minimum and the process CPU time beside it: on a shared
+machine the minimum is the better estimate of what the code costs, and with ``--threads 1``
+the CPU time is what the decision costs when the core is not shared. Weights are random (latency does not depend on them).
 The 1-minute load average is printed: above the core count the figures are inflated.
 """
 from __future__ import annotations
@@ -42,17 +43,20 @@ def random_episodes(n: int, length: int, depth_shape: tuple[int, int], seed: int
     return eps
 
 
-def timed(fn, reps: int, warmup: int = 3, sync=lambda: None) -> tuple[float, float]:
-    """(median, min) wall time in ms."""
+def timed(fn, reps: int, warmup: int = 3, sync=lambda: None, cpu: list | None = None) -> tuple[float, float]:
+    """(median, min) wall time in ms; appends the median process CPU time (ms) to ``cpu``."""
     for _ in range(warmup):
         fn()
     sync()
-    times = []
+    times, cpu_times = [], []
     for _ in range(reps):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         fn()
         sync()
         times.append((time.perf_counter() - t0) * 1e3)
+        cpu_times.append((time.process_time() - c0) * 1e3)
+    if cpu is not None:
+        cpu.append(statistics.median(cpu_times))
     return statistics.median(times), min(times)
 
 
@@ -91,11 +95,12 @@ def main() -> None:
           f"{n_params / 1e6:.2f} M parameters")
     print()
     enc_med, enc_min = timed(lambda: _encode(policy, obs), args.reps, sync=sync)
-    print(f"{'K':>4} | {'ms/decision (median)':>20} | {'min':>7} | {'per step (median)':>17}")
-    print("-" * 58)
+    print(f"{'K':>4} | {'ms/decision (median)':>20} | {'min':>7} | {'per step (median)':>17} | {'process CPU ms':>14}")
+    print("-" * 75)
     for k in args.ks:
-        med, mn = timed(lambda: policy.sample(obs, k, steps=args.steps), args.reps, sync=sync)
-        print(f"{k:>4} | {med:>20.1f} | {mn:>7.1f} | {(med - enc_med) / args.steps:>17.2f}")
+        cpu: list[float] = []
+        med, mn = timed(lambda: policy.sample(obs, k, steps=args.steps), args.reps, sync=sync, cpu=cpu)
+        print(f"{k:>4} | {med:>20.1f} | {mn:>7.1f} | {(med - enc_med) / args.steps:>17.2f} | {cpu[0]:>14.1f}")
     print(f"encode once per decision: median {enc_med:.2f} ms, min {enc_min:.2f} ms  "
           f"({args.steps} {cfg.integrator} steps; per step = (decision - encode) / steps)")
     print()

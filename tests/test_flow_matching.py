@@ -56,7 +56,10 @@ def test_integrators_run_forward_from_noise_to_data():
     # times seen by the field: 0, 1/n, ..., (n-1)/n
     seen = []
     fm.integrate(lambda x, t: seen.append(float(t[0])) or torch.zeros_like(x), x0, 4, "euler")
-    assert seen == [0.0, 0.25, 0.5, 0.75]
+    assert seen == [0.0, 0.25, 0.5, 0.75] == fm.evaluation_times(4, "euler")
+    seen.clear()
+    fm.integrate(lambda x, t: seen.append(float(t[0])) or torch.zeros_like(x), x0, 2, "midpoint")
+    assert seen == [0.0, 0.25, 0.5, 0.75] == fm.evaluation_times(2, "midpoint")
     with pytest.raises(ValueError, match="integrator"):
         fm.integrate(field, x0, 4, "rk4")
     with pytest.raises(ValueError, match="steps"):

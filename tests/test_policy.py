@@ -274,11 +274,16 @@ def _all_state(root: Path) -> dict[str, torch.Tensor]:
 
 
 def test_resume_continues_exactly_where_the_uninterrupted_run_would_be(tmp_path):
+    import shutil
+
     eps = synthetic_episodes(5)
     cfg = tiny_config()
     straight = train_policy(eps, tmp_path / "a", cfg, small_train(steps=6), progress=False)
-    first = train_policy(eps, tmp_path / "b", cfg, small_train(steps=3), progress=False)
-    assert first.step == 3
+    assert sorted(p.name for p in (tmp_path / "a").glob("step-*")) == ["step-00000003", "step-00000006"]
+    # a run killed after its step-3 checkpoint: the folder as it was then
+    (tmp_path / "b").mkdir()
+    shutil.copytree(tmp_path / "a" / "step-00000003", tmp_path / "b" / "step-00000003")
+    (tmp_path / "b" / "LATEST").write_text("step-00000003\n")
     with pytest.raises(FileExistsError, match="--resume"):
         train_policy(eps, tmp_path / "b", cfg, small_train(steps=6), progress=False)
     with pytest.raises(ValueError, match="'lr' was 0.002"):
@@ -289,11 +294,47 @@ def test_resume_continues_exactly_where_the_uninterrupted_run_would_be(tmp_path)
     assert resumed.step == 6 and [s for s, _ in resumed.losses] == [4, 5, 6]
     assert [loss for _, loss in resumed.losses] == [loss for _, loss in straight.losses[3:]]
     a, b = _all_state(tmp_path / "a"), _all_state(tmp_path / "b")
-    assert a.keys() == b.keys() and any(k.startswith("opt.") for k in a)
+    assert a.keys() == b.keys() and any(k.startswith("opt.") for k in a) and any(k.startswith("ema.") for k in a)
     for k in a:
         assert torch.equal(a[k], b[k]), k
-    # nothing left to do: a second resume returns at once
+    # nothing left to do: a second resume returns at once; more steps continue from the last one
     assert train_policy(eps, tmp_path / "b", cfg, small_train(steps=6), resume=True, progress=False).step == 6
+    longer = train_policy(eps, tmp_path / "b", cfg, small_train(steps=8), resume=True, progress=False)
+    assert longer.step == 8 and [s for s, _ in longer.losses] == [7, 8]
+
+
+def test_ctrl_c_saves_a_consistent_checkpoint_that_resumes_exactly(tmp_path):
+    """SIGINT mid-run: the step in flight finishes, a checkpoint of that step is written and
+    KeyboardInterrupt propagates; that checkpoint equals an uninterrupted run of as many steps."""
+    import os
+    import signal
+    import threading
+    import time
+
+    eps = synthetic_episodes(4)
+    cfg = tiny_config()
+    train = lambda steps: small_train(steps=steps, min_lr_ratio=1.0, checkpoint_every=10_000)  # noqa: E731
+    out = tmp_path / "killed"
+
+    def interrupt_once_training():
+        deadline = time.time() + 60
+        while not (out / "tb").exists() and time.time() < deadline:  # the loop's handler is installed by then
+            time.sleep(0.02)
+        time.sleep(0.5)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    threading.Thread(target=interrupt_once_training, daemon=True).start()
+    with pytest.raises(KeyboardInterrupt):
+        train_policy(eps, out, cfg, train(100_000), progress=False)
+    from workbench.models.checkpoint import latest_checkpoint
+
+    stopped = int(latest_checkpoint(out).name.split("-")[1])
+    assert 0 < stopped < 100_000
+    train_policy(eps, tmp_path / "straight", cfg, train(stopped), progress=False)
+    a, b = _all_state(out), _all_state(tmp_path / "straight")
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler was restored
 
 
 # --------------------------------------------------------------------------------------------

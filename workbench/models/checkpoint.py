@@ -158,8 +158,9 @@ def resolve_checkpoint(path: Path | str, subdir: str | None = None) -> Path:
 
 def load_checkpoint(path: Path | str, device: torch.device | str = "cpu", kind: str | None = None,
                     subdir: str | None = None) -> Checkpoint:
-    """Read a checkpoint (see :func:`resolve_checkpoint` for what ``path`` may be). ``kind``
-    set: a checkpoint of another kind is a one-line error."""
+    """Read a checkpoint (see :func:`resolve_checkpoint` for what ``path`` may be): tensor sets
+    on ``device``, optimizer state on the CPU. ``kind`` set: a checkpoint of another kind is a
+    one-line error."""
     folder = resolve_checkpoint(path, subdir)
     try:
         meta = json.loads((folder / CONFIG_FILE).read_text())
@@ -173,6 +174,8 @@ def load_checkpoint(path: Path | str, device: torch.device | str = "cpu", kind: 
     tensors = {name: load_file(str(folder / f"{name}.safetensors"), device=dev) for name in meta["tensors"]}
     opt = None
     if (folder / "optimizer.json").is_file():
-        opt = optimizer_state_from_files(load_file(str(folder / "optimizer.safetensors"), device=dev),
+        # on the CPU: ``optimizer.load_state_dict`` moves each tensor where its parameter lives
+        # (and keeps Adam's step counters on the CPU where the non-fused kernels want them)
+        opt = optimizer_state_from_files(load_file(str(folder / "optimizer.safetensors"), device="cpu"),
                                          json.loads((folder / "optimizer.json").read_text()))
     return Checkpoint(folder, meta["kind"], int(meta["step"]), meta["config"], tensors, opt, meta.get("extra", {}))

@@ -46,11 +46,20 @@ def training_pair(data: torch.Tensor, generator: torch.Generator | None = None
     return interpolate(x0, data, t), t, target_velocity(x0, data)
 
 
+def evaluation_times(steps: int, method: Integrator = "euler") -> list[float]:
+    """The times at which :func:`integrate` evaluates the velocity field, in call order (lets a
+    model precompute everything that depends on time alone)."""
+    dt = 1.0 / steps
+    if method == "euler":
+        return [i * dt for i in range(steps)]
+    return [t for i in range(steps) for t in (i * dt, i * dt + 0.5 * dt)]
+
+
 def integrate(velocity_fn: VelocityFn, x0: torch.Tensor, steps: int, method: Integrator = "euler") -> torch.Tensor:
     """Integrate ``dx/dt = velocity_fn(x, t)`` from ``t = 0`` (``x0``, noise) to ``t = 1`` (data).
 
     ``steps`` uniform intervals; ``euler`` calls ``velocity_fn`` once per interval,
-    ``midpoint`` (second order) twice.
+    ``midpoint`` (second order) twice, at :func:`evaluation_times` in that order.
     """
     if steps < 1:
         raise ValueError(f"integration steps must be >= 1, got {steps}")
@@ -62,8 +71,8 @@ def integrate(velocity_fn: VelocityFn, x0: torch.Tensor, steps: int, method: Int
     for i in range(steps):
         t = torch.full((n,), i * dt, device=x0.device, dtype=x0.dtype)
         if method == "euler":
-            x = x + dt * velocity_fn(x, t)
+            x = x.add(velocity_fn(x, t), alpha=dt)
         else:
             x_mid = x + 0.5 * dt * velocity_fn(x, t)
-            x = x + dt * velocity_fn(x_mid, t + 0.5 * dt)
+            x = x.add(velocity_fn(x_mid, t + 0.5 * dt), alpha=dt)
     return x

@@ -6,9 +6,11 @@ Choices the paper leaves to its (missing) appendix, made here and documented:
   (``stride = 1``); the sample construction itself is :mod:`workbench.data.samples`.
 * depth images at the dataset's resolution (64x64 by default), clipped at ``depth_max_m``.
 * ``d_model = 128``, 4 heads; one self-attention layer over the condition tokens (run once
-  per decision) and ``denoiser_layers`` decoder blocks over the H action tokens, each
-  self-attention + cross-attention to the cached condition memory + MLP, modulated by the
-  flow time (adaLN-zero). See :mod:`workbench.models.policy.model`.
+  per decision) and 2 denoiser blocks over the H action tokens, each a joint attention over
+  [cached condition keys/values ; the chunk's own tokens] + MLP, modulated by the flow time
+  (adaLN-zero). See :mod:`workbench.models.policy.model`. Two blocks, not more, because the
+  denoiser runs K x steps times per decision: this size keeps a K=16, 10-step decision
+  within the issue's 15 ms budget on 2 CPU cores (benchmarks/policy_latency.py).
 * 10 Euler steps at inference (``integrator = "midpoint"`` doubles the network calls).
 """
 from __future__ import annotations
@@ -39,7 +41,7 @@ class FlowPolicyConfig:
     """Attention heads."""
     condition_layers: int = 1
     """Self-attention layers over the condition tokens (computed once per decision)."""
-    denoiser_layers: int = 3
+    denoiser_layers: int = 2
     """Decoder blocks over the action tokens (run at every integration step)."""
     ffn_mult: int = 4
     """MLP width as a multiple of d_model."""

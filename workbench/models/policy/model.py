@@ -3,23 +3,27 @@
 Architecture (the paper defers it to an appendix we do not have; this is our choice):
 
 1. **Condition encoder** (once per decision): raw observations are normalised
-   (:class:`~workbench.models.normalization.Normalizer`), turned into ``C * (cameras + 1)``
+   (:class:`~workbench.models.normalization.Normalizer`), turned into ``M = C * (cameras + 1)``
    condition tokens by :class:`~workbench.models.encoders.ObservationEncoder` (a CNN token per
    camera and frame, a state token per frame, source and frame embeddings), passed through
-   ``condition_layers`` self-attention layers and a LayerNorm: the *memory*. Each denoiser
-   block then projects the memory to its cross-attention keys/values, also once.
+   ``condition_layers`` self-attention blocks and a LayerNorm: the *memory*. Each denoiser
+   block projects the memory to attention keys/values, also once per decision.
 2. **Denoiser** (every integration step): H action tokens (linear embedding of the noisy
-   normalised actions + a learned position embedding) through ``denoiser_layers`` blocks of
-   self-attention over the chunk, cross-attention to the cached memory and an MLP. The flow
-   time enters through adaLN-zero modulation (shift, scale and gate of every sub-layer
-   from a sinusoidal time embedding; gates start at zero so each block starts as identity).
-   A final modulated LayerNorm and linear layer give the velocity of each action.
+   normalised actions + a learned position embedding) through ``denoiser_layers`` blocks.
+   In each block the chunk's queries attend jointly to [the M cached condition keys/values ;
+   the chunk's own H keys/values] (self- and cross-attention in one call; the condition
+   part is never recomputed), then an MLP. The flow time enters through adaLN-zero
+   modulation (shift, scale and gate of every sub-layer from a sinusoidal time embedding;
+   the gates start at zero, so each block starts as the identity). A final modulated
+   LayerNorm and linear layer give the velocity of each action.
 
-Why this beats the reference in FEASIBILITY.md: the CNNs and condition attention run once
-per decision instead of once per step and per sample, and the K candidate chunks of a
-context share one copy of the memory: their queries are stacked into one cross-attention
-call over ``K * H`` query tokens against the context's ``M`` keys (attention rows are
-independent, so this is exact), so nothing of the condition is repeated K times.
+Cost per decision, and why it beats the reference in FEASIBILITY.md (which re-ran all
+condition tokens through every layer at every step): the CNNs and the condition attention run
+once per decision; the K candidate chunks of a context share one copy of the memory
+keys/values (broadcast, not recomputed); all time modulations of the decision's evaluation
+times are computed in one batched call before integrating; each integration step is then a
+single batched forward over the B*K chunks. Candidates never attend to each other (tested),
+so sampling K chunks together gives the same distribution as K separate calls.
 
 Flow time convention: :mod:`workbench.models.flow_matching` (t=0 noise, t=1 data). The flow
 lives in the normalised action space; :meth:`FlowMatchingPolicy.sample` returns raw env
@@ -63,9 +67,28 @@ def sinusoidal_embedding(t: torch.Tensor, dim: int, max_period: float = 10000.0)
     return F.pad(emb, (0, dim % 2))
 
 
-def _modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
-    # x (B, K, H, d); shift/scale (B, K or 1, d): one modulation per chunk, shared by its tokens.
-    return x * (1.0 + scale.unsqueeze(2)) + shift.unsqueeze(2)
+class TimeConditioning:
+    """adaLN modulations of one or more flow times, ready to broadcast over action tokens.
+
+    ``blocks[i]`` has shape ``(*T, 6, 1, d)``: rows shift, 1 + scale, gate of the attention
+    sub-layer, then the same for the MLP; ``out`` is ``(*T, 2, 1, d)`` (shift, 1 + scale) of
+    the output norm. ``T`` is (B, K) in training, (S,) for the S evaluation times of a
+    decision (then :meth:`at` picks one, which broadcasts over every chunk).
+    """
+
+    def __init__(self, blocks: list[torch.Tensor], out: torch.Tensor):
+        self.blocks = blocks
+        self.out = out
+
+    def at(self, i: int) -> "TimeConditioning":
+        return TimeConditioning([m[i] for m in self.blocks], self.out[i])
+
+
+def _with_unit_scale(mods: torch.Tensor, scale_rows: tuple[int, ...]) -> torch.Tensor:
+    # adaLN predicts scale - 1 (zero at init: identity); add the 1 once here, not per token.
+    offset = torch.zeros(mods.shape[-3], 1, 1, device=mods.device, dtype=mods.dtype)
+    offset[list(scale_rows)] = 1.0
+    return mods + offset
 
 
 class DenoiserBlock(nn.Module):
@@ -93,29 +116,36 @@ class DenoiserBlock(nn.Module):
         nn.init.zeros_(self.ada[1].weight)
         nn.init.zeros_(self.ada[1].bias)
 
+    def modulations(self, temb: torch.Tensor) -> torch.Tensor:
+        """Time embedding (*T, d) -> (*T, 6, 1, d), see :class:`TimeConditioning`."""
+        mods = self.ada(temb).unflatten(-1, (6, 1, temb.shape[-1]))
+        return _with_unit_scale(mods, (1, 4))
+
     def memory_kv(self, memory: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Keys and values of the memory (B, M, d): each (B, heads, M, d/heads)."""
         b, m, d = memory.shape
         kv = self.memory_proj(memory).reshape(b, m, 2, self.num_heads, d // self.num_heads)
         return kv[:, :, 0].transpose(1, 2), kv[:, :, 1].transpose(1, 2)
 
-    def forward(self, x: torch.Tensor, temb: torch.Tensor, kv: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
-        """``x`` (B, K, H, d) action tokens; ``temb`` (B, K or 1, d); ``kv`` from :meth:`memory_kv`."""
+    def forward(self, x: torch.Tensor, mods: torch.Tensor, kv: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+        """``x`` (B, K, H, d) action tokens; ``mods`` from :meth:`modulations`; ``kv`` the memory
+        keys/values repeated for the K chunks, (B*K, heads, M, d/heads) each (see
+        :meth:`ConditionCache.kv_for`)."""
         b, k, h, d = x.shape
         nh, dh = self.num_heads, d // self.num_heads
-        m = kv[0].shape[2]
-        sh_a, sc_a, g_a, sh_m, sc_m, g_m = self.ada(temb).chunk(6, dim=-1)
+        shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = mods.unbind(-3)
 
-        y = _modulate(self.norm_attn(x), sh_a, sc_a)
-        q, k_self, v_self = self.qkv(y).reshape(b, k, h, 3, nh, dh).permute(3, 0, 1, 4, 2, 5).unbind(0)
-        # Keys/values: the context's memory (shared by its K chunks, broadcast) then the chunk's own.
-        keys = torch.cat([kv[0].unsqueeze(1).expand(b, k, nh, m, dh), k_self], dim=3)
-        values = torch.cat([kv[1].unsqueeze(1).expand(b, k, nh, m, dh), v_self], dim=3)
+        y = torch.addcmul(shift_a, self.norm_attn(x), scale_a)
+        # (B*K, heads, H, dh): 4-D, which the fused CPU attention kernel takes (5-D falls back to the slow path)
+        q, k_self, v_self = self.qkv(y).reshape(b * k, h, 3, nh, dh).permute(2, 0, 3, 1, 4).unbind(0)
+        # Keys/values: the context's memory (one copy per chunk, made once per decision) then the chunk's own.
+        keys = torch.cat([kv[0], k_self], dim=2)
+        values = torch.cat([kv[1], v_self], dim=2)
         y = F.scaled_dot_product_attention(q, keys, values, dropout_p=self.dropout if self.training else 0.0)
-        x = x + g_a.unsqueeze(2) * self.attn_out(y.transpose(2, 3).reshape(b, k, h, d))
+        x = torch.addcmul(x, gate_a, self.attn_out(y.transpose(1, 2).reshape(b, k, h, d)))
 
-        y = _modulate(self.norm_mlp(x), sh_m, sc_m)
-        return x + g_m.unsqueeze(2) * self.mlp(y)
+        y = torch.addcmul(shift_m, self.norm_mlp(x), scale_m)
+        return torch.addcmul(x, gate_m, self.mlp(y))
 
 
 class ConditionBlock(nn.Module):
@@ -147,7 +177,16 @@ class ConditionCache:
 
     def __init__(self, memory: torch.Tensor, kv: list[tuple[torch.Tensor, torch.Tensor]]):
         self.memory = memory
-        self.kv = kv
+        self.kv = kv  # per block: (B, heads, M, dh) keys and values
+        self._repeated: dict[int, list[tuple[torch.Tensor, torch.Tensor]]] = {}
+
+    def kv_for(self, k: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Every block's keys/values repeated for K chunks per context, (B*K, heads, M, dh):
+        the copy is made once per K and reused by every integration step."""
+        if k not in self._repeated:
+            self._repeated[k] = [(a.repeat_interleave(k, 0), b.repeat_interleave(k, 0)) if k > 1 else (a, b)
+                                 for a, b in self.kv]
+        return self._repeated[k]
 
 
 class FlowMatchingPolicy(nn.Module):
@@ -210,21 +249,30 @@ class FlowMatchingPolicy(nn.Module):
     def encode(self, obs: dict[str, torch.Tensor]) -> ConditionCache:
         """Raw observation context (B, C, ...) -> memory and per-block keys/values (once per decision)."""
         self.check_obs(obs)
+        obs = {k: v.to(self.device, non_blocking=True) for k, v in obs.items()}
         tokens = self.encoder(self.normalizer.normalize_obs(obs))
         for layer in self.condition:
             tokens = layer(tokens)
         memory = self.memory_norm(tokens)
         return ConditionCache(memory, [block.memory_kv(memory) for block in self.blocks])
 
-    def velocity(self, x: torch.Tensor, t: torch.Tensor, cache: ConditionCache) -> torch.Tensor:
-        """Predicted velocity for noisy normalised chunks ``x`` (B, K, H, 10) at times ``t``
-        (B, K), or (B, 1) when all K chunks of a context share the time (sampling)."""
+    def time_conditioning(self, t: torch.Tensor) -> TimeConditioning:
+        """Modulations of every block for flow times ``t`` of any shape (see :class:`TimeConditioning`)."""
         temb = self.time_mlp(sinusoidal_embedding(t, self.config.d_model))
+        out = _with_unit_scale(self.out_ada(temb).unflatten(-1, (2, 1, temb.shape[-1])), (1,))
+        return TimeConditioning([block.modulations(temb) for block in self.blocks], out)
+
+    def velocity(self, x: torch.Tensor, t: torch.Tensor | None, cache: ConditionCache,
+                 time_cond: TimeConditioning | None = None) -> torch.Tensor:
+        """Predicted velocity for noisy normalised chunks ``x`` (B, K, H, 10) at times ``t`` (B, K),
+        or at the time(s) of a precomputed ``time_cond`` (then ``t`` is ignored)."""
+        if time_cond is None:
+            time_cond = self.time_conditioning(t)
         h = self.action_in(x) + self.action_pos
-        for block, kv in zip(self.blocks, cache.kv):
-            h = block(h, temb, kv)
-        shift, scale = self.out_ada(temb).chunk(2, dim=-1)
-        return self.action_out(_modulate(self.out_norm(h), shift, scale))
+        for block, mods, kv in zip(self.blocks, time_cond.blocks, cache.kv_for(x.shape[1])):
+            h = block(h, mods, kv)
+        shift, scale = time_cond.out.unbind(-3)
+        return self.action_out(torch.addcmul(shift, self.out_norm(h), scale))
 
     # ----------------------------------------------------------------- training
     def loss(self, batch: dict, generator: torch.Generator | None = None) -> torch.Tensor:
@@ -259,8 +307,13 @@ class FlowMatchingPolicy(nn.Module):
             cache = self.encode(obs)
             b = cache.memory.shape[0]
             x0 = torch.randn((b, num_samples, self.config.horizon, ACTION_DIM), device=self.device, generator=generator)
-            x1 = flow_matching.integrate(lambda x, t: self.velocity(x, t.unsqueeze(1), cache), x0,
-                                         steps or self.config.integration_steps, self.config.integrator)
+            steps = self.config.integration_steps if steps is None else steps
+            times = flow_matching.evaluation_times(steps, self.config.integrator)
+            # every time-dependent modulation of the decision in one batched call, used in call order
+            time_cond = self.time_conditioning(torch.tensor(times, device=self.device))
+            calls = iter(range(len(times)))
+            x1 = flow_matching.integrate(lambda x, t: self.velocity(x, None, cache, time_cond.at(next(calls))), x0,
+                                         steps, self.config.integrator)
             actions = self.normalizer.unnormalize_actions(x1).clamp(-1.0, 1.0)
         return actions.clone()
 
@@ -271,7 +324,10 @@ class FlowMatchingPolicy(nn.Module):
         checkpoint folder, a checkpoint root (``<run>/policy``) or a run folder."""
         ckpt = load_checkpoint(path_or_dir, device, kind=CHECKPOINT_KIND, subdir=RUN_SUBDIR)
         policy = cls(FlowPolicyConfig.from_dict(ckpt.config))
-        policy.load_state_dict(ckpt.tensors.get("ema", ckpt.tensors["model"]))
+        try:
+            policy.load_state_dict(ckpt.tensors.get("ema", ckpt.tensors["model"]))
+        except RuntimeError as exc:
+            raise ValueError(f"{ckpt.path}: weights do not fit its config ({str(exc).splitlines()[0]})") from None
         policy.checkpoint_step = ckpt.step
         return policy.to(device).eval()
 
