@@ -1,24 +1,37 @@
 """How fast a K=16 decision reaches the page (target: within 200 ms of its result on this CPU).
 
-For each of N decisions (the Scene panel's "Step", run in the session's worker thread) it records
-the time from the decision's result (``agent.decide`` returned) to
+Each decision is the Scene panel's "Step" (run in the session's worker thread: the rest of the
+chunk is executed, then ``agent.decide``). Times are measured from the decision's result
+(``agent.decide`` returned, :attr:`DecisionView.result_time`) to
 
-* ``nodes``: ghosts computed (kinematics), the scene nodes (line segments, points) and the GUI
-  (summary, legend, score table) updated: :attr:`CandidatesPanel.last_update_ms`;
-* ``sent``: additionally ``server.flush()`` returned (the messages are handed to the websocket);
-* ``page`` (with ``--browser``): a headless chromium showing the page has the new decision's
-  text in its DOM (Playwright polling, so an upper bound).
+* ``nodes``: ghosts computed (kinematics), the scene nodes (line segments, points) and the
+  Candidates GUI (summary, legend, score table) updated: :attr:`CandidatesPanel.last_update_ms`;
+* ``sent``: every listener done (depth images too) and ``server.flush()`` returned, i.e. the
+  messages are handed to the websocket (phase 1: Step + explicit flush);
+* ``browser`` (with ``--browser``, phase 2: plain Step, as a click does, viser's own batching):
+  a headless chromium showing the page has the new decision's summary text in its DOM. A
+  ``MutationObserver`` installed in the page stamps the first mutation that carries
+  "Decision N at" with ``performance.timeOrigin + performance.now()``; the server's result time is
+  put on the same wall clock (same machine), so this is the time until the browser has received
+  *and applied* the update, not a Playwright polling bound.
+
+The 3D canvas of the browser renders with SwiftShader (software WebGL) on the same 2 cores; at
+native resolution one frame takes seconds on a loaded machine and the DOM update queues behind
+it, which a GPU does not do. ``--dpr 0.25`` (viser's ``?fixedDpr``) renders a quarter-resolution
+drawing buffer so the number is about the page, not the software rasteriser; run both.
 
 Usage::
 
-    python benchmarks/ui_latency.py [--run-dir runs/NAME] [--decisions 10] [--browser]
+    python benchmarks/ui_latency.py [--run-dir runs/NAME] [--decisions 10] [--browser [--dpr 0.25]]
 
 Without ``--run-dir`` a tiny real run (synthetic demos, briefly trained policy and critic) is
-built in a temporary folder.
+built in a temporary folder. Prints CPU time of this process next to wall time, since the
+machine is shared.
 """
 from __future__ import annotations
 
 import argparse
+import resource
 import socket
 import sys
 import tempfile
@@ -30,15 +43,50 @@ import numpy as np
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+TARGET_MS = 200.0
+WAIT_MS = 300_000  # page waits; a loaded machine renders WebGL in software
+
+# stamps, per decision number, when its summary first appears in the DOM (browser wall clock, ms)
+OBSERVER_JS = """
+window.__decisionSeen = {};
+const __stamp = (text) => {
+  if (!text) return;
+  const re = /Decision (\\d+) at/g;
+  let m;
+  while ((m = re.exec(text)) !== null) {
+    if (!(m[1] in window.__decisionSeen)) window.__decisionSeen[m[1]] = performance.timeOrigin + performance.now();
+  }
+};
+// markdown renders "**Decision 12** at t = 8" as <p><strong>Decision 12</strong> at ...</p>: a React
+// update may touch only the <strong>'s text node, so read the text of the enclosing block
+const __block = (node) => {
+  const el = node.nodeType === 1 ? node : node.parentElement;
+  return el ? (el.closest("p, li, td, div") || el).textContent : "";
+};
+new MutationObserver((muts) => {
+  for (const mu of muts) {
+    __stamp(__block(mu.target));
+    for (const n of mu.addedNodes) __stamp(n.textContent);
+  }
+}).observe(document, {subtree: true, childList: true, characterData: true});
+"""
+
+
+def _cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--run-dir", type=Path, default=None, help="a trained run (default: build a tiny one)")
-    ap.add_argument("--decisions", type=int, default=10, help="decisions to time")
+    ap.add_argument("--decisions", type=int, default=10, help="decisions to time (per phase)")
     ap.add_argument("--num-candidates", type=int, default=16, help="K")
     ap.add_argument("--browser", action="store_true", help="also time the DOM update in headless chromium")
+    ap.add_argument("--dpr", type=float, default=None, help="viser ?fixedDpr for the browser (default: native)")
     args = ap.parse_args()
+    if args.decisions < 1 or args.num_candidates < 1:
+        raise SystemExit("--decisions and --num-candidates must be >= 1")
 
     import torch
 
@@ -57,53 +105,75 @@ def main() -> None:
     app = WorkbenchApp(run, port=port, num_candidates=args.num_candidates).start()
     if not app.session.wait_ready(900) or app.session.decision is None:
         raise SystemExit(f"no decision: {app.session.state.message}")
-    pw = browser = page = None
-    if args.browser:
-        from playwright.sync_api import sync_playwright
+    # perf_counter -> wall clock of this machine (what the browser's timeOrigin is on)
+    wall_minus_perf = time.time() - time.perf_counter()
 
-        pw = sync_playwright().start()
-        browser = pw.chromium.launch(executable_path="/usr/bin/chromium", args=FLAGS)
-        page = browser.new_page(viewport={"width": 1400, "height": 900})
-        page.goto(app.url())
-        page.get_by_role("tab", name="Candidates").click()
-        page.get_by_text(f"Decision {app.session.decision.number}").first.wait_for(timeout=120_000)
-
-    nodes, sent, dom, decide = [], [], [], []
-
-    def step_and_flush(session):
+    def step(session, flush: bool):
+        if session.state.finished:
+            session._cmd_reset(session.settings)
         session._cmd_step()
-        app.server.flush()
+        if flush:
+            app.server.flush()
         return time.perf_counter()
 
+    # phase 1: in-process, Step + explicit flush
+    nodes, sent, decide = [], [], []
+    cpu0, wall0 = _cpu_s(), time.perf_counter()
     for _ in range(args.decisions):
-        if app.session.state.finished:
-            app.session.call(lambda s: s._cmd_reset(s.settings))
-        t_flushed = app.session.call(step_and_flush, timeout=600)
+        t_flushed = app.session.call(lambda s: step(s, True), timeout=600)
         view = app.session.decision
         nodes.append(app.candidates_panel.last_update_ms)
         sent.append((t_flushed - view.result_time) * 1000.0)
         decide.append(view.decide_ms)
-        if page is not None:
-            page.get_by_text(f"Decision {view.number} at").first.wait_for(timeout=60_000)
-            dom.append((time.perf_counter() - view.result_time) * 1000.0)
+    cpu1, wall1 = _cpu_s(), time.perf_counter()
+
+    dom, nodes2 = [], []
+    if args.browser:
+        from playwright.sync_api import sync_playwright
+
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path="/usr/bin/chromium", args=FLAGS)
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.set_default_timeout(WAIT_MS)
+            page.add_init_script(OBSERVER_JS)
+            page.goto(app.url() + (f"?fixedDpr={args.dpr:g}" if args.dpr else ""))
+            page.get_by_text("Implicit-behaviour workbench").wait_for()
+            tab = page.get_by_role("tab", name="Candidates")
+            tab.click()
+            page.get_by_text(f"Decision {app.session.decision.number} at").first.wait_for()
+            for _ in range(args.decisions):
+                app.session.call(lambda s: step(s, False), timeout=600)
+                view = app.session.decision
+                nodes2.append(app.candidates_panel.last_update_ms)
+                page.wait_for_function("(n) => String(n) in window.__decisionSeen", arg=view.number, polling=50)
+                seen_ms = page.evaluate("(n) => window.__decisionSeen[String(n)]", view.number)
+                dom.append(seen_ms - (view.result_time + wall_minus_perf) * 1000.0)
+            browser.close()
     app.stop()
-    if browser is not None:
-        browser.close()
-        pw.stop()
 
     def row(name, xs):
         xs = np.asarray(xs)
-        return f"{name:<34} median {np.median(xs):7.1f} ms   p90 {np.percentile(xs, 90):7.1f} ms   max {xs.max():7.1f} ms"
+        return (f"{name:<44} median {np.median(xs):7.1f} ms   p90 {np.percentile(xs, 90):7.1f} ms   "
+                f"max {xs.max():7.1f} ms")
 
     k = args.num_candidates
-    print(f"run {run} · K = {k} · {args.decisions} decisions · torch threads {torch.get_num_threads()}")
+    print(f"run {run} · K = {k} · {args.decisions} decisions per phase · torch threads {torch.get_num_threads()}")
+    print(f"phase 1 (Step + flush): wall {wall1 - wall0:.1f} s, CPU of this process {cpu1 - cpu0:.1f} s "
+          f"(CPU/wall {(cpu1 - cpu0) / max(wall1 - wall0, 1e-9):.2f}: the machine's share we got)")
     print(row("decide (policy + critic)", decide))
     print(row("result -> scene nodes + GUI set", nodes))
-    print(row("result -> messages flushed", sent))
+    print(row("result -> messages flushed to websocket", sent))
     if dom:
-        print(row("result -> text in browser DOM", dom))
-    worst = max(sent + dom)
-    print(f"{'PASS' if worst <= 200 else 'FAIL'}: worst {worst:.1f} ms (target 200 ms)")
+        dpr = f"fixedDpr {args.dpr:g}" if args.dpr else "native DPR"
+        print(row("phase 2: result -> scene nodes + GUI set", nodes2))
+        print(row(f"phase 2: result -> in browser DOM ({dpr})", dom))
+    worst_sent = max(sent)
+    print(f"{'PASS' if worst_sent <= TARGET_MS else 'FAIL'}: worst result -> sent {worst_sent:.1f} ms "
+          f"(target {TARGET_MS:.0f} ms)")
+    if dom:
+        med = float(np.median(dom))
+        print(f"{'PASS' if max(dom) <= TARGET_MS else ('MEDIAN PASS' if med <= TARGET_MS else 'FAIL')}: "
+              f"result -> browser DOM median {med:.1f} ms, worst {max(dom):.1f} ms (target {TARGET_MS:.0f} ms)")
 
 
 if __name__ == "__main__":

@@ -74,7 +74,7 @@ def _python_job(manager: JobManager, code: str) -> JobRecord:
     return manager.start(["eval"])
 
 
-def _wait_status(manager, job_id, statuses, timeout=30):
+def _wait_status(manager, job_id, statuses, timeout=120):  # generous: a loaded machine
     deadline = time.time() + timeout
     while time.time() < deadline:
         rec = manager.refresh(manager.load(job_id))
@@ -150,6 +150,67 @@ def test_build_argv_uses_only_existing_flags(tmp_path):
         build_argv("rm", tmp_path, fields=fields)
     with pytest.raises(ValueError):
         build_argv("eval", tmp_path, "huge", fields=fields)
+
+
+def test_build_argv_eval_task_method_and_out_inside_run(tmp_path):
+    argv = build_argv("eval", tmp_path, "smoke", num_targets=2, task="nav-place", method="random",
+                      fields={"run_dir", "scale", "task", "method", "num_targets", "out"})
+    assert argv == ["eval", "--run-dir", str(tmp_path), "--scale", "smoke", "--task", "nav-place", "--method", "random",
+                    "--num-targets", "2", "--out", str(tmp_path / "eval" / "results_nav-place_random_t2.json")]
+    with pytest.raises(ValueError):
+        build_argv("eval", tmp_path, task="nav-fly", fields={"task"})
+
+
+def _eval_results(tmp_path, num_targets=2):
+    """A results.json exactly as ``workbench.evaluation.evaluate`` writes it (same keys and
+    aggregation code), from hand-made episode records."""
+    from workbench.evaluation import SCHEMA, EvalSpec, aggregate, atomic_write_json, validate_results
+
+    spec = EvalSpec(task="nav-pick-nav-place", method="ours", seeds=[0, 1], episodes=3, num_targets=num_targets,
+                    scale="smoke", max_steps=400)
+    records = []
+    for s in spec.seeds:
+        for j in range(spec.episodes):
+            done = (j + s) % (num_targets + 1)
+            records.append({"task": spec.task, "method": spec.method, "seed": s, "episode_index": j,
+                            "layout_seed": spec.episode(j)[0], "episode_seed": spec.episode(j)[1],
+                            "num_targets": num_targets, "max_steps": 400, "steps": 100 + 10 * j,
+                            "success": done == num_targets, "targets_done": done,
+                            "failure_reason": None if done == num_targets else "step limit 400: in skill pick",
+                            "wall_s": 1.0, "rendered_steps": 0, "actor": {}, "video": None})
+    results = {"schema": SCHEMA, "task": spec.task, "method": spec.method, "label": spec.method, "scale": spec.scale,
+               "run_dir": str(tmp_path), "eval_dir": str(tmp_path / "eval" / spec.name), "num_targets": num_targets,
+               "unseen_layouts": False, "max_steps": 400, "episode_seed_start": spec.episode_seed_start,
+               "num_layouts": spec.num_layouts, "seeds": spec.seeds, "episodes_per_seed": spec.episodes,
+               **aggregate(spec, records), "wall_s": 12.3, "actor": {}, "episodes": records}
+    validate_results(results)
+    path = tmp_path / "eval" / spec.name / "results.json"
+    atomic_write_json(path, results)
+    return path, results
+
+
+def test_results_markdown_eval_results_json(tmp_path):
+    from workbench.evaluation import format_rate
+
+    path, res = _eval_results(tmp_path)
+    md = results_markdown(path)
+    assert "**nav-pick-nav-place · ours**" in md and "2 seeds × 3 episodes" in md and "2 targets" in md
+    # the headline number is the schema's mean ± std over seeds, per-target rates follow
+    assert format_rate(res["success_rate_mean"], res["success_rate_std"]) + " %" in md
+    assert "| success (mean ± std over seeds) | ≥ 1 target | ≥ 2 targets | mean steps | wall |" in md
+    for p in res["per_seed"]:
+        assert f"| {p['seed']} | 3 | {p['success_rate']:.1f} % |" in md
+    assert "| in skill pick |" in md  # failure reasons with the step-limit prefix stripped
+    assert md.count("| ✓ |") + md.count("| ✗ |") == 6  # one row per episode
+    assert "[{" not in md  # no raw JSON dumps of the episode list
+
+
+def test_eval_results_listed_once(tmp_path):
+    """eval writes eval/<name>/results.json and an identical --out copy: the job shows one table."""
+    path, _ = _eval_results(tmp_path)
+    (tmp_path / "eval" / "results_nav-pick-nav-place_ours_t2.json").write_bytes(path.read_bytes())
+    rec = JobRecord(id="e", verb="eval", argv=["eval"], run_dir=str(tmp_path), started=time.time() - 60)
+    assert JobManager(tmp_path).result_files(rec) == [path]
 
 
 def test_results_markdown_csv(tmp_path):

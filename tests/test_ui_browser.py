@@ -5,7 +5,16 @@ run: synthetic demonstrations in the on-disk format, a flow-matching policy trai
 on them and a critic trained with two planning iterations. Checks: the page loads and shows the
 scene, "Step" produces a new decision with new candidates, the selector toggle moves the
 highlighted chunk, the Export tab writes the figure files and the scene HTML, and a run without
-checkpoints still opens with the smoke-pipeline button. A screenshot goes to test-artifacts/.
+checkpoints still opens with the smoke-pipeline button while the oracle expert drives the robot.
+Screenshots go to test-artifacts/.
+
+Slow machines: SwiftShader renders WebGL on the CPU, and at the page's native resolution one
+frame of the scene took 1-5 s on 2 shared cores (load 8-10), which made every Playwright click
+(it waits for animation frames) take 20-40 s. The interaction tests therefore load the page with
+viser's ``?fixedDpr=0.25`` (a quarter-resolution WebGL drawing buffer; the page, its layout and
+its CSS sizes are unchanged; measured: clicks 0.6 s), and every wait is a generous explicit wait
+for the condition itself (``WAIT_S``), never a sleep. The screenshots are taken by a second page
+at native resolution.
 """
 from __future__ import annotations
 
@@ -22,6 +31,8 @@ CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic
                   "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
 RES = 32  # depth resolution of the tiny run (the env renders what the policy was trained on)
+WAIT_S = 240  # every wait for the page; generous: a loaded 2-core machine renders WebGL in software
+INTERACTIVE_QUERY = "?fixedDpr=0.25"  # see the module docstring
 
 
 def make_tiny_run(run_dir: Path, seed: int = 0, num_episodes: int = 6, length: int = 20, res: int = RES) -> Path:
@@ -98,22 +109,53 @@ def app(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def page(app):
+def browser(app):
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS, headless=True)
-        page = browser.new_page(viewport={"width": 1400, "height": 900})
-        page.goto(app.url())
-        page.get_by_text("Implicit-behaviour workbench").wait_for(timeout=60_000)
-        deadline = time.time() + 60
-        while not app.server.get_clients() and time.time() < deadline:
-            time.sleep(0.2)
-        yield page
+        yield browser
         browser.close()
 
 
-def _wait(cond, timeout=60.0, what="condition"):
+@pytest.fixture(scope="module")
+def page(app, browser):
+    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    page.set_default_timeout(WAIT_S * 1000)
+    page.goto(app.url() + INTERACTIVE_QUERY)
+    page.get_by_text("Implicit-behaviour workbench").wait_for()
+    _wait(lambda: app.server.get_clients(), what="the browser's websocket client")
+    yield page
+    page.close()
+
+
+def native_screenshot(browser, app, path: Path, tab: str = "Candidates") -> None:
+    """A screenshot of the page as a user sees it (native resolution), from a second tab (which
+    is also a second client of the same run)."""
+    shot = browser.new_page(viewport={"width": 1400, "height": 900})
+    shot.set_default_timeout(WAIT_S * 1000)
+    try:
+        shot.goto(app.url())
+        shot.get_by_text("Implicit-behaviour workbench").wait_for()
+        _wait_canvas(shot)
+        _tab(shot, tab)
+        shot.wait_for_timeout(1000)  # the first scene messages land ...
+        shot.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")  # ... and paint
+        shot.screenshot(path=str(path))
+    finally:
+        shot.close()
+
+
+def _wait_canvas(page, min_width: int = 300) -> None:
+    """Wait until the 3D canvas has a drawing buffer and a CSS box wider than ``min_width`` px
+    (R3F sizes it from a ResizeObserver; viser also keeps a 0x0 helper canvas)."""
+    page.wait_for_function(
+        """(w) => [...document.querySelectorAll('canvas')].some(
+               c => c.width > 0 && c.getBoundingClientRect().width > w)""", arg=min_width, polling=250,
+        timeout=WAIT_S * 1000)
+
+
+def _wait(cond, timeout=WAIT_S, what="condition"):
     deadline = time.time() + timeout
     while time.time() < deadline:
         if cond():
@@ -123,31 +165,35 @@ def _wait(cond, timeout=60.0, what="condition"):
 
 
 def _tab(page, name):
-    page.get_by_role("tab", name=name).click()
+    tab = page.get_by_role("tab", name=name)
+    tab.click()
+    page.wait_for_function("(el) => el.getAttribute('aria-selected') === 'true'", arg=tab.element_handle(),
+                           polling=250)
 
 
 def test_page_loads_with_scene(app, page):
     assert app.server.get_clients(), "browser never connected"
     _wait(lambda: app.scene_panel.mirror._nodes, what="scene meshes")
     assert len(app.scene_panel.mirror._nodes) > 20  # Fetch links + walls, furniture, object, target
-    page.get_by_text("policy ✓").first.wait_for(timeout=30_000)
-    canvas = page.locator("canvas").first
-    canvas.wait_for(timeout=30_000)
-    assert canvas.bounding_box()["width"] > 300
+    page.get_by_text("policy ✓").first.wait_for()
+    _wait_canvas(page)
+    widths = page.evaluate("() => [...document.querySelectorAll('canvas')].filter(c => c.width > 0)"
+                           ".map(c => c.getBoundingClientRect().width)")
+    assert max(widths) > 300
 
 
 def test_step_changes_candidates(app, page):
     _tab(page, "Candidates")
     before = app.session.decision
-    page.get_by_text(f"Decision {before.number}").first.wait_for(timeout=30_000)
+    page.get_by_text(f"Decision {before.number}").first.wait_for()
     _tab(page, "Scene")
     page.get_by_role("button", name="Step", exact=True).click()
-    _wait(lambda: app.session.decision.number == before.number + 1, 120, "a new decision after Step")
+    _wait(lambda: app.session.decision.number == before.number + 1, what="a new decision after Step")
     after = app.session.decision
     assert after.t == before.t + len(before.candidates[0])  # executed the whole chosen chunk
     assert not np.allclose(after.candidates, before.candidates)
     _tab(page, "Candidates")
-    page.get_by_text(f"Decision {after.number}").first.wait_for(timeout=30_000)
+    page.get_by_text(f"Decision {after.number}").first.wait_for()
     pts = np.asarray(app.candidates_panel._handles["base"].points)
     assert pts.shape == ((len(after.candidates) - 1) * len(after.candidates[0]), 2, 3)
 
@@ -159,9 +205,9 @@ def test_selector_toggle_moves_highlight(app, page):
     # "single" executes candidate 0; "random" a uniform pick: at least one differs from the critic's argmax
     for selector in ("single", "random", "uncertainty"):
         page.get_by_role("button", name=selector, exact=True).click()
-        _wait(lambda: app.session.decision.selector == selector, 30, f"selector {selector}")
+        _wait(lambda: app.session.decision.selector == selector, what=f"selector {selector}")
         d = app.session.decision
-        page.get_by_text(f"chosen #{d.chosen} by {selector}").first.wait_for(timeout=30_000)
+        page.get_by_text(f"chosen #{d.chosen} by {selector}").first.wait_for()
         assert d.number == start.number and np.array_equal(d.candidates, start.candidates)  # same candidates
         if d.chosen != start.chosen:
             moved = np.asarray(app.candidates_panel._handles["chosen_base"].points)
@@ -176,31 +222,37 @@ def test_export_writes_files(app, page):
     _tab(page, "Export")
     exports = app.run_dir / "exports"
     page.get_by_role("button", name="Candidates → PNG / SVG / PDF").click()
-    _wait(lambda: all((exports / f"fig_candidates.{x}").exists() for x in ("png", "svg", "pdf")), 60, "candidate figures")
+    _wait(lambda: all((exports / f"fig_candidates.{x}").exists() for x in ("png", "svg", "pdf")), what="candidate figures")
     page.get_by_role("button", name="Returns → PNG / SVG / PDF").click()
-    _wait(lambda: all((exports / f"fig_returns.{x}").exists() for x in ("png", "svg", "pdf")), 60, "return figures")
+    _wait(lambda: all((exports / f"fig_returns.{x}").exists() for x in ("png", "svg", "pdf")), what="return figures")
     page.get_by_role("button", name="Scene → HTML").click()
-    _wait(lambda: (exports / "fig_scene.html").exists(), 60, "scene html")
+    _wait(lambda: (exports / "fig_scene.html").exists(), what="scene html")
     assert (exports / "fig_candidates.pdf").read_bytes()[:4] == b"%PDF"
     assert b"<svg" in (exports / "fig_candidates.svg").read_bytes()[:2000]
     assert "__VISER_EMBED_DATA__" in (exports / "fig_scene.html").read_text()
-    page.get_by_text("fig_scene.html").first.wait_for(timeout=30_000)
+    page.get_by_text("fig_scene.html").first.wait_for()
 
 
-def test_screenshot_and_untrained_run(app, page):
+def test_screenshot_and_untrained_run(app, page, browser):
     ARTIFACTS.mkdir(exist_ok=True)
-    _tab(page, "Candidates")
-    time.sleep(1.0)  # let the canvas draw the latest ghosts
-    page.screenshot(path=str(ARTIFACTS / "ui_candidates.png"))
+    native_screenshot(browser, app, ARTIFACTS / "ui_candidates.png")
     # a folder outside runs/ is refused; an untrained one inside opens with the pipeline button
     page.get_by_text("Run folder").first.click()
     app.open_run("/etc")
     assert "outside" in app.run_msg.content
     app.open_run(str(app.runs_root / "empty"))
-    _wait(lambda: not app.session.agent_ready and app.session.state.t == 0 and app.session.env is not None, 120,
-          "the untrained run")
+    _wait(lambda: not app.session.agent_ready and app.session.state.t == 0 and app.session.env is not None,
+          what="the untrained run")
     _tab(page, "Candidates")
-    page.get_by_text("No trained policy in this run").first.wait_for(timeout=30_000)
+    page.get_by_text("No trained policy in this run").first.wait_for()
     _tab(page, "Jobs")
-    page.get_by_role("button", name="Run smoke pipeline").wait_for(timeout=30_000)
-    page.screenshot(path=str(ARTIFACTS / "ui_untrained.png"))
+    page.get_by_role("button", name="Run smoke pipeline").wait_for()
+    # without a policy the oracle expert drives: the status line says so and Step moves the robot
+    page.get_by_text("driven by the oracle expert").first.wait_for()
+    before = app.session.state.base_pose.copy()
+    _tab(page, "Scene")
+    page.get_by_role("button", name="Step", exact=True).click()
+    _wait(lambda: app.session.state.t == 8, what="an oracle-driven Step")
+    assert np.abs(app.session.state.base_pose - before).max() > 1e-3, "the oracle expert did not move the robot"
+    assert app.session.decision is None  # no policy: no candidates
+    native_screenshot(browser, app, ARTIFACTS / "ui_untrained.png")

@@ -82,7 +82,8 @@ class TrainPolicyArgs:
     max_episodes: Optional[int] = None
     """Train on the first N episodes of the dataset only."""
     threads: Optional[int] = None
-    """torch CPU threads (default: torch's choice)."""
+    """torch CPU threads (default: torch's choice, one per core). On a 2-core machine shared with
+    other jobs, 1 is much faster: measured 6x on a busy machine, as OpenMP threads wait for each other."""
     progress: bool = True
     """Show the tqdm progress bar."""
 

@@ -46,24 +46,38 @@ def path_segments(paths: np.ndarray, colors: np.ndarray, z_offset: float = 0.0) 
     return seg, np.ascontiguousarray(col)
 
 
+def _swatch(rgb, kind: str = "line", width: int = 22, height: int = 4) -> str:
+    r, g, b = (int(c) for c in rgb)
+    if kind == "dot":
+        return (f"<span style='display:inline-block;width:9px;height:9px;border-radius:50%;background:rgb({r},{g},{b});"
+                "vertical-align:middle;margin:0 6px 0 7px'></span>")
+    return (f"<span style='display:inline-block;width:{width}px;height:{height}px;border-radius:2px;"
+            f"background:rgb({r},{g},{b});vertical-align:middle;margin-right:6px'></span>")
+
+
 def legend_html(scores: np.ndarray | None) -> str:
+    """What the colours and line styles of the ghosts mean (with the current score range)."""
+    grey = (120, 120, 120)
+    keys = ("<div style='display:grid;grid-template-columns:auto 1fr;row-gap:2px;align-items:center;margin-top:4px'>"
+            f"<div>{_swatch(CHOSEN_RGB, height=6)}</div><div><b>chosen chunk</b> (executed next)</div>"
+            f"<div>{_swatch(grey, height=3)}</div><div>base path, on the floor</div>"
+            f"<div>{_swatch(grey, height=2)}</div><div>end-effector path (gripper)</div>"
+            f"<div>{_swatch(grey, 'dot')}</div><div>end-effector at the end of the chunk</div></div>")
     if scores is None:
-        return "<div style='font-size:0.85em'>no critic: candidates uncoloured</div>"
+        return ("<div style='font-size:0.85em;line-height:1.35;padding:0 0.75em;box-sizing:border-box'><div><b>no critic</b>: every candidate in "
+                f"{_swatch(NO_SCORE_RGB, height=3)}</div>{keys}</div>")
     from matplotlib import colormaps
 
     stops = ", ".join(
         "rgb({},{},{}) {:.0f}%".format(*(np.array(colormaps[COLORMAP](u)[:3]) * 255).astype(int), 100 * u)
         for u in np.linspace(0, 1, 6))
     lo, hi = float(np.min(scores)), float(np.max(scores))
-    r, g, b = CHOSEN_RGB
     return (
-        "<div style='font-size:0.85em;line-height:1.4'>"
-        f"<div>critic Q (colour of each ghost)</div>"
-        f"<div style='height:12px;border-radius:3px;background:linear-gradient(90deg,{stops})'></div>"
-        f"<div style='display:flex;justify-content:space-between'><span>{lo:.3f}</span><span>{hi:.3f}</span></div>"
-        f"<div><span style='display:inline-block;width:22px;height:5px;background:rgb({r},{g},{b});"
-        "vertical-align:middle'></span> chosen chunk &nbsp; thin: base path on the floor &nbsp; "
-        "dots: end-effector path</div></div>")
+        "<div style='font-size:0.85em;line-height:1.35;padding:0 0.75em;box-sizing:border-box'>"
+        "<div><b>colour = critic Q</b> of each candidate</div>"
+        f"<div style='height:12px;border-radius:3px;margin:2px 0;background:linear-gradient(90deg,{stops})'></div>"
+        "<div style='display:flex;justify-content:space-between'>"
+        f"<span>low {lo:.3f}</span><span>high {hi:.3f}</span></div>{keys}</div>")
 
 
 def scores_html(view: DecisionView, max_rows: int = 32) -> str:
@@ -121,8 +135,12 @@ class CandidatesPanel:
 
     def on_state(self, session: SceneSession, state) -> None:
         if not session.agent_ready:
-            self.notice.content = ("⚠️ **No trained policy in this run.** " + html.escape(session.models.message)
-                                   + "\n\nThe scene steps with zero actions. Start the smoke pipeline in the **Jobs** tab.")
+            driver = state.driver or "nothing (the robot stands still)"
+            self.notice.content = ("⚠️ **No trained policy in this run**, so there are no candidates to show. "
+                                   + html.escape(session.models.message)
+                                   + f"\n\nMeanwhile the robot is driven by the {html.escape(driver)}: the task plan's "
+                                   "privileged scripted experts (the `oracle-expert` baseline), not a learned policy. "
+                                   "Start the smoke pipeline in the **Jobs** tab to train one.")
         elif set(session.available_selectors()) != set(SELECTORS):
             missing = [s for s in SELECTORS if s not in session.available_selectors()]
             self.notice.content = f"Selectors without a matching critic: {', '.join(missing)}"
@@ -142,6 +160,7 @@ class CandidatesPanel:
             if h is not None:
                 h.remove()
         self.summary.content = "*no decision yet*"
+        self.legend.content = ""  # no stale score range from the previous run; show() draws it again
         self.table.content = ""
 
     def _set_visible(self) -> None:
@@ -149,6 +168,7 @@ class CandidatesPanel:
             h.visible = bool(self.show_ee.value if "ee" in name else self.show_base.value)
 
     def _lines(self, name: str, seg: np.ndarray, col: np.ndarray, thickness: float) -> None:
+        """One line-segments node; ``thickness`` in screen pixels, so ghosts read at any zoom."""
         h = self._handles.get(name)
         if h is not None and np.shape(h.points) == seg.shape:
             h.points = seg
@@ -158,7 +178,7 @@ class CandidatesPanel:
                 h.remove()
             visible = bool(self.show_ee.value if "ee" in name else self.show_base.value)
             self._handles[name] = self.app.server.scene.add_line_segments(
-                f"/candidates/{name}", seg, col, thickness=thickness, visible=visible)
+                f"/candidates/{name}", seg, col, thickness=thickness, thickness_units="screen", visible=visible)
 
     def show(self, view: DecisionView) -> float:
         """Draw a decision; returns the milliseconds from ``view.result_time`` to the last update."""
@@ -170,14 +190,14 @@ class CandidatesPanel:
         with self.app.server.atomic():
             if len(others):
                 seg, col = path_segments(view.base_paths[others], colors[others], BASE_Z)
-                self._lines("base", seg, col, 0.012)
+                self._lines("base", seg, col, 3.0)
                 seg, col = path_segments(view.ee_paths[others], colors[others])
-                self._lines("ee", seg, col, 0.008)
+                self._lines("ee", seg, col, 2.0)
             chosen_rgb = np.array([CHOSEN_RGB], np.uint8)
             seg, col = path_segments(view.base_paths[[view.chosen]], chosen_rgb, BASE_Z + 0.002)
-            self._lines("chosen_base", seg, col, 0.035)
+            self._lines("chosen_base", seg, col, 7.0)
             seg, col = path_segments(view.ee_paths[[view.chosen]], chosen_rgb)
-            self._lines("chosen_ee", seg, col, 0.02)
+            self._lines("chosen_ee", seg, col, 4.5)
             dots = view.ee_paths[:, -1].astype(np.float32)
             dot_col = colors.copy()
             dot_col[view.chosen] = CHOSEN_RGB

@@ -71,8 +71,11 @@ def verb_fields(verb: str) -> set[str] | None:
 
 
 def build_argv(verb: str, run_dir: Path, scale: str = "smoke", aggregation: str = "uncertainty",
-               num_targets: int = 1, fields: set[str] | None = None) -> list[str]:
-    """``[verb, --run-dir, RUN, ...]`` with only the flags that verb has (from its dataclass)."""
+               num_targets: int = 1, fields: set[str] | None = None, task: str | None = None,
+               method: str | None = None) -> list[str]:
+    """``[verb, --run-dir, RUN, ...]`` with only the flags that verb has (from its dataclass).
+    An eval writes its results JSON inside the run folder (``--out <run>/eval/results_<task>_<method>_t<n>.json``),
+    never into the server's working directory."""
     if verb not in JOB_VERBS:
         raise ValueError(f"job verb must be one of {JOB_VERBS}, got {verb!r}")
     if scale not in SCALES:
@@ -88,10 +91,23 @@ def build_argv(verb: str, run_dir: Path, scale: str = "smoke", aggregation: str 
     if verb in ("train-critic", "eval") and "aggregation" in fields:
         argv += ["--aggregation", aggregation]
     if verb == "eval":
+        from workbench.evaluation import METHODS, TASKS
+
+        if task is not None and "task" in fields:
+            if task not in TASKS:
+                raise ValueError(f"eval task must be one of {TASKS}, got {task!r}")
+            argv += ["--task", task]
+        if method is not None and "method" in fields:
+            if method not in METHODS:
+                raise ValueError(f"eval method must be one of {METHODS}, got {method!r}")
+            argv += ["--method", method]
         for name in ("num_targets", "targets", "max_targets"):
             if name in fields:
                 argv += ["--" + name.replace("_", "-"), str(int(num_targets))]
                 break
+        if "out" in fields:
+            stem = "_".join(["results", task or "task", method or "method", f"t{int(num_targets)}"])
+            argv += ["--out", str(Path(run_dir) / "eval" / f"{stem}.json")]
     return argv
 
 
@@ -239,8 +255,9 @@ class JobManager:
         return float(min(100, int(hits[-1]))) if hits else None
 
     def result_files(self, rec: JobRecord) -> list[Path]:
-        """CSV/JSON result files the job wrote in the run folder (modified after it started)."""
-        out = []
+        """CSV/JSON result files the job wrote in the run folder (modified after it started); a
+        file with the same bytes as one already listed (eval's --out copy) is listed once."""
+        out, seen = [], set()
         for p in self.run_dir.rglob("*"):
             if p.suffix not in RESULT_SUFFIXES or not p.is_file() or "jobs" in p.relative_to(self.run_dir).parts[:1]:
                 continue
@@ -252,17 +269,82 @@ class JobManager:
                     out.append(p)
             except OSError:
                 continue
-        return sorted(out)[:10]
+        kept = []
+        for p in sorted(out, key=lambda q: (len(q.parts), str(q)), reverse=True):  # eval/<name>/results.json first
+            try:
+                digest = hash(p.read_bytes())
+            except OSError:
+                continue
+            if digest not in seen:
+                seen.add(digest)
+                kept.append(p)
+        return sorted(kept)[:10]
+
+
+def _md_table(head: list[str], rows: list[list[str]]) -> str:
+    cell = lambda x: str(x).replace("|", "/").replace("\n", " ")  # noqa: E731
+    md = ["| " + " | ".join(cell(h) for h in head) + " |", "|" + "---|" * len(head)]
+    md += ["| " + " | ".join(cell(c) for c in list(r) + [""] * (len(head) - len(r))) + " |" for r in rows]
+    return "\n".join(md)
+
+
+def _pct(mean, std=None) -> str:
+    if mean is None or (isinstance(mean, float) and mean != mean):
+        return "--"
+    return f"{mean:.1f} %" if std is None else f"{mean:.1f} ± {std:.1f} %"
+
+
+def eval_results_markdown(d: dict, name: str = "results.json", max_episodes: int = 12) -> str:
+    """A ``workbench eval`` results dict (schema in :mod:`workbench.evaluation`) as the tables a
+    researcher reads: the headline success rate over seeds, success up to each chained target,
+    one row per seed, the failure reasons and the first episodes."""
+    n = int(d.get("num_targets") or 1)
+    seeds = d.get("seeds") or []
+    split = "unseen layouts" if d.get("unseen_layouts") else "training layouts"
+    title = (f"**{d.get('task', '?')} · {d.get('label') or d.get('method', '?')}** · `{name}` · scale {d.get('scale', '?')} · "
+             f"{len(seeds)} seed{'s' if len(seeds) != 1 else ''} × {d.get('episodes_per_seed', '?')} episodes · "
+             f"{n} target{'s' if n != 1 else ''} · {split} · max {d.get('max_steps', '?')} steps")
+    tr_mean, tr_std = d.get("targets_rate_mean") or [], d.get("targets_rate_std") or []
+    head = ["success (mean ± std over seeds)"]
+    row = [_pct(d.get("success_rate_mean"), d.get("success_rate_std", 0.0))]
+    if n > 1:
+        head += [f"≥ {k} target{'s' if k > 1 else ''}" for k in range(1, len(tr_mean) + 1)]
+        row += [_pct(m, s) for m, s in zip(tr_mean, tr_std + [0.0] * len(tr_mean))]
+    mean_steps = d.get("mean_steps")
+    head += ["mean steps", "wall"]
+    row += ["--" if mean_steps is None or mean_steps != mean_steps else f"{mean_steps:.0f}",
+            f"{float(d.get('wall_s') or 0.0):.0f} s"]
+    parts = [title, _md_table(head, [row])]
+    per_seed = d.get("per_seed") or []
+    if per_seed:
+        shead = ["seed", "episodes", "success"] + ([f"≥ {k}" for k in range(1, n + 1)] if n > 1 else [])
+        srows = [[str(p.get("seed")), str(p.get("episodes")), _pct(p.get("success_rate"))]
+                 + ([_pct(x) for x in p.get("targets_rate", [])] if n > 1 else []) for p in per_seed]
+        parts += ["**per seed**", _md_table(shead, srows)]
+    reasons = d.get("failure_reasons") or {}
+    if reasons:
+        parts += ["**failures**", _md_table(["reason", "episodes"], [[_fmt(k), str(v)] for k, v in reasons.items()])]
+    eps = d.get("episodes") or []
+    if eps:
+        erows = [[str(e.get("seed")), str(e.get("episode_index")), str(e.get("layout_seed", "")),
+                  "✓" if e.get("success") else "✗", f"{e.get('targets_done', 0)}/{e.get('num_targets', n)}",
+                  str(e.get("steps")), _fmt(e.get("failure_reason") or "")] for e in eps[:max_episodes]]
+        more = f" (first {max_episodes} of {len(eps)})" if len(eps) > max_episodes else ""
+        parts += [f"**episodes{more}**", _md_table(["seed", "ep", "layout", "success", "targets", "steps", "failure"], erows)]
+    return "\n\n".join(parts)
 
 
 def results_markdown(path: Path | str, max_rows: int = 20) -> str:
-    """A CSV or JSON result file as a markdown table (JSON: a list of flat dicts or one flat dict)."""
+    """A result file as markdown tables: a ``workbench eval`` results.json (its schema, see
+    :func:`eval_results_markdown`), else a CSV, a list of flat dicts or one dict as key/value rows."""
     path = Path(path)
     try:
         if path.suffix == ".csv":
             rows = list(csv.reader(io.StringIO(path.read_text())))
         else:
             obj = json.loads(path.read_text())
+            if isinstance(obj, dict) and str(obj.get("schema", "")).startswith("workbench.eval/"):
+                return eval_results_markdown(obj, path.name)
             if isinstance(obj, dict) and all(not isinstance(v, (dict, list)) for v in obj.values()):
                 rows = [["key", "value"]] + [[str(k), _fmt(v)] for k, v in obj.items()]
             elif isinstance(obj, list) and obj and all(isinstance(r, dict) for r in obj):
@@ -309,6 +391,10 @@ class JobsPanel:
                 self.scale = gui.add_dropdown("Scale", SCALES, initial_value="smoke")
                 self.aggregation = gui.add_dropdown("Aggregation", AGGREGATIONS, initial_value="uncertainty",
                                                     hint="train-critic and eval")
+                from workbench.evaluation import METHODS, TASKS
+
+                self.eval_task = gui.add_dropdown("Eval task", TASKS, initial_value="nav-pick-nav-place", hint="eval only")
+                self.eval_method = gui.add_dropdown("Eval method", METHODS, initial_value="ours", hint="eval only")
                 self.targets = gui.add_slider("Eval targets", 1, 5, 1, 1, hint="1 = single target, >1 = chained")
                 self.start_btn = gui.add_button("Start job", icon="player-play")
             self.job = gui.add_dropdown("Job", ["-"], initial_value="-")
@@ -337,7 +423,8 @@ class JobsPanel:
     def _start_from_form(self) -> None:
         try:
             argv = build_argv(str(self.verb.value), self.manager.run_dir, str(self.scale.value),
-                              str(self.aggregation.value), int(self.targets.value))
+                              str(self.aggregation.value), int(self.targets.value),
+                              task=str(self.eval_task.value), method=str(self.eval_method.value))
         except ValueError as exc:
             self.job_info.content = f"⚠️ {exc}"
             return

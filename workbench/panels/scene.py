@@ -11,7 +11,9 @@ Stepping: the agent decides a chunk of H actions from the context of the last C 
 session executes its first ``execute_horizon`` actions. *Step* runs to the next decision and
 stops there, before executing any of it, so the candidates on screen are those of the state on
 screen and a selector toggle still changes what will be executed. Without a policy checkpoint the
-robot executes zero actions (it stands still), one chunk length per *Step*.
+robot is driven by the privileged oracle expert (:class:`~workbench.scenes.experts.plans.OracleComposition`
+of the chosen task's plan, the ``oracle-expert`` baseline), so a newcomer sees the robot act before
+anything is trained: no candidates then, and *Step* runs one chunk length (8 actions) of it.
 
 :class:`SceneMirror` mirrors every render body of the SAPIEN scene into viser meshes once and then
 only moves the nodes whose pose changed.
@@ -79,6 +81,7 @@ class SceneState:
     return_sum: float = 0.0
     step_ms: float = 0.0
     message: str = ""
+    driver: str = ""  # who acts without a policy: "oracle expert (skill pick)", "" with a policy
     obs: dict[str, np.ndarray] = field(default_factory=dict)  # latest obs, batch dim dropped
     base_pose: np.ndarray = field(default_factory=lambda: np.zeros(3))  # x, y, yaw now
 
@@ -153,6 +156,7 @@ class SceneSession:
         self._env_key: tuple | None = None
         self._agents: dict[str, Any] = {}
         self._actions: list[np.ndarray] = []  # the rest of the chunk being executed
+        self._oracle = None  # OracleComposition driving the robot while there is no policy
         self._chunk_started = False
         self._history: list[dict[str, np.ndarray]] = []
         self._commands: queue.Queue = queue.Queue()
@@ -291,8 +295,11 @@ class SceneSession:
         if self.env is None or self.state.finished:
             self._set_message("episode finished: reset to run another" if self.env is not None else "no env")
             return
-        if not self._actions and not self.agent_ready:
-            self._actions = [np.zeros(10, np.float32)] * self._chunk_length()
+        if not self.agent_ready:  # the oracle acts step by step (it reads the state each step)
+            for _ in range(self._chunk_length()):
+                if self.state.finished:
+                    break
+                self._step_action(decide=False)
         while self._actions and not self.state.finished:
             self._step_action(decide=False)
         if not self.state.finished and self.agent_ready:
@@ -386,6 +393,7 @@ class SceneSession:
         self._decision_count = 0
         for agent in self._agents.values():
             agent.reset(obs)
+        self._reset_oracle(settings)
         if rebuilt:  # new bodies: the mirror is rebuilt; otherwise on_state moves the old ones
             self._emit("on_scene_built")
         self.state.message = (f"reset {settings.task} layout {settings.layout_seed} episode {settings.episode_seed} "
@@ -395,6 +403,45 @@ class SceneSession:
         self._emit("on_state", self.state)
         if self.agent_ready:
             self._decide()
+
+    def _reset_oracle(self, settings: EpisodeSettings) -> None:
+        """Without a policy the task plan's scripted experts drive (privileged, like the
+        ``oracle-expert`` baseline), so the scene is never a statue before training."""
+        self._oracle = None
+        self.state.driver = ""
+        if self.agent_ready:
+            return
+        try:
+            from workbench.scenes.experts import TASK_PLANS, OracleComposition
+
+            self._oracle = OracleComposition(TASK_PLANS[settings.task], noise=None, seed=settings.episode_seed,
+                                             num_targets=int(settings.num_targets))
+            self._oracle.reset(self.env, seed=settings.episode_seed)
+        except Exception as exc:  # noqa: BLE001 - the scene still opens, standing still
+            self._oracle = None
+            self.state.driver = f"no driver (oracle expert unavailable: {exc.__class__.__name__}: {exc})"
+            traceback.print_exc()
+            return
+        self._update_driver()
+
+    def _update_driver(self) -> None:
+        o = self._oracle
+        if o is None:
+            return
+        if o.failed:
+            self.state.driver = f"oracle expert (skill {o.failed_mode} gave up; standing still)"
+        elif o.done:
+            self.state.driver = "oracle expert (plan finished)"
+        else:
+            self.state.driver = (f"oracle expert (skill {o.current_mode}, "
+                                 f"{o.index + 1}/{len(o.sequence)})")
+
+    def _oracle_action(self) -> np.ndarray:
+        if self._oracle is None:
+            return np.zeros(10, np.float32)
+        action = np.asarray(self._oracle.act(self.env), np.float32).reshape(10)
+        self._update_driver()
+        return action
 
     @staticmethod
     def _np_obs(obs: dict) -> dict[str, np.ndarray]:
@@ -459,12 +506,15 @@ class SceneSession:
         if self.state.finished:
             self.state.playing = False
             return
-        if not self._actions:
-            if decide and self.agent_ready:
-                self._decide()
+        if not self.agent_ready:
+            action = self._oracle_action()
+        else:
             if not self._actions:
-                self._actions = [np.zeros(10, np.float32)] * self._chunk_length()
-        action = self._actions.pop(0)
+                if decide:
+                    self._decide()
+                if not self._actions:
+                    self._actions = [np.zeros(10, np.float32)] * self._chunk_length()
+            action = self._actions.pop(0)
         self._chunk_started = True
         t0 = time.perf_counter()
         obs, reward, terminated, truncated, info = self.env.step(action[None])
@@ -586,7 +636,7 @@ class ScenePanel:
                                                       hint="execute the chosen chunk, stop at the next decision")
                 self.step1_btn = server.gui.add_button("Step 1 action", icon="chevron-right")
                 self.info = server.gui.add_markdown("*starting ...*")
-            self.camera = server.gui.add_button_group("Camera", ["top", "close", "house"],
+            self.camera = server.gui.add_button_group("Camera", ["house", "robot", "top"],
                                                       hint="aims this tab's camera (other tabs keep theirs)")
         self.reset_btn.on_click(lambda _: app.session.submit("reset", self.current_settings()))
         self.play_btn.on_click(lambda _: app.session.submit("play"))
@@ -605,16 +655,26 @@ class ScenePanel:
     def on_scene_built(self, session: SceneSession) -> None:
         self.mirror.build(session.env.unwrapped)
         scene = self.app.server.scene
+        u = session.env.unwrapped
         self._target = scene.add_icosphere("/markers/target", radius=0.06, color=(30, 200, 80), opacity=0.45,
-                                           position=tuple(session.env.unwrapped.target_world()))
-        self._target_label = scene.add_label("/markers/target/label", "target", position=(0.0, 0.0, 0.12))
+                                           position=tuple(u.target_world()))
+        self._target_label = scene.add_label("/markers/target/label", "target", position=(0.0, 0.0, 0.12),
+                                             anchor="bottom-center")
+        self._object = scene.add_frame("/markers/object", show_axes=False, position=tuple(u.object_world()))
+        self._object_label = scene.add_label("/markers/object/label", "object", position=(0.0, 0.0, 0.1),
+                                             anchor="bottom-center")
         self._update_markers(session)
+        self.app.set_initial_camera()
 
     def _update_markers(self, session: SceneSession) -> None:
         if self._target is not None:
             p = session.env.unwrapped.target_world()
             if np.abs(np.asarray(self._target.position) - p).max() > 1e-4:
                 self._target.position = tuple(p)
+        if getattr(self, "_object", None) is not None:
+            p = session.env.unwrapped.object_world()
+            if np.abs(np.asarray(self._object.position) - p).max() > 1e-3:
+                self._object.position = tuple(p)
 
     def on_state(self, session: SceneSession, state: SceneState) -> None:
         if session.env is not None and self.mirror._nodes:

@@ -94,7 +94,8 @@ class WorkbenchApp:
         d = self.session.decision
         dec = f" · decision {d.number} ({d.selector}, #{d.chosen})" if d is not None else ""
         s = state.settings
-        line = (f"{run} · {pol} · {cri} · {s.task} L{s.layout_seed}/E{s.episode_seed} · t {state.t}"
+        drv = f" · **driven by the {state.driver}**" if state.driver else ""
+        line = (f"{run} · {pol} · {cri}{drv} · {s.task} L{s.layout_seed}/E{s.episode_seed} · t {state.t}"
                 f" · targets {state.targets_done}/{s.num_targets}{dec}")
         if state.message:
             line += f"  \n<small>{state.message}</small>"
@@ -118,26 +119,46 @@ class WorkbenchApp:
             panel.on_run_changed(run)
 
     def _on_connect(self, client) -> None:
-        self.aim_camera(client, "top")
+        if self.session.env is not None:  # before the first build, initial_camera takes over once it is set
+            self.aim_camera(client, "house")
 
-    def aim_camera(self, client, view: str = "top") -> None:
-        """Point one tab's camera at the robot: ``top`` (steep, sees the ghosts over the walls),
-        ``close`` (oblique, near the robot) or ``house`` (the whole layout from above)."""
+    def camera_pose(self, view: str = "house") -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """(position, look_at) of a camera view, world frame (+z up):
+
+        * ``house``: the whole layout from the south, about 55 degrees above the floor, aimed a
+          little towards the robot so it is never at the edge (the default view of every tab);
+        * ``robot``: behind and above the robot, looking along its heading (ghosts in front);
+        * ``top``: nearly straight down on the robot (ghosts are never hidden by walls).
+        """
+        bx, by, yaw = (float(v) for v in self.session.state.base_pose[:3])
+        if view == "house" and self.session.env is not None:
+            ex, ey = (float(v) for v in self.session.env.unwrapped.layout.extent[:2])
+            size = max(ex, ey)
+            lx, ly = 0.75 * ex / 2 + 0.25 * bx, 0.75 * ey / 2 + 0.25 * by
+            return (lx, ly - 0.62 * size, 0.95 * size), (lx, ly + 0.04 * size, 0.0)
+        if view == "robot":
+            hx, hy = np.cos(yaw), np.sin(yaw)
+            return (bx - 1.9 * hx, by - 1.9 * hy, 2.1), (bx + 0.7 * hx, by + 0.7 * hy, 0.35)
+        return (bx, by - 0.9, 4.0), (bx, by, 0.2)
+
+    def aim_camera(self, client, view: str = "house") -> None:
+        """Point one tab's camera (other tabs keep theirs); see :meth:`camera_pose`."""
         try:
-            bx, by = (float(v) for v in self.session.state.base_pose[:2])
-            if view == "house" and self.session.env is not None:
-                ex, ey = self.session.env.unwrapped.layout.extent[:2]
-                look, pos = (ex / 2, ey / 2, 0.0), (ex / 2, ey / 2 - 0.35 * ey, 1.25 * max(ex, ey))
-            elif view == "close":
-                look, pos = (bx, by, 0.6), (bx - 1.6, by - 1.6, 2.4)
-            else:
-                look, pos = (bx, by, 0.3), (bx, by - 1.3, 4.2)
+            pos, look = self.camera_pose(view)
             with client.atomic():
                 client.camera.up_direction = (0.0, 0.0, 1.0)
                 client.camera.position = pos
                 client.camera.look_at = look
         except Exception:  # noqa: BLE001 - a camera hint is not worth failing a connection for
             pass
+
+    def set_initial_camera(self) -> None:
+        """New tabs (and the client's "reset view") start at the house view."""
+        pos, look = self.camera_pose("house")
+        cam = self.server.initial_camera
+        cam.up = (0.0, 0.0, 1.0)
+        cam.position = pos
+        cam.look_at = look
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> "WorkbenchApp":
