@@ -1,0 +1,9 @@
+"""workbench: implicit-behavior coordination (flow-matching policy + in-sample-planning critic)
+on ManiSkill3 / SAPIEN with Fetch, with a viser UI."""
+import os as _os
+
+# One lavapipe rasteriser thread per process: at 64x64 depth the thread hand-off costs more than it
+# saves (benchmarks/env_step.py on 2 cores: rendered/physics step ratio 2.76 with 1 thread vs 3.28
+# with the default), and collection/eval scale over processes instead (2 workers: 2x steps/s).
+# Set before SAPIEN creates its Vulkan device; an explicit LP_NUM_THREADS in the environment wins.
+_os.environ.setdefault("LP_NUM_THREADS", "1")
