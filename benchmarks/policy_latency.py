@@ -9,8 +9,10 @@ K=16, and training samples/s (a model step on a fixed batch, and the full step w
 ``gather`` from in-memory episodes as the training loop does). Latency is the median over
 ``--reps`` repetitions, with the minimum and the process CPU time beside it: on a shared
 machine the minimum is the better estimate of what the code costs, and with ``--threads 1``
-the CPU time is what the decision costs when the core is not shared. Weights are random (latency does not depend on them).
-The 1-minute load average is printed: above the core count the figures are inflated.
+the CPU time is what the decision costs when the core is not shared. Weights are random
+(latency does not depend on them). The 1-minute load average is printed: with other jobs on
+the cores the figures are inflated, with 2 threads badly so (OpenMP threads wait for each
+other), so compare runs only at a similar load.
 """
 from __future__ import annotations
 

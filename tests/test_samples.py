@@ -14,7 +14,8 @@ def _episode(length: int, episode_id: int = 0, reward_at: int | None = None) -> 
     delta slot and a gripper that is +1 then -1 from the middle on."""
     obs = {"object_pos": np.stack([np.arange(length + 1), np.full(length + 1, episode_id), np.zeros(length + 1)], 1),
            "target_pos": np.zeros((length + 1, 3)), "arm_qpos": np.zeros((length + 1, 7)),
-           "is_grasped": np.zeros((length + 1, 1)), "head_depth": np.arange(length + 1)[:, None, None] * np.ones((1, 2, 2))}
+           "is_grasped": np.zeros((length + 1, 1)),
+           "head_depth": np.arange(length + 1)[:, None, None] * np.ones((1, 2, 2))}
     obs = {k: v.astype(np.float32) for k, v in obs.items()}
     actions = np.tile(0.01 * (np.arange(length, dtype=np.float32)[:, None] + 1), (1, ACTION_DIM))
     actions[:, GRIPPER_INDEX] = np.where(np.arange(length) < length // 2, 1.0, -1.0)

@@ -123,7 +123,8 @@ def resumed_configs(args: TrainPolicyArgs, checkpoint: Path):
         raise ValueError(f"train-policy flags: {exc}") from None
 
 
-def load_demos(run_dir: Path, depth_keys: tuple[str, ...], depth_shape: tuple[int, int] | None, max_episodes: int | None):
+def load_demos(run_dir: Path, depth_keys: tuple[str, ...], depth_shape: tuple[int, int] | None,
+               max_episodes: int | None):
     """The run's episodes (never labels) with every observation key checked; the depth shape is
     the dataset's unless given. Returns (trajectory path, episodes, depth shape)."""
     from workbench.data.demos import find_trajectory, load_episodes

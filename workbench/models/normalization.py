@@ -125,7 +125,8 @@ class Normalizer(nn.Module):
             buf = getattr(self, name)
             value = torch.as_tensor(getattr(stats, name), dtype=buf.dtype)
             if value.shape != buf.shape:
-                raise ValueError(f"normalisation stat '{name}' has shape {tuple(value.shape)}, expected {tuple(buf.shape)}")
+                raise ValueError(f"normalisation stat '{name}' has shape {tuple(value.shape)}, "
+                                 f"expected {tuple(buf.shape)}")
             buf.copy_(value)
 
     def normalize_obs(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:

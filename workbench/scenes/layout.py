@@ -49,16 +49,18 @@ class Box:
         return corners @ r.T + self.center[:2]
 
 
-@dataclass
-class Receptacle:
-    """A table or counter; objects rest on its top surface at ``height``."""
+class _AgainstWall:
+    """Furniture standing against a wall: ``center_xy``, ``yaw`` (front direction), ``depth``
+    (away from the wall), ``width_along_wall`` and ``height``."""
 
-    name: str
     center_xy: np.ndarray
-    length: float  # along the wall
-    depth: float  # away from the wall
+    yaw: float
+    depth: float
     height: float
-    yaw: float  # front direction
+
+    @property
+    def width_along_wall(self) -> float:
+        raise NotImplementedError
 
     @property
     def front(self) -> np.ndarray:
@@ -69,7 +71,24 @@ class Receptacle:
         return np.array([-np.sin(self.yaw), np.cos(self.yaw)])
 
     def box(self) -> Box:
-        return Box(np.array([*self.center_xy, self.height / 2]), np.array([self.depth / 2, self.length / 2, self.height / 2]), self.yaw)
+        return Box(np.array([*self.center_xy, self.height / 2]),
+                   np.array([self.depth / 2, self.width_along_wall / 2, self.height / 2]), self.yaw)
+
+
+@dataclass
+class Receptacle(_AgainstWall):
+    """A table or counter; objects rest on its top surface at ``height``."""
+
+    name: str
+    center_xy: np.ndarray
+    length: float  # along the wall
+    depth: float  # away from the wall
+    height: float
+    yaw: float  # front direction
+
+    @property
+    def width_along_wall(self) -> float:
+        return self.length
 
     def surface_point(self, along: float, from_edge: float) -> np.ndarray:
         """A point on the top surface: ``along`` metres sideways from the centre, ``from_edge``
@@ -85,7 +104,7 @@ class Receptacle:
 
 
 @dataclass
-class Cabinet:
+class Cabinet(_AgainstWall):
     """A cabinet against a wall with one prismatic drawer; the tray top is at ``tray_height``."""
 
     center_xy: np.ndarray
@@ -96,15 +115,8 @@ class Cabinet:
     yaw: float
 
     @property
-    def front(self) -> np.ndarray:
-        return np.array([np.cos(self.yaw), np.sin(self.yaw)])
-
-    @property
-    def side(self) -> np.ndarray:
-        return np.array([-np.sin(self.yaw), np.cos(self.yaw)])
-
-    def box(self) -> Box:
-        return Box(np.array([*self.center_xy, self.height / 2]), np.array([self.depth / 2, self.width / 2, self.height / 2]), self.yaw)
+    def width_along_wall(self) -> float:
+        return self.width
 
     def open_stand_pose(self) -> np.ndarray:
         """Base pose for opening the drawer: facing it, DRAWER_STANDOFF from the closed front."""

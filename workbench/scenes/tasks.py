@@ -157,6 +157,11 @@ class _SubTask(_Rearrange):
     mode: str = ""
     MAX_STEPS = 600
 
+    def held_lifted_and_tucked(self, info, support_height: float) -> bool:
+        """The end state of every pick mode: held, LIFT above its support, arm back in the tuck."""
+        lifted = self.object_world()[2] > support_height + self.object_spec.rest_height + LIFT
+        return bool(info["is_grasped"][0]) and lifted and self.arm_near(ARM_TUCKED)
+
 
 @register_env("workbench/SubNavToPick-v0", max_episode_steps=_SubTask.MAX_STEPS)
 class SubNavToPickEnv(_SubTask):
@@ -192,8 +197,7 @@ class SubPickEnv(_SubTask):
         self.set_target(dst, rng)
 
     def _subtask_success(self, info):
-        lifted = self.object_world()[2] > self.support_height + self.object_spec.rest_height + LIFT
-        return bool(info["is_grasped"][0]) and lifted and self.arm_near(ARM_TUCKED)
+        return self.held_lifted_and_tucked(info, self.support_height)
 
 
 @register_env("workbench/SubOpenDrawer-v0", max_episode_steps=_SubTask.MAX_STEPS)
@@ -231,8 +235,7 @@ class SubPickFromDrawerEnv(_SubTask):
         self.set_target(dst, rng)
 
     def _subtask_success(self, info):
-        lifted = self.object_world()[2] > self.layout.cabinet.tray_height + self.object_spec.rest_height + LIFT
-        return bool(info["is_grasped"][0]) and lifted and self.arm_near(ARM_TUCKED)
+        return self.held_lifted_and_tucked(info, self.layout.cabinet.tray_height)
 
 
 @register_env("workbench/SubNavToPlace-v0", max_episode_steps=_SubTask.MAX_STEPS)

@@ -9,8 +9,10 @@ Choices the paper leaves to its (missing) appendix, made here and documented:
   per decision) and 2 denoiser blocks over the H action tokens, each a joint attention over
   [cached condition keys/values ; the chunk's own tokens] + MLP, modulated by the flow time
   (adaLN-zero). See :mod:`workbench.models.policy.model`. Two blocks, not more, because the
-  denoiser runs K x steps times per decision: this size keeps a K=16, 10-step decision
-  within the issue's 15 ms budget on 2 CPU cores (benchmarks/policy_latency.py).
+  denoiser runs ``steps`` times per decision over all K chunks: measured with
+  benchmarks/policy_latency.py on 2 shared CPU cores, a K=16, 10-step decision takes about
+  18-26 ms at this size (the issue's target is 15 ms; ``denoiser_layers=1`` measured
+  15-18 ms, 5 Euler steps 13 ms).
 * 10 Euler steps at inference (``integrator = "midpoint"`` doubles the network calls).
 """
 from __future__ import annotations

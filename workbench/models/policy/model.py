@@ -54,7 +54,8 @@ RUN_SUBDIR = "policy"
 def obs_to_torch(obs: dict[str, np.ndarray], device: torch.device | str) -> dict[str, torch.Tensor]:
     """A batch from :func:`workbench.data.samples.gather` (``batch["obs"]``: numpy (B, C, ...))
     as float32 tensors on ``device``."""
-    return {k: torch.as_tensor(np.asarray(v), dtype=torch.float32).to(device, non_blocking=True) for k, v in obs.items()}
+    return {k: torch.as_tensor(np.asarray(v), dtype=torch.float32).to(device, non_blocking=True)
+            for k, v in obs.items()}
 
 
 def sinusoidal_embedding(t: torch.Tensor, dim: int, max_period: float = 10000.0) -> torch.Tensor:
@@ -166,7 +167,8 @@ class ConditionBlock(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         b, m, d = x.shape
-        q, k, v = self.qkv(self.norm_attn(x)).reshape(b, m, 3, self.num_heads, d // self.num_heads).permute(2, 0, 3, 1, 4)
+        qkv = self.qkv(self.norm_attn(x)).reshape(b, m, 3, self.num_heads, d // self.num_heads)
+        q, k, v = qkv.permute(2, 0, 3, 1, 4)
         y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
         x = x + self.attn_out(y.transpose(1, 2).reshape(b, m, d))
         return x + self.mlp(self.norm_mlp(x))
@@ -231,14 +233,16 @@ class FlowMatchingPolicy(nn.Module):
     def check_obs(self, obs: dict[str, torch.Tensor]) -> int:
         """One-line ValueError naming the first missing or mis-shaped key; returns the batch size."""
         c = self.config.context
-        expected = {k: (STATE_DIMS[k],) for k in STATE_KEYS} | {k: self.config.depth_shape for k in self.config.depth_keys}
+        expected = {k: (STATE_DIMS[k],) for k in STATE_KEYS}
+        expected.update({k: self.config.depth_shape for k in self.config.depth_keys})
         batch = None
         for key, tail in expected.items():
             if key not in obs:
                 raise ValueError(f"observation key '{key}' missing (policy expects {tuple(expected)})")
             shape = tuple(obs[key].shape)
             if len(shape) != 2 + len(tail) or shape[1] != c or shape[2:] != tuple(tail):
-                raise ValueError(f"observation key '{key}' has shape {shape}, expected (B, {c}, {', '.join(map(str, tail))})")
+                raise ValueError(f"observation key '{key}' has shape {shape}, "
+                                 f"expected (B, {c}, {', '.join(map(str, tail))})")
             if batch is None:
                 batch = shape[0]
             elif shape[0] != batch:
@@ -281,7 +285,8 @@ class FlowMatchingPolicy(nn.Module):
         noise/time draws per context share one encoding."""
         actions = batch["actions"]
         if actions.ndim != 3 or actions.shape[1:] != (self.config.horizon, ACTION_DIM):
-            raise ValueError(f"batch 'actions' has shape {tuple(actions.shape)}, expected (B, {self.config.horizon}, {ACTION_DIM})")
+            raise ValueError(f"batch 'actions' has shape {tuple(actions.shape)}, "
+                             f"expected (B, {self.config.horizon}, {ACTION_DIM})")
         cache = self.encode(batch["obs"])
         b, n = actions.shape[0], self.config.noise_samples_per_context
         a = self.normalizer.normalize_actions(actions.to(self.device, torch.float32)).unsqueeze(1).expand(b, n, -1, -1)
