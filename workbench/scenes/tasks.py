@@ -120,6 +120,11 @@ class _Rearrange(HomeEnv):
     def arm_near(self, q: np.ndarray) -> bool:
         return bool(np.max(np.abs(wrap_angle(self.arm_qpos() - q))) < ARM_TOL)
 
+    def held_lifted_and_tucked(self, info, support_height: float) -> bool:
+        """The end state of every pick mode: held, LIFT above its support, arm back in the tuck."""
+        lifted = self.object_world()[2] > support_height + self.object_spec.rest_height + LIFT
+        return bool(info["is_grasped"][0]) and lifted and self.arm_near(ARM_TUCKED)
+
 
 # ---------------------------------------------------------------------------------- tasks
 @register_env("workbench/NavPlace-v0", max_episode_steps=MAX_STEPS)
@@ -157,10 +162,6 @@ class _SubTask(_Rearrange):
     mode: str = ""
     MAX_STEPS = 600
 
-    def held_lifted_and_tucked(self, info, support_height: float) -> bool:
-        """The end state of every pick mode: held, LIFT above its support, arm back in the tuck."""
-        lifted = self.object_world()[2] > support_height + self.object_spec.rest_height + LIFT
-        return bool(info["is_grasped"][0]) and lifted and self.arm_near(ARM_TUCKED)
 
 
 @register_env("workbench/SubNavToPick-v0", max_episode_steps=_SubTask.MAX_STEPS)
