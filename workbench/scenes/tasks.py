@@ -163,7 +163,6 @@ class _SubTask(_Rearrange):
     MAX_STEPS = 600
 
 
-
 @register_env("workbench/SubNavToPick-v0", max_episode_steps=_SubTask.MAX_STEPS)
 class SubNavToPickEnv(_SubTask):
     mode = "nav_to_pick"
