@@ -73,13 +73,15 @@ def main() -> None:
     ap.add_argument("--train-steps", type=int, default=15)
     ap.add_argument("--d-model", type=int, default=None)
     ap.add_argument("--denoiser-layers", type=int, default=None)
+    ap.add_argument("--ffn-mult", type=int, default=None)
     ap.add_argument("--depth", type=int, default=64, help="depth image side in pixels")
     args = ap.parse_args()
 
     torch.set_num_threads(args.threads)
     dev = torch.device(args.device)
     sync = (lambda: torch.cuda.synchronize()) if dev.type == "cuda" else (lambda: None)
-    overrides = {k: v for k, v in (("d_model", args.d_model), ("denoiser_layers", args.denoiser_layers)) if v}
+    overrides = {k: v for k, v in (("d_model", args.d_model), ("denoiser_layers", args.denoiser_layers),
+                                                  ("ffn_mult", args.ffn_mult)) if v}
     cfg = FlowPolicyConfig(depth_shape=(args.depth, args.depth), **overrides)
     eps = random_episodes(8, 60, cfg.depth_shape)
     torch.manual_seed(0)
@@ -93,7 +95,7 @@ def main() -> None:
     print(f"device {dev}, torch {torch.__version__}, {torch.get_num_threads()} threads, "
           f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cpus")
     print(f"policy: d_model {cfg.d_model}, heads {cfg.num_heads}, condition layers {cfg.condition_layers}, "
-          f"denoiser layers {cfg.denoiser_layers}, C={cfg.context} H={cfg.horizon}, depth {cfg.depth_shape}, "
+          f"denoiser layers {cfg.denoiser_layers}, ffn x{cfg.ffn_mult}, C={cfg.context} H={cfg.horizon}, depth {cfg.depth_shape}, "
           f"{n_params / 1e6:.2f} M parameters")
     print()
     enc_med, enc_min = timed(lambda: _encode(policy, obs), args.reps, sync=sync)

@@ -22,7 +22,8 @@ SCALES: dict[str, tuple[dict, dict]] = {
     # hours on 2 CPU cores (the default architecture)
     "cpu": ({}, dict(steps=40_000, batch_size=64, warmup_steps=500, checkpoint_every=1000, log_every=50)),
     # GPU
-    "paper": (dict(d_model=256, num_heads=8, condition_layers=2, denoiser_layers=6, cnn_channels=(32, 64, 128, 128)),
+    "paper": (dict(d_model=256, num_heads=8, condition_layers=2, denoiser_layers=6, ffn_mult=4,
+                   cnn_channels=(32, 64, 128, 128)),
               dict(steps=200_000, batch_size=256, warmup_steps=2000, ema_decay=0.9995, checkpoint_every=5000,
                    log_every=100)),
 }

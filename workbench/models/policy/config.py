@@ -5,14 +5,16 @@ Choices the paper leaves to its (missing) appendix, made here and documented:
 * context ``C = 2`` observations, chunk ``H = 8`` actions, training samples at every step
   (``stride = 1``); the sample construction itself is :mod:`workbench.data.samples`.
 * depth images at the dataset's resolution (64x64 by default), clipped at ``depth_max_m``.
-* ``d_model = 128``, 4 heads; one self-attention layer over the condition tokens (run once
-  per decision) and 2 denoiser blocks over the H action tokens, each a joint attention over
-  [cached condition keys/values ; the chunk's own tokens] + MLP, modulated by the flow time
-  (adaLN-zero). See :mod:`workbench.models.policy.model`. Two blocks, not more, because the
-  denoiser runs ``steps`` times per decision over all K chunks: measured with
-  benchmarks/policy_latency.py on 2 shared CPU cores, a K=16, 10-step decision takes about
-  18-26 ms at this size (the issue's target is 15 ms; ``denoiser_layers=1`` measured
-  15-18 ms, 5 Euler steps 13 ms).
+* ``d_model = 128``, 4 heads, MLP width 2 x d_model; one self-attention layer over the
+  condition tokens (run once per decision) and 1 denoiser block over the H action tokens, a
+  joint attention over [cached condition keys/values ; the chunk's own tokens] + MLP,
+  modulated by the flow time (adaLN-zero). See :mod:`workbench.models.policy.model`. One
+  narrow block because the denoiser runs ``steps`` times per decision over all K chunks and
+  the issue's target is a K=16, 10-step decision in <= 15 ms on 2 CPU cores. Measured with
+  ``benchmarks/policy_latency.py --threads 2 --reps 100`` on a quiet machine (median / min):
+  this size 13.4 / 10.0 ms (0.85 M parameters); 1 block with MLP x4 15.5 / 14.2 ms; 2 blocks
+  with MLP x4 (the earlier default) 28.4 / 25.0 ms. The ``paper`` preset of train-policy
+  (GPU) uses 6 blocks of width 256.
 * 10 Euler steps at inference (``integrator = "midpoint"`` doubles the network calls).
 """
 from __future__ import annotations
@@ -43,9 +45,9 @@ class FlowPolicyConfig:
     """Attention heads."""
     condition_layers: int = 1
     """Self-attention layers over the condition tokens (computed once per decision)."""
-    denoiser_layers: int = 2
+    denoiser_layers: int = 1
     """Decoder blocks over the action tokens (run at every integration step)."""
-    ffn_mult: int = 4
+    ffn_mult: int = 2
     """MLP width as a multiple of d_model."""
     dropout: float = 0.0
     """Dropout in encoder and transformer (the policy does not need it; kept for experiments)."""
