@@ -5,7 +5,7 @@ import csv
 import io
 import json
 
-from workbench.experiments import SCALES, table_csv, table_markdown, write_table
+from workbench.experiments import SCALES, TASKS, table_csv, table_markdown, write_table
 
 
 def test_table1_layout_and_format():
@@ -42,8 +42,11 @@ def test_cpu_scale_is_documented():
     from workbench import experiments
 
     s = SCALES["cpu"]
-    assert (s.seeds, s.episodes) == (3, 4)
-    assert "3 seeds x 4 episodes = 12 episodes per cell" in experiments.__doc__
+    # the statistics paragraph and the scale table must describe the preset in force
+    assert f"{s.seeds} seeds x {s.episodes} episodes = {s.seeds * s.episodes} episodes per cell" in experiments.__doc__
+    limits = " / ".join(str(s.max_steps[t]) for t in TASKS)
+    assert any(line.split()[:3] == ["cpu", str(s.seeds), str(s.episodes)] and limits in line
+               and str(s.chained_max_steps) in line for line in experiments.__doc__.splitlines())
 
 
 def test_pipeline_skips_finished_stages(tmp_path):

@@ -24,28 +24,31 @@ Scales (evaluation part; ``SCALES``):
 scale    seeds  episodes  step limit (nav-place / npnp / nopnp)  chained (5 targets)
 =======  =====  ========  =====================================  ========================
 smoke    2      1         150 / 150 / 150                        200
-cpu      3      4         600 / 1500 / 2500                      4000
+cpu      3      2         500 / 1200 / 2000                      3000
 paper    3      100       5000 / 5000 / 5000 (the paper's)       5000
 =======  =====  ========  =====================================  ========================
 
-Cost of the ``cpu`` evaluation on this 2-core machine (measured per-step costs, loaded machine:
-rendered step with both 64x64 depth cameras ~80-110 ms, physics only ~5-12 ms, oracle experts
-~5-15 ms a step; a decision of the default policy, K=16, 10 Euler steps ~40-60 ms):
-the chunk agents render only the C=2 observations before each decision (2 of 8 steps), so
-ours/single/random/softmax/oracle-bc cost ~30 ms a step, the Skill Transformer (acts and
-renders every step) ~90 ms a step but runs one seed (deterministic), the oracle expert ~10 ms.
-Worst case (every learned episode runs to its step limit) per episode index and all seeds:
-table1 ~1,180 s, table2 ~680 s, table3 ~410 s, table4 ~1,020 s, oracle-expert ~70 s, i.e.
-~3,360 s; 4 episodes per seed -> ~3.7 h worst case, ~2.5 h when about a third of the episodes
-succeed early. Training is separate and one-time (the other verbs' ``cpu`` presets: the main
-policy ~1.5 h, each critic ~0.5-1 h; BC skills and Skill Transformers use ``bc_steps`` /
-``st_steps`` below; the task-specific agents the same as the main agent).
+The ``cpu`` scale is sized for about 3 hours of this 2-core machine for all four tables,
+training included (estimates from the measured per-step costs on a quiet machine; the run
+folder resumes every stage, so a longer budget just means running again):
 
-Statistics at ``cpu`` scale: 3 seeds x 4 episodes = 12 episodes per cell, so a cell's success
-rate is a binomial estimate with a 95 % Wilson interval of about +-25 percentage points near
-50 % (e.g. 6/12 -> [25 %, 75 %]; 12/12 -> [76 %, 100 %]); the std over seeds (of 4 episodes
-each) moves in steps of 25 %. Only large gaps (>~35 points) between methods are resolvable at
-this scale; the paper's gaps (4-10 points) need the ``paper`` scale (300 episodes per cell:
+* data: 50 demos per mode (300, ~100k samples; ~15-20 min with 2 workers) and 10 skill-labeled
+  full-task demos per task (~7 min);
+* training (13 models): the main policy 8,000 steps (~17 min at ~500 samples/s), two critics
+  (~10-15 min each), 6 BC skills and 3 Skill Transformers at 2,000 steps (~4 min each), and
+  the 3 task-specific agents (policy + critic each, ~25 min each): ~2 h;
+* evaluation: 21 cells x 6 episodes. The chunk agents render only the C=2 observations before
+  each decision (2 of 8 steps): ~25 ms a step for ours/single/random/softmax/oracle-bc, the
+  Skill Transformer (acts and renders every step) ~60 ms a step but runs one seed
+  (deterministic), the oracle expert ~5 ms. Worst case (every learned episode at its limit)
+  ~1.3 h; less when episodes succeed early.
+
+Statistics at ``cpu`` scale: 3 seeds x 2 episodes = 6 episodes per cell, so a cell's success
+rate is a binomial estimate with a 95 % Wilson interval of about +-35 percentage points near
+50 % (3/6 -> [19 %, 81 %]; 6/6 -> [61 %, 100 %]; 0/6 -> [0 %, 39 %]); the std over seeds (of 2
+episodes each) moves in steps of 50 %. Only gaps of more than ~50 points between methods are
+resolvable at this scale: it shows that the pipeline works and where a method breaks, not
+the paper's gaps (4-10 points), which need the ``paper`` scale (300 episodes per cell:
 +-5.5 points near 50 %).
 """
 from __future__ import annotations
@@ -79,9 +82,9 @@ class ExperimentScale:
 SCALES = {
     "smoke": ExperimentScale(seeds=2, episodes=1, max_steps={t: 150 for t in TASKS}, chained_max_steps=200,
                              bc_steps=60, st_steps=60, full_task_per_task=2, num_candidates=4),
-    "cpu": ExperimentScale(seeds=3, episodes=4,
-                           max_steps={"nav-place": 600, "nav-pick-nav-place": 1500, "nav-open-pick-nav-place": 2500},
-                           chained_max_steps=4000, bc_steps=5000, st_steps=5000, full_task_per_task=50),
+    "cpu": ExperimentScale(seeds=3, episodes=2,
+                           max_steps={"nav-place": 500, "nav-pick-nav-place": 1200, "nav-open-pick-nav-place": 2000},
+                           chained_max_steps=3000, bc_steps=2000, st_steps=2000, full_task_per_task=10),
     "paper": ExperimentScale(seeds=3, episodes=100, max_steps={t: 5000 for t in TASKS}, chained_max_steps=5000,
                              bc_steps=None, st_steps=50_000, full_task_per_task=None),
 }

@@ -21,9 +21,9 @@ SCALES: dict[str, dict] = {
     # a minute or two on 2 CPU cores with a smoke-scale run
     "smoke": dict(iterations=2, epochs_per_iteration=2, num_candidates=8, mc_passes=8, hidden_dim=128, d_model=32,
                   cnn_channels=(8, 16, 32, 32), stride=2, flow_steps=4, batch_size=128, value_batch_size=64),
-    # hours on 2 CPU cores
-    "cpu": dict(iterations=3, epochs_per_iteration=5, num_candidates=16, mc_passes=8, hidden_dim=128, d_model=64,
-                cnn_channels=(8, 16, 32, 32), stride=1, flow_steps=None, batch_size=256, value_batch_size=128),
+    # ~10-15 min on 2 CPU cores with the cpu demos (critic samples every 4th step: ~25k)
+    "cpu": dict(iterations=2, epochs_per_iteration=3, num_candidates=16, mc_passes=8, hidden_dim=128, d_model=64,
+                cnn_channels=(8, 16, 32, 32), stride=4, flow_steps=None, batch_size=256, value_batch_size=128),
     # GPU
     "paper": dict(iterations=5, epochs_per_iteration=20, num_candidates=16, mc_passes=8, hidden_dim=512, d_model=128,
                   cnn_channels=(16, 32, 64, 64), stride=1, flow_steps=None, batch_size=512, value_batch_size=1024),

@@ -19,8 +19,9 @@ SCALES: dict[str, tuple[dict, dict]] = {
     # a minute or two on 2 CPU cores
     "smoke": (dict(d_model=64, num_heads=4, denoiser_layers=2, cnn_channels=(8, 16, 32)),
               dict(steps=300, batch_size=32, warmup_steps=30, ema_decay=0.99, checkpoint_every=100, log_every=10)),
-    # hours on 2 CPU cores (the default architecture)
-    "cpu": ({}, dict(steps=40_000, batch_size=64, warmup_steps=500, checkpoint_every=1000, log_every=50)),
+    # the default architecture; ~15-20 min on 2 CPU cores (~500 samples/s, ~5 epochs of the cpu demos):
+    # sized so the whole cpu-scale set of tables (13 trainings) fits ~3 h; resume with more --steps
+    "cpu": ({}, dict(steps=8000, batch_size=64, warmup_steps=300, checkpoint_every=1000, log_every=50)),
     # GPU
     "paper": (dict(d_model=256, num_heads=8, condition_layers=2, denoiser_layers=6, ffn_mult=4,
                    cnn_channels=(32, 64, 128, 128)),

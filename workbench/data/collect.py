@@ -47,7 +47,8 @@ ATTEMPTS_PER_DEMO = 4  # seed budget per kept demo in a shard (experts that fail
 
 SCALES = {
     "smoke": dict(per_mode=2, num_layouts=2, shard_size=1),
-    "cpu": dict(per_mode=150, num_layouts=50, shard_size=5),
+    # 300 demos (~100k samples) in ~15-20 min on 2 cores (sized for the ~3 h cpu tables)
+    "cpu": dict(per_mode=50, num_layouts=50, shard_size=5),
     "paper": dict(per_mode=6400, num_layouts=1000, shard_size=20),
 }
 

@@ -594,7 +594,9 @@ class OpenDrawerExpert(ManipulationExpert):
             BackOut("pull", until_fn=lambda env: env.unwrapped.drawer_opening() >= PULL_OPENING, max_steps=200),
             Gripper("release", command=GRIPPER_OPEN, hold=5),
             ArmTo("back off", target_fn=released_point, max_speed=0.4, tol=0.03, cartesian=True),
-            ArmTo("raise", target_fn=raise_point, max_speed=0.5, tol=0.05, cartesian=True),
+            # after a low handle the lifted pose can lie on another IK branch (wrist flex ~1.9 rad
+            # away, measured): room for that swing, not the 120 steps of a short lift
+            ArmTo("raise", target_fn=raise_point, max_speed=0.8, tol=0.05, cartesian=True, max_steps=240),
             *_tuck(),
         ]
 
