@@ -15,6 +15,7 @@ VERBS = {
     "scene": ("scene", "SceneArgs"),
     "collect": ("collect", "CollectArgs"),
     "replay": ("replay", "ReplayArgs"),
+    "data": ("data", "DataArgs"),
     "train-policy": ("train_policy", "TrainPolicyArgs"),
     "train-critic": ("train_critic", "TrainCriticArgs"),
     "eval": ("eval", "EvalArgs"),

@@ -1,0 +1,61 @@
+"""`workbench data stats`: counts, lengths, expert success and the stitching diagnostic."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from workbench.cli import main
+from workbench.data.demos import write_episodes
+from workbench.data.stats import dataset_stats, mode_pairs
+
+from eval_fixtures import synthetic_episodes
+
+TRAJ = "trajectory.depth.pd_joint_delta_pos.physx_cpu.h5"
+
+
+def _dataset(run, stitched: bool):
+    """nav_to_place demos end where place demos start (stitched) or far from them."""
+    eps = synthetic_episodes(8, length=6, seed=3)
+    labels = ["nav_to_place"] * 4 + ["place"] * 4
+    rng = np.random.default_rng(0)
+    for i in range(4):
+        start_of_place = {k: v[0] for k, v in eps[4 + i].obs.items()}
+        for k, v in start_of_place.items():
+            eps[i].obs[k][-1] = v + (0.01 * rng.normal(size=v.shape) if stitched else 25.0)
+    path = write_episodes(run / "demos" / TRAJ, eps, labels)
+    (run / "demos" / "episode_seeds.json").write_text(json.dumps({"expert_stats": {"place": [4, 5]}}))
+    return path
+
+
+def test_overlap_ratio_separates_stitched_from_disjoint(tmp_path):
+    good = dataset_stats(_dataset(tmp_path / "a", stitched=True))[1]
+    bad = dataset_stats(_dataset(tmp_path / "b", stitched=False))[1]
+    pick = lambda ov: next(o for o in ov if (o.before, o.after) == ("nav_to_place", "place"))  # noqa: E731
+    assert pick(good).pairs == 4
+    assert pick(good).ratio < 0.1 < 10 < pick(bad).ratio
+
+
+def test_modes_and_pairs(tmp_path):
+    modes, _ = dataset_stats(_dataset(tmp_path, stitched=True), {"place": [4, 5]})
+    by = {m.mode: m for m in modes}
+    assert by["place"].demos == 4 and by["place"].mean_length == 6 and by["place"].expert_success_rate == 80.0
+    assert by["nav_to_place"].expert_success_rate is None
+    pairs = mode_pairs()
+    assert len(pairs) == len(set(pairs))
+    assert ("open_drawer", "pick_from_drawer") in pairs and ("pick", "nav_to_place") in pairs
+
+
+def test_cli_prints_table_and_refuses_bad_input(tmp_path, capsys):
+    _dataset(tmp_path, stitched=True)
+    assert main(["data", "stats", "--run-dir", str(tmp_path), "--json-out", str(tmp_path / "s.json")]) == 0
+    out = capsys.readouterr().out
+    assert "nav_to_place -> place" in out and "4/5 (80%)" in out
+    assert json.loads((tmp_path / "s.json").read_text())["modes"][0]["mode"] == "nav_to_place"
+    assert main(["data", "stats", "--run-dir", str(tmp_path), "--json-out", str(tmp_path / "s.json")]) == 2
+    assert main(["data", "stats", "--run-dir", str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 2 and "s.json" in err and "missing" in err
+    with pytest.raises(SystemExit):
+        main(["data", "nonsense", "--run-dir", str(tmp_path)])

@@ -1,0 +1,53 @@
+"""`workbench data stats`: per-mode counts, lengths, expert success and the stitching diagnostic
+of a run's demos (see :mod:`workbench.data.stats`)."""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Literal, Optional
+
+import tyro
+
+
+@dataclass
+class DataArgs:
+    """Inspect a run's demonstration dataset (a diagnostic: it reads the behaviour labels)."""
+
+    action: tyro.conf.Positional[Literal["stats"]]
+    """What to do: stats."""
+    run_dir: Path
+    """Run folder with demos/ (from `workbench collect`)."""
+    full_task: bool = False
+    """The skill-labeled full-task demos (demos/full_task/) instead of the sub-task demos."""
+    json_out: Optional[Path] = None
+    """Also write the figures as JSON here (a new file; an existing one is not overwritten)."""
+
+
+def run(args: DataArgs) -> None:
+    from workbench.data.collect import SEED_RECORD
+    from workbench.data.demos import find_trajectory
+    from workbench.data.stats import dataset_stats, format_stats
+    from workbench.evaluation import atomic_write_json
+
+    if not args.run_dir.exists():
+        raise FileNotFoundError(f"--run-dir {args.run_dir}: no such folder")
+    if args.json_out is not None and args.json_out.exists():
+        raise FileExistsError(f"--json-out {args.json_out}: exists (choose a new path)")
+    base = args.run_dir / "demos" / "full_task" if args.full_task else args.run_dir
+    path = find_trajectory(base) if not args.full_task else _full_task_file(base)
+    record = path.parent / SEED_RECORD
+    expert = json.loads(record.read_text()).get("expert_stats") if record.exists() else None
+    modes, overlaps = dataset_stats(path, expert)
+    print(f"{path}")
+    print(format_stats(modes, overlaps))
+    if args.json_out is not None:
+        atomic_write_json(args.json_out, {"file": str(path), "modes": [asdict(m) for m in modes],
+                                          "overlap": [dict(asdict(o), ratio=o.ratio) for o in overlaps]})
+
+
+def _full_task_file(folder: Path) -> Path:
+    hits = sorted(folder.glob("trajectory.depth.*.h5"))
+    if not hits:
+        raise FileNotFoundError(f"{folder}: no full-task trajectory (run `workbench collect --full-task` first)")
+    return hits[0]

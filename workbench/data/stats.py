@@ -1,0 +1,141 @@
+"""Dataset diagnostics (`workbench data stats`): per-mode counts, lengths, expert success, and
+how well consecutive modes stitch.
+
+A diagnostic, so it reads the hidden behaviour labels (the method never does). Only the
+low-dimensional state is read from the h5 file (no depth), so it is quick on any size.
+
+Overlap: the critic can only propagate a return from one mode's demos into the previous mode's
+if the previous mode ends where the next one starts. For every pair of modes that follow each
+other in a task plan (``A -> B``), each end state of A is matched to its nearest start state of
+B in the standardised low-dim state (object and target in the base frame, arm joints, grasp
+flag; each dimension divided by its std over all start and end states). The figure of merit
+is the median of those distances against the median nearest-neighbour distance among B's start
+states themselves (leave-one-out): a ratio near 1 means A's ends look like B's starts, a large
+ratio that the start distribution of B misses where A ends.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from workbench.data.episodes import LABEL_KEY, STATE_KEYS
+
+
+@dataclass
+class ModeStats:
+    mode: str
+    demos: int
+    mean_length: float
+    min_length: int
+    max_length: int
+    expert_successes: int | None
+    expert_attempts: int | None
+
+    @property
+    def expert_success_rate(self) -> float | None:
+        if not self.expert_attempts:
+            return None
+        return 100.0 * self.expert_successes / self.expert_attempts
+
+
+@dataclass
+class Overlap:
+    before: str
+    after: str
+    pairs: int
+    median_end_to_start: float
+    median_start_to_start: float
+
+    @property
+    def ratio(self) -> float:
+        return self.median_end_to_start / max(self.median_start_to_start, 1e-9)
+
+
+def _read_states(path: Path) -> tuple[dict[int, str], dict[int, tuple[np.ndarray, np.ndarray, int]]]:
+    """episode id -> label, and id -> (first state, last state, length); one-line errors."""
+    meta_path = path.with_suffix(".json")
+    if not meta_path.exists():
+        raise FileNotFoundError(f"{meta_path}: trajectory metadata missing")
+    meta = json.loads(meta_path.read_text())
+    labels = {int(e["episode_id"]): e.get(LABEL_KEY) for e in meta["episodes"]}
+    out = {}
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise ValueError(f"{path}: not a readable h5 trajectory file ({exc})") from None
+    with f:
+        for i in labels:
+            key = f"traj_{i}"
+            if key not in f:
+                raise ValueError(f"{path}: group '{key}' missing (file truncated or json out of sync)")
+            obs = f[key]["obs"]
+            for k in STATE_KEYS:
+                if k not in obs:
+                    raise ValueError(f"{path}:{key}: observation key '{k}' missing (expected {STATE_KEYS})")
+            first = np.concatenate([np.asarray(obs[k][0], np.float64).reshape(-1) for k in STATE_KEYS])
+            last = np.concatenate([np.asarray(obs[k][-1], np.float64).reshape(-1) for k in STATE_KEYS])
+            out[i] = (first, last, int(f[key]["actions"].shape[0]))
+    return labels, out
+
+
+def _nearest(a: np.ndarray, b: np.ndarray, exclude_self: bool = False) -> np.ndarray:
+    d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=-1)
+    if exclude_self:
+        np.fill_diagonal(d, np.inf)
+    return d.min(axis=1)
+
+
+def mode_pairs() -> list[tuple[str, str]]:
+    """Every (A, B) where B follows A in some task plan (chained repeats included)."""
+    from workbench.scenes.experts import TASK_PLANS
+
+    pairs = []
+    for plan in TASK_PLANS.values():
+        seq = plan.sequence(2)
+        for pair in zip(seq, seq[1:]):
+            if pair not in pairs:
+                pairs.append(pair)
+    return pairs
+
+
+def dataset_stats(path: Path | str, expert_stats: dict | None = None) -> tuple[list[ModeStats], list[Overlap]]:
+    path = Path(path)
+    labels, states = _read_states(path)
+    by_mode: dict[str, list[int]] = {}
+    for i, m in labels.items():
+        by_mode.setdefault(m or "(unlabelled)", []).append(i)
+    modes = []
+    for m in sorted(by_mode):
+        lengths = [states[i][2] for i in by_mode[m]]
+        ok, n = (expert_stats or {}).get(m, (None, None))
+        modes.append(ModeStats(m, len(lengths), float(np.mean(lengths)), min(lengths), max(lengths), ok, n))
+    allstates = np.stack([s for v in states.values() for s in v[:2]])
+    scale = allstates.std(axis=0)
+    scale[scale < 1e-6] = 1.0
+    overlaps = []
+    for a, b in mode_pairs():
+        if len(by_mode.get(a, [])) < 1 or len(by_mode.get(b, [])) < 2:
+            continue
+        ends = np.stack([states[i][1] for i in by_mode[a]]) / scale
+        starts = np.stack([states[i][0] for i in by_mode[b]]) / scale
+        overlaps.append(Overlap(a, b, len(ends), float(np.median(_nearest(ends, starts))),
+                                float(np.median(_nearest(starts, starts, exclude_self=True)))))
+    return modes, overlaps
+
+
+def format_stats(modes: list[ModeStats], overlaps: list[Overlap]) -> str:
+    lines = [f"{'mode':18s} {'demos':>6s} {'mean len':>9s} {'min':>5s} {'max':>5s} {'expert success':>16s}"]
+    for s in modes:
+        rate = "--" if s.expert_success_rate is None else \
+            f"{s.expert_successes}/{s.expert_attempts} ({s.expert_success_rate:.0f}%)"
+        lines.append(f"{s.mode:18s} {s.demos:6d} {s.mean_length:9.1f} {s.min_length:5d} {s.max_length:5d} {rate:>16s}")
+    lines += ["", "overlap: end states of A vs start states of B (standardised low-dim state, median NN distance)",
+              f"{'A -> B':34s} {'ends':>5s} {'end->start':>11s} {'start->start':>13s} {'ratio':>6s}"]
+    for o in overlaps:
+        lines.append(f"{o.before + ' -> ' + o.after:34s} {o.pairs:5d} {o.median_end_to_start:11.3f} "
+                     f"{o.median_start_to_start:13.3f} {o.ratio:6.2f}")
+    return "\n".join(lines)
