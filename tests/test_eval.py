@@ -105,3 +105,12 @@ def test_cli_exit_zero(run_dir, tmp_path):
                "--episodes", "1", "--max-steps", "5", "--out", str(out), "--no-progress"])
     assert rc == 0 and load_results(out)["success_rate_mean"] == 0.0
     assert main(["eval", "--run-dir", str(tmp_path / "nope"), "--task", TASK, "--out", str(out)]) == 2
+
+
+def test_parallel_workers_give_the_serial_records(run_dir, depth_env, tmp_path):
+    serial = evaluate_method(spec("random", label="serial"), run_dir, out=tmp_path / "s.json", progress=False,
+                             num_candidates=4, env=depth_env)
+    par = evaluate_method(spec("random", label="parallel"), run_dir, out=tmp_path / "p.json", progress=False,
+                          num_candidates=4, workers=2)
+    strip = lambda rs: [{k: v for k, v in r.items() if k != "wall_s"} for r in rs]  # noqa: E731
+    assert strip(par["episodes"]) == strip(serial["episodes"])

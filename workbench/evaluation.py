@@ -211,12 +211,13 @@ def validate_results(d: dict) -> None:
 # ------------------------------------------------------------------------------------------ loop
 def evaluate(spec: EvalSpec, make_actor: Callable, make_env: Callable, eval_dir: Path, out: Path | None = None,
              video: bool = False, progress: bool = True, run_dir: Path | str | None = None,
-             actor_info: dict | None = None, env=None) -> dict:
+             actor_info: dict | None = None, env=None, only: Sequence[tuple[int, int]] | None = None) -> dict | None:
     """Run (or resume) an evaluation and write results.json.
 
     ``make_actor()`` -> actor (created once, reset per episode); ``make_env(actor, video)`` -> env
     (created lazily, once, only when some episode still has to run, and closed at the end), or
-    ``env``: an env to reuse (left open). Returns the results dict."""
+    ``env``: an env to reuse (left open). Returns the results dict. ``only``: run just these
+    (seed, episode index) pairs and return None (a worker's share; the caller aggregates)."""
     from tqdm.auto import tqdm
 
     eval_dir = Path(eval_dir)
@@ -228,6 +229,8 @@ def evaluate(spec: EvalSpec, make_actor: Callable, make_env: Callable, eval_dir:
                                                "actor": actor_info or {}, **spec.extra})
     t0 = time.time()
     todo = [(s, j) for s in spec.seeds for j in range(spec.episodes) if read_record(episode_path(eval_dir, s, j)) is None]
+    if only is not None:
+        todo = [p for p in todo if p in set(map(tuple, only))]
     actor, own_env = None, env is None
     bar = tqdm(total=len(spec.seeds) * spec.episodes, initial=len(spec.seeds) * spec.episodes - len(todo),
                desc=spec.name, disable=not progress, unit="ep", dynamic_ncols=True)
@@ -261,6 +264,8 @@ def evaluate(spec: EvalSpec, make_actor: Callable, make_env: Callable, eval_dir:
         bar.close()
         if own_env and env is not None:
             env.close()
+    if only is not None:
+        return None
     records = [read_record(episode_path(eval_dir, s, j)) for s in spec.seeds for j in range(spec.episodes)]
     missing = [episode_path(eval_dir, s, j) for (s, j), r in
                zip([(s, j) for s in spec.seeds for j in range(spec.episodes)], records) if r is None]

@@ -40,8 +40,8 @@ folder resumes every stage, so a longer budget just means running again):
 * evaluation: 21 cells x 6 episodes. The chunk agents render only the C=2 observations before
   each decision (2 of 8 steps): ~25 ms a step for ours/single/random/softmax/oracle-bc, the
   Skill Transformer (acts and renders every step) ~60 ms a step but runs one seed
-  (deterministic), the oracle expert ~5 ms. Worst case (every learned episode at its limit)
-  ~1.3 h; less when episodes succeed early.
+  (deterministic), the oracle expert ~5 ms; 2 eval workers. Worst case (every learned episode
+  at its limit) ~1.3 h; less when episodes succeed early.
 
 Statistics at ``cpu`` scale: 3 seeds x 2 episodes = 6 episodes per cell, so a cell's success
 rate is a binomial estimate with a 95 % Wilson interval of about +-35 percentage points near
@@ -76,6 +76,7 @@ class ExperimentScale:
     st_steps: int  # Skill Transformer training steps
     full_task_per_task: int | None  # full-task demos per task for the Skill Transformer (None: the collect preset)
     num_candidates: int = 16
+    eval_workers: int = 1  # processes per evaluation (workbench eval --workers)
     extra: dict = field(default_factory=dict)
 
 
@@ -84,7 +85,8 @@ SCALES = {
                              bc_steps=60, st_steps=60, full_task_per_task=2, num_candidates=4),
     "cpu": ExperimentScale(seeds=3, episodes=2,
                            max_steps={"nav-place": 500, "nav-pick-nav-place": 1200, "nav-open-pick-nav-place": 2000},
-                           chained_max_steps=3000, bc_steps=2000, st_steps=2000, full_task_per_task=10),
+                           chained_max_steps=3000, bc_steps=2000, st_steps=2000, full_task_per_task=10,
+                           eval_workers=2),
     "paper": ExperimentScale(seeds=3, episodes=100, max_steps={t: 5000 for t in TASKS}, chained_max_steps=5000,
                              bc_steps=None, st_steps=50_000, full_task_per_task=None),
 }
@@ -223,7 +225,8 @@ class Stages:
                         num_targets=num_targets, num_layouts=layouts_of_run(self.run_dir) or 4,
                         max_steps=max_steps, scale=self.scale_name, label=label)
         return evaluate_method(spec, self.run_dir, device=self.device, num_candidates=s.num_candidates,
-                               progress=self.progress, policy_run_dir=policy_run_dir)
+                               progress=self.progress, policy_run_dir=policy_run_dir,
+                               workers=s.eval_workers if self.device == "cpu" else 1)
 
 
 # ------------------------------------------------------------------------------------ tables

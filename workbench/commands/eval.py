@@ -50,6 +50,9 @@ class EvalArgs:
     """K: candidates per decision for ours/random/softmax."""
     execute_horizon: Optional[int] = None
     """Actions of each chosen chunk executed before the next decision (default: H, the whole chunk)."""
+    workers: int = 1
+    """Processes running episodes in parallel (one torch thread each); all seeds of an episode
+    index go to the same worker, so deterministic methods still copy seed 0's record."""
     grasp_mode: Literal["magic", "physical"] = "magic"
     """Grasping in the eval env (use the mode the demos were collected in)."""
     device: str = "cpu"
@@ -65,6 +68,8 @@ def run(args: EvalArgs) -> None:
 
     if args.seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if not args.run_dir.exists():
         raise FileNotFoundError(f"--run-dir {args.run_dir}: no such folder")
     episodes, max_steps = SCALES[args.scale]
@@ -75,20 +80,26 @@ def run(args: EvalArgs) -> None:
                     max_steps=args.max_steps or max_steps, scale=args.scale, label=args.name)
     results = evaluate_method(spec, args.run_dir, out=args.out, video=args.video, device=args.device,
                               num_candidates=args.num_candidates, execute_horizon=args.execute_horizon,
-                              grasp_mode=args.grasp_mode, progress=args.progress)
+                              grasp_mode=args.grasp_mode, progress=args.progress, workers=args.workers)
     print(f"{spec.name}: success {results['success_rate_mean']:.1f} ± {results['success_rate_std']:.1f} % "
           f"over {len(spec.seeds)} seeds x {spec.episodes} episodes -> {args.out}")
 
 
 def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = False, device: str = "cpu",
                     num_candidates: int = 16, execute_horizon: int | None = None, grasp_mode: str = "magic",
-                    progress: bool = True, policy_run_dir: Path | None = None, env=None) -> dict:
+                    progress: bool = True, policy_run_dir: Path | None = None, env=None, workers: int = 1,
+                    only: list[tuple[int, int]] | None = None) -> dict | None:
     """Build the actor of ``spec.method`` from ``policy_run_dir`` (default ``run_dir``) and run
-    :func:`workbench.evaluation.evaluate` with records under ``run_dir/eval/<name>``."""
+    :func:`workbench.evaluation.evaluate` with records under ``run_dir/eval/<name>``; with
+    ``workers`` > 1 the missing episodes first run in that many processes (see :func:`_parallel`)."""
     from workbench.evaluation import evaluate
     from workbench.runners.actors import ActorOptions, actor_depth_resolution, build_actor, set_torch_threads
     from workbench.scenes.make import make_env
 
+    if workers > 1 and only is None and env is None and not video:
+        _parallel(spec, run_dir, workers, progress, dict(device=device, num_candidates=num_candidates,
+                                                          execute_horizon=execute_horizon, grasp_mode=grasp_mode,
+                                                          policy_run_dir=policy_run_dir))
     set_torch_threads(device)
     opts = ActorOptions(num_candidates=num_candidates, execute_horizon=execute_horizon, device=device)
     src = Path(policy_run_dir or run_dir)
@@ -105,4 +116,41 @@ def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = 
     info = {"policy_run_dir": str(src), "num_candidates": num_candidates, "execute_horizon": execute_horizon,
             "grasp_mode": grasp_mode, "device": device}
     return evaluate(spec, make_actor, make_task_env, Path(run_dir) / "eval" / spec.name, out=out, video=video,
-                    progress=progress, run_dir=run_dir, actor_info=info, env=env)
+                    progress=progress, run_dir=run_dir, actor_info=info, env=env, only=only)
+
+
+def _eval_share(job) -> int:
+    """A worker process's share: the (seed, episode) pairs of one episode index."""
+    import torch
+
+    spec, run_dir, pairs, kwargs = job
+    torch.set_num_threads(1)  # the workers share the cores; one intra-op thread each
+    evaluate_method(spec, run_dir, progress=False, only=pairs, **kwargs)
+    return len(pairs)
+
+
+def _parallel(spec, run_dir: Path, workers: int, progress: bool, kwargs: dict) -> None:
+    """Run the missing episodes of ``spec`` in ``workers`` spawned processes, grouped by episode
+    index. Records land where the serial loop looks for them, so the caller's own
+    :func:`~workbench.evaluation.evaluate` call afterwards only aggregates (and a kill loses
+    nothing but the episodes in flight)."""
+    import multiprocessing as mp
+
+    from tqdm.auto import tqdm
+
+    from workbench.evaluation import episode_path, read_record
+
+    eval_dir = Path(run_dir) / "eval" / spec.name
+    groups = {}
+    for s in spec.seeds:
+        for j in range(spec.episodes):
+            if read_record(episode_path(eval_dir, s, j)) is None:
+                groups.setdefault(j, []).append((s, j))
+    if len(groups) < 2:
+        return  # nothing to share: the serial loop does it
+    jobs = [(spec, Path(run_dir), pairs, kwargs) for pairs in groups.values()]
+    with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool, \
+            tqdm(total=sum(map(len, groups.values())), desc=f"{spec.name} ({workers} workers)", unit="ep",
+                 disable=not progress, dynamic_ncols=True) as bar:
+        for n in pool.imap_unordered(_eval_share, jobs):
+            bar.update(n)
