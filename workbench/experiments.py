@@ -23,8 +23,8 @@ Scales (evaluation part; ``SCALES``):
 =======  =====  ========  =====================================  ========================
 scale    seeds  episodes  step limit (nav-place / npnp / nopnp)  chained (5 targets)
 =======  =====  ========  =====================================  ========================
-smoke    2      1         150 / 150 / 150                        200
-cpu      3      2         500 / 1200 / 2000                      3000
+smoke    2      1         900 / 1800 / 2700                      5000
+cpu      3      2         900 / 1800 / 2700                      5000
 paper    3      100       5000 / 5000 / 5000 (the paper's)       5000
 =======  =====  ========  =====================================  ========================
 
@@ -40,8 +40,9 @@ folder resumes every stage, so a longer budget just means running again):
 * evaluation: 21 cells x 6 episodes. The chunk agents render only the C=2 observations before
   each decision (2 of 8 steps): ~25 ms a step for ours/single/random/softmax/oracle-bc, the
   Skill Transformer (acts and renders every step) ~60 ms a step but runs one seed
-  (deterministic), the oracle expert ~5 ms; 2 eval workers. Worst case (every learned episode
-  at its limit) ~1.3 h; less when episodes succeed early.
+  (deterministic), the oracle expert ~5 ms. Worst case (every learned episode at its limit):
+  table1 ~2,400 s, table2 ~1,200 s, table3 ~800 s, table4 ~2,250 s of one core, i.e. ~1 h
+  with 2 eval workers; less when episodes succeed early.
 
 Statistics at ``cpu`` scale: 3 seeds x 2 episodes = 6 episodes per cell, so a cell's success
 rate is a binomial estimate with a 95 % Wilson interval of about +-35 percentage points near
@@ -80,12 +81,18 @@ class ExperimentScale:
     extra: dict = field(default_factory=dict)
 
 
+#: Episode step limits of smoke and cpu: ~1.3x the longest oracle-expert episode of 30 per task
+#: (mean / max steps 503 / 678, 1,082 / 1,322, 1,638 / 2,049; benchmarks/expert_success.py --n 30),
+#: so the oracle row is not cut short and a learner gets the oracle's time and a margin. The
+#: paper's limit (5,000 Habitat steps) is the paper scale's.
+STEP_LIMITS = {"nav-place": 900, "nav-pick-nav-place": 1800, "nav-open-pick-nav-place": 2700}
+#: Five chained targets on Nav-Pick-Nav-Place: about 1,100 steps for the first, ~1,000 per extra.
+CHAINED_STEP_LIMIT = 5000
+
 SCALES = {
-    "smoke": ExperimentScale(seeds=2, episodes=1, max_steps={t: 150 for t in TASKS}, chained_max_steps=200,
+    "smoke": ExperimentScale(seeds=2, episodes=1, max_steps=dict(STEP_LIMITS), chained_max_steps=CHAINED_STEP_LIMIT,
                              bc_steps=60, st_steps=60, full_task_per_task=2, num_candidates=4),
-    "cpu": ExperimentScale(seeds=3, episodes=2,
-                           max_steps={"nav-place": 500, "nav-pick-nav-place": 1200, "nav-open-pick-nav-place": 2000},
-                           chained_max_steps=3000, bc_steps=2000, st_steps=2000, full_task_per_task=10,
+    "cpu": ExperimentScale(seeds=3, episodes=2, max_steps=dict(STEP_LIMITS), chained_max_steps=CHAINED_STEP_LIMIT, bc_steps=2000, st_steps=2000, full_task_per_task=10,
                            eval_workers=2),
     "paper": ExperimentScale(seeds=3, episodes=100, max_steps={t: 5000 for t in TASKS}, chained_max_steps=5000,
                              bc_steps=None, st_steps=50_000, full_task_per_task=None),
