@@ -65,6 +65,8 @@ PLACE_TOLERANCE_Z = 0.03  # m above the resting height
 REST_SPEED = 0.05  # m/s: "resting"
 ACTION_DIM = 10
 TASK_IDS = ("nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place")
+#: physics steps that establish the contact of a physical grasp in a start state that holds
+PHYSICAL_GRASP_SETTLE_STEPS = 5
 
 
 @dataclass
@@ -279,7 +281,12 @@ class HomeEnv(BaseEnv):
         self.agent.controller.controllers["gripper"].reset()
         if self.grasp_mode == "magic":
             self._attach("object")
-        self._gripper_closed_cmd = True
+        else:
+            # a physical grasp exists only through contact forces, which PhysX computes in a step:
+            # settle a few steps with the drives holding this pose, so the first observation and
+            # the experts already see the object held (otherwise they open the hand and drop it)
+            for _ in range(PHYSICAL_GRASP_SETTLE_STEPS):
+                self.scene.step()
 
     # ------------------------------------------------------------------ state accessors (privileged)
     def base_pose(self) -> np.ndarray:
