@@ -143,6 +143,22 @@ def test_holding_blocks_success(place_env):
     assert float(r[0]) == 0 and bool(info["is_grasped"][0])
 
 
+@pytest.mark.parametrize("mode", ["place", "nav_to_place"])
+def test_physical_grasp_start_states_already_hold(mode):
+    """Start states that begin holding must hold through friction alone from the first
+    observation, and keep holding while the gripper stays closed."""
+    env = make_env(mode, layout_seed=0, obs_mode="state_dict", grasp_mode="physical")
+    try:
+        obs, _ = env.reset(seed=7)
+        assert env.unwrapped.is_holding() and float(obs["is_grasped"][0, 0]) == 1.0
+        closed = np.r_[np.zeros(9), -1.0].astype(np.float32)
+        for _ in range(20):
+            obs, *_ = env.step(closed)
+        assert env.unwrapped.is_holding() and float(obs["is_grasped"][0, 0]) == 1.0
+    finally:
+        env.close()
+
+
 def test_drawer_opens_when_its_joint_is_driven():
     env = make_env("open_drawer", layout_seed=3, obs_mode="state_dict")
     try:
