@@ -102,8 +102,12 @@ def _make(obs_mode: str, cfg: dict):
     import gymnasium as gym
 
     from workbench.scenes.experts import ANY_EPISODE_ENV_ID
+    from workbench.scenes.fast_render import LOWPOLY_UID
 
-    kw = dict(obs_mode=obs_mode, grasp_mode=cfg["grasp_mode"], depth_resolution=cfg["depth_resolution"])
+    # the low-poly Fetch (same physics, ~6x cheaper depth here: 80 -> 13 ms a rendered step) is
+    # what make_env gives the evaluation too, so demos and rollouts see the same meshes
+    kw = dict(obs_mode=obs_mode, grasp_mode=cfg["grasp_mode"], depth_resolution=cfg["depth_resolution"],
+              robot_uids=LOWPOLY_UID)
     return gym.make(ANY_EPISODE_ENV_ID, **kw), kw
 
 
