@@ -408,7 +408,7 @@ def returns_figure(run_dir: Path, max_demos: int = 3) -> Path:
         ax.set_title(f"{k} demos")
         ax.set_xlabel("decision step t")
     axes[0].set_ylabel("return target")
-    fig.suptitle(f"dashed: iteration {iters[0]} (no in-sample planning), solid: iteration {iters[-1]}")
+    fig.suptitle(f"dashed: iteration {iters[0]} (no in-sample planning), solid: iteration {iters[-1]}", y=1.03)
     png = d / "returns_figure.png"
     fig.savefig(png, dpi=120, bbox_inches="tight")
     plt.close(fig)
