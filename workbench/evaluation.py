@@ -230,7 +230,8 @@ def evaluate(spec: EvalSpec, make_actor: Callable, make_env: Callable, eval_dir:
     t0 = time.time()
     todo = [(s, j) for s in spec.seeds for j in range(spec.episodes) if read_record(episode_path(eval_dir, s, j)) is None]
     if only is not None:
-        todo = [p for p in todo if p in set(map(tuple, only))]
+        wanted = set(map(tuple, only))
+        todo = [p for p in todo if p in wanted]
     actor, own_env = None, env is None
     bar = tqdm(total=len(spec.seeds) * spec.episodes, initial=len(spec.seeds) * spec.episodes - len(todo),
                desc=spec.name, disable=not progress, unit="ep", dynamic_ncols=True)

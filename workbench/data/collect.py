@@ -104,7 +104,7 @@ def _make(obs_mode: str, cfg: dict):
     from workbench.scenes.experts import ANY_EPISODE_ENV_ID
     from workbench.scenes.fast_render import LOWPOLY_UID
 
-    # the low-poly Fetch (same physics, ~6x cheaper depth here: 80 -> 13 ms a rendered step) is
+    # the low-poly Fetch (same physics; a rendered step ~18 ms instead of ~45-80 ms here) is
     # what make_env gives the evaluation too, so demos and rollouts see the same meshes
     kw = dict(obs_mode=obs_mode, grasp_mode=cfg["grasp_mode"], depth_resolution=cfg["depth_resolution"],
               robot_uids=LOWPOLY_UID)
