@@ -114,3 +114,10 @@ def test_parallel_workers_give_the_serial_records(run_dir, depth_env, tmp_path):
                           num_candidates=4, workers=2)
     strip = lambda rs: [{k: v for k, v in r.items() if k != "wall_s"} for r in rs]  # noqa: E731
     assert strip(par["episodes"]) == strip(serial["episodes"])
+
+
+def test_video_writes_one_mp4_per_episode(run_dir, tmp_path):
+    res = evaluate_method(spec("single", seeds=[0], max_steps=6, label="video"), run_dir, out=tmp_path / "v.json",
+                          progress=False, video=True)
+    videos = [Path(r["video"]) for r in res["episodes"]]
+    assert len(videos) == 2 and all(v.suffix == ".mp4" and v.stat().st_size > 1000 for v in videos)

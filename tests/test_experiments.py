@@ -68,3 +68,18 @@ def test_pipeline_skips_finished_stages(tmp_path):
     save_checkpoint(tmp_path / "policy", kind="flow_policy", step=10, config={}, tensors=t,
                     extra={"train_config": {"steps": 10}})
     assert policy_done(tmp_path)
+
+
+def test_experiment_video_flag_reaches_every_evaluation(tmp_path, monkeypatch):
+    """`workbench experiment ... --video` asks each evaluation for its per-episode mp4s."""
+    from workbench.commands import eval as eval_cmd
+    from workbench.experiments import Stages
+
+    seen = []
+    monkeypatch.setattr(eval_cmd, "evaluate_method", lambda spec, run_dir, **kw: seen.append((spec, kw)) or {})
+    Stages(tmp_path, "smoke", video=True).evaluate("nav-place", "oracle-expert")
+    Stages(tmp_path, "cpu").evaluate("nav-place", "ours", num_targets=5)
+    (spec_v, kw_v), (spec_c, kw_c) = seen
+    assert kw_v["video"] is True and kw_c["video"] is False
+    assert spec_v.max_steps == SCALES["smoke"].max_steps["nav-place"]
+    assert spec_c.max_steps == SCALES["cpu"].chained_max_steps and kw_c["workers"] == SCALES["cpu"].eval_workers

@@ -133,8 +133,9 @@ TABLE2_ROWS = {"single": "Single candidate, no critic", "random": "Multiple cand
 class Stages:
     """Everything a table needs, each step skipped when the run folder already holds it."""
 
-    def __init__(self, run_dir: Path, scale: str, device: str = "cpu", progress: bool = True):
+    def __init__(self, run_dir: Path, scale: str, device: str = "cpu", progress: bool = True, video: bool = False):
         self.run_dir, self.scale_name, self.device, self.progress = Path(run_dir), scale, device, progress
+        self.video = video
         self.scale = SCALES[scale]
 
     def main_agent(self) -> None:
@@ -232,7 +233,7 @@ class Stages:
                         num_targets=num_targets, num_layouts=layouts_of_run(self.run_dir) or 4,
                         max_steps=max_steps, scale=self.scale_name, label=label)
         return evaluate_method(spec, self.run_dir, device=self.device, num_candidates=s.num_candidates,
-                               progress=self.progress, policy_run_dir=policy_run_dir,
+                               progress=self.progress, policy_run_dir=policy_run_dir, video=self.video,
                                workers=s.eval_workers if self.device == "cpu" else 1)
 
 
@@ -333,8 +334,9 @@ def _meta(res: dict) -> dict:
     return {"seeds": len(res["seeds"]), "episodes": res["episodes_per_seed"], "max_steps": res["max_steps"]}
 
 
-def run_table(name: str, run_dir: Path, scale: str, device: str = "cpu", progress: bool = True) -> Path:
-    st = Stages(run_dir, scale, device, progress)
+def run_table(name: str, run_dir: Path, scale: str, device: str = "cpu", progress: bool = True,
+              video: bool = False) -> Path:
+    st = Stages(run_dir, scale, device, progress, video)
     cells, meta = {}, {}
 
     def put(key, res, k=None):
@@ -418,13 +420,13 @@ def returns_figure(run_dir: Path, max_demos: int = 3) -> Path:
 
 
 def run_experiment(name: str, run_dir: Path | str, scale: str = "cpu", device: str = "cpu",
-                   progress: bool = True) -> Path:
+                   progress: bool = True, video: bool = False) -> Path:
     if name not in TABLES:
         raise ValueError(f"unknown experiment {name!r}; expected one of {TABLES}")
     if scale not in SCALES:
         raise ValueError(f"--scale must be one of {tuple(SCALES)}, got {scale!r}")
     Path(run_dir).mkdir(parents=True, exist_ok=True)
-    return run_table(name, Path(run_dir), scale, device, progress)
+    return run_table(name, Path(run_dir), scale, device, progress, video)
 
 
 __all__ = ["PAPER", "SCALES", "Stages", "TABLES", "returns_figure", "run_experiment", "table_csv", "table_markdown",

@@ -23,9 +23,12 @@ class ExperimentArgs:
     run_dir: Path = Path("runs/experiments")
     """Run folder holding (or receiving) demos, checkpoints, eval records and tables/."""
     scale: Literal["smoke", "cpu", "paper"] = "cpu"
-    """smoke: minutes; cpu: ~3 h of evaluation on 2 cores (plus one-time training); paper: GPU, the paper's counts."""
+    """smoke: minutes to an hour; cpu: ~3 h on 2 cores for all four tables, training included; paper: GPU, the paper's counts."""
     device: Literal["cpu", "cuda"] = "cpu"
     """Torch device of training and evaluation."""
+    video: bool = False
+    """Also write an mp4 per evaluated episode (head depth + top-down view) under <run>/eval/<name>/videos/
+    (episodes already evaluated without video are not re-run; evaluation runs in one process)."""
     progress: bool = True
     """Show progress bars."""
 
@@ -33,5 +36,5 @@ class ExperimentArgs:
 def run(args: ExperimentArgs) -> None:
     from workbench.experiments import run_experiment
 
-    out = run_experiment(args.name, args.run_dir, args.scale, args.device, args.progress)
+    out = run_experiment(args.name, args.run_dir, args.scale, args.device, args.progress, video=args.video)
     print(f"wrote {out}")
