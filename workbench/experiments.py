@@ -92,8 +92,8 @@ CHAINED_STEP_LIMIT = 5000
 SCALES = {
     "smoke": ExperimentScale(seeds=2, episodes=1, max_steps=dict(STEP_LIMITS), chained_max_steps=CHAINED_STEP_LIMIT,
                              bc_steps=60, st_steps=60, full_task_per_task=2, num_candidates=4),
-    "cpu": ExperimentScale(seeds=3, episodes=2, max_steps=dict(STEP_LIMITS), chained_max_steps=CHAINED_STEP_LIMIT, bc_steps=2000, st_steps=2000, full_task_per_task=10,
-                           eval_workers=2),
+    "cpu": ExperimentScale(seeds=3, episodes=2, max_steps=dict(STEP_LIMITS), chained_max_steps=CHAINED_STEP_LIMIT,
+                           bc_steps=2000, st_steps=2000, full_task_per_task=10, eval_workers=2),
     "paper": ExperimentScale(seeds=3, episodes=100, max_steps={t: 5000 for t in TASKS}, chained_max_steps=5000,
                              bc_steps=None, st_steps=50_000, full_task_per_task=None),
 }
