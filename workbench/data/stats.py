@@ -8,7 +8,9 @@ Overlap: the critic can only propagate a return from one mode's demos into the p
 if the previous mode ends where the next one starts. For every pair of modes that follow each
 other in a task plan (``A -> B``), each end state of A is matched to its nearest start state of
 B in the standardised low-dim state (object and target in the base frame, arm joints, grasp
-flag; each dimension divided by its std over all start and end states). The figure of merit
+flag; each dimension divided by its std over every step of every demo, the scale the learner's
+normalisation uses, so the 1-3 cm / 0.01-0.03 rad differences between tuck poses count as
+small, as they are for the policy). The figure of merit
 is the median of those distances against the median nearest-neighbour distance among B's start
 states themselves (leave-one-out): a ratio near 1 means A's ends look like B's starts, a large
 ratio that the start distribution of B misses where A ends.
@@ -55,14 +57,15 @@ class Overlap:
         return self.median_end_to_start / max(self.median_start_to_start, 1e-9)
 
 
-def _read_states(path: Path) -> tuple[dict[int, str], dict[int, tuple[np.ndarray, np.ndarray, int]]]:
-    """episode id -> label, and id -> (first state, last state, length); one-line errors."""
+def _read_states(path: Path) -> tuple[dict[int, str], dict[int, tuple[np.ndarray, np.ndarray, int]], np.ndarray]:
+    """episode id -> label, id -> (first state, last state, length), and the per-dimension std of
+    the state over all steps; one-line errors."""
     meta_path = path.with_suffix(".json")
     if not meta_path.exists():
         raise FileNotFoundError(f"{meta_path}: trajectory metadata missing")
     meta = json.loads(meta_path.read_text())
     labels = {int(e["episode_id"]): e.get(LABEL_KEY) for e in meta["episodes"]}
-    out = {}
+    out, total, total_sq, rows = {}, 0.0, 0.0, 0
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
@@ -76,10 +79,14 @@ def _read_states(path: Path) -> tuple[dict[int, str], dict[int, tuple[np.ndarray
             for k in STATE_KEYS:
                 if k not in obs:
                     raise ValueError(f"{path}:{key}: observation key '{k}' missing (expected {STATE_KEYS})")
-            first = np.concatenate([np.asarray(obs[k][0], np.float64).reshape(-1) for k in STATE_KEYS])
-            last = np.concatenate([np.asarray(obs[k][-1], np.float64).reshape(-1) for k in STATE_KEYS])
-            out[i] = (first, last, int(f[key]["actions"].shape[0]))
-    return labels, out
+            states = np.concatenate([np.asarray(obs[k][()], np.float64).reshape(len(obs[k]), -1)
+                                     for k in STATE_KEYS], axis=1)
+            total, total_sq, rows = total + states.sum(0), total_sq + (states ** 2).sum(0), rows + len(states)
+            out[i] = (states[0], states[-1], int(f[key]["actions"].shape[0]))
+    if not out:
+        raise ValueError(f"{path}: no episodes")
+    mean = total / rows
+    return labels, out, np.sqrt(np.maximum(total_sq / rows - mean ** 2, 0.0))
 
 
 def _nearest(a: np.ndarray, b: np.ndarray, exclude_self: bool = False) -> np.ndarray:
@@ -104,7 +111,7 @@ def mode_pairs() -> list[tuple[str, str]]:
 
 def dataset_stats(path: Path | str, expert_stats: dict | None = None) -> tuple[list[ModeStats], list[Overlap]]:
     path = Path(path)
-    labels, states = _read_states(path)
+    labels, states, scale = _read_states(path)
     by_mode: dict[str, list[int]] = {}
     for i, m in labels.items():
         by_mode.setdefault(m or "(unlabelled)", []).append(i)
@@ -113,9 +120,7 @@ def dataset_stats(path: Path | str, expert_stats: dict | None = None) -> tuple[l
         lengths = [states[i][2] for i in by_mode[m]]
         ok, n = (expert_stats or {}).get(m, (None, None))
         modes.append(ModeStats(m, len(lengths), float(np.mean(lengths)), min(lengths), max(lengths), ok, n))
-    allstates = np.stack([s for v in states.values() for s in v[:2]])
-    scale = allstates.std(axis=0)
-    scale[scale < 1e-6] = 1.0
+    scale = np.where(scale < 1e-6, 1.0, scale)
     overlaps = []
     for a, b in mode_pairs():
         if len(by_mode.get(a, [])) < 1 or len(by_mode.get(b, [])) < 2:
