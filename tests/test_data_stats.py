@@ -59,3 +59,13 @@ def test_cli_prints_table_and_refuses_bad_input(tmp_path, capsys):
     assert err.count("\n") == 2 and "s.json" in err and "missing" in err
     with pytest.raises(SystemExit):
         main(["data", "nonsense", "--run-dir", str(tmp_path)])
+
+
+def test_full_task_flag_reads_the_full_task_file_only_once_complete(tmp_path, capsys):
+    full = tmp_path / "demos" / "full_task"
+    write_episodes(full / TRAJ, synthetic_episodes(3, length=6, seed=4), ["nav_to_place"] * 3)
+    assert main(["data", "stats", "--run-dir", str(tmp_path), "--full-task"]) == 0
+    assert str(full / TRAJ) in capsys.readouterr().out
+    (full / TRAJ).with_suffix(".json").unlink()  # an h5 without its json is an unfinished collection
+    assert main(["data", "stats", "--run-dir", str(tmp_path), "--full-task"]) == 2
+    assert "full_task" in capsys.readouterr().err

@@ -166,11 +166,12 @@ class Stages:
 
     def full_task_demos(self) -> Path:
         from workbench.commands.pipeline import run_collect
+        from workbench.data.demos import find_full_task_trajectory
 
-        d = self.run_dir / "demos" / "full_task"
-        hits = sorted(d.glob("trajectory.depth.*.h5")) if d.exists() else []
-        if hits and hits[0].with_suffix(".json").exists():
-            return hits[0]
+        try:
+            return find_full_task_trajectory(self.run_dir)
+        except FileNotFoundError:
+            pass
         extra = {"full_task": True}
         if self.scale.full_task_per_task is not None:
             extra["per_mode"] = self.scale.full_task_per_task
@@ -178,7 +179,7 @@ class Stages:
         if layouts:
             extra["num_layouts"] = layouts
         run_collect(self.run_dir, self.scale_name, self.progress, **extra)
-        return sorted(d.glob("trajectory.depth.*.h5"))[0]
+        return find_full_task_trajectory(self.run_dir)
 
     def skill_transformer(self, task: str) -> None:
         from workbench.data.demos import load_behavior_labels, load_episodes

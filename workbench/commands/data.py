@@ -26,7 +26,7 @@ class DataArgs:
 
 def run(args: DataArgs) -> None:
     from workbench.data.collect import SEED_RECORD
-    from workbench.data.demos import find_trajectory
+    from workbench.data.demos import find_full_task_trajectory, find_trajectory
     from workbench.data.stats import dataset_stats, format_stats
     from workbench.evaluation import atomic_write_json
 
@@ -34,8 +34,7 @@ def run(args: DataArgs) -> None:
         raise FileNotFoundError(f"--run-dir {args.run_dir}: no such folder")
     if args.json_out is not None and args.json_out.exists():
         raise FileExistsError(f"--json-out {args.json_out}: exists (choose a new path)")
-    base = args.run_dir / "demos" / "full_task" if args.full_task else args.run_dir
-    path = find_trajectory(base) if not args.full_task else _full_task_file(base)
+    path = find_full_task_trajectory(args.run_dir) if args.full_task else find_trajectory(args.run_dir)
     record = path.parent / SEED_RECORD
     expert = json.loads(record.read_text()).get("expert_stats") if record.exists() else None
     modes, overlaps = dataset_stats(path, expert)
@@ -45,9 +44,3 @@ def run(args: DataArgs) -> None:
         atomic_write_json(args.json_out, {"file": str(path), "modes": [asdict(m) for m in modes],
                                           "overlap": [dict(asdict(o), ratio=o.ratio) for o in overlaps]})
 
-
-def _full_task_file(folder: Path) -> Path:
-    hits = sorted(folder.glob("trajectory.depth.*.h5"))
-    if not hits:
-        raise FileNotFoundError(f"{folder}: no full-task trajectory (run `workbench collect --full-task` first)")
-    return hits[0]

@@ -31,6 +31,17 @@ def find_trajectory(run_dir: Path | str, obs_mode: str = "depth") -> Path:
     return hits[0]
 
 
+def find_full_task_trajectory(run_dir: Path | str, obs_mode: str = "depth") -> Path:
+    """The skill-labeled full-task trajectory of a run (``<run>/demos/full_task/trajectory.<obs_mode>.*.h5``
+    with its json; written by ``workbench collect --full-task``)."""
+    folder = Path(run_dir) / "demos" / "full_task"
+    hits = [h for h in sorted(folder.glob(f"trajectory.{obs_mode}.*.h5")) if h.with_suffix(".json").exists()]
+    if not hits:
+        raise FileNotFoundError(f"{folder}: no trajectory.{obs_mode}.*.h5 with its json "
+                                f"(run `workbench collect --run-dir {run_dir} --full-task` first)")
+    return hits[0]
+
+
 def _open(path: Path) -> h5py.File:
     try:
         return h5py.File(path, "r")
