@@ -24,7 +24,9 @@ results.json (``SCHEMA``)::
     success_rate_mean, success_rate_std        % over seeds (std: sample std, ddof=1; 0 for 1 seed)
     per_seed: [{seed, success_rate, episodes, targets_rate [k=1..n]}]
     targets_rate_mean, targets_rate_std        % completing up to target k (k = 1..num_targets)
-    mean_steps, failure_reasons {reason: count}, wall_s, actor {...}
+    mean_steps, failure_reasons {reason: count}, actor {...}
+    wall_s                                     seconds of this invocation (0 when every record existed)
+    episodes_wall_s                            sum of the episodes' own wall_s (compute, over resumes)
     episodes: [per-episode records: task, method, seed, episode_index, layout_seed, episode_seed,
                num_targets, max_steps, steps, success, targets_done, failure_reason, wall_s,
                rendered_steps, actor, video]
@@ -211,13 +213,16 @@ def validate_results(d: dict) -> None:
 # ------------------------------------------------------------------------------------------ loop
 def evaluate(spec: EvalSpec, make_actor: Callable, make_env: Callable, eval_dir: Path, out: Path | None = None,
              video: bool = False, progress: bool = True, run_dir: Path | str | None = None,
-             actor_info: dict | None = None, env=None, only: Sequence[tuple[int, int]] | None = None) -> dict | None:
+             actor_info: dict | None = None, env=None, only: Sequence[tuple[int, int]] | None = None,
+             started: float | None = None) -> dict | None:
     """Run (or resume) an evaluation and write results.json.
 
     ``make_actor()`` -> actor (created once, reset per episode); ``make_env(actor, video)`` -> env
     (created lazily, once, only when some episode still has to run, and closed at the end), or
     ``env``: an env to reuse (left open). Returns the results dict. ``only``: run just these
-    (seed, episode index) pairs and return None (a worker's share; the caller aggregates)."""
+    (seed, episode index) pairs and return None (a worker's share; the caller aggregates).
+    ``started``: when this invocation began (``time.time()``; default now), for ``wall_s`` when
+    worker processes ran the episodes before this call."""
     from tqdm.auto import tqdm
 
     eval_dir = Path(eval_dir)
@@ -227,7 +232,7 @@ def evaluate(spec: EvalSpec, make_actor: Callable, make_env: Callable, eval_dir:
                                                "episode_seed_start": spec.episode_seed_start,
                                                "unseen_layouts": spec.unseen_layouts, "num_layouts": spec.num_layouts,
                                                "actor": actor_info or {}, **spec.extra})
-    t0 = time.time()
+    t0 = time.time() if started is None else started
     todo = [(s, j) for s in spec.seeds for j in range(spec.episodes) if read_record(episode_path(eval_dir, s, j)) is None]
     if only is not None:
         wanted = set(map(tuple, only))
@@ -278,6 +283,7 @@ def evaluate(spec: EvalSpec, make_actor: Callable, make_env: Callable, eval_dir:
         "num_targets": spec.num_targets, "unseen_layouts": spec.unseen_layouts, "max_steps": spec.max_steps,
         "episode_seed_start": spec.episode_seed_start, "num_layouts": spec.num_layouts, "seeds": spec.seeds,
         "episodes_per_seed": spec.episodes, **aggregate(spec, records), "wall_s": round(time.time() - t0, 2),
+        "episodes_wall_s": round(sum(float(r.get("wall_s") or 0.0) for r in records), 2),
         "actor": actor_info or {}, "episodes": records, **spec.extra,
     }
     atomic_write_json(eval_dir / "results.json", results)

@@ -6,6 +6,7 @@ kept under ``<run>/eval/<name>/episodes/`` and are not re-run after a kill; see
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Optional
@@ -96,6 +97,7 @@ def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = 
     from workbench.runners.actors import ActorOptions, actor_depth_resolution, build_actor, set_torch_threads
     from workbench.scenes.make import make_env
 
+    started = time.time()
     if workers > 1 and only is None and env is None and not video:
         _parallel(spec, run_dir, workers, progress, dict(device=device, num_candidates=num_candidates,
                                                           execute_horizon=execute_horizon, grasp_mode=grasp_mode,
@@ -116,7 +118,7 @@ def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = 
     info = {"policy_run_dir": str(src), "num_candidates": num_candidates, "execute_horizon": execute_horizon,
             "grasp_mode": grasp_mode, "device": device}
     return evaluate(spec, make_actor, make_task_env, Path(run_dir) / "eval" / spec.name, out=out, video=video,
-                    progress=progress, run_dir=run_dir, actor_info=info, env=env, only=only)
+                    progress=progress, run_dir=run_dir, actor_info=info, env=env, only=only, started=started)
 
 
 def _eval_share(job) -> int:
