@@ -83,3 +83,11 @@ def test_experiment_video_flag_reaches_every_evaluation(tmp_path, monkeypatch):
     assert kw_v["video"] is True and kw_c["video"] is False
     assert spec_v.max_steps == SCALES["smoke"].max_steps["nav-place"]
     assert spec_c.max_steps == SCALES["cpu"].chained_max_steps and kw_c["workers"] == SCALES["cpu"].eval_workers
+
+
+def test_returns_figure_draws_every_kind_even_when_one_kind_has_many_demos():
+    from workbench.experiments import demos_per_kind
+
+    labels = {i: "nav_to_place" for i in range(10)} | {10: "place", 11: "nav_to_pick", 12: "place"}
+    chosen = demos_per_kind(labels, labels, ("nav_to_place", "nav_to_pick", "place"), 3)
+    assert chosen == {"nav_to_place": [0, 1, 2], "nav_to_pick": [11], "place": [10, 12]}

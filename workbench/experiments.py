@@ -378,6 +378,11 @@ def run_table(name: str, run_dir: Path, scale: str, device: str = "cpu", progres
     return write_table(run_dir, name, cells, scale, meta)
 
 
+def demos_per_kind(episode_ids, labels: dict, kinds, max_demos: int) -> dict[str, list]:
+    """The first ``max_demos`` episode ids of each behaviour kind (ascending ids)."""
+    return {k: [e for e in sorted(episode_ids) if labels.get(e) == k][:max_demos] for k in kinds}
+
+
 def returns_figure(run_dir: Path, max_demos: int = 3) -> Path:
     """Return targets along navigation demos: iteration 0 (no in-sample planning) vs the last
     iteration (labels used only to pick navigation demos: a diagnostic). PNG + CSV."""
@@ -398,13 +403,13 @@ def returns_figure(run_dir: Path, max_demos: int = 3) -> Path:
     _, first = read_returns(returns_path(out, iters[0]))
     _, last = read_returns(returns_path(out, iters[-1]))
     kinds = ("nav_to_place", "nav_to_pick", "place")
-    chosen = [e for k in kinds for e in sorted(last) if labels.get(e) == k][: max_demos * len(kinds)]
+    chosen = demos_per_kind(last, labels, kinds, max_demos)
     fig, axes = plt.subplots(1, len(kinds), figsize=(4 * len(kinds), 3.2), sharey=True)
     d = run_dir / "tables"
     d.mkdir(parents=True, exist_ok=True)
     rows = [["episode", "behavior", "t", f"return_iter{iters[0]}", f"return_iter{iters[-1]}"]]
     for ax, k in zip(axes, kinds):
-        for e in [e for e in chosen if labels.get(e) == k][:max_demos]:
+        for e in chosen[k]:
             ax.plot(first[e].t, first[e].returns, "--", color="0.6")
             ax.plot(last[e].t, last[e].returns, "-")
             rows += [[e, k, int(t), float(a), float(b)] for t, a, b in zip(last[e].t, first[e].returns, last[e].returns)]
