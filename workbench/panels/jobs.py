@@ -117,7 +117,12 @@ def _atomic_write(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def _pid_is_runner(pid: int | None) -> bool:
+#: Seconds after a job's start in which a live pid counts as its runner whatever its command line:
+#: between fork and exec the child still shows its parent's (a loaded machine stretches that).
+EXEC_GRACE_S = 30.0
+
+
+def _pid_is_runner(pid: int | None, started: float | None = None) -> bool:
     if not pid:
         return False
     try:
@@ -128,6 +133,8 @@ def _pid_is_runner(pid: int | None) -> bool:
         cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")
         if b" Z" in Path(f"/proc/{pid}/stat").read_bytes().split(b")")[-1][:3]:
             return False  # zombie: finished, waiting to be reaped
+        if started is not None and time.time() - started < EXEC_GRACE_S:
+            return True
         return b"workbench.panels.jobs" in cmd
     except OSError:
         return True
@@ -189,8 +196,8 @@ class JobManager:
         if rec.status in ("done", "failed", "cancelled", "lost"):
             return rec
         child = self._children.get(rec.id)
-        if child is not None:
-            child.poll()  # reap our own child so its pid does not linger as a zombie
+        # poll() also reaps our own child, so its pid does not linger as a zombie
+        own_child_running = child is not None and child.poll() is None
         rc_path = self._path(rec.id, ".rc")
         if rc_path.exists():
             try:
@@ -201,7 +208,7 @@ class JobManager:
             rec.status = "cancelled" if rec.cancelled else ("done" if rec.returncode == 0 else "failed")
             rec.results = [str(p) for p in self.result_files(rec)]
             self.save(rec)
-        elif not _pid_is_runner(rec.pid):
+        elif not own_child_running and not _pid_is_runner(rec.pid, rec.started):
             rec.status = "cancelled" if rec.cancelled else "lost"
             rec.ended = time.time()
             self.save(rec)
