@@ -15,8 +15,8 @@ What each table needs (one main run folder; everything else lives inside it):
   on the demos of the modes the task needs) vs the full-repertoire agent (= table1's ours).
 * table4: chained targets (``num_targets=5``) on Nav-Pick-Nav-Place: oracle-expert, oracle-bc,
   skill-transformer, ours; the rate of completing up to each target.
-* returns-figure: return targets along navigation demos, plain returns (iteration 0) vs after
-  in-sample planning (last iteration), from ``critic-uncertainty/returns``.
+* returns-figure: return targets along nav-to-place, nav-to-pick and place demos, plain returns
+  (iteration 0) vs after in-sample planning (last iteration), from ``critic-uncertainty/returns``.
 
 Scales (evaluation part; ``SCALES``):
 
@@ -390,14 +390,16 @@ def demos_per_kind(episode_ids, labels: dict, kinds, max_demos: int) -> dict[str
 
 
 def returns_figure(run_dir: Path, max_demos: int = 3) -> Path:
-    """Return targets along navigation demos: iteration 0 (no in-sample planning) vs the last
-    iteration (labels used only to pick navigation demos: a diagnostic). PNG + CSV."""
+    """Return targets along nav-to-place, nav-to-pick and place demos: iteration 0 (no in-sample
+    planning) vs the last iteration (labels used only to pick which demos to plot: a diagnostic).
+    PNG + CSV, each written to a temporary file and renamed."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from workbench.data.demos import find_trajectory, load_behavior_labels
+    from workbench.figures import save_figure
     from workbench.models.train_critic import finished_iterations, output_dir, read_returns, returns_path
 
     run_dir = Path(run_dir)
@@ -423,11 +425,12 @@ def returns_figure(run_dir: Path, max_demos: int = 3) -> Path:
         ax.set_xlabel("decision step t")
     axes[0].set_ylabel("return target")
     fig.suptitle(f"dashed: iteration {iters[0]} (no in-sample planning), solid: iteration {iters[-1]}", y=1.03)
-    png = d / "returns_figure.png"
-    fig.savefig(png, dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    with open(d / "returns_figure.csv", "w", newline="") as f:
-        csv.writer(f).writerows(rows)
+    (png,) = save_figure(fig, d, "returns_figure", formats=("png",), dpi=120)
+    out_csv = io.StringIO()
+    csv.writer(out_csv).writerows(rows)
+    tmp = d / ".returns_figure.csv.tmp"
+    tmp.write_text(out_csv.getvalue())
+    tmp.replace(d / "returns_figure.csv")
     return png
 
 

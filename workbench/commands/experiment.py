@@ -19,7 +19,7 @@ class ExperimentArgs:
 
     name: tyro.conf.Positional[Literal["table1", "table2", "table3", "table4", "returns-figure"]]
     """table1: main comparison; table2: ablation; table3: repertoire scaling; table4: chained targets;
-    returns-figure: returns along navigation demos with and without in-sample planning."""
+    returns-figure: returns along navigation and place demos with and without in-sample planning."""
     run_dir: Path = Path("runs/experiments")
     """Run folder holding (or receiving) demos, checkpoints, eval records and tables/."""
     scale: Literal["smoke", "cpu", "paper"] = "cpu"
