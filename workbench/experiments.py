@@ -41,8 +41,9 @@ folder resumes every stage, so a longer budget just means running again):
   ~5 min each, full-task demos ~9 min, Skill Transformers 8-16 min each (longer than estimated),
   the softmax critic ~9 min; table1's 12 evaluation cells took 11 min, table2's 3 cells ~6 min,
   table4's 4 cells 6 min (failed learner episodes stop early only for oracle-BC). Tables 1, 2, 4
-  came to ~2.5 h with the collection; table3's three task-specific agents add ~1.5 h, so the
-  whole cpu scale is ~4 h, over the ~3 h target;
+  came to ~2.5 h with the collection; table3's three task-specific agents (policy 19-22 min,
+  critic 3-10 min, eval 1-2 min each) added ~1.5 h, so the whole cpu scale is ~4 h, over the
+  ~3 h target;
 * evaluation: 21 cells x 6 episodes. The chunk agents render only the C=2 observations before
   each decision (2 of 8 steps): ~25 ms a step for ours/single/random/softmax/oracle-bc, the
   Skill Transformer (acts and renders every step) ~60 ms a step but runs one seed
