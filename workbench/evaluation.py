@@ -111,12 +111,18 @@ def episode_path(eval_dir: Path, seed: int, j: int) -> Path:
     return Path(eval_dir) / "episodes" / f"seed{seed}_ep{j:04d}.json"
 
 
-def atomic_write_json(path: Path, obj) -> None:
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to a temporary file beside ``path`` and rename it: a kill mid-write leaves
+    the old file (or none), never a torn one."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=1))
+    tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def atomic_write_json(path: Path, obj) -> None:
+    atomic_write_text(path, json.dumps(obj, indent=1))
 
 
 def read_record(path: Path) -> dict | None:

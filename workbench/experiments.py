@@ -66,7 +66,7 @@ import io
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from workbench.evaluation import EvalSpec, format_rate, layouts_of_run
+from workbench.evaluation import EvalSpec, atomic_write_json, atomic_write_text, format_rate, layouts_of_run
 
 TABLES = ("table1", "table2", "table3", "table4", "returns-figure")
 TASKS = ("nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place")
@@ -324,15 +324,10 @@ def table_csv(name: str, cells: dict, meta: dict | None = None) -> str:
 
 
 def write_table(run_dir: Path, name: str, cells: dict, scale: str, meta: dict | None = None, note: str = "") -> Path:
-    from workbench.evaluation import atomic_write_json
-
     d = Path(run_dir) / "tables"
-    d.mkdir(parents=True, exist_ok=True)
     md = d / f"{name}.md"
-    for path, text in ((md, table_markdown(name, cells, scale, note)), (d / f"{name}.csv", table_csv(name, cells, meta))):
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(text)
-        tmp.replace(path)
+    atomic_write_text(md, table_markdown(name, cells, scale, note))
+    atomic_write_text(d / f"{name}.csv", table_csv(name, cells, meta))
     atomic_write_json(d / f"{name}.json", {"cells": [[list(k) if isinstance(k, tuple) else k, v]
                                                      for k, v in cells.items()], "meta": {str(k): v for k, v in (meta or {}).items()}})
     return md
@@ -429,9 +424,7 @@ def returns_figure(run_dir: Path, max_demos: int = 3) -> Path:
     (png,) = save_figure(fig, d, "returns_figure", formats=("png",), dpi=120)
     out_csv = io.StringIO()
     csv.writer(out_csv).writerows(rows)
-    tmp = d / ".returns_figure.csv.tmp"
-    tmp.write_text(out_csv.getvalue())
-    tmp.replace(d / "returns_figure.csv")
+    atomic_write_text(d / "returns_figure.csv", out_csv.getvalue())
     return png
 
 
