@@ -34,7 +34,6 @@ results.json (``SCHEMA``)::
 from __future__ import annotations
 
 import json
-import os
 import re
 import time
 from dataclasses import dataclass, field
@@ -43,6 +42,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from workbench.atomic import atomic_write_json
 from workbench.runners.rollout import DEFAULT_MAX_STEPS, EpisodeRecord, run_episode
 
 SCHEMA = "workbench.eval/1"
@@ -109,20 +109,6 @@ class EvalSpec:
 
 def episode_path(eval_dir: Path, seed: int, j: int) -> Path:
     return Path(eval_dir) / "episodes" / f"seed{seed}_ep{j:04d}.json"
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path`` and rename it: a kill mid-write leaves
-    the old file (or none), never a torn one."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def atomic_write_json(path: Path, obj) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=1))
 
 
 def read_record(path: Path) -> dict | None:

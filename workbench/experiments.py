@@ -66,7 +66,8 @@ import io
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from workbench.evaluation import EvalSpec, atomic_write_json, atomic_write_text, format_rate, layouts_of_run
+from workbench.atomic import atomic_write_json, atomic_write_text
+from workbench.evaluation import EvalSpec, format_rate, layouts_of_run
 
 TABLES = ("table1", "table2", "table3", "table4", "returns-figure")
 TASKS = ("nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place")

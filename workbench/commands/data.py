@@ -28,7 +28,7 @@ def run(args: DataArgs) -> None:
     from workbench.data.collect import SEED_RECORD
     from workbench.data.demos import find_full_task_trajectory, find_trajectory
     from workbench.data.stats import dataset_stats, format_stats
-    from workbench.evaluation import atomic_write_json
+    from workbench.atomic import atomic_write_json
 
     if not args.run_dir.exists():
         raise FileNotFoundError(f"--run-dir {args.run_dir}: no such folder")

@@ -38,6 +38,7 @@ import torch
 from torch.nn import functional as F
 from tqdm.auto import tqdm
 
+from workbench.atomic import atomic_write_json
 from workbench.data.episodes import ACTION_DIM, STATE_KEYS, Episode
 from workbench.data.samples import SampleIndex, build_sample_index
 from workbench.models.critic.config import CriticConfig
@@ -69,12 +70,6 @@ def returns_path(out_dir: Path | str, iteration: int) -> Path:
 
 def checkpoint_root(out_dir: Path | str) -> Path:
     return Path(out_dir) / CHECKPOINT_SUBDIR
-
-
-def _atomic_json(path: Path, obj: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1))
-    os.replace(tmp, path)
 
 
 # --------------------------------------------------------------------------------------------
@@ -191,7 +186,7 @@ def cached_candidates(sampler: CandidateSampler, episodes: Sequence[Episode], co
             data[sl] = cand.float().cpu().numpy().astype(np.float16)
             data.flush()
             filled = min(s + bs, len(contexts))
-            _atomic_json(prog_path, {"filled_rows": filled, "shape": list(shape), "seed": config.seed})
+            atomic_write_json(prog_path, {"filled_rows": filled, "shape": list(shape), "seed": config.seed})
             bar.update(filled - bar.n)
     return data
 
@@ -284,7 +279,7 @@ def train_critic(episodes: Sequence[Episode], sampler: CandidateSampler | None, 
             completed = critic.checkpoint_step  # the checkpoint is written last: it marks a finished iteration
     else:
         out_dir.mkdir(parents=True, exist_ok=True)
-        _atomic_json(state_path, {"config": config.to_json(), "num_samples": len(index),
+        atomic_write_json(state_path, {"config": config.to_json(), "num_samples": len(index),
                                   "episode_ids": [ep.episode_id for ep in episodes]})
     if completed < 0:
         torch.manual_seed(_seed(config.seed, 0, 0))

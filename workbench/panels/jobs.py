@@ -25,6 +25,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from workbench.atomic import atomic_write_json, atomic_write_text
+
 JOB_VERBS = ("pipeline", "train-policy", "train-critic", "eval")
 SCALES = ("smoke", "cpu", "paper")
 AGGREGATIONS = ("uncertainty", "softmax", "none")
@@ -111,12 +113,6 @@ def build_argv(verb: str, run_dir: Path, scale: str = "smoke", aggregation: str 
     return argv
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 #: Seconds after a job's start in which a live pid counts as its runner whatever its command line:
 #: between fork and exec the child still shows its parent's (a loaded machine stretches that).
 EXEC_GRACE_S = 30.0
@@ -159,7 +155,7 @@ class JobManager:
         return self.jobs_dir / f"{job_id}{suffix}"
 
     def save(self, rec: JobRecord) -> None:
-        _atomic_write(self._path(rec.id, ".json"), json.dumps(dataclasses.asdict(rec), indent=1))
+        atomic_write_json(self._path(rec.id, ".json"), dataclasses.asdict(rec))
 
     def load(self, job_id: str) -> JobRecord:
         d = json.loads(self._path(job_id, ".json").read_text())
@@ -512,7 +508,7 @@ def _run(record: Path, argv: list[str]) -> int:
     signal.signal(signal.SIGINT, forward)
     rc = child.wait()
     rc_path = record.with_suffix(".rc")
-    _atomic_write(rc_path, f"{rc}\n")
+    atomic_write_text(rc_path, f"{rc}\n")
     return rc
 
 
