@@ -23,10 +23,11 @@ from workbench.data.episodes import Episode
 from workbench.data.samples import build_sample_index
 from workbench.models.critic import Critic, CriticConfig
 from workbench.models.normalization import fit_normalization
+from workbench.obs_spec import DEPTH_KEYS, STATE_DIMS, STATE_KEYS
 from workbench.models.planning import gather_contexts, plan_returns, planning_iteration, planning_levels, to_device, \
     unique_next_contexts
 
-OBS_KEYS = ("object_pos", "target_pos", "arm_qpos", "is_grasped", "head_depth", "hand_depth")
+OBS_KEYS = STATE_KEYS + DEPTH_KEYS
 
 
 def synthetic_episodes(num_samples: int, length: int, depth: int, seed: int = 0) -> list[Episode]:
@@ -34,9 +35,9 @@ def synthetic_episodes(num_samples: int, length: int, depth: int, seed: int = 0)
     eps = []
     for i in range(-(-num_samples // length)):
         n = length
-        obs = {"object_pos": rng.normal(size=(n + 1, 3)), "target_pos": rng.normal(size=(n + 1, 3)),
-               "arm_qpos": rng.normal(size=(n + 1, 7)), "is_grasped": rng.integers(0, 2, (n + 1, 1)),
-               "head_depth": rng.random((n + 1, depth, depth)) * 4, "hand_depth": rng.random((n + 1, depth, depth))}
+        obs = {k: rng.normal(size=(n + 1, dim)) for k, dim in STATE_DIMS.items()}  # every key of the spec
+        obs.update(is_grasped=rng.integers(0, 2, (n + 1, 1)), head_depth=rng.random((n + 1, depth, depth)) * 4,
+                   hand_depth=rng.random((n + 1, depth, depth)))
         rewards = np.zeros(n)
         if i % 3 == 0:
             rewards[-1] = 1.0

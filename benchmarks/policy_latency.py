@@ -28,6 +28,7 @@ from workbench.data.episodes import ACTION_DIM, Episode
 from workbench.data.samples import build_sample_index, gather
 from workbench.models.normalization import fit_normalization
 from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig
+from workbench.obs_spec import STATE_DIMS
 from workbench.models.train_policy import PolicyTrainConfig, batch_to_torch, make_optimizer, update_ema
 
 
@@ -35,10 +36,10 @@ def random_episodes(n: int, length: int, depth_shape: tuple[int, int], seed: int
     rng = np.random.default_rng(seed)
     eps = []
     for i in range(n):
-        obs = {"object_pos": rng.normal(size=(length + 1, 3)), "target_pos": rng.normal(size=(length + 1, 3)),
-               "arm_qpos": rng.normal(size=(length + 1, 7)), "is_grasped": rng.integers(0, 2, (length + 1, 1)),
-               "head_depth": rng.uniform(0.2, 6, (length + 1, *depth_shape)),
-               "hand_depth": rng.uniform(0.05, 2, (length + 1, *depth_shape))}
+        obs = {k: rng.normal(size=(length + 1, dim)) for k, dim in STATE_DIMS.items()}  # every key of the spec
+        obs.update(is_grasped=rng.integers(0, 2, (length + 1, 1)),
+                   head_depth=rng.uniform(0.2, 6, (length + 1, *depth_shape)),
+                   hand_depth=rng.uniform(0.05, 2, (length + 1, *depth_shape)))
         eps.append(Episode({k: v.astype(np.float32) for k, v in obs.items()},
                            rng.uniform(-1, 1, (length, ACTION_DIM)).astype(np.float32),
                            np.zeros(length, np.float32), i))

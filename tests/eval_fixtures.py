@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from workbench.data.episodes import Episode
+from spec_keys import with_spec_keys
 
 DEPTH = 16
 
@@ -24,6 +25,7 @@ def synthetic_episodes(n: int = 4, length: int = 24, seed: int = 0) -> list[Epis
             "head_depth": rng.uniform(0.2, 4.0, (length + 1, DEPTH, DEPTH)).astype(np.float32),
             "hand_depth": rng.uniform(0.2, 4.0, (length + 1, DEPTH, DEPTH)).astype(np.float32),
         }
+        with_spec_keys(obs)
         actions = rng.uniform(-1, 1, (length, 10)).astype(np.float32)
         rewards = np.zeros(length, np.float32)
         if i % 2 == 0:

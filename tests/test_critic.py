@@ -16,6 +16,7 @@ from workbench.models import train_critic as tc
 from workbench.models.critic import Critic
 from workbench.models.planning import gather_chunks, gather_contexts, to_device
 from workbench.models.train_critic import finished_iterations, read_returns, returns_path, train_critic
+from spec_keys import with_spec_keys
 
 torch.set_num_threads(1)
 DEPTH = (16, 16)
@@ -25,6 +26,7 @@ def _obs(b: int, depth: bool = True, seed: int = 0) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(seed)
     obs = {"object_pos": torch.randn(b, 2, 3, generator=g), "target_pos": torch.randn(b, 2, 3, generator=g),
            "arm_qpos": torch.randn(b, 2, 7, generator=g), "is_grasped": torch.ones(b, 2, 1)}
+    with_spec_keys(obs)
     if depth:
         for k in ("head_depth", "hand_depth"):
             obs[k] = torch.rand(b, 2, *DEPTH, generator=g) * 3
@@ -82,7 +84,7 @@ def test_training_fits_the_plain_returns(tmp_path):
     critic = train_critic(eps, None, cfg, tmp_path, progress=False)
     index = build_sample_index(eps, cfg.context, cfg.horizon, gamma=cfg.gamma)
     obs = to_device(gather_contexts(eps, index.episode, index.t, cfg.context,
-                                    ("object_pos", "target_pos", "arm_qpos", "is_grasped")), "cpu")
+                                    cfg.state_keys), "cpu")
     acts = torch.as_tensor(gather_chunks(eps, index.episode, index.t, cfg.horizon))[:, None]
     with torch.no_grad():
         q = critic(obs, acts)[:, 0].numpy()

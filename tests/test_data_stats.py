@@ -9,6 +9,7 @@ import pytest
 from workbench.cli import main
 from workbench.data.demos import write_episodes
 from workbench.data.stats import dataset_stats, mode_pairs
+from workbench.obs_spec import PAPER_STATE_KEYS
 
 from eval_fixtures import synthetic_episodes
 
@@ -21,7 +22,8 @@ def _dataset(run, stitched: bool):
     labels = ["nav_to_place"] * 4 + ["place"] * 4
     rng = np.random.default_rng(0)
     for i in range(4):
-        start_of_place = {k: v[0] for k, v in eps[4 + i].obs.items()}
+        # the keys the synthetic data fills (the others are constant zeros: no spread to compare by)
+        start_of_place = {k: v[0] for k, v in eps[4 + i].obs.items() if k in PAPER_STATE_KEYS}
         for k, v in start_of_place.items():
             eps[i].obs[k][-1] = v + (0.01 * rng.normal(size=v.shape) if stitched else 25.0)
     path = write_episodes(run / "demos" / TRAJ, eps, labels)

@@ -13,6 +13,7 @@ import workbench.scenes  # noqa: F401  (registers the envs)
 from workbench.scenes.layout import TRAIN_LAYOUTS, UNSEEN_LAYOUTS, generate_layout
 from workbench.scenes.make import make_env
 from workbench.scenes.tasks import SUBTASK_ENV_IDS, TASK_ENV_IDS
+from workbench.obs_spec import STATE_DIMS, STATE_SPEC
 
 ZERO = np.zeros(10, np.float32)
 RELEASE = np.r_[np.zeros(9), 1.0].astype(np.float32)
@@ -39,7 +40,7 @@ def test_every_env_makes_resets_and_steps(name):
         obs, info = env.reset(seed=3)
         for _ in range(3):
             obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
-        assert set(obs) == {"object_pos", "target_pos", "arm_qpos", "is_grasped"}
+        assert set(obs) == set(STATE_SPEC)
         assert reward.shape == (1,)
         assert {"success", "task_success", "targets_done", "is_grasped"} <= set(info)
         u = env.unwrapped
@@ -51,11 +52,9 @@ def test_every_env_makes_resets_and_steps(name):
 def test_depth_observation_contract(depth_env):
     obs, _ = depth_env.reset(seed=0)
     shapes = {k: (tuple(v.shape), v.dtype) for k, v in obs.items()}
-    assert shapes == {
-        "object_pos": ((1, 3), torch.float32), "target_pos": ((1, 3), torch.float32),
-        "arm_qpos": ((1, 7), torch.float32), "is_grasped": ((1, 1), torch.float32),
-        "head_depth": ((1, 32, 32), torch.float32), "hand_depth": ((1, 32, 32), torch.float32),
-    }
+    expected = {k: ((1, dim), torch.float32) for k, dim in STATE_DIMS.items()}
+    expected.update(head_depth=((1, 32, 32), torch.float32), hand_depth=((1, 32, 32), torch.float32))
+    assert shapes == expected
     for key in ("head_depth", "hand_depth"):
         d = obs[key]
         assert float(d.min()) >= 0 and float(d.max()) <= depth_env.unwrapped.max_depth

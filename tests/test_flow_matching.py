@@ -11,7 +11,8 @@ import torch
 from workbench.data.episodes import ACTION_DIM, Episode
 from workbench.models import flow_matching as fm
 from workbench.models.checkpoint import latest_checkpoint, load_checkpoint, resolve_checkpoint, save_checkpoint
-from workbench.models.normalization import Normalizer, affine_stats, concat_state, fit_normalization
+from workbench.models.normalization import STATE_DIM, Normalizer, affine_stats, concat_state, fit_normalization
+from spec_keys import with_spec_keys
 
 torch.set_num_threads(1)  # tiny models; one thread also keeps a shared 2-core machine from thrashing
 
@@ -88,6 +89,7 @@ def _episode(seed: int, length: int = 6, depth=(4, 5)) -> Episode:
            "arm_qpos": rng.normal(size=(length + 1, 7)), "is_grasped": np.zeros((length + 1, 1)),
            "head_depth": rng.uniform(0, 20, size=(length + 1, *depth)),
            "hand_depth": rng.uniform(0, 2, size=(length + 1, *depth))}
+    with_spec_keys(obs)
     obs = {k: v.astype(np.float32) for k, v in obs.items()}
     return Episode(obs, rng.uniform(-0.5, 0.8, size=(length, ACTION_DIM)).astype(np.float32),
                    np.zeros(length, np.float32), seed)
@@ -109,7 +111,7 @@ def test_normalisation_fit_and_round_trip():
     torch.testing.assert_close(norm.unnormalize_actions(na), acts)
     obs = {k: torch.as_tensor(v[None, :2]) for k, v in eps[0].obs.items()}
     n = norm.normalize_obs(obs)
-    assert n["state"].shape == (1, 2, 14) and n["head_depth"].shape == (1, 2, 4, 5)
+    assert n["state"].shape == (1, 2, STATE_DIM) and n["head_depth"].shape == (1, 2, 4, 5)
     clipped = torch.as_tensor(eps[0].obs["head_depth"][:2]).clamp(0, 10)
     torch.testing.assert_close(n["head_depth"][0] * norm.depth_scale[0] + norm.depth_shift[0], clipped)
     assert set(norm.state_dict()) >= {"state_shift", "action_scale", "depth_shift"}  # saved with the module

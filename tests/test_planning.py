@@ -19,9 +19,9 @@ from workbench.models.planning import (
     unique_next_contexts,
 )
 from workbench.models.train_critic import read_returns, returns_path, train_critic
+from spec_keys import with_spec_keys
 
 torch.set_num_threads(1)  # tiny models: threads only add overhead on the 2 shared cores
-STATE_ONLY = ("object_pos", "target_pos", "arm_qpos", "is_grasped")
 
 
 # --------------------------------------------------------------------------------------------
@@ -41,6 +41,7 @@ def stitching_episodes(replicas: int = 3, length: int = 12) -> list[Episode]:
                    "target_pos": np.stack([3 - p, np.full_like(p, -y), np.zeros_like(p)], 1).astype(np.float32),
                    "arm_qpos": np.zeros((length + 1, 7), np.float32),
                    "is_grasped": np.ones((length + 1, 1), np.float32)}
+            with_spec_keys(obs)
             actions = np.zeros((length, 10), np.float32)
             rewards = np.zeros(length, np.float32)
             if stage == 2:  # placing: arm moves, gripper opens, task reward at the end
@@ -233,8 +234,8 @@ def test_high_value_high_variance_candidate_weighs_less_under_uncertainty_than_s
 # --------------------------------------------------------------------------------------------
 def _obs(b: int) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(3)
-    return {"object_pos": torch.randn(b, 2, 3, generator=g), "target_pos": torch.randn(b, 2, 3, generator=g),
-            "arm_qpos": torch.randn(b, 2, 7, generator=g), "is_grasped": torch.ones(b, 2, 1)}
+    return with_spec_keys({"object_pos": torch.randn(b, 2, 3, generator=g), "target_pos": torch.randn(b, 2, 3, generator=g),
+                           "arm_qpos": torch.randn(b, 2, 7, generator=g), "is_grasped": torch.ones(b, 2, 1)})
 
 
 def test_select_candidate_executes_the_argmax_of_q():

@@ -16,6 +16,7 @@ from workbench.models.encoders import ObservationEncoder
 from workbench.models.normalization import Normalizer, fit_normalization
 from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig, obs_to_torch, save_policy_checkpoint
 from workbench.models.train_policy import PolicyTrainConfig, train_policy
+from spec_keys import with_spec_keys
 
 torch.set_num_threads(1)  # tiny models; one thread also keeps a shared 2-core machine from thrashing
 DEPTH = (16, 16)
@@ -53,7 +54,7 @@ def synthetic_episodes(n: int = 6, length: int = 12, depth_shape=DEPTH, seed: in
         rewards = np.zeros(length, np.float32)
         if i % 2 == 0:
             rewards[-1] = 1.0
-        eps.append(Episode({k: v.astype(np.float32) for k, v in obs.items()}, np.stack(acts).astype(np.float32),
+        eps.append(Episode(with_spec_keys({k: v.astype(np.float32) for k, v in obs.items()}), np.stack(acts).astype(np.float32),
                            rewards, episode_id=i))
     return eps
 
@@ -97,6 +98,7 @@ def test_samples_cover_every_mode_where_a_regressor_collapses_to_the_mean():
     cfg = tiny_config(depth_shape=(8, 8), cnn_channels=(4,), horizon=4, integration_steps=10)
     rng = np.random.default_rng(0)
     centres = rng.uniform(-0.8, 0.8, size=(4, cfg.horizon, ACTION_DIM)).astype(np.float32)
+    centres[..., GRIPPER_INDEX] = np.array([1.0, 1.0, -1.0, -1.0])[:, None]  # one gripper command per chunk, as demos
     modes = rng.integers(0, 4, 100)  # the normalisation statistics see chunks of every mode
     actions = (centres[modes] + rng.normal(0, 0.02, (100, cfg.horizon, ACTION_DIM))).reshape(-1, ACTION_DIM)
     obs_row = {k: v[:1] for k, v in synthetic_episodes(1, 2, (8, 8))[0].obs.items()}

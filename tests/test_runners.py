@@ -8,6 +8,7 @@ import torch
 
 from eval_fixtures import DEPTH, make_tiny_run
 from workbench.runners.agent import ChunkAgent
+from spec_keys import with_spec_keys
 
 torch.set_num_threads(1)
 
@@ -28,9 +29,10 @@ def models(tiny_run):
 def fake_obs(step: int) -> dict:
     """An env-like obs (batch dim 1, torch) whose values encode the step number."""
     v = float(step)
-    return {"object_pos": torch.full((1, 3), v), "target_pos": torch.full((1, 3), -v),
-            "arm_qpos": torch.full((1, 7), v / 10), "is_grasped": torch.zeros(1, 1),
-            "head_depth": torch.full((1, DEPTH, DEPTH), 1 + v / 100), "hand_depth": torch.full((1, DEPTH, DEPTH), 2.0)}
+    return with_spec_keys({"object_pos": torch.full((1, 3), v), "target_pos": torch.full((1, 3), -v),
+                           "arm_qpos": torch.full((1, 7), v / 10), "is_grasped": torch.zeros(1, 1),
+                           "head_depth": torch.full((1, DEPTH, DEPTH), 1 + v / 100),
+                           "hand_depth": torch.full((1, DEPTH, DEPTH), 2.0)})
 
 
 class CountingPolicy:

@@ -6,6 +6,7 @@ import pytest
 
 from workbench.data.episodes import ACTION_DIM, GRIPPER_INDEX, Episode
 from workbench.data.samples import build_sample_index, gather
+from spec_keys import with_spec_keys
 
 
 def _episode(length: int, episode_id: int = 0, reward_at: int | None = None) -> Episode:
@@ -16,7 +17,7 @@ def _episode(length: int, episode_id: int = 0, reward_at: int | None = None) -> 
            "target_pos": np.zeros((length + 1, 3)), "arm_qpos": np.zeros((length + 1, 7)),
            "is_grasped": np.zeros((length + 1, 1)),
            "head_depth": np.arange(length + 1)[:, None, None] * np.ones((1, 2, 2))}
-    obs = {k: v.astype(np.float32) for k, v in obs.items()}
+    obs = with_spec_keys({k: v.astype(np.float32) for k, v in obs.items()})
     actions = np.tile(0.01 * (np.arange(length, dtype=np.float32)[:, None] + 1), (1, ACTION_DIM))
     actions[:, GRIPPER_INDEX] = np.where(np.arange(length) < length // 2, 1.0, -1.0)
     rewards = np.zeros(length, np.float32)

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from spec_keys import with_spec_keys
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -57,7 +58,7 @@ def make_tiny_run(run_dir: Path, seed: int = 0, num_episodes: int = 6, length: i
         obs = {"object_pos": rng.normal(size=(t + 1, 3)), "target_pos": rng.normal(size=(t + 1, 3)),
                "arm_qpos": rng.normal(scale=0.3, size=(t + 1, 7)), "is_grasped": (rng.random((t + 1, 1)) > 0.5) * 1.0,
                "head_depth": rng.uniform(0.3, 4.0, (t + 1, res, res)), "hand_depth": rng.uniform(0.1, 2.0, (t + 1, res, res))}
-        obs = {k: v.astype(np.float32) for k, v in obs.items()}
+        obs = with_spec_keys({k: v.astype(np.float32) for k, v in obs.items()})
         rewards = np.zeros(t, np.float32)
         rewards[-1] = float(e % 2 == 0)
         eps.append(Episode(obs, np.clip(rng.normal(scale=0.5, size=(t, 10)), -1, 1).astype(np.float32), rewards, e))

@@ -53,6 +53,10 @@ EVAL_EPISODE_SEED_START = 100_000_000
 DEFAULT_NUM_LAYOUTS = 4
 METHODS = ("ours", "single", "random", "softmax", "oracle-expert", "oracle-bc", "skill-transformer")
 TASKS = ("nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place")
+#: Behaviour modes, evaluated in their sub-task envs from that sub-task's start distribution.
+MODES = ("nav_to_pick", "pick", "open_drawer", "pick_from_drawer", "nav_to_place", "place")
+#: Step limit of a behaviour-mode episode: the sub-task envs' registered limit.
+MODE_MAX_STEPS = 600
 RESULT_KEYS = ("schema", "task", "method", "scale", "seeds", "episodes_per_seed", "success_rate_mean",
                "success_rate_std", "per_seed", "episodes")
 
@@ -75,8 +79,8 @@ class EvalSpec:
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.task not in TASKS:
-            raise ValueError(f"--task must be one of {TASKS}, got {self.task!r}")
+        if self.task not in TASKS + MODES:
+            raise ValueError(f"--task must be one of {TASKS + MODES}, got {self.task!r}")
         if self.method not in METHODS:
             raise ValueError(f"--method must be one of {METHODS}, got {self.method!r}")
         if self.episodes < 1:

@@ -69,7 +69,7 @@ from pathlib import Path
 from workbench.atomic import atomic_write_json, atomic_write_text
 from workbench.evaluation import EvalSpec, format_rate, layouts_of_run
 
-TABLES = ("table1", "table2", "table3", "table4", "returns-figure")
+TABLES = ("table1", "table2", "table3", "table4", "returns-figure", "skills")
 TASKS = ("nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place")
 TASK_TITLES = {"nav-place": "Nav-Place", "nav-pick-nav-place": "Nav-Pick-Nav-Place",
                "nav-open-pick-nav-place": "Nav-Open-Pick-Nav-Place"}
@@ -101,7 +101,7 @@ SCALES = {
     "smoke": ExperimentScale(seeds=2, episodes=1, max_steps=dict(STEP_LIMITS), chained_max_steps=CHAINED_STEP_LIMIT,
                              bc_steps=60, st_steps=60, full_task_per_task=2, num_candidates=4),
     "cpu": ExperimentScale(seeds=3, episodes=2, max_steps=dict(STEP_LIMITS), chained_max_steps=CHAINED_STEP_LIMIT,
-                           bc_steps=2000, st_steps=2000, full_task_per_task=10, eval_workers=2),
+                           bc_steps=2500, st_steps=2000, full_task_per_task=10, eval_workers=2),
     "paper": ExperimentScale(seeds=3, episodes=100, max_steps={t: 5000 for t in TASKS}, chained_max_steps=5000,
                              bc_steps=None, st_steps=50_000, full_task_per_task=None),
 }
@@ -203,9 +203,10 @@ class Stages:
         if not ids:
             raise ValueError(f"{path}: no full-task demos of {task}")
         episodes = load_episodes(path, episode_ids=ids)
-        res = episodes[0].obs["head_depth"].shape[1:]
+        first = episodes[0].obs
+        depth = {"depth_keys": ()} if "head_depth" not in first else {"depth_shape": tuple(first["head_depth"].shape[1:])}
         small = self.scale_name == "smoke"
-        cfg = SkillTransformerConfig(depth_shape=tuple(res), steps=self.scale.st_steps,
+        cfg = SkillTransformerConfig(**depth, steps=self.scale.st_steps,
                                      **(dict(d_model=32, num_heads=2, layers=1, cnn_channels=(8, 16), batch_size=16)
                                         if small else {}))
         train_skill_transformer(episodes, load_skill_labels(path, episodes), cfg, out, self.device, self.progress)
@@ -376,6 +377,10 @@ def run_table(name: str, run_dir: Path, scale: str, device: str = "cpu", progres
                 put((m, k), res, k)
     elif name == "returns-figure":
         return returns_figure(run_dir)
+    elif name == "skills":
+        from workbench.skills_table import run_skills
+
+        return run_skills(run_dir, scale, device, progress)
     else:
         raise ValueError(f"unknown experiment {name!r}; expected one of {TABLES}")
     return write_table(run_dir, name, cells, scale, meta)

@@ -31,6 +31,9 @@ class CollectArgs:
     """Grasp model of the env (magic = Habitat-style attach)."""
     depth_resolution: int = 64
     """Depth image side in pixels."""
+    depth: Optional[bool] = None
+    """Render both depth cameras into the dataset (default: the preset's; smoke and paper yes, cpu no:
+    the cpu policies are state + range scan). Without depth the file is trajectory.state_dict.*.h5."""
     noise: bool = True
     """Bounded expert action noise for diverse demos."""
     seed: int = 0
@@ -56,6 +59,6 @@ def run(args: CollectArgs) -> None:
                         num_layouts=args.num_layouts or preset["num_layouts"], shard_size=preset["shard_size"],
                         workers=args.workers, resume=args.resume, full_task=args.full_task,
                         grasp_mode=args.grasp_mode, depth_resolution=args.depth_resolution, noise=args.noise,
-                        seed=args.seed)
+                        seed=args.seed, depth=preset["depth"] if args.depth is None else args.depth)
     path = collect(cfg)
     print(f"wrote {path}")

@@ -21,8 +21,10 @@ class EvalArgs:
 
     run_dir: Path
     """Run folder holding the checkpoints (policy/, critic-<aggregation>/, baselines/)."""
-    task: Literal["nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place"] = "nav-pick-nav-place"
-    """Task to evaluate."""
+    task: Literal["nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place", "nav_to_pick", "pick", "open_drawer",
+                  "pick_from_drawer", "nav_to_place", "place"] = "nav-pick-nav-place"
+    """Task to evaluate, or one behaviour mode (run in its sub-task env from that sub-task's start
+    distribution; success is the sub-task's own check, the step limit 600)."""
     method: Literal["ours", "single", "random", "softmax", "oracle-expert", "oracle-bc", "skill-transformer"] = "ours"
     """ours: K candidates + uncertainty critic; single: 1 candidate, no critic; random: K, random pick;
     softmax: K + softmax-trained critic; oracle-expert / oracle-bc: privileged plan + experts / BC skills;
@@ -65,7 +67,7 @@ class EvalArgs:
 
 
 def run(args: EvalArgs) -> None:
-    from workbench.evaluation import EvalSpec, layouts_of_run
+    from workbench.evaluation import MODE_MAX_STEPS, MODES, EvalSpec, layouts_of_run
 
     if args.seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
@@ -74,6 +76,8 @@ def run(args: EvalArgs) -> None:
     if not args.run_dir.exists():
         raise FileNotFoundError(f"--run-dir {args.run_dir}: no such folder")
     episodes, max_steps = SCALES[args.scale]
+    if args.task in MODES:
+        max_steps = MODE_MAX_STEPS
     spec = EvalSpec(task=args.task, method=args.method, seeds=list(range(args.seeds)),
                     episodes=args.episodes or episodes, num_targets=args.num_targets,
                     episode_seed_start=args.episode_seed_start, unseen_layouts=args.unseen_layouts,

@@ -17,9 +17,11 @@ import tyro
 class ExperimentArgs:
     """Reproduce a paper table end to end (resumable)."""
 
-    name: tyro.conf.Positional[Literal["table1", "table2", "table3", "table4", "returns-figure"]]
+    name: tyro.conf.Positional[Literal["table1", "table2", "table3", "table4", "returns-figure", "skills"]]
     """table1: main comparison; table2: ablation; table3: repertoire scaling; table4: chained targets;
-    returns-figure: returns along navigation and place demos with and without in-sample planning."""
+    returns-figure: returns along navigation and place demos with and without in-sample planning;
+    skills: every behaviour mode on its own (ours, single, oracle-bc, oracle-expert; training and
+    unseen layouts; 95 % Wilson intervals)."""
     run_dir: Path = Path("runs/experiments")
     """Run folder holding (or receiving) demos, checkpoints, eval records and tables/."""
     scale: Literal["smoke", "cpu", "paper"] = "cpu"

@@ -19,16 +19,21 @@ SCALES: dict[str, tuple[dict, dict]] = {
     # a minute or two on 2 CPU cores
     "smoke": (dict(d_model=64, num_heads=4, denoiser_layers=2, cnn_channels=(8, 16, 32)),
               dict(steps=300, batch_size=32, warmup_steps=30, ema_decay=0.99, checkpoint_every=100, log_every=10)),
-    # the default architecture; ~15-20 min on 2 CPU cores (~500 samples/s, ~5 epochs of the cpu demos):
-    # sized so the whole cpu-scale set of tables (13 trainings) fits ~3 h; resume with more --steps
-    "cpu": ({}, dict(steps=8000, batch_size=64, warmup_steps=300, checkpoint_every=1000, log_every=50)),
+    # state + range scan (no images): 2 denoiser blocks with MLP x4 (0.94 M parameters), batch 256,
+    # ~3,300 samples/s on 2 quiet cores; 16,000 steps = 4.1 M samples, ~21 epochs of the 600 cpu demos
+    # (~192k samples), ~21 min. The one-block model chosen for decision latency learned the six modes
+    # mixed too poorly (see the README): grown for the skills.
+    "cpu": (dict(denoiser_layers=2, ffn_mult=4),
+            dict(steps=16000, batch_size=256, warmup_steps=500, checkpoint_every=1000, log_every=50)),
     # GPU
     "paper": (dict(d_model=256, num_heads=8, condition_layers=2, denoiser_layers=6, ffn_mult=4,
                    cnn_channels=(32, 64, 128, 128)),
               dict(steps=200_000, batch_size=256, warmup_steps=2000, ema_decay=0.9995, checkpoint_every=5000,
                    log_every=100)),
 }
-_POLICY_FLAGS = ("context", "horizon", "stride", "d_model", "num_heads", "condition_layers", "denoiser_layers",
+#: scale -> the observation inputs its policies read by default (workbench.obs_spec.INPUT_SETS).
+SCALE_INPUTS = {"smoke": "state+scan+depth", "cpu": "state+scan", "paper": "state+scan+depth"}
+_POLICY_FLAGS = ("context", "horizon", "stride", "d_model", "num_heads", "condition_layers", "denoiser_layers", "ffn_mult",
                  "integration_steps", "integrator", "depth_max_m")
 _TRAIN_FLAGS = ("steps", "batch_size", "lr", "ema_decay", "checkpoint_every", "log_every", "val_fraction")
 
@@ -47,6 +52,12 @@ class TrainPolicyArgs:
     """Continue from the last checkpoint in <run>/policy (same optimizer state and step)."""
     seed: int = 0
     """Seed of initialisation, batches, noise and the train/validation split."""
+    inputs: Optional[Literal["state", "state+scan-nopath", "state+scan", "state+depth", "state+scan+depth",
+                             "paper"]] = None
+    """Observation keys the policy reads (workbench.obs_spec.INPUT_SETS; default: the preset's).
+    state: every low-dim key but the range scan; +scan: the base range scan; -nopath: without the
+    map-derived goal and waypoint keys; +depth: both depth cameras; paper: the paper's four state
+    keys and depth."""
     steps: Optional[int] = None
     """Total optimisation steps (default: the preset's; on --resume it may be raised to train longer)."""
     batch_size: Optional[int] = None
@@ -75,6 +86,8 @@ class TrainPolicyArgs:
     """Self-attention layers over the condition tokens (default: the preset's)."""
     denoiser_layers: Optional[int] = None
     """Denoiser blocks over the action tokens (default: the preset's)."""
+    ffn_mult: Optional[int] = None
+    """MLP width of every block as a multiple of d_model (default: the preset's)."""
     integration_steps: Optional[int] = None
     """Default ODE steps per decision stored with the policy (default 10)."""
     integrator: Optional[Literal["euler", "midpoint"]] = None
@@ -90,14 +103,27 @@ class TrainPolicyArgs:
     """Show the tqdm progress bar."""
 
 
-def build_configs(args: TrainPolicyArgs, depth_shape: tuple[int, int], depth_keys: tuple[str, ...]):
+def input_keys(args: TrainPolicyArgs) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(state keys, depth keys) of ``--inputs``, or of the scale's preset."""
+    from workbench.obs_spec import INPUT_SETS
+
+    name = args.inputs or SCALE_INPUTS[args.scale]
+    if name not in INPUT_SETS:
+        raise ValueError(f"--inputs must be one of {tuple(INPUT_SETS)}, got {name!r}")
+    return INPUT_SETS[name]
+
+
+def build_configs(args: TrainPolicyArgs, depth_shape: tuple[int, int], depth_keys: tuple[str, ...],
+                  state_keys: tuple[str, ...] | None = None):
     """(FlowPolicyConfig, PolicyTrainConfig) of a fresh run: preset, then explicit flags."""
+    from workbench.data.episodes import STATE_KEYS
     from workbench.models.policy import FlowPolicyConfig
     from workbench.models.train_policy import PolicyTrainConfig
 
     if args.scale not in SCALES:
         raise ValueError(f"--scale must be one of {tuple(SCALES)}, got {args.scale!r}")
     policy_values, train_values = (dict(v) for v in SCALES[args.scale])
+    policy_values["state_keys"] = tuple(state_keys or STATE_KEYS)
     policy_values.update({k: getattr(args, k) for k in _POLICY_FLAGS if getattr(args, k) is not None})
     train_values.update({k: getattr(args, k) for k in _TRAIN_FLAGS if getattr(args, k) is not None})
     try:
@@ -126,14 +152,16 @@ def resumed_configs(args: TrainPolicyArgs, checkpoint: Path):
 
 
 def load_demos(run_dir: Path, depth_keys: tuple[str, ...], depth_shape: tuple[int, int] | None,
-               max_episodes: int | None):
+               max_episodes: int | None, state_keys: tuple[str, ...] | None = None):
     """The run's episodes (never labels) with every observation key checked; the depth shape is
     the dataset's unless given. Returns (trajectory path, episodes, depth shape)."""
     from workbench.data.demos import find_trajectory, load_episodes
-    from workbench.data.episodes import validate_obs_keys
+    from workbench.data.episodes import DEPTH_KEYS, validate_obs_keys
+
+    from workbench.data.episodes import STATE_KEYS
 
     path = find_trajectory(run_dir)
-    episodes = load_episodes(path)
+    episodes = load_episodes(path, state_keys=state_keys or STATE_KEYS)
     if max_episodes is not None:
         if max_episodes < 1:
             raise ValueError(f"--max-episodes must be >= 1, got {max_episodes}")
@@ -145,16 +173,19 @@ def load_demos(run_dir: Path, depth_keys: tuple[str, ...], depth_shape: tuple[in
         for key in depth_keys:
             if key not in first.obs:
                 raise ValueError(f"{path}:traj_{first.episode_id}: observation key '{key}' missing")
-        depth_shape = tuple(int(s) for s in first.obs[depth_keys[0]].shape[1:])
+        # a depth-free policy still records the dataset's resolution (the eval renders at it for videos)
+        shape_key = depth_keys[0] if depth_keys else next((k for k in DEPTH_KEYS if k in first.obs), None)
+        depth_shape = tuple(int(s) for s in first.obs[shape_key].shape[1:]) if shape_key else (64, 64)
+    kwargs = {} if state_keys is None else {"state_keys": state_keys}
     for ep in episodes:
-        validate_obs_keys(ep.obs, depth_shape, f"{path}:traj_{ep.episode_id}")
+        validate_obs_keys(ep.obs, depth_shape if depth_keys else None, f"{path}:traj_{ep.episode_id}",
+                          depth_keys=depth_keys, **kwargs)
     return path, episodes, tuple(depth_shape)
 
 
 def run(args: TrainPolicyArgs) -> None:
     import torch
 
-    from workbench.data.episodes import DEPTH_KEYS
     from workbench.models.checkpoint import latest_checkpoint
     from workbench.models.policy.model import RUN_SUBDIR
     from workbench.models.train_policy import train_policy
@@ -175,13 +206,17 @@ def run(args: TrainPolicyArgs) -> None:
                               "continue it or choose another --run-dir")
     if existing is not None:
         policy_config, train_config = resumed_configs(args, existing)
-        path, episodes, _ = load_demos(run_dir, policy_config.depth_keys, policy_config.depth_shape, args.max_episodes)
+        path, episodes, _ = load_demos(run_dir, policy_config.depth_keys, policy_config.depth_shape, args.max_episodes,
+                                       policy_config.state_keys)
     else:
         if args.resume:
             print(f"--resume: {out} has no checkpoint yet; starting a new policy")
-        path, episodes, depth_shape = load_demos(run_dir, DEPTH_KEYS, None, args.max_episodes)
-        policy_config, train_config = build_configs(args, depth_shape, DEPTH_KEYS)
-    print(f"train-policy: {len(episodes)} episodes from {path}; depth {policy_config.depth_shape}; "
+        state_keys, depth_keys = input_keys(args)
+        path, episodes, depth_shape = load_demos(run_dir, depth_keys, None, args.max_episodes, state_keys)
+        policy_config, train_config = build_configs(args, depth_shape, depth_keys, state_keys)
+    inputs = "+".join(["state"] + (["scan"] if "base_scan" in policy_config.state_keys else [])
+                      + (["depth"] if policy_config.depth_keys else []))
+    print(f"train-policy: {len(episodes)} episodes from {path}; inputs {inputs}; "
           f"C={policy_config.context} H={policy_config.horizon} stride={policy_config.stride}; "
           f"{train_config.steps} steps of {train_config.batch_size} on {args.device}")
     result = train_policy(episodes, out, policy_config, train_config, device=args.device, resume=args.resume,

@@ -5,7 +5,9 @@ Two passes per shard, so failed demos never cost rendering:
 1. the expert runs in a state-only env (``obs_mode="state_dict"``); only successful episodes
    keep their action sequence;
 2. those actions are replayed in a fresh depth env with the same reset arguments (replay is
-   exact), recording the env's observations with depth as uint16 millimetres.
+   exact), recording the env's observations with depth as uint16 millimetres. With
+   ``depth=False`` there is no second pass: the expert's own state-mode run is recorded, every
+   state key of the observation spec but no images (``trajectory.state_dict.*.h5``).
 
 Everything is written in ManiSkill's trajectory format (``traj_<i>/obs/<key>``, ``actions``,
 ``rewards``, ``terminated``, ``truncated``, ``success``; json ``env_info`` + ``episodes`` with
@@ -35,6 +37,7 @@ from workbench.data.demos import DEPTH_SCALE
 from workbench.data.episodes import DEPTH_KEYS, LABEL_KEY
 
 TRAJ_NAME = "trajectory.depth.pd_joint_delta_pos.physx_cpu"
+STATE_TRAJ_NAME = "trajectory.state_dict.pd_joint_delta_pos.physx_cpu"
 SHARDS_DIR = "shards"
 FULL_TASK_DIR = "full_task"
 SEED_RECORD = "episode_seeds.json"
@@ -46,10 +49,10 @@ EVAL_SEED_START = 100_000_000
 ATTEMPTS_PER_DEMO = 4  # seed budget per kept demo in a shard (experts that fail use up a seed)
 
 SCALES = {
-    "smoke": dict(per_mode=2, num_layouts=2, shard_size=1),
-    # 300 demos (~100k samples) in ~15-20 min on 2 cores (sized for the ~3 h cpu tables)
-    "cpu": dict(per_mode=50, num_layouts=50, shard_size=5),
-    "paper": dict(per_mode=6400, num_layouts=1000, shard_size=20),
+    "smoke": dict(per_mode=2, num_layouts=2, shard_size=1, depth=True),
+    # state only (the cpu policies read no images, see the README); ~1.5-3 s a demo per worker
+    "cpu": dict(per_mode=100, num_layouts=50, shard_size=5, depth=False),
+    "paper": dict(per_mode=6400, num_layouts=1000, shard_size=20, depth=True),
 }
 
 
@@ -68,6 +71,7 @@ class CollectConfig:
     noise: bool = True
     seed: int = 0
     step_limit: int = 600
+    depth: bool = True
 
 
 @dataclass
@@ -120,23 +124,31 @@ def _policy(kind: str, cfg: dict, seed: int):
     return make_expert(kind, noise, seed)
 
 
-def run_expert(env, kind: str, layout_seed: int, episode_seed: int, cfg: dict) -> dict:
-    """Run the expert (or oracle composition) of ``kind`` once; returns actions, skills, success."""
+def run_expert(env, kind: str, layout_seed: int, episode_seed: int, cfg: dict, record: bool = False) -> dict:
+    """Run the expert (or oracle composition) of ``kind`` once; returns actions, skills, success,
+    and with ``record`` the observations and rewards of the run (a state dataset needs no replay)."""
     reset_kwargs = dict(seed=int(episode_seed), options={"layout_seed": int(layout_seed), "episode": kind})
-    env.reset(**reset_kwargs)
+    obs, _ = env.reset(**reset_kwargs)
+    frames = [_obs_numpy(obs)] if record else None
     pol = _policy(kind, cfg, cfg["seed"])
     pol.reset(env, seed=episode_seed)
-    actions, info = [], {}
+    actions, rewards, info = [], [], {}
     limit = cfg["step_limit"] if kind not in ("nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place") else 5000
     for _ in range(limit):
         a = pol.act(env)
         actions.append(a)
-        _, _, _, _, info = env.step(a)
+        obs, r, _, _, info = env.step(a)
+        if record:
+            frames.append(_obs_numpy(obs))
+            rewards.append(float(r[0]) if hasattr(r, "__len__") else float(r))
         if pol.done or pol.failed:
             break
     success = bool(info.get("success", [False])[0]) and not pol.failed
     skills = list(getattr(pol, "skills", []))
-    return dict(actions=np.array(actions, np.float32), skills=skills, success=success, reset_kwargs=reset_kwargs)
+    out = dict(actions=np.array(actions, np.float32), skills=skills, success=success, reset_kwargs=reset_kwargs)
+    if record:
+        out.update(obs={k: np.stack([f[k] for f in frames]) for k in frames[0]}, rewards=np.array(rewards, np.float32))
+    return out
 
 
 def _obs_numpy(obs: dict) -> dict:
@@ -199,11 +211,13 @@ _ENVS: dict = {}
 
 
 def _worker_envs(cfg: dict):
-    key = (cfg["grasp_mode"], cfg["depth_resolution"])
+    """(expert env, depth env or None, the recorded env's kwargs); without depth the expert's own
+    state-mode run is what the dataset records."""
+    key = (cfg["grasp_mode"], cfg["depth_resolution"], cfg.get("depth", True))
     if key not in _ENVS:
-        state_env, _ = _make("state_dict", cfg)
-        depth_env, kw = _make("depth", cfg)
-        _ENVS[key] = (state_env, depth_env, kw)
+        state_env, state_kw = _make("state_dict", cfg)
+        record_env, kw = _make("depth", cfg) if key[2] else (None, state_kw)
+        _ENVS[key] = (state_env, record_env, kw)
     return _ENVS[key]
 
 
@@ -213,7 +227,7 @@ def collect_shard(shard: Shard) -> dict:
     from workbench.scenes.layout import TRAIN_LAYOUTS
 
     cfg = shard.cfg
-    state_env, depth_env, kw = _worker_envs(cfg)
+    state_env, record_env, kw = _worker_envs(cfg)
     base = kind_seed_base(shard.kind) + shard.first_demo * ATTEMPTS_PER_DEMO
     kept, attempts, steps = [], 0, 0
     for j in range(shard.demos * ATTEMPTS_PER_DEMO):
@@ -222,14 +236,17 @@ def collect_shard(shard: Shard) -> dict:
         seed = base + j
         layout = TRAIN_LAYOUTS[seed % cfg["num_layouts"]]
         attempts += 1
-        demo = run_expert(state_env, shard.kind, layout, seed, cfg)
+        depth = cfg.get("depth", True)
+        demo = run_expert(state_env, shard.kind, layout, seed, cfg, record=not depth)
         if not demo["success"]:
             continue
-        rendered = render_episode(depth_env, demo)
-        if rendered is None:
-            continue
+        if depth:  # replay is exact: render only the demos that are kept
+            rendered = render_episode(record_env, demo)
+            if rendered is None:
+                continue
+            demo.update(rendered)
         steps += len(demo["actions"])
-        kept.append(dict(demo, **rendered, kind=shard.kind))
+        kept.append(dict(demo, kind=shard.kind))
     env_info = dict(env_id=ANY_EPISODE_ENV_ID, max_episode_steps=5000,
                     env_kwargs=dict(kw, control_mode="pd_joint_delta_pos", sim_backend="physx_cpu",
                                     render_backend="sapien_cpu", reward_mode="sparse"))
@@ -267,7 +284,7 @@ def collect(cfg: CollectConfig, progress: bool = True) -> Path:
     out_dir = Path(cfg.run_dir) / "demos"
     if cfg.full_task:
         out_dir = out_dir / FULL_TASK_DIR
-    final = out_dir / f"{TRAJ_NAME}.h5"
+    final = out_dir / f"{TRAJ_NAME if cfg.depth else STATE_TRAJ_NAME}.h5"
     if final.exists():
         raise FileExistsError(f"{final}: exists; the collection is finished (use a new --run-dir)")
     shard_dir = out_dir / SHARDS_DIR

@@ -16,30 +16,38 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from workbench.data.episodes import DEPTH_KEYS, LABEL_KEY, Episode, validate_obs_keys
+from workbench.data.episodes import DEPTH_KEYS, LABEL_KEY, STATE_KEYS, Episode, validate_obs_keys
 
 DEPTH_SCALE = 1000.0  # uint16 millimetres on disk
 
 
-def find_trajectory(run_dir: Path | str, obs_mode: str = "depth") -> Path:
-    """The trajectory h5 of a run (``<run>/demos/trajectory.<obs_mode>.*.h5``)."""
+#: Obs modes a dataset may be recorded in, the preferred first (a depth dataset also holds every state key).
+DATASET_OBS_MODES = ("depth", "state_dict")
+
+
+def find_trajectory(run_dir: Path | str, obs_mode: str | None = None) -> Path:
+    """The trajectory h5 of a run (``<run>/demos/trajectory.<obs_mode>.*.h5``; by default a depth
+    dataset, else a state-only one)."""
     run_dir = Path(run_dir)
     demos = run_dir / "demos"
-    hits = sorted(demos.glob(f"trajectory.{obs_mode}.*.h5"))
-    if not hits:
-        raise FileNotFoundError(f"{demos}: no trajectory.{obs_mode}.*.h5 (run `workbench collect --run-dir {run_dir}` first)")
-    return hits[0]
+    for mode in (obs_mode,) if obs_mode else DATASET_OBS_MODES:
+        hits = sorted(demos.glob(f"trajectory.{mode}.*.h5"))
+        if hits:
+            return hits[0]
+    raise FileNotFoundError(f"{demos}: no trajectory.{obs_mode or '{depth,state_dict}'}.*.h5 "
+                            f"(run `workbench collect --run-dir {run_dir}` first)")
 
 
-def find_full_task_trajectory(run_dir: Path | str, obs_mode: str = "depth") -> Path:
+def find_full_task_trajectory(run_dir: Path | str, obs_mode: str | None = None) -> Path:
     """The skill-labeled full-task trajectory of a run (``<run>/demos/full_task/trajectory.<obs_mode>.*.h5``
-    with its json; written by ``workbench collect --full-task``)."""
+    with its json; written by ``workbench collect --full-task``; by default depth, else state-only)."""
     folder = Path(run_dir) / "demos" / "full_task"
-    hits = [h for h in sorted(folder.glob(f"trajectory.{obs_mode}.*.h5")) if h.with_suffix(".json").exists()]
-    if not hits:
-        raise FileNotFoundError(f"{folder}: no trajectory.{obs_mode}.*.h5 with its json "
-                                f"(run `workbench collect --run-dir {run_dir} --full-task` first)")
-    return hits[0]
+    for mode in (obs_mode,) if obs_mode else DATASET_OBS_MODES:
+        hits = [h for h in sorted(folder.glob(f"trajectory.{mode}.*.h5")) if h.with_suffix(".json").exists()]
+        if hits:
+            return hits[0]
+    raise FileNotFoundError(f"{folder}: no trajectory.{obs_mode or '{depth,state_dict}'}.*.h5 with its json "
+                            f"(run `workbench collect --run-dir {run_dir} --full-task` first)")
 
 
 def _open(path: Path) -> h5py.File:
@@ -50,10 +58,11 @@ def _open(path: Path) -> h5py.File:
 
 
 def load_episodes(path: Path | str, depth_shape: tuple[int, int] | None = None,
-                  episode_ids: list[int] | None = None) -> list[Episode]:
+                  episode_ids: list[int] | None = None, state_keys=STATE_KEYS) -> list[Episode]:
     """Episodes of one trajectory file, without behaviour labels.
 
-    ``depth_shape`` set: depth keys must exist with that shape (one-line error naming the key).
+    ``state_keys`` must exist (default: the whole observation spec), and with ``depth_shape``
+    the depth keys with that shape (one-line error naming the key).
     """
     path = Path(path)
     meta = json.loads(path.with_suffix(".json").read_text()) if path.with_suffix(".json").exists() else None
@@ -81,7 +90,7 @@ def load_episodes(path: Path | str, depth_shape: tuple[int, int] | None = None,
                 rewards = g["rewards"][()].astype(np.float32) if "rewards" in g else np.zeros(len(actions), np.float32)
             except (KeyError, OSError) as exc:
                 raise ValueError(f"{path}: '{key}' unreadable ({exc})") from None
-            validate_obs_keys(obs, depth_shape, f"{path}:{key}")
+            validate_obs_keys(obs, depth_shape, f"{path}:{key}", state_keys=state_keys)
             eps.append(Episode(obs=obs, actions=actions, rewards=rewards.reshape(-1), episode_id=int(i)))
     return eps
 

@@ -15,11 +15,8 @@ import numpy as np
 #: The JSON key, inside ``episodes[i]`` of a trajectory file, that holds the hidden behaviour label.
 LABEL_KEY = "behavior"
 
-#: Low-dimensional observation keys, in the order the models concatenate them.
-STATE_KEYS = ("object_pos", "target_pos", "arm_qpos", "is_grasped")
-STATE_DIMS = {"object_pos": 3, "target_pos": 3, "arm_qpos": 7, "is_grasped": 1}
-#: Depth camera observation keys (float metres, shape (H, W)).
-DEPTH_KEYS = ("head_depth", "hand_depth")
+# The observation keys and their widths are defined once, in workbench.obs_spec.
+from workbench.obs_spec import DEPTH_KEYS, STATE_DIMS, STATE_KEYS  # noqa: E402,F401
 ACTION_DIM = 10
 #: Index of the gripper command inside the 10-number action.
 GRIPPER_INDEX = 9
@@ -51,16 +48,19 @@ class Episode:
         return len(self.actions)
 
 
-def validate_obs_keys(obs: dict[str, np.ndarray], depth_shape: tuple[int, int] | None, where: str) -> None:
-    """Raise a one-line ValueError naming the first missing or mis-shaped key."""
-    for key in STATE_KEYS:
+def validate_obs_keys(obs: dict[str, np.ndarray], depth_shape: tuple[int, int] | None, where: str,
+                      state_keys=STATE_KEYS, depth_keys=DEPTH_KEYS) -> None:
+    """Raise a one-line ValueError naming the first missing or mis-shaped key (a dataset
+    recorded before a key joined the observation spec fails here: collect it again)."""
+    for key in state_keys:
         if key not in obs:
-            raise ValueError(f"{where}: observation key '{key}' missing (expected keys {STATE_KEYS + DEPTH_KEYS})")
+            raise ValueError(f"{where}: observation key '{key}' missing (the dataset predates the observation "
+                             f"spec's '{key}', or is not a workbench dataset: collect it again)")
         if obs[key].shape[1:] != (STATE_DIMS[key],):
             raise ValueError(f"{where}: observation key '{key}' has shape {obs[key].shape[1:]}, expected ({STATE_DIMS[key]},)")
     if depth_shape is not None:
-        for key in DEPTH_KEYS:
+        for key in depth_keys:
             if key not in obs:
-                raise ValueError(f"{where}: observation key '{key}' missing (expected keys {STATE_KEYS + DEPTH_KEYS})")
+                raise ValueError(f"{where}: observation key '{key}' missing (expected depth keys {tuple(depth_keys)})")
             if obs[key].shape[1:] != tuple(depth_shape):
                 raise ValueError(f"{where}: observation key '{key}' has shape {obs[key].shape[1:]}, expected {tuple(depth_shape)}")

@@ -24,11 +24,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from workbench.data.episodes import ACTION_DIM, DEPTH_KEYS, STATE_DIMS, STATE_KEYS, Episode
+from workbench.data.episodes import ACTION_DIM, DEPTH_KEYS, STATE_KEYS, Episode
+from workbench.obs_spec import state_dim
 
 NormMode = Literal["mean_std", "min_max"]
 EPS = 1e-6
-STATE_DIM = sum(STATE_DIMS[k] for k in STATE_KEYS)
+#: Width of the default low-dim state (every key of the observation spec).
+STATE_DIM = state_dim(STATE_KEYS)
 
 
 def concat_state(obs: dict, keys: Sequence[str] = STATE_KEYS):
@@ -74,12 +76,13 @@ class NormalizationStats:
 
 def fit_normalization(episodes: list[Episode], state_mode: NormMode = "mean_std", action_mode: NormMode = "min_max",
                       depth_max_m: float = 10.0, depth_keys: Sequence[str] = DEPTH_KEYS,
-                      max_depth_frames: int = 2000, seed: int = 0) -> NormalizationStats:
+                      max_depth_frames: int = 2000, seed: int = 0,
+                      state_keys: Sequence[str] = STATE_KEYS) -> NormalizationStats:
     """Fit the statistics on ``episodes`` (the training split only). Depth statistics use at
     most ``max_depth_frames`` randomly chosen frames per camera (they are scalars)."""
     if not episodes:
         raise ValueError("cannot fit normalisation statistics on zero episodes")
-    states = np.concatenate([concat_state(ep.obs) for ep in episodes])
+    states = np.concatenate([concat_state(ep.obs, state_keys) for ep in episodes])
     actions = np.concatenate([ep.actions for ep in episodes])
     s_shift, s_scale = affine_stats(states, state_mode)
     a_shift, a_scale = affine_stats(actions, action_mode)
@@ -104,13 +107,15 @@ class Normalizer(nn.Module):
     (depth clipped to ``depth_max_m``); :meth:`load_stats` sets the fitted values. The
     statistics are buffers: they follow ``.to(device)`` and are saved in ``state_dict``."""
 
-    def __init__(self, depth_keys: Sequence[str] = DEPTH_KEYS, state_dim: int = STATE_DIM,
+    def __init__(self, depth_keys: Sequence[str] = DEPTH_KEYS, state_keys: Sequence[str] = STATE_KEYS,
                  action_dim: int = ACTION_DIM, depth_max_m: float = 10.0):
         super().__init__()
         self.depth_keys = tuple(depth_keys)
+        self.state_keys = tuple(state_keys)
+        state_width = state_dim(self.state_keys)
         self.depth_max_m = float(depth_max_m)
-        self.register_buffer("state_shift", torch.zeros(state_dim))
-        self.register_buffer("state_scale", torch.ones(state_dim))
+        self.register_buffer("state_shift", torch.zeros(state_width))
+        self.register_buffer("state_scale", torch.ones(state_width))
         self.register_buffer("action_shift", torch.zeros(action_dim))
         self.register_buffer("action_scale", torch.ones(action_dim))
         self.register_buffer("depth_shift", torch.zeros(len(self.depth_keys)))
@@ -132,7 +137,7 @@ class Normalizer(nn.Module):
     def normalize_obs(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """Raw obs (each (B, C, ...)) -> ``{"state": (B, C, STATE_DIM), depth key: (B, C, H, W)}``
         normalised."""
-        out = {"state": (concat_state(obs) - self.state_shift) / self.state_scale}
+        out = {"state": (concat_state(obs, self.state_keys) - self.state_shift) / self.state_scale}
         for i, key in enumerate(self.depth_keys):
             depth = obs[key].to(torch.float32).clamp(0.0, self.depth_max_m)
             out[key] = (depth - self.depth_shift[i]) / self.depth_scale[i]

@@ -39,7 +39,7 @@ from torch.nn import functional as F
 from tqdm.auto import tqdm
 
 from workbench.atomic import atomic_write_json
-from workbench.data.episodes import ACTION_DIM, STATE_KEYS, Episode
+from workbench.data.episodes import ACTION_DIM, Episode
 from workbench.data.samples import SampleIndex, build_sample_index
 from workbench.models.critic.config import CriticConfig
 from workbench.models.checkpoint import latest_checkpoint
@@ -263,7 +263,7 @@ def train_critic(episodes: Sequence[Episode], sampler: CandidateSampler | None, 
         raise ValueError("train_critic: no episodes")
     if sampler is None and config.aggregation != "none" and config.iterations > 0:
         raise ValueError(f"aggregation {config.aggregation!r} needs a candidate sampler (the policy)")
-    obs_keys = tuple(STATE_KEYS) + tuple(config.depth_keys)
+    obs_keys = tuple(config.state_keys) + tuple(config.depth_keys)
     index = build_sample_index(episodes, context=config.context, horizon=config.horizon, stride=config.stride,
                                gamma=config.gamma)
     levels = planning_levels(index)
@@ -284,7 +284,7 @@ def train_critic(episodes: Sequence[Episode], sampler: CandidateSampler | None, 
     if completed < 0:
         torch.manual_seed(_seed(config.seed, 0, 0))
         stats = fit_normalization(episodes, depth_keys=config.depth_keys, depth_max_m=config.depth_max_m,
-                                  seed=config.seed)
+                                  seed=config.seed, state_keys=config.state_keys)
         critic = Critic(config, stats).to(device).eval()
     critic.config = config  # the (possibly longer) iteration count of this call
 

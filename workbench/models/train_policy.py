@@ -28,7 +28,7 @@ import torch
 from tqdm.auto import tqdm
 
 from workbench.data.episodes import Episode
-from workbench.data.samples import SampleIndex, build_sample_index, gather
+from workbench.data.samples import SampleIndex, build_sample_index
 from workbench.models.checkpoint import latest_checkpoint, load_checkpoint
 from workbench.models.normalization import fit_normalization
 from workbench.models.policy.config import FlowPolicyConfig
@@ -123,6 +123,17 @@ def batch_to_torch(batch: dict, device: torch.device | str) -> dict:
     return {"obs": obs_to_torch(batch["obs"], device), "actions": torch.as_tensor(batch["actions"]).to(device)}
 
 
+def training_batch(episodes: list[Episode], index: SampleIndex, rows: np.ndarray, keys) -> dict:
+    """Samples ``rows`` as :func:`workbench.data.samples.gather` builds them, gathered per episode
+    in one indexing call per key and only for the keys the policy reads (the per-row loop was
+    most of a state-only training step)."""
+    from workbench.models.planning import gather_chunks, gather_contexts
+
+    ep, t = index.episode[rows], index.t[rows]
+    return {"obs": gather_contexts(episodes, ep, t, index.context, keys),
+            "actions": gather_chunks(episodes, ep, t, index.horizon)}
+
+
 @torch.no_grad()
 def validation_loss(policy: FlowMatchingPolicy, episodes: list[Episode], index: SampleIndex, cfg: PolicyTrainConfig,
                     device: torch.device | str) -> float | None:
@@ -134,8 +145,13 @@ def validation_loss(policy: FlowMatchingPolicy, episodes: list[Episode], index: 
     losses = []
     for _ in range(cfg.val_batches):
         rows = rng.integers(0, len(index), min(cfg.batch_size, len(index)))
-        losses.append(policy.loss(batch_to_torch(gather(episodes, index, rows), device), generator=gen).item())
+        batch = training_batch(episodes, index, rows, policy_keys(policy.config))
+        losses.append(policy.loss(batch_to_torch(batch, device), generator=gen).item())
     return float(np.mean(losses))
+
+
+def policy_keys(config: FlowPolicyConfig) -> tuple[str, ...]:
+    return tuple(config.state_keys) + tuple(config.depth_keys)
 
 
 def _config_diff(a: dict, b: dict) -> list[str]:
@@ -187,7 +203,7 @@ def train_policy(episodes: list[Episode], out_dir: Path | str, policy_config: Fl
         start = ckpt.step
     else:
         policy.set_normalization(fit_normalization(train_eps, c.state_norm, c.action_norm, c.depth_max_m,
-                                                   c.depth_keys, seed=cfg.seed))
+                                                   c.depth_keys, seed=cfg.seed, state_keys=c.state_keys))
     policy.to(device).train()
     ema = copy.deepcopy(policy).eval().requires_grad_(False)
     if ckpt is not None and "ema" in ckpt.tensors:
@@ -222,7 +238,7 @@ def train_policy(episodes: list[Episode], out_dir: Path | str, policy_config: Fl
             rows = np.random.default_rng(step_seed).integers(0, len(train_index), cfg.batch_size)
             torch.manual_seed(step_seed)  # dropout, when the config enables it
             gen = torch.Generator(device).manual_seed(step_seed)
-            batch = batch_to_torch(gather(train_eps, train_index, rows), device)
+            batch = batch_to_torch(training_batch(train_eps, train_index, rows, policy_keys(c)), device)
             lr = learning_rate(step, cfg)
             for group in optimizer.param_groups:
                 group["lr"] = lr

@@ -53,11 +53,12 @@ class Actor(Protocol):
 class AgentActor:
     """The method (or an ablation): a :class:`ChunkAgent` as an actor."""
 
-    needs_depth = True
-
     def __init__(self, agent: ChunkAgent, name: str = "ours"):
         self.agent = agent
         self.name = name
+        # a state-only policy (and critic) runs in a state env: nothing is rendered
+        critic_depth = getattr(getattr(agent.critic, "config", None), "depth_keys", ())
+        self.needs_depth = bool(agent.policy.config.depth_keys) or bool(critic_depth)
         # with one candidate and no critic, the only randomness is the policy noise: still stochastic
         self.stochastic = True
 
@@ -128,6 +129,8 @@ def generic_failure_reason(env, task: str, ever_grasped: bool, targets_done: int
     from workbench.scenes.tasks import OPEN_MIN
 
     u = env.unwrapped
+    if hasattr(u, "failure_reason"):  # a sub-task env knows its own check
+        return u.failure_reason(ever_grasped)
     prefix = f"target {targets_done + 1}/{num_targets}: " if num_targets > 1 else ""
     if u.is_holding():
         return prefix + "holding the object at the step limit (not placed)"
@@ -231,7 +234,9 @@ def run_episode(env, actor: Actor, *, task: str, method: str, seed: int, episode
                 video.add(env, obs, steps)
             ever_grasped = ever_grasped or bool(_scalar(info["is_grasped"]))
             targets_done = int(_scalar(info["targets_done"]))
-            success = bool(_scalar(info["task_success"]))
+            # info["success"] is the env's own check: the task's in a task env, the sub-task's in a
+            # Sub* env (where ManiSkill terminates on it while task_success stays false)
+            success = bool(_scalar(info["success"]))
             if success or bool(_scalar(terminated)) or bool(_scalar(truncated)):
                 break
             if getattr(actor, "gave_up", None) is not None and actor.gave_up():

@@ -1,17 +1,11 @@
 """The shared ManiSkill env of every workbench task: a procedural home, Fetch, one object, a target.
 
 Observation (flat dict, every value batched with a leading num_envs=1 axis, as ManiSkill does):
-
-=============  ==========  ==========================================================
-key            shape       meaning
-=============  ==========  ==========================================================
-object_pos     (3,)        object centre in the robot base frame (x forward, y left, z up)
-target_pos     (3,)        current place target (resting object centre) in the base frame
-arm_qpos       (7,)        Fetch arm joint positions (shoulder_pan .. wrist_roll)
-is_grasped     (1,)        1.0 while the object is held (truth in both grasp modes)
-head_depth     (R, R)      ``fetch_head`` depth, float metres clipped to ``max_depth`` (obs modes with depth)
-hand_depth     (R, R)      ``fetch_hand`` depth, same
-=============  ==========  ==========================================================
+every low-dimensional key of :data:`workbench.obs_spec.STATE_SPEC` (object, target, end-effector
+and drawer handle in the robot base frame and relative to one another, arm joints, holding flag,
+drawer opening, a 2-D range scan from physics raycasts), and in obs modes with depth
+``head_depth`` / ``hand_depth``: ``fetch_head`` / ``fetch_hand`` depth (R, R), float metres
+clipped to ``max_depth``.
 
 Action (10 numbers in [-1, 1]): ``[v, omega, 7 arm joint deltas, gripper]``; mapped onto
 ManiSkill's ``pd_joint_delta_pos`` of Fetch (v x1 m/s, omega x3.14 rad/s, arm x0.1 rad, body held
@@ -416,22 +410,55 @@ class HomeEnv(BaseEnv):
 
     # ------------------------------------------------------------------ observations
     def get_obs(self, info: dict | None = None, unflattened: bool = False):
+        """Every key of :data:`workbench.obs_spec.STATE_SPEC` (base frame), plus depth in depth modes."""
         if self._obs_mode == "none":
             return dict()
-        base = self.agent.base_link.pose
-        inv = base.inv()
-        obj_rel = (inv * self.obj.pose).p
-        tgt = Pose.create_from_pq(p=torch.tensor(self._target_xyz, dtype=torch.float32)[None])
-        tgt_rel = (inv * tgt).p
+        # one SAPIEN (C++) pose inverse, then plain matrix products: ManiSkill's batched Pose
+        # products cost ~1 ms each here and were most of a physics step
+        bl = self.agent.base_link.pose
+        world_to_base = sapien.Pose(bl.p[0].cpu().numpy(), bl.q[0].cpu().numpy()).inv().to_transformation_matrix()
+
+        def in_base(xyz) -> torch.Tensor:
+            rel = world_to_base[:3, :3] @ np.asarray(xyz, np.float64) + world_to_base[:3, 3]
+            return torch.as_tensor(rel, dtype=torch.float32)[None]
+
+        obj, tgt, tcp, handle = (in_base(x) for x in (self.object_world(), self._target_xyz, self.finger_center(),
+                                                      self.handle_world()))
         obs = dict(
-            object_pos=obj_rel.float(),
-            target_pos=tgt_rel.float(),
+            object_pos=obj,
+            target_pos=tgt,
             arm_qpos=self.agent.robot.get_qpos()[:, self._arm_idx].float(),
             is_grasped=torch.tensor([[float(self.is_holding())]]),
+            tcp_pos=tcp,
+            object_rel_tcp=obj - tcp,
+            target_rel_object=tgt - obj,
+            target_rel_tcp=tgt - tcp,
+            handle_pos=handle,
+            handle_rel_tcp=handle - tcp,
+            drawer_opening=torch.tensor([[self.drawer_opening()]], dtype=torch.float32),
+            base_scan=torch.as_tensor(self.base_scan(), dtype=torch.float32)[None],
         )
         if self.renders_depth:
             obs.update(self.render_depth())
         return obs
+
+    def base_scan(self) -> np.ndarray:
+        """Range scan (SCAN_BEAMS,) in metres from PhysX raycasts in a horizontal plane around the
+        base, beam 0 straight ahead, counter-clockwise; no hit reads SCAN_RANGE_M. No rendering."""
+        from workbench.obs_spec import SCAN_BEAMS, SCAN_HEIGHT_M, SCAN_RANGE_M, SCAN_START_RADIUS_M
+
+        x, y, yaw = self.base_pose()
+        system = self.scene.px
+        out = np.full(SCAN_BEAMS, SCAN_RANGE_M, np.float32)
+        reach = SCAN_RANGE_M - SCAN_START_RADIUS_M
+        for i in range(SCAN_BEAMS):
+            a = yaw + 2 * np.pi * i / SCAN_BEAMS
+            d = np.array([np.cos(a), np.sin(a), 0.0])
+            origin = np.array([x, y, SCAN_HEIGHT_M]) + SCAN_START_RADIUS_M * d
+            hit = system.raycast(origin, d, reach)
+            if hit is not None:
+                out[i] = SCAN_START_RADIUS_M + min(float(hit.distance), reach)
+        return out
 
     @property
     def renders_depth(self) -> bool:

@@ -14,6 +14,8 @@ keep unseen layouts): seeds ``[0, UNSEEN_LAYOUT_START)`` are training layouts; s
 """
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -143,6 +145,14 @@ class HomeLayout:
         return (np.asarray(cell) + 0.5) * GRID_RES
 
     def inflated(self, radius: float = INFLATION) -> np.ndarray:
+        """Occupancy dilated by ``radius`` (cached per radius, read-only)."""
+        cache = self.__dict__.setdefault("_inflated", {})
+        if radius not in cache:
+            cache[radius] = self._inflate(radius)
+            cache[radius].flags.writeable = False
+        return cache[radius]
+
+    def _inflate(self, radius: float) -> np.ndarray:
         """Occupancy dilated by ``radius``: the cells where the base centre may not be."""
         return _dilate(self.occupancy, int(round(radius / GRID_RES)))
 
@@ -203,9 +213,11 @@ class _PlacementError(RuntimeError):
     pass
 
 
+@functools.lru_cache(maxsize=128)
 def generate_layout(seed: int, n_rooms: int | None = None) -> HomeLayout:
     """The home layout of ``seed`` (deterministic). A draw whose furniture does not fit is
-    redrawn from the same generator, so every seed gives a layout."""
+    redrawn from the same generator, so every seed gives a layout. Cached: every seeded reset
+    rebuilds the scene, and drawing a layout took ~0.35 s of each; callers treat it as read-only."""
     if seed < 0:
         raise ValueError(f"layout seed must be >= 0, got {seed}")
     rng = np.random.default_rng(seed)

@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 from mani_skill.utils.registration import register_env
 
-from workbench.scenes.home_env import ARM_TUCKED, HomeEnv, wrap_angle
+from workbench.scenes.home_env import ARM_TUCKED, PLACE_TOLERANCE_XY, HomeEnv, wrap_angle
 from workbench.scenes.layout import DRAWER_STANDOFF
 
 NAV_TOL_XY = 0.05
@@ -84,7 +84,50 @@ def noisy(pose: np.ndarray, rng: np.random.Generator, xy: float = START_NOISE_XY
 
 
 class _Rearrange(HomeEnv):
-    """Shared start-state pieces of tasks and sub-task envs."""
+    """Shared start-state pieces of tasks and sub-task envs, and the path observation."""
+
+    def _initialize_episode(self, env_idx, options):
+        self._paths: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # "pick"/"place" -> (goal pose, path)
+        super()._initialize_episode(env_idx, options)
+
+    def get_obs(self, info=None, unflattened=False):
+        obs = super().get_obs(info, unflattened)
+        if obs:
+            obs.update(self.path_observation())
+        return obs
+
+    def path_observation(self) -> dict:
+        """``pick_goal``, ``pick_waypoint``, ``place_goal``, ``place_waypoint`` (workbench.obs_spec)
+        in the base frame. A path is planned when its goal appears or moves (>2 cm / 0.05 rad);
+        the pick goal is frozen while the object is held (it moves with the hand)."""
+        import torch
+
+        from workbench.obs_spec import NAV_LOOKAHEAD_M
+        from workbench.scenes.paths import lookahead_on_path, plan_path
+
+        base = self.base_pose()
+        c, s_ = np.cos(base[2]), np.sin(base[2])
+        to_base = lambda xy: np.array([c * (xy[0] - base[0]) + s_ * (xy[1] - base[1]),  # noqa: E731
+                                       -s_ * (xy[0] - base[0]) + c * (xy[1] - base[1])])
+        out = {}
+        for which in ("pick", "place"):
+            cached = self._paths.get(which)
+            if which == "pick":
+                goal = cached[0] if cached is not None and self.is_holding() else self.pick_stand_pose()
+            else:
+                goal = self.place_stand_pose()
+            if cached is None or np.abs(cached[0][:2] - goal[:2]).max() > 0.02 or \
+                    abs(wrap_angle(cached[0][2] - goal[2])) > 0.05:
+                try:
+                    path = plan_path(self.layout, base[:2], goal[:2])
+                except RuntimeError:  # unreachable goal: the straight line is all there is to say
+                    path = np.stack([base[:2], goal[:2]])
+                self._paths[which] = cached = (np.asarray(goal, float), path)
+            point, remaining = lookahead_on_path(cached[1], base[:2], NAV_LOOKAHEAD_M)
+            dyaw = wrap_angle(goal[2] - base[2])
+            out[f"{which}_goal"] = np.concatenate([to_base(goal[:2]), [np.sin(dyaw), np.cos(dyaw)]])
+            out[f"{which}_waypoint"] = np.concatenate([to_base(point), [remaining]])
+        return {k: torch.as_tensor(v, dtype=torch.float32)[None] for k, v in out.items()}
 
     def _two_receptacles(self, rng):
         n = len(self.layout.receptacles)
@@ -162,6 +205,30 @@ class _SubTask(_Rearrange):
     mode: str = ""
     MAX_STEPS = 600
 
+    def failure_reason(self, ever_grasped: bool) -> str:
+        """Why the sub-task's success check does not hold now (for eval records)."""
+        raise NotImplementedError
+
+    def _nav_reason(self, goal: np.ndarray) -> str:
+        b = self.base_pose()
+        return (f"base {np.linalg.norm(b[:2] - goal[:2]):.2f} m / {abs(wrap_angle(b[2] - goal[2])):.2f} rad "
+                f"from the stand pose (tolerance {NAV_TOL_XY} m / {NAV_TOL_YAW} rad)")
+
+    def _pick_reason(self, ever_grasped: bool, support_height: float) -> str:
+        if not self.is_holding():
+            gap = np.linalg.norm(self.finger_center() - self.object_world())
+            return ("object dropped after a grasp" if ever_grasped else "object never grasped") + \
+                f" (hand {gap:.2f} m from it)"
+        lift = self.object_world()[2] - (support_height + self.object_spec.rest_height)
+        if lift <= LIFT:
+            return f"held, lifted {lift:.3f} m < {LIFT} m"
+        err = float(np.max(np.abs(wrap_angle(self.arm_qpos() - ARM_TUCKED))))
+        return f"held and lifted, arm not tucked (max joint error {err:.2f} rad > {ARM_TOL})"
+
+    def _tuck_reason(self) -> str:
+        err = float(np.max(np.abs(wrap_angle(self.arm_qpos() - ARM_TUCKED))))
+        return f"arm not tucked (max joint error {err:.2f} rad > {ARM_TOL})"
+
 
 @register_env("workbench/SubNavToPick-v0", max_episode_steps=_SubTask.MAX_STEPS)
 class SubNavToPickEnv(_SubTask):
@@ -182,6 +249,9 @@ class SubNavToPickEnv(_SubTask):
     def _subtask_success(self, info):
         return self.base_near(self.goal_pose)
 
+    def failure_reason(self, ever_grasped):
+        return self._nav_reason(self.goal_pose)
+
 
 @register_env("workbench/SubPick-v0", max_episode_steps=_SubTask.MAX_STEPS)
 class SubPickEnv(_SubTask):
@@ -199,6 +269,9 @@ class SubPickEnv(_SubTask):
     def _subtask_success(self, info):
         return self.held_lifted_and_tucked(info, self.support_height)
 
+    def failure_reason(self, ever_grasped):
+        return self._pick_reason(ever_grasped, self.support_height)
+
 
 @register_env("workbench/SubOpenDrawer-v0", max_episode_steps=_SubTask.MAX_STEPS)
 class SubOpenDrawerEnv(_SubTask):
@@ -213,6 +286,14 @@ class SubOpenDrawerEnv(_SubTask):
 
     def _subtask_success(self, info):
         return self.drawer_opening() >= OPEN_MIN and not self.holding_handle() and self.arm_near(ARM_TUCKED)
+
+    def failure_reason(self, ever_grasped):
+        if self.drawer_opening() < OPEN_MIN:
+            how = "handle held" if self.holding_handle() else "handle not held"
+            return f"drawer open {self.drawer_opening():.2f} m < {OPEN_MIN} m ({how})"
+        if self.holding_handle():
+            return "drawer open, handle still held"
+        return "drawer open, " + self._tuck_reason()
 
 
 @register_env("workbench/SubPickFromDrawer-v0", max_episode_steps=_SubTask.MAX_STEPS)
@@ -237,6 +318,9 @@ class SubPickFromDrawerEnv(_SubTask):
     def _subtask_success(self, info):
         return self.held_lifted_and_tucked(info, self.layout.cabinet.tray_height)
 
+    def failure_reason(self, ever_grasped):
+        return self._pick_reason(ever_grasped, self.layout.cabinet.tray_height)
+
 
 @register_env("workbench/SubNavToPlace-v0", max_episode_steps=_SubTask.MAX_STEPS)
 class SubNavToPlaceEnv(_SubTask):
@@ -252,6 +336,11 @@ class SubNavToPlaceEnv(_SubTask):
     def _subtask_success(self, info):
         return self.base_near(self.place_stand_pose()) and bool(info["is_grasped"][0])
 
+    def failure_reason(self, ever_grasped):
+        if not self.is_holding():
+            return "object dropped on the way"
+        return self._nav_reason(self.place_stand_pose())
+
 
 @register_env("workbench/SubPlace-v0", max_episode_steps=_SubTask.MAX_STEPS)
 class SubPlaceEnv(_SubTask):
@@ -266,6 +355,12 @@ class SubPlaceEnv(_SubTask):
 
     def _subtask_success(self, info):
         return bool(info["task_success"][0])
+
+    def failure_reason(self, ever_grasped):
+        if self.is_holding():
+            return "still holding the object (not released)"
+        gap = np.linalg.norm(self.object_world()[:2] - self._target_xyz[:2])
+        return f"object released {gap:.2f} m from the target (tolerance {PLACE_TOLERANCE_XY} m)"
 
 
 __all__ = ["BEHAVIOR_MODES", "TASK_ENV_IDS", "SUBTASK_ENV_IDS", "TASK_MODES", "env_id_for", "DRAWER_STANDOFF"]

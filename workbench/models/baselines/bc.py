@@ -44,9 +44,9 @@ class OracleExpertActor:
         self.num_targets = num_targets
 
     def reset(self, env, obs, seed):
-        from workbench.scenes.experts import TASK_PLANS, OracleComposition
+        from workbench.scenes.experts import OracleComposition, plan_for
 
-        self.oracle = OracleComposition(TASK_PLANS[self.task], noise=None, seed=0,
+        self.oracle = OracleComposition(plan_for(self.task), noise=None, seed=0,
                                         num_targets=int(env.unwrapped.num_targets))
         self.oracle.reset(env, seed=0)
 
@@ -121,10 +121,10 @@ class OracleBCActor:
 
     def __init__(self, task: str, policies: dict, device: str = "cpu", execute_horizon: int | None = None,
                  mode_step_limit: int | None = None):
-        from workbench.scenes.experts import TASK_PLANS
+        from workbench.scenes.experts import plan_for
 
         self.task = task
-        self.plan = TASK_PLANS[task]
+        self.plan = plan_for(task)
         missing = [m for m in set(self.plan.sequence(2)) if m not in policies]
         if missing:
             raise ValueError(f"oracle-bc for {task}: no BC skill for mode(s) {sorted(missing)}")
@@ -132,6 +132,7 @@ class OracleBCActor:
                                      device=device) for m, p in policies.items()}
         first = next(iter(policies.values()))
         self.depth_resolution = int(first.config.depth_shape[0])
+        self.needs_depth = any(bool(p.config.depth_keys) for p in policies.values())
         self.mode_step_limit = mode_step_limit or self.plan.mode_step_limit
 
     def reset(self, env, obs, seed):
@@ -189,10 +190,10 @@ def bc_skill_dir(run_dir: Path | str, mode: str) -> Path:
 def load_oracle_bc_actor(run_dir: Path | str, task: str, device: str = "cpu",
                          execute_horizon: int | None = None) -> OracleBCActor:
     from workbench.models.policy import FlowMatchingPolicy
-    from workbench.scenes.experts import TASK_PLANS
+    from workbench.scenes.experts import plan_for
 
     policies = {}
-    for mode in sorted(set(TASK_PLANS[task].sequence(2))):
+    for mode in sorted(set(plan_for(task).sequence(2))):
         d = bc_skill_dir(run_dir, mode)
         if not (d / "policy").exists():
             raise FileNotFoundError(f"{d}/policy: no BC skill for mode {mode!r} (run `workbench experiment table1` "

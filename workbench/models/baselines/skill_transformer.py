@@ -231,6 +231,7 @@ class SkillTransformerActor:
 
         self.model = model
         self.device = device
+        self.needs_depth = bool(model.config.depth_keys)  # a state-only model runs in a state env
         self.depth_resolution = int(model.config.depth_shape[0])
         self._deque = deque
         self.skills_seen: list[str] = []

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, fields
 from typing import Literal
 
-from workbench.data.episodes import DEPTH_KEYS
+from workbench.data.episodes import DEPTH_KEYS, STATE_KEYS
 
 Aggregation = Literal["uncertainty", "softmax", "none"]
 AGGREGATIONS: tuple[str, ...] = ("uncertainty", "softmax", "none")
@@ -27,6 +27,8 @@ class CriticConfig:
     """Depth cameras the critic looks at; empty for a state-only critic."""
     depth_shape: tuple[int, int] = (64, 64)
     """(H, W) of every depth image."""
+    state_keys: tuple[str, ...] = STATE_KEYS
+    """Low-dim observation keys (the policy's; see workbench.obs_spec)."""
     depth_max_m: float = 10.0
     """Depth beyond this is clipped before normalisation (same meaning as the policy's)."""
 
@@ -91,6 +93,7 @@ class CriticConfig:
         self.depth_keys = tuple(self.depth_keys)
         self.depth_shape = tuple(self.depth_shape)
         self.cnn_channels = tuple(self.cnn_channels)
+        self.state_keys = tuple(self.state_keys)
         if self.aggregation not in AGGREGATIONS:
             raise ValueError(f"aggregation must be one of {AGGREGATIONS}, got {self.aggregation!r}")
         if not 0.0 <= self.dropout < 1.0:
@@ -113,20 +116,23 @@ class CriticConfig:
 
     def to_json(self) -> dict:
         d = asdict(self)
-        for k in ("depth_keys", "depth_shape", "cnn_channels"):
+        for k in ("depth_keys", "depth_shape", "cnn_channels", "state_keys"):
             d[k] = list(d[k])
         return d
 
     @classmethod
     def from_json(cls, d: dict) -> "CriticConfig":
         known = {f.name for f in fields(cls)}
+        if "state_keys" not in d:
+            raise ValueError("critic config has no 'state_keys': the checkpoint predates the observation spec "
+                             "(workbench.obs_spec); train it again")
         unknown = sorted(set(d) - known)
         if unknown:
             raise ValueError(f"critic config: unknown keys {unknown}")
         return cls(**d)
 
     #: Fields that change what the return targets mean; a resumed run must keep them.
-    TARGET_FIELDS = ("context", "horizon", "depth_keys", "depth_shape", "aggregation", "gamma",
+    TARGET_FIELDS = ("context", "horizon", "depth_keys", "depth_shape", "state_keys", "aggregation", "gamma",
                      "num_candidates", "mc_passes", "softmax_temperature", "variance_eps",
                      "resample_candidates", "flow_steps", "stride", "dropout", "d_model",
                      "hidden_dim", "head_layers", "cnn_channels", "seed", "epochs_per_iteration",

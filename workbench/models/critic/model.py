@@ -27,7 +27,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from workbench.data.episodes import ACTION_DIM, STATE_KEYS
+from workbench.data.episodes import ACTION_DIM
+from workbench.obs_spec import state_dim
 from workbench.models.critic.config import CriticConfig
 from workbench.models.checkpoint import load_checkpoint, save_checkpoint
 from workbench.models.encoders import ObservationEncoder
@@ -45,11 +46,11 @@ class Critic(nn.Module):
         super().__init__()
         self.config = config
         c = config
-        self.normalizer = Normalizer(depth_keys=c.depth_keys, depth_max_m=c.depth_max_m)
+        self.normalizer = Normalizer(depth_keys=c.depth_keys, state_keys=c.state_keys, depth_max_m=c.depth_max_m)
         if stats is not None:
             self.normalizer.load_stats(stats)
         self.encoder = ObservationEncoder(c.d_model, c.context, c.depth_shape, depth_keys=c.depth_keys,
-                                          cnn_channels=c.cnn_channels, dropout=0.0)
+                                          state_dim=state_dim(c.state_keys), cnn_channels=c.cnn_channels, dropout=0.0)
         self.obs_proj = nn.Linear(self.encoder.num_tokens * c.d_model, c.hidden_dim)
         self.action_proj = nn.Linear(c.horizon * ACTION_DIM, c.hidden_dim)
         self.first_norm = nn.LayerNorm(c.hidden_dim)
@@ -61,9 +62,10 @@ class Critic(nn.Module):
     # --- pieces ------------------------------------------------------------------------------
     def encode_obs(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         """Raw observation context (each (B, C, ...)) -> (B, hidden_dim) features."""
-        for key in STATE_KEYS + self.config.depth_keys:
+        expected = self.config.state_keys + self.config.depth_keys
+        for key in expected:
             if key not in obs:
-                raise ValueError(f"critic: observation key '{key}' missing (expects {STATE_KEYS + self.config.depth_keys})")
+                raise ValueError(f"critic: observation key '{key}' missing (expects {expected})")
             if obs[key].shape[1] != self.config.context:
                 raise ValueError(f"critic: observation key '{key}' has {obs[key].shape[1]} frames, the critic's "
                                  f"context is {self.config.context}")

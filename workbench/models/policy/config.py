@@ -22,7 +22,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields
 from typing import Literal
 
-from workbench.data.episodes import DEPTH_KEYS
+from workbench.data.episodes import DEPTH_KEYS, STATE_KEYS
+from workbench.obs_spec import state_dim
 
 
 @dataclass
@@ -36,7 +37,9 @@ class FlowPolicyConfig:
     depth_shape: tuple[int, int] = (64, 64)
     """(height, width) of the depth images the model takes (must match the dataset)."""
     depth_keys: tuple[str, ...] = DEPTH_KEYS
-    """Depth cameras, one CNN each."""
+    """Depth cameras, one CNN each (empty: no depth input)."""
+    state_keys: tuple[str, ...] = STATE_KEYS
+    """Low-dim observation keys concatenated into the state token (see workbench.obs_spec)."""
     cnn_channels: tuple[int, ...] = (16, 32, 64, 64)
     """Channels of the stride-2 conv layers of each depth CNN."""
     d_model: int = 128
@@ -63,10 +66,15 @@ class FlowPolicyConfig:
     """Normalisation of actions (min_max maps the data range onto [-1, 1])."""
     depth_max_m: float = 10.0
     """Depth beyond this (metres) is clipped before normalisation."""
+    gripper_per_chunk: bool = True
+    """Sampled chunks carry one gripper command: the majority sign of the chunk's sampled values,
+    written to every action (a lone sampled flip would open the hand mid-carry and drop the object)."""
 
     def __post_init__(self) -> None:
         self.depth_shape = tuple(self.depth_shape)
         self.depth_keys = tuple(self.depth_keys)
+        self.state_keys = tuple(self.state_keys)
+        state_dim(self.state_keys)  # one-line error for a key the observation spec does not have
         self.cnn_channels = tuple(self.cnn_channels)
         for name in ("context", "horizon", "stride", "d_model", "num_heads", "denoiser_layers",
                      "integration_steps", "noise_samples_per_context", "ffn_mult"):
@@ -85,6 +93,9 @@ class FlowPolicyConfig:
     @classmethod
     def from_dict(cls, d: dict) -> "FlowPolicyConfig":
         known = {f.name for f in fields(cls)}
+        if "state_keys" not in d:
+            raise ValueError("policy config has no 'state_keys': the checkpoint predates the observation spec "
+                             "(workbench.obs_spec); train it again on newly collected demos")
         unknown = set(d) - known
         if unknown:
             raise ValueError(f"FlowPolicyConfig: unknown key(s) {sorted(unknown)}")

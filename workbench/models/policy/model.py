@@ -39,7 +39,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from workbench.data.episodes import ACTION_DIM, STATE_DIMS, STATE_KEYS
+from workbench.data.episodes import ACTION_DIM, GRIPPER_INDEX, STATE_DIMS
+from workbench.obs_spec import state_dim
 from workbench.models import flow_matching
 from workbench.models.checkpoint import load_checkpoint, save_checkpoint
 from workbench.models.encoders import ObservationEncoder
@@ -66,6 +67,20 @@ def sinusoidal_embedding(t: torch.Tensor, dim: int, max_period: float = 10000.0)
     args = (t.to(torch.float32) * 1000.0).unsqueeze(-1) * freqs
     emb = torch.cat([torch.cos(args), torch.sin(args)], dim=-1)
     return F.pad(emb, (0, dim % 2))
+
+
+def one_gripper_command(chunks: torch.Tensor) -> torch.Tensor:
+    """Chunks (..., H, 10) with one gripper command each: +1 (open) or -1 (closed) by the majority
+    of the signs of the chunk's H sampled gripper values (the env opens at >= 0), ties going to
+    the sign of their sum. A demo switches the gripper at most once in a chunk, so this moves a
+    switch by at most H/2 steps, while an isolated sampled flip (measured in ~1.4 % of chunks
+    whose demo never switches) no longer opens the hand and drops a carried object."""
+    g = chunks[..., GRIPPER_INDEX]
+    votes = torch.where(g >= 0, 1.0, -1.0).sum(-1)
+    votes = torch.where(votes == 0, g.sum(-1), votes)
+    out = chunks.clone()
+    out[..., GRIPPER_INDEX] = torch.where(votes >= 0, 1.0, -1.0).unsqueeze(-1)
+    return out
 
 
 class TimeConditioning:
@@ -202,9 +217,10 @@ class FlowMatchingPolicy(nn.Module):
         super().__init__()
         self.config = config = config or FlowPolicyConfig()
         d = config.d_model
-        self.normalizer = Normalizer(config.depth_keys, depth_max_m=config.depth_max_m)
+        self.normalizer = Normalizer(config.depth_keys, config.state_keys, depth_max_m=config.depth_max_m)
         self.encoder = ObservationEncoder(d, config.context, config.depth_shape, config.depth_keys,
-                                          cnn_channels=config.cnn_channels, dropout=config.dropout)
+                                          state_dim=state_dim(config.state_keys), cnn_channels=config.cnn_channels,
+                                          dropout=config.dropout)
         self.condition = nn.ModuleList(ConditionBlock(d, config.num_heads, config.ffn_mult, config.dropout)
                                        for _ in range(config.condition_layers))
         self.memory_norm = nn.LayerNorm(d)
@@ -233,7 +249,7 @@ class FlowMatchingPolicy(nn.Module):
     def check_obs(self, obs: dict[str, torch.Tensor]) -> int:
         """One-line ValueError naming the first missing or mis-shaped key; returns the batch size."""
         c = self.config.context
-        expected = {k: (STATE_DIMS[k],) for k in STATE_KEYS}
+        expected = {k: (STATE_DIMS[k],) for k in self.config.state_keys}
         expected.update({k: self.config.depth_shape for k in self.config.depth_keys})
         batch = None
         for key, tail in expected.items():
@@ -320,6 +336,8 @@ class FlowMatchingPolicy(nn.Module):
             x1 = flow_matching.integrate(lambda x, t: self.velocity(x, None, cache, time_cond.at(next(calls))), x0,
                                          steps, self.config.integrator)
             actions = self.normalizer.unnormalize_actions(x1).clamp(-1.0, 1.0)
+            if self.config.gripper_per_chunk:
+                actions = one_gripper_command(actions)
         return actions.clone()
 
     # ----------------------------------------------------------------- checkpoints

@@ -29,8 +29,8 @@ def make_expert(mode: str, noise: NoiseConfig | None = None, seed: int = 0) -> E
 
 
 from workbench.scenes.experts import plans  # noqa: E402,F401  (registers workbench/AnyEpisode-v0)
-from workbench.scenes.experts.plans import ANY_EPISODE_ENV_ID, TASK_PLANS, OracleComposition, TaskPlan  # noqa: E402,F401
+from workbench.scenes.experts.plans import ANY_EPISODE_ENV_ID, TASK_PLANS, OracleComposition, TaskPlan, plan_for  # noqa: E402,F401
 
 __all__ = ["Expert", "ExpertBase", "NoiseConfig", "make_expert", "EXPERTS", "TASK_PLANS", "TaskPlan",
-           "OracleComposition", "ANY_EPISODE_ENV_ID", "NavigationExpert", "PickExpert", "PickFromDrawerExpert",
+           "OracleComposition", "plan_for", "ANY_EPISODE_ENV_ID", "NavigationExpert", "PickExpert", "PickFromDrawerExpert",
            "OpenDrawerExpert", "PlaceExpert"]

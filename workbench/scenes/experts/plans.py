@@ -75,6 +75,16 @@ class TaskPlan:
 TASK_PLANS = {task: TaskPlan(task, modes) for task, modes in tasks.TASK_MODES.items()}
 
 
+def plan_for(name: str) -> TaskPlan:
+    """The plan of a task, or the one-mode plan of a behaviour mode (per-mode evaluation)."""
+    if name in TASK_PLANS:
+        return TASK_PLANS[name]
+    if name in tasks.BEHAVIOR_MODES:
+        return TaskPlan(name, (name,), repeat=())
+    raise ValueError(f"unknown task or behaviour mode {name!r}; expected one of "
+                     f"{list(TASK_PLANS) + list(tasks.BEHAVIOR_MODES)}")
+
+
 @dataclass
 class OracleComposition:
     """Runs the experts of a plan one after another. ``skills`` records the behaviour mode

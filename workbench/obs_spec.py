@@ -1,0 +1,85 @@
+"""The observation spec: every key the envs return, and the sets of keys the models read.
+
+One table, imported by the env (which produces the keys), the dataset code (which checks
+them), the models and baselines (which concatenate them) and the page (which shows them). All
+positions are in the robot **base frame** (x forward, y left, z up, origin at the base centre
+on the floor); "tcp" is the centre between the two fingers.
+
+The paper's list (object and target relative to the robot, arm joints, holding flag, two depth
+cameras) is the floor. The keys after it exist because the skills need them to be learnable
+from few demonstrations (measured: a pick policy with ``object_rel_tcp`` 20/20 against 16/20
+without, its failures hovering 6-10 cm from the object because it had to learn forward
+kinematics from the joint angles); Habitat's and MS-HAB's skills see the same relative vectors.
+``base_scan`` is a 2-D range scan like Fetch's base laser, cast in the physics scene (no
+rendering), so navigation can see walls and furniture without depth images. The goal and
+waypoint keys are what a mapped home gives a navigation stack: the stand poses of the two
+navigation modes (the object's receptacle, or the drawer; the target's receptacle) and the
+point a short way along the shortest free-space path to each, from the house's occupancy map
+(a reactive policy cannot find a doorway from local sensing and 100 demos; measured: a
+navigation policy without them 0/20). The pick goal is frozen while the object is held.
+"""
+from __future__ import annotations
+
+#: Beams of the base range scan, evenly spaced over 360 degrees starting straight ahead,
+#: counter-clockwise.
+SCAN_BEAMS = 32
+#: Range of the scan (metres); beams that hit nothing read this.
+SCAN_RANGE_M = 3.0
+#: Height of the scan plane above the floor and the radius it starts at (just outside the
+#: base's 0.288 m footprint, so beams never hit the robot itself).
+SCAN_HEIGHT_M = 0.25
+SCAN_START_RADIUS_M = 0.30
+
+#: Look-ahead of the path waypoints (the navigation expert's pure-pursuit look-ahead).
+NAV_LOOKAHEAD_M = 0.3
+
+#: key -> (dimension, meaning) of every low-dimensional observation key, in spec order.
+STATE_SPEC: dict[str, tuple[int, str]] = {
+    "object_pos": (3, "object centre"),
+    "target_pos": (3, "current place target (resting object centre)"),
+    "arm_qpos": (7, "Fetch arm joint positions, shoulder_pan .. wrist_roll"),
+    "is_grasped": (1, "1 while the object is held"),
+    "tcp_pos": (3, "finger centre (the end-effector)"),
+    "object_rel_tcp": (3, "object centre - tcp"),
+    "target_rel_object": (3, "target - object centre"),
+    "target_rel_tcp": (3, "target - tcp"),
+    "handle_pos": (3, "drawer handle"),
+    "handle_rel_tcp": (3, "drawer handle - tcp"),
+    "drawer_opening": (1, "drawer joint position in metres (0 closed)"),
+    "base_scan": (SCAN_BEAMS, f"range scan at {SCAN_HEIGHT_M} m, metres clipped at {SCAN_RANGE_M}"),
+    "pick_goal": (4, "where to stand to pick the object: x, y, sin and cos of the yaw to turn"),
+    "pick_waypoint": (3, f"point {NAV_LOOKAHEAD_M} m ahead on the free-space path to pick_goal: x, y; path length left"),
+    "place_goal": (4, "where to stand to place at the target: x, y, sin and cos of the yaw to turn"),
+    "place_waypoint": (3, f"point {NAV_LOOKAHEAD_M} m ahead on the free-space path to place_goal: x, y; path length left"),
+}
+STATE_DIMS: dict[str, int] = {k: v[0] for k, v in STATE_SPEC.items()}
+#: The paper's low-dim observation (what the models read before the skills work).
+PAPER_STATE_KEYS = ("object_pos", "target_pos", "arm_qpos", "is_grasped")
+#: The map-derived navigation keys.
+PATH_KEYS = ("pick_goal", "pick_waypoint", "place_goal", "place_waypoint")
+#: What the models read by default: everything in the spec.
+STATE_KEYS: tuple[str, ...] = tuple(STATE_SPEC)
+#: Depth camera keys (float metres, (R, R)).
+DEPTH_KEYS = ("head_depth", "hand_depth")
+#: Named input sets the measurements compare (``--inputs`` of train-policy).
+INPUT_SETS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    # name -> (state keys, depth keys)
+    "state": (tuple(k for k in STATE_KEYS if k != "base_scan"), ()),
+    "state+scan-nopath": (tuple(k for k in STATE_KEYS if k not in PATH_KEYS), ()),
+    "state+scan": (STATE_KEYS, ()),
+    "state+depth": (tuple(k for k in STATE_KEYS if k != "base_scan"), DEPTH_KEYS),
+    "state+scan+depth": (STATE_KEYS, DEPTH_KEYS),
+    "paper": (PAPER_STATE_KEYS, DEPTH_KEYS),
+}
+
+
+def state_dim(keys) -> int:
+    """Width of the concatenated low-dim state of ``keys``."""
+    unknown = [k for k in keys if k not in STATE_DIMS]
+    if unknown:
+        raise ValueError(f"unknown state key(s) {unknown}; the observation spec has {list(STATE_DIMS)}")
+    return sum(STATE_DIMS[k] for k in keys)
+
+
+__all__ = ["DEPTH_KEYS", "INPUT_SETS", "NAV_LOOKAHEAD_M", "PAPER_STATE_KEYS", "PATH_KEYS", "SCAN_BEAMS", "SCAN_RANGE_M", "STATE_DIMS", "STATE_KEYS",
+           "STATE_SPEC", "state_dim"]

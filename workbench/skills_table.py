@@ -1,0 +1,142 @@
+"""The skills table: every behaviour mode evaluated on its own, one row per mode, one column per method.
+
+``workbench experiment skills`` trains what the methods need (the main agent's policy and
+uncertainty critic, one BC skill per mode) with the stages of :mod:`workbench.experiments`,
+then runs each (mode, method, split) cell as a ``workbench eval --task <mode>``: the method
+starts from that sub-task's start distribution (held-out start states: episode seeds from
+``EVAL_EPISODE_SEED_START``, disjoint from the demos' seed blocks) and succeeds when the
+sub-task's own check holds (the step limit is the sub-task envs' 600). Splits: the training
+layouts (new placements in the houses the demos came from) and unseen layouts (houses never
+trained on). Every cell reports successes / episodes and a 95 % Wilson interval; failed
+episodes keep the sub-task env's failure reason, summarised per cell.
+
+Outputs: ``<run>/tables/skills.md``, ``skills.csv``, ``skills.json``.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import math
+import re
+from collections import Counter
+from pathlib import Path
+
+from workbench.atomic import atomic_write_json, atomic_write_text
+from workbench.evaluation import MODE_MAX_STEPS, MODES, EvalSpec, layouts_of_run
+
+#: Columns of the table: the method, the policy alone, the oracle-BC skill and the scripted expert.
+SKILL_METHODS = ("ours", "single", "oracle-bc", "oracle-expert")
+SPLITS = ("seen", "unseen")
+#: Held-out start states per (mode, method, split) cell.
+EPISODES_PER_CELL = {"smoke": 1, "cpu": 50, "paper": 200}
+MODE_TITLES = {"nav_to_pick": "Navigate to pick", "pick": "Pick", "open_drawer": "Open drawer",
+               "pick_from_drawer": "Pick from drawer", "nav_to_place": "Navigate to place", "place": "Place"}
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a binomial rate, in percent."""
+    if n <= 0:
+        return 0.0, 100.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return 100 * max(0.0, centre - half), 100 * min(1.0, centre + half)
+
+
+def skill_spec(mode: str, method: str, split: str, episodes: int, num_layouts: int, scale: str) -> EvalSpec:
+    """The evaluation of one cell (one seed: the episodes are the sample; the method's noise is seeded)."""
+    return EvalSpec(task=mode, method=method, seeds=[0], episodes=episodes, unseen_layouts=split == "unseen",
+                    num_layouts=num_layouts, max_steps=MODE_MAX_STEPS, scale=scale)
+
+
+def cell_summary(results: dict) -> dict:
+    """successes, episodes, rate, Wilson interval and failure reasons (grouped) of one eval."""
+    eps = results["episodes"]
+    k, n = sum(bool(e["success"]) for e in eps), len(eps)
+    lo, hi = wilson_interval(k, n)
+    reasons = Counter(_reason_kind(e["failure_reason"]) for e in eps if not e["success"])
+    return {"successes": k, "episodes": n, "rate": 100.0 * k / max(n, 1), "wilson_low": lo, "wilson_high": hi,
+            "mean_steps": results.get("mean_steps"), "failure_reasons": dict(reasons.most_common())}
+
+
+def _reason_kind(reason: str | None) -> str:
+    """A failure reason with its numbers replaced by '#', so that a cell's failures group
+    ("base 0.31 m / 0.2 rad from ..." -> "base # m / # rad from ..."); the per-episode records
+    keep the numbers."""
+    return re.sub(r"-?\d+(\.\d+)?", "#", reason) if reason else "unknown"
+
+
+def skills_markdown(cells: dict, scale: str, note: str = "") -> str:
+    out = io.StringIO()
+    w = out.write
+    for split in SPLITS:
+        title = "training layouts (held-out start states)" if split == "seen" else "unseen layouts"
+        w(f"### {title}\n\n| Mode | " + " | ".join(SKILL_METHODS) + " |\n|---|" + "---|" * len(SKILL_METHODS) + "\n")
+        for mode in MODES:
+            row = []
+            for method in SKILL_METHODS:
+                c = cells.get((mode, method, split))
+                row.append("--" if c is None else
+                           f"{c['rate']:.0f} [{c['wilson_low']:.0f}, {c['wilson_high']:.0f}] ({c['successes']}/{c['episodes']})")
+            w(f"| {MODE_TITLES[mode]} | " + " | ".join(row) + " |\n")
+        w("\n")
+    w("Failure reasons (episodes), per cell:\n\n")
+    for (mode, method, split), c in cells.items():
+        if c and c["failure_reasons"]:
+            reasons = "; ".join(f"{r} x{n}" for r, n in c["failure_reasons"].items())
+            w(f"- {mode} / {method} / {split}: {reasons}\n")
+    w(f"\nSuccess rate (%) [95 % Wilson interval] (successes/episodes); scale `{scale}`; step limit "
+      f"{MODE_MAX_STEPS}. {note}\n")
+    return out.getvalue()
+
+
+def skills_csv(cells: dict) -> str:
+    out = io.StringIO()
+    wr = csv.writer(out)
+    wr.writerow(["mode", "method", "split", "successes", "episodes", "rate", "wilson_low", "wilson_high"])
+    for (mode, method, split), c in cells.items():
+        wr.writerow([mode, method, split, c["successes"], c["episodes"], f"{c['rate']:.1f}", f"{c['wilson_low']:.1f}",
+                     f"{c['wilson_high']:.1f}"])
+    return out.getvalue()
+
+
+def write_skills_table(run_dir: Path, cells: dict, scale: str, meta: dict | None = None) -> Path:
+    d = Path(run_dir) / "tables"
+    md = d / "skills.md"
+    atomic_write_text(md, skills_markdown(cells, scale))
+    atomic_write_text(d / "skills.csv", skills_csv(cells))
+    atomic_write_json(d / "skills.json", {"scale": scale, "meta": meta or {},
+                                          "cells": [{"mode": m, "method": me, "split": s, **c}
+                                                    for (m, me, s), c in cells.items()]})
+    return md
+
+
+def run_skills(run_dir: Path, scale: str, device: str = "cpu", progress: bool = True,
+               methods: tuple[str, ...] = SKILL_METHODS) -> Path:
+    """Train what the methods need (skipping what exists), evaluate every cell (resumable), write the table."""
+    from workbench.commands.eval import evaluate_method
+    from workbench.experiments import SCALES, TASKS, Stages
+
+    st = Stages(run_dir, scale, device, progress)
+    if {"ours", "single"} & set(methods):
+        st.main_agent()
+    if "oracle-bc" in methods:
+        for task in TASKS:  # their plans cover all six modes
+            st.bc_skills(task)
+    episodes = EPISODES_PER_CELL[scale]
+    layouts = layouts_of_run(run_dir) or 4
+    s = SCALES[scale]
+    cells = {}
+    for mode in MODES:
+        for method in methods:
+            for split in SPLITS:
+                spec = skill_spec(mode, method, split, episodes, layouts, scale)
+                res = evaluate_method(spec, run_dir, device=device, num_candidates=s.num_candidates, progress=progress,
+                                      workers=s.eval_workers if device == "cpu" else 1)
+                cells[(mode, method, split)] = cell_summary(res)
+    return write_skills_table(run_dir, cells, scale, {"episodes_per_cell": episodes, "num_layouts": layouts,
+                                                      "num_candidates": s.num_candidates})
+
+
+__all__ = ["EPISODES_PER_CELL", "SKILL_METHODS", "cell_summary", "run_skills", "skill_spec", "skills_markdown",
+           "wilson_interval", "write_skills_table"]
