@@ -101,7 +101,7 @@ SCALES = {
     "smoke": ExperimentScale(seeds=2, episodes=1, max_steps=dict(STEP_LIMITS), chained_max_steps=CHAINED_STEP_LIMIT,
                              bc_steps=60, st_steps=60, full_task_per_task=2, num_candidates=4),
     "cpu": ExperimentScale(seeds=3, episodes=2, max_steps=dict(STEP_LIMITS), chained_max_steps=CHAINED_STEP_LIMIT,
-                           bc_steps=2500, st_steps=2000, full_task_per_task=10, eval_workers=2),
+                           bc_steps=1500, st_steps=2000, full_task_per_task=10, eval_workers=2),
     "paper": ExperimentScale(seeds=3, episodes=100, max_steps={t: 5000 for t in TASKS}, chained_max_steps=5000,
                              bc_steps=None, st_steps=50_000, full_task_per_task=None),
 }
@@ -340,7 +340,7 @@ def _meta(res: dict) -> dict:
 
 
 def run_table(name: str, run_dir: Path, scale: str, device: str = "cpu", progress: bool = True,
-              video: bool = False) -> Path:
+              video: bool = False, episodes: int | None = None) -> Path:
     st = Stages(run_dir, scale, device, progress, video)
     cells, meta = {}, {}
 
@@ -380,7 +380,7 @@ def run_table(name: str, run_dir: Path, scale: str, device: str = "cpu", progres
     elif name == "skills":
         from workbench.skills_table import run_skills
 
-        return run_skills(run_dir, scale, device, progress)
+        return run_skills(run_dir, scale, device, progress, episodes=episodes)
     else:
         raise ValueError(f"unknown experiment {name!r}; expected one of {TABLES}")
     return write_table(run_dir, name, cells, scale, meta)
@@ -435,13 +435,13 @@ def returns_figure(run_dir: Path, max_demos: int = 3) -> Path:
 
 
 def run_experiment(name: str, run_dir: Path | str, scale: str = "cpu", device: str = "cpu",
-                   progress: bool = True, video: bool = False) -> Path:
+                   progress: bool = True, video: bool = False, episodes: int | None = None) -> Path:
     if name not in TABLES:
         raise ValueError(f"unknown experiment {name!r}; expected one of {TABLES}")
     if scale not in SCALES:
         raise ValueError(f"--scale must be one of {tuple(SCALES)}, got {scale!r}")
     Path(run_dir).mkdir(parents=True, exist_ok=True)
-    return run_table(name, Path(run_dir), scale, device, progress, video)
+    return run_table(name, Path(run_dir), scale, device, progress, video, episodes)
 
 
 __all__ = ["PAPER", "SCALES", "Stages", "TABLES", "returns_figure", "run_experiment", "table_csv", "table_markdown",

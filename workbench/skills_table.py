@@ -112,8 +112,9 @@ def write_skills_table(run_dir: Path, cells: dict, scale: str, meta: dict | None
 
 
 def run_skills(run_dir: Path, scale: str, device: str = "cpu", progress: bool = True,
-               methods: tuple[str, ...] = SKILL_METHODS) -> Path:
-    """Train what the methods need (skipping what exists), evaluate every cell (resumable), write the table."""
+               methods: tuple[str, ...] = SKILL_METHODS, episodes: int | None = None) -> Path:
+    """Train what the methods need (skipping what exists), evaluate every cell (resumable), write the
+    table. ``episodes``: start states per cell (default :data:`EPISODES_PER_CELL` of the scale)."""
     from workbench.commands.eval import evaluate_method
     from workbench.experiments import SCALES, TASKS, Stages
 
@@ -123,7 +124,7 @@ def run_skills(run_dir: Path, scale: str, device: str = "cpu", progress: bool = 
     if "oracle-bc" in methods:
         for task in TASKS:  # their plans cover all six modes
             st.bc_skills(task)
-    episodes = EPISODES_PER_CELL[scale]
+    episodes = episodes or EPISODES_PER_CELL[scale]
     layouts = layouts_of_run(run_dir) or 4
     s = SCALES[scale]
     cells = {}

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Optional
 
 import tyro
 
@@ -33,10 +33,16 @@ class ExperimentArgs:
     (episodes already evaluated without video are not re-run; evaluation runs in one process)."""
     progress: bool = True
     """Show progress bars."""
+    episodes: Optional[int] = None
+    """skills only: held-out start states per cell (default: the scale's; cpu 50)."""
 
 
 def run(args: ExperimentArgs) -> None:
     from workbench.experiments import run_experiment
 
-    out = run_experiment(args.name, args.run_dir, args.scale, args.device, args.progress, video=args.video)
+    if args.episodes is not None and (args.name != "skills" or args.episodes < 1):
+        raise ValueError(f"--episodes applies to `experiment skills` and must be >= 1 (got {args.episodes} "
+                         f"for {args.name})")
+    out = run_experiment(args.name, args.run_dir, args.scale, args.device, args.progress, video=args.video,
+                         episodes=args.episodes)
     print(f"wrote {out}")
