@@ -313,6 +313,8 @@ def test_ctrl_c_saves_a_consistent_checkpoint_that_resumes_exactly(tmp_path):
     import threading
     import time
 
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # a background job without job control
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     eps = synthetic_episodes(4)
     cfg = tiny_config()
     train = lambda steps: small_train(steps=steps, min_lr_ratio=1.0, checkpoint_every=10_000)  # noqa: E731

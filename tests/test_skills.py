@@ -128,3 +128,15 @@ def test_skills_experiment_oracle_column_at_smoke_scale(tmp_path):
     assert set(cells) == {(m, s) for m in MODES for s in ("seen", "unseen")}
     assert all(c["successes"] == c["episodes"] == 1 for c in cells.values()), cells
     assert "oracle-expert" in md.read_text() and SKILL_METHODS[0] == "ours"
+
+
+def test_state_only_collection_records_every_spec_key(tmp_path):
+    from workbench.data.collect import CollectConfig, collect
+    from workbench.data.demos import find_trajectory, load_episodes
+
+    path = collect(CollectConfig(run_dir=tmp_path, modes=("place",), per_mode=1, num_layouts=1, shard_size=1,
+                                 workers=1, depth=False), progress=False)
+    assert path.name.startswith("trajectory.state_dict.") and find_trajectory(tmp_path) == path
+    ep = load_episodes(path)[0]
+    assert set(ep.obs) == set(STATE_DIMS) and ep.rewards[-1] == 1.0  # the place demo reaches the task reward
+    assert all(ep.obs[k].shape == (ep.length + 1, d) for k, d in STATE_DIMS.items())

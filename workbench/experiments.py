@@ -17,6 +17,9 @@ What each table needs (one main run folder; everything else lives inside it):
   skill-transformer, ours; the rate of completing up to each target.
 * returns-figure: return targets along nav-to-place, nav-to-pick and place demos, plain returns
   (iteration 0) vs after in-sample planning (last iteration), from ``critic-uncertainty/returns``.
+* skills: every behaviour mode on its own (:mod:`workbench.skills_table`): ours, single,
+  oracle-bc and oracle-expert from each sub-task's start distribution, in training and unseen
+  layouts, 50 start states a cell at ``cpu`` scale (``--episodes`` overrides).
 
 Scales (evaluation part; ``SCALES``):
 
