@@ -140,3 +140,9 @@ def test_state_only_collection_records_every_spec_key(tmp_path):
     ep = load_episodes(path)[0]
     assert set(ep.obs) == set(STATE_DIMS) and ep.rewards[-1] == 1.0  # the place demo reaches the task reward
     assert all(ep.obs[k].shape == (ep.length + 1, d) for k, d in STATE_DIMS.items())
+
+
+def test_mode_vocabulary_matches_the_envs():
+    from workbench.scenes.tasks import BEHAVIOR_MODES, _SubTask
+
+    assert MODES == BEHAVIOR_MODES and MODE_MAX_STEPS == _SubTask.MAX_STEPS

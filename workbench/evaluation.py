@@ -53,7 +53,8 @@ EVAL_EPISODE_SEED_START = 100_000_000
 DEFAULT_NUM_LAYOUTS = 4
 METHODS = ("ours", "single", "random", "softmax", "oracle-expert", "oracle-bc", "skill-transformer")
 TASKS = ("nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place")
-#: Behaviour modes, evaluated in their sub-task envs from that sub-task's start distribution.
+#: Behaviour modes (= workbench.scenes.tasks.BEHAVIOR_MODES, kept here light for --help; tested), evaluated in
+#: their sub-task envs from that sub-task's start distribution.
 MODES = ("nav_to_pick", "pick", "open_drawer", "pick_from_drawer", "nav_to_place", "place")
 #: Step limit of a behaviour-mode episode: the sub-task envs' registered limit.
 MODE_MAX_STEPS = 600
