@@ -138,7 +138,7 @@ def test_state_only_collection_records_every_spec_key(tmp_path):
                                  workers=1, depth=False), progress=False)
     assert path.name.startswith("trajectory.state_dict.") and find_trajectory(tmp_path) == path
     ep = load_episodes(path)[0]
-    assert set(ep.obs) == set(STATE_DIMS) and ep.rewards[-1] == 1.0  # the place demo reaches the task reward
+    assert set(ep.obs) == set(STATE_DIMS) and ep.rewards.sum() == 1.0  # the place demo earns the task reward once
     assert all(ep.obs[k].shape == (ep.length + 1, d) for k, d in STATE_DIMS.items())
 
 
