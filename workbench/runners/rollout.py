@@ -246,7 +246,10 @@ def run_episode(env, actor: Actor, *, task: str, method: str, seed: int, episode
             set_depth_rendering(env, True)
     reason = None
     if not success:
-        reason = actor.failure_reason(env) or generic_failure_reason(env, task, ever_grasped, targets_done, num_targets)
+        reason = actor.failure_reason(env)
+        if hasattr(env.unwrapped, "failure_reason") and (reason is None or reason.startswith("in skill")):
+            reason = None  # in a sub-task env its own check says more than "in skill <mode>"
+        reason = reason or generic_failure_reason(env, task, ever_grasped, targets_done, num_targets)
         if steps >= max_steps and not (getattr(actor, "gave_up", None) is not None and actor.gave_up()):
             reason = f"step limit {max_steps}: {reason}"
     video_file = str(video.close()) if video is not None else None
