@@ -160,8 +160,9 @@ def load_demos(run_dir: Path, depth_keys: tuple[str, ...], depth_shape: tuple[in
 
     from workbench.data.episodes import STATE_KEYS
 
+    state_keys = state_keys or STATE_KEYS
     path = find_trajectory(run_dir)
-    episodes = load_episodes(path, state_keys=state_keys or STATE_KEYS)
+    episodes = load_episodes(path, state_keys=state_keys)
     if max_episodes is not None:
         if max_episodes < 1:
             raise ValueError(f"--max-episodes must be >= 1, got {max_episodes}")
@@ -176,10 +177,9 @@ def load_demos(run_dir: Path, depth_keys: tuple[str, ...], depth_shape: tuple[in
         # a depth-free policy still records the dataset's resolution (the eval renders at it for videos)
         shape_key = depth_keys[0] if depth_keys else next((k for k in DEPTH_KEYS if k in first.obs), None)
         depth_shape = tuple(int(s) for s in first.obs[shape_key].shape[1:]) if shape_key else (64, 64)
-    kwargs = {} if state_keys is None else {"state_keys": state_keys}
     for ep in episodes:
         validate_obs_keys(ep.obs, depth_shape if depth_keys else None, f"{path}:traj_{ep.episode_id}",
-                          depth_keys=depth_keys, **kwargs)
+                          state_keys=state_keys, depth_keys=depth_keys)
     return path, episodes, tuple(depth_shape)
 
 

@@ -160,8 +160,12 @@ class _Rearrange(HomeEnv):
         b = self.base_pose()
         return bool(np.linalg.norm(b[:2] - goal[:2]) < NAV_TOL_XY and abs(wrap_angle(b[2] - goal[2])) < NAV_TOL_YAW)
 
+    def arm_error(self, q: np.ndarray) -> float:
+        """Largest wrapped joint distance (rad) of the arm from the pose ``q``."""
+        return float(np.max(np.abs(wrap_angle(self.arm_qpos() - q))))
+
     def arm_near(self, q: np.ndarray) -> bool:
-        return bool(np.max(np.abs(wrap_angle(self.arm_qpos() - q))) < ARM_TOL)
+        return self.arm_error(q) < ARM_TOL
 
     def held_lifted_and_tucked(self, info, support_height: float) -> bool:
         """The end state of every pick mode: held, LIFT above its support, arm back in the tuck."""
@@ -222,12 +226,10 @@ class _SubTask(_Rearrange):
         lift = self.object_world()[2] - (support_height + self.object_spec.rest_height)
         if lift <= LIFT:
             return f"held, lifted {lift:.3f} m < {LIFT} m"
-        err = float(np.max(np.abs(wrap_angle(self.arm_qpos() - ARM_TUCKED))))
-        return f"held and lifted, arm not tucked (max joint error {err:.2f} rad > {ARM_TOL})"
+        return "held and lifted, " + self._tuck_reason()
 
     def _tuck_reason(self) -> str:
-        err = float(np.max(np.abs(wrap_angle(self.arm_qpos() - ARM_TUCKED))))
-        return f"arm not tucked (max joint error {err:.2f} rad > {ARM_TOL})"
+        return f"arm not tucked (max joint error {self.arm_error(ARM_TUCKED):.2f} rad > {ARM_TOL})"
 
 
 @register_env("workbench/SubNavToPick-v0", max_episode_steps=_SubTask.MAX_STEPS)
