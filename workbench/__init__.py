@@ -6,4 +6,9 @@ import os as _os
 # saves (benchmarks/env_step.py on 2 cores: rendered/physics step ratio 2.76 with 1 thread vs 3.28
 # with the default), and collection/eval scale over processes instead (2 workers: 2x steps/s).
 # Set before SAPIEN creates its Vulkan device; an explicit LP_NUM_THREADS in the environment wins.
+# OpenMP threads sleep between parallel regions instead of spinning (a spinning torch thread
+# takes the core another process needs; see workbench/threads.py, which the CLI applies in full).
+#: the thread settings the user gave in the environment (told apart from these defaults)
+ENV_GIVEN = frozenset(k for k in ("LP_NUM_THREADS", "OMP_WAIT_POLICY") if _os.environ.get(k))
 _os.environ.setdefault("LP_NUM_THREADS", "1")
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")

@@ -43,9 +43,12 @@ def main(argv: list[str] | None = None) -> int:
     verbs = _available()
     args = tyro.extras.subcommand_cli_from_dict({v: cls for v, (_, cls) in verbs.items()}, args=argv,
                                                 prog="workbench")
-    for mod, cls in verbs.values():
+    for verb, (mod, cls) in verbs.items():
         if isinstance(args, cls):
             try:
+                from workbench import threads
+
+                threads.apply(verb)  # before torch, OpenMP or lavapipe start (see workbench/threads.py)
                 mod.run(args)
             except (ValueError, FileNotFoundError, FileExistsError) as exc:
                 print(f"workbench: error: {exc}", file=sys.stderr)

@@ -36,6 +36,10 @@ class CollectArgs:
     the cpu policies are state + range scan). Without depth the file is trajectory.state_dict.*.h5."""
     noise: bool = True
     """Bounded expert action noise for diverse demos."""
+    perturb: Optional[float] = None
+    """DART perturbation: std (normalised action units) of a correlated offset added to the executed
+    actions while the labels stay the expert's clean commands, so the demos show corrections
+    (default: the preset's; 0 turns it off)."""
     seed: int = 0
     """Expert noise seed."""
 
@@ -55,10 +59,13 @@ def run(args: CollectArgs) -> None:
             raise ValueError(f"{name} must be >= 1, got {v}")
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    perturb = preset["perturb"] if args.perturb is None else args.perturb
+    if not 0.0 <= perturb <= 1.0:
+        raise ValueError(f"--perturb must be in [0, 1], got {perturb}")
     cfg = CollectConfig(run_dir=args.run_dir, modes=modes, per_mode=args.per_mode or preset["per_mode"],
                         num_layouts=args.num_layouts or preset["num_layouts"], shard_size=preset["shard_size"],
                         workers=args.workers, resume=args.resume, full_task=args.full_task,
                         grasp_mode=args.grasp_mode, depth_resolution=args.depth_resolution, noise=args.noise,
-                        seed=args.seed, depth=preset["depth"] if args.depth is None else args.depth)
+                        seed=args.seed, depth=preset["depth"] if args.depth is None else args.depth, perturb=perturb)
     path = collect(cfg)
     print(f"wrote {path}")

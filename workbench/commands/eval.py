@@ -145,6 +145,7 @@ def _parallel(spec, run_dir: Path, workers: int, progress: bool, kwargs: dict) -
     from tqdm.auto import tqdm
 
     from workbench.evaluation import episode_path, read_record
+    from workbench import threads
 
     eval_dir = Path(run_dir) / "eval" / spec.name
     groups = {}
@@ -155,7 +156,8 @@ def _parallel(spec, run_dir: Path, workers: int, progress: bool, kwargs: dict) -
     if len(groups) < 2:
         return  # nothing to share: the serial loop does it
     jobs = [(spec, Path(run_dir), pairs, kwargs) for pairs in groups.values()]
-    with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool, \
+    workers = threads.workers(workers)
+    with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=threads.apply_in_worker) as pool, \
             tqdm(total=sum(map(len, groups.values())), desc=f"{spec.name} ({workers} workers)", unit="ep",
                  disable=not progress, dynamic_ncols=True) as bar:
         for n in pool.imap_unordered(_eval_share, jobs):

@@ -49,10 +49,10 @@ EVAL_SEED_START = 100_000_000
 ATTEMPTS_PER_DEMO = 4  # seed budget per kept demo in a shard (experts that fail use up a seed)
 
 SCALES = {
-    "smoke": dict(per_mode=2, num_layouts=2, shard_size=1, depth=True),
+    "smoke": dict(per_mode=2, num_layouts=2, shard_size=1, depth=True, perturb=0.0),
     # state only (the cpu policies read no images, see the README); ~1.5-3 s a demo per worker
-    "cpu": dict(per_mode=100, num_layouts=50, shard_size=5, depth=False),
-    "paper": dict(per_mode=6400, num_layouts=1000, shard_size=20, depth=True),
+    "cpu": dict(per_mode=100, num_layouts=50, shard_size=5, depth=False, perturb=0.0),
+    "paper": dict(per_mode=6400, num_layouts=1000, shard_size=20, depth=True, perturb=0.0),
 }
 
 
@@ -72,6 +72,7 @@ class CollectConfig:
     seed: int = 0
     step_limit: int = 600
     depth: bool = True
+    perturb: float = 0.0  # DART perturbation std of the executed actions (experts/base.py NoiseConfig)
 
 
 @dataclass
@@ -116,27 +117,34 @@ def _make(obs_mode: str, cfg: dict):
 
 
 def _policy(kind: str, cfg: dict, seed: int):
+    from dataclasses import replace
+
     from workbench.scenes.experts import TASK_PLANS, NoiseConfig, OracleComposition, make_expert
 
     noise = NoiseConfig.diverse() if cfg["noise"] else NoiseConfig()
+    noise = replace(noise, perturb_std=float(cfg.get("perturb", 0.0)))
     if kind in TASK_PLANS:
         return OracleComposition(TASK_PLANS[kind], noise=noise, seed=seed)
     return make_expert(kind, noise, seed)
 
 
 def run_expert(env, kind: str, layout_seed: int, episode_seed: int, cfg: dict, record: bool = False) -> dict:
-    """Run the expert (or oracle composition) of ``kind`` once; returns actions, skills, success,
-    and with ``record`` the observations and rewards of the run (a state dataset needs no replay)."""
+    """Run the expert (or oracle composition) of ``kind`` once; returns the executed actions, the
+    expert's clean labels (``expert_actions``; they differ only under a perturbation), skills,
+    success, and with ``record`` the observations and rewards (a state dataset needs no replay)."""
+    from workbench.scenes.experts.base import act_labelled
+
     reset_kwargs = dict(seed=int(episode_seed), options={"layout_seed": int(layout_seed), "episode": kind})
     obs, _ = env.reset(**reset_kwargs)
     frames = [_obs_numpy(obs)] if record else None
     pol = _policy(kind, cfg, cfg["seed"])
     pol.reset(env, seed=episode_seed)
-    actions, rewards, info = [], [], {}
+    actions, labels, rewards, info = [], [], [], {}
     limit = cfg["step_limit"] if kind not in ("nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place") else 5000
     for _ in range(limit):
-        a = pol.act(env)
+        a, label = act_labelled(pol, env)
         actions.append(a)
+        labels.append(label)
         obs, r, _, _, info = env.step(a)
         if record:
             frames.append(_obs_numpy(obs))
@@ -145,7 +153,8 @@ def run_expert(env, kind: str, layout_seed: int, episode_seed: int, cfg: dict, r
             break
     success = bool(info.get("success", [False])[0]) and not pol.failed
     skills = list(getattr(pol, "skills", []))
-    out = dict(actions=np.array(actions, np.float32), skills=skills, success=success, reset_kwargs=reset_kwargs)
+    out = dict(actions=np.array(actions, np.float32), expert_actions=np.array(labels, np.float32), skills=skills,
+               success=success, reset_kwargs=reset_kwargs)
     if record:
         out.update(obs={k: np.stack([f[k] for f in frames]) for k in frames[0]}, rewards=np.array(rewards, np.float32))
     return out
@@ -187,6 +196,8 @@ def _write_shard(path: Path, episodes: list[dict], env_info: dict) -> None:
                 og.create_dataset(k, data=v, compression="gzip" if k in DEPTH_KEYS else None)
             t = len(ep["actions"])
             g.create_dataset("actions", data=ep["actions"].astype(np.float32))
+            if not np.array_equal(ep["expert_actions"], ep["actions"]):  # perturbed: the labels apart
+                g.create_dataset("expert_actions", data=ep["expert_actions"].astype(np.float32))
             g.create_dataset("rewards", data=ep["rewards"].astype(np.float32))
             g.create_dataset("terminated", data=np.zeros(t, bool))
             g.create_dataset("truncated", data=np.zeros(t, bool))
@@ -281,6 +292,9 @@ def collect(cfg: CollectConfig, progress: bool = True) -> Path:
     """Collect (or resume) the dataset of ``cfg``; returns the merged trajectory h5 path."""
     from tqdm import tqdm
 
+    from workbench import threads
+    from workbench.procs import remove_orphan_tmp
+
     out_dir = Path(cfg.run_dir) / "demos"
     if cfg.full_task:
         out_dir = out_dir / FULL_TASK_DIR
@@ -291,8 +305,7 @@ def collect(cfg: CollectConfig, progress: bool = True) -> Path:
     if shard_dir.exists() and any(shard_dir.glob("*.h5")) and not cfg.resume:
         raise FileExistsError(f"{shard_dir}: holds shards of an unfinished collection; pass --resume to continue it")
     shard_dir.mkdir(parents=True, exist_ok=True)
-    for stale in shard_dir.glob("*.tmp*"):  # a killed worker's partial shard
-        stale.unlink()
+    remove_orphan_tmp(shard_dir)  # a killed worker's partial shard (a live worker's stays)
     cfg_dict = asdict(cfg)
     cfg_dict["run_dir"] = str(cfg.run_dir)
     shards = shards_for(cfg, out_dir)
@@ -311,12 +324,13 @@ def collect(cfg: CollectConfig, progress: bool = True) -> Path:
         rate = sum(v[0] for v in stats.values()) / max(time.time() - t0, 1e-6)
         bar.set_postfix_str(f"{rate:.2f} demo/s " + " ".join(f"{k}:{v[0]}/{v[1]}" for k, v in stats.items() if v[1]))
 
-    if cfg.workers <= 1 or len(todo) <= 1:
+    workers = threads.workers(cfg.workers)
+    if workers <= 1 or len(todo) <= 1:
         for s in todo:
             update(collect_shard(s))
     else:
         ctx = mp.get_context("spawn")
-        with ctx.Pool(cfg.workers) as pool:
+        with ctx.Pool(workers, initializer=threads.apply_in_worker) as pool:
             for res in pool.imap_unordered(collect_shard, todo):
                 update(res)
     bar.close()

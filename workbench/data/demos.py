@@ -3,7 +3,9 @@
 Layout of a run folder: ``<run>/demos/trajectory.<obs_mode>.pd_joint_delta_pos.physx_cpu.h5``
 and the ``.json`` beside it. Inside the h5, ``traj_<i>/obs/<key>`` holds the flat observation
 dict the env returns (depth as uint16 millimetres, converted back to float metres here),
-``traj_<i>/actions`` (T, 10) and ``traj_<i>/rewards`` (T,) the sparse task reward.
+``traj_<i>/actions`` (T, 10) and ``traj_<i>/rewards`` (T,) the sparse task reward. A perturbed
+collection adds ``traj_<i>/expert_actions`` (T, 10), the expert's clean labels: ``actions`` stays
+what was executed, so ManiSkill's replay reproduces the run, and the learners train on the labels.
 
 :func:`load_episodes` is what the method's learning code calls: it never returns the
 behaviour label. :func:`load_behavior_labels` is for baselines and diagnostics only.
@@ -87,11 +89,15 @@ def load_episodes(path: Path | str, depth_shape: tuple[int, int] | None = None,
                             arr = arr[..., 0]
                     obs[k] = arr.astype(np.float32)
                 actions = g["actions"][()].astype(np.float32)
+                executed = None
+                if "expert_actions" in g:  # a perturbed collection: train on the expert's labels
+                    executed, actions = actions, g["expert_actions"][()].astype(np.float32)
                 rewards = g["rewards"][()].astype(np.float32) if "rewards" in g else np.zeros(len(actions), np.float32)
             except (KeyError, OSError) as exc:
                 raise ValueError(f"{path}: '{key}' unreadable ({exc})") from None
             validate_obs_keys(obs, depth_shape, f"{path}:{key}", state_keys=state_keys)
-            eps.append(Episode(obs=obs, actions=actions, rewards=rewards.reshape(-1), episode_id=int(i)))
+            eps.append(Episode(obs=obs, actions=actions, rewards=rewards.reshape(-1), episode_id=int(i),
+                               executed_actions=executed))
     return eps
 
 
@@ -119,7 +125,11 @@ def write_episodes(path: Path | str, episodes: list[Episode], labels: list[str] 
                 if k in DEPTH_KEYS:
                     v = np.clip(np.round(v * DEPTH_SCALE), 0, 65535).astype(np.uint16)
                 og.create_dataset(k, data=v, compression="gzip" if k in DEPTH_KEYS else None)
-            g.create_dataset("actions", data=ep.actions.astype(np.float32))
+            if ep.executed_actions is None:
+                g.create_dataset("actions", data=ep.actions.astype(np.float32))
+            else:  # as collect writes it: what ran (replayable), and the labels apart
+                g.create_dataset("actions", data=ep.executed_actions.astype(np.float32))
+                g.create_dataset("expert_actions", data=ep.actions.astype(np.float32))
             g.create_dataset("rewards", data=ep.rewards.astype(np.float32))
             g.create_dataset("terminated", data=np.zeros(ep.length, bool))
             g.create_dataset("truncated", data=np.zeros(ep.length, bool))

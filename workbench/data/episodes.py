@@ -26,15 +26,20 @@ GRIPPER_INDEX = 9
 class Episode:
     """One demonstration: ``obs[k]`` has T+1 rows (the reset observation, then one per step),
     ``actions`` and ``rewards`` have T rows. ``rewards[t]`` is the sparse task reward
-    received after ``actions[t]``."""
+    received after ``actions[t]``. Under a DART perturbation (``collect --perturb``) the robot
+    ran ``executed_actions`` and ``actions`` are the expert's labels for the same states."""
 
     obs: dict[str, np.ndarray]
-    actions: np.ndarray
+    actions: np.ndarray  # the imitation targets: the expert's clean commands
     rewards: np.ndarray
     episode_id: int = 0
+    executed_actions: np.ndarray | None = None  # what ran, where a perturbation made it differ
 
     def __post_init__(self) -> None:
         t = len(self.actions)
+        if self.executed_actions is not None and self.executed_actions.shape != self.actions.shape:
+            raise ValueError(f"episode {self.episode_id}: executed_actions must have shape {self.actions.shape}, "
+                             f"got {self.executed_actions.shape}")
         if self.actions.ndim != 2 or self.actions.shape[1] != ACTION_DIM:
             raise ValueError(f"episode {self.episode_id}: actions must have shape (T, {ACTION_DIM}), got {self.actions.shape}")
         if self.rewards.shape != (t,):

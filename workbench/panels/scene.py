@@ -221,9 +221,9 @@ class SceneSession:
                  "reload_models", "_call")
 
     def _loop(self) -> None:
-        import torch
+        from workbench.runners.actors import set_torch_threads
 
-        torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
+        set_torch_threads(self.device)
         try:
             self._reload_models(self.run_dir)
             self._reset(self.settings)

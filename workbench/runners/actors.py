@@ -95,6 +95,9 @@ def actor_depth_resolution(actor) -> int | None:
 
 
 def set_torch_threads(device: str) -> None:
-    """Two cores here: one intra-op thread per core, no oversubscription with the sim."""
+    """The thread policy's torch threads (workbench/threads.py): the cores shared among the
+    workbench's live processes, never more than are idle."""
+    from workbench import threads
+
     if str(device).startswith("cpu"):
-        torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
+        torch.set_num_threads(threads.torch_threads(max(1, min(2, torch.get_num_threads()))))

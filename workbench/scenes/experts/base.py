@@ -10,6 +10,18 @@ the previous mode has finished); ``done`` turns true once the expert has finishe
 Diversity: :class:`NoiseConfig` adds bounded Gaussian noise to the base and arm channels and
 draws a per-episode speed factor; the gripper channel is never noised (a flipped sign would
 drop the object). Noise is seeded (``reset(env, seed)``), so a collection is reproducible.
+
+Perturbation (DART, Laskey et al. 2017): imitation learned from clean demonstrations never sees
+the states its own small errors lead to, so it cannot correct them (measured on pick: the
+learned arm folded back into the tuck with the wrist roll drifting 0.5-0.9 rad off, 10 of 20
+failures). With ``perturb_std`` > 0 the *executed* action gets short bursts of a constant random offset on
+the channels the expert is driving (a burst starts with probability ``perturb_rate`` a step and
+lasts ``perturb_steps``), which push the robot off the expert's path, while
+:attr:`ExpertBase.label` keeps the expert's clean command for that state: the closed-loop expert
+then demonstrates the correction. Bursts rather than a continuous offset, since the experts'
+fine stages (a 1.5 cm descent tolerance) must still converge between them: a continuous
+Ornstein-Uhlenbeck offset of std 0.3 failed every pick ("descend: over 120 steps"). The dataset records both
+(``actions`` as executed, so a replay reproduces the run; ``expert_actions`` as labels).
 """
 from __future__ import annotations
 
@@ -40,6 +52,12 @@ class NoiseConfig:
     """Each noise sample is clipped to +-bound."""
     speed_range: tuple[float, float] = (1.0, 1.0)
     """Per-episode speed factor drawn uniformly from this range (scales arm and base speeds)."""
+    perturb_std: float = 0.0
+    """Std of each burst's constant offset added to the executed action (never to the label)."""
+    perturb_rate: float = 0.03
+    """Probability a step that a burst starts (when none is running)."""
+    perturb_steps: int = 6
+    """Steps a burst lasts."""
 
     @classmethod
     def diverse(cls) -> "NoiseConfig":
@@ -105,6 +123,11 @@ class ExpertBase:
 
     def reset(self, env, seed: int | None = None) -> None:
         self.rng = np.random.default_rng(self.seed if seed is None else [self.seed, int(seed)])
+        # the perturbation has its own stream: turning it on leaves the speed and noise draws alone
+        self._perturb_rng = np.random.default_rng([7, self.seed, int(seed or 0)])
+        self._offset = np.zeros(ACTION_DIM)
+        self._burst_left = 0
+        self.label = None
         lo, hi = self.noise.speed_range
         self.speed = float(self.rng.uniform(lo, hi))
         self._done = False
@@ -116,12 +139,24 @@ class ExpertBase:
 
     # ------------------------------------------------------------------ helpers
     def noisy(self, action: np.ndarray, base_moving: bool, arm_moving: bool) -> np.ndarray:
+        """The action to execute: ``action`` plus the diversity noise and the perturbation on the
+        channels that move. ``self.label`` becomes the clean ``action`` (the imitation target)."""
+        self.label = np.clip(action, -1.0, 1.0).astype(np.float32)
         a = action.copy()
         n = self.noise
         if base_moving and n.base_std > 0:
             a[0:2] += np.clip(self.rng.normal(0, n.base_std, 2), -n.bound, n.bound)
         if arm_moving and n.arm_std > 0:
             a[2:9] += np.clip(self.rng.normal(0, n.arm_std, 7), -n.bound, n.bound)
+        if n.perturb_std > 0:
+            if self._burst_left == 0 and self._perturb_rng.random() < n.perturb_rate:
+                self._burst_left = n.perturb_steps
+                self._offset = self._perturb_rng.normal(0.0, n.perturb_std, ACTION_DIM)
+            if self._burst_left > 0:
+                self._burst_left -= 1
+                active = np.zeros(ACTION_DIM, bool)
+                active[0:2], active[2:9] = base_moving, arm_moving  # the gripper channel: never
+                a = a + np.where(active, self._offset, 0.0)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
     def arm_step(self, q: np.ndarray, goal: np.ndarray, max_speed: float = 1.0) -> np.ndarray:
@@ -132,6 +167,15 @@ class ExpertBase:
         peak = float(np.max(np.abs(err)))
         # scale the whole step (not joint by joint) so the arm moves on a straight joint-space line
         return err * (min(1.0, lim / peak) if peak > 0 else 1.0)
+
+
+def act_labelled(policy, env) -> tuple[np.ndarray, np.ndarray]:
+    """One step of an expert or oracle composition: (action to execute, imitation label). The
+    label is the clean command where the policy perturbed its action, else the action itself."""
+    policy.label = None
+    action = policy.act(env)
+    label = getattr(policy, "label", None)
+    return action, (action if label is None else label)
 
 
 def arm_error(env, goal: np.ndarray) -> float:

@@ -22,7 +22,7 @@ import numpy as np
 from mani_skill.utils.registration import register_env
 
 from workbench.scenes import tasks
-from workbench.scenes.experts.base import NoiseConfig, compose_action
+from workbench.scenes.experts.base import NoiseConfig, act_labelled, compose_action
 
 ANY_EPISODE_ENV_ID = "workbench/AnyEpisode-v0"
 #: reset option key that selects the episode kind (a behaviour mode or a task name)
@@ -139,7 +139,9 @@ class OracleComposition:
                 continue
             self._mode_steps += 1
             self.skills.append(mode)
-            return ex.act(env)
+            action, self.label = act_labelled(ex, env)
+            return action
         self.skills.append(self.sequence[min(self.index, len(self.sequence) - 1)])
         holding = env.unwrapped.is_holding()
+        self.label = None
         return compose_action(0.0, 0.0, np.zeros(7), -1.0 if holding else 1.0)
