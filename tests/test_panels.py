@@ -39,11 +39,20 @@ def test_sanitize_name_length_and_charset():
 
 
 # ------------------------------------------------------------------------------------ run folders
-def test_run_dir_inside_runs_is_accepted(tmp_path):
+def test_run_dir_inside_runs_is_accepted_resolved_and_never_created(tmp_path):
     runs = tmp_path / "runs"
     (runs / "a").mkdir(parents=True)
-    assert check_run_dir(runs / "a", runs_root=runs) == runs / "a"
-    assert check_run_dir(runs / "new" / "deeper", runs_root=runs) == runs / "new" / "deeper"
+    assert check_run_dir(runs / "a", runs_root=runs) == (runs / "a").resolve()
+    with pytest.raises(ValueError, match="no such folder"):  # a visitor cannot create folders
+        check_run_dir(runs / "new" / "deeper", runs_root=runs)
+    assert not (runs / "new").exists()
+    # the resolved folder is what the page keeps: re-pointing the link afterwards changes nothing
+    (runs / "b").mkdir()
+    (runs / "link").symlink_to(runs / "a")
+    opened = check_run_dir(runs / "link", runs_root=runs)
+    (runs / "link").unlink()
+    (runs / "link").symlink_to(tmp_path)
+    assert opened == (runs / "a").resolve()
 
 
 def test_run_dir_outside_runs_is_refused(tmp_path):
@@ -62,7 +71,7 @@ def test_run_dir_from_command_line_may_be_anywhere(tmp_path):
     runs = tmp_path / "runs"
     runs.mkdir()
     cli = tmp_path / "elsewhere"
-    assert check_run_dir(cli, cli_run_dir=cli, runs_root=runs) == cli
+    assert check_run_dir(cli, cli_run_dir=cli, runs_root=runs) == cli.resolve()
     with pytest.raises(ValueError):
         check_run_dir(tmp_path / "other", cli_run_dir=cli, runs_root=runs)
 

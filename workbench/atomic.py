@@ -16,9 +16,47 @@ def atomic_write_text(path: Path | str, text: str) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # a failed write or rename leaves nothing behind
+        raise
 
 
 def atomic_write_json(path: Path | str, obj) -> None:
     atomic_write_text(path, json.dumps(obj, indent=1))
+
+
+def check_output_file(path: Path | str, flag: str) -> Path:
+    """Validate an output file path before any work starts: one-line errors for a folder, a
+    parent that is a file, or a parent that cannot be written."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{flag} {path}: is a folder, expected a file path")
+    parent = path.parent if str(path.parent) else Path(".")
+    probe = parent
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise ValueError(f"{flag} {path}: {probe} is a file, expected a folder")
+    if probe.exists() and not os.access(probe, os.W_OK):
+        raise ValueError(f"{flag} {path}: {probe} is not writable")
+    return path
+
+
+def check_run_dir(path: Path | str, flag: str = "--run-dir", must_exist: bool = True) -> Path:
+    """A run folder flag: one-line errors for a file in its place, or a missing folder."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{flag} {path}: is a file, expected a run folder")
+    if must_exist and not path.exists():
+        raise FileNotFoundError(f"{flag} {path}: no such folder")
+    return path
+
+
+def check_positive(flag: str, value, minimum: int = 1):
+    """A count flag where 0 (or less) is meaningless: a one-line error instead of a default."""
+    if value is not None and value < minimum:
+        raise ValueError(f"{flag} must be >= {minimum}, got {value}")
+    return value

@@ -39,6 +39,11 @@ def _available() -> dict[str, tuple[object, type]]:
     return out
 
 
+def _one_line(exc: BaseException) -> str:
+    text = str(exc) or exc.__class__.__name__
+    return " ".join(text.split())
+
+
 def main(argv: list[str] | None = None) -> int:
     verbs = _available()
     args = tyro.extras.subcommand_cli_from_dict({v: cls for v, (_, cls) in verbs.items()}, args=argv,
@@ -50,8 +55,10 @@ def main(argv: list[str] | None = None) -> int:
 
                 threads.apply(verb)  # before torch, OpenMP or lavapipe start (see workbench/threads.py)
                 mod.run(args)
-            except (ValueError, FileNotFoundError, FileExistsError) as exc:
-                print(f"workbench: error: {exc}", file=sys.stderr)
+            except (ValueError, OSError) as exc:
+                # every bad file or flag is raised as one of these with the file or flag named
+                # (OSError: FileNotFoundError, FileExistsError, IsADirectoryError, PermissionError, ...)
+                print(f"workbench: error: {_one_line(exc)}", file=sys.stderr)
                 return 2
             return 0
     raise AssertionError("unreachable: tyro returned an unknown dataclass")

@@ -48,6 +48,9 @@ def run(args: CollectArgs) -> None:
     from workbench.data.collect import SCALES, CollectConfig, collect
     from workbench.scenes.tasks import BEHAVIOR_MODES, TASK_ENV_IDS
 
+    from workbench.atomic import check_run_dir
+
+    check_run_dir(args.run_dir, must_exist=False)
     preset = SCALES[args.scale]
     valid = tuple(TASK_ENV_IDS) if args.full_task else BEHAVIOR_MODES
     modes = tuple(args.modes) if args.modes else valid

@@ -30,8 +30,11 @@ def run(args: DataArgs) -> None:
     from workbench.data.stats import dataset_stats, format_stats
     from workbench.atomic import atomic_write_json
 
-    if not args.run_dir.exists():
-        raise FileNotFoundError(f"--run-dir {args.run_dir}: no such folder")
+    from workbench.atomic import check_output_file, check_run_dir
+
+    check_run_dir(args.run_dir)
+    if args.json_out is not None:
+        check_output_file(args.json_out, "--json-out")
     if args.json_out is not None and args.json_out.exists():
         raise FileExistsError(f"--json-out {args.json_out}: exists (choose a new path)")
     path = find_full_task_trajectory(args.run_dir) if args.full_task else find_trajectory(args.run_dir)

@@ -69,20 +69,23 @@ class EvalArgs:
 def run(args: EvalArgs) -> None:
     from workbench.evaluation import MODE_MAX_STEPS, MODES, EvalSpec, layouts_of_run
 
-    if args.seeds < 1:
-        raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
-    if args.workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    if not args.run_dir.exists():
-        raise FileNotFoundError(f"--run-dir {args.run_dir}: no such folder")
+    from workbench.atomic import check_output_file, check_positive, check_run_dir
+
+    for flag, value in (("--seeds", args.seeds), ("--workers", args.workers), ("--episodes", args.episodes),
+                        ("--max-steps", args.max_steps), ("--num-layouts", args.num_layouts),
+                        ("--num-candidates", args.num_candidates), ("--execute-horizon", args.execute_horizon)):
+        check_positive(flag, value)
+    check_positive("--episode-seed-start", args.episode_seed_start, 0)
+    check_run_dir(args.run_dir)
+    check_output_file(args.out, "--out")
     episodes, max_steps = SCALES[args.scale]
     if args.task in MODES:
         max_steps = MODE_MAX_STEPS
     spec = EvalSpec(task=args.task, method=args.method, seeds=list(range(args.seeds)),
-                    episodes=args.episodes or episodes, num_targets=args.num_targets,
+                    episodes=episodes if args.episodes is None else args.episodes, num_targets=args.num_targets,
                     episode_seed_start=args.episode_seed_start, unseen_layouts=args.unseen_layouts,
                     num_layouts=args.num_layouts or layouts_of_run(args.run_dir) or 4,
-                    max_steps=args.max_steps or max_steps, scale=args.scale, label=args.name)
+                    max_steps=max_steps if args.max_steps is None else args.max_steps, scale=args.scale, label=args.name)
     results = evaluate_method(spec, args.run_dir, out=args.out, video=args.video, device=args.device,
                               num_candidates=args.num_candidates, execute_horizon=args.execute_horizon,
                               grasp_mode=args.grasp_mode, progress=args.progress, workers=args.workers)

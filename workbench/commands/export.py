@@ -89,8 +89,9 @@ def _export_with_scene(args: ExportArgs, stem: str) -> list[Path]:
 
 
 def run(args: ExportArgs) -> None:
-    if not args.run_dir.exists():
-        raise FileNotFoundError(f"--run-dir {args.run_dir}: no such folder")
+    from workbench.atomic import check_run_dir
+
+    check_run_dir(args.run_dir)
     if args.num_candidates < 1 or args.decisions < 1:
         raise ValueError("--num-candidates and --decisions must be >= 1")
     from workbench.panels.export import sanitize_name

@@ -104,8 +104,9 @@ def run(args: TrainCriticArgs) -> None:
     from workbench.models.train_critic import output_dir, train_critic
 
     run_dir = Path(args.run_dir)
-    if not run_dir.is_dir():
-        raise FileNotFoundError(f"--run-dir {run_dir}: no such folder")
+    from workbench.atomic import check_run_dir
+
+    check_run_dir(run_dir)
     if args.device == "cuda" and not torch.cuda.is_available():
         raise ValueError("--device cuda: no CUDA device is available here")
     policy_dir = run_dir / "policy"

@@ -184,10 +184,11 @@ def render_episode(env, demo: dict) -> dict | None:
     return dict(obs={k: np.stack([f[k] for f in frames]) for k in frames[0]}, rewards=np.array(rewards, np.float32))
 
 
-def _write_shard(path: Path, episodes: list[dict], env_info: dict) -> None:
-    """Write one shard (ManiSkill trajectory layout) to a temp name, then rename."""
+def _write_shard(path: Path, episodes: list[dict], env_info: dict, attempts: int) -> None:
+    """Write one shard (ManiSkill trajectory layout) to a temp name, then rename. The json also
+    keeps the expert's attempts, so a resumed collection still reports every shard's statistics."""
     tmp = path.with_name(path.stem + f".tmp{os.getpid()}.h5")
-    meta = {"env_info": env_info, "episodes": []}
+    meta = {"env_info": env_info, "episodes": [], "expert_attempts": int(attempts)}
     with h5py.File(tmp, "w") as f:
         for i, ep in enumerate(episodes):
             g = f.create_group(f"traj_{i}")
@@ -261,7 +262,7 @@ def collect_shard(shard: Shard) -> dict:
     env_info = dict(env_id=ANY_EPISODE_ENV_ID, max_episode_steps=5000,
                     env_kwargs=dict(kw, control_mode="pd_joint_delta_pos", sim_backend="physx_cpu",
                                     render_backend="sapien_cpu", reward_mode="sparse"))
-    _write_shard(Path(shard.path), kept, env_info)
+    _write_shard(Path(shard.path), kept, env_info, attempts)
     return dict(kind=shard.kind, kept=len(kept), attempts=attempts, steps=steps)
 
 
@@ -313,6 +314,11 @@ def collect(cfg: CollectConfig, progress: bool = True) -> Path:
         s.cfg = cfg_dict
     todo = [s for s in shards if not _is_complete(Path(s.path))]
     stats = {k: [0, 0] for k in cfg.modes}
+    for s in shards:  # finished before a kill: their statistics are in their json
+        if s not in todo:
+            meta = json.loads(Path(s.path).with_suffix(".json").read_text())
+            stats[s.kind][0] += len(meta["episodes"])
+            stats[s.kind][1] += int(meta.get("expert_attempts", len(meta["episodes"])))
     t0 = time.time()
     bar = tqdm(total=sum(s.demos for s in shards), initial=sum(s.demos for s in shards if s not in todo),
                desc="collect", unit="demo", disable=not progress)

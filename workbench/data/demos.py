@@ -59,6 +59,24 @@ def _open(path: Path) -> h5py.File:
         raise ValueError(f"{path}: not a readable HDF5 trajectory file ({exc.__class__.__name__}: {exc})") from None
 
 
+def read_trajectory_meta(path: Path | str) -> dict | None:
+    """The json beside a trajectory h5 (None if there is none), checked for its ``episodes`` list:
+    a one-line error naming the file otherwise."""
+    meta_path = Path(path).with_suffix(".json")
+    if not meta_path.exists():
+        return None
+    try:
+        meta = json.loads(meta_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{meta_path}: not valid JSON ({exc})") from None
+    if not isinstance(meta, dict) or not isinstance(meta.get("episodes"), list):
+        raise ValueError(f"{meta_path}: expected a ManiSkill trajectory json with an 'episodes' list")
+    for e in meta["episodes"]:
+        if not isinstance(e, dict) or "episode_id" not in e:
+            raise ValueError(f"{meta_path}: every entry of 'episodes' needs an 'episode_id'")
+    return meta
+
+
 def load_episodes(path: Path | str, depth_shape: tuple[int, int] | None = None,
                   episode_ids: list[int] | None = None, state_keys=STATE_KEYS) -> list[Episode]:
     """Episodes of one trajectory file, without behaviour labels.
@@ -67,7 +85,7 @@ def load_episodes(path: Path | str, depth_shape: tuple[int, int] | None = None,
     the depth keys with that shape (one-line error naming the key).
     """
     path = Path(path)
-    meta = json.loads(path.with_suffix(".json").read_text()) if path.with_suffix(".json").exists() else None
+    meta = read_trajectory_meta(path)
     eps = []
     with _open(path) as f:
         ids = episode_ids
@@ -103,7 +121,9 @@ def load_episodes(path: Path | str, depth_shape: tuple[int, int] | None = None,
 
 def load_behavior_labels(path: Path | str) -> dict[int, str]:
     """episode_id -> hidden behaviour label. Baselines and diagnostics only: the method never calls this."""
-    meta = json.loads(Path(path).with_suffix(".json").read_text())
+    meta = read_trajectory_meta(path)
+    if meta is None:
+        raise FileNotFoundError(f"{Path(path).with_suffix('.json')}: trajectory metadata missing")
     return {int(e["episode_id"]): e[LABEL_KEY] for e in meta["episodes"] if LABEL_KEY in e}
 
 

@@ -17,7 +17,6 @@ ratio that the start distribution of B misses where A ends.
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -60,10 +59,11 @@ class Overlap:
 def _read_states(path: Path) -> tuple[dict[int, str], dict[int, tuple[np.ndarray, np.ndarray, int]], np.ndarray]:
     """episode id -> label, id -> (first state, last state, length), and the per-dimension std of
     the state over all steps; one-line errors."""
-    meta_path = path.with_suffix(".json")
-    if not meta_path.exists():
-        raise FileNotFoundError(f"{meta_path}: trajectory metadata missing")
-    meta = json.loads(meta_path.read_text())
+    from workbench.data.demos import read_trajectory_meta
+
+    meta = read_trajectory_meta(path)
+    if meta is None:
+        raise FileNotFoundError(f"{path.with_suffix('.json')}: trajectory metadata missing")
     labels = {int(e["episode_id"]): e.get(LABEL_KEY) for e in meta["episodes"]}
     out, total, total_sq, rows = {}, 0.0, 0.0, 0
     try:

@@ -170,12 +170,30 @@ def load_checkpoint(path: Path | str, device: torch.device | str = "cpu", kind: 
         raise ValueError(f"{folder / CONFIG_FILE}: checkpoint format {meta.get('format')}, expected {FORMAT_VERSION}")
     if kind is not None and meta.get("kind") != kind:
         raise ValueError(f"{folder}: checkpoint of kind '{meta.get('kind')}', expected '{kind}'")
+    missing = [k for k in ("kind", "step", "config", "tensors") if k not in meta]
+    if missing:
+        raise ValueError(f"{folder / CONFIG_FILE}: checkpoint config lacks {', '.join(repr(k) for k in missing)}")
     dev = str(device)
-    tensors = {name: load_file(str(folder / f"{name}.safetensors"), device=dev) for name in meta["tensors"]}
+    tensors = {name: _load_tensors(folder / f"{name}.safetensors", dev) for name in meta["tensors"]}
     opt = None
     if (folder / "optimizer.json").is_file():
         # on the CPU: ``optimizer.load_state_dict`` moves each tensor where its parameter lives
         # (and keeps Adam's step counters on the CPU where the non-fused kernels want them)
-        opt = optimizer_state_from_files(load_file(str(folder / "optimizer.safetensors"), device="cpu"),
-                                         json.loads((folder / "optimizer.json").read_text()))
+        try:
+            opt_meta = json.loads((folder / "optimizer.json").read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{folder / 'optimizer.json'}: not valid JSON ({exc})") from None
+        opt = optimizer_state_from_files(_load_tensors(folder / "optimizer.safetensors", "cpu"), opt_meta)
     return Checkpoint(folder, meta["kind"], int(meta["step"]), meta["config"], tensors, opt, meta.get("extra", {}))
+
+
+def _load_tensors(path: Path, device: str) -> dict[str, torch.Tensor]:
+    """One safetensors file; a missing, truncated or corrupted one is a one-line error naming it."""
+    from safetensors import SafetensorError
+
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: tensor file of the checkpoint missing")
+    try:
+        return load_file(str(path), device=device)
+    except (SafetensorError, OSError, RuntimeError) as exc:
+        raise ValueError(f"{path}: unreadable safetensors file ({exc})") from None

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from workbench.panels.scene import SELECTORS, DecisionView, SceneSession
+from workbench.panels.scene import MAX_CANDIDATES, SELECTORS, DecisionView, SceneSession
 
 CHOSEN_RGB = (222, 45, 190)  # magenta: outside the viridis range, readable on the grey floor
 NO_SCORE_RGB = (90, 150, 220)
@@ -115,7 +115,7 @@ class CandidatesPanel:
             self.summary = server.gui.add_markdown("*no decision yet*")
             self.selector = server.gui.add_button_group("Selector", list(SELECTORS),
                                                         hint="re-runs the choice on the same candidates")
-            self.num_candidates = server.gui.add_number("Candidates K", app.session.num_candidates, min=1, max=64,
+            self.num_candidates = server.gui.add_number("Candidates K", app.session.num_candidates, min=1, max=MAX_CANDIDATES,
                                                         step=1, hint="applies from the next decision")
             self.show_base = server.gui.add_checkbox("Base paths", True)
             self.show_ee = server.gui.add_checkbox("End-effector paths", True)

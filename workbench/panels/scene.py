@@ -135,6 +135,10 @@ def critic_for_selector(models: LoadedModels, selector: str):
 
 
 # ------------------------------------------------------------------------------------ session
+#: the most candidate chunks a decision of the page samples (the K field's bound, enforced here)
+MAX_CANDIDATES = 64
+
+
 class SceneSession:
     """One env + agent shared by every browser tab, driven by a worker thread."""
 
@@ -321,7 +325,8 @@ class SceneSession:
             self._set_message(f"selector {selector}")
 
     def _cmd_set_num_candidates(self, k: int) -> None:
-        self.num_candidates = max(1, int(k))
+        # bounded here, not only by the browser's number field: a websocket client can send anything
+        self.num_candidates = int(np.clip(int(k), 1, MAX_CANDIDATES))
         self._build_agents()
         self._set_message(f"K = {self.num_candidates} from the next decision")
 

@@ -21,16 +21,21 @@ RUNS_ROOT = Path("runs")
 def check_run_dir(requested: Path | str, cli_run_dir: Path | str | None = None, runs_root: Path | str = RUNS_ROOT
                   ) -> Path:
     """The run folder to open: the one given on the command line, or one inside ``runs_root``
-    (symlinks resolved, so ``runs/x -> /etc`` does not get out). Raises a one-line ValueError."""
+    (symlinks resolved, so ``runs/x -> /etc`` does not get out). The *resolved* path is returned:
+    a symlink re-pointed after the check cannot send later writes elsewhere. The folder must
+    exist: a visitor opens runs, never creates folders. Raises a one-line ValueError."""
     req = Path(requested).expanduser()
-    if cli_run_dir is not None and req.resolve() == Path(cli_run_dir).expanduser().resolve():
-        return req
-    root = Path(runs_root).resolve()
     target = req.resolve()
+    if cli_run_dir is not None and target == Path(cli_run_dir).expanduser().resolve():
+        return target
+    root = Path(runs_root).resolve()
     if target == root or root not in target.parents:
         raise ValueError(f"run folder {str(requested)!r} is outside {runs_root}/ (only folders given on the "
                          "command line may be elsewhere)")
-    return req
+    if not target.is_dir():
+        raise ValueError(f"run folder {str(requested)!r}: no such folder under {runs_root}/ "
+                         "(create runs with `workbench collect` or `workbench serve --run-dir`)")
+    return target
 
 
 class WorkbenchApp:
@@ -111,7 +116,6 @@ class WorkbenchApp:
         except ValueError as exc:
             self.run_msg.content = f"⚠️ {exc}"
             return
-        run.mkdir(parents=True, exist_ok=True)
         self.run_dir = run
         self.run_msg.content = f"opened `{run}`"
         self.session.submit("reload_models", run)
@@ -165,8 +169,11 @@ class WorkbenchApp:
         self.session.start()
         return self
 
+    #: the address to print instead of the server's own (set behind a token gate)
+    public_url: str | None = None
+
     def url(self) -> str:
-        return f"http://{self.host}:{self.server.get_port()}"
+        return self.public_url or f"http://{self.host}:{self.server.get_port()}"
 
     def serve_forever(self) -> None:
         print(f"workbench: serving {self.run_dir} at {self.url()} (ctrl-c to stop)", flush=True)

@@ -18,7 +18,6 @@ embedding of the (true or predicted) skill gives the action. Checkpoint:
 """
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Sequence
@@ -142,7 +141,11 @@ def load_skill_labels(path: Path | str, episodes: Sequence[Episode]) -> dict[int
     import h5py
 
     path = Path(path)
-    meta = json.loads(path.with_suffix(".json").read_text())
+    from workbench.data.demos import read_trajectory_meta
+
+    meta = read_trajectory_meta(path)
+    if meta is None:
+        raise FileNotFoundError(f"{path.with_suffix('.json')}: trajectory metadata missing")
     by_id = {int(e["episode_id"]): e for e in meta["episodes"]}
     out = {}
     with h5py.File(path, "r") as f:
