@@ -223,18 +223,20 @@ def evaluate(spec: EvalSpec, make_actor: Callable, make_env: Callable, eval_dir:
     from tqdm.auto import tqdm
 
     eval_dir = Path(eval_dir)
+    t0 = time.time() if started is None else started
+    todo = [(s, j) for s in spec.seeds for j in range(spec.episodes) if read_record(episode_path(eval_dir, s, j)) is None]
+    if only is not None:
+        wanted = set(map(tuple, only))
+        todo = [p for p in todo if p in wanted]
+    # the models load before anything is written: a run without them (or with a broken
+    # checkpoint) is a one-line error that leaves no eval folder behind
+    actor, own_env = (make_actor() if todo else None), env is None
     atomic_write_json(eval_dir / "spec.json", {"name": spec.name, "task": spec.task, "method": spec.method,
                                                "seeds": spec.seeds, "episodes": spec.episodes,
                                                "num_targets": spec.num_targets, "max_steps": spec.max_steps,
                                                "episode_seed_start": spec.episode_seed_start,
                                                "unseen_layouts": spec.unseen_layouts, "num_layouts": spec.num_layouts,
                                                "actor": actor_info or {}, **spec.extra})
-    t0 = time.time() if started is None else started
-    todo = [(s, j) for s in spec.seeds for j in range(spec.episodes) if read_record(episode_path(eval_dir, s, j)) is None]
-    if only is not None:
-        wanted = set(map(tuple, only))
-        todo = [p for p in todo if p in wanted]
-    actor, own_env = None, env is None
     bar = tqdm(total=len(spec.seeds) * spec.episodes, initial=len(spec.seeds) * spec.episodes - len(todo),
                desc=spec.name, disable=not progress, unit="ep", dynamic_ncols=True)
     wins = 0

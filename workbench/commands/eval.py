@@ -122,8 +122,10 @@ def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = 
         return make_env(spec.task, layout_seed=spec.episode(0)[0], obs_mode="depth" if depth else "state_dict",
                         num_targets=spec.num_targets, depth_resolution=res or 64, grasp_mode=grasp_mode)
 
+    from workbench import threads
+
     info = {"policy_run_dir": str(src), "num_candidates": num_candidates, "execute_horizon": execute_horizon,
-            "grasp_mode": grasp_mode, "device": device}
+            "grasp_mode": grasp_mode, "device": device, "threads": threads.as_dict()}
     return evaluate(spec, make_actor, make_task_env, Path(run_dir) / "eval" / spec.name, out=out, video=video,
                     progress=progress, run_dir=run_dir, actor_info=info, env=env, only=only, started=started)
 

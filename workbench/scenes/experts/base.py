@@ -138,9 +138,10 @@ class ExpertBase:
         raise NotImplementedError
 
     # ------------------------------------------------------------------ helpers
-    def noisy(self, action: np.ndarray, base_moving: bool, arm_moving: bool) -> np.ndarray:
+    def noisy(self, action: np.ndarray, base_moving: bool, arm_moving: bool, turning: bool = False) -> np.ndarray:
         """The action to execute: ``action`` plus the diversity noise and the perturbation on the
-        channels that move. ``self.label`` becomes the clean ``action`` (the imitation target)."""
+        channels that move (``turning``: the base turns in place, so only its turn rate is
+        perturbed). ``self.label`` becomes the clean ``action`` (the imitation target)."""
         self.label = np.clip(action, -1.0, 1.0).astype(np.float32)
         a = action.copy()
         n = self.noise
@@ -156,6 +157,7 @@ class ExpertBase:
                 self._burst_left -= 1
                 active = np.zeros(ACTION_DIM, bool)
                 active[0:2], active[2:9] = base_moving, arm_moving  # the gripper channel: never
+                active[1] |= turning
                 a = a + np.where(active, self._offset, 0.0)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 

@@ -100,4 +100,7 @@ class NavigationExpert(ExpertBase):
                 v = min(vmax, v_stop) * np.cos(err) ** 2
             omega = float(np.clip(2.5 * err, -self.max_turn, self.max_turn))
         action = compose_action(v, omega, arm, gripper)
-        return self.noisy(action, base_moving=not self._final_turn and v > 0.05, arm_moving=False)
+        moving = not self._final_turn and v > 0.05
+        # turning in place (the final turn, or before driving on): perturb the turn only, which the
+        # turn corrects (a push off the stand position would not be, and the demo would fail)
+        return self.noisy(action, base_moving=moving, arm_moving=False, turning=not moving)
