@@ -46,6 +46,8 @@ def test_resume_keeps_finished_shards(killed_then_resumed):
     assert find_trajectory(run) == path
     seeds = json.loads((run / "demos" / "episode_seeds.json").read_text())
     assert len(seeds["train_episode_seeds"]["nav_to_place"]) == 2
+    kept, attempts = seeds["expert_stats"]["nav_to_place"]
+    assert kept == 2 and attempts >= 2  # the shard finished before the kill still counts
 
 
 def test_round_trip_loader_has_no_labels(killed_then_resumed):

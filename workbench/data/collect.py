@@ -49,10 +49,12 @@ EVAL_SEED_START = 100_000_000
 ATTEMPTS_PER_DEMO = 4  # seed budget per kept demo in a shard (experts that fail use up a seed)
 
 SCALES = {
-    "smoke": dict(per_mode=2, num_layouts=2, shard_size=1, depth=True, perturb=0.0),
+    # perturb: DART bursts of std 0.3 (experts/base.py). Measured on pick (100 demos, 4k steps of
+    # 64, 20 held-out starts): 6/20 learned successes from clean demos, 19/20 from perturbed ones
+    "smoke": dict(per_mode=2, num_layouts=2, shard_size=1, depth=True, perturb=0.3),
     # state only (the cpu policies read no images, see the README); ~1.5-3 s a demo per worker
-    "cpu": dict(per_mode=100, num_layouts=50, shard_size=5, depth=False, perturb=0.0),
-    "paper": dict(per_mode=6400, num_layouts=1000, shard_size=20, depth=True, perturb=0.0),
+    "cpu": dict(per_mode=100, num_layouts=50, shard_size=5, depth=False, perturb=0.3),
+    "paper": dict(per_mode=6400, num_layouts=1000, shard_size=20, depth=True, perturb=0.3),
 }
 
 
