@@ -57,7 +57,7 @@ TASKS = ("nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place")
 #: their sub-task envs from that sub-task's start distribution.
 MODES = ("nav_to_pick", "pick", "open_drawer", "pick_from_drawer", "nav_to_place", "place")
 #: Step limit of a behaviour-mode episode: the sub-task envs' registered limit.
-MODE_MAX_STEPS = 600
+MODE_MAX_STEPS = 1200
 RESULT_KEYS = ("schema", "task", "method", "scale", "seeds", "episodes_per_seed", "success_rate_mean",
                "success_rate_std", "per_seed", "episodes")
 

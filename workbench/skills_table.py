@@ -5,7 +5,7 @@ uncertainty critic, one BC skill per mode) with the stages of :mod:`workbench.ex
 then runs each (mode, method, split) cell as a ``workbench eval --task <mode>``: the method
 starts from that sub-task's start distribution (held-out start states: episode seeds from
 ``EVAL_EPISODE_SEED_START``, disjoint from the demos' seed blocks) and succeeds when the
-sub-task's own check holds (the step limit is the sub-task envs' 600). Splits: the training
+sub-task's own check holds (the step limit is the sub-task envs' 1200, twice the experts'). Splits: the training
 layouts (new placements in the houses the demos came from) and unseen layouts (houses never
 trained on). Every cell reports successes / episodes and a 95 % Wilson interval; failed
 episodes keep the sub-task env's failure reason, summarised per cell.

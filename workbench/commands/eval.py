@@ -24,7 +24,7 @@ class EvalArgs:
     task: Literal["nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place", "nav_to_pick", "pick", "open_drawer",
                   "pick_from_drawer", "nav_to_place", "place"] = "nav-pick-nav-place"
     """Task to evaluate, or one behaviour mode (run in its sub-task env from that sub-task's start
-    distribution; success is the sub-task's own check, the step limit 600)."""
+    distribution; success is the sub-task's own check, the step limit 1200, twice the experts')."""
     method: Literal["ours", "single", "random", "softmax", "oracle-expert", "oracle-bc", "skill-transformer"] = "ours"
     """ours: K candidates + uncertainty critic; single: 1 candidate, no critic; random: K, random pick;
     softmax: K + softmax-trained critic; oracle-expert / oracle-bc: privileged plan + experts / BC skills;

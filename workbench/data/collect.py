@@ -322,6 +322,7 @@ def collect(cfg: CollectConfig, progress: bool = True) -> Path:
             stats[s.kind][0] += len(meta["episodes"])
             stats[s.kind][1] += int(meta.get("expert_attempts", len(meta["episodes"])))
     t0 = time.time()
+    resumed = sum(v[0] for v in stats.values())
     bar = tqdm(total=sum(s.demos for s in shards), initial=sum(s.demos for s in shards if s not in todo),
                desc="collect", unit="demo", disable=not progress)
 
@@ -329,7 +330,7 @@ def collect(cfg: CollectConfig, progress: bool = True) -> Path:
         stats[res["kind"]][0] += res["kept"]
         stats[res["kind"]][1] += res["attempts"]
         bar.update(res["kept"])
-        rate = sum(v[0] for v in stats.values()) / max(time.time() - t0, 1e-6)
+        rate = (sum(v[0] for v in stats.values()) - resumed) / max(time.time() - t0, 1e-6)
         bar.set_postfix_str(f"{rate:.2f} demo/s " + " ".join(f"{k}:{v[0]}/{v[1]}" for k, v in stats.items() if v[1]))
 
     workers = threads.workers(cfg.workers)

@@ -207,7 +207,11 @@ class NavOpenPickNavPlaceEnv(_Rearrange):
 # ---------------------------------------------------------------------------------- sub-task envs
 class _SubTask(_Rearrange):
     mode: str = ""
-    MAX_STEPS = 600
+    # twice the experts' collection limit (600): a learned skill may be slower than its expert
+    # (the perturbed open_drawer demos take 490-570 steps; a learned open_drawer that succeeded
+    # took 495-586, and 7 of 20 were cut off at 600 mid-pull or mid-tuck), and the sub-task eval
+    # asks whether the skill succeeds. The full tasks keep the paper's 5000 for the whole chain.
+    MAX_STEPS = 1200
 
     def failure_reason(self, ever_grasped: bool) -> str:
         """Why the sub-task's success check does not hold now (for eval records)."""
