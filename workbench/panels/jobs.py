@@ -408,6 +408,9 @@ class JobsPanel:
                 self.log = gui.add_markdown("")
             with gui.add_folder("Results"):
                 self.results = gui.add_markdown("")
+            from workbench.panels.curves import CurvesPanel
+
+            self.curves = CurvesPanel(gui, app.run_dir)
         self.smoke_btn.on_click(lambda _: self._start(["pipeline", "--run-dir", str(self.manager.run_dir), "--scale", "smoke"]))
         self.start_btn.on_click(lambda _: self._start_from_form())
         self.cancel_btn.on_click(lambda _: self._cancel())
@@ -418,6 +421,7 @@ class JobsPanel:
     def on_run_changed(self, run_dir: Path) -> None:
         self.manager = JobManager(run_dir, self.manager.exe)
         self._selected = None
+        self.curves.on_run_changed(run_dir)
         self.update()
 
     def stop(self) -> None:
@@ -462,6 +466,7 @@ class JobsPanel:
                 traceback.print_exc()
 
     def update(self) -> None:
+        self.curves.refresh()  # re-reads the event files only when they changed
         jobs = self.manager.list()
         if not jobs:
             return
