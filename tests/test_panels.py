@@ -324,3 +324,21 @@ def test_integrate_base_straight_and_turn():
     out = integrate_base(np.array([0.0, 0.0, 0.0]), c)
     np.testing.assert_allclose(out[0, -1], [1.0, 0.0, 0.0], atol=1e-9)
     np.testing.assert_allclose(out[1, -1], [0.0, 0.0, 0.5 * 3.14], atol=1e-9)
+
+
+# ------------------------------------------------------------------------------------ candidates camera
+def test_candidates_camera_frames_robot_and_ghosts_at_working_distance():
+    from workbench.panels.server import candidates_camera
+
+    base = np.array([2.0, 3.0, np.pi / 2])  # facing +y
+    ghosts = np.array([[2.0, 3.0, 0.8], [2.1, 3.25, 0.9], [1.9, 3.2, 0.7]])  # a few centimetres of arm motion
+    pos, look = candidates_camera(base, ghosts)
+    pos, look = np.array(pos), np.array(look)
+    assert pos[1] < base[1] and pos[2] > look[2]  # behind the robot (it faces +y) and above
+    assert np.linalg.norm(pos - look) >= 1.4  # never a few centimetres from the chunk
+    view = (look - pos) / np.linalg.norm(look - pos)
+    for p in np.concatenate([ghosts, [[2.0, 3.0, 0.0], [2.0, 3.0, 1.1]]]):
+        d = p - pos
+        assert np.degrees(np.arccos(d @ view / np.linalg.norm(d))) < 25.0  # inside a 50-degree view
+    far = np.array([[2.0, 6.0, 0.0]])  # a long base chunk moves the camera out
+    assert np.linalg.norm(np.subtract(*candidates_camera(base, far))) > np.linalg.norm(pos - look)

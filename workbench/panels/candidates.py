@@ -103,6 +103,17 @@ def scores_html(view: DecisionView, max_rows: int = 32) -> str:
     return ("<table style='width:100%;font-size:0.82em;border-collapse:collapse'>" + head + "".join(rows) + "</table>")
 
 
+def scale_cue(view: DecisionView) -> str:
+    """How big a chunk is: its duration and the chosen chunk's base and hand travel in metres."""
+    from workbench.scenes.home_env import CONTROL_HZ
+
+    steps = view.candidates.shape[1]
+    base = float(np.linalg.norm(np.diff(view.base_paths[view.chosen][:, :2], axis=0), axis=1).sum())
+    hand = float(np.linalg.norm(np.diff(view.ee_paths[view.chosen], axis=0), axis=1).sum())
+    return (f"a chunk: {steps} steps = {steps / CONTROL_HZ:.2f} s; the chosen one moves the base "
+            f"{base:.2f} m and the hand {hand:.2f} m")
+
+
 class CandidatesPanel:
     def __init__(self, app, container):
         self.app = app
@@ -117,6 +128,8 @@ class CandidatesPanel:
                                                         hint="re-runs the choice on the same candidates")
             self.num_candidates = server.gui.add_number("Candidates K", app.session.num_candidates, min=1, max=MAX_CANDIDATES,
                                                         step=1, hint="applies from the next decision")
+            self.frame_btn = server.gui.add_button("Frame the candidates", icon="focus-2",
+                                                   hint="camera at working distance on the robot and the K ghost paths")
             self.show_base = server.gui.add_checkbox("Base paths", True)
             self.show_ee = server.gui.add_checkbox("End-effector paths", True)
             self.legend = server.gui.add_html(legend_html(None))
@@ -124,6 +137,7 @@ class CandidatesPanel:
                 self.table = server.gui.add_html("")
         self.selector.on_click(lambda ev: app.session.submit("set_selector", str(ev.target.value)))
         self.num_candidates.on_update(lambda _: app.session.submit("set_num_candidates", int(self.num_candidates.value)))
+        self.frame_btn.on_click(lambda ev: app.aim_camera(ev.client, "candidates"))
         self.show_base.on_update(lambda _: self._set_visible())
         self.show_ee.on_update(lambda _: self._set_visible())
         app.session.add_listener(self)
@@ -213,8 +227,11 @@ class CandidatesPanel:
             q = "" if view.scores is None else f" · Q = {view.scores[view.chosen]:.4f}"
             self.summary.content = (f"**Decision {view.number}** at t = {view.t} · K = {k} · "
                                     f"chosen **#{view.chosen}** by **{view.selector}**{q} · "
-                                    f"decided in {view.decide_ms:.0f} ms")
+                                    f"decided in {view.decide_ms:.0f} ms<br><small>{scale_cue(view)}</small>")
             self.legend.content = legend_html(view.scores)
             self.table.content = scores_html(view)
         self.last_update_ms = (time.perf_counter() - view.result_time) * 1000.0 if view.result_time else 0.0
+        if view.number == 1:  # an episode's first decision: every tab to working distance on the ghosts
+            for client in self.app.server.get_clients().values():
+                self.app.aim_camera(client, "candidates")
         return self.last_update_ms

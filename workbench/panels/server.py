@@ -38,6 +38,26 @@ def check_run_dir(requested: Path | str, cli_run_dir: Path | str | None = None, 
     return target
 
 
+def candidates_camera(base_pose: np.ndarray, points: np.ndarray | None, fov_deg: float = 50.0
+                      ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """(position, look_at) framing the robot and ``points`` (the ghost paths, world xyz) from
+    behind the robot, ~40 degrees above the floor, at the distance where their bounding sphere
+    fills the view (at least 1.4 m, so an arm-sized chunk is not seen from a few centimetres)."""
+    bx, by, yaw = (float(v) for v in base_pose[:3])
+    pts = np.array([[bx, by, 0.0], [bx, by, 1.1]])  # the robot, floor to head
+    if points is not None and len(points):
+        pts = np.concatenate([pts, np.asarray(points, float)])
+    lo, hi = pts.min(0), pts.max(0)
+    centre = (lo + hi) / 2
+    radius = max(float(np.linalg.norm(hi - lo)) / 2, 0.35)
+    dist = max(radius / np.tan(np.radians(fov_deg) / 2) * 1.15, 1.4)
+    elev = np.radians(40.0)
+    back = np.array([-np.cos(yaw), -np.sin(yaw)])
+    pos = (centre[0] + dist * np.cos(elev) * back[0], centre[1] + dist * np.cos(elev) * back[1],
+           centre[2] + dist * np.sin(elev))
+    return tuple(float(v) for v in pos), tuple(float(v) for v in centre)
+
+
 class WorkbenchApp:
     """Build the page around a run folder. ``start()`` returns once the server listens; the
     simulator starts in the background (the page shows its progress)."""
@@ -132,9 +152,15 @@ class WorkbenchApp:
         * ``house``: the whole layout from the south, about 55 degrees above the floor, aimed a
           little towards the robot so it is never at the edge (the default view of every tab);
         * ``robot``: behind and above the robot, looking along its heading (ghosts in front);
-        * ``top``: nearly straight down on the robot (ghosts are never hidden by walls).
+        * ``top``: nearly straight down on the robot (ghosts are never hidden by walls);
+        * ``candidates``: working distance on the robot and the last decision's K ghost paths
+          (:func:`candidates_camera`; the Candidates tab frames it at the first decision).
         """
         bx, by, yaw = (float(v) for v in self.session.state.base_pose[:3])
+        if view == "candidates":
+            d = self.candidates_panel.view
+            return candidates_camera(np.array([bx, by, yaw]), None if d is None else
+                                     np.concatenate([d.base_paths.reshape(-1, 3), d.ee_paths.reshape(-1, 3)]))
         if view == "house" and self.session.env is not None:
             ex, ey = (float(v) for v in self.session.env.unwrapped.layout.extent[:2])
             size = max(ex, ey)

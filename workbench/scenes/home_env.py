@@ -52,6 +52,7 @@ ARM_TUCKED = np.array([1.32, 1.40, -0.20, 1.72, 0.0, 1.66, 0.0])
 #: Arm pose for carrying a held object in front of the robot, clear of furniture.
 ARM_CARRY = np.array([0.0, -0.6, 0.0, 1.6, 0.0, 0.6, 0.0])
 GRIPPER_OPEN = 0.05
+CONTROL_HZ = 20  # control steps per second (the sim runs at 100 Hz)
 MAGIC_GRASP_DIST = 0.06  # m between the finger centre and the object/handle for a magic grasp
 FINGERTIP_OFFSET = 0.031  # fingertips sit this far past the gripper_link origin (FEASIBILITY)
 PLACE_TOLERANCE_XY = 0.10  # m
@@ -145,7 +146,7 @@ class HomeEnv(BaseEnv):
     def _default_sim_config(self):
         from mani_skill.utils.structs.types import SceneConfig, SimConfig
 
-        return SimConfig(sim_freq=100, control_freq=20, scene_config=SceneConfig(enable_enhanced_determinism=True))
+        return SimConfig(sim_freq=100, control_freq=CONTROL_HZ, scene_config=SceneConfig(enable_enhanced_determinism=True))
 
     @property
     def _default_human_render_camera_configs(self):
