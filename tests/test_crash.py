@@ -1,0 +1,74 @@
+"""kill -9 of `workbench eval --workers 2` at a seeded random point after the first durable write:
+no worker outlives the parent, the resumed run loses nothing and equals an uninterrupted one."""
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from workbench.procs import pid_alive
+
+EVAL = ["eval", "--task", "place", "--method", "oracle-expert", "--seeds", "1", "--episodes", "6", "--num-layouts", "2",
+        "--no-progress"]
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            out += [int(c) for c in (task / "children").read_text().split()]
+        except OSError:
+            pass
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return pid_alive(pid) and open(f"/proc/{pid}/stat").read().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+def _records(run: Path) -> dict[str, dict]:
+    eps = sorted((run / "eval").glob("*/episodes/*.json"))
+    return {p.name: {k: v for k, v in json.loads(p.read_text()).items() if k != "wall_s"} for p in eps}
+
+
+def test_eval_workers_killed_mid_run_resume_to_the_uninterrupted_result(tmp_path):
+    cli = [sys.executable, "-m", "workbench.cli"]
+    whole = tmp_path / "whole"
+    whole.mkdir()
+    subprocess.run(cli + EVAL + ["--run-dir", str(whole), "--out", str(tmp_path / "whole.json")], check=True,
+                   capture_output=True, timeout=600)
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    kill_after = random.Random(16).randint(1, 4)  # records on disk when the kill comes
+    proc = subprocess.Popen(cli + EVAL + ["--workers", "2", "--run-dir", str(killed), "--out",
+                                          str(tmp_path / "killed.json")], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.time() + 600
+    workers: set[int] = set()
+    while time.time() < deadline and proc.poll() is None:
+        workers |= set(_children(proc.pid))
+        if len(_records(killed)) >= kill_after:
+            break
+        time.sleep(0.1)
+    assert proc.poll() is None, "the eval finished before the kill point"
+    workers |= set(_children(proc.pid))
+    assert len(workers) >= 2, "no pool workers seen"
+    done_before = _records(killed)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    time.sleep(5)
+    assert [w for w in workers if _alive(w)] == [], "pool workers outlived their parent"
+    assert not (tmp_path / "killed.json").exists()
+    subprocess.run(cli + EVAL + ["--workers", "2", "--run-dir", str(killed), "--out", str(tmp_path / "killed.json")],
+                   check=True, capture_output=True, timeout=600)
+    after = _records(killed)
+    assert all(after[k] == v for k, v in done_before.items())  # nothing finished before the kill was lost
+    assert after == _records(whole)  # and the resumed run equals the uninterrupted one
