@@ -39,8 +39,12 @@ def _policy_checkpoint(run: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def world(tmp_path_factory) -> Path:
-    """good/ (a state dataset), a file in place of a folder, corrupt datasets and checkpoints."""
-    root = tmp_path_factory.mktemp("bad_input")
+    return build_world(tmp_path_factory.mktemp("bad_input"))
+
+
+def build_world(root: Path) -> Path:
+    """good/ (a state dataset), a file in place of a folder, corrupt datasets and checkpoints
+    (also used by scripts/fault_injection.py)."""
     good = root / "good"
     write_episodes(good / "demos" / f"{STATE_TRAJ}.h5", [_episode(0), _episode(1)], ["pick", "place"])
     (root / "a_file").write_text("not a folder")
