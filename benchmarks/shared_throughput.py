@@ -28,15 +28,15 @@ BUSY = "while 1: pass"
 
 
 # ------------------------------------------------------------------ workloads (run in a child)
-def work_train(seconds: float) -> dict:
-    import numpy as np
+def _cpu_policy(episodes: int, length: int):
+    """The cpu-scale policy (state + scan, random weights) under the thread policy, with random
+    episodes in the observation spec and their sample index."""
     import torch
 
     from workbench import threads
-    from workbench.data.samples import build_sample_index, gather
+    from workbench.data.samples import build_sample_index
     from workbench.models.normalization import fit_normalization
     from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig
-    from workbench.models.train_policy import PolicyTrainConfig, batch_to_torch, make_optimizer
     from workbench.obs_spec import INPUT_SETS
 
     sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -45,13 +45,23 @@ def work_train(seconds: float) -> dict:
     threads.apply("benchmark", announce=False)
     state_keys, depth_keys = INPUT_SETS["state+scan"]
     cfg = FlowPolicyConfig(denoiser_layers=2, ffn_mult=4, state_keys=state_keys, depth_keys=depth_keys)
-    eps = random_episodes(8, 120, cfg.depth_shape)
+    eps = random_episodes(episodes, length, cfg.depth_shape)
     torch.manual_seed(0)
     policy = FlowMatchingPolicy(cfg)
     policy.set_normalization(fit_normalization(eps, depth_keys=depth_keys, state_keys=state_keys))
+    return policy, eps, build_sample_index(eps, cfg.context, cfg.horizon, cfg.stride)
+
+
+def work_train(seconds: float) -> dict:
+    import numpy as np
+
+    from workbench import threads
+    from workbench.data.samples import gather
+    from workbench.models.train_policy import PolicyTrainConfig, batch_to_torch, make_optimizer
+
+    policy, eps, index = _cpu_policy(8, 120)
     policy.train()
     opt = make_optimizer(policy, PolicyTrainConfig(batch_size=256))
-    index = build_sample_index(eps, cfg.context, cfg.horizon, cfg.stride)
     rng = np.random.default_rng(0)
 
     def step():
@@ -74,29 +84,15 @@ def work_decision(seconds: float) -> dict:
     import statistics
 
     import numpy as np
-    import torch
 
     from workbench import threads
-    from workbench.data.samples import build_sample_index, gather
-    from workbench.models.normalization import fit_normalization
-    from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig
+    from workbench.data.samples import gather
     from workbench.models.train_policy import batch_to_torch
-    from workbench.obs_spec import INPUT_SETS
     from workbench.runners.actors import set_torch_threads
 
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    from policy_latency import random_episodes
-
-    threads.apply("benchmark", announce=False)
+    policy, eps, index = _cpu_policy(2, 40)
     set_torch_threads("cpu")
-    state_keys, depth_keys = INPUT_SETS["state+scan"]
-    cfg = FlowPolicyConfig(denoiser_layers=2, ffn_mult=4, state_keys=state_keys, depth_keys=depth_keys)
-    eps = random_episodes(2, 40, cfg.depth_shape)
-    torch.manual_seed(0)
-    policy = FlowMatchingPolicy(cfg)
-    policy.set_normalization(fit_normalization(eps, depth_keys=depth_keys, state_keys=state_keys))
     policy.eval()
-    index = build_sample_index(eps, cfg.context, cfg.horizon, cfg.stride)
     obs = batch_to_torch(gather(eps, index, np.array([5])), "cpu")["obs"]
     for _ in range(3):
         policy.sample(obs, 16)
