@@ -62,12 +62,12 @@ def _snapshot(paths: list[Path]) -> dict[str, str]:
     return {str(p): hashlib.sha256(p.read_bytes()).hexdigest() for p in paths if p.is_file()}
 
 
-def _run(argv: list[str]) -> None:
-    subprocess.run(CLI + argv, check=True, capture_output=True, timeout=1200, cwd=ROOT)
+def _run(argv: list[str]) -> str:
+    return subprocess.run(CLI + argv, check=True, capture_output=True, text=True, timeout=1200, cwd=ROOT).stdout
 
 
 def _kill_at(argv: list[str], durable, k: int) -> tuple[dict[str, str], int]:
-    """Start ``argv``, kill -9 it once ``durable()`` lists >= k files; returns (snapshot of those
+    """Start ``argv``, kill -9 it once ``durable()`` lists >= k items; returns (snapshot of those
     files at the kill, processes of the job still alive 5 s later)."""
     proc = subprocess.Popen(CLI + argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
     seen: set[int] = set()
@@ -114,7 +114,16 @@ def job_train(work: Path, demos_from: Path):
             shutil.copytree(demos_from / "demos", run / "demos")
 
     def durable(run):
-        return lambda: sorted((run / "policy").glob("step-*/*.safetensors"))
+        # the latest checkpoint's files, once per 10 steps it holds (older ones are rotated
+        # out by design, keep_last=2, so only the latest one must survive the kill)
+        def latest():
+            try:
+                name = (run / "policy" / "LATEST").read_text().strip()
+            except OSError:
+                return []
+            files = sorted((run / "policy" / name).glob("*.safetensors"))
+            return files * (int(name.split("-")[-1]) // 10) if files else []
+        return latest
 
     def result(run):
         from safetensors.torch import load_file
@@ -123,7 +132,7 @@ def job_train(work: Path, demos_from: Path):
         return {f.name: {k: v.numpy().tobytes() for k, v in load_file(str(f)).items()}
                 for f in sorted((run / "policy" / last).glob("*.safetensors"))}
 
-    return argv, durable, result, ["--resume"], (2, 8), prepare
+    return argv, durable, result, ["--resume"], (3, 9), prepare
 
 
 def job_eval(work: Path):
@@ -159,11 +168,17 @@ def kill_points(seed: int, points: int, work: Path) -> tuple[int, int, int, int]
             prepare(run)
             out = ["--out", str(work / f"{name}-kill{i}.json")] if name == "eval" else []
             snap, alive = _kill_at(argv + ["--run-dir", str(run)] + out, durable(run), k)
-            _run(argv + resume_flags + ["--run-dir", str(run)] + out)
+            latest = run / "policy" / "LATEST"
+            step_at_kill = int(latest.read_text().strip().split("-")[-1]) if latest.exists() else 0
+            log = _run(argv + resume_flags + ["--run-dir", str(run)] + out)
             n += 1
             ok = result(run) == expected
             resumed += int(ok)
-            lost += sum(_snapshot([Path(p)]).get(p) != h for p, h in snap.items())
+            if name == "train-policy":  # the checkpoints rotate: lost = resumed from an earlier step
+                step = int(log.split("(step ")[1].split(")")[0]) if "(step " in log else 0
+                lost += int(step < step_at_kill)
+            else:
+                lost += sum(_snapshot([Path(p)]).get(p) != h for p, h in snap.items())
             orphans += alive
             print(f"  {name}: killed after {k} durable files, resumed {'= uninterrupted' if ok else 'DIFFERS'}, "
                   f"{alive} orphan processes", flush=True)

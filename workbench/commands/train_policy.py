@@ -206,6 +206,7 @@ def run(args: TrainPolicyArgs) -> None:
         raise FileExistsError(f"{out}: already holds a policy checkpoint ({existing.name}); pass --resume to "
                               "continue it or choose another --run-dir")
     if existing is not None:
+        print(f"--resume: continuing from {existing} (step {int(existing.name.split('-')[-1])})")
         policy_config, train_config = resumed_configs(args, existing)
         path, episodes, _ = load_demos(run_dir, policy_config.depth_keys, policy_config.depth_shape, args.max_episodes,
                                        policy_config.state_keys)
