@@ -93,7 +93,7 @@ def job_collect(work: Path):
             "--workers", "2"]
 
     def durable(run):
-        return lambda: sorted((run / "demos" / "shards").glob("*_0*.h5"))
+        return lambda: sorted(p for p in (run / "demos" / "shards").glob("*_0*.h5") if ".tmp" not in p.name)
 
     def result(run):
         from workbench.data.demos import find_trajectory, load_episodes
@@ -176,12 +176,13 @@ def kill_points(seed: int, points: int, work: Path) -> tuple[int, int, int, int]
             resumed += int(ok)
             if name == "train-policy":  # the checkpoints rotate: lost = resumed from an earlier step
                 step = int(log.split("(step ")[1].split(")")[0]) if "(step " in log else 0
-                lost += int(step < step_at_kill)
+                point_lost = int(step < step_at_kill)
             else:
-                lost += sum(_snapshot([Path(p)]).get(p) != h for p, h in snap.items())
+                point_lost = sum(_snapshot([Path(p)]).get(p) != h for p, h in snap.items())
+            lost += point_lost
             orphans += alive
-            print(f"  {name}: killed after {k} durable files, resumed {'= uninterrupted' if ok else 'DIFFERS'}, "
-                  f"{alive} orphan processes", flush=True)
+            print(f"  {name}: killed at point {k} (shards, 10-step checkpoints or records), resumed "
+                  f"{'= uninterrupted' if ok else 'DIFFERS'}, {point_lost} lost, {alive} orphan processes", flush=True)
     return n, resumed, lost, orphans
 
 
