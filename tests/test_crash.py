@@ -36,7 +36,8 @@ def _alive(pid: int) -> bool:
 
 def _records(run: Path) -> dict[str, dict]:
     eps = sorted((run / "eval").glob("*/episodes/*.json"))
-    return {p.name: {k: v for k, v in json.loads(p.read_text()).items() if k != "wall_s"} for p in eps}
+    return {str(p.relative_to(run)): {k: v for k, v in json.loads(p.read_text()).items() if k != "wall_s"}
+            for p in eps}
 
 
 def test_eval_workers_killed_mid_run_resume_to_the_uninterrupted_result(tmp_path):
@@ -72,3 +73,27 @@ def test_eval_workers_killed_mid_run_resume_to_the_uninterrupted_result(tmp_path
     after = _records(killed)
     assert all(after[k] == v for k, v in done_before.items())  # nothing finished before the kill was lost
     assert after == _records(whole)  # and the resumed run equals the uninterrupted one
+
+
+def test_skills_experiment_killed_mid_table_resumes_to_the_uninterrupted_table(tmp_path):
+    """The experiment machinery (stages + cells + table writer) at smoke scale, oracle column only."""
+    code = ("import sys; from pathlib import Path; from workbench.skills_table import run_skills; "
+            "run_skills(Path(sys.argv[1]), 'smoke', progress=False, methods=('oracle-expert',))")
+    whole, killed = tmp_path / "whole", tmp_path / "killed"
+    subprocess.run([sys.executable, "-c", code, str(whole)], check=True, capture_output=True, timeout=900)
+    kill_after = random.Random(18).randint(1, 8)  # of the 12 cells' records
+    proc = subprocess.Popen([sys.executable, "-c", code, str(killed)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.time() + 900
+    while time.time() < deadline and proc.poll() is None and len(_records(killed)) < kill_after:
+        time.sleep(0.1)
+    assert proc.poll() is None, "the table finished before the kill point"
+    done_before = _records(killed)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (killed / "tables" / "skills.json").exists()
+    subprocess.run([sys.executable, "-c", code, str(killed)], check=True, capture_output=True, timeout=900)
+    after = _records(killed)
+    assert all(after[k] == v for k, v in done_before.items()) and after == _records(whole)
+    table = lambda run: json.loads((run / "tables" / "skills.json").read_text())["cells"]  # noqa: E731
+    assert table(killed) == table(whole)
