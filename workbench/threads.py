@@ -136,8 +136,8 @@ def _given() -> frozenset:
     return workbench.ENV_GIVEN
 
 
-def choose(role: str = "main", sample_s: float = LOAD_SAMPLE_S) -> ThreadPolicy:
-    """The policy for a new process of ``role`` (nothing is applied or registered)."""
+def choose(sample_s: float = LOAD_SAMPLE_S) -> ThreadPolicy:
+    """The policy for a new process (nothing is applied or registered)."""
     cores = usable_cores()
     peers = _live_peers(_registry())
     busy = busy_cores(sample_s) if sample_s > 0 else 0.0
@@ -170,9 +170,10 @@ def choose(role: str = "main", sample_s: float = LOAD_SAMPLE_S) -> ThreadPolicy:
 
 def apply(role: str = "main", announce: bool = True, sample_s: float = LOAD_SAMPLE_S) -> ThreadPolicy:
     """Choose the policy, set it in this process's environment (inherited by spawned workers and
-    page jobs), configure torch if it is already loaded, and register this process as a peer."""
+    page jobs), configure torch if it is already loaded, and register this process (as ``role``:
+    the verb) as a peer of the processes that start after it."""
     global _current
-    policy = choose(role, sample_s)
+    policy = choose(sample_s)
     os.environ["OMP_WAIT_POLICY"] = policy.omp_wait_policy
     os.environ["OMP_NUM_THREADS"] = str(policy.torch_threads)
     os.environ["MKL_NUM_THREADS"] = str(policy.torch_threads)
