@@ -161,7 +161,7 @@ def _child(name: str, seconds: float, env: dict | None = None) -> subprocess.Pop
                             env={**os.environ, **(env or {})})
 
 
-def measure(name: str, seconds: float, competitor: str | None) -> dict:
+def measure(name: str, seconds: float, competitor: str | None, env: dict | None = None) -> dict:
     rivals = []
     if competitor == "busy":
         rivals.append(subprocess.Popen([sys.executable, "-c", BUSY]))
@@ -170,7 +170,7 @@ def measure(name: str, seconds: float, competitor: str | None) -> dict:
     if rivals:
         time.sleep(3.0 if competitor == "busy" else 12.0)  # let a rival job reach its steady state
     try:
-        out = _child(name, seconds).communicate(timeout=seconds + 300)[0]
+        out = _child(name, seconds, env).communicate(timeout=seconds + 300)[0]
     finally:
         for r in rivals:
             r.kill()
@@ -201,6 +201,11 @@ def main() -> None:
         t = quiet["threads"] or {}
         print(f"\n{name}: quiet {quiet['value']:.1f} {quiet['unit']}  (torch {t.get('torch_threads')}, "
               f"OMP_WAIT_POLICY {t.get('omp_wait_policy')})")
+        if name in ("train", "decision"):  # the old default: OpenMP threads spin between regions
+            spin = measure(name, args.seconds, None, {"OMP_WAIT_POLICY": "ACTIVE"})
+            r = (spin["value"] / quiet["value"]) if lower else (quiet["value"] / spin["value"])
+            print(f"  quiet with OMP_WAIT_POLICY ACTIVE (torch's default): {spin['value']:.1f} {spin['unit']}; "
+                  f"the policy keeps {r:.2f} of it")
         for comp in competitors[name]:
             got = measure(name, args.seconds, comp)
             # a second job of the same kind takes as many cores as this one
