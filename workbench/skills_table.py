@@ -69,12 +69,14 @@ def _reason_kind(reason: str | None) -> str:
 def skills_markdown(cells: dict, scale: str, note: str = "") -> str:
     out = io.StringIO()
     w = out.write
+    # the four methods, then any other labelled column the cells hold (an ablation, a variant)
+    methods = list(SKILL_METHODS) + [m for m in dict.fromkeys(me for (_, me, _) in cells) if m not in SKILL_METHODS]
     for split in SPLITS:
         title = "training layouts (held-out start states)" if split == "seen" else "unseen layouts"
-        w(f"### {title}\n\n| Mode | " + " | ".join(SKILL_METHODS) + " |\n|---|" + "---|" * len(SKILL_METHODS) + "\n")
+        w(f"### {title}\n\n| Mode | " + " | ".join(methods) + " |\n|---|" + "---|" * len(methods) + "\n")
         for mode in MODES:
             row = []
-            for method in SKILL_METHODS:
+            for method in methods:
                 c = cells.get((mode, method, split))
                 row.append("--" if c is None else
                            f"{c['rate']:.0f} [{c['wilson_low']:.0f}, {c['wilson_high']:.0f}] ({c['successes']}/{c['episodes']})")
