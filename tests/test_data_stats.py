@@ -57,8 +57,8 @@ def test_cli_prints_table_and_refuses_bad_input(tmp_path, capsys):
     assert json.loads((tmp_path / "s.json").read_text())["modes"][0]["mode"] == "nav_to_place"
     assert main(["data", "stats", "--run-dir", str(tmp_path), "--json-out", str(tmp_path / "s.json")]) == 2
     assert main(["data", "stats", "--run-dir", str(tmp_path / "missing")]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 2 and "s.json" in err and "missing" in err
+    err = "\n".join(ln for ln in capsys.readouterr().err.splitlines() if not ln.startswith("threads:"))
+    assert err.count("\n") == 1 and "s.json" in err and "missing" in err  # one line each
     with pytest.raises(SystemExit):
         main(["data", "nonsense", "--run-dir", str(tmp_path)])
 
