@@ -37,25 +37,10 @@ import time
 from contextlib import redirect_stderr
 from pathlib import Path
 
+from workbench.procs import child_pids, pid_running
+
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "workbench.cli"]
-
-
-def _children(pid: int) -> set[int]:
-    out: set[int] = set()
-    for task in Path(f"/proc/{pid}/task").glob("*"):
-        try:
-            out |= {int(c) for c in (task / "children").read_text().split()}
-        except OSError:
-            pass
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        return open(f"/proc/{pid}/stat").read().split()[2] != "Z"
-    except OSError:
-        return False
 
 
 def _snapshot(paths: list[Path]) -> dict[str, str]:
@@ -73,18 +58,18 @@ def _kill_at(argv: list[str], durable, k: int) -> tuple[dict[str, str], int]:
     seen: set[int] = set()
     deadline = time.time() + 1200
     while time.time() < deadline and proc.poll() is None:
-        seen |= _children(proc.pid)
+        seen |= child_pids(proc.pid)
         if len(durable()) >= k:
             break
         time.sleep(0.05)
     if proc.poll() is not None:
         raise RuntimeError(f"{' '.join(argv)}: finished before the kill point ({k})")
-    seen |= _children(proc.pid)
+    seen |= child_pids(proc.pid)
     snap = _snapshot(durable())
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     time.sleep(5)
-    return snap, sum(_alive(p) for p in seen)
+    return snap, sum(pid_running(p) for p in seen)
 
 
 # ------------------------------------------------------------------ the jobs

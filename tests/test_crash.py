@@ -11,27 +11,10 @@ import sys
 import time
 from pathlib import Path
 
-from workbench.procs import pid_alive
+from workbench.procs import child_pids, pid_running
 
 EVAL = ["eval", "--task", "place", "--method", "oracle-expert", "--seeds", "1", "--episodes", "6", "--num-layouts", "2",
         "--no-progress"]
-
-
-def _children(pid: int) -> list[int]:
-    out = []
-    for task in Path(f"/proc/{pid}/task").glob("*"):
-        try:
-            out += [int(c) for c in (task / "children").read_text().split()]
-        except OSError:
-            pass
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        return pid_alive(pid) and open(f"/proc/{pid}/stat").read().split()[2] != "Z"
-    except OSError:
-        return False
 
 
 def _records(run: Path) -> dict[str, dict]:
@@ -55,18 +38,18 @@ def test_eval_workers_killed_mid_run_resume_to_the_uninterrupted_result(tmp_path
     deadline = time.time() + 600
     workers: set[int] = set()
     while time.time() < deadline and proc.poll() is None:
-        workers |= set(_children(proc.pid))
+        workers |= child_pids(proc.pid)
         if len(_records(killed)) >= kill_after:
             break
         time.sleep(0.1)
     assert proc.poll() is None, "the eval finished before the kill point"
-    workers |= set(_children(proc.pid))
+    workers |= child_pids(proc.pid)
     assert len(workers) >= 2, "no pool workers seen"
     done_before = _records(killed)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     time.sleep(5)
-    assert [w for w in workers if _alive(w)] == [], "pool workers outlived their parent"
+    assert [w for w in workers if pid_running(w)] == [], "pool workers outlived their parent"
     assert not (tmp_path / "killed.json").exists()
     subprocess.run(cli + EVAL + ["--workers", "2", "--run-dir", str(killed), "--out", str(tmp_path / "killed.json")],
                    check=True, capture_output=True, timeout=600)

@@ -88,12 +88,6 @@ def test_pool_workers_die_within_seconds_of_a_kill_9_of_their_parent(tmp_path):
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     time.sleep(5)
-    alive = [p for p in workers if procs.pid_alive(p) and not _zombie(p)]
+    alive = [p for p in workers if procs.pid_running(p)]
     assert alive == [], f"workers {alive} outlived their parent"
 
-
-def _zombie(pid: int) -> bool:
-    try:
-        return open(f"/proc/{pid}/stat").read().split()[2] == "Z"
-    except OSError:
-        return False

@@ -34,8 +34,7 @@ def check_output_file(path: Path | str, flag: str) -> Path:
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"{flag} {path}: is a folder, expected a file path")
-    parent = path.parent if str(path.parent) else Path(".")
-    probe = parent
+    probe = path.parent  # the nearest existing folder above the file decides
     while not probe.exists() and probe != probe.parent:
         probe = probe.parent
     if probe.exists() and not probe.is_dir():

@@ -246,8 +246,6 @@ def evaluate(spec: EvalSpec, make_actor: Callable, make_env: Callable, eval_dir:
             if read_record(path) is not None:  # written as a copy meanwhile
                 bar.update(1)
                 continue
-            if actor is None:
-                actor = make_actor()
             if not actor.stochastic and s != spec.seeds[0]:
                 src = read_record(episode_path(eval_dir, spec.seeds[0], j))
                 if src is not None:

@@ -65,6 +65,25 @@ def pid_alive(pid: int) -> bool:
     return True
 
 
+def pid_running(pid: int) -> bool:
+    """Whether ``pid`` exists and is not a zombie (a zombie has ended; only its reaping is due)."""
+    try:
+        return pid_alive(pid) and Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+def child_pids(pid: int) -> set[int]:
+    """The live children of ``pid`` (Linux ``/proc/<pid>/task/*/children``; empty elsewhere)."""
+    out: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            out |= {int(c) for c in (task / "children").read_text().split()}
+        except OSError:
+            pass
+    return out
+
+
 def remove_orphan_tmp(folder: Path, pattern: str = "*.tmp*") -> list[Path]:
     """Delete the temporary files in ``folder`` whose writer is gone: names carrying ``.tmp<pid>``
     of a live process are kept (a worker of another, still running job may own them); names
@@ -79,4 +98,4 @@ def remove_orphan_tmp(folder: Path, pattern: str = "*.tmp*") -> list[Path]:
     return removed
 
 
-__all__ = ["WATCHDOG_PERIOD_S", "die_with_parent", "pid_alive", "remove_orphan_tmp"]
+__all__ = ["WATCHDOG_PERIOD_S", "child_pids", "die_with_parent", "pid_alive", "pid_running", "remove_orphan_tmp"]

@@ -16,7 +16,7 @@ where a fair share is ~2/3: the spinning threads take the cores the others need.
 Overrides, in this order of precedence: a verb's own flag (``train-policy --threads``), then
 ``WORKBENCH_TORCH_THREADS``, ``OMP_WAIT_POLICY``, ``LP_NUM_THREADS``, ``WORKBENCH_WORKERS`` in
 the environment. The chosen values are printed as one ``threads:`` line (so they land in every
-job's log) and :func:`current` gives them to the results files.
+job's log) and :func:`as_dict` gives them to the results files.
 Dependency-free; torch is configured only if something already imported it.
 """
 from __future__ import annotations
@@ -116,7 +116,7 @@ def _register(registry: Path, role: str) -> None:
     atexit.register(lambda: mine.unlink(missing_ok=True))
 
 
-def _env_int(name: str) -> int | None:
+def _env_int(name: str, minimum: int = 1) -> int | None:
     raw = os.environ.get(name)
     if raw is None or raw == "":
         return None
@@ -124,8 +124,8 @@ def _env_int(name: str) -> int | None:
         value = int(raw)
     except ValueError:
         raise ValueError(f"environment variable {name}: expected an integer, got {raw!r}") from None
-    if value < (0 if name == "LP_NUM_THREADS" else 1):
-        raise ValueError(f"environment variable {name}: must be >= {0 if name == 'LP_NUM_THREADS' else 1}, got {value}")
+    if value < minimum:
+        raise ValueError(f"environment variable {name}: must be >= {minimum}, got {value}")
     return value
 
 
@@ -153,7 +153,7 @@ def choose(sample_s: float = LOAD_SAMPLE_S) -> ThreadPolicy:
     wait = os.environ.get("OMP_WAIT_POLICY") if "OMP_WAIT_POLICY" in given else None
     if wait:
         overrides.append("OMP_WAIT_POLICY")
-    lp = _env_int("LP_NUM_THREADS") if "LP_NUM_THREADS" in given else None
+    lp = _env_int("LP_NUM_THREADS", minimum=0) if "LP_NUM_THREADS" in given else None
     if lp is None:
         lp = 1
     else:
@@ -200,11 +200,6 @@ def apply_in_worker() -> None:
         sys.modules["torch"].set_num_threads(1)
 
 
-def current() -> ThreadPolicy | None:
-    """The policy :func:`apply` set in this process (None if none was applied)."""
-    return _current
-
-
 def workers(requested: int) -> int:
     """Pool size for ``requested`` workers under the current policy (at most the usable cores,
     or ``WORKBENCH_WORKERS``)."""
@@ -223,5 +218,5 @@ def as_dict() -> dict | None:
     return None if _current is None else asdict(_current)
 
 
-__all__ = ["LOAD_SAMPLE_S", "ThreadPolicy", "apply", "apply_in_worker", "as_dict", "busy_cores", "choose", "current",
+__all__ = ["LOAD_SAMPLE_S", "ThreadPolicy", "apply", "apply_in_worker", "as_dict", "busy_cores", "choose",
            "torch_threads", "usable_cores", "workers"]

@@ -48,7 +48,7 @@ def run(args: CollectArgs) -> None:
     from workbench.data.collect import SCALES, CollectConfig, collect
     from workbench.scenes.tasks import BEHAVIOR_MODES, TASK_ENV_IDS
 
-    from workbench.atomic import check_run_dir
+    from workbench.atomic import check_positive, check_run_dir
 
     check_run_dir(args.run_dir, must_exist=False)
     preset = SCALES[args.scale]
@@ -57,11 +57,8 @@ def run(args: CollectArgs) -> None:
     for m in modes:
         if m not in valid:
             raise ValueError(f"--modes: unknown {'task' if args.full_task else 'mode'} {m!r}; expected some of {list(valid)}")
-    for name, v in (("--per-mode", args.per_mode), ("--num-layouts", args.num_layouts)):
-        if v is not None and v < 1:
-            raise ValueError(f"{name} must be >= 1, got {v}")
-    if args.workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    for flag, value in (("--per-mode", args.per_mode), ("--num-layouts", args.num_layouts), ("--workers", args.workers)):
+        check_positive(flag, value)
     perturb = preset["perturb"] if args.perturb is None else args.perturb
     if not 0.0 <= perturb <= 1.0:
         raise ValueError(f"--perturb must be in [0, 1], got {perturb}")

@@ -59,11 +59,13 @@ def _open(path: Path) -> h5py.File:
         raise ValueError(f"{path}: not a readable HDF5 trajectory file ({exc.__class__.__name__}: {exc})") from None
 
 
-def read_trajectory_meta(path: Path | str) -> dict | None:
-    """The json beside a trajectory h5 (None if there is none), checked for its ``episodes`` list:
-    a one-line error naming the file otherwise."""
+def read_trajectory_meta(path: Path | str, required: bool = True) -> dict | None:
+    """The json beside a trajectory h5, checked for its ``episodes`` list: a one-line error naming
+    the file otherwise. A missing json is an error too, unless not ``required`` (then None)."""
     meta_path = Path(path).with_suffix(".json")
     if not meta_path.exists():
+        if required:
+            raise FileNotFoundError(f"{meta_path}: trajectory metadata missing")
         return None
     try:
         meta = json.loads(meta_path.read_text())
@@ -85,7 +87,7 @@ def load_episodes(path: Path | str, depth_shape: tuple[int, int] | None = None,
     the depth keys with that shape (one-line error naming the key).
     """
     path = Path(path)
-    meta = read_trajectory_meta(path)
+    meta = read_trajectory_meta(path, required=False)
     eps = []
     with _open(path) as f:
         ids = episode_ids
@@ -122,8 +124,6 @@ def load_episodes(path: Path | str, depth_shape: tuple[int, int] | None = None,
 def load_behavior_labels(path: Path | str) -> dict[int, str]:
     """episode_id -> hidden behaviour label. Baselines and diagnostics only: the method never calls this."""
     meta = read_trajectory_meta(path)
-    if meta is None:
-        raise FileNotFoundError(f"{Path(path).with_suffix('.json')}: trajectory metadata missing")
     return {int(e["episode_id"]): e[LABEL_KEY] for e in meta["episodes"] if LABEL_KEY in e}
 
 

@@ -62,8 +62,6 @@ def _read_states(path: Path) -> tuple[dict[int, str], dict[int, tuple[np.ndarray
     from workbench.data.demos import read_trajectory_meta
 
     meta = read_trajectory_meta(path)
-    if meta is None:
-        raise FileNotFoundError(f"{path.with_suffix('.json')}: trajectory metadata missing")
     labels = {int(e["episode_id"]): e.get(LABEL_KEY) for e in meta["episodes"]}
     out, total, total_sq, rows = {}, 0.0, 0.0, 0
     try:

@@ -144,8 +144,6 @@ def load_skill_labels(path: Path | str, episodes: Sequence[Episode]) -> dict[int
     from workbench.data.demos import read_trajectory_meta
 
     meta = read_trajectory_meta(path)
-    if meta is None:
-        raise FileNotFoundError(f"{path.with_suffix('.json')}: trajectory metadata missing")
     by_id = {int(e["episode_id"]): e for e in meta["episodes"]}
     out = {}
     with h5py.File(path, "r") as f:
