@@ -40,6 +40,9 @@ REMOTE_WARNING = ("WARNING: the page is reachable beyond this machine. A visitor
 
 
 def _interrupt(signum, frame) -> None:
+    import signal
+
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second SIGTERM must not cut the shutdown short
     raise KeyboardInterrupt
 
 
