@@ -47,7 +47,7 @@ def make_tiny_run(run_dir: Path, aggregations=("uncertainty", "softmax"), steps:
     cfg = FlowPolicyConfig(depth_shape=(DEPTH, DEPTH), cnn_channels=(8, 8), d_model=32, num_heads=2,
                            denoiser_layers=1, integration_steps=2)
     policy = FlowMatchingPolicy(cfg)
-    policy.set_normalization(stats)
+    policy.fit_normalization(eps)
     index = build_sample_index(eps, cfg.context, cfg.horizon)
     opt = torch.optim.Adam(policy.parameters(), 1e-3)
     rng = np.random.default_rng(0)

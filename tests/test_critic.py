@@ -201,7 +201,7 @@ def _save_untrained_policy(run_dir: Path, eps) -> None:
     torch.manual_seed(0)
     policy = FlowMatchingPolicy(FlowPolicyConfig(context=2, horizon=4, depth_shape=DEPTH, cnn_channels=(8, 16),
                                                  d_model=32, num_heads=2, denoiser_layers=1, integration_steps=2))
-    policy.set_normalization(fit_normalization(eps))
+    policy.fit_normalization(eps)
     save_policy_checkpoint(run_dir / "policy", policy)
 
 

@@ -78,7 +78,7 @@ class ChunkRegressor(nn.Module):
 
     def __init__(self, cfg: FlowPolicyConfig):
         super().__init__()
-        self.normalizer = Normalizer(cfg.depth_keys, depth_max_m=cfg.depth_max_m)
+        self.normalizer = Normalizer(cfg.depth_keys, depth_max_m=cfg.depth_max_m, position_log_m=cfg.position_log_m)
         self.encoder = ObservationEncoder(cfg.d_model, cfg.context, cfg.depth_shape, cfg.depth_keys,
                                           cnn_channels=cfg.cnn_channels)
         self.head = nn.Sequential(nn.Flatten(), nn.Linear(self.encoder.num_tokens * cfg.d_model, 128), nn.SiLU(),
@@ -104,7 +104,7 @@ def test_samples_cover_every_mode_where_a_regressor_collapses_to_the_mean():
     obs_row = {k: v[:1] for k, v in synthetic_episodes(1, 2, (8, 8))[0].obs.items()}
     ep = Episode({k: np.repeat(v, len(actions) + 1, 0) for k, v in obs_row.items()}, actions.astype(np.float32),
                  np.zeros(len(actions), np.float32))
-    stats = fit_normalization([ep])
+    stats = fit_normalization([ep], position_log_m=cfg.position_log_m)
     obs1 = {k: torch.as_tensor(np.repeat(v[None], cfg.context, 1)) for k, v in obs_row.items()}  # (1, C, ...)
 
     policy = FlowMatchingPolicy(cfg)
@@ -156,7 +156,7 @@ def test_k_candidates_share_the_memory_exactly_and_run_in_one_forward_per_step()
     torch.manual_seed(0)
     eps = synthetic_episodes(2)
     policy = FlowMatchingPolicy(tiny_config())
-    policy.set_normalization(fit_normalization(eps))
+    policy.fit_normalization(eps)
     for p in policy.parameters():  # non-zero gates and outputs, so every path matters
         nn.init.normal_(p, std=0.1) if p.ndim > 1 else nn.init.normal_(p, std=0.05)
     obs = fixed_batch(eps, policy.config, [0, 5, 9])["obs"]  # B = 3 contexts
@@ -236,7 +236,7 @@ def test_save_then_load_gives_identical_samples(tmp_path):
     torch.manual_seed(0)
     eps = synthetic_episodes(3)
     policy = FlowMatchingPolicy(tiny_config())
-    policy.set_normalization(fit_normalization(eps))
+    policy.fit_normalization(eps)
     opt = torch.optim.AdamW(policy.parameters(), 1e-2)
     for step in range(3):
         loss = policy.loss(fixed_batch(eps, policy.config, [step, step + 4, step + 8]))
@@ -400,3 +400,34 @@ def test_cli_parses_with_tyro():
                                            "--seed", "3", "--steps", "10", "--integrator", "midpoint"])
     assert args.scale == "smoke" and args.resume and args.seed == 3 and args.steps == 10
     assert args.integrator == "midpoint" and args.horizon is None
+
+
+def test_positions_are_log_scaled_before_standardising_and_old_configs_keep_the_plain_map():
+    from workbench.models.normalization import log_scale_positions, signed_log
+    from workbench.obs_spec import STATE_DIMS, STATE_KEYS, log_scaled_mask
+
+    x = torch.tensor([-5.0, -0.01, 0.0, 0.01, 5.0])
+    y = signed_log(x, 0.1)
+    assert torch.allclose(y[1:4], x[1:4], atol=1e-3)  # slope 1 near zero: centimetres stay centimetres
+    assert abs(float(y[-1]) - 0.1 * np.log(51.0)) < 1e-5 and float(y[0]) == -float(y[-1])
+    mask = log_scaled_mask(STATE_KEYS)
+    start = {k: sum(STATE_DIMS[j] for j in STATE_KEYS[:i]) for i, k in enumerate(STATE_KEYS)}
+    assert mask[start["object_rel_tcp"]] and mask[start["pick_goal"] + 1]
+    assert not mask[start["pick_goal"] + 2] and not mask[start["arm_qpos"]] and not mask[start["base_scan"]]
+    eps = synthetic_episodes(4)
+    for ep in eps:  # the object metres away in some steps, centimetres in others
+        ep.obs["object_rel_tcp"] = ep.obs["object_rel_tcp"] + np.float32([[3.0, 0, 0]]) * (np.arange(len(ep.actions) + 1)[:, None] % 2)
+    stats = fit_normalization(eps, depth_keys=(), position_log_m=0.1)
+    norm = Normalizer((), position_log_m=0.1)
+    norm.load_stats(stats)
+    states = np.concatenate([np.concatenate([ep.obs[k] for k in STATE_KEYS], -1) for ep in eps])
+    out = norm.normalize_obs({k: torch.as_tensor(np.concatenate([ep.obs[k] for ep in eps])) for k in STATE_KEYS})["state"]
+    expected = (log_scale_positions(states, STATE_KEYS, 0.1) - stats.state_shift) / stats.state_scale
+    torch.testing.assert_close(out, torch.as_tensor(expected), atol=1e-4, rtol=1e-4)
+    col = start["object_rel_tcp"]
+    assert abs(float(out[:, col].mean())) < 1e-3 and abs(float(out[:, col].std(unbiased=False)) - 1) < 1e-3
+    with pytest.raises(ValueError, match="position_log_m"):
+        Normalizer((), position_log_m=0.0).load_stats(stats)
+    # a checkpoint's config from before the log scaling loads with the plain mean/std it was trained with
+    old = {k: v for k, v in tiny_config().to_dict().items() if k != "position_log_m"}
+    assert FlowPolicyConfig.from_dict(old).position_log_m == 0.0 and FlowPolicyConfig().position_log_m == 0.1

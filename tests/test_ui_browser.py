@@ -69,7 +69,7 @@ def make_tiny_run(run_dir: Path, seed: int = 0, num_episodes: int = 6, length: i
                            depth_shape=(res, res))
     torch.manual_seed(seed)
     policy = FlowMatchingPolicy(cfg)
-    policy.set_normalization(fit_normalization(eps))
+    policy.fit_normalization(eps)
     index = build_sample_index(eps, context=cfg.context, horizon=cfg.horizon)
     opt = torch.optim.AdamW(policy.parameters(), lr=1e-3)
     for _ in range(5):

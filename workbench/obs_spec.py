@@ -53,6 +53,13 @@ STATE_SPEC: dict[str, tuple[int, str]] = {
     "place_waypoint": (3, f"point {NAV_LOOKAHEAD_M} m ahead on the free-space path to place_goal: x, y; path length left"),
 }
 STATE_DIMS: dict[str, int] = {k: v[0] for k, v in STATE_SPEC.items()}
+#: The dimensions of each key that are positions in metres relative to the robot, where the
+#: models need centimetres near zero and only a direction far away (see :func:`log_scaled_mask`).
+POSITION_DIMS: dict[str, tuple[int, ...]] = {
+    "object_pos": (0, 1, 2), "target_pos": (0, 1, 2), "object_rel_tcp": (0, 1, 2), "target_rel_object": (0, 1, 2),
+    "target_rel_tcp": (0, 1, 2), "handle_pos": (0, 1, 2), "handle_rel_tcp": (0, 1, 2),
+    "pick_goal": (0, 1), "pick_waypoint": (0, 1, 2), "place_goal": (0, 1), "place_waypoint": (0, 1, 2),
+}
 #: The paper's low-dim observation (what the models read before the skills work).
 PAPER_STATE_KEYS = ("object_pos", "target_pos", "arm_qpos", "is_grasped")
 #: The map-derived navigation keys.
@@ -81,5 +88,17 @@ def state_dim(keys) -> int:
     return sum(STATE_DIMS[k] for k in keys)
 
 
-__all__ = ["DEPTH_KEYS", "INPUT_SETS", "NAV_LOOKAHEAD_M", "PAPER_STATE_KEYS", "PATH_KEYS", "SCAN_BEAMS", "SCAN_RANGE_M", "STATE_DIMS", "STATE_KEYS",
-           "STATE_SPEC", "state_dim"]
+def log_scaled_mask(keys) -> list[bool]:
+    """Per dimension of the concatenated state of ``keys``: whether it is a position of
+    :data:`POSITION_DIMS`. Why: the six behaviour modes share one standardisation, and in the
+    navigation modes the object and the handle are metres away, so a plain mean/std gives the
+    last centimetres of a grasp a fifth to a tenth of the resolution a one-mode model sees
+    (measured on the DART demos: std of object_rel_tcp x 0.77 m over all modes against 0.22 m in
+    the pick demos; handle_rel_tcp x 2.38 m against 0.24 m in the open-drawer demos). These
+    dimensions are log-scaled before the standardisation (``workbench.models.normalization``)."""
+    state_dim(keys)
+    return [i in POSITION_DIMS.get(k, ()) for k in keys for i in range(STATE_DIMS[k])]
+
+
+__all__ = ["DEPTH_KEYS", "INPUT_SETS", "NAV_LOOKAHEAD_M", "PAPER_STATE_KEYS", "PATH_KEYS", "POSITION_DIMS", "SCAN_BEAMS", "SCAN_RANGE_M", "STATE_DIMS", "STATE_KEYS",
+           "STATE_SPEC", "log_scaled_mask", "state_dim"]

@@ -34,7 +34,7 @@ SCALES: dict[str, tuple[dict, dict]] = {
 #: scale -> the observation inputs its policies read by default (workbench.obs_spec.INPUT_SETS).
 SCALE_INPUTS = {"smoke": "state+scan+depth", "cpu": "state+scan", "paper": "state+scan+depth"}
 _POLICY_FLAGS = ("context", "horizon", "stride", "d_model", "num_heads", "condition_layers", "denoiser_layers", "ffn_mult",
-                 "integration_steps", "integrator", "depth_max_m")
+                 "integration_steps", "integrator", "depth_max_m", "position_log_m")
 _TRAIN_FLAGS = ("steps", "batch_size", "lr", "ema_decay", "checkpoint_every", "log_every", "val_fraction")
 
 
@@ -94,6 +94,8 @@ class TrainPolicyArgs:
     """Default ODE integrator stored with the policy (default euler)."""
     depth_max_m: Optional[float] = None
     """Depth clip in metres before normalisation (default 10)."""
+    position_log_m: Optional[float] = None
+    """Positions in the state are log-scaled beyond this many metres before normalisation (default 0.1; 0: off)."""
     max_episodes: Optional[int] = None
     """Train on the first N episodes of the dataset only."""
     threads: Optional[int] = None

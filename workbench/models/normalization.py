@@ -6,6 +6,12 @@ Every statistic is stored as an affine map ``normalised = (raw - shift) / scale`
 * ``min_max``: shift = (max + min) / 2, scale = (max - min) / 2 (maps the data range onto
   [-1, 1], used for actions as in diffusion-policy code bases).
 
+Positions (``position_log_m`` > 0): the metre dimensions of
+:data:`workbench.obs_spec.POSITION_DIMS` first go through ``signed_log(x) = sign(x) s log(1 + |x|/s)``
+with ``s = position_log_m`` (slope 1 at zero, logarithmic beyond ``s``), then the affine map is
+fitted on the transformed values: one model of six modes keeps centimetre resolution where a
+grasp or a stand pose needs it while the object is metres away in the navigation modes.
+
 Dimensions whose spread is below ``EPS`` (constant in the data, e.g. an unused joint) get
 scale 1, so they normalise to ``raw - shift`` instead of exploding.
 
@@ -25,7 +31,7 @@ import torch
 from torch import nn
 
 from workbench.data.episodes import ACTION_DIM, DEPTH_KEYS, STATE_KEYS, Episode
-from workbench.obs_spec import state_dim
+from workbench.obs_spec import log_scaled_mask, state_dim
 
 NormMode = Literal["mean_std", "min_max"]
 EPS = 1e-6
@@ -40,6 +46,25 @@ def concat_state(obs: dict, keys: Sequence[str] = STATE_KEYS):
     if isinstance(parts[0], torch.Tensor):
         return torch.cat([p.to(torch.float32) for p in parts], dim=-1)
     return np.concatenate([np.asarray(p, np.float32) for p in parts], axis=-1)
+
+
+def signed_log(x, scale_m: float):
+    """``sign(x) * scale_m * log(1 + |x| / scale_m)`` elementwise (numpy or torch)."""
+    if isinstance(x, torch.Tensor):
+        return torch.sign(x) * scale_m * torch.log1p(x.abs() / scale_m)
+    return np.sign(x) * scale_m * np.log1p(np.abs(x) / scale_m)
+
+
+def log_scale_positions(state, keys: Sequence[str], scale_m: float):
+    """``state`` (..., width of ``keys``) with its position dimensions log-scaled (unchanged when
+    ``scale_m`` is 0)."""
+    if scale_m <= 0:
+        return state
+    mask = log_scaled_mask(keys)
+    if isinstance(state, torch.Tensor):
+        m = torch.as_tensor(mask, device=state.device)
+        return torch.where(m, signed_log(state, scale_m), state)
+    return np.where(np.asarray(mask), signed_log(state, scale_m), state).astype(np.float32)
 
 
 def affine_stats(x: np.ndarray, mode: NormMode) -> tuple[np.ndarray, np.ndarray]:
@@ -69,6 +94,7 @@ class NormalizationStats:
     depth_max_m: float
     state_mode: str
     action_mode: str
+    position_log_m: float = 0.0
 
     def to_json(self) -> dict:
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in asdict(self).items()}
@@ -77,12 +103,13 @@ class NormalizationStats:
 def fit_normalization(episodes: list[Episode], state_mode: NormMode = "mean_std", action_mode: NormMode = "min_max",
                       depth_max_m: float = 10.0, depth_keys: Sequence[str] = DEPTH_KEYS,
                       max_depth_frames: int = 2000, seed: int = 0,
-                      state_keys: Sequence[str] = STATE_KEYS) -> NormalizationStats:
+                      state_keys: Sequence[str] = STATE_KEYS, position_log_m: float = 0.0) -> NormalizationStats:
     """Fit the statistics on ``episodes`` (the training split only). Depth statistics use at
     most ``max_depth_frames`` randomly chosen frames per camera (they are scalars)."""
     if not episodes:
         raise ValueError("cannot fit normalisation statistics on zero episodes")
     states = np.concatenate([concat_state(ep.obs, state_keys) for ep in episodes])
+    states = log_scale_positions(states, state_keys, position_log_m)
     actions = np.concatenate([ep.actions for ep in episodes])
     s_shift, s_scale = affine_stats(states, state_mode)
     a_shift, a_scale = affine_stats(actions, action_mode)
@@ -99,7 +126,8 @@ def fit_normalization(episodes: list[Episode], state_mode: NormMode = "mean_std"
         d_shift.append(m[0])
         d_scale.append(s[0])
     return NormalizationStats(s_shift, s_scale, a_shift, a_scale, np.asarray(d_shift, np.float32),
-                              np.asarray(d_scale, np.float32), float(depth_max_m), state_mode, action_mode)
+                              np.asarray(d_scale, np.float32), float(depth_max_m), state_mode, action_mode,
+                              float(position_log_m))
 
 
 class Normalizer(nn.Module):
@@ -108,12 +136,15 @@ class Normalizer(nn.Module):
     statistics are buffers: they follow ``.to(device)`` and are saved in ``state_dict``."""
 
     def __init__(self, depth_keys: Sequence[str] = DEPTH_KEYS, state_keys: Sequence[str] = STATE_KEYS,
-                 action_dim: int = ACTION_DIM, depth_max_m: float = 10.0):
+                 action_dim: int = ACTION_DIM, depth_max_m: float = 10.0, position_log_m: float = 0.0):
         super().__init__()
         self.depth_keys = tuple(depth_keys)
         self.state_keys = tuple(state_keys)
         state_width = state_dim(self.state_keys)
         self.depth_max_m = float(depth_max_m)
+        self.position_log_m = float(position_log_m)
+        # derived from the keys, so not saved: checkpoints from before the log scaling load unchanged
+        self.register_buffer("position_mask", torch.as_tensor(log_scaled_mask(self.state_keys)), persistent=False)
         self.register_buffer("state_shift", torch.zeros(state_width))
         self.register_buffer("state_scale", torch.ones(state_width))
         self.register_buffer("action_shift", torch.zeros(action_dim))
@@ -126,6 +157,9 @@ class Normalizer(nn.Module):
         if abs(stats.depth_max_m - self.depth_max_m) > 1e-9:
             raise ValueError(f"normalisation stats were fitted with depth_max_m={stats.depth_max_m}, "
                              f"the model uses {self.depth_max_m}")
+        if abs(stats.position_log_m - self.position_log_m) > 1e-9:
+            raise ValueError(f"normalisation stats were fitted with position_log_m={stats.position_log_m}, "
+                             f"the model uses {self.position_log_m}")
         for name in ("state_shift", "state_scale", "action_shift", "action_scale", "depth_shift", "depth_scale"):
             buf = getattr(self, name)
             value = torch.as_tensor(getattr(stats, name), dtype=buf.dtype)
@@ -137,7 +171,10 @@ class Normalizer(nn.Module):
     def normalize_obs(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """Raw obs (each (B, C, ...)) -> ``{"state": (B, C, STATE_DIM), depth key: (B, C, H, W)}``
         normalised."""
-        out = {"state": (concat_state(obs, self.state_keys) - self.state_shift) / self.state_scale}
+        state = concat_state(obs, self.state_keys)
+        if self.position_log_m > 0:
+            state = torch.where(self.position_mask, signed_log(state, self.position_log_m), state)
+        out = {"state": (state - self.state_shift) / self.state_scale}
         for i, key in enumerate(self.depth_keys):
             depth = obs[key].to(torch.float32).clamp(0.0, self.depth_max_m)
             out[key] = (depth - self.depth_shift[i]) / self.depth_scale[i]

@@ -30,7 +30,6 @@ from tqdm.auto import tqdm
 from workbench.data.episodes import Episode
 from workbench.data.samples import SampleIndex, build_sample_index
 from workbench.models.checkpoint import latest_checkpoint, load_checkpoint
-from workbench.models.normalization import fit_normalization
 from workbench.models.policy.config import FlowPolicyConfig
 from workbench.models.policy.model import CHECKPOINT_KIND, FlowMatchingPolicy, obs_to_torch, save_policy_checkpoint
 
@@ -202,8 +201,7 @@ def train_policy(episodes: list[Episode], out_dir: Path | str, policy_config: Fl
         policy.load_state_dict(ckpt.tensors["model"])
         start = ckpt.step
     else:
-        policy.set_normalization(fit_normalization(train_eps, c.state_norm, c.action_norm, c.depth_max_m,
-                                                   c.depth_keys, seed=cfg.seed, state_keys=c.state_keys))
+        policy.fit_normalization(train_eps, seed=cfg.seed)
     policy.to(device).train()
     ema = copy.deepcopy(policy).eval().requires_grad_(False)
     if ckpt is not None and "ema" in ckpt.tensors:

@@ -66,6 +66,9 @@ class FlowPolicyConfig:
     """Normalisation of actions (min_max maps the data range onto [-1, 1])."""
     depth_max_m: float = 10.0
     """Depth beyond this (metres) is clipped before normalisation."""
+    position_log_m: float = 0.1
+    """Metres: the position dimensions of the state are log-scaled beyond this before the
+    standardisation (``workbench.models.normalization.signed_log``; 0: plain mean/std)."""
     gripper_per_chunk: bool = True
     """Sampled chunks carry one gripper command: the majority sign of the chunk's sampled values,
     written to every action (a lone sampled flip would open the hand mid-carry and drop the object)."""
@@ -82,6 +85,8 @@ class FlowPolicyConfig:
                 raise ValueError(f"FlowPolicyConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.d_model % self.num_heads:
             raise ValueError(f"FlowPolicyConfig.d_model={self.d_model} is not divisible by num_heads={self.num_heads}")
+        if self.position_log_m < 0:
+            raise ValueError(f"FlowPolicyConfig.position_log_m must be >= 0, got {self.position_log_m}")
         if self.integrator not in ("euler", "midpoint"):
             raise ValueError(f"FlowPolicyConfig.integrator must be 'euler' or 'midpoint', got {self.integrator!r}")
         if len(self.depth_shape) != 2:
@@ -96,6 +101,8 @@ class FlowPolicyConfig:
         if "state_keys" not in d:
             raise ValueError("policy config has no 'state_keys': the checkpoint predates the observation spec "
                              "(workbench.obs_spec); train it again on newly collected demos")
+        # checkpoints from before the position log scaling were trained on the plain mean/std
+        d = {"position_log_m": 0.0, **d}
         unknown = set(d) - known
         if unknown:
             raise ValueError(f"FlowPolicyConfig: unknown key(s) {sorted(unknown)}")

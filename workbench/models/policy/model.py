@@ -44,7 +44,7 @@ from workbench.obs_spec import state_dim
 from workbench.models import flow_matching
 from workbench.models.checkpoint import load_checkpoint, save_checkpoint
 from workbench.models.encoders import ObservationEncoder
-from workbench.models.normalization import NormalizationStats, Normalizer
+from workbench.models.normalization import NormalizationStats, Normalizer, fit_normalization
 from workbench.models.policy.config import FlowPolicyConfig
 
 CHECKPOINT_KIND = "flow_policy"
@@ -217,7 +217,8 @@ class FlowMatchingPolicy(nn.Module):
         super().__init__()
         self.config = config = config or FlowPolicyConfig()
         d = config.d_model
-        self.normalizer = Normalizer(config.depth_keys, config.state_keys, depth_max_m=config.depth_max_m)
+        self.normalizer = Normalizer(config.depth_keys, config.state_keys, depth_max_m=config.depth_max_m,
+                                     position_log_m=config.position_log_m)
         self.encoder = ObservationEncoder(d, config.context, config.depth_shape, config.depth_keys,
                                           state_dim=state_dim(config.state_keys), cnn_channels=config.cnn_channels,
                                           dropout=config.dropout)
@@ -245,6 +246,15 @@ class FlowMatchingPolicy(nn.Module):
     def set_normalization(self, stats: NormalizationStats) -> None:
         """Install statistics fitted on the training set (stored in the checkpoint from then on)."""
         self.normalizer.load_stats(stats)
+
+    def fit_normalization(self, episodes, seed: int = 0) -> NormalizationStats:
+        """Fit the statistics on ``episodes`` (the training split) the way this config reads them,
+        install and return them."""
+        c = self.config
+        stats = fit_normalization(episodes, c.state_norm, c.action_norm, c.depth_max_m, c.depth_keys, seed=seed,
+                                  state_keys=c.state_keys, position_log_m=c.position_log_m)
+        self.set_normalization(stats)
+        return stats
 
     def check_obs(self, obs: dict[str, torch.Tensor]) -> int:
         """One-line ValueError naming the first missing or mis-shaped key; returns the batch size."""
