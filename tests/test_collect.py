@@ -80,3 +80,26 @@ def test_truncated_file_is_a_one_line_error(killed_then_resumed, tmp_path):
     with pytest.raises(ValueError) as exc:
         load_episodes(bad)
     assert str(bad) in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_world_poses_replay_the_demos_exactly_and_resume(killed_then_resumed):
+    from workbench.data.world_poses import compute_world_poses, layout_file, load_demo_paths
+
+    _, path, _, _ = killed_then_resumed
+    out = compute_world_poses(path, progress=False)
+    paths = load_demo_paths(path)
+    assert len(paths) == 2 and {p.layout_seed for p in paths} <= {0, 1}
+    with h5py.File(path) as f:
+        for p in paths:
+            rec = np.asarray(f[f"traj_{p.episode_id}/obs/target_pos"])[:, :2]
+            assert p.base.shape == (len(rec), 3) and p.tcp.shape == (len(rec), 3)
+            assert p.replay_error_m < 1e-5
+            # every step's recorded target (base frame) maps to one fixed world point through the replayed pose
+            c, s = np.cos(p.base[:, 2]), np.sin(p.base[:, 2])
+            world = p.base[:, :2] + np.stack([c * rec[:, 0] - s * rec[:, 1], s * rec[:, 0] + c * rec[:, 1]], 1)
+            assert np.abs(world - world[0]).max() < 5e-3
+            assert np.linalg.norm(p.base[-1, :2] - p.base[0, :2]) > 0.3  # a navigation demo went somewhere
+    files = sorted(out.glob("layout_*.npz"))
+    stamps = [f.stat().st_mtime_ns for f in files]
+    compute_world_poses(path, progress=False)  # resumed: nothing to redo
+    assert [f.stat().st_mtime_ns for f in files] == stamps and layout_file(path, paths[0].layout_seed) in files

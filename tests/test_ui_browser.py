@@ -63,7 +63,9 @@ def make_tiny_run(run_dir: Path, seed: int = 0, num_episodes: int = 6, length: i
         rewards[-1] = float(e % 2 == 0)
         eps.append(Episode(obs, np.clip(rng.normal(scale=0.5, size=(t, 10)), -1, 1).astype(np.float32), rewards, e))
         labels.append(behaviours[e % len(behaviours)])
-    path = write_episodes(Path(run_dir) / "demos" / "trajectory.depth.pd_joint_delta_pos.physx_cpu.h5", eps, labels)
+    path = write_episodes(Path(run_dir) / "demos" / "trajectory.depth.pd_joint_delta_pos.physx_cpu.h5", eps, labels,
+                          episode_meta=[{"layout_seed": 0}] * len(eps))
+    write_world_poses(path, eps, rng)
     eps = load_episodes(path)
     cfg = FlowPolicyConfig(d_model=32, num_heads=2, cnn_channels=(8, 16), denoiser_layers=1, integration_steps=4,
                            depth_shape=(res, res))
@@ -84,6 +86,24 @@ def make_tiny_run(run_dir: Path, seed: int = 0, num_episodes: int = 6, length: i
                         num_candidates=4, mc_passes=2, batch_size=64, value_batch_size=64, depth_shape=(res, res))
     train_critic(eps, policy, ccfg, Path(run_dir) / "critic-uncertainty", progress=False)
     return Path(run_dir)
+
+
+def write_world_poses(path: Path, eps, rng) -> None:
+    """World poses of the synthetic demos (what `workbench data world-poses` writes for collected
+    ones): random walks across layout 0's house, the scene the page opens."""
+    from workbench.data.world_poses import layout_file
+
+    arrays = {}
+    for ep in eps:
+        n = ep.length + 1
+        xy = np.array([2.0, 2.0]) + np.cumsum(rng.normal(scale=0.08, size=(n, 2)), 0)
+        base = np.column_stack([xy, np.linspace(0, 1, n)]).astype(np.float32)
+        arrays[f"base_{ep.episode_id}"] = base
+        arrays[f"tcp_{ep.episode_id}"] = np.column_stack([xy + 0.3, np.full(n, 0.8)]).astype(np.float32)
+        arrays[f"error_{ep.episode_id}"] = np.float32(0.0)
+    out = layout_file(path, 0)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(out, **arrays)
 
 
 def _free_port() -> int:
@@ -234,9 +254,45 @@ def test_export_writes_files(app, page):
     page.get_by_text("fig_scene.html").first.wait_for()
 
 
+def test_return_map_colours_follow_the_iteration_slider(app, page, browser):
+    panel = app.returns_panel
+    _tab(page, "Returns")
+    page.get_by_text("Show in the scene").first.click()
+    _wait(lambda: panel.map_colors() is not None, what="the return map in the scene")
+    top = panel.map_iteration()
+    assert top == max(panel.rmap.iterations) > 0
+    at_top = panel.map_colors().copy()
+    assert len(at_top) == sum(len(p.base) - 1 for p in panel.rmap.paths)
+    page.get_by_text("6 demos (layout 0) at planning iteration").first.wait_for()
+    slider = page.get_by_role("slider").filter(visible=True).last  # the tab's "Planning iteration"
+    slider.focus()
+    slider.press("Home")  # iteration 0: the plain returns
+    _wait(lambda: panel.map_iteration() == 0, what="the slider at iteration 0")
+    page.get_by_text("at planning iteration 0").first.wait_for()
+    assert not np.array_equal(panel.map_colors(), at_top), "the map's colours did not change with the iteration"
+    lo, hi = panel.rmap.vmin, panel.rmap.vmax
+    slider.press("End")
+    _wait(lambda: panel.map_iteration() == top, what="the slider back at the last iteration")
+    assert (panel.rmap.vmin, panel.rmap.vmax) == (lo, hi)  # one colour scale for every iteration
+    assert np.array_equal(panel.map_colors(), at_top)
+    native_screenshot(browser, app, ARTIFACTS / "ui_return_map.png", tab="Returns")
+    # the same view exported for papers
+    _tab(page, "Export")
+    page.get_by_role("button", name="Return map → PNG / SVG / PDF / HTML").click()
+    exports = app.run_dir / "exports"
+    _wait(lambda: all((exports / f"fig_return_map.{x}").exists() for x in ("png", "svg", "pdf", "html")),
+          what="return map files")
+    assert (exports / "fig_return_map.pdf").read_bytes()[:4] == b"%PDF"
+    assert (exports / "fig_return_map.png").read_bytes()[:4] == b"\x89PNG"
+    html = (exports / "fig_return_map.html").read_text()
+    assert html.count("<svg") == len(panel.rmap.iterations) and 'type="range"' in html
+
+
 def test_screenshot_and_untrained_run(app, page, browser):
     ARTIFACTS.mkdir(exist_ok=True)
     native_screenshot(browser, app, ARTIFACTS / "ui_candidates.png")
+    for tab in ("Scene", "Depth", "Returns", "Jobs", "Export"):  # every tab as a user sees it
+        native_screenshot(browser, app, ARTIFACTS / f"ui_{tab.lower()}.png", tab=tab)
     # a folder outside runs/ is refused; an untrained one inside opens with the pipeline button
     page.get_by_text("Run folder").first.click()
     app.open_run("/etc")

@@ -146,6 +146,105 @@ def returns_figure(iterations: Mapping[int, object], episode_id: int, mode: str 
         return fig
 
 
+# ------------------------------------------------------------------------------------ return map
+def return_map_figure(rmap, iteration: int, end_effector: bool = True, title: str | None = None):
+    """Top-down return map (:mod:`workbench.return_map`): the base path of every demo (thick) and
+    its end-effector path where the base stands still (thin), coloured by the return target at ``iteration`` on the map's fixed
+    colour scale, over the layout when the map holds one layout."""
+    from matplotlib import colormaps
+    from matplotlib.collections import LineCollection
+    from matplotlib.colors import Normalize
+
+    from workbench.return_map import CMAP
+
+    if iteration not in rmap.values:
+        raise ValueError(f"return_map_figure: iteration {iteration} not in {rmap.iterations}")
+    norm = Normalize(rmap.vmin, rmap.vmax)
+    cmap = colormaps[CMAP]
+    with paper_style() as plt:
+        fig, ax = plt.subplots(figsize=(3.4, 3.0), layout="constrained")
+        if rmap.layout_seed is not None:
+            from workbench.scenes.layout import generate_layout
+            from workbench.scenes.render import draw_layout
+
+            draw_layout(ax, generate_layout(int(rmap.layout_seed)), show_free=True)
+        from workbench.return_map import manipulation_steps
+
+        lines: dict[str, tuple[list, list]] = {"base": ([], []), "ee": ([], [])}
+        for path in rmap.paths:
+            rgb = rmap.colors(iteration, path.episode_id)
+            v = rmap.values[iteration][path.episode_id]
+            still = manipulation_steps(path)
+            for kind, pts, keep in (("base", path.base[:, :2], np.ones(len(still), bool)),
+                                    ("ee", path.tcp[:, :2], still)):
+                if kind == "ee" and not end_effector:
+                    continue
+                # one polyline per run of equal target (a decision's stride), not one per step
+                cut = np.flatnonzero((np.diff(v[:-1]) != 0) | (np.diff(keep.astype(int)) != 0)) + 1
+                for a, b in zip(np.r_[0, cut], np.r_[cut, len(keep)]):
+                    if keep[a]:
+                        lines[kind][0].append(pts[a:b + 1])
+                        lines[kind][1].append(rgb[a])
+        for kind, lw in (("base", 1.6), ("ee", 0.7)):
+            polylines, colors = lines[kind]
+            if polylines:
+                lc = LineCollection(polylines, colors=colors, linewidths=lw, capstyle="round", joinstyle="round")
+                lc.set_rasterized(len(polylines) > 5000)  # vector files stay small with every demo drawn
+                ax.add_collection(lc)
+        if rmap.layout_seed is None:
+            ax.autoscale()
+            ax.set_aspect("equal")
+            ax.set_xlabel("x [m]")
+            ax.set_ylabel("y [m]")
+        sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
+        fig.colorbar(sm, ax=ax, label="return target", fraction=0.046, pad=0.02)
+        where = f"layout {rmap.layout_seed}" if rmap.layout_seed is not None else "all layouts, own frames"
+        lab = f" · {rmap.label} (hidden label, diagnostic)" if rmap.label else ""
+        plan = "no planning" if iteration == 0 else f"planning iteration {iteration}"
+        ax.set_title(title or f"{len(rmap.paths)} demos · {where}{lab}\ncritic-{rmap.aggregation} · {plan}")
+        return fig
+
+
+def return_map_html(rmap, end_effector: bool = True) -> str:
+    """One self-contained HTML page: the map's SVG at every planning iteration and a slider over
+    them (no script beyond showing one of the inlined SVGs)."""
+    import html
+    import io
+
+    import matplotlib.pyplot as plt
+
+    svgs = []
+    for it in rmap.iterations:
+        fig = return_map_figure(rmap, it, end_effector)
+        buf = io.StringIO()
+        with plt.rc_context(STYLE):
+            fig.savefig(buf, format="svg")
+        plt.close(fig)
+        svg = buf.getvalue()
+        svgs.append(svg[svg.find("<svg"):])
+    frames = "\n".join(f'<div class="frame" data-it="{it}"{"" if n == len(svgs) - 1 else " hidden"}>{svg}</div>'
+                        for n, (it, svg) in enumerate(zip(rmap.iterations, svgs)))
+    title = html.escape(f"Return map · critic-{rmap.aggregation}")
+    last = len(rmap.iterations) - 1
+    return f"""<!doctype html>
+<html><head><meta charset="utf-8"><title>{title}</title>
+<style>body{{font:14px sans-serif;margin:1em}} .frame svg{{max-width:720px;height:auto}}</style></head>
+<body><h3>{title}</h3>
+<label>planning iteration <input id="it" type="range" min="0" max="{last}" value="{last}" step="1">
+<span id="itv">{rmap.iterations[-1]}</span></label>
+<p>colour: return target on one scale for every iteration ({rmap.vmin:.3g} .. {rmap.vmax:.3g})</p>
+{frames}
+<script>
+const its = {list(rmap.iterations)};
+document.getElementById("it").addEventListener("input", e => {{
+  const n = Number(e.target.value);
+  document.querySelectorAll(".frame").forEach((f, i) => f.hidden = i !== n);
+  document.getElementById("itv").textContent = its[n];
+}});
+</script></body></html>
+"""
+
+
 # ------------------------------------------------------------------------------------ output
 def figure_to_rgb(fig, dpi: int = 110) -> np.ndarray:
     """Render to an (H, W, 3) uint8 array (for the page) and close the figure."""

@@ -1,5 +1,6 @@
 """`workbench data stats`: per-mode counts, lengths, expert success and the stitching diagnostic
-of a run's demos (see :mod:`workbench.data.stats`)."""
+of a run's demos (see :mod:`workbench.data.stats`). `workbench data world-poses`: replay the
+demos to store where each went in its house (the return map's paths, :mod:`workbench.data.world_poses`)."""
 from __future__ import annotations
 
 import json
@@ -14,14 +15,16 @@ import tyro
 class DataArgs:
     """Inspect a run's demonstration dataset (a diagnostic: it reads the behaviour labels)."""
 
-    action: tyro.conf.Positional[Literal["stats"]]
-    """What to do: stats."""
+    action: tyro.conf.Positional[Literal["stats", "world-poses"]]
+    """What to do: stats (per-mode figures), world-poses (replay the demos for the return map; resumable)."""
     run_dir: Path
     """Run folder with demos/ (from `workbench collect`)."""
     full_task: bool = False
     """The skill-labeled full-task demos (demos/full_task/) instead of the sub-task demos."""
     json_out: Optional[Path] = None
     """Also write the figures as JSON here (a new file; an existing one is not overwritten)."""
+    progress: bool = True
+    """Progress bar (world-poses)."""
 
 
 def run(args: DataArgs) -> None:
@@ -38,6 +41,14 @@ def run(args: DataArgs) -> None:
     if args.json_out is not None and args.json_out.exists():
         raise FileExistsError(f"--json-out {args.json_out}: exists (choose a new path)")
     path = find_full_task_trajectory(args.run_dir) if args.full_task else find_trajectory(args.run_dir)
+    if args.action == "world-poses":
+        from workbench.data.world_poses import compute_world_poses, load_demo_paths
+
+        out = compute_world_poses(path, progress=args.progress)
+        paths = load_demo_paths(path)
+        worst = max((p.replay_error_m for p in paths), default=float("nan"))
+        print(f"{out}: {len(paths)} demos; largest replay error {worst:.2e} m (object - end-effector at the last step)")
+        return
     record = path.parent / SEED_RECORD
     expert = json.loads(record.read_text()).get("expert_stats") if record.exists() else None
     modes, overlaps = dataset_stats(path, expert)

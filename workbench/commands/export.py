@@ -3,23 +3,29 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Optional
 
 
 @dataclass
 class ExportArgs:
-    """Write the candidates figure, the return figure (PNG, SVG, PDF) or the 3D scene (HTML) of a run."""
+    """Write the candidates figure, the return figure, the return map (PNG, SVG, PDF; the map also as
+    HTML with an iteration slider) or the 3D scene (HTML) of a run."""
 
     run_dir: Path = Path("runs/smoke")
     """Run folder (policy/, critic-*/, demos/); files go to <run-dir>/exports/."""
-    what: Literal["candidates", "returns", "scene"] = "candidates"
-    """candidates: the first decision of an episode; returns: one demo's return targets; scene: 3D HTML."""
+    what: Literal["candidates", "returns", "return-map", "scene"] = "candidates"
+    """candidates: the first decision of an episode; returns: one demo's return targets; return-map: every
+    demo's path coloured by its return target (needs `workbench data world-poses`); scene: 3D HTML."""
     name: str = ""
     """File stem (sanitised); default: the value of --what."""
     task: Literal["nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place"] = "nav-pick-nav-place"
     """Task of the episode (candidates, scene)."""
     layout_seed: int = 0
-    """Layout seed (candidates, scene)."""
+    """Layout seed (candidates, scene; return-map: the demos of this layout)."""
+    all_layouts: bool = False
+    """return-map: every demo, each in its own house's frame, instead of one layout's."""
+    label: Optional[str] = None
+    """return-map: only the demos of this hidden behaviour label (a diagnostic filter)."""
     episode_seed: int = 0
     """Episode seed (candidates, scene)."""
     selector: Literal["uncertainty", "softmax", "random", "single"] = "uncertainty"
@@ -35,7 +41,7 @@ class ExportArgs:
     mode: Literal["line", "heatmap"] = "line"
     """Return figure style (returns)."""
     iteration: int = -1
-    """Draw planning iterations 0..this one (returns); -1 = all."""
+    """Draw planning iterations 0..this one (returns; return-map: the PNG/SVG/PDF show the last); -1 = all."""
     device: str = "cpu"
     """Torch device of policy and critic."""
 
@@ -58,6 +64,21 @@ def _export_returns(args: ExportArgs, stem: str) -> list[Path]:
         raise ValueError(f"demo {eid} has no return targets in critic-{args.aggregation}")
     fig = returns_figure(per_it, eid, mode=args.mode, label=demos[eid].label, aggregation=args.aggregation)
     return export_returns_figure(fig, args.run_dir, stem)
+
+
+def _export_return_map(args: ExportArgs, stem: str) -> list[Path]:
+    from workbench.panels.export import export_return_map
+    from workbench.return_map import build_return_map
+
+    if args.aggregation == "none":
+        raise ValueError("--aggregation none: the return map needs a critic's return files (uncertainty or softmax)")
+    rmap = build_return_map(args.run_dir, args.aggregation, None if args.all_layouts else args.layout_seed, args.label)
+    if args.iteration >= 0:
+        its = [i for i in rmap.iterations if i <= args.iteration]
+        if not its:
+            raise ValueError(f"--iteration {args.iteration}: critic-{args.aggregation} has iterations {rmap.iterations}")
+        rmap.iterations = its
+    return export_return_map(rmap, rmap.iterations[-1], args.run_dir, stem)
 
 
 def _export_with_scene(args: ExportArgs, stem: str) -> list[Path]:
@@ -97,6 +118,11 @@ def run(args: ExportArgs) -> None:
     from workbench.panels.export import sanitize_name
 
     stem = sanitize_name(args.name or args.what, args.what)
-    paths = _export_returns(args, stem) if args.what == "returns" else _export_with_scene(args, stem)
+    if args.what == "returns":
+        paths = _export_returns(args, stem)
+    elif args.what == "return-map":
+        paths = _export_return_map(args, stem)
+    else:
+        paths = _export_with_scene(args, stem)
     for p in paths:
         print(f"wrote {p}")

@@ -128,8 +128,9 @@ def load_behavior_labels(path: Path | str) -> dict[int, str]:
 
 
 def write_episodes(path: Path | str, episodes: list[Episode], labels: list[str] | None = None,
-                   env_info: dict | None = None) -> Path:
-    """Write episodes in the trajectory layout above (used for synthetic datasets and tests).
+                   env_info: dict | None = None, episode_meta: list[dict] | None = None) -> Path:
+    """Write episodes in the trajectory layout above (used for synthetic datasets and tests);
+    ``episode_meta``: extra fields of each episode's json record (e.g. ``layout_seed``).
     Written to a temporary name and renamed: an existing file is never overwritten in place."""
     path = Path(path)
     if path.exists():
@@ -156,6 +157,8 @@ def write_episodes(path: Path | str, episodes: list[Episode], labels: list[str] 
             rec = {"episode_id": ep.episode_id, "elapsed_steps": ep.length, "control_mode": "pd_joint_delta_pos"}
             if labels is not None:
                 rec[LABEL_KEY] = labels[j]
+            if episode_meta is not None:
+                rec.update(episode_meta[j])
             meta["episodes"].append(rec)
     tmp_json = path.with_suffix(".json.tmp")
     tmp_json.write_text(json.dumps(meta, indent=1))

@@ -39,6 +39,21 @@ def export_returns_figure(fig, run_dir: Path | str, name: str = "returns") -> li
     return save_figure(fig, exports_dir(run_dir), sanitize_name(name, "returns"))
 
 
+def export_return_map(rmap, iteration: int, run_dir: Path | str, name: str = "return_map",
+                      end_effector: bool = True) -> list[Path]:
+    """The return map at ``iteration`` as PNG, SVG and PDF, and every iteration in one HTML page
+    with a slider (:func:`workbench.figures.return_map_html`)."""
+    from workbench.figures import return_map_figure, return_map_html, save_figure
+
+    stem = sanitize_name(name, "return_map")
+    paths = save_figure(return_map_figure(rmap, iteration, end_effector), exports_dir(run_dir), stem)
+    out = exports_dir(run_dir) / f"{stem}.html"
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_text(return_map_html(rmap, end_effector))
+    os.replace(tmp, out)
+    return paths + [out]
+
+
 def export_scene_html(server, run_dir: Path | str, name: str = "scene") -> Path:
     """The current 3D scene (meshes, ghosts, markers) as one HTML file (the viser client inlined)."""
     html = server.scene.as_html()
@@ -58,10 +73,13 @@ class ExportPanel:
             self.name = gui.add_text("Name prefix", "fig", hint="becomes <prefix>_candidates.pdf etc.")
             self.cand_btn = gui.add_button("Candidates → PNG / SVG / PDF", icon="chart-dots")
             self.ret_btn = gui.add_button("Returns → PNG / SVG / PDF", icon="chart-line")
+            self.map_btn = gui.add_button("Return map → PNG / SVG / PDF / HTML", icon="map",
+                                          hint="the Returns tab's map filters and iteration")
             self.scene_btn = gui.add_button("Scene → HTML", icon="cube")
             self.out = gui.add_markdown("")
         self.cand_btn.on_click(lambda _: self._guard(self.do_candidates))
         self.ret_btn.on_click(lambda _: self._guard(self.do_returns))
+        self.map_btn.on_click(lambda _: self._guard(self.do_return_map))
         self.scene_btn.on_click(lambda _: self._guard(self.do_scene))
 
     def on_run_changed(self, run_dir: Path) -> None:
@@ -91,6 +109,14 @@ class ExportPanel:
         if fig is None:
             raise ValueError("no return figure to export (no return files in this run)")
         return export_returns_figure(fig, self.app.run_dir, self._stem("returns"))
+
+    def do_return_map(self) -> list[Path]:
+        panel = self.app.returns_panel
+        rmap = panel.current_return_map()
+        if rmap is None:
+            raise ValueError(f"no return map: {panel.map_caption.content.lstrip('⚠️ ') or 'no return files'}")
+        return export_return_map(rmap, panel.map_iteration(), self.app.run_dir, self._stem("return_map"),
+                                 bool(panel.map_ee.value))
 
     def do_scene(self) -> list[Path]:
         return [export_scene_html(self.app.server, self.app.run_dir, self._stem("scene"))]

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from workbench.atomic import atomic_write_json, atomic_write_text
 
-JOB_VERBS = ("pipeline", "train-policy", "train-critic", "eval")
+JOB_VERBS = ("pipeline", "train-policy", "train-critic", "eval", "data")
 SCALES = ("smoke", "cpu", "paper")
 AGGREGATIONS = ("uncertainty", "softmax", "none")
 _PERCENT = re.compile(r"(\d{1,3})%\|")
@@ -87,6 +87,8 @@ def build_argv(verb: str, run_dir: Path, scale: str = "smoke", aggregation: str 
     fields = verb_fields(verb) if fields is None else fields
     if fields is None:
         raise ValueError(f"`workbench {verb}` is not available in this checkout")
+    if verb == "data":  # the one data job: replay the demos for the return map's world poses
+        return ["data", "world-poses", "--run-dir", str(run_dir), "--no-progress"]
     argv = [verb, "--run-dir", str(run_dir)]
     if "scale" in fields:
         argv += ["--scale", scale]

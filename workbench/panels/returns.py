@@ -1,4 +1,6 @@
-"""Returns panel: one demonstration's per-step return targets before and after in-sample planning.
+"""Returns panel: one demonstration's per-step return targets before and after in-sample planning,
+and the return map: every demo's path in the 3D house coloured by its target at the slider's
+planning iteration (:mod:`workbench.return_map`), on one colour scale for every iteration.
 
 Reads ``<run>/critic-<aggregation>/returns/iter_<i>.npz`` (written by train-critic; iteration 0
 is the plain discounted return, i.e. "no planning") and the trajectory JSON of ``<run>/demos``
@@ -15,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 ALL = "(all)"
+MAP_SCOPES = ["this layout", "all layouts"]
 
 
 @dataclass
@@ -118,11 +121,25 @@ class ReturnsPanel:
                 self.min_len = gui.add_number("Min length", 0, min=0, step=1)
                 self.max_len = gui.add_number("Max length", 100000, min=0, step=1)
             self.demo = gui.add_dropdown("Demonstration", ["-"], initial_value="-")
-            self.mode = gui.add_button_group("View", ["line", "heatmap"])
+            self.mode = gui.add_button_group("View", ["line", "heatmap", "map"])
             self.iteration = gui.add_slider("Planning iteration", 0, 1, 1, 0, hint="show iterations 0 .. this one")
             self.refresh = gui.add_button("Refresh", icon="refresh", hint="re-read the return files")
+            with gui.add_folder("Return map in the house"):
+                self.map_show = gui.add_checkbox("Show in the scene", False,
+                                                 hint="every demo's base path (and the arm's, where the base stands) "
+                                                      "coloured by its return target at the slider's iteration")
+                self.map_scope = gui.add_dropdown("Demos of", MAP_SCOPES, initial_value=MAP_SCOPES[0],
+                                                  hint="this layout: the demos of the scene's house; all layouts: "
+                                                       "every demo in its own house's frame")
+                self.map_ee = gui.add_checkbox("End-effector paths", True)
+                self.map_poses = gui.add_button("Compute world poses", icon="route",
+                                                hint="replay the demos once (a job: `workbench data world-poses`)")
+                self.map_caption = gui.add_markdown("")
             self.image = gui.add_image(np.full((8, 8, 3), 255, np.uint8), label="returns", format="png")
             self.caption = gui.add_markdown("")
+        self._map_nodes: dict[str, object] = {}
+        self._map_key = None
+        self.rmap = None
         self._mode = "line"
         self.refresh.on_click(lambda _: self.reload())
         self.aggregation.on_update(lambda _: self._on_aggregation())
@@ -131,6 +148,10 @@ class ReturnsPanel:
         self.demo.on_update(lambda _: self.redraw())
         self.iteration.on_update(lambda _: self.redraw())
         self.mode.on_click(lambda ev: self._set_mode(str(ev.target.value)))
+        for h in (self.map_show, self.map_scope, self.map_ee):
+            h.on_update(lambda _: self.redraw())
+        self.map_poses.on_click(lambda _: self.app.jobs_panel._start(
+            ["data", "world-poses", "--run-dir", str(self.app.run_dir), "--no-progress"]))
         self.reload()
 
     def on_run_changed(self, run_dir: Path) -> None:
@@ -140,7 +161,13 @@ class ReturnsPanel:
         self._mode = mode
         self.redraw()
 
+    def on_scene_built(self) -> None:
+        """The scene has a new house: "this layout" means another set of demos."""
+        if self.map_show.value or self._mode == "map":
+            self.redraw()
+
     def reload(self) -> None:
+        self._map_key = None  # new return files or world poses: rebuild the map
         self.data = load_returns_data(self.app.run_dir)
         self.message.content = f"⚠️ {self.data.message}" if self.data.message else ""
         aggs = self.data.aggregations or ["-"]
@@ -173,10 +200,36 @@ class ReturnsPanel:
                 return d
         return None
 
+    def current_return_map(self):
+        """The :class:`~workbench.return_map.ReturnMap` of the current filters (cached per filter
+        set), or None with the reason in the map caption."""
+        from workbench.return_map import build_return_map
+
+        agg = str(self.aggregation.value)
+        scope_layout = None
+        if self.map_scope.value == MAP_SCOPES[0]:
+            scope_layout = int(self.app.session.settings.layout_seed)
+        label = None if self.label.value == ALL else str(self.label.value)
+        key = (str(self.data.run_dir), agg, scope_layout, label, tuple(self.data.iterations.get(agg, [])))
+        if key != self._map_key:
+            self._map_key, self.rmap = key, None
+            try:
+                self.rmap = build_return_map(self.data.run_dir, agg, scope_layout, label)
+                self.map_caption.content = ""
+            except (FileNotFoundError, ValueError, KeyError) as exc:
+                self.map_caption.content = f"⚠️ {exc}"
+        return self.rmap
+
     def current_figure(self):
         """The figure on screen (also what the Export panel writes), or None."""
-        from workbench.figures import returns_figure
+        from workbench.figures import return_map_figure, returns_figure
 
+        if self._mode == "map":
+            rmap = self.current_return_map()
+            if rmap is None:
+                return None
+            its = [i for i in rmap.iterations if i <= int(self.iteration.value)]
+            return return_map_figure(rmap, its[-1] if its else rmap.iterations[0], bool(self.map_ee.value))
         demo = self.selected_demo()
         agg = str(self.aggregation.value)
         if demo is None or agg not in self.data.iterations:
@@ -187,10 +240,68 @@ class ReturnsPanel:
             return None
         return returns_figure(per_it, demo.episode_id, mode=self._mode, label=demo.label, aggregation=agg)
 
+    def map_iteration(self) -> int | None:
+        """The iteration the map shows: the latest of the critic's at or below the slider."""
+        if self.rmap is None:
+            return None
+        its = [i for i in self.rmap.iterations if i <= int(self.iteration.value)]
+        return its[-1] if its else self.rmap.iterations[0]
+
+    def _draw_map(self) -> None:
+        """The map's line segments in the 3D scene (one node for the base paths, one for the arm)."""
+        from workbench.return_map import manipulation_steps, segments
+
+        scene = self.app.server.scene
+        rmap = self.current_return_map() if self.map_show.value else None
+        if rmap is None:
+            for h in self._map_nodes.values():
+                h.remove()
+            self._map_nodes.clear()
+            return
+        it = self.map_iteration()
+        parts: dict[str, list] = {"base": [], "ee": []}
+        for path in rmap.paths:
+            rgb = rmap.colors(it, path.episode_id)
+            floor = np.column_stack([path.base[:, :2], np.full(len(path.base), 0.03)])  # just above the floor
+            parts["base"].append(segments(floor, rgb))
+            if self.map_ee.value:
+                keep = manipulation_steps(path)
+                seg, col = segments(path.tcp, rgb)
+                parts["ee"].append((seg[keep], col[keep]))
+        for name, chunks in parts.items():
+            chunks = [c for c in chunks if len(c[0])]
+            h = self._map_nodes.pop(name, None)
+            if not chunks:
+                if h is not None:
+                    h.remove()
+                continue
+            seg = np.concatenate([c[0] for c in chunks]).astype(np.float32)
+            col = (np.concatenate([c[1] for c in chunks]) * 255).astype(np.uint8)
+            if h is not None and np.shape(h.points) == seg.shape:
+                h.points, h.colors = seg, col
+            else:
+                if h is not None:
+                    h.remove()
+                h = scene.add_line_segments(f"/return_map/{name}", seg, col, thickness=4 if name == "base" else 2,
+                                            thickness_units="screen")
+            self._map_nodes[name] = h
+        where = (f"layout {rmap.layout_seed}" if rmap.layout_seed is not None else "every layout in its own frame")
+        self.map_caption.content = (f"{len(rmap.paths)} demos ({where}) at planning iteration {it}; colour "
+                                    f"scale {rmap.vmin:.3g} .. {rmap.vmax:.3g} for every iteration")
+
+    def map_colors(self) -> np.ndarray | None:
+        """The colours of the map's base-path node in the scene (for tests and checks)."""
+        h = self._map_nodes.get("base")
+        return None if h is None else np.asarray(h.colors)
+
     def redraw(self) -> None:
         from workbench.figures import figure_to_rgb
 
         with self._lock:
+            try:
+                self._draw_map()
+            except (FileNotFoundError, ValueError, KeyError) as exc:
+                self.map_caption.content = f"⚠️ {exc}"
             try:
                 fig = self.current_figure()
             except ValueError as exc:
@@ -200,6 +311,10 @@ class ReturnsPanel:
                 self.caption.content = "*nothing to show: pick a critic run with return files and a demonstration*"
                 return
             self.image.image = figure_to_rgb(fig, dpi=120)
+            if self._mode == "map":
+                self.caption.content = (f"return map at planning iteration {self.map_iteration()}; "
+                                        "iteration 0 = plain returns, no planning")
+                return
             demo = self.selected_demo()
             self.caption.content = (f"demo {demo.episode_id}: return targets up to planning iteration "
                                     f"{int(self.iteration.value)} ({self._mode}); iteration 0 = plain returns, no planning")

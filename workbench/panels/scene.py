@@ -670,6 +670,9 @@ class ScenePanel:
                                              anchor="bottom-center")
         self._update_markers(session)
         self.app.set_initial_camera()
+        returns = getattr(self.app, "returns_panel", None)  # built after this panel
+        if returns is not None:
+            returns.on_scene_built()
 
     def _update_markers(self, session: SceneSession) -> None:
         if self._target is not None:
