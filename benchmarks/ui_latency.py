@@ -20,9 +20,21 @@ native resolution one frame takes seconds on a loaded machine and the DOM update
 it, which a GPU does not do. ``--dpr 0.25`` (viser's ``?fixedDpr``) renders a quarter-resolution
 drawing buffer so the number is about the page, not the software rasteriser; run both.
 
+First paint (``--first-paint``): ``workbench serve`` is started as a user starts it (a fresh
+process: imports, viser, then the simulator in the background) and timed from the spawn to
+
+* ``http``: the page's address answers (HTTP 200);
+* ``status`` (with ``--browser``): a headless chromium, open before the spawn as a user's browser
+  is, loads the page once it answers and shows its status line;
+* ``scene``: the scene is built and the first decision made (the server prints "scene ready").
+
+Targets: the page answers and shows its status within 2 s, the scene is ready within 20 s, on a
+quiet machine.
+
 Usage::
 
     python benchmarks/ui_latency.py [--run-dir runs/NAME] [--decisions 10] [--browser [--dpr 0.25]]
+    python benchmarks/ui_latency.py --first-paint [--browser] [--run-dir runs/NAME]
 
 Without ``--run-dir`` a tiny real run (synthetic demos, briefly trained policy and critic) is
 built in a temporary folder. Prints CPU time of this process next to wall time, since the
@@ -77,6 +89,71 @@ def _cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
+def first_paint(run: Path, browser: bool, dpr: float | None) -> None:
+    """Time ``workbench serve`` from the spawn to HTTP, the status line in a browser and the scene."""
+    import os
+    import subprocess
+    import threading
+    import urllib.request
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    exe = Path(sys.executable).with_name("workbench")
+    url = f"http://127.0.0.1:{port}"
+    pw = b = page = None
+    if browser:  # a browser already open, as a user's is: its start is not the page's time
+        from playwright.sync_api import sync_playwright
+
+        pw = sync_playwright().start()
+        b = pw.chromium.launch(executable_path="/usr/bin/chromium", args=FLAGS, headless=True)
+        page = b.new_page(viewport={"width": 1400, "height": 900})
+        page.set_default_timeout(WAIT_MS)
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([str(exe), "serve", "--run-dir", str(run), "--port", str(port)], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    scene_at: list[float] = []
+    lines: list[str] = []
+
+    def read() -> None:
+        for line in proc.stdout:
+            lines.append(line.rstrip())
+            if "scene ready" in line and not scene_at:
+                scene_at.append(time.perf_counter() - t0)
+
+    threading.Thread(target=read, daemon=True).start()
+    http_s = status_s = None
+    try:
+        while http_s is None and proc.poll() is None and time.perf_counter() - t0 < 300:
+            try:
+                with urllib.request.urlopen(url, timeout=1) as r:
+                    if r.status == 200:
+                        http_s = time.perf_counter() - t0
+            except OSError:
+                time.sleep(0.02)
+        if http_s is None:
+            raise SystemExit("the page never answered:\n" + "\n".join(lines[-20:]))
+        if page is not None:
+            page.goto(url + (f"?fixedDpr={dpr}" if dpr else ""))
+            page.get_by_text(str(run)).first.wait_for()  # the status line names the run
+            status_s = time.perf_counter() - t0
+        while not scene_at and proc.poll() is None and time.perf_counter() - t0 < 900:
+            time.sleep(0.05)
+    finally:
+        proc.terminate()
+        proc.wait(30)
+        if b is not None:
+            b.close()
+            pw.stop()
+    scene_s = scene_at[0] if scene_at else float("nan")
+    load = os.getloadavg()[0]
+    print(f"first paint of `workbench serve --run-dir {run}` (load average {load:.2f} at the end)")
+    print(f"  page answers (HTTP 200)      {http_s:6.2f} s   {'PASS' if http_s <= 2 else 'FAIL'} (target 2 s)")
+    if status_s is not None:
+        print(f"  status line in the browser   {status_s:6.2f} s   {'PASS' if status_s <= 2 else 'FAIL'} (target 2 s)")
+    print(f"  scene ready                  {scene_s:6.2f} s   {'PASS' if scene_s <= 20 else 'FAIL'} (target 20 s)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--run-dir", type=Path, default=None, help="a trained run (default: build a tiny one)")
@@ -84,6 +161,7 @@ def main() -> None:
     ap.add_argument("--num-candidates", type=int, default=16, help="K")
     ap.add_argument("--browser", action="store_true", help="also time the DOM update in headless chromium")
     ap.add_argument("--dpr", type=float, default=None, help="viser ?fixedDpr for the browser (default: native)")
+    ap.add_argument("--first-paint", action="store_true", help="time `workbench serve` to its page and its scene")
     args = ap.parse_args()
     if args.decisions < 1 or args.num_candidates < 1:
         raise SystemExit("--decisions and --num-candidates must be >= 1")
@@ -97,6 +175,9 @@ def main() -> None:
         from test_ui_browser import make_tiny_run
 
         run = make_tiny_run(Path(tempfile.mkdtemp(prefix="ui_latency_")) / "runs" / "tiny")
+    if args.first_paint:
+        first_paint(run, args.browser, args.dpr)
+        return
     from workbench.panels.server import WorkbenchApp
 
     with socket.socket() as s:

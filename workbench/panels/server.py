@@ -203,6 +203,13 @@ class WorkbenchApp:
 
     def serve_forever(self) -> None:
         print(f"workbench: serving {self.run_dir} at {self.url()} (ctrl-c to stop)", flush=True)
+        started = time.time()
+
+        def announce_scene() -> None:  # a user (and benchmarks/ui_latency.py) sees when the scene is up
+            if self.session.wait_ready(3600):
+                print(f"workbench: scene ready ({time.time() - started:.1f} s after the page)", flush=True)
+
+        threading.Thread(target=announce_scene, daemon=True, name="announce-scene").start()
         try:
             while True:
                 time.sleep(1.0)
