@@ -99,7 +99,7 @@ def main() -> None:
         from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig
 
         policy = FlowMatchingPolicy(FlowPolicyConfig()).to(args.device).eval()
-        policy.set_normalization(fit_normalization(eps))
+        policy.fit_normalization(eps)
         n = args.policy_contexts
         obs = to_device(gather_contexts(eps, contexts.episode[:n], contexts.t_end[:n], 2, OBS_KEYS), args.device)
         g = torch.Generator(device=args.device).manual_seed(0)

@@ -26,7 +26,6 @@ import torch
 
 from workbench.data.episodes import ACTION_DIM, Episode
 from workbench.data.samples import build_sample_index, gather
-from workbench.models.normalization import fit_normalization
 from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig
 from workbench.obs_spec import STATE_DIMS
 from workbench.models.train_policy import PolicyTrainConfig, batch_to_torch, make_optimizer, update_ema
@@ -87,7 +86,7 @@ def main() -> None:
     eps = random_episodes(8, 60, cfg.depth_shape)
     torch.manual_seed(0)
     policy = FlowMatchingPolicy(cfg)
-    policy.set_normalization(fit_normalization(eps))
+    policy.fit_normalization(eps)
     policy.to(dev).eval()
     n_params = sum(p.numel() for p in policy.parameters())
     index = build_sample_index(eps, cfg.context, cfg.horizon, cfg.stride)

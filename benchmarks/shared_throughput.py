@@ -35,7 +35,6 @@ def _cpu_policy(episodes: int, length: int):
 
     from workbench import threads
     from workbench.data.samples import build_sample_index
-    from workbench.models.normalization import fit_normalization
     from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig
     from workbench.obs_spec import INPUT_SETS
 
@@ -48,7 +47,7 @@ def _cpu_policy(episodes: int, length: int):
     eps = random_episodes(episodes, length, cfg.depth_shape)
     torch.manual_seed(0)
     policy = FlowMatchingPolicy(cfg)
-    policy.set_normalization(fit_normalization(eps, depth_keys=depth_keys, state_keys=state_keys))
+    policy.fit_normalization(eps)
     return policy, eps, build_sample_index(eps, cfg.context, cfg.horizon, cfg.stride)
 
 
