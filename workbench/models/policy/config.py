@@ -16,6 +16,13 @@ Choices the paper leaves to its (missing) appendix, made here and documented:
   with MLP x4 (the earlier default) 28.4 / 25.0 ms. The ``paper`` preset of train-policy
   (GPU) uses 6 blocks of width 256.
 * 10 Euler steps at inference (``integrator = "midpoint"`` doubles the network calls).
+* the position dimensions of the state are log-scaled beyond ``position_log_m = 0.1`` m before the
+  standardisation (:func:`workbench.models.normalization.signed_log`). One standardisation over six
+  modes is dominated by the navigation modes, where the object and the drawer handle are metres
+  away: it left the last centimetres of a grasp or of a stand pose 1/4-1/10 of the resolution a
+  one-mode model sees. Measured on the DART demos (600, cpu preset, 16k steps of 256, 20 held-out
+  starts a mode, ``single``): nav_to_pick 7 -> 18 of 20, nav_to_place 8 -> 19, pick 11 -> 15,
+  pick_from_drawer 9 -> 12, place 16 -> 16, open_drawer 12 -> 8.
 """
 from __future__ import annotations
 
