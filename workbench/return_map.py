@@ -77,8 +77,9 @@ def build_return_map(run_dir: Path | str, aggregation: str, layout_seed: int | N
     paths = [p for p in load_demo_paths(traj, layout_seed) if label is None or p.label == label]
     if not paths:
         missing = missing_layouts(traj)
-        hint = (f"run `workbench data world-poses --run-dir {run_dir}`" if missing
-                else "no demo matches the filter")
+        needed = missing if layout_seed is None else [l for l in missing if l == int(layout_seed)]
+        hint = (f"run `workbench data world-poses --run-dir {run_dir}`" if needed
+                else "no demo of the run matches the filter")
         where = f"layout {layout_seed}" if layout_seed is not None else "any layout"
         raise FileNotFoundError(f"{run_dir}: no demo paths for {where} ({hint})")
     rmap = ReturnMap(aggregation, its, paths, layout_seed=layout_seed, label=label)
