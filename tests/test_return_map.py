@@ -34,7 +34,13 @@ def test_map_spans_every_iteration_on_one_scale_and_filters_by_label(tiny):
     er = eps[p.episode_id]
     assert rmap.values[2][p.episode_id][int(er.t[0])] == pytest.approx(float(er.returns[0]))
     assert rmap.colors(0, p.episode_id).shape == (len(p.base), 3)
-    assert any(not np.array_equal(rmap.colors(0, q.episode_id), rmap.colors(2, q.episode_id)) for q in rmap.paths)
+    linear = build_return_map(tiny, "uncertainty", layout_seed=0, scale="linear")
+    assert any(not np.array_equal(linear.colors(0, q.episode_id), linear.colors(2, q.episode_id)) for q in rmap.paths)
+    assert rmap.scale == "log" and not np.allclose(linear.colors(2, p.episode_id), rmap.colors(2, p.episode_id))
+    from workbench.panels.returns import MAP_COLOR_SCALES
+    from workbench.return_map import SCALES
+
+    assert MAP_COLOR_SCALES == SCALES
     picks = build_return_map(tiny, "uncertainty", layout_seed=0, label="pick")
     assert {q.label for q in picks.paths} == {"pick"} and len(picks.paths) < len(rmap.paths)
     with pytest.raises(FileNotFoundError, match="no demo of the run matches"):

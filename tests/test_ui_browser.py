@@ -256,6 +256,8 @@ def test_export_writes_files(app, page):
 
 def test_return_map_colours_follow_the_iteration_slider(app, page, browser):
     panel = app.returns_panel
+    # the tiny run's targets sit near 0 or near 1, where the default log scale clips the small ones
+    panel.map_scale.value = "linear"
     _tab(page, "Returns")
     page.get_by_text("Show in the scene").first.click()
     _wait(lambda: panel.map_colors() is not None, what="the return map in the scene")
@@ -263,7 +265,7 @@ def test_return_map_colours_follow_the_iteration_slider(app, page, browser):
     assert top == max(panel.rmap.iterations) > 0
     at_top = panel.map_colors().copy()
     assert len(at_top) == sum(len(p.base) - 1 for p in panel.rmap.paths)
-    page.get_by_text("6 demos (layout 0) at planning iteration").first.wait_for()
+    page.get_by_text("6 demos (layout 0) at planning iteration 2; one linear colour scale").first.wait_for()
     slider = page.get_by_role("slider").filter(visible=True).last  # the tab's "Planning iteration"
     slider.focus()
     slider.press("Home")  # iteration 0: the plain returns

@@ -153,13 +153,12 @@ def return_map_figure(rmap, iteration: int, end_effector: bool = True, title: st
     colour scale, over the layout when the map holds one layout."""
     from matplotlib import colormaps
     from matplotlib.collections import LineCollection
-    from matplotlib.colors import Normalize
 
     from workbench.return_map import CMAP
 
     if iteration not in rmap.values:
         raise ValueError(f"return_map_figure: iteration {iteration} not in {rmap.iterations}")
-    norm = Normalize(rmap.vmin, rmap.vmax)
+    norm = rmap.norm()
     cmap = colormaps[CMAP]
     with paper_style() as plt:
         fig, ax = plt.subplots(figsize=(3.4, 3.0), layout="constrained")
@@ -197,7 +196,7 @@ def return_map_figure(rmap, iteration: int, end_effector: bool = True, title: st
             ax.set_xlabel("x [m]")
             ax.set_ylabel("y [m]")
         sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
-        fig.colorbar(sm, ax=ax, label="return target", fraction=0.046, pad=0.02)
+        fig.colorbar(sm, ax=ax, label=f"return target ({rmap.scale} scale)", fraction=0.046, pad=0.02)
         where = f"layout {rmap.layout_seed}" if rmap.layout_seed is not None else "all layouts, own frames"
         lab = f" · {rmap.label} (hidden label, diagnostic)" if rmap.label else ""
         plan = "no planning" if iteration == 0 else f"planning iteration {iteration}"
@@ -232,7 +231,7 @@ def return_map_html(rmap, end_effector: bool = True) -> str:
 <body><h3>{title}</h3>
 <label>planning iteration <input id="it" type="range" min="0" max="{last}" value="{last}" step="1">
 <span id="itv">{rmap.iterations[-1]}</span></label>
-<p>colour: return target on one scale for every iteration ({rmap.vmin:.3g} .. {rmap.vmax:.3g})</p>
+<p>colour: return target on one {rmap.scale} scale for every iteration (up to {rmap.vmax:.3g})</p>
 {frames}
 <script>
 const its = {list(rmap.iterations)};

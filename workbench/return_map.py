@@ -22,6 +22,11 @@ import numpy as np
 
 #: colour map of the return targets (page and figures)
 CMAP = "viridis"
+#: colour scales: discounted returns of a long task are small far from the reward (a navigation demo's
+#: targets are ~0.01-0.05 where a place demo's reach 1), so the default is logarithmic
+SCALES = ("log", "linear")
+#: the log scale's floor as a fraction of the largest target (smaller targets take the floor's colour)
+LOG_FLOOR = 1e-3
 
 
 @dataclass
@@ -34,13 +39,26 @@ class ReturnMap:
     vmax: float = 1.0
     layout_seed: int | None = None  # the one layout drawn, or None: every layout in its own frame
     label: str | None = None  # the hidden-label filter (diagnostic), None: every demo
+    scale: str = "log"  # one of SCALES
+
+    def norm(self):
+        """The matplotlib normalisation of the colour scale (the same for every iteration)."""
+        from matplotlib.colors import LogNorm, Normalize
+
+        if self.scale not in SCALES:
+            raise ValueError(f"colour scale must be one of {SCALES}, got {self.scale!r}")
+        if self.scale == "log" and self.vmax > 0:
+            return LogNorm(max(self.vmax * LOG_FLOOR, 1e-12), self.vmax, clip=True)
+        return Normalize(self.vmin, self.vmax, clip=True)
 
     def colors(self, iteration: int, episode_id: int) -> np.ndarray:
         """(T+1, 3) RGB in [0, 1] of one path at ``iteration`` (grey where a step has no target)."""
         from matplotlib import colormaps
 
         v = self.values[iteration][episode_id]
-        rgb = colormaps[CMAP](np.clip((v - self.vmin) / max(self.vmax - self.vmin, 1e-9), 0, 1))[:, :3]
+        norm = self.norm()
+        lo = norm.vmin if self.scale == "log" else -np.inf
+        rgb = colormaps[CMAP](np.asarray(norm(np.where(np.isfinite(v), np.maximum(v, lo), lo)), float))[:, :3]
         rgb[~np.isfinite(v)] = 0.6
         return rgb
 
@@ -57,7 +75,7 @@ def step_values(t: np.ndarray, returns: np.ndarray, num_steps: int) -> np.ndarra
 
 
 def build_return_map(run_dir: Path | str, aggregation: str, layout_seed: int | None = None,
-                     label: str | None = None, iterations: list[int] | None = None) -> ReturnMap:
+                     label: str | None = None, iterations: list[int] | None = None, scale: str = "log") -> ReturnMap:
     """The map of ``run_dir``'s demos (one layout or all; optionally one hidden label) over the
     critic's planning iterations. A one-line error when the return files or the world poses are
     missing, naming the command that makes them."""
@@ -82,7 +100,9 @@ def build_return_map(run_dir: Path | str, aggregation: str, layout_seed: int | N
                 else "no demo of the run matches the filter")
         where = f"layout {layout_seed}" if layout_seed is not None else "any layout"
         raise FileNotFoundError(f"{run_dir}: no demo paths for {where} ({hint})")
-    rmap = ReturnMap(aggregation, its, paths, layout_seed=layout_seed, label=label)
+    if scale not in SCALES:
+        raise ValueError(f"colour scale must be one of {SCALES}, got {scale!r}")
+    rmap = ReturnMap(aggregation, its, paths, layout_seed=layout_seed, label=label, scale=scale)
     lo, hi = np.inf, -np.inf
     for it in its:
         _, eps = read_returns(returns_path(critic_dir, it))
@@ -116,4 +136,4 @@ def segments(points: np.ndarray, colors: np.ndarray) -> tuple[np.ndarray, np.nda
     return np.stack([pts[:-1], pts[1:]], 1), np.stack([colors[:-1], colors[1:]], 1)
 
 
-__all__ = ["CMAP", "STILL_BASE_M", "ReturnMap", "build_return_map", "manipulation_steps", "segments", "step_values"]
+__all__ = ["CMAP", "LOG_FLOOR", "SCALES", "STILL_BASE_M", "ReturnMap", "build_return_map", "manipulation_steps", "segments", "step_values"]

@@ -26,6 +26,8 @@ class ExportArgs:
     """return-map: every demo, each in its own house's frame, instead of one layout's."""
     label: Optional[str] = None
     """return-map: only the demos of this hidden behaviour label (a diagnostic filter)."""
+    color_scale: Literal["log", "linear"] = "log"
+    """return-map: colour scale of the return targets (log keeps the small far-from-reward targets visible)."""
     episode_seed: int = 0
     """Episode seed (candidates, scene)."""
     selector: Literal["uncertainty", "softmax", "random", "single"] = "uncertainty"
@@ -72,7 +74,8 @@ def _export_return_map(args: ExportArgs, stem: str) -> list[Path]:
 
     if args.aggregation == "none":
         raise ValueError("--aggregation none: the return map needs a critic's return files (uncertainty or softmax)")
-    rmap = build_return_map(args.run_dir, args.aggregation, None if args.all_layouts else args.layout_seed, args.label)
+    rmap = build_return_map(args.run_dir, args.aggregation, None if args.all_layouts else args.layout_seed, args.label,
+                            scale=args.color_scale)
     if args.iteration >= 0:
         its = [i for i in rmap.iterations if i <= args.iteration]
         if not its:

@@ -18,6 +18,7 @@ import numpy as np
 
 ALL = "(all)"
 MAP_SCOPES = ["this layout", "all layouts"]
+MAP_COLOR_SCALES = ("log", "linear")  # = workbench.return_map.SCALES (kept here light; tested)
 
 
 @dataclass
@@ -132,6 +133,8 @@ class ReturnsPanel:
                                                   hint="this layout: the demos of the scene's house; all layouts: "
                                                        "every demo in its own house's frame")
                 self.map_ee = gui.add_checkbox("End-effector paths", True)
+                self.map_scale = gui.add_dropdown("Colour scale", list(MAP_COLOR_SCALES), initial_value="log",
+                                                  hint="log: the small targets far from the reward stay visible")
                 self.map_poses = gui.add_button("Compute world poses", icon="route",
                                                 hint="replay the demos once (a job: `workbench data world-poses`)")
                 self.map_caption = gui.add_markdown("")
@@ -148,7 +151,7 @@ class ReturnsPanel:
         self.demo.on_update(lambda _: self.redraw())
         self.iteration.on_update(lambda _: self.redraw())
         self.mode.on_click(lambda ev: self._set_mode(str(ev.target.value)))
-        for h in (self.map_show, self.map_scope, self.map_ee):
+        for h in (self.map_show, self.map_scope, self.map_ee, self.map_scale):
             h.on_update(lambda _: self.redraw())
         self.map_poses.on_click(lambda _: self.app.jobs_panel._start(
             ["data", "world-poses", "--run-dir", str(self.app.run_dir), "--no-progress"]))
@@ -210,11 +213,12 @@ class ReturnsPanel:
         if self.map_scope.value == MAP_SCOPES[0]:
             scope_layout = int(self.app.session.settings.layout_seed)
         label = None if self.label.value == ALL else str(self.label.value)
-        key = (str(self.data.run_dir), agg, scope_layout, label, tuple(self.data.iterations.get(agg, [])))
+        scale = str(self.map_scale.value)
+        key = (str(self.data.run_dir), agg, scope_layout, label, tuple(self.data.iterations.get(agg, [])), scale)
         if key != self._map_key:
             self._map_key, self.rmap = key, None
             try:
-                self.rmap = build_return_map(self.data.run_dir, agg, scope_layout, label)
+                self.rmap = build_return_map(self.data.run_dir, agg, scope_layout, label, scale=scale)
                 self.map_caption.content = ""
             except (FileNotFoundError, ValueError, KeyError) as exc:
                 self.map_caption.content = f"⚠️ {exc}"
@@ -286,8 +290,8 @@ class ReturnsPanel:
                                             thickness_units="screen")
             self._map_nodes[name] = h
         where = (f"layout {rmap.layout_seed}" if rmap.layout_seed is not None else "every layout in its own frame")
-        self.map_caption.content = (f"{len(rmap.paths)} demos ({where}) at planning iteration {it}; colour "
-                                    f"scale {rmap.vmin:.3g} .. {rmap.vmax:.3g} for every iteration")
+        self.map_caption.content = (f"{len(rmap.paths)} demos ({where}) at planning iteration {it}; one {rmap.scale} "
+                                    f"colour scale up to {rmap.vmax:.3g} for every iteration")
 
     def map_colors(self) -> np.ndarray | None:
         """The colours of the map's base-path node in the scene (for tests and checks)."""
