@@ -19,12 +19,15 @@ SCALES: dict[str, tuple[dict, dict]] = {
     # a minute or two on 2 CPU cores
     "smoke": (dict(d_model=64, num_heads=4, denoiser_layers=2, cnn_channels=(8, 16, 32)),
               dict(steps=300, batch_size=32, warmup_steps=30, ema_decay=0.99, checkpoint_every=100, log_every=10)),
-    # state + range scan (no images): 2 denoiser blocks with MLP x4 (0.94 M parameters), batch 256,
-    # ~3,300 samples/s on 2 quiet cores; 16,000 steps = 4.1 M samples, ~21 epochs of the 600 cpu demos
-    # (~192k samples), ~21 min. The one-block model chosen for decision latency learned the six modes
-    # mixed too poorly (see the README): grown for the skills.
-    "cpu": (dict(denoiser_layers=2, ffn_mult=4),
-            dict(steps=16000, batch_size=256, warmup_steps=500, checkpoint_every=1000, log_every=50)),
+    # state + range scan (no images): width 256, 8 heads, 2 denoiser blocks with MLP x4 (3.7 M
+    # parameters), batch 256, ~1,000-1,100 samples/s on 2 quiet cores; 8,000 steps = 2.0 M samples,
+    # ~11 epochs of the 600 cpu demos, ~33 min. Grown twice for the skills (results/skills): the
+    # one-block model chosen for decision latency learned the six modes mixed too poorly; width 128
+    # (0.94 M, 16,000 steps) against this width at half the steps, 20 held-out starts a mode:
+    # open_drawer 8 -> 13, pick_from_drawer 12 -> 15, the other modes within one episode (88 -> 95
+    # of 120). The price is the K = 16 decision: 25.7 -> 40.5 ms median on 2 threads (policy_latency).
+    "cpu": (dict(d_model=256, num_heads=8, denoiser_layers=2, ffn_mult=4),
+            dict(steps=8000, batch_size=256, warmup_steps=500, checkpoint_every=1000, log_every=50)),
     # GPU
     "paper": (dict(d_model=256, num_heads=8, condition_layers=2, denoiser_layers=6, ffn_mult=4,
                    cnn_channels=(32, 64, 128, 128)),

@@ -20,7 +20,7 @@ Choices the paper leaves to its (missing) appendix, made here and documented:
   standardisation (:func:`workbench.models.normalization.signed_log`). One standardisation over six
   modes is dominated by the navigation modes, where the object and the drawer handle are metres
   away: it left the last centimetres of a grasp or of a stand pose 1/4-1/10 of the resolution a
-  one-mode model sees. Measured on the DART demos (600, cpu preset, 16k steps of 256, 20 held-out
+  one-mode model sees. Measured on the DART demos (600, the width-128 cpu model, 16k steps of 256, 20 held-out
   starts a mode, ``single``): nav_to_pick 7 -> 18 of 20, nav_to_place 8 -> 19, pick 11 -> 15,
   pick_from_drawer 9 -> 12, place 16 -> 16, open_drawer 12 -> 8.
 """
