@@ -413,7 +413,7 @@ class JobsPanel:
             from workbench.panels.curves import CurvesPanel
 
             self.curves = CurvesPanel(gui, app.run_dir)
-        self.smoke_btn.on_click(lambda _: self._start(["pipeline", "--run-dir", str(self.manager.run_dir), "--scale", "smoke"]))
+        self.smoke_btn.on_click(lambda _: self.start_job(["pipeline", "--run-dir", str(self.manager.run_dir), "--scale", "smoke"]))
         self.start_btn.on_click(lambda _: self._start_from_form())
         self.cancel_btn.on_click(lambda _: self._cancel())
         self.job.on_update(lambda _: self._select(str(self.job.value)))
@@ -437,9 +437,10 @@ class JobsPanel:
         except ValueError as exc:
             self.job_info.content = f"⚠️ {exc}"
             return
-        self._start(argv)
+        self.start_job(argv)
 
-    def _start(self, argv: list[str]) -> None:
+    def start_job(self, argv: list[str]) -> None:
+        """Start ``workbench <argv>`` as a job of this run (a verb of JOB_VERBS) and select it."""
         if argv[0] == "pipeline" and verb_fields("pipeline") is None:
             self.job_info.content = "⚠️ `workbench pipeline` is not available in this checkout"
             return

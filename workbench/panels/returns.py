@@ -153,7 +153,7 @@ class ReturnsPanel:
         self.mode.on_click(lambda ev: self._set_mode(str(ev.target.value)))
         for h in (self.map_show, self.map_scope, self.map_ee, self.map_scale):
             h.on_update(lambda _: self.redraw())
-        self.map_poses.on_click(lambda _: self.app.jobs_panel._start(
+        self.map_poses.on_click(lambda _: self.app.jobs_panel.start_job(
             ["data", "world-poses", "--run-dir", str(self.app.run_dir), "--no-progress"]))
         self.reload()
 
@@ -232,8 +232,7 @@ class ReturnsPanel:
             rmap = self.current_return_map()
             if rmap is None:
                 return None
-            its = [i for i in rmap.iterations if i <= int(self.iteration.value)]
-            return return_map_figure(rmap, its[-1] if its else rmap.iterations[0], bool(self.map_ee.value))
+            return return_map_figure(rmap, self.map_iteration(), bool(self.map_ee.value))
         demo = self.selected_demo()
         agg = str(self.aggregation.value)
         if demo is None or agg not in self.data.iterations:
