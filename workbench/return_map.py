@@ -81,8 +81,7 @@ def build_return_map(run_dir: Path | str, aggregation: str, layout_seed: int | N
     missing, naming the command that makes them."""
     from workbench.data.demos import find_trajectory
     from workbench.data.world_poses import load_demo_paths, missing_layouts
-    from workbench.models.train_critic import read_returns, returns_path
-    from workbench.panels.returns import return_iterations
+    from workbench.models.train_critic import read_returns, return_iterations, returns_path
 
     run_dir = Path(run_dir)
     critic_dir = run_dir / f"critic-{aggregation}"

@@ -68,6 +68,17 @@ def returns_path(out_dir: Path | str, iteration: int) -> Path:
     return Path(out_dir) / "returns" / f"iter_{iteration}.npz"
 
 
+def return_iterations(critic_dir: Path | str) -> list[int]:
+    """Iterations with a return file, ascending (an iteration still training already has its targets)."""
+    its = []
+    for p in (Path(critic_dir) / "returns").glob("iter_*.npz"):
+        try:
+            its.append(int(p.stem.split("_", 1)[1]))
+        except ValueError:
+            continue
+    return sorted(its)
+
+
 def checkpoint_root(out_dir: Path | str) -> Path:
     return Path(out_dir) / CHECKPOINT_SUBDIR
 

@@ -51,18 +51,9 @@ class ReturnsData:
         return sorted({d.label for d in self.demos if d.label})
 
 
-def return_iterations(critic_dir: Path) -> list[int]:
-    """Iterations with a return file, ascending (an iteration still training already has its targets)."""
-    its = []
-    for p in (critic_dir / "returns").glob("iter_*.npz"):
-        try:
-            its.append(int(p.stem.split("_", 1)[1]))
-        except ValueError:
-            continue
-    return sorted(its)
-
-
 def load_returns_data(run_dir: Path | str) -> ReturnsData:
+    from workbench.models.train_critic import return_iterations
+
     run_dir = Path(run_dir)
     data = ReturnsData(run_dir)
     for d in sorted(run_dir.glob("critic-*")):
