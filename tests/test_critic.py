@@ -78,6 +78,13 @@ def test_save_load_round_trip(tmp_path):
         Critic.from_checkpoint(tmp_path / "nothing")
 
 
+def test_critics_from_before_the_log_scaling_load_with_the_plain_standardisation():
+    from workbench.models.critic import CriticConfig
+
+    old = {k: v for k, v in CriticConfig().to_json().items() if k != "position_log_m"}
+    assert CriticConfig.from_json(old).position_log_m == 0.0 and CriticConfig().position_log_m == 0.1
+
+
 def test_training_fits_the_plain_returns(tmp_path):
     eps = stitching_episodes()
     cfg = tiny_config(aggregation="none", iterations=0, epochs_per_iteration=60)
@@ -219,6 +226,11 @@ def _cli_checks(run_dir: Path) -> None:
     critic = Critic.from_checkpoint(out)
     assert critic.config.depth_shape == DEPTH and critic.config.num_candidates == 4
     assert critic.config.stride == 2  # the smoke preset
+    # the critic reads positions the way the policy does (log-scaled), fitted that way
+    from workbench.models.policy import FlowMatchingPolicy
+
+    policy_log = FlowMatchingPolicy.from_checkpoint(run_dir).config.position_log_m
+    assert critic.config.position_log_m == policy_log == critic.normalizer.position_log_m
     mtime = returns_path(out, 1).stat().st_mtime_ns
     with pytest.raises(FileExistsError, match="--resume"):
         run(args)

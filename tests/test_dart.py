@@ -63,3 +63,29 @@ def test_perturbed_collection_trains_on_labels_and_replays_what_ran(tmp_path):
     copy = write_episodes(tmp_path / "copy" / path.name, [ep])
     back = load_episodes(copy)[0]
     assert np.array_equal(back.actions, ep.actions) and np.array_equal(back.executed_actions, ep.executed_actions)
+
+
+def test_pre_pose_offset_lies_across_the_axis_within_its_radius_and_is_seeded():
+    ex = _Still(NoiseConfig(approach_offset=0.08), seed=2)
+    radii = []
+    for s in range(20):
+        ex.reset(None, seed=s)
+        for axis in (np.array([0.0, 0.0, -1.0]), np.array([0.6, 0.8, 0.0])):
+            off = ex.pre_pose_offset(axis)
+            assert abs(off @ axis) < 1e-9 and np.linalg.norm(off) <= 0.08 + 1e-12
+        radii.append(np.linalg.norm(off))
+        again = _Still(NoiseConfig(approach_offset=0.08), seed=2)
+        again.reset(None, seed=s)
+        assert np.array_equal(again.pre_pose_offset(axis), off)
+    assert np.ptp(radii) > 0.03  # radii spread over the disc, not one fixed offset
+    none = _Still(NoiseConfig(), seed=2)
+    none.reset(None, seed=3)
+    assert not none.pre_pose_offset(np.array([0.0, 0.0, 1.0])).any()
+    # the offset stream leaves the speed draw (and so every clean demo) alone
+    assert none.speed == _speed_after_reset(NoiseConfig(approach_offset=0.08), 2, 3)
+
+
+def _speed_after_reset(noise, seed, episode_seed):
+    ex = _Still(noise, seed=seed)
+    ex.reset(None, seed=episode_seed)
+    return ex.speed

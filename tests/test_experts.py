@@ -1,4 +1,6 @@
 """Scripted experts: IK accuracy, navigation success on seeded start states, oracle plans."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -88,3 +90,28 @@ def test_task_plans_follow_the_task_modes():
 def test_unknown_mode_is_a_one_line_error():
     with pytest.raises(ValueError, match="unknown behaviour mode"):
         E.make_expert("fly")
+
+
+def test_pick_expert_starts_its_descent_off_axis_and_still_grasps(env):
+    """With ``approach_offset`` the pregrasp lands across the approach axis by the episode's
+    radius, and the straight descent closes that gap to the grasp."""
+    from workbench.scenes.experts.manipulation import PREGRASP
+
+    env.reset(seed=1000, options={"layout_seed": 0, "episode": "pick"})
+    ex = E.make_expert("pick", dataclasses.replace(E.NoiseConfig.diverse(), approach_offset=0.08), seed=0)
+    for s in range(20):  # an episode whose offset is well above the 2 cm the check allows
+        ex.reset(env, seed=s)
+        if ex._pre_radius > 0.05:
+            break
+    off_axis, info = None, {}
+    for _ in range(600):
+        stage = ex.stages[min(ex.index, len(ex.stages) - 1)].name
+        if stage == "descend" and off_axis is None:
+            axis = ex.grasp_rotation[:, 0]
+            rel = env.unwrapped.finger_center() - (ex.grasp_point - axis * PREGRASP)
+            off_axis = float(np.linalg.norm(rel - (rel @ axis) * axis))
+        _, _, _, _, info = env.step(ex.act(env))
+        if ex.done or ex.failed:
+            break
+    assert off_axis is not None and abs(off_axis - ex._pre_radius) < 0.02, (off_axis, ex._pre_radius)
+    assert ex.done and bool(info["success"][0]), ex.stage_log

@@ -40,6 +40,9 @@ class CollectArgs:
     """DART perturbation: std (normalised action units) of a correlated offset added to the executed
     actions while the labels stay the expert's clean commands, so the demos show corrections
     (default: the preset's; 0 turns it off)."""
+    approach_offset: Optional[float] = None
+    """Radius (m) of a per-episode offset of the manipulation experts' pre-poses across the approach
+    axis, so the demos' final approaches start off-axis (default: the preset's; 0 turns it off)."""
     seed: int = 0
     """Expert noise seed."""
 
@@ -62,10 +65,14 @@ def run(args: CollectArgs) -> None:
     perturb = preset["perturb"] if args.perturb is None else args.perturb
     if not 0.0 <= perturb <= 1.0:
         raise ValueError(f"--perturb must be in [0, 1], got {perturb}")
+    approach_offset = preset["approach_offset"] if args.approach_offset is None else args.approach_offset
+    if not 0.0 <= approach_offset <= 0.2:
+        raise ValueError(f"--approach-offset must be in [0, 0.2] m, got {approach_offset}")
     cfg = CollectConfig(run_dir=args.run_dir, modes=modes, per_mode=args.per_mode or preset["per_mode"],
                         num_layouts=args.num_layouts or preset["num_layouts"], shard_size=preset["shard_size"],
                         workers=args.workers, resume=args.resume, full_task=args.full_task,
                         grasp_mode=args.grasp_mode, depth_resolution=args.depth_resolution, noise=args.noise,
-                        seed=args.seed, depth=preset["depth"] if args.depth is None else args.depth, perturb=perturb)
+                        seed=args.seed, depth=preset["depth"] if args.depth is None else args.depth, perturb=perturb,
+                        approach_offset=approach_offset)
     path = collect(cfg)
     print(f"wrote {path}")

@@ -50,11 +50,13 @@ ATTEMPTS_PER_DEMO = 4  # seed budget per kept demo in a shard (experts that fail
 
 SCALES = {
     # perturb: DART bursts of std 0.3 (experts/base.py). Measured on pick (100 demos, 4k steps of
-    # 64, 20 held-out starts): 6/20 learned successes from clean demos, 19/20 from perturbed ones
-    "smoke": dict(per_mode=2, num_layouts=2, shard_size=1, depth=True, perturb=0.3),
+    # 64, 20 held-out starts): 6/20 learned successes from clean demos, 19/20 from perturbed ones.
+    # approach_offset: the manipulation pre-poses moved up to 8 cm across the approach axis
+    # (NoiseConfig.approach_offset; the six-mode policy's missed grasps start 5-12 cm off-axis)
+    "smoke": dict(per_mode=2, num_layouts=2, shard_size=1, depth=True, perturb=0.3, approach_offset=0.08),
     # state only (the cpu policies read no images, see the README); ~1.5-3 s a demo per worker
-    "cpu": dict(per_mode=100, num_layouts=50, shard_size=5, depth=False, perturb=0.3),
-    "paper": dict(per_mode=6400, num_layouts=1000, shard_size=20, depth=True, perturb=0.3),
+    "cpu": dict(per_mode=100, num_layouts=50, shard_size=5, depth=False, perturb=0.3, approach_offset=0.08),
+    "paper": dict(per_mode=6400, num_layouts=1000, shard_size=20, depth=True, perturb=0.3, approach_offset=0.08),
 }
 
 
@@ -75,6 +77,7 @@ class CollectConfig:
     step_limit: int = 600
     depth: bool = True
     perturb: float = 0.0  # DART perturbation std of the executed actions (experts/base.py NoiseConfig)
+    approach_offset: float = 0.0  # m: radius of the manipulation pre-pose offsets (NoiseConfig)
 
 
 @dataclass
@@ -124,7 +127,8 @@ def _policy(kind: str, cfg: dict, seed: int):
     from workbench.scenes.experts import TASK_PLANS, NoiseConfig, OracleComposition, make_expert
 
     noise = NoiseConfig.diverse() if cfg["noise"] else NoiseConfig()
-    noise = replace(noise, perturb_std=float(cfg.get("perturb", 0.0)))
+    noise = replace(noise, perturb_std=float(cfg.get("perturb", 0.0)),
+                    approach_offset=float(cfg.get("approach_offset", 0.0)))
     if kind in TASK_PLANS:
         return OracleComposition(TASK_PLANS[kind], noise=noise, seed=seed)
     return make_expert(kind, noise, seed)

@@ -295,7 +295,8 @@ def train_critic(episodes: Sequence[Episode], sampler: CandidateSampler | None, 
     if completed < 0:
         torch.manual_seed(_seed(config.seed, 0, 0))
         stats = fit_normalization(episodes, depth_keys=config.depth_keys, depth_max_m=config.depth_max_m,
-                                  seed=config.seed, state_keys=config.state_keys)
+                                  seed=config.seed, state_keys=config.state_keys,
+                                  position_log_m=config.position_log_m)
         critic = Critic(config, stats).to(device).eval()
     critic.config = config  # the (possibly longer) iteration count of this call
 

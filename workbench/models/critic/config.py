@@ -31,6 +31,12 @@ class CriticConfig:
     """Low-dim observation keys (the policy's; see workbench.obs_spec)."""
     depth_max_m: float = 10.0
     """Depth beyond this is clipped before normalisation (same meaning as the policy's)."""
+    position_log_m: float = 0.1
+    """Metres: the state's position dimensions are log-scaled beyond this before the
+    standardisation (the policy's, copied from it). Without it the critic saw one standardisation
+    over six modes, where 8 cm and 1 cm from the drawer handle differ by 3 % of a std
+    (``handle_rel_tcp`` x: std 2.38 m over all modes), so a chunk closing the gripper short of the
+    handle scored like one closing at it."""
 
     # --- network -----------------------------------------------------------------------
     d_model: int = 64
@@ -126,13 +132,16 @@ class CriticConfig:
         if "state_keys" not in d:
             raise ValueError("critic config has no 'state_keys': the checkpoint predates the observation spec "
                              "(workbench.obs_spec); train it again")
+        # critics from before the position log scaling were trained on the plain mean/std
+        d = {"position_log_m": 0.0, **d}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ValueError(f"critic config: unknown keys {unknown}")
         return cls(**d)
 
     #: Fields that change what the return targets mean; a resumed run must keep them.
-    TARGET_FIELDS = ("context", "horizon", "depth_keys", "depth_shape", "state_keys", "aggregation", "gamma",
+    TARGET_FIELDS = ("context", "horizon", "depth_keys", "depth_shape", "state_keys", "position_log_m",
+                     "aggregation", "gamma",
                      "num_candidates", "mc_passes", "softmax_temperature", "variance_eps",
                      "resample_candidates", "flow_steps", "stride", "dropout", "d_model",
                      "hidden_dim", "head_layers", "cnn_channels", "seed", "epochs_per_iteration",

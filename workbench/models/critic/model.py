@@ -46,7 +46,8 @@ class Critic(nn.Module):
         super().__init__()
         self.config = config
         c = config
-        self.normalizer = Normalizer(depth_keys=c.depth_keys, state_keys=c.state_keys, depth_max_m=c.depth_max_m)
+        self.normalizer = Normalizer(depth_keys=c.depth_keys, state_keys=c.state_keys, depth_max_m=c.depth_max_m,
+                                     position_log_m=c.position_log_m)
         if stats is not None:
             self.normalizer.load_stats(stats)
         self.encoder = ObservationEncoder(c.d_model, c.context, c.depth_shape, depth_keys=c.depth_keys,

@@ -58,6 +58,11 @@ class NoiseConfig:
     """Probability a step that a burst starts (when none is running)."""
     perturb_steps: int = 6
     """Steps a burst lasts."""
+    approach_offset: float = 0.0
+    """Radius (m) of a per-episode offset of the manipulation experts' pre-poses (the pregrasp
+    and the pose above the place target) across their approach axis: the final straight-line
+    approach then starts off-axis and closes the gap, which the learned policy must do where its
+    own pre-pose lands off (see :meth:`ExpertBase.pre_pose_offset`)."""
 
     @classmethod
     def diverse(cls) -> "NoiseConfig":
@@ -127,6 +132,10 @@ class ExpertBase:
         self._perturb_rng = np.random.default_rng([7, self.seed, int(seed or 0)])
         self._offset = np.zeros(ACTION_DIM)
         self._burst_left = 0
+        # the pre-pose offset has a stream of its own too: radius uniform, direction isotropic
+        offset_rng = np.random.default_rng([11, self.seed, int(seed or 0)])
+        self._pre_radius = float(offset_rng.uniform(0.0, self.noise.approach_offset))
+        self._pre_direction = offset_rng.normal(size=3)
         self.label = None
         lo, hi = self.noise.speed_range
         self.speed = float(self.rng.uniform(lo, hi))
@@ -138,6 +147,21 @@ class ExpertBase:
         raise NotImplementedError
 
     # ------------------------------------------------------------------ helpers
+    def pre_pose_offset(self, axis: np.ndarray) -> np.ndarray:
+        """This episode's pre-pose offset (m, world frame) across the approach ``axis``.
+
+        Why: the six-mode policy's pre-poses land 5-12 cm across the approach axis of the
+        expert's (traced on the failed open-drawer, pick-from-drawer and pick episodes of the
+        width-256 policy: hand stuck against the drawer front 6-7 cm beside the handle, then
+        closing), and the final approach it learned from on-axis demos runs along the axis
+        instead of to the grasp point. Demos whose pre-pose starts off-axis show the approach
+        closing the gap (a DART-like widening of the states, with correct labels: the expert
+        really goes there)."""
+        a = np.asarray(axis, float) / max(float(np.linalg.norm(axis)), 1e-9)
+        d = self._pre_direction - (self._pre_direction @ a) * a
+        n = float(np.linalg.norm(d))
+        return np.zeros(3) if n < 1e-9 or self._pre_radius == 0.0 else d / n * self._pre_radius
+
     def noisy(self, action: np.ndarray, base_moving: bool, arm_moving: bool, turning: bool = False) -> np.ndarray:
         """The action to execute: ``action`` plus the diversity noise and the perturbation on the
         channels that move (``turning``: the base turns in place, so only its turn rate is

@@ -368,6 +368,24 @@ def _along_approach(offset: float):
     return fn
 
 
+def _offset_pre(target_fn, axis_fn=None):
+    """Target fn: ``target_fn``'s pre-pose moved by the episode's offset across the approach axis
+    (:meth:`ExpertBase.pre_pose_offset`; the gripper x axis, or ``axis_fn(ex)``), where IK reaches
+    it; else the pre-pose itself (an offset must never cost a demo)."""
+    def fn(env, ex):
+        position, rotations = target_fn(env, ex)
+        axis = ex.grasp_rotation[:, 0] if axis_fn is None else axis_fn(ex)
+        off = ex.pre_pose_offset(axis)
+        if not off.any():
+            return position, rotations
+        moved = position + off
+        for rot in rotations:
+            if solve_ik(ex, env, moved, rot, ex.last_solution) is not None:
+                return moved, rotations
+        return position, rotations
+    return fn
+
+
 ABOVE_DRAWER = 0.15  # m above the pregrasp point: clear of the drawer walls during the arm transit
 
 
@@ -459,7 +477,7 @@ class PickExpert(ManipulationExpert):
             Turn("face again", yaw_fn=_face(obj)),
             *_untuck(),
             _GraspPlanner("plan grasp", obj),
-            ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=1.0, tol=0.02),
+            ArmTo("pregrasp", target_fn=_offset_pre(_along_approach(-PREGRASP)), max_speed=1.0, tol=0.02),
             ArmTo("descend", target_fn=_along_approach(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
             Gripper("close", command=GRIPPER_CLOSE, hold=6),
             *_retreat_and_tuck(),
@@ -484,7 +502,7 @@ class PickFromDrawerExpert(PickExpert):
             # drawer's walls and pushes it shut (contacts drawer/r_gripper_finger_link, 0.28 ->
             # 0.13 m); arrive high above the pregrasp first, then go down on a straight line
             ArmTo("above drawer", target_fn=_above_pregrasp(ABOVE_DRAWER), max_speed=1.0, tol=0.03),
-            ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=0.6, tol=0.02, cartesian=True),
+            ArmTo("pregrasp", target_fn=_offset_pre(_along_approach(-PREGRASP)), max_speed=0.6, tol=0.02, cartesian=True),
             ArmTo("descend", target_fn=_along_approach(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
             Gripper("close", command=GRIPPER_CLOSE, hold=6),
             *_retreat_and_tuck(lift=0.22),
@@ -588,7 +606,7 @@ class OpenDrawerExpert(ManipulationExpert):
             *_untuck(),
             planner,
             # the handle grasp flexes the wrist the other way (~3.3 rad of wrist travel, ~110 steps)
-            ArmTo("pregrasp", target_fn=_along_approach(-PREGRASP), max_speed=1.0, tol=0.02, max_steps=170),
+            ArmTo("pregrasp", target_fn=_offset_pre(_along_approach(-PREGRASP)), max_speed=1.0, tol=0.02, max_steps=170),
             ArmTo("reach handle", target_fn=_along_approach(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
             Gripper("close", command=GRIPPER_CLOSE, hold=6),
             BackOut("pull", until_fn=lambda env: env.unwrapped.drawer_opening() >= PULL_OPENING, max_steps=200),
@@ -641,7 +659,9 @@ class PlaceExpert(ManipulationExpert):
             Turn("face again", yaw_fn=_face(tgt)),
             *_untuck(),
             planner,
-            ArmTo("above target", target_fn=_lift(0.10), max_speed=0.6, tol=0.02),
+            # lowered straight down: the offset lies in the horizontal plane
+            ArmTo("above target", target_fn=_offset_pre(_lift(0.10), lambda ex: np.array([0.0, 0.0, 1.0])),
+                  max_speed=0.6, tol=0.02),
             ArmTo("lower", target_fn=_lift(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
             Gripper("release", command=GRIPPER_OPEN, hold=8),
             *_retreat_and_tuck(lift=0.12),
