@@ -22,7 +22,6 @@ import torch
 from workbench.data.episodes import Episode
 from workbench.data.samples import build_sample_index
 from workbench.models.critic import Critic, CriticConfig
-from workbench.models.normalization import fit_normalization
 from workbench.obs_spec import DEPTH_KEYS, STATE_DIMS, STATE_KEYS
 from workbench.models.planning import gather_contexts, plan_returns, planning_iteration, planning_levels, to_device, \
     unique_next_contexts
@@ -73,7 +72,9 @@ def main() -> None:
         index = build_sample_index(eps, cfg.context, cfg.horizon, cfg.stride, cfg.gamma)
         levels = planning_levels(index)
         contexts = unique_next_contexts(index)
-        critic = Critic(cfg, fit_normalization(eps)).to(args.device).eval()
+        critic = Critic(cfg)
+        critic.fit_normalization(eps)
+        critic = critic.to(args.device).eval()
         rng = np.random.default_rng(1)
         candidates = rng.uniform(-1, 1, (len(contexts), cfg.num_candidates, cfg.horizon, 10)).astype(np.float16)
         times, cpu_times = [], []

@@ -38,12 +38,10 @@ def make_tiny_run(run_dir: Path, aggregations=("uncertainty", "softmax"), steps:
     """``run_dir/policy`` and ``run_dir/critic-<agg>`` trained for ``steps`` batches each."""
     from workbench.data.samples import build_sample_index, gather
     from workbench.models.critic import Critic, CriticConfig
-    from workbench.models.normalization import fit_normalization
     from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig, obs_to_torch, save_policy_checkpoint
 
     torch.manual_seed(0)
     eps = synthetic_episodes()
-    stats = fit_normalization(eps)
     cfg = FlowPolicyConfig(depth_shape=(DEPTH, DEPTH), cnn_channels=(8, 8), d_model=32, num_heads=2,
                            denoiser_layers=1, integration_steps=2)
     policy = FlowMatchingPolicy(cfg)
@@ -61,7 +59,8 @@ def make_tiny_run(run_dir: Path, aggregations=("uncertainty", "softmax"), steps:
     for agg in aggregations:
         ccfg = CriticConfig(depth_shape=(DEPTH, DEPTH), cnn_channels=(8, 8), d_model=16, hidden_dim=32,
                             aggregation=agg)
-        critic = Critic(ccfg, stats)
+        critic = Critic(ccfg)
+        critic.fit_normalization(eps)
         copt = torch.optim.Adam(critic.parameters(), 1e-3)
         for _ in range(steps):
             batch = gather(eps, index, rng.choice(len(index), 16))

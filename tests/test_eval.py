@@ -124,3 +124,68 @@ def test_video_writes_one_mp4_per_episode(run_dir, tmp_path):
                           progress=False, video=True)
     videos = [Path(r["video"]) for r in res["episodes"]]
     assert len(videos) == 2 and all(v.suffix == ".mp4" and v.stat().st_size > 1000 for v in videos)
+
+
+def test_the_page_session_makes_the_decisions_eval_makes(run_dir, depth_env):
+    """One agent: the Scene page's session drives the evaluation's ChunkAgent, so on the same
+    episode and seed it sees the same contexts, samples the same candidates and picks the same."""
+    from workbench.panels.scene import EpisodeSettings, SceneSession
+    from workbench.runners.actors import ActorOptions, build_actor
+    from workbench.runners.rollout import run_episode
+
+    layout, episode_seed, agent_seed, decisions = 0, 100_000_000, 1, 3
+    actor = build_actor("ours", run_dir, TASK, ActorOptions(num_candidates=4))
+    horizon = actor.agent.execute_horizon
+    eval_decisions = []
+    act = actor.act
+
+    def recording_act(env, obs):
+        a = act(env, obs)
+        if not eval_decisions or actor.agent.last_decision is not eval_decisions[-1]:
+            eval_decisions.append(actor.agent.last_decision)
+        return a
+
+    actor.act = recording_act
+    run_episode(depth_env, actor, task=TASK, method="ours", seed=agent_seed, episode_index=0, layout_seed=layout,
+                episode_seed=episode_seed, max_steps=decisions * horizon)
+
+    session = SceneSession(run_dir, num_candidates=4, selector="uncertainty",
+                           settings=EpisodeSettings(TASK, layout, episode_seed, agent_seed=agent_seed))
+    shown = []
+    session.add_listener(type("Rec", (), {"on_decision": lambda self, s, view: shown.append(view.raw)})())
+    session.start()
+    try:
+        assert session.wait_ready(600) and session.agent_ready, session.state.message
+        for _ in range(decisions - 1):
+            session.call(lambda s: s.run_to_next_decision())
+    finally:
+        session.stop()
+    assert len(eval_decisions) == len(shown) == decisions
+    for mine, theirs in zip(shown, eval_decisions):
+        for key in theirs.context:
+            np.testing.assert_allclose(mine.context[key], theirs.context[key], atol=1e-6)
+        np.testing.assert_array_equal(mine.candidates, theirs.candidates)
+        assert mine.chosen == theirs.chosen and mine.selector == theirs.selector == "uncertainty"
+
+
+@pytest.mark.parametrize("method", ["ours", "single"])
+def test_an_episode_opened_from_its_record_replays_to_the_recorded_end(run_dir, depth_env, method, tmp_path):
+    """The page's episode browser: open an eval record in the scene session and step it to the
+    end; steps, success and the end state (base pose, object position) are the recorded ones."""
+    from workbench.panels.scene import SceneSession
+
+    res = evaluate_method(spec(method, seeds=[1], max_steps=20), run_dir, out=tmp_path / "r.json", progress=False,
+                          num_candidates=4, env=depth_env)
+    record = res["episodes"][0]
+    assert record["end_state"]["base_pose"] and record["end_state"]["object"]
+    session = SceneSession(run_dir, num_candidates=16, selector="random").start()
+    try:
+        assert session.wait_ready(600), session.state.message
+        session.call(lambda s: s.open_episode(record))
+        report = session.call(lambda s: s.replay_to_end(), timeout=600)
+    finally:
+        session.stop()
+    assert report["matches"], report
+    assert report["steps"] == (record["steps"], record["steps"]) and report["base_pose_diff_m"] < 1e-3
+    with pytest.raises(ValueError, match="replays the agent methods"):
+        SceneSession(run_dir).open_episode({**record, "method": "oracle-expert"})

@@ -342,3 +342,30 @@ def test_candidates_camera_frames_robot_and_ghosts_at_working_distance():
         assert np.degrees(np.arccos(d @ view / np.linalg.norm(d))) < 25.0  # inside a 50-degree view
     far = np.array([[2.0, 6.0, 0.0]])  # a long base chunk moves the camera out
     assert np.linalg.norm(np.subtract(*candidates_camera(base, far))) > np.linalg.norm(pos - look)
+
+
+def test_episode_list_reads_results_files_failed_first(tmp_path):
+    from workbench.panels.episodes import episode_label, find_results, load_episode_records, report_markdown
+
+    cell = tmp_path / "eval" / "pick_single_t1_seen_max20_s100000000"
+    cell.mkdir(parents=True)
+    recs = [dict(task="pick", method="single", seed=0, episode_index=i, layout_seed=i, episode_seed=100_000_000 + i,
+                 num_targets=1, max_steps=20, steps=20 if i else 7, success=i == 0, targets_done=0,
+                 failure_reason=None if i == 0 else "step limit 20: object never grasped (hand 0.09 m from it)",
+                 actor={"num_candidates": 1, "selector": "single", "execute_horizon": 8}) for i in range(3)]
+    from workbench.evaluation import SCHEMA, EvalSpec, aggregate
+
+    res = {"schema": SCHEMA, "task": "pick", "method": "single", "scale": "cpu", "seeds": [0], "episodes_per_seed": 3,
+           **aggregate(EvalSpec(task="pick", method="single", seeds=[0], episodes=3, max_steps=20), recs),
+           "episodes": recs}
+    (cell / "results.json").write_text(json.dumps(res))
+    (tmp_path / "notes.json").write_text("{}")
+    assert find_results(tmp_path) == [cell / "results.json"]
+    listed = load_episode_records(cell / "results.json")
+    assert [r["success"] for r in listed] == [False, False, True]
+    assert "✗" in episode_label(listed[0]) and "object never grasped" in episode_label(listed[0])
+    with pytest.raises(ValueError, match="not a readable results file"):
+        load_episode_records(tmp_path / "notes.json")
+    md = report_markdown({"steps": (20, 20), "success": (False, False), "targets_done": (0, 0), "finished": True,
+                          "base_pose_diff_m": 0.0, "matches": True})
+    assert "matches the record" in md and "0.00 mm" in md

@@ -290,6 +290,37 @@ def test_return_map_colours_follow_the_iteration_slider(app, page, browser):
     assert html.count("<svg") == len(panel.rmap.iterations) and 'type="range"' in html
 
 
+def test_an_episode_opened_from_a_results_file_replays_to_its_outcome(app, page, browser):
+    """Episodes tab: a results.json of the run, one of its episodes opened in the scene, stepped
+    through (candidates per decision) and replayed to the end: the recorded outcome and end state."""
+    from workbench.commands.eval import evaluate_method
+    from workbench.evaluation import EvalSpec
+
+    spec = EvalSpec(task="nav-place", method="ours", seeds=[1], episodes=1, max_steps=24, num_layouts=1, scale="smoke")
+    res = evaluate_method(spec, app.run_dir, progress=False, num_candidates=4)
+    record = res["episodes"][0]
+    panel = app.episodes_panel
+    _tab(page, "Episodes")
+    page.get_by_role("button", name="Refresh list").click()
+    _wait(lambda: any("nav-place_ours" in o for o in panel.file.options), what="the results file in the list")
+    panel.select(app.run_dir / "eval" / spec.name / "results.json")
+    page.get_by_text(f"episode seed {record['episode_seed']} · agent seed 1").first.wait_for()
+    page.get_by_role("button", name="Open in scene").click()
+    _wait(lambda: app.session.replaying is not None and app.session.state.t == 0, what="the episode in the scene")
+    first = app.session.decision
+    assert first is not None and len(first.candidates) == 4  # K as eval ran it
+    _tab(page, "Scene")
+    page.get_by_role("button", name="Step", exact=True).click()  # one decision of the replay
+    _wait(lambda: app.session.decision.number == first.number + 1, what="the replay's next decision")
+    _tab(page, "Episodes")
+    page.get_by_role("button", name="Replay to the end").click()
+    _wait(lambda: panel.report is not None, what="the replay report")
+    assert panel.report["matches"], panel.report
+    assert panel.report["steps"] == (record["steps"], record["steps"])
+    page.get_by_text("matches the record").first.wait_for()
+    native_screenshot(browser, app, ARTIFACTS / "ui_episodes.png", tab="Episodes")
+
+
 def test_screenshot_and_untrained_run(app, page, browser):
     ARTIFACTS.mkdir(exist_ok=True)
     native_screenshot(browser, app, ARTIFACTS / "ui_candidates.png")

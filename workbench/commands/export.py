@@ -101,7 +101,7 @@ def _export_with_scene(args: ExportArgs, stem: str) -> list[Path]:
         if not app.session.wait_ready(900):
             raise RuntimeError("the simulator did not start within 15 minutes")
         for _ in range(args.decisions - 1):
-            app.session.call(lambda s: s._cmd_step(), timeout=900)
+            app.session.call(lambda s: s.run_to_next_decision(), timeout=900)
         if args.what == "scene":
             return [export_scene_html(app.server, args.run_dir, stem)]
         view = app.session.decision

@@ -44,7 +44,6 @@ from workbench.data.samples import SampleIndex, build_sample_index
 from workbench.models.critic.config import CriticConfig
 from workbench.models.checkpoint import latest_checkpoint
 from workbench.models.critic.model import CHECKPOINT_SUBDIR, Critic
-from workbench.models.normalization import fit_normalization
 from workbench.models.planning import (
     CandidateSampler,
     NextContexts,
@@ -294,10 +293,9 @@ def train_critic(episodes: Sequence[Episode], sampler: CandidateSampler | None, 
                                   "episode_ids": [ep.episode_id for ep in episodes]})
     if completed < 0:
         torch.manual_seed(_seed(config.seed, 0, 0))
-        stats = fit_normalization(episodes, depth_keys=config.depth_keys, depth_max_m=config.depth_max_m,
-                                  seed=config.seed, state_keys=config.state_keys,
-                                  position_log_m=config.position_log_m)
-        critic = Critic(config, stats).to(device).eval()
+        critic = Critic(config)
+        critic.fit_normalization(episodes, seed=config.seed)
+        critic = critic.to(device).eval()
     critic.config = config  # the (possibly longer) iteration count of this call
 
     from torch.utils.tensorboard import SummaryWriter

@@ -6,10 +6,12 @@ commands, so a slow step never blocks the page or another tab. Listeners registe
 :meth:`~SceneSession.add_listener` are called in the worker thread after each step, each
 decision and each (re)build of the scene.
 
-Stepping: the agent decides a chunk of H actions from the context of the last C observations
-(start-padded by repeating the first one, the convention of :mod:`workbench.data.samples`) and the
-session executes its first ``execute_horizon`` actions. *Step* runs to the next decision and
-stops there, before executing any of it, so the candidates on screen are those of the state on
+Stepping: the session drives the evaluation's own :class:`~workbench.runners.agent.ChunkAgent`
+through its public steps (``observe`` after every env step, ``decide_if_needed``, ``pop_action``:
+what ``act`` does in ``workbench eval``), so the page and eval make the same decisions from the
+same seed (tested). The agent decides a chunk of H actions from the context of the last C
+observations and the session executes its first ``execute_horizon`` actions. *Step* runs to the
+next decision and stops there, before executing any of it, so the candidates on screen are those of the state on
 screen and a selector toggle still changes what will be executed. Without a policy checkpoint the
 robot is driven by the privileged oracle expert (:class:`~workbench.scenes.experts.plans.OracleComposition`
 of the chosen task's plan, the ``oracle-expert`` baseline), so a newcomer sees the robot act before
@@ -44,6 +46,11 @@ class EpisodeSettings:
     layout_seed: int = 0
     episode_seed: int = 0
     num_targets: int = 1
+    agent_seed: int = 0
+    """Seeds the agent's draws at reset, as an eval seed does (``seed`` of an episode record)."""
+    max_steps: int | None = None
+    """The episode ends unsuccessfully after this many steps (an eval's ``--max-steps``); None:
+    the env's own limit."""
 
 
 @dataclass
@@ -158,11 +165,10 @@ class SceneSession:
         self.decision: DecisionView | None = None
         self.env = None
         self._env_key: tuple | None = None
-        self._agents: dict[str, Any] = {}
-        self._actions: list[np.ndarray] = []  # the rest of the chunk being executed
+        self.agent = None  # the ChunkAgent (None without a policy)
+        self.replaying: dict | None = None  # the episode record opened by open_episode
         self._oracle = None  # OracleComposition driving the robot while there is no policy
         self._chunk_started = False
-        self._history: list[dict[str, np.ndarray]] = []
         self._commands: queue.Queue = queue.Queue()
         self._listeners: list[Any] = []
         self._stop = threading.Event()
@@ -222,7 +228,7 @@ class SceneSession:
 
     # -- worker ---------------------------------------------------------------------------------
     _COMMANDS = ("reset", "play", "pause", "step", "step_action", "set_selector", "set_num_candidates",
-                 "reload_models", "_call")
+                 "reload_models", "open_episode", "_call")
 
     def _loop(self) -> None:
         from workbench.runners.actors import set_torch_threads
@@ -278,6 +284,7 @@ class SceneSession:
 
     def _cmd_reset(self, settings: EpisodeSettings) -> None:
         self.state.playing = False
+        self.replaying = None
         self._reset(settings)
 
     def _cmd_play(self) -> None:
@@ -299,16 +306,27 @@ class SceneSession:
         if self.env is None or self.state.finished:
             self._set_message("episode finished: reset to run another" if self.env is not None else "no env")
             return
-        if not self.agent_ready:  # the oracle acts step by step (it reads the state each step)
+        self.run_to_next_decision()
+        self._set_message(f"stepped to t={self.state.t}")
+
+    def run_to_next_decision(self) -> None:
+        """(Worker thread; :meth:`call` it from others.) Execute the rest of the chosen chunk and
+        make, and show, the next decision; without a policy, one chunk length of the oracle."""
+        if self.env is None or self.state.finished:
+            return
+        if self.agent_ready and not self._selector_available():
+            self._decide()  # says which selectors are available
+            return
+        if not self.agent_ready:
             for _ in range(self._chunk_length()):
                 if self.state.finished:
                     break
-                self._step_action(decide=False)
-        while self._actions and not self.state.finished:
-            self._step_action(decide=False)
-        if not self.state.finished and self.agent_ready:
+                self._step_action()
+            return
+        while self.agent.actions_left and not self.state.finished:
+            self._step_action()
+        if not self.state.finished:
             self._decide()
-        self._set_message(f"stepped to t={self.state.t}")
 
     def _cmd_step_action(self) -> None:
         self.state.playing = False
@@ -319,6 +337,8 @@ class SceneSession:
         if selector not in SELECTORS:
             raise ValueError(f"selector must be one of {SELECTORS}, got {selector!r}")
         self.selector = selector
+        if self.agent_ready and self._selector_available():
+            self.agent.set_selector(selector, critic_for_selector(self.models, selector))
         if self.decision is not None and self.agent_ready:
             self._rescore(selector)
         else:
@@ -327,8 +347,70 @@ class SceneSession:
     def _cmd_set_num_candidates(self, k: int) -> None:
         # bounded here, not only by the browser's number field: a websocket client can send anything
         self.num_candidates = int(np.clip(int(k), 1, MAX_CANDIDATES))
-        self._build_agents()
+        if self.agent is not None:
+            self.agent.set_num_candidates(self.num_candidates)
         self._set_message(f"K = {self.num_candidates} from the next decision")
+
+    def _cmd_open_episode(self, record: dict) -> None:
+        self.open_episode(record)
+
+    def open_episode(self, record: dict) -> None:
+        """(Worker thread.) Rebuild an evaluated episode from its record (``workbench eval``'s
+        per-episode JSON): its task, layout, start seed, chained targets and step limit, and the
+        agent as eval ran it (K, selector, executed actions per chunk, seed). Stepping then replays
+        it decision by decision: the agent is eval's own, so the replay is the episode (the end
+        state is compared by :meth:`replay_report`). Raises ValueError for records of actors the
+        page does not run (the oracle and baseline actors)."""
+        from workbench.runners.actors import AGENT_METHODS
+
+        method = str(record.get("method"))
+        if method not in AGENT_METHODS:
+            raise ValueError(f"episode of method {method!r}: the page replays the agent methods "
+                             f"({', '.join(AGENT_METHODS)}), not the oracle or baseline actors")
+        if self.models.policy is None:
+            raise ValueError(f"no policy in {self.run_dir}: open the run the episode was evaluated with")
+        actor = record.get("actor") or {}
+        self.selector = str(actor.get("selector", AGENT_METHODS[method][0]))
+        self.num_candidates = int(actor.get("num_candidates", self.num_candidates))
+        if not self._selector_available():
+            raise ValueError(f"episode of method {method!r} needs the selector {self.selector!r}, whose critic "
+                             f"is not in {self.run_dir}")
+        self.agent.set_selector(self.selector, critic_for_selector(self.models, self.selector))
+        self.agent.set_num_candidates(self.num_candidates)
+        self.agent.set_execute_horizon(actor.get("execute_horizon"))
+        self.state.playing = False
+        self.replaying = dict(record)
+        self._reset(EpisodeSettings(task=str(record["task"]), layout_seed=int(record["layout_seed"]),
+                                    episode_seed=int(record["episode_seed"]),
+                                    num_targets=int(record.get("num_targets", 1)), agent_seed=int(record["seed"]),
+                                    max_steps=int(record["max_steps"])))
+
+    def replay_to_end(self) -> dict:
+        """(Worker thread.) Step the episode to its end and return :meth:`replay_report`."""
+        while self.env is not None and not self.state.finished:
+            self._step_action()
+        return self.replay_report()
+
+    def replay_report(self) -> dict:
+        """The replayed episode against its record: steps, success, targets and the end state
+        (largest base / object position difference in metres)."""
+        rec = self.replaying
+        if rec is None:
+            raise ValueError("no episode opened from a results file")
+        from workbench.runners.rollout import episode_end_state
+
+        s = self.state
+        mine = episode_end_state(self.env)
+        out = {"steps": (s.t, int(rec["steps"])), "success": (s.success, bool(rec["success"])),
+               "targets_done": (s.targets_done, int(rec.get("targets_done", 0))), "finished": s.finished}
+        end = rec.get("end_state") or {}
+        for key in ("base_pose", "object"):
+            if key in end:
+                out[f"{key}_diff_m"] = float(np.abs(np.asarray(mine[key][:3 if key == 'object' else 2])
+                                                    - np.asarray(end[key][:3 if key == 'object' else 2])).max())
+        out["matches"] = (s.finished and out["steps"][0] == out["steps"][1] and out["success"][0] == out["success"][1]
+                          and all(out.get(f"{k}_diff_m", 0.0) < 1e-3 for k in ("base_pose", "object")))
+        return out
 
     def _cmd_reload_models(self, run_dir: Path) -> None:
         self._reload_models(Path(run_dir))
@@ -338,31 +420,30 @@ class SceneSession:
     def _reload_models(self, run_dir: Path) -> None:
         self.run_dir = Path(run_dir)
         self.models = load_models(self.run_dir, self.device)
-        self._build_agents()
-
-    def _build_agents(self) -> None:
-        self._agents = {}
+        self.agent = None
         if self.models.policy is None:
             return
         from workbench.runners.agent import ChunkAgent
 
-        for sel in SELECTORS:
-            critic = critic_for_selector(self.models, sel)
-            if critic is None and sel not in ("random", "single"):
-                continue
-            self._agents[sel] = ChunkAgent(self.models.policy, critic=critic, selector=sel,
-                                           num_candidates=self.num_candidates, seed=self.seed, device=self.device)
+        # the selector's critic, or any for the display scores; a critic selector without its
+        # critic stands the robot still until another is chosen (see _selector_available)
+        selector = self.selector if self._selector_available() else "random"
+        self.agent = ChunkAgent(self.models.policy, critic=critic_for_selector(self.models, selector),
+                                selector=selector, num_candidates=self.num_candidates, seed=self.seed,
+                                device=self.device)
 
     def available_selectors(self) -> list[str]:
-        return list(self._agents)
+        if self.models.policy is None:
+            return []
+        return [s for s in SELECTORS if s in ("random", "single") or critic_for_selector(self.models, s) is not None]
+
+    def _selector_available(self) -> bool:
+        return self.selector in self.available_selectors()
 
     def _chunk_length(self) -> int:
         if self.models.policy is not None:
             return int(self.models.policy.config.horizon)
         return 8
-
-    def _context_length(self) -> int:
-        return int(self.models.policy.config.context) if self.models.policy is not None else 2
 
     def _reset(self, settings: EpisodeSettings) -> None:
         from workbench.scenes.make import make_env
@@ -390,14 +471,12 @@ class SceneSession:
         self._built_for = self.env
         self.settings = replace(settings)
         self.state = SceneState(settings=self.settings)
-        self._history = [self._np_obs(obs)]
-        self.state.obs = self._history[-1]
+        self.state.obs = self._np_obs(obs)
         self.state.base_pose = self.env.unwrapped.base_pose()
-        self._actions = []
         self.decision = None
         self._decision_count = 0
-        for agent in self._agents.values():
-            agent.reset(obs)
+        if self.agent is not None:
+            self.agent.reset(obs, seed=settings.agent_seed)
         self._reset_oracle(settings)
         if rebuilt:  # new bodies: the mirror is rebuilt; otherwise on_state moves the old ones
             self._emit("on_scene_built")
@@ -452,41 +531,35 @@ class SceneSession:
     def _np_obs(obs: dict) -> dict[str, np.ndarray]:
         return {k: v[0].detach().cpu().numpy() if hasattr(v, "detach") else np.asarray(v)[0] for k, v in obs.items()}
 
-    def context(self) -> dict[str, np.ndarray]:
-        """The last C observations, start-padded by repeating the first (samples.py convention)."""
-        c = self._context_length()
-        idx = np.clip(np.arange(len(self._history) - c, len(self._history)), 0, None)
-        return {k: np.stack([self._history[i][k] for i in idx]) for k in self._history[-1]}
-
     def _decide(self) -> None:
-        agent = self._agents.get(self.selector)
-        if agent is None:
+        """The agent's next decision, when its chunk is used up (else nothing), shown."""
+        if not self._selector_available():
             self._set_message(f"selector {self.selector!r} unavailable (needs critic-{self.selector}); "
-                              f"available: {', '.join(self._agents) or 'none'}")
-            self._actions = [np.zeros(10, np.float32)] * self._chunk_length()
+                              f"available: {', '.join(self.available_selectors()) or 'none'}")
             return
         t0 = time.perf_counter()
-        decision = agent.decide(self.context())
+        decision = self.agent.decide_if_needed()
         t1 = time.perf_counter()
-        self._decision_count += 1
-        self._publish_decision(decision, (t1 - t0) * 1000.0, t1)
+        if decision is not None:
+            self._decision_count += 1
+            self._chunk_started = False
+            self._publish_decision(decision, (t1 - t0) * 1000.0, t1)
 
     def _rescore(self, selector: str) -> None:
-        agent = self._agents.get(selector)
-        if agent is None:
+        if not self._selector_available():
             self._set_message(f"selector {selector!r} unavailable (needs critic-{selector})")
             return
         t0 = time.perf_counter()
-        decision = agent.rescore(self.decision.raw, selector)
+        decision = self.agent.rescore(self.decision.raw, selector)
         t1 = time.perf_counter()
         if self._chunk_started:
             # actions of the old choice already ran: the new choice applies from the next decision
             self._set_message(f"selector {selector}: shown now, executed from the next decision")
-            self._publish_decision(decision, (t1 - t0) * 1000.0, t1, keep_actions=True)
         else:
-            self._publish_decision(decision, (t1 - t0) * 1000.0, t1)
+            self.agent.queue(decision, replaces_last=True)
+        self._publish_decision(decision, (t1 - t0) * 1000.0, t1)
 
-    def _publish_decision(self, decision, decide_ms: float, result_time: float, keep_actions: bool = False) -> None:
+    def _publish_decision(self, decision, decide_ms: float, result_time: float) -> None:
         from workbench.runners.kinematics import chunk_ghosts
 
         u = self.env.unwrapped
@@ -501,25 +574,21 @@ class SceneSession:
             object_world=u.object_world(), target_world=u.target_world(), layout=u.layout,
             settings=replace(self.settings), decide_ms=decide_ms, result_time=result_time, raw=decision)
         self.decision = view
-        if not keep_actions:
-            execute = getattr(self._agents.get(self.selector), "execute_horizon", None) or cands.shape[1]
-            self._actions = [a for a in cands[view.chosen][: int(execute)]]
-            self._chunk_started = False
         self._emit("on_decision", view)
 
-    def _step_action(self, decide: bool = True) -> None:
+    def _step_action(self) -> None:
         if self.state.finished:
             self.state.playing = False
             return
         if not self.agent_ready:
             action = self._oracle_action()
+        elif not self._selector_available():  # the robot waits (no step) for a usable selector
+            self.state.playing = False
+            self._decide()
+            return
         else:
-            if not self._actions:
-                if decide:
-                    self._decide()
-                if not self._actions:
-                    self._actions = [np.zeros(10, np.float32)] * self._chunk_length()
-            action = self._actions.pop(0)
+            self._decide()  # shows the decision pop_action would otherwise make unseen
+            action = self.agent.pop_action()
         self._chunk_started = True
         t0 = time.perf_counter()
         obs, reward, terminated, truncated, info = self.env.step(action[None])
@@ -528,17 +597,20 @@ class SceneSession:
         s.t += 1
         s.return_sum += float(np.asarray(reward).reshape(-1)[0])
         s.targets_done = int(np.asarray(info["targets_done"]).reshape(-1)[0])
-        s.success = bool(np.asarray(info["task_success"]).reshape(-1)[0])
-        s.finished = bool(np.asarray(terminated).reshape(-1)[0] or np.asarray(truncated).reshape(-1)[0] or s.success)
-        self._history.append(self._np_obs(obs))
-        self._history = self._history[-16:]
-        s.obs = self._history[-1]
+        # info["success"]: the task's check in a task env, the sub-task's in a sub-task env (as eval reads it)
+        s.success = bool(np.asarray(info["success"]).reshape(-1)[0])
+        limit = self.settings.max_steps
+        s.finished = bool(np.asarray(terminated).reshape(-1)[0] or np.asarray(truncated).reshape(-1)[0] or s.success
+                          or (limit is not None and s.t >= limit))
+        if self.agent_ready:
+            self.agent.observe(obs)
+        s.obs = self._np_obs(obs)
         s.base_pose = self.env.unwrapped.base_pose()
         if s.finished:
             s.playing = False
             s.message = f"episode finished at t={s.t}: {'success' if s.success else 'time limit'}"
         self._emit("on_state", s)
-        if s.playing and not self._actions and self.agent_ready and not s.finished:
+        if s.playing and self.agent_ready and not s.finished and self._selector_available():
             self._decide()
 
 

@@ -88,6 +88,7 @@ class WorkbenchApp:
     def _build_page(self, workbench_exe: str | None) -> None:
         from workbench.panels.candidates import CandidatesPanel
         from workbench.panels.depth import DepthPanel
+        from workbench.panels.episodes import EpisodesPanel
         from workbench.panels.export import ExportPanel
         from workbench.panels.jobs import JobsPanel
         from workbench.panels.returns import ReturnsPanel
@@ -106,6 +107,7 @@ class WorkbenchApp:
         self.candidates_panel = CandidatesPanel(self, tabs.add_tab("Candidates", icon="route"))
         self.depth_panel = DepthPanel(self, tabs.add_tab("Depth", icon="photo"))
         self.returns_panel = ReturnsPanel(self, tabs.add_tab("Returns", icon="chart-line"))
+        self.episodes_panel = EpisodesPanel(self, tabs.add_tab("Episodes", icon="list-details"))
         self.jobs_panel = JobsPanel(self, tabs.add_tab("Jobs", icon="player-play"), workbench_exe=workbench_exe)
         self.export_panel = ExportPanel(self, tabs.add_tab("Export", icon="download"))
 
@@ -139,7 +141,7 @@ class WorkbenchApp:
         self.run_dir = run
         self.run_msg.content = f"opened `{run}`"
         self.session.submit("reload_models", run)
-        for panel in (self.returns_panel, self.jobs_panel, self.export_panel):
+        for panel in (self.returns_panel, self.episodes_panel, self.jobs_panel, self.export_panel):
             panel.on_run_changed(run)
 
     def _on_connect(self, client) -> None:

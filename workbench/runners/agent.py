@@ -74,21 +74,12 @@ class ChunkAgent:
     def __init__(self, policy, critic=None, selector: str = "uncertainty", num_candidates: int = 16,
                  execute_horizon: int | None = None, seed: int = 0, device: str | torch.device = "cpu",
                  integration_steps: int | None = None):
-        if selector not in SELECTORS:
-            raise ValueError(f"selector must be one of {SELECTORS}, got {selector!r}")
-        if num_candidates < 1:
-            raise ValueError(f"num_candidates must be >= 1, got {num_candidates}")
-        if critic is None and selector not in ("random", "single"):
-            raise ValueError(f"selector {selector!r} needs a critic")
+        self.set_selector(selector, critic)
+        self.set_num_candidates(num_candidates)
         self.policy = policy
-        self.critic = critic
-        self.selector = selector
-        self.num_candidates = int(num_candidates)
         self.context = int(policy.config.context)
         self.horizon = int(policy.config.horizon)
-        self.execute_horizon = self.horizon if execute_horizon is None else int(execute_horizon)
-        if not 1 <= self.execute_horizon <= self.horizon:
-            raise ValueError(f"execute_horizon must be in [1, H={self.horizon}], got {execute_horizon}")
+        self.set_execute_horizon(execute_horizon)
         self.device = torch.device(device)
         self.integration_steps = integration_steps
         self.seed = int(seed)
@@ -123,23 +114,75 @@ class ChunkAgent:
 
     def act(self, obs: dict[str, Any] | None) -> np.ndarray:
         """The next action (10,) for the current observation ``obs`` (the one the env returned
-        last; ``None`` for a step the agent said it does not need)."""
+        last; ``None`` for a step the agent said it does not need): :meth:`observe`, then
+        :meth:`decide_if_needed`, then :meth:`pop_action`. A driver that shows each decision
+        before it runs (the page) calls the three itself, in this order."""
+        self.observe(obs)
+        self.decide_if_needed()
+        return self.pop_action()
+
+    def observe(self, obs: dict[str, Any] | None) -> None:
+        """Take the observation the env returned after the last action (the reset one was taken
+        by :meth:`reset`, so the first call after it only marks that)."""
         if not self._buffer:
-            raise RuntimeError("ChunkAgent.act before reset(obs)")
+            raise RuntimeError("ChunkAgent.observe before reset(obs)")
         if self._first:
             self._first = False  # obs is the reset observation already in the buffer
         else:
             self._buffer.append(None if obs is None else obs_to_numpy(obs))
-        if not self._queue:
-            self.queue(self.decide())
+
+    def decide_if_needed(self) -> Decision | None:
+        """With the chosen chunk used up, make the next decision and queue it; returns it (None
+        while actions of the current chunk are left)."""
+        if self._queue:
+            return None
+        self.queue(self.decide())
+        return self.last_decision
+
+    def pop_action(self) -> np.ndarray:
+        """The next queued action of the chosen chunk (decides first if none is left)."""
+        if not self._buffer:
+            raise RuntimeError("ChunkAgent.pop_action before reset(obs)")
+        if self._first:  # the reset observation is taken: nothing more will come before this action
+            self._first = False
+        self.decide_if_needed()
         self.step += 1
         return self._queue.popleft()
 
-    def queue(self, decision: Decision) -> None:
-        """Execute ``decision``: its chosen chunk's first ``execute_horizon`` actions, in order."""
+    def queue(self, decision: Decision, replaces_last: bool = False) -> None:
+        """Execute ``decision``: its chosen chunk's first ``execute_horizon`` actions, in order.
+        ``replaces_last``: the same candidates picked again (a selector toggle before any of the
+        last decision's actions ran), not a new decision."""
         self._queue = deque(np.asarray(a, np.float32) for a in decision.chunk[: self.execute_horizon])
         self.last_decision = decision
-        self.num_decisions += 1
+        self.num_decisions += 0 if replaces_last else 1
+
+    @property
+    def actions_left(self) -> int:
+        """Actions of the chosen chunk still to execute before the next decision."""
+        return len(self._queue)
+
+    def set_selector(self, selector: str, critic=None) -> None:
+        """Pick the following decisions' candidates with ``selector`` (and ``critic``, which the
+        critic selectors need); the queued chunk is left alone."""
+        if selector not in SELECTORS:
+            raise ValueError(f"selector must be one of {SELECTORS}, got {selector!r}")
+        if critic is None and selector not in ("random", "single"):
+            raise ValueError(f"selector {selector!r} needs a critic")
+        self.selector, self.critic = selector, critic
+
+    def set_execute_horizon(self, n: int | None) -> None:
+        """Actions of each following chosen chunk to execute (None: all H)."""
+        n = self.horizon if n is None else int(n)
+        if not 1 <= n <= self.horizon:
+            raise ValueError(f"execute_horizon must be in [1, H={self.horizon}], got {n}")
+        self.execute_horizon = n
+
+    def set_num_candidates(self, k: int) -> None:
+        """K for the following decisions."""
+        if int(k) < 1:
+            raise ValueError(f"num_candidates must be >= 1, got {k}")
+        self.num_candidates = int(k)
 
     # ------------------------------------------------------------------ decisions
     def current_context(self) -> dict[str, np.ndarray]:

@@ -99,6 +99,9 @@ class EpisodeRecord:
     rendered_steps: int
     actor: dict = field(default_factory=dict)
     video: str | None = None
+    end_state: dict = field(default_factory=dict)
+    """Where the episode left the world: ``base_pose`` (x, y, yaw) and ``object`` (x, y, z), so a
+    replay (the page's episode browser) can be checked against it."""
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -253,12 +256,21 @@ def run_episode(env, actor: Actor, *, task: str, method: str, seed: int, episode
         if steps >= max_steps and not (getattr(actor, "gave_up", None) is not None and actor.gave_up()):
             reason = f"step limit {max_steps}: {reason}"
     video_file = str(video.close()) if video is not None else None
+    end_state = episode_end_state(env)
     return EpisodeRecord(task=task, method=method, seed=int(seed), episode_index=int(episode_index),
                          layout_seed=int(layout_seed), episode_seed=int(episode_seed), num_targets=int(num_targets),
                          max_steps=int(max_steps), steps=steps, success=success, targets_done=targets_done,
                          failure_reason=reason, wall_s=round(time.time() - t0, 3), rendered_steps=rendered,
-                         actor=actor.summary(), video=video_file)
+                         actor=actor.summary(), video=video_file, end_state=end_state)
 
 
-__all__ = ["Actor", "AgentActor", "DEFAULT_MAX_STEPS", "EpisodeRecord", "VideoWriter", "generic_failure_reason",
+def episode_end_state(env) -> dict:
+    """The world state an episode record keeps (see :attr:`EpisodeRecord.end_state`)."""
+    u = env.unwrapped
+    return {"base_pose": [round(float(v), 5) for v in u.base_pose()],
+            "object": [round(float(v), 5) for v in u.object_world()]}
+
+
+__all__ = ["Actor", "AgentActor", "DEFAULT_MAX_STEPS", "EpisodeRecord", "VideoWriter", "episode_end_state",
+           "generic_failure_reason",
            "run_episode", "set_depth_rendering"]

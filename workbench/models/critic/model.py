@@ -60,6 +60,17 @@ class Critic(nn.Module):
         self.register_buffer("return_mean", torch.zeros(()))
         self.register_buffer("return_std", torch.ones(()))
 
+    def fit_normalization(self, episodes, seed: int = 0) -> NormalizationStats:
+        """Fit the statistics on ``episodes`` the way this config reads them (depth clip, log-scaled
+        positions), install and return them."""
+        from workbench.models.normalization import fit_normalization
+
+        c = self.config
+        stats = fit_normalization(episodes, depth_keys=c.depth_keys, depth_max_m=c.depth_max_m, seed=seed,
+                                  state_keys=c.state_keys, position_log_m=c.position_log_m)
+        self.normalizer.load_stats(stats)
+        return stats
+
     # --- pieces ------------------------------------------------------------------------------
     def encode_obs(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         """Raw observation context (each (B, C, ...)) -> (B, hidden_dim) features."""
