@@ -44,18 +44,13 @@ import numpy as np
 
 from workbench.atomic import atomic_write_json
 from workbench.runners.rollout import DEFAULT_MAX_STEPS, EpisodeRecord, run_episode
+from workbench.vocabulary import EVAL_EPISODE_SEED_START, METHODS, MODES, TASKS, RunPaths
 
 SCHEMA = "workbench.eval/1"
-#: First episode seed of the evaluation episodes: ``workbench.data.collect.EVAL_SEED_START``
-#: (training demos use per-kind blocks of 1,000,000 seeds below 9,000,000).
-EVAL_EPISODE_SEED_START = 100_000_000
 #: Training layouts cycled through by the evaluation episodes when the run does not say.
 DEFAULT_NUM_LAYOUTS = 4
-METHODS = ("ours", "single", "random", "softmax", "oracle-expert", "oracle-bc", "skill-transformer")
-TASKS = ("nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place")
-#: Behaviour modes (= workbench.scenes.tasks.BEHAVIOR_MODES, kept here light for --help; tested), evaluated in
-#: their sub-task envs from that sub-task's start distribution.
-MODES = ("nav_to_pick", "pick", "open_drawer", "pick_from_drawer", "nav_to_place", "place")
+# The tasks, the behaviour modes (evaluated in their sub-task envs from that sub-task's start
+# distribution), the methods and the first eval episode seed: workbench.vocabulary.
 #: Step limit of a behaviour-mode episode: the sub-task envs' registered limit.
 MODE_MAX_STEPS = 1200
 RESULT_KEYS = ("schema", "task", "method", "scale", "seeds", "episodes_per_seed", "success_rate_mean",
@@ -81,21 +76,21 @@ class EvalSpec:
 
     def __post_init__(self) -> None:
         if self.task not in TASKS + MODES:
-            raise ValueError(f"--task must be one of {TASKS + MODES}, got {self.task!r}")
+            raise ValueError(f"EvalSpec.task must be one of {TASKS + MODES}, got {self.task!r}")
         if self.method not in METHODS:
-            raise ValueError(f"--method must be one of {METHODS}, got {self.method!r}")
+            raise ValueError(f"EvalSpec.method must be one of {METHODS}, got {self.method!r}")
         if self.episodes < 1:
-            raise ValueError(f"--episodes must be >= 1, got {self.episodes}")
+            raise ValueError(f"EvalSpec.episodes must be >= 1, got {self.episodes}")
         if len(self.seeds) < 1:
-            raise ValueError("--seeds must be >= 1")
+            raise ValueError("EvalSpec.seeds must be >= 1")
         if not 1 <= self.num_targets <= 5:
-            raise ValueError(f"--num-targets must be in 1..5, got {self.num_targets}")
+            raise ValueError(f"EvalSpec.num_targets must be in 1..5, got {self.num_targets}")
         if self.max_steps < 1:
-            raise ValueError(f"--max-steps must be >= 1, got {self.max_steps}")
+            raise ValueError(f"EvalSpec.max_steps must be >= 1, got {self.max_steps}")
         if self.num_layouts < 1:
-            raise ValueError(f"--num-layouts must be >= 1, got {self.num_layouts}")
+            raise ValueError(f"EvalSpec.num_layouts must be >= 1, got {self.num_layouts}")
         if self.episode_seed_start < 0:
-            raise ValueError(f"--episode-seed-start must be >= 0, got {self.episode_seed_start}")
+            raise ValueError(f"EvalSpec.episode_seed_start must be >= 0, got {self.episode_seed_start}")
         self.seeds = [int(s) for s in self.seeds]
 
     @property
@@ -129,7 +124,7 @@ def read_record(path: Path) -> dict | None:
 def layouts_of_run(run_dir: Path | str) -> int | None:
     """How many training layouts the run's demonstrations used, from the trajectory json
     (``env_info.layout_seeds`` or ``env_info.num_layouts``), or None when it does not say."""
-    demos = Path(run_dir) / "demos"
+    demos = RunPaths(run_dir).demos
     record = demos / "episode_seeds.json"  # written by workbench.data.collect
     if record.exists():
         try:

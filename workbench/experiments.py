@@ -71,9 +71,9 @@ from pathlib import Path
 
 from workbench.atomic import atomic_write_json, atomic_write_text
 from workbench.evaluation import EvalSpec, format_rate, layouts_of_run
+from workbench.vocabulary import TASKS
 
 TABLES = ("table1", "table2", "table3", "table4", "returns-figure", "skills")
-TASKS = ("nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place")
 TASK_TITLES = {"nav-place": "Nav-Place", "nav-pick-nav-place": "Nav-Pick-Nav-Place",
                "nav-open-pick-nav-place": "Nav-Open-Pick-Nav-Place"}
 

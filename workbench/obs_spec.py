@@ -100,5 +100,19 @@ def log_scaled_mask(keys) -> list[bool]:
     return [i in POSITION_DIMS.get(k, ()) for k in keys for i in range(STATE_DIMS[k])]
 
 
-__all__ = ["DEPTH_KEYS", "INPUT_SETS", "NAV_LOOKAHEAD_M", "PAPER_STATE_KEYS", "PATH_KEYS", "POSITION_DIMS", "SCAN_BEAMS", "SCAN_RANGE_M", "STATE_DIMS", "STATE_KEYS",
-           "STATE_SPEC", "log_scaled_mask", "state_dim"]
+def obs_to_numpy(obs: dict) -> dict:
+    """The env's flat obs dict (torch tensors or arrays with batch dim 1) -> float32 numpy arrays
+    without it (what the agent's contexts, the page and the collector store)."""
+    import numpy as np
+
+    out = {}
+    for k, v in obs.items():
+        if hasattr(v, "detach"):
+            v = v.detach().cpu().numpy()
+        v = np.asarray(v, np.float32)
+        out[k] = v[0] if v.ndim >= 1 and v.shape[0] == 1 else v
+    return out
+
+
+__all__ = ["DEPTH_KEYS", "INPUT_SETS", "NAV_LOOKAHEAD_M", "PAPER_STATE_KEYS", "PATH_KEYS", "POSITION_DIMS", "SCAN_BEAMS",
+           "SCAN_RANGE_M", "STATE_DIMS", "STATE_KEYS", "STATE_SPEC", "log_scaled_mask", "obs_to_numpy", "state_dim"]

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.vocabulary import RunPaths
+
 #: colour map of the return targets (page and figures)
 CMAP = "viridis"
 #: colour scales: discounted returns of a long task are small far from the reward (a navigation demo's
@@ -84,7 +86,7 @@ def build_return_map(run_dir: Path | str, aggregation: str, layout_seed: int | N
     from workbench.models.train_critic import read_returns, return_iterations, returns_path
 
     run_dir = Path(run_dir)
-    critic_dir = run_dir / f"critic-{aggregation}"
+    critic_dir = RunPaths(run_dir).critic(aggregation)
     its = return_iterations(critic_dir)
     if iterations is not None:
         its = [i for i in its if i in set(iterations)]

@@ -5,6 +5,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Optional
 
+from workbench.vocabulary import Scale
+
 
 @dataclass
 class CollectArgs:
@@ -13,7 +15,7 @@ class CollectArgs:
 
     run_dir: Path
     """Run folder; demos go to <run-dir>/demos/ (full-task demos to <run-dir>/demos/full_task/)."""
-    scale: Literal["smoke", "cpu", "paper"] = "smoke"
+    scale: Scale = "smoke"
     """Preset: smoke = 2 demos per mode on 2 layouts; cpu = 50 per mode on 50 layouts; paper = 6,400 per mode on 1,000 layouts."""
     modes: Optional[tuple[str, ...]] = None
     """Behaviour modes to collect (default all six; with --full-task: the tasks, default all three)."""

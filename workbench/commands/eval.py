@@ -11,6 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Optional
 
+from workbench.vocabulary import EVAL_EPISODE_SEED_START, Method, Scale, TaskOrMode
+
 #: scale -> (episodes per seed, step limit). The paper: 100 episodes, 5,000 steps.
 SCALES = {"smoke": (2, 400), "cpu": (10, 2500), "paper": (100, 5000)}
 
@@ -21,11 +23,10 @@ class EvalArgs:
 
     run_dir: Path
     """Run folder holding the checkpoints (policy/, critic-<aggregation>/, baselines/)."""
-    task: Literal["nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place", "nav_to_pick", "pick", "open_drawer",
-                  "pick_from_drawer", "nav_to_place", "place"] = "nav-pick-nav-place"
+    task: TaskOrMode = "nav-pick-nav-place"
     """Task to evaluate, or one behaviour mode (run in its sub-task env from that sub-task's start
     distribution; success is the sub-task's own check, the step limit 1200, twice the experts')."""
-    method: Literal["ours", "single", "random", "softmax", "oracle-expert", "oracle-bc", "skill-transformer"] = "ours"
+    method: Method = "ours"
     """ours: K candidates + uncertainty critic; single: 1 candidate, no critic; random: K, random pick;
     softmax: K + softmax-trained critic; oracle-expert / oracle-bc: privileged plan + experts / BC skills;
     skill-transformer: the skill-labeled full-task imitation baseline."""
@@ -35,7 +36,7 @@ class EvalArgs:
     """Episodes per seed (default from --scale: smoke 2, cpu 10, paper 100)."""
     num_targets: int = 1
     """Chained targets per episode (1..5); success is reported up to each target."""
-    episode_seed_start: int = 100_000_000
+    episode_seed_start: int = EVAL_EPISODE_SEED_START
     """Episode seed of the first evaluation episode (episode j uses start + j)."""
     unseen_layouts: bool = False
     """Evaluate in layouts never trained on (layout seeds >= 1,000,000) instead of the training layouts."""
@@ -45,7 +46,7 @@ class EvalArgs:
     """Where to write the results JSON (a copy also lands in <run>/eval/<name>/results.json)."""
     max_steps: Optional[int] = None
     """Episode step limit in control steps (default from --scale: smoke 400, cpu 2500, paper 5000 = the paper's)."""
-    scale: Literal["smoke", "cpu", "paper"] = "cpu"
+    scale: Scale = "cpu"
     """Preset for --episodes and --max-steps."""
     num_layouts: Optional[int] = None
     """Training layouts the episodes cycle through (default: those of the run's demos, else 4)."""
@@ -81,16 +82,27 @@ def run(args: EvalArgs) -> None:
     episodes, max_steps = SCALES[args.scale]
     if args.task in MODES:
         max_steps = MODE_MAX_STEPS
-    spec = EvalSpec(task=args.task, method=args.method, seeds=list(range(args.seeds)),
-                    episodes=episodes if args.episodes is None else args.episodes, num_targets=args.num_targets,
-                    episode_seed_start=args.episode_seed_start, unseen_layouts=args.unseen_layouts,
-                    num_layouts=args.num_layouts or layouts_of_run(args.run_dir) or 4,
-                    max_steps=max_steps if args.max_steps is None else args.max_steps, scale=args.scale, label=args.name)
+    try:
+        spec = EvalSpec(task=args.task, method=args.method, seeds=list(range(args.seeds)),
+                        episodes=episodes if args.episodes is None else args.episodes, num_targets=args.num_targets,
+                        episode_seed_start=args.episode_seed_start, unseen_layouts=args.unseen_layouts,
+                        num_layouts=args.num_layouts or layouts_of_run(args.run_dir) or 4,
+                        max_steps=max_steps if args.max_steps is None else args.max_steps, scale=args.scale,
+                        label=args.name)
+    except ValueError as exc:  # the library names its fields; the user typed flags
+        raise ValueError(field_to_flag(str(exc), "EvalSpec")) from None
     results = evaluate_method(spec, args.run_dir, out=args.out, video=args.video, device=args.device,
                               num_candidates=args.num_candidates, execute_horizon=args.execute_horizon,
                               grasp_mode=args.grasp_mode, progress=args.progress, workers=args.workers)
     print(f"{spec.name}: success {results['success_rate_mean']:.1f} ± {results['success_rate_std']:.1f} % "
           f"over {len(spec.seeds)} seeds x {spec.episodes} episodes -> {args.out}")
+
+
+def field_to_flag(message: str, owner: str) -> str:
+    """``EvalSpec.num_targets must ...`` -> ``--num-targets must ...`` (a library error as the CLI's)."""
+    import re
+
+    return re.sub(rf"\b{owner}\.([a-z_]+)", lambda m: "--" + m.group(1).replace("_", "-"), message)
 
 
 def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = False, device: str = "cpu",

@@ -12,6 +12,8 @@ from typing import Literal, Optional
 
 import tyro
 
+from workbench.vocabulary import Scale
+
 
 @dataclass
 class ExperimentArgs:
@@ -24,7 +26,7 @@ class ExperimentArgs:
     unseen layouts; 95 % Wilson intervals)."""
     run_dir: Path = Path("runs/experiments")
     """Run folder holding (or receiving) demos, checkpoints, eval records and tables/."""
-    scale: Literal["smoke", "cpu", "paper"] = "cpu"
+    scale: Scale = "cpu"
     """smoke: minutes to an hour; cpu: ~3 h on 2 cores for all four tables, training included; paper: GPU, the paper's counts."""
     device: Literal["cpu", "cuda"] = "cpu"
     """Torch device of training and evaluation."""

@@ -5,6 +5,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Optional
 
+from workbench.vocabulary import Aggregation, PageSelector, Task
+
 
 @dataclass
 class ExportArgs:
@@ -18,7 +20,7 @@ class ExportArgs:
     demo's path coloured by its return target (needs `workbench data world-poses`); scene: 3D HTML."""
     name: str = ""
     """File stem (sanitised); default: the value of --what."""
-    task: Literal["nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place"] = "nav-pick-nav-place"
+    task: Task = "nav-pick-nav-place"
     """Task of the episode (candidates, scene)."""
     layout_seed: int = 0
     """Layout seed (candidates, scene; return-map: the demos of this layout)."""
@@ -30,13 +32,13 @@ class ExportArgs:
     """return-map: colour scale of the return targets (log keeps the small far-from-reward targets visible)."""
     episode_seed: int = 0
     """Episode seed (candidates, scene)."""
-    selector: Literal["uncertainty", "softmax", "random", "single"] = "uncertainty"
+    selector: PageSelector = "uncertainty"
     """Candidate selector (candidates, scene)."""
     num_candidates: int = 16
     """K candidates of the decision (candidates, scene)."""
     decisions: int = 1
     """Decisions to run before exporting (1 = the one at the episode's start)."""
-    aggregation: Literal["uncertainty", "softmax", "none"] = "uncertainty"
+    aggregation: Aggregation = "uncertainty"
     """Critic folder critic-<aggregation> whose return files are drawn (returns)."""
     episode: int = -1
     """Demonstration id (returns); -1 = the first listed."""

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Sequence
 
+from workbench.vocabulary import Aggregation, Scale
+
 STAGES = ("collect", "train-policy", "train-critic")
 
 
@@ -21,11 +23,11 @@ class PipelineArgs:
 
     run_dir: Path
     """Run folder (created if missing): demos/, policy/, critic-uncertainty/."""
-    scale: Literal["smoke", "cpu", "paper"] = "smoke"
+    scale: Scale = "smoke"
     """Preset passed to every stage (smoke: minutes on CPU, cpu: hours, paper: GPU)."""
     device: Literal["cpu", "cuda"] = "cpu"
     """Torch device of the training stages."""
-    aggregation: Literal["uncertainty", "softmax", "none"] = "uncertainty"
+    aggregation: Aggregation = "uncertainty"
     """Critic aggregation of the train-critic stage (the method: uncertainty)."""
     progress: bool = True
     """Show the stages' progress bars."""

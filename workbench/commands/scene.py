@@ -5,12 +5,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from workbench.vocabulary import Task
+
 
 @dataclass
 class SceneArgs:
     """Render a home layout top-down (with the free-space map) and the robot's two depth views."""
 
-    task: Literal["nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place"] = "nav-pick-nav-place"
+    task: Task = "nav-pick-nav-place"
     """Task whose start state is shown."""
     layout_seed: int = 0
     """Layout seed (>= 0; seeds >= 1,000,000 are the unseen-layout split)."""

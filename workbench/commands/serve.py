@@ -5,6 +5,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from workbench.vocabulary import PageSelector, Task
+
 
 @dataclass
 class ServeArgs:
@@ -24,9 +26,9 @@ class ServeArgs:
     """Torch device of policy and critic (cpu or cuda)."""
     num_candidates: int = 16
     """K: candidate chunks per decision."""
-    selector: Literal["uncertainty", "softmax", "random", "single"] = "uncertainty"
+    selector: PageSelector = "uncertainty"
     """Initial candidate selector (the page can switch it)."""
-    task: Literal["nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place"] = "nav-pick-nav-place"
+    task: Task = "nav-pick-nav-place"
     """Initial task."""
     layout_seed: int = 0
     """Initial layout seed."""

@@ -14,6 +14,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
+from workbench.vocabulary import Aggregation, Scale
+
 #: Preset values per ``--scale``; any flag given explicitly overrides its preset. The critic's
 #: depth CNN is narrower than the policy's on CPU: it encodes every next context once per
 #: planning iteration, and the task reward is mostly a function of the low-dim state.
@@ -36,10 +38,10 @@ class TrainCriticArgs:
 
     run_dir: Path
     """Run folder with demos/ (from `workbench collect`) and policy/ (from `workbench train-policy`)."""
-    aggregation: Literal["uncertainty", "softmax", "none"] = "uncertainty"
+    aggregation: Aggregation = "uncertainty"
     """V of the next context from the policy's candidates: uncertainty (1/variance of MC dropout,
     the method), softmax (SfBC), none (plain discounted returns, no planning)."""
-    scale: Literal["smoke", "cpu", "paper"] = "smoke"
+    scale: Scale = "smoke"
     """Preset of iterations, epochs, K, network width (smoke: minutes on CPU, cpu: hours, paper: GPU)."""
     iterations: int | None = None
     """Planning iterations after iteration 0 (default: the preset's)."""

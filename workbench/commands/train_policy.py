@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Optional
 
+from workbench.vocabulary import Scale
+
 #: scale -> (FlowPolicyConfig values, PolicyTrainConfig values) over the dataclass defaults.
 SCALES: dict[str, tuple[dict, dict]] = {
     # a minute or two on 2 CPU cores
@@ -47,7 +49,7 @@ class TrainPolicyArgs:
 
     run_dir: Path
     """Run folder: reads <run>/demos (from `workbench collect`), writes <run>/policy."""
-    scale: Literal["smoke", "cpu", "paper"] = "cpu"
+    scale: Scale = "cpu"
     """Preset of architecture and steps (smoke: a minute or two on CPU, cpu: hours on 2 cores, paper: GPU)."""
     device: Literal["cpu", "cuda"] = "cpu"
     """Torch device."""

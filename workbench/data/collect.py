@@ -35,17 +35,15 @@ import numpy as np
 
 from workbench.data.demos import DEPTH_SCALE
 from workbench.data.episodes import DEPTH_KEYS, LABEL_KEY
+from workbench.vocabulary import EVAL_EPISODE_SEED_START, MODES, SEED_BLOCK, TASKS, RunPaths
 
 TRAJ_NAME = "trajectory.depth.pd_joint_delta_pos.physx_cpu"
 STATE_TRAJ_NAME = "trajectory.state_dict.pd_joint_delta_pos.physx_cpu"
 SHARDS_DIR = "shards"
 FULL_TASK_DIR = "full_task"
 SEED_RECORD = "episode_seeds.json"
-#: per-kind episode seed blocks (training seeds); eval uses seeds >= EVAL_SEED_START
-KIND_ORDER = ("nav_to_pick", "pick", "open_drawer", "pick_from_drawer", "nav_to_place", "place",
-              "nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place")
-SEED_BLOCK = 1_000_000
-EVAL_SEED_START = 100_000_000
+#: per-kind episode seed blocks of SEED_BLOCK (training seeds); eval uses seeds >= EVAL_EPISODE_SEED_START
+KIND_ORDER = MODES + TASKS
 ATTEMPTS_PER_DEMO = 4  # seed budget per kept demo in a shard (experts that fail use up a seed)
 
 SCALES = {
@@ -146,7 +144,7 @@ def run_expert(env, kind: str, layout_seed: int, episode_seed: int, cfg: dict, r
     pol = _policy(kind, cfg, cfg["seed"])
     pol.reset(env, seed=episode_seed)
     actions, labels, rewards, info = [], [], [], {}
-    limit = cfg["step_limit"] if kind not in ("nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place") else 5000
+    limit = cfg["step_limit"] if kind not in TASKS else 5000
     for _ in range(limit):
         a, label = act_labelled(pol, env)
         actions.append(a)
@@ -167,12 +165,13 @@ def run_expert(env, kind: str, layout_seed: int, episode_seed: int, cfg: dict, r
 
 
 def _obs_numpy(obs: dict) -> dict:
-    out = {}
-    for k, v in obs.items():
-        a = v[0].cpu().numpy() if hasattr(v, "cpu") else np.asarray(v)[0]
-        if k in DEPTH_KEYS:
-            a = np.clip(np.round(a * DEPTH_SCALE), 0, 65535).astype(np.uint16)
-        out[k] = a
+    """One step's observation as stored: float32, depth as uint16 at DEPTH_SCALE."""
+    from workbench.obs_spec import obs_to_numpy
+
+    out = obs_to_numpy(obs)
+    for k in DEPTH_KEYS:
+        if k in out:
+            out[k] = np.clip(np.round(out[k] * DEPTH_SCALE), 0, 65535).astype(np.uint16)
     return out
 
 
@@ -302,7 +301,7 @@ def collect(cfg: CollectConfig, progress: bool = True) -> Path:
     from workbench import threads
     from workbench.procs import remove_orphan_tmp
 
-    out_dir = Path(cfg.run_dir) / "demos"
+    out_dir = RunPaths(cfg.run_dir).demos
     if cfg.full_task:
         out_dir = out_dir / FULL_TASK_DIR
     final = out_dir / f"{TRAJ_NAME if cfg.depth else STATE_TRAJ_NAME}.h5"
@@ -357,6 +356,6 @@ def collect(cfg: CollectConfig, progress: bool = True) -> Path:
             layouts.add(int(e["layout_seed"]))
     tmp = record.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(dict(train_episode_seeds=seeds, train_layouts=sorted(layouts),
-                                   eval_episode_seed_start=EVAL_SEED_START, expert_stats=stats), indent=1))
+                                   eval_episode_seed_start=EVAL_EPISODE_SEED_START, expert_stats=stats), indent=1))
     os.replace(tmp, record)
     return merge([Path(s.path) for s in shards], final)

@@ -17,9 +17,8 @@ LABEL_KEY = "behavior"
 
 # The observation keys and their widths are defined once, in workbench.obs_spec.
 from workbench.obs_spec import DEPTH_KEYS, STATE_DIMS, STATE_KEYS  # noqa: E402,F401
-ACTION_DIM = 10
-#: Index of the gripper command inside the 10-number action.
-GRIPPER_INDEX = 9
+# ... and the action's in workbench.action_spec.
+from workbench.action_spec import ACTION_DIM, GRIPPER_INDEX  # noqa: E402,F401
 
 
 @dataclass

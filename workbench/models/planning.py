@@ -50,13 +50,13 @@ import torch
 
 from workbench.data.episodes import ACTION_DIM, GRIPPER_INDEX, Episode
 from workbench.data.samples import SampleIndex
+from workbench.vocabulary import SELECTORS
 
 if TYPE_CHECKING:  # the critic imports nothing from here; avoid a cycle at import time
     from workbench.models.critic.model import Critic
     from workbench.models.critic.config import CriticConfig
 
-Selector = Literal["uncertainty", "softmax", "random", "single", "max"]
-SELECTORS: tuple[str, ...] = ("uncertainty", "softmax", "random", "single", "max")
+Selector = Literal[SELECTORS]
 
 
 class CandidateSampler(Protocol):

@@ -60,7 +60,9 @@ STATE_NAME = "state.json"
 
 
 def output_dir(run_dir: Path | str, aggregation: str) -> Path:
-    return Path(run_dir) / f"critic-{aggregation}"
+    from workbench.vocabulary import RunPaths
+
+    return RunPaths(run_dir).critic(aggregation)
 
 
 def returns_path(out_dir: Path | str, iteration: int) -> Path:

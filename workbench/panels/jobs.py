@@ -26,10 +26,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from workbench.atomic import atomic_write_json, atomic_write_text
+from workbench.vocabulary import AGGREGATIONS, SCALES
 
 JOB_VERBS = ("pipeline", "train-policy", "train-critic", "eval", "data")
-SCALES = ("smoke", "cpu", "paper")
-AGGREGATIONS = ("uncertainty", "softmax", "none")
 _PERCENT = re.compile(r"(\d{1,3})%\|")
 RESULT_SUFFIXES = (".csv", ".json")
 

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.vocabulary import RunPaths
+
 ALL = "(all)"
 MAP_SCOPES = ["this layout", "all layouts"]
 MAP_COLOR_SCALES = ("log", "linear")  # = workbench.return_map.SCALES (kept here light; tested)
@@ -78,7 +80,7 @@ def load_returns_data(run_dir: Path | str) -> ReturnsData:
         from workbench.models.train_critic import read_returns, returns_path
 
         agg = data.aggregations[0]
-        _, eps = read_returns(returns_path(run_dir / f"critic-{agg}", data.iterations[agg][0]))
+        _, eps = read_returns(returns_path(RunPaths(run_dir).critic(agg), data.iterations[agg][0]))
         lengths = {e: int(er.t.max()) + 1 for e, er in eps.items()}
     data.demos = [DemoInfo(e, n, labels.get(e)) for e, n in sorted(lengths.items())]
     if not data.aggregations:
@@ -92,7 +94,7 @@ def load_episode_iterations(run_dir: Path | str, aggregation: str, episode_id: i
 
     out = {}
     for it in iterations:
-        _, eps = read_returns(returns_path(Path(run_dir) / f"critic-{aggregation}", it))
+        _, eps = read_returns(returns_path(RunPaths(run_dir).critic(aggregation), it))
         if episode_id in eps:
             out[it] = eps[episode_id]
     return out

@@ -32,8 +32,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-TASKS = ("nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place")
-SELECTORS = ("uncertainty", "softmax", "random", "single")
+from workbench.obs_spec import obs_to_numpy
+from workbench.vocabulary import AGGREGATIONS, TASKS, RunPaths
+from workbench.vocabulary import PAGE_SELECTORS as SELECTORS
 ROBOT_GREY = (198, 203, 210)  # Fetch's meshes are textured white; a light grey reads better
 FLOOR_COLOR = (146, 143, 134)  # darker than walls and furniture tops, so paths read
 
@@ -106,7 +107,8 @@ def load_models(run_dir: Path, device: str = "cpu") -> LoadedModels:
     Missing pieces are reported in ``message``, never raised: the page still opens."""
     out = LoadedModels()
     notes = []
-    policy_dir = Path(run_dir) / "policy"
+    paths = RunPaths(run_dir)
+    policy_dir = paths.policy
     if policy_dir.exists():
         try:
             from workbench.models.policy import FlowMatchingPolicy
@@ -116,8 +118,8 @@ def load_models(run_dir: Path, device: str = "cpu") -> LoadedModels:
             notes.append(f"policy not loaded ({str(exc).splitlines()[0]})")
     else:
         notes.append(f"no policy checkpoint in {policy_dir} (run train-policy or the smoke pipeline)")
-    for agg in ("uncertainty", "softmax", "none"):
-        d = Path(run_dir) / f"critic-{agg}"
+    for agg in AGGREGATIONS:
+        d = paths.critic(agg)
         if d.is_dir() and any(d.iterdir()):
             try:
                 from workbench.models.critic import Critic
@@ -135,7 +137,7 @@ def critic_for_selector(models: LoadedModels, selector: str):
     """The critic whose aggregation matches the selector; random/single take any (scores for display)."""
     if selector in ("uncertainty", "softmax"):
         return models.critics.get(selector)
-    for agg in ("uncertainty", "softmax", "none"):
+    for agg in AGGREGATIONS:
         if agg in models.critics:
             return models.critics[agg]
     return None
@@ -471,7 +473,7 @@ class SceneSession:
         self._built_for = self.env
         self.settings = replace(settings)
         self.state = SceneState(settings=self.settings)
-        self.state.obs = self._np_obs(obs)
+        self.state.obs = obs_to_numpy(obs)
         self.state.base_pose = self.env.unwrapped.base_pose()
         self.decision = None
         self._decision_count = 0
@@ -526,10 +528,6 @@ class SceneSession:
         action = np.asarray(self._oracle.act(self.env), np.float32).reshape(10)
         self._update_driver()
         return action
-
-    @staticmethod
-    def _np_obs(obs: dict) -> dict[str, np.ndarray]:
-        return {k: v[0].detach().cpu().numpy() if hasattr(v, "detach") else np.asarray(v)[0] for k, v in obs.items()}
 
     def _decide(self) -> None:
         """The agent's next decision, when its chunk is used up (else nothing), shown."""
@@ -604,7 +602,7 @@ class SceneSession:
                           or (limit is not None and s.t >= limit))
         if self.agent_ready:
             self.agent.observe(obs)
-        s.obs = self._np_obs(obs)
+        s.obs = obs_to_numpy(obs)
         s.base_pose = self.env.unwrapped.base_pose()
         if s.finished:
             s.playing = False

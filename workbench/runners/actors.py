@@ -21,6 +21,7 @@ import torch
 
 from workbench.runners.agent import ChunkAgent
 from workbench.runners.rollout import AgentActor
+from workbench.vocabulary import RunPaths
 
 #: Candidates per decision of the multi-candidate methods (the paper's K).
 DEFAULT_NUM_CANDIDATES = 16
@@ -49,7 +50,7 @@ def load_policy(run_dir: Path, device: str):
 def load_critic(run_dir: Path, aggregation: str, device: str):
     from workbench.models.critic import Critic
 
-    path = Path(run_dir) / f"critic-{aggregation}"
+    path = RunPaths(run_dir).critic(aggregation)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no critic (run `workbench train-critic --run-dir {run_dir} "
                                 f"--aggregation {aggregation}` first)")

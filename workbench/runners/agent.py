@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from workbench.models.planning import SELECTORS, select_candidate
+from workbench.obs_spec import obs_to_numpy
 
 
 @dataclass
@@ -49,17 +50,6 @@ class Decision:
     def chunk(self) -> np.ndarray:
         """The chosen chunk (H, 10)."""
         return self.candidates[self.chosen]
-
-
-def obs_to_numpy(obs: dict[str, Any]) -> dict[str, np.ndarray]:
-    """The env's flat obs dict (torch tensors with batch dim 1) -> float32 arrays without it."""
-    out = {}
-    for k, v in obs.items():
-        if isinstance(v, torch.Tensor):
-            v = v.detach().cpu().numpy()
-        v = np.asarray(v, np.float32)
-        out[k] = v[0] if v.ndim >= 1 and v.shape[0] == 1 else v
-    return out
 
 
 class ChunkAgent:

@@ -11,13 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-DT = 0.05  # s per control step (20 Hz)
-V_SCALE = 1.0  # m/s per unit action
-OMEGA_SCALE = 3.14  # rad/s per unit action
-ARM_SCALE = 0.1  # rad per unit action
-BASE_JOINTS = ("root_x_axis_joint", "root_y_axis_joint", "root_z_rotation_joint")
-ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "upperarm_roll_joint", "elbow_flex_joint",
-              "forearm_roll_joint", "wrist_flex_joint", "wrist_roll_joint")
+from workbench.action_spec import ARM_JOINTS, ARM_SCALE, BASE_JOINTS, CONTROL_HZ, OMEGA_SCALE, V_SCALE
+
+DT = 1.0 / CONTROL_HZ  # s per control step
 _CACHE_ATTR = "_workbench_ghost_kinematics"
 
 

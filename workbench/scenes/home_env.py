@@ -38,13 +38,11 @@ from mani_skill.utils.building.ground import build_ground
 from mani_skill.utils.structs.pose import Pose
 from gymnasium import spaces
 
+from workbench.action_spec import (ACTION_DIM, ARM_JOINTS, BASE_JOINTS, CONTROL_HZ, GRIPPER_JOINTS,  # noqa: F401
+                                   wrap_angle)
 from workbench.scenes.builder import BuiltHome, build_home, build_object, build_target_marker
 from workbench.scenes.layout import HomeLayout, Receptacle, generate_layout
 
-ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "upperarm_roll_joint", "elbow_flex_joint",
-              "forearm_roll_joint", "wrist_flex_joint", "wrist_roll_joint")
-BASE_JOINTS = ("root_x_axis_joint", "root_y_axis_joint", "root_z_rotation_joint")
-GRIPPER_JOINTS = ("l_gripper_finger_joint", "r_gripper_finger_joint")
 TORSO_JOINT = "torso_lift_joint"
 TORSO_UP = 0.386
 #: Arm pose for driving around: tucked above the base, the object (if held) above the base.
@@ -52,14 +50,11 @@ ARM_TUCKED = np.array([1.32, 1.40, -0.20, 1.72, 0.0, 1.66, 0.0])
 #: Arm pose for carrying a held object in front of the robot, clear of furniture.
 ARM_CARRY = np.array([0.0, -0.6, 0.0, 1.6, 0.0, 0.6, 0.0])
 GRIPPER_OPEN = 0.05
-CONTROL_HZ = 20  # control steps per second (the sim runs at 100 Hz)
 MAGIC_GRASP_DIST = 0.06  # m between the finger centre and the object/handle for a magic grasp
 FINGERTIP_OFFSET = 0.031  # fingertips sit this far past the gripper_link origin (FEASIBILITY)
 PLACE_TOLERANCE_XY = 0.10  # m
 PLACE_TOLERANCE_Z = 0.03  # m above the resting height
 REST_SPEED = 0.05  # m/s: "resting"
-ACTION_DIM = 10
-TASK_IDS = ("nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place")
 #: physics steps that establish the contact of a physical grasp in a start state that holds
 PHYSICAL_GRASP_SETTLE_STEPS = 5
 
@@ -87,10 +82,6 @@ def sample_object_spec(rng: np.random.Generator) -> ObjectSpec:
 
 def yaw_to_quat(yaw: float) -> list[float]:
     return [float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2))]
-
-
-def wrap_angle(a):
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 def check_positive(name: str, value, minimum=1) -> None:

@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from workbench.action_spec import wrap_angle
+
 UNSEEN_LAYOUT_START = 1_000_000
 TRAIN_LAYOUTS = range(0, UNSEEN_LAYOUT_START)
 UNSEEN_LAYOUTS = range(UNSEEN_LAYOUT_START, 2 * UNSEEN_LAYOUT_START)
@@ -171,8 +173,7 @@ class HomeLayout:
         return np.array([xy[0], xy[1], rng.uniform(-np.pi, np.pi)])
 
 
-def _wrap(a: float) -> float:
-    return float((a + np.pi) % (2 * np.pi) - np.pi)
+_wrap = wrap_angle
 
 
 def _dilate(grid: np.ndarray, r: int) -> np.ndarray:

@@ -36,6 +36,7 @@ from mani_skill.utils.registration import register_env
 
 from workbench.scenes.home_env import ARM_TUCKED, PLACE_TOLERANCE_XY, HomeEnv, wrap_angle
 from workbench.scenes.layout import DRAWER_STANDOFF
+from workbench.vocabulary import MODES, TASKS
 
 NAV_TOL_XY = 0.05
 NAV_TOL_YAW = 0.08
@@ -46,20 +47,12 @@ ARM_TOL = 0.25
 OPEN_MIN = 0.28
 MAX_STEPS = 5000  # the paper's full-task episode limit (control steps)
 
-BEHAVIOR_MODES = ("nav_to_pick", "pick", "open_drawer", "pick_from_drawer", "nav_to_place", "place")
-TASK_ENV_IDS = {
-    "nav-place": "workbench/NavPlace-v0",
-    "nav-pick-nav-place": "workbench/NavPickNavPlace-v0",
-    "nav-open-pick-nav-place": "workbench/NavOpenPickNavPlace-v0",
-}
-SUBTASK_ENV_IDS = {
-    "nav_to_pick": "workbench/SubNavToPick-v0",
-    "pick": "workbench/SubPick-v0",
-    "open_drawer": "workbench/SubOpenDrawer-v0",
-    "pick_from_drawer": "workbench/SubPickFromDrawer-v0",
-    "nav_to_place": "workbench/SubNavToPlace-v0",
-    "place": "workbench/SubPlace-v0",
-}
+BEHAVIOR_MODES = MODES  # (the name the scene side has always used)
+TASK_ENV_IDS = dict(zip(TASKS, ("workbench/NavPlace-v0", "workbench/NavPickNavPlace-v0",
+                                 "workbench/NavOpenPickNavPlace-v0")))
+SUBTASK_ENV_IDS = dict(zip(MODES, ("workbench/SubNavToPick-v0", "workbench/SubPick-v0", "workbench/SubOpenDrawer-v0",
+                                    "workbench/SubPickFromDrawer-v0", "workbench/SubNavToPlace-v0",
+                                    "workbench/SubPlace-v0")))
 #: Behaviour modes each task needs (the paper's task-specific repertoire, table 3).
 TASK_MODES = {
     "nav-place": ("nav_to_place", "place"),

@@ -27,7 +27,6 @@ import numpy as np
 
 from workbench.runners.agent import ChunkAgent
 
-BC_DIR = Path("baselines") / "oracle-bc"
 
 
 # ------------------------------------------------------------------------------------ oracle expert
@@ -184,7 +183,9 @@ class OracleBCActor:
 
 
 def bc_skill_dir(run_dir: Path | str, mode: str) -> Path:
-    return Path(run_dir) / BC_DIR / mode
+    from workbench.vocabulary import RunPaths
+
+    return RunPaths(run_dir).oracle_bc(mode)
 
 
 def load_oracle_bc_actor(run_dir: Path | str, task: str, device: str = "cpu",

@@ -34,7 +34,6 @@ from workbench.models.normalization import Normalizer, fit_normalization
 from workbench.scenes.tasks import BEHAVIOR_MODES
 
 CHECKPOINT_KIND = "skill_transformer"
-ST_DIR = Path("baselines") / "skill-transformer"
 
 
 @dataclass
@@ -216,7 +215,9 @@ def load_skill_transformer(path: Path | str, device: str = "cpu") -> SkillTransf
 
 
 def skill_transformer_dir(run_dir: Path | str, task: str) -> Path:
-    return Path(run_dir) / ST_DIR / task
+    from workbench.vocabulary import RunPaths
+
+    return RunPaths(run_dir).skill_transformer(task)
 
 
 # ------------------------------------------------------------------------------------ actor
@@ -238,14 +239,14 @@ class SkillTransformerActor:
         self.skills_seen: list[str] = []
 
     def reset(self, env, obs, seed):
-        from workbench.runners.agent import obs_to_numpy
+        from workbench.obs_spec import obs_to_numpy
 
         self.buffer = self._deque([obs_to_numpy(obs)] * self.model.config.context, maxlen=self.model.config.context)
         self.first = True
         self.skills_seen = []
 
     def act(self, env, obs):
-        from workbench.runners.agent import obs_to_numpy
+        from workbench.obs_spec import obs_to_numpy
 
         if not self.first:
             self.buffer.append(obs_to_numpy(obs))

@@ -11,9 +11,9 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Literal
 
 from workbench.data.episodes import DEPTH_KEYS, STATE_KEYS
+from workbench.vocabulary import AGGREGATIONS
 
 Aggregation = Literal["uncertainty", "softmax", "none"]
-AGGREGATIONS: tuple[str, ...] = ("uncertainty", "softmax", "none")
 
 
 @dataclass

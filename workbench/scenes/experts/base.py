@@ -30,11 +30,9 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from workbench.scenes.home_env import ACTION_DIM, ARM_TUCKED
+from workbench.action_spec import ACTION_DIM, ARM_SCALE, OMEGA_SCALE, V_SCALE  # noqa: F401  (re-exported to the experts)
+from workbench.scenes.home_env import ARM_TUCKED
 
-ARM_SCALE = 0.1  # rad per unit arm action (pd_joint_delta_pos)
-V_SCALE = 1.0  # m/s per unit linear action
-OMEGA_SCALE = 3.14  # rad/s per unit angular action
 CONTINUOUS_JOINTS = np.array([False, False, True, False, True, False, True])  # the three roll joints
 GRIPPER_OPEN = 1.0
 GRIPPER_CLOSE = -1.0

@@ -22,14 +22,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from workbench.scenes.home_env import ARM_JOINTS
+from workbench.action_spec import ARM_JOINTS, wrap_angle
 
 CONTINUOUS_LIMIT = 2 * np.pi - 0.5
 LIMIT_MARGIN = 0.02
 
 
-def wrap(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+wrap = wrap_angle
 
 
 def wrap_error(goal: np.ndarray, q: np.ndarray, continuous: np.ndarray) -> np.ndarray:

@@ -28,6 +28,7 @@ from typing import Callable
 
 import numpy as np
 
+from workbench.action_spec import wrap_angle
 from workbench.scenes.experts.base import (ARM_SCALE, GRIPPER_CLOSE, GRIPPER_OPEN, ExpertBase, compose_action,
                                             wrapped_error)
 from workbench.scenes.experts.ik import ArmIK, forward_rotation
@@ -80,8 +81,7 @@ PRE_TUCK = np.array([1.32, -0.4, -0.2, 1.72, 0.0, 1.66, 0.0])
 TUCK_VIA = np.array([1.32, 0.6, -0.2, 1.72, 0.0, 0.6, 0.0])
 
 
-def _wrap(a: float) -> float:
-    return float((a + np.pi) % (2 * np.pi) - np.pi)
+_wrap = wrap_angle
 
 
 def _full_qpos(env) -> np.ndarray:

@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from workbench.action_spec import wrap_angle
 from workbench.scenes.experts.base import GRIPPER_CLOSE, GRIPPER_OPEN, ExpertBase, compose_action, hold_tucked
 from workbench.scenes.paths import lookahead_on_path, plan_path  # noqa: F401  (plan_path: re-exported)
 
 
-def _wrap(a: float) -> float:
-    return float((a + np.pi) % (2 * np.pi) - np.pi)
+_wrap = wrap_angle
 
 
 class NavigationExpert(ExpertBase):
