@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Optional
 
-from workbench.vocabulary import EVAL_EPISODE_SEED_START, Method, Scale, TaskOrMode
+from workbench.vocabulary import EVAL_EPISODE_SEED_START, Method, RunPaths, Scale, TaskOrMode
 
 #: scale -> (episodes per seed, step limit). The paper: 100 episodes, 5,000 steps.
 SCALES = {"smoke": (2, 400), "cpu": (10, 2500), "paper": (100, 5000)}
@@ -42,8 +42,8 @@ class EvalArgs:
     """Evaluate in layouts never trained on (layout seeds >= 1,000,000) instead of the training layouts."""
     video: bool = False
     """Write an mp4 per episode (head depth + top-down view) under <run>/eval/<name>/videos/."""
-    out: Path = Path("results.json")
-    """Where to write the results JSON (a copy also lands in <run>/eval/<name>/results.json)."""
+    out: Optional[Path] = None
+    """Also write the results JSON here (it always lands in <run>/eval/<name>/results.json)."""
     max_steps: Optional[int] = None
     """Episode step limit in control steps (default from --scale: smoke 400, cpu 2500, paper 5000 = the paper's)."""
     scale: Scale = "cpu"
@@ -78,7 +78,8 @@ def run(args: EvalArgs) -> None:
         check_positive(flag, value)
     check_positive("--episode-seed-start", args.episode_seed_start, 0)
     check_run_dir(args.run_dir)
-    check_output_file(args.out, "--out")
+    if args.out is not None:
+        check_output_file(args.out, "--out")
     episodes, max_steps = SCALES[args.scale]
     if args.task in MODES:
         max_steps = MODE_MAX_STEPS
@@ -95,7 +96,8 @@ def run(args: EvalArgs) -> None:
                               num_candidates=args.num_candidates, execute_horizon=args.execute_horizon,
                               grasp_mode=args.grasp_mode, progress=args.progress, workers=args.workers)
     print(f"{spec.name}: success {results['success_rate_mean']:.1f} ± {results['success_rate_std']:.1f} % "
-          f"over {len(spec.seeds)} seeds x {spec.episodes} episodes -> {args.out}")
+          f"over {len(spec.seeds)} seeds x {spec.episodes} episodes -> "
+          f"{args.out or RunPaths(args.run_dir).eval_cell(spec.name) / 'results.json'}")
 
 
 def field_to_flag(message: str, owner: str) -> str:
@@ -138,7 +140,7 @@ def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = 
 
     info = {"policy_run_dir": str(src), "num_candidates": num_candidates, "execute_horizon": execute_horizon,
             "grasp_mode": grasp_mode, "device": device, "threads": threads.as_dict()}
-    return evaluate(spec, make_actor, make_task_env, Path(run_dir) / "eval" / spec.name, out=out, video=video,
+    return evaluate(spec, make_actor, make_task_env, RunPaths(run_dir).eval_cell(spec.name), out=out, video=video,
                     progress=progress, run_dir=run_dir, actor_info=info, env=env, only=only, started=started)
 
 
@@ -164,7 +166,7 @@ def _parallel(spec, run_dir: Path, workers: int, progress: bool, kwargs: dict) -
     from workbench.evaluation import episode_path, read_record
     from workbench import threads
 
-    eval_dir = Path(run_dir) / "eval" / spec.name
+    eval_dir = RunPaths(run_dir).eval_cell(spec.name)
     groups = {}
     for s in spec.seeds:
         for j in range(spec.episodes):
