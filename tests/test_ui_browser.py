@@ -306,9 +306,9 @@ def test_an_episode_opened_from_a_results_file_replays_to_its_outcome(app, page,
     panel.select(app.run_dir / "eval" / spec.name / "results.json")
     page.get_by_text(f"episode seed {record['episode_seed']} · agent seed 1").first.wait_for()
     page.get_by_role("button", name="Open in scene").click()
-    _wait(lambda: app.session.replaying is not None and app.session.state.t == 0, what="the episode in the scene")
+    _wait(lambda: app.session.replaying is not None, what="the episode in the scene")
     first = app.session.decision
-    assert first is not None and len(first.candidates) == 4  # K as eval ran it
+    assert first is not None and first.number == 1 and first.t == 0 and len(first.candidates) == 4  # K as eval ran it
     _tab(page, "Scene")
     page.get_by_role("button", name="Step", exact=True).click()  # one decision of the replay
     _wait(lambda: app.session.decision.number == first.number + 1, what="the replay's next decision")

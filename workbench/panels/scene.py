@@ -381,11 +381,12 @@ class SceneSession:
         self.agent.set_num_candidates(self.num_candidates)
         self.agent.set_execute_horizon(actor.get("execute_horizon"))
         self.state.playing = False
-        self.replaying = dict(record)
+        self.replaying = None
         self._reset(EpisodeSettings(task=str(record["task"]), layout_seed=int(record["layout_seed"]),
                                     episode_seed=int(record["episode_seed"]),
                                     num_targets=int(record.get("num_targets", 1)), agent_seed=int(record["seed"]),
                                     max_steps=int(record["max_steps"])))
+        self.replaying = dict(record)  # set last: a reader that sees it sees the episode's first decision
 
     def replay_to_end(self) -> dict:
         """(Worker thread.) Step the episode to its end and return :meth:`replay_report`."""
