@@ -78,7 +78,8 @@ class ChunkRegressor(nn.Module):
 
     def __init__(self, cfg: FlowPolicyConfig):
         super().__init__()
-        self.normalizer = Normalizer(cfg.depth_keys, depth_max_m=cfg.depth_max_m, position_log_m=cfg.position_log_m)
+        self.normalizer = Normalizer(cfg.depth_keys, depth_max_m=cfg.depth_max_m, position_log_m=cfg.position_log_m,
+                                     log_angles=cfg.log_angles)
         self.encoder = ObservationEncoder(cfg.d_model, cfg.context, cfg.depth_shape, cfg.depth_keys,
                                           cnn_channels=cfg.cnn_channels)
         self.head = nn.Sequential(nn.Flatten(), nn.Linear(self.encoder.num_tokens * cfg.d_model, 128), nn.SiLU(),
@@ -104,7 +105,7 @@ def test_samples_cover_every_mode_where_a_regressor_collapses_to_the_mean():
     obs_row = {k: v[:1] for k, v in synthetic_episodes(1, 2, (8, 8))[0].obs.items()}
     ep = Episode({k: np.repeat(v, len(actions) + 1, 0) for k, v in obs_row.items()}, actions.astype(np.float32),
                  np.zeros(len(actions), np.float32))
-    stats = fit_normalization([ep], position_log_m=cfg.position_log_m)
+    stats = fit_normalization([ep], position_log_m=cfg.position_log_m, log_angles=cfg.log_angles)
     obs1 = {k: torch.as_tensor(np.repeat(v[None], cfg.context, 1)) for k, v in obs_row.items()}  # (1, C, ...)
 
     policy = FlowMatchingPolicy(cfg)
@@ -429,5 +430,18 @@ def test_positions_are_log_scaled_before_standardising_and_old_configs_keep_the_
     with pytest.raises(ValueError, match="position_log_m"):
         Normalizer((), position_log_m=0.0).load_stats(stats)
     # a checkpoint's config from before the log scaling loads with the plain mean/std it was trained with
-    old = {k: v for k, v in tiny_config().to_dict().items() if k != "position_log_m"}
+    old = {k: v for k, v in tiny_config().to_dict().items() if k not in ("position_log_m", "log_angles")}
     assert FlowPolicyConfig.from_dict(old).position_log_m == 0.0 and FlowPolicyConfig().position_log_m == 0.1
+    assert not FlowPolicyConfig.from_dict(old).log_angles and FlowPolicyConfig().log_angles
+    # the goals' yaw sines: log-mapped with log_angles only, like the positions
+    angled = log_scaled_mask(STATE_KEYS, angles=True)
+    assert angled[start["pick_goal"] + 2] and angled[start["place_goal"] + 2] and not angled[start["pick_goal"] + 3]
+    assert sum(angled) == sum(mask) + 2
+    for ep in eps:  # yaws still to turn from half a turn down to a hundredth of a radian
+        ep.obs["pick_goal"][:, 2] = np.sin(np.geomspace(1.5, 0.01, len(ep.actions) + 1)).astype(np.float32)
+    plain = fit_normalization(eps, depth_keys=(), position_log_m=0.1)
+    stats_a = fit_normalization(eps, depth_keys=(), position_log_m=0.1, log_angles=True)
+    col = start["pick_goal"] + 2
+    assert stats_a.log_angles and stats_a.state_scale[col] < 0.6 * plain.state_scale[col]  # small yaws magnified
+    with pytest.raises(ValueError, match="log_angles"):
+        Normalizer((), position_log_m=0.1).load_stats(stats_a)

@@ -60,6 +60,10 @@ POSITION_DIMS: dict[str, tuple[int, ...]] = {
     "target_rel_tcp": (0, 1, 2), "handle_pos": (0, 1, 2), "handle_rel_tcp": (0, 1, 2),
     "pick_goal": (0, 1), "pick_waypoint": (0, 1, 2), "place_goal": (0, 1), "place_waypoint": (0, 1, 2),
 }
+#: The dimensions that are the sine of a yaw still to turn (the goals' ``sin(dyaw)``): a stand
+#: pose needs ~0.01 rad near zero (the drawer expert squares up to 0.006 rad) where the
+#: navigation modes span the whole circle (see :func:`log_scaled_mask`).
+ANGLE_DIMS: dict[str, tuple[int, ...]] = {"pick_goal": (2,), "place_goal": (2,)}
 #: The paper's low-dim observation (what the models read before the skills work).
 PAPER_STATE_KEYS = ("object_pos", "target_pos", "arm_qpos", "is_grasped")
 #: The map-derived navigation keys.
@@ -88,16 +92,20 @@ def state_dim(keys) -> int:
     return sum(STATE_DIMS[k] for k in keys)
 
 
-def log_scaled_mask(keys) -> list[bool]:
+def log_scaled_mask(keys, angles: bool = False) -> list[bool]:
     """Per dimension of the concatenated state of ``keys``: whether it is a position of
-    :data:`POSITION_DIMS`. Why: the six behaviour modes share one standardisation, and in the
+    :data:`POSITION_DIMS` (or, with ``angles``, a yaw sine of :data:`ANGLE_DIMS`). Why: the six behaviour modes share one standardisation, and in the
     navigation modes the object and the handle are metres away, so a plain mean/std gives the
     last centimetres of a grasp a fifth to a tenth of the resolution a one-mode model sees
     (measured on the DART demos: std of object_rel_tcp x 0.77 m over all modes against 0.22 m in
     the pick demos; handle_rel_tcp x 2.38 m against 0.24 m in the open-drawer demos). These
-    dimensions are log-scaled before the standardisation (``workbench.models.normalization``)."""
+    dimensions are log-scaled before the standardisation (``workbench.models.normalization``).
+    The yaw sines have the same problem: std of ``pick_goal``'s sin(dyaw) 0.40 over all modes, so the
+    0.10-0.16 rad the six-mode policy left the base off the drawer axis in its failed open-drawer
+    episodes (0.00-0.06 rad in its successes) was a quarter of a std."""
     state_dim(keys)
-    return [i in POSITION_DIMS.get(k, ()) for k in keys for i in range(STATE_DIMS[k])]
+    return [i in POSITION_DIMS.get(k, ()) or (angles and i in ANGLE_DIMS.get(k, ()))
+            for k in keys for i in range(STATE_DIMS[k])]
 
 
 def obs_to_numpy(obs: dict) -> dict:
@@ -114,5 +122,5 @@ def obs_to_numpy(obs: dict) -> dict:
     return out
 
 
-__all__ = ["DEPTH_KEYS", "INPUT_SETS", "NAV_LOOKAHEAD_M", "PAPER_STATE_KEYS", "PATH_KEYS", "POSITION_DIMS", "SCAN_BEAMS",
+__all__ = ["ANGLE_DIMS", "DEPTH_KEYS", "INPUT_SETS", "NAV_LOOKAHEAD_M", "PAPER_STATE_KEYS", "PATH_KEYS", "POSITION_DIMS", "SCAN_BEAMS",
            "SCAN_RANGE_M", "STATE_DIMS", "STATE_KEYS", "STATE_SPEC", "log_scaled_mask", "obs_to_numpy", "state_dim"]

@@ -44,7 +44,7 @@ class CollectArgs:
     (default: the preset's; 0 turns it off)."""
     approach_offset: Optional[float] = None
     """Radius (m) of a per-episode offset of the manipulation experts' pre-poses across the approach
-    axis, so the demos' final approaches start off-axis (default: the preset's; 0 turns it off)."""
+    axis, so the demos' final approaches start off-axis (default: the preset's, 0; measured: no gain)."""
     seed: int = 0
     """Expert noise seed."""
 

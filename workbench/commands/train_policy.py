@@ -39,7 +39,7 @@ SCALES: dict[str, tuple[dict, dict]] = {
 #: scale -> the observation inputs its policies read by default (workbench.obs_spec.INPUT_SETS).
 SCALE_INPUTS = {"smoke": "state+scan+depth", "cpu": "state+scan", "paper": "state+scan+depth"}
 _POLICY_FLAGS = ("context", "horizon", "stride", "d_model", "num_heads", "condition_layers", "denoiser_layers", "ffn_mult",
-                 "integration_steps", "integrator", "depth_max_m", "position_log_m")
+                 "integration_steps", "integrator", "depth_max_m", "position_log_m", "log_angles")
 _TRAIN_FLAGS = ("steps", "batch_size", "lr", "ema_decay", "checkpoint_every", "log_every", "val_fraction")
 
 
@@ -101,6 +101,8 @@ class TrainPolicyArgs:
     """Depth clip in metres before normalisation (default 10)."""
     position_log_m: Optional[float] = None
     """Positions in the state are log-scaled beyond this many metres before normalisation (default 0.1; 0: off)."""
+    log_angles: Optional[bool] = None
+    """The goals' yaw sines get the same log map (default on)."""
     max_episodes: Optional[int] = None
     """Train on the first N episodes of the dataset only."""
     threads: Optional[int] = None

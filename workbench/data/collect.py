@@ -49,12 +49,15 @@ ATTEMPTS_PER_DEMO = 4  # seed budget per kept demo in a shard (experts that fail
 SCALES = {
     # perturb: DART bursts of std 0.3 (experts/base.py). Measured on pick (100 demos, 4k steps of
     # 64, 20 held-out starts): 6/20 learned successes from clean demos, 19/20 from perturbed ones.
-    # approach_offset: the manipulation pre-poses moved up to 8 cm across the approach axis
-    # (NoiseConfig.approach_offset; the six-mode policy's missed grasps start 5-12 cm off-axis)
-    "smoke": dict(per_mode=2, num_layouts=2, shard_size=1, depth=True, perturb=0.3, approach_offset=0.08),
+    # approach_offset (NoiseConfig; `collect --approach-offset 0.08`): off by default. Measured with
+    # the 0.08 m offsets (600 demos, the width-256 six-mode policy, 20 held-out starts a mode): 16, 13,
+    # 10, 15, 19, 13 of 20 (nav_to_pick .. place) against 17, 15, 13, 15, 18, 17 without: no mode
+    # gained, and the failed open-drawer starts were the same ones, the hand again 5-7 cm across
+    # the axis (the cause is the base's yaw off the drawer axis, not the demos' approach)
+    "smoke": dict(per_mode=2, num_layouts=2, shard_size=1, depth=True, perturb=0.3, approach_offset=0.0),
     # state only (the cpu policies read no images, see the README); ~1.5-3 s a demo per worker
-    "cpu": dict(per_mode=100, num_layouts=50, shard_size=5, depth=False, perturb=0.3, approach_offset=0.08),
-    "paper": dict(per_mode=6400, num_layouts=1000, shard_size=20, depth=True, perturb=0.3, approach_offset=0.08),
+    "cpu": dict(per_mode=100, num_layouts=50, shard_size=5, depth=False, perturb=0.3, approach_offset=0.0),
+    "paper": dict(per_mode=6400, num_layouts=1000, shard_size=20, depth=True, perturb=0.3, approach_offset=0.0),
 }
 
 

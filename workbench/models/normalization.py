@@ -10,7 +10,8 @@ Positions (``position_log_m`` > 0): the metre dimensions of
 :data:`workbench.obs_spec.POSITION_DIMS` first go through ``signed_log(x) = sign(x) s log(1 + |x|/s)``
 with ``s = position_log_m`` (slope 1 at zero, logarithmic beyond ``s``), then the affine map is
 fitted on the transformed values: one model of six modes keeps centimetre resolution where a
-grasp or a stand pose needs it while the object is metres away in the navigation modes.
+grasp or a stand pose needs it while the object is metres away in the navigation modes. With
+``log_angles`` the goals' yaw sines (:data:`workbench.obs_spec.ANGLE_DIMS`) get the same map.
 
 Dimensions whose spread is below ``EPS`` (constant in the data, e.g. an unused joint) get
 scale 1, so they normalise to ``raw - shift`` instead of exploding.
@@ -55,12 +56,12 @@ def signed_log(x, scale_m: float):
     return np.sign(x) * scale_m * np.log1p(np.abs(x) / scale_m)
 
 
-def log_scale_positions(state, keys: Sequence[str], scale_m: float):
-    """``state`` (..., width of ``keys``) with its position dimensions log-scaled (unchanged when
-    ``scale_m`` is 0)."""
+def log_scale_positions(state, keys: Sequence[str], scale_m: float, angles: bool = False):
+    """``state`` (..., width of ``keys``) with its position dimensions (and with ``angles`` its
+    yaw sines) log-scaled (unchanged when ``scale_m`` is 0)."""
     if scale_m <= 0:
         return state
-    mask = log_scaled_mask(keys)
+    mask = log_scaled_mask(keys, angles)
     if isinstance(state, torch.Tensor):
         m = torch.as_tensor(mask, device=state.device)
         return torch.where(m, signed_log(state, scale_m), state)
@@ -95,6 +96,7 @@ class NormalizationStats:
     state_mode: str
     action_mode: str
     position_log_m: float = 0.0
+    log_angles: bool = False
 
     def to_json(self) -> dict:
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in asdict(self).items()}
@@ -103,13 +105,14 @@ class NormalizationStats:
 def fit_normalization(episodes: list[Episode], state_mode: NormMode = "mean_std", action_mode: NormMode = "min_max",
                       depth_max_m: float = 10.0, depth_keys: Sequence[str] = DEPTH_KEYS,
                       max_depth_frames: int = 2000, seed: int = 0,
-                      state_keys: Sequence[str] = STATE_KEYS, position_log_m: float = 0.0) -> NormalizationStats:
+                      state_keys: Sequence[str] = STATE_KEYS, position_log_m: float = 0.0,
+                      log_angles: bool = False) -> NormalizationStats:
     """Fit the statistics on ``episodes`` (the training split only). Depth statistics use at
     most ``max_depth_frames`` randomly chosen frames per camera (they are scalars)."""
     if not episodes:
         raise ValueError("cannot fit normalisation statistics on zero episodes")
     states = np.concatenate([concat_state(ep.obs, state_keys) for ep in episodes])
-    states = log_scale_positions(states, state_keys, position_log_m)
+    states = log_scale_positions(states, state_keys, position_log_m, log_angles)
     actions = np.concatenate([ep.actions for ep in episodes])
     s_shift, s_scale = affine_stats(states, state_mode)
     a_shift, a_scale = affine_stats(actions, action_mode)
@@ -127,7 +130,7 @@ def fit_normalization(episodes: list[Episode], state_mode: NormMode = "mean_std"
         d_scale.append(s[0])
     return NormalizationStats(s_shift, s_scale, a_shift, a_scale, np.asarray(d_shift, np.float32),
                               np.asarray(d_scale, np.float32), float(depth_max_m), state_mode, action_mode,
-                              float(position_log_m))
+                              float(position_log_m), bool(log_angles))
 
 
 class Normalizer(nn.Module):
@@ -136,15 +139,18 @@ class Normalizer(nn.Module):
     statistics are buffers: they follow ``.to(device)`` and are saved in ``state_dict``."""
 
     def __init__(self, depth_keys: Sequence[str] = DEPTH_KEYS, state_keys: Sequence[str] = STATE_KEYS,
-                 action_dim: int = ACTION_DIM, depth_max_m: float = 10.0, position_log_m: float = 0.0):
+                 action_dim: int = ACTION_DIM, depth_max_m: float = 10.0, position_log_m: float = 0.0,
+                 log_angles: bool = False):
         super().__init__()
         self.depth_keys = tuple(depth_keys)
         self.state_keys = tuple(state_keys)
         state_width = state_dim(self.state_keys)
         self.depth_max_m = float(depth_max_m)
         self.position_log_m = float(position_log_m)
+        self.log_angles = bool(log_angles)
         # derived from the keys, so not saved: checkpoints from before the log scaling load unchanged
-        self.register_buffer("position_mask", torch.as_tensor(log_scaled_mask(self.state_keys)), persistent=False)
+        self.register_buffer("position_mask", torch.as_tensor(log_scaled_mask(self.state_keys, self.log_angles)),
+                             persistent=False)
         self.register_buffer("state_shift", torch.zeros(state_width))
         self.register_buffer("state_scale", torch.ones(state_width))
         self.register_buffer("action_shift", torch.zeros(action_dim))
@@ -160,6 +166,9 @@ class Normalizer(nn.Module):
         if abs(stats.position_log_m - self.position_log_m) > 1e-9:
             raise ValueError(f"normalisation stats were fitted with position_log_m={stats.position_log_m}, "
                              f"the model uses {self.position_log_m}")
+        if bool(stats.log_angles) != self.log_angles:
+            raise ValueError(f"normalisation stats were fitted with log_angles={stats.log_angles}, "
+                             f"the model uses {self.log_angles}")
         for name in ("state_shift", "state_scale", "action_shift", "action_scale", "depth_shift", "depth_scale"):
             buf = getattr(self, name)
             value = torch.as_tensor(getattr(stats, name), dtype=buf.dtype)

@@ -37,6 +37,8 @@ class CriticConfig:
     over six modes, where 8 cm and 1 cm from the drawer handle differ by 3 % of a std
     (``handle_rel_tcp`` x: std 2.38 m over all modes), so a chunk closing the gripper short of the
     handle scored like one closing at it."""
+    log_angles: bool = True
+    """The goals' yaw sines log-mapped too (the policy's, copied from it)."""
 
     # --- network -----------------------------------------------------------------------
     d_model: int = 64
@@ -133,14 +135,14 @@ class CriticConfig:
             raise ValueError("critic config has no 'state_keys': the checkpoint predates the observation spec "
                              "(workbench.obs_spec); train it again")
         # critics from before the position log scaling were trained on the plain mean/std
-        d = {"position_log_m": 0.0, **d}
+        d = {"position_log_m": 0.0, "log_angles": False, **d}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ValueError(f"critic config: unknown keys {unknown}")
         return cls(**d)
 
     #: Fields that change what the return targets mean; a resumed run must keep them.
-    TARGET_FIELDS = ("context", "horizon", "depth_keys", "depth_shape", "state_keys", "position_log_m",
+    TARGET_FIELDS = ("context", "horizon", "depth_keys", "depth_shape", "state_keys", "position_log_m", "log_angles",
                      "aggregation", "gamma",
                      "num_candidates", "mc_passes", "softmax_temperature", "variance_eps",
                      "resample_candidates", "flow_steps", "stride", "dropout", "d_model",

@@ -47,7 +47,7 @@ class Critic(nn.Module):
         self.config = config
         c = config
         self.normalizer = Normalizer(depth_keys=c.depth_keys, state_keys=c.state_keys, depth_max_m=c.depth_max_m,
-                                     position_log_m=c.position_log_m)
+                                     position_log_m=c.position_log_m, log_angles=c.log_angles)
         if stats is not None:
             self.normalizer.load_stats(stats)
         self.encoder = ObservationEncoder(c.d_model, c.context, c.depth_shape, depth_keys=c.depth_keys,
@@ -67,7 +67,7 @@ class Critic(nn.Module):
 
         c = self.config
         stats = fit_normalization(episodes, depth_keys=c.depth_keys, depth_max_m=c.depth_max_m, seed=seed,
-                                  state_keys=c.state_keys, position_log_m=c.position_log_m)
+                                  state_keys=c.state_keys, position_log_m=c.position_log_m, log_angles=c.log_angles)
         self.normalizer.load_stats(stats)
         return stats
 

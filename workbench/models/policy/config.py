@@ -76,6 +76,10 @@ class FlowPolicyConfig:
     position_log_m: float = 0.1
     """Metres: the position dimensions of the state are log-scaled beyond this before the
     standardisation (``workbench.models.normalization.signed_log``; 0: plain mean/std)."""
+    log_angles: bool = True
+    """The goals' yaw sines go through the same log map as the positions (``obs_spec.ANGLE_DIMS``):
+    the base squaring up to the drawer (0.006 rad for the expert) against yaws that span the
+    circle in navigation."""
     gripper_per_chunk: bool = True
     """Sampled chunks carry one gripper command: the majority sign of the chunk's sampled values,
     written to every action (a lone sampled flip would open the hand mid-carry and drop the object)."""
@@ -109,7 +113,7 @@ class FlowPolicyConfig:
             raise ValueError("policy config has no 'state_keys': the checkpoint predates the observation spec "
                              "(workbench.obs_spec); train it again on newly collected demos")
         # checkpoints from before the position log scaling were trained on the plain mean/std
-        d = {"position_log_m": 0.0, **d}
+        d = {"position_log_m": 0.0, "log_angles": False, **d}
         unknown = set(d) - known
         if unknown:
             raise ValueError(f"FlowPolicyConfig: unknown key(s) {sorted(unknown)}")

@@ -218,7 +218,7 @@ class FlowMatchingPolicy(nn.Module):
         self.config = config = config or FlowPolicyConfig()
         d = config.d_model
         self.normalizer = Normalizer(config.depth_keys, config.state_keys, depth_max_m=config.depth_max_m,
-                                     position_log_m=config.position_log_m)
+                                     position_log_m=config.position_log_m, log_angles=config.log_angles)
         self.encoder = ObservationEncoder(d, config.context, config.depth_shape, config.depth_keys,
                                           state_dim=state_dim(config.state_keys), cnn_channels=config.cnn_channels,
                                           dropout=config.dropout)
@@ -252,7 +252,7 @@ class FlowMatchingPolicy(nn.Module):
         install and return them."""
         c = self.config
         stats = fit_normalization(episodes, c.state_norm, c.action_norm, c.depth_max_m, c.depth_keys, seed=seed,
-                                  state_keys=c.state_keys, position_log_m=c.position_log_m)
+                                  state_keys=c.state_keys, position_log_m=c.position_log_m, log_angles=c.log_angles)
         self.set_normalization(stats)
         return stats
 

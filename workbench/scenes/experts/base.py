@@ -154,7 +154,7 @@ class ExpertBase:
         closing), and the final approach it learned from on-axis demos runs along the axis
         instead of to the grasp point. Demos whose pre-pose starts off-axis show the approach
         closing the gap (a DART-like widening of the states, with correct labels: the expert
-        really goes there)."""
+        really goes there). Measured: no gain (the presets keep it off; see data/collect.py)."""
         a = np.asarray(axis, float) / max(float(np.linalg.norm(axis)), 1e-9)
         d = self._pre_direction - (self._pre_direction @ a) * a
         n = float(np.linalg.norm(d))
