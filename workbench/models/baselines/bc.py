@@ -198,7 +198,7 @@ def load_oracle_bc_actor(run_dir: Path | str, task: str, device: str = "cpu",
         d = bc_skill_dir(run_dir, mode)
         if not (d / "policy").exists():
             raise FileNotFoundError(f"{d}/policy: no BC skill for mode {mode!r} (run `workbench experiment table1` "
-                                    f"or train_bc_skills first)")
+                                    f"or `workbench experiment skills` first)")
         policies[mode] = FlowMatchingPolicy.from_checkpoint(d, device)
     return OracleBCActor(task, policies, device, execute_horizon)
 
@@ -224,12 +224,3 @@ def split_demos_by_mode(run_dir: Path | str, modes: list[str] | None = None) -> 
         write_episodes(dst, load_episodes(src, episode_ids=ids), [mode] * len(ids),
                        env_info={"source": str(src), "behavior": mode})
     return out
-
-
-def train_bc_skills(run_dir: Path | str, modes: list[str], train_policy_fn) -> dict[str, Path]:
-    """Train one BC skill per mode; ``train_policy_fn(mode_run_dir)`` trains the flow-matching
-    policy of one run folder (the policy engineer's ``train-policy`` verb, skipping finished runs)."""
-    dirs = split_demos_by_mode(run_dir, modes)
-    for mode in modes:
-        train_policy_fn(dirs[mode])
-    return dirs
