@@ -132,7 +132,7 @@ def test_video_writes_one_mp4_per_episode(run_dir, tmp_path):
 def test_the_page_session_makes_the_decisions_eval_makes(run_dir, depth_env):
     """One agent: the Scene page's session drives the evaluation's ChunkAgent, so on the same
     episode and seed it sees the same contexts, samples the same candidates and picks the same."""
-    from workbench.panels.scene import EpisodeSettings, SceneSession
+    from workbench.panels.session import EpisodeSettings, SceneSession
     from workbench.runners.actors import ActorOptions, build_actor
     from workbench.runners.rollout import run_episode
 
@@ -175,7 +175,7 @@ def test_the_page_session_makes_the_decisions_eval_makes(run_dir, depth_env):
 def test_an_episode_opened_from_its_record_replays_to_the_recorded_end(run_dir, depth_env, method, tmp_path):
     """The page's episode browser: open an eval record in the scene session and step it to the
     end; steps, success and the end state (base pose, object position) are the recorded ones."""
-    from workbench.panels.scene import SceneSession
+    from workbench.panels.session import SceneSession
 
     res = evaluate_method(spec(method, seeds=[1], max_steps=20), run_dir, out=tmp_path / "r.json", progress=False,
                           num_candidates=4, env=depth_env)

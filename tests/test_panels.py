@@ -231,7 +231,7 @@ def test_results_markdown_csv(tmp_path):
 
 # ------------------------------------------------------------------------------------ figures
 def _view(k=6, h=8, scores=True):
-    from workbench.panels.scene import DecisionView, EpisodeSettings
+    from workbench.panels.session import DecisionView, EpisodeSettings
     from workbench.runners.kinematics import integrate_base
 
     rng = np.random.default_rng(0)

@@ -90,7 +90,7 @@ def _export_with_scene(args: ExportArgs, stem: str) -> list[Path]:
     import socket
 
     from workbench.panels.export import export_candidates, export_scene_html
-    from workbench.panels.scene import EpisodeSettings
+    from workbench.panels.session import EpisodeSettings
     from workbench.panels.server import WorkbenchApp
 
     with socket.socket() as s:  # a private port for the throw-away server

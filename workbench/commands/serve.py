@@ -77,7 +77,7 @@ def run(args: ServeArgs) -> None:
         raise ValueError(f"--num-candidates must be >= 1, got {args.num_candidates}")
     if args.layout_seed < 0 or args.episode_seed < 0:
         raise ValueError("--layout-seed and --episode-seed must be >= 0")
-    from workbench.panels.scene import EpisodeSettings
+    from workbench.panels.session import EpisodeSettings
     from workbench.panels.server import WorkbenchApp
 
     from workbench.atomic import check_run_dir

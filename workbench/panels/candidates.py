@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from workbench.panels.scene import MAX_CANDIDATES, SELECTORS, DecisionView, SceneSession
+from workbench.panels.session import MAX_CANDIDATES, SELECTORS, DecisionView, SceneSession
 
 CHOSEN_RGB = (222, 45, 190)  # magenta: outside the viridis range, readable on the grey floor
 NO_SCORE_RGB = (90, 150, 220)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.panels.scene import EpisodeSettings, SceneSession, SceneState
+from workbench.panels.session import EpisodeSettings, SceneSession, SceneState
 
 RUNS_ROOT = Path("runs")
 
