@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from workbench.panels.export import sanitize_name
-from workbench.panels.jobs import JobManager, JobRecord, build_argv, results_markdown
+from workbench.jobs import JobManager, JobRecord, build_argv
+from workbench.result_markdown import results_markdown
 from workbench.panels.server import check_run_dir
 
 

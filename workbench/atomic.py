@@ -1,6 +1,6 @@
 """Writes that a kill cannot tear: a temporary file beside the target, then ``os.replace``.
 
-Dependency-free so the job runner (``panels/jobs.py``), the trainers and the evaluation share it
+Dependency-free so the job runner (``workbench/jobs.py``), the trainers and the evaluation share it
 without importing one another."""
 from __future__ import annotations
 
