@@ -131,7 +131,7 @@ def work_eval(seconds: float) -> dict:
     from workbench import threads
 
     threads.apply("benchmark", announce=False)
-    from workbench.commands.eval import evaluate_method
+    from workbench.evaluation import evaluate_method
     from workbench.evaluation import EvalSpec
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from eval_fixtures import DEPTH, make_tiny_baselines, make_tiny_run
-from workbench.commands.eval import evaluate_method
+from workbench.evaluation import evaluate_method
 from workbench.evaluation import EvalSpec, aggregate, episode_path, load_results, validate_results
 
 torch.set_num_threads(1)

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from eval_fixtures import make_tiny_baselines, make_tiny_run
-from workbench.commands.eval import evaluate_method
+from workbench.evaluation import evaluate_method
 from workbench.evaluation import MODE_MAX_STEPS, MODES, EvalSpec
 from workbench.models.policy.model import one_gripper_command
 from workbench.obs_spec import SCAN_BEAMS, SCAN_RANGE_M, STATE_DIMS

@@ -238,7 +238,7 @@ class Stages:
     # -------------------------------------------------------------------------------- evals
     def evaluate(self, task: str, method: str, num_targets: int = 1, label: str | None = None,
                  policy_run_dir: Path | None = None) -> dict:
-        from workbench.commands.eval import evaluate_method
+        from workbench.evaluation import evaluate_method
 
         s = self.scale
         max_steps = s.chained_max_steps if num_targets > 1 else s.max_steps[task]

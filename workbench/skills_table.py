@@ -117,7 +117,7 @@ def run_skills(run_dir: Path, scale: str, device: str = "cpu", progress: bool = 
                methods: tuple[str, ...] = SKILL_METHODS, episodes: int | None = None) -> Path:
     """Train what the methods need (skipping what exists), evaluate every cell (resumable), write the
     table. ``episodes``: start states per cell (default :data:`EPISODES_PER_CELL` of the scale)."""
-    from workbench.commands.eval import evaluate_method
+    from workbench.evaluation import evaluate_method
     from workbench.experiments import SCALES, TASKS, Stages
 
     st = Stages(run_dir, scale, device, progress)

@@ -6,7 +6,6 @@ kept under ``<run>/eval/<name>/episodes/`` and are not re-run after a kill; see
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Optional
@@ -68,7 +67,7 @@ class EvalArgs:
 
 
 def run(args: EvalArgs) -> None:
-    from workbench.evaluation import MODE_MAX_STEPS, MODES, EvalSpec, layouts_of_run
+    from workbench.evaluation import MODE_MAX_STEPS, MODES, EvalSpec, evaluate_method, layouts_of_run
 
     from workbench.atomic import check_output_file, check_positive, check_run_dir
 
@@ -105,79 +104,3 @@ def field_to_flag(message: str, owner: str) -> str:
     import re
 
     return re.sub(rf"\b{owner}\.([a-z_]+)", lambda m: "--" + m.group(1).replace("_", "-"), message)
-
-
-def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = False, device: str = "cpu",
-                    num_candidates: int = 16, execute_horizon: int | None = None, grasp_mode: str = "magic",
-                    progress: bool = True, policy_run_dir: Path | None = None, env=None, workers: int = 1,
-                    only: list[tuple[int, int]] | None = None) -> dict | None:
-    """Build the actor of ``spec.method`` from ``policy_run_dir`` (default ``run_dir``) and run
-    :func:`workbench.evaluation.evaluate` with records under ``run_dir/eval/<name>``; with
-    ``workers`` > 1 the missing episodes first run in that many processes (see :func:`_parallel`)."""
-    from workbench.evaluation import evaluate
-    from workbench.runners.actors import ActorOptions, actor_depth_resolution, build_actor, set_torch_threads
-    from workbench.scenes.make import make_env
-
-    started = time.time()
-    if workers > 1 and only is None and env is None and not video:
-        _parallel(spec, run_dir, workers, progress, dict(device=device, num_candidates=num_candidates,
-                                                          execute_horizon=execute_horizon, grasp_mode=grasp_mode,
-                                                          policy_run_dir=policy_run_dir))
-    set_torch_threads(device)
-    opts = ActorOptions(num_candidates=num_candidates, execute_horizon=execute_horizon, device=device)
-    src = Path(policy_run_dir or run_dir)
-
-    def make_actor():
-        return build_actor(spec.method, src, spec.task, opts)
-
-    def make_task_env(actor, with_video: bool):
-        res = actor_depth_resolution(actor)
-        depth = actor.needs_depth or with_video
-        return make_env(spec.task, layout_seed=spec.episode(0)[0], obs_mode="depth" if depth else "state_dict",
-                        num_targets=spec.num_targets, depth_resolution=res or 64, grasp_mode=grasp_mode)
-
-    from workbench import threads
-
-    info = {"policy_run_dir": str(src), "num_candidates": num_candidates, "execute_horizon": execute_horizon,
-            "grasp_mode": grasp_mode, "device": device, "threads": threads.as_dict()}
-    return evaluate(spec, make_actor, make_task_env, RunPaths(run_dir).eval_cell(spec.name), out=out, video=video,
-                    progress=progress, run_dir=run_dir, actor_info=info, env=env, only=only, started=started)
-
-
-def _eval_share(job) -> int:
-    """A worker process's share: the (seed, episode) pairs of one episode index."""
-    import torch
-
-    spec, run_dir, pairs, kwargs = job
-    torch.set_num_threads(1)  # the workers share the cores; one intra-op thread each
-    evaluate_method(spec, run_dir, progress=False, only=pairs, **kwargs)
-    return len(pairs)
-
-
-def _parallel(spec, run_dir: Path, workers: int, progress: bool, kwargs: dict) -> None:
-    """Run the missing episodes of ``spec`` in ``workers`` spawned processes, grouped by episode
-    index. Records land where the serial loop looks for them, so the caller's own
-    :func:`~workbench.evaluation.evaluate` call afterwards only aggregates (and a kill loses
-    nothing but the episodes in flight)."""
-    import multiprocessing as mp
-
-    from tqdm.auto import tqdm
-
-    from workbench.evaluation import episode_path, read_record
-    from workbench import threads
-
-    eval_dir = RunPaths(run_dir).eval_cell(spec.name)
-    groups = {}
-    for s in spec.seeds:
-        for j in range(spec.episodes):
-            if read_record(episode_path(eval_dir, s, j)) is None:
-                groups.setdefault(j, []).append((s, j))
-    if len(groups) < 2:
-        return  # nothing to share: the serial loop does it
-    jobs = [(spec, Path(run_dir), pairs, kwargs) for pairs in groups.values()]
-    workers = threads.workers(workers)
-    with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=threads.apply_in_worker) as pool, \
-            tqdm(total=sum(map(len, groups.values())), desc=f"{spec.name} ({workers} workers)", unit="ep",
-                 disable=not progress, dynamic_ncols=True) as bar:
-        for n in pool.imap_unordered(_eval_share, jobs):
-            bar.update(n)
