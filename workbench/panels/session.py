@@ -279,6 +279,8 @@ class SceneSession:
 
     def _cmd_reset(self, settings: EpisodeSettings) -> None:
         self.state.playing = False
+        if self.replaying is not None and self.agent is not None:
+            self.agent.set_execute_horizon(None)  # a replay's chunk execution ends with it
         self.replaying = None
         self._reset(settings)
 
