@@ -72,11 +72,11 @@ def test_pipeline_skips_finished_stages(tmp_path):
 
 def test_experiment_video_flag_reaches_every_evaluation(tmp_path, monkeypatch):
     """`workbench experiment ... --video` asks each evaluation for its per-episode mp4s."""
-    from workbench.commands import eval as eval_cmd
+    from workbench import evaluation
     from workbench.experiments import Stages
 
     seen = []
-    monkeypatch.setattr(eval_cmd, "evaluate_method", lambda spec, run_dir, **kw: seen.append((spec, kw)) or {})
+    monkeypatch.setattr(evaluation, "evaluate_method", lambda spec, run_dir, **kw: seen.append((spec, kw)) or {})
     Stages(tmp_path, "smoke", video=True).evaluate("nav-place", "oracle-expert")
     Stages(tmp_path, "cpu").evaluate("nav-place", "ours", num_targets=5)
     (spec_v, kw_v), (spec_c, kw_c) = seen
