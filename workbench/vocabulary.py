@@ -8,6 +8,7 @@ tuples serve the tyro CLIs.
 """
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Literal
 
 #: The three rearrangement tasks of the paper, shortest first.
@@ -22,7 +23,7 @@ AGGREGATIONS: tuple[str, ...] = ("uncertainty", "softmax", "none")
 #: How the decision-time agent picks among its K candidates (``max``: highest Q, any critic).
 SELECTORS: tuple[str, ...] = ("uncertainty", "softmax", "random", "single", "max")
 #: The selectors the page offers (``max`` is the library's, for scripts).
-PAGE_SELECTORS: tuple[str, ...] = ("uncertainty", "softmax", "random", "single")
+PAGE_SELECTORS: tuple[str, ...] = tuple(s for s in SELECTORS if s != "max")
 #: Experiment scales: minutes (tests, CI), a few hours on 2 CPU cores, a GPU.
 SCALES: tuple[str, ...] = ("smoke", "cpu", "paper")
 
@@ -40,7 +41,6 @@ PageSelector = Literal[PAGE_SELECTORS]
 Scale = Literal[SCALES]
 
 
-
 class RunPaths:
     """Where a run folder keeps each thing (paths only: nothing is created or read)::
 
@@ -55,8 +55,6 @@ class RunPaths:
     """
 
     def __init__(self, run_dir):
-        from pathlib import Path
-
         self.root = Path(run_dir)
 
     def __repr__(self) -> str:

@@ -3,14 +3,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 from workbench.vocabulary import PageSelector, Task
 
 
 @dataclass
 class ServeArgs:
-    """Serve the viser workbench (scene, candidates, depth, returns, jobs, export) for a run."""
+    """Serve the viser workbench (scene, candidates, depth, returns, episodes, jobs, export) for a run."""
 
     run_dir: Path = Path("runs/smoke")
     """Run folder (created if missing). The page opens without trained checkpoints too."""

@@ -35,6 +35,7 @@ import numpy as np
 
 from workbench.data.demos import DEPTH_SCALE
 from workbench.data.episodes import DEPTH_KEYS, LABEL_KEY
+from workbench.obs_spec import obs_to_numpy
 from workbench.vocabulary import EVAL_EPISODE_SEED_START, MODES, SEED_BLOCK, TASKS, RunPaths
 
 TRAJ_NAME = "trajectory.depth.pd_joint_delta_pos.physx_cpu"
@@ -169,8 +170,6 @@ def run_expert(env, kind: str, layout_seed: int, episode_seed: int, cfg: dict, r
 
 def _obs_numpy(obs: dict) -> dict:
     """One step's observation as stored: float32, depth as uint16 at DEPTH_SCALE."""
-    from workbench.obs_spec import obs_to_numpy
-
     out = obs_to_numpy(obs)
     for k in DEPTH_KEYS:
         if k in out:

@@ -133,6 +133,13 @@ def fit_normalization(episodes: list[Episode], state_mode: NormMode = "mean_std"
                               float(position_log_m), bool(log_angles))
 
 
+def config_options(config) -> dict:
+    """The normalisation a model config fixes (the policy's and the critic's name these fields
+    alike): keyword arguments of both :class:`Normalizer` and :func:`fit_normalization`."""
+    return dict(depth_keys=tuple(config.depth_keys), state_keys=tuple(config.state_keys),
+                depth_max_m=config.depth_max_m, position_log_m=config.position_log_m, log_angles=config.log_angles)
+
+
 class Normalizer(nn.Module):
     """Applies :class:`NormalizationStats` to torch tensors. Starts as the identity map
     (depth clipped to ``depth_max_m``); :meth:`load_stats` sets the fitted values. The

@@ -163,14 +163,11 @@ class SceneSession:
         self.agent = None  # the ChunkAgent (None without a policy)
         self.replaying: dict | None = None  # the episode record opened by open_episode
         self._oracle = None  # OracleComposition driving the robot while there is no policy
-        self._chunk_started = False
         self._commands: queue.Queue = queue.Queue()
         self._listeners: list[Any] = []
         self._stop = threading.Event()
         self._ready = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="scene-session", daemon=True)
-        self._lock = threading.Lock()
-        self._decision_count = 0
 
     # -- public API (any thread) --------------------------------------------------------------
     def start(self) -> "SceneSession":
@@ -402,10 +399,9 @@ class SceneSession:
         out = {"steps": (s.t, int(rec["steps"])), "success": (s.success, bool(rec["success"])),
                "targets_done": (s.targets_done, int(rec.get("targets_done", 0))), "finished": s.finished}
         end = rec.get("end_state") or {}
-        for key in ("base_pose", "object"):
+        for key, dims in (("base_pose", 2), ("object", 3)):  # positions only: x, y of the base; the object's x, y, z
             if key in end:
-                out[f"{key}_diff_m"] = float(np.abs(np.asarray(mine[key][:3 if key == 'object' else 2])
-                                                    - np.asarray(end[key][:3 if key == 'object' else 2])).max())
+                out[f"{key}_diff_m"] = float(np.abs(np.subtract(mine[key][:dims], end[key][:dims])).max())
         out["matches"] = (s.finished and out["steps"][0] == out["steps"][1] and out["success"][0] == out["success"][1]
                           and all(out.get(f"{k}_diff_m", 0.0) < 1e-3 for k in ("base_pose", "object")))
         return out
@@ -472,7 +468,6 @@ class SceneSession:
         self.state.obs = obs_to_numpy(obs)
         self.state.base_pose = self.env.unwrapped.base_pose()
         self.decision = None
-        self._decision_count = 0
         if self.agent is not None:
             self.agent.reset(obs, seed=settings.agent_seed)
         self._reset_oracle(settings)
@@ -535,8 +530,6 @@ class SceneSession:
         decision = self.agent.decide_if_needed()
         t1 = time.perf_counter()
         if decision is not None:
-            self._decision_count += 1
-            self._chunk_started = False
             self._publish_decision(decision, (t1 - t0) * 1000.0, t1)
 
     def _rescore(self, selector: str) -> None:
@@ -546,7 +539,7 @@ class SceneSession:
         t0 = time.perf_counter()
         decision = self.agent.rescore(self.decision.raw, selector)
         t1 = time.perf_counter()
-        if self._chunk_started:
+        if self.agent.actions_left < self.agent.execute_horizon:
             # actions of the old choice already ran: the new choice applies from the next decision
             self._set_message(f"selector {selector}: shown now, executed from the next decision")
         else:
@@ -562,7 +555,7 @@ class SceneSession:
         base_paths, ee_paths = chunk_ghosts(base_pose, arm_qpos, cands, u)
         scores = None if decision.scores is None else np.asarray(decision.scores, np.float32)
         view = DecisionView(
-            number=self._decision_count, t=self.state.t, candidates=cands, scores=scores, chosen=int(decision.chosen),
+            number=self.agent.num_decisions, t=self.state.t, candidates=cands, scores=scores, chosen=int(decision.chosen),
             selector=str(decision.selector), context={k: np.asarray(v) for k, v in decision.context.items()},
             base_pose=base_pose, arm_qpos=arm_qpos, base_paths=base_paths, ee_paths=ee_paths,
             object_world=u.object_world(), target_world=u.target_world(), layout=u.layout,
@@ -583,7 +576,6 @@ class SceneSession:
         else:
             self._decide()  # shows the decision pop_action would otherwise make unseen
             action = self.agent.pop_action()
-        self._chunk_started = True
         t0 = time.perf_counter()
         obs, reward, terminated, truncated, info = self.env.step(action[None])
         s = self.state

@@ -104,7 +104,7 @@ class Receptacle(_AgainstWall):
         """Base pose (x, y, yaw) facing the receptacle, laterally aligned with ``point_xy``."""
         along = float((np.asarray(point_xy) - self.center_xy) @ self.side)
         xy = self.center_xy + self.front * (self.depth / 2 + TABLE_STANDOFF) + self.side * along
-        return np.array([xy[0], xy[1], _wrap(self.yaw + np.pi)])
+        return np.array([xy[0], xy[1], wrap_angle(self.yaw + np.pi)])
 
 
 @dataclass
@@ -125,7 +125,7 @@ class Cabinet(_AgainstWall):
     def open_stand_pose(self) -> np.ndarray:
         """Base pose for opening the drawer: facing it, DRAWER_STANDOFF from the closed front."""
         xy = self.center_xy + self.front * (self.depth / 2 + DRAWER_STANDOFF)
-        return np.array([xy[0], xy[1], _wrap(self.yaw + np.pi)])
+        return np.array([xy[0], xy[1], wrap_angle(self.yaw + np.pi)])
 
 
 @dataclass
@@ -171,9 +171,6 @@ class HomeLayout:
         cell = free[rng.integers(len(free))]
         xy = self.to_xy(cell) + rng.uniform(-GRID_RES / 2, GRID_RES / 2, 2)
         return np.array([xy[0], xy[1], rng.uniform(-np.pi, np.pi)])
-
-
-_wrap = wrap_angle
 
 
 def _dilate(grid: np.ndarray, r: int) -> np.ndarray:

@@ -32,7 +32,7 @@ from workbench.obs_spec import state_dim
 from workbench.models.critic.config import CriticConfig
 from workbench.models.checkpoint import load_checkpoint, save_checkpoint
 from workbench.models.encoders import ObservationEncoder
-from workbench.models.normalization import NormalizationStats, Normalizer
+from workbench.models.normalization import NormalizationStats, Normalizer, config_options, fit_normalization
 
 CHECKPOINT_KIND = "critic"
 #: Inside a critic folder, the checkpoint root (one ``step-<iteration>`` per planning iteration).
@@ -46,8 +46,7 @@ class Critic(nn.Module):
         super().__init__()
         self.config = config
         c = config
-        self.normalizer = Normalizer(depth_keys=c.depth_keys, state_keys=c.state_keys, depth_max_m=c.depth_max_m,
-                                     position_log_m=c.position_log_m, log_angles=c.log_angles)
+        self.normalizer = Normalizer(**config_options(c))
         if stats is not None:
             self.normalizer.load_stats(stats)
         self.encoder = ObservationEncoder(c.d_model, c.context, c.depth_shape, depth_keys=c.depth_keys,
@@ -63,11 +62,7 @@ class Critic(nn.Module):
     def fit_normalization(self, episodes, seed: int = 0) -> NormalizationStats:
         """Fit the statistics on ``episodes`` the way this config reads them (depth clip, log-scaled
         positions), install and return them."""
-        from workbench.models.normalization import fit_normalization
-
-        c = self.config
-        stats = fit_normalization(episodes, depth_keys=c.depth_keys, depth_max_m=c.depth_max_m, seed=seed,
-                                  state_keys=c.state_keys, position_log_m=c.position_log_m, log_angles=c.log_angles)
+        stats = fit_normalization(episodes, seed=seed, **config_options(self.config))
         self.normalizer.load_stats(stats)
         return stats
 

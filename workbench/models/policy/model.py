@@ -44,7 +44,7 @@ from workbench.obs_spec import state_dim
 from workbench.models import flow_matching
 from workbench.models.checkpoint import load_checkpoint, save_checkpoint
 from workbench.models.encoders import ObservationEncoder
-from workbench.models.normalization import NormalizationStats, Normalizer, fit_normalization
+from workbench.models.normalization import NormalizationStats, Normalizer, config_options, fit_normalization
 from workbench.models.policy.config import FlowPolicyConfig
 
 CHECKPOINT_KIND = "flow_policy"
@@ -217,8 +217,7 @@ class FlowMatchingPolicy(nn.Module):
         super().__init__()
         self.config = config = config or FlowPolicyConfig()
         d = config.d_model
-        self.normalizer = Normalizer(config.depth_keys, config.state_keys, depth_max_m=config.depth_max_m,
-                                     position_log_m=config.position_log_m, log_angles=config.log_angles)
+        self.normalizer = Normalizer(**config_options(config))
         self.encoder = ObservationEncoder(d, config.context, config.depth_shape, config.depth_keys,
                                           state_dim=state_dim(config.state_keys), cnn_channels=config.cnn_channels,
                                           dropout=config.dropout)
@@ -251,8 +250,7 @@ class FlowMatchingPolicy(nn.Module):
         """Fit the statistics on ``episodes`` (the training split) the way this config reads them,
         install and return them."""
         c = self.config
-        stats = fit_normalization(episodes, c.state_norm, c.action_norm, c.depth_max_m, c.depth_keys, seed=seed,
-                                  state_keys=c.state_keys, position_log_m=c.position_log_m, log_angles=c.log_angles)
+        stats = fit_normalization(episodes, c.state_norm, c.action_norm, seed=seed, **config_options(c))
         self.set_normalization(stats)
         return stats
 

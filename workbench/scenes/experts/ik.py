@@ -28,12 +28,9 @@ CONTINUOUS_LIMIT = 2 * np.pi - 0.5
 LIMIT_MARGIN = 0.02
 
 
-wrap = wrap_angle
-
-
 def wrap_error(goal: np.ndarray, q: np.ndarray, continuous: np.ndarray) -> np.ndarray:
     d = goal - q
-    return np.where(continuous, wrap(d), d)
+    return np.where(continuous, wrap_angle(d), d)
 
 
 def rotation_log(r: np.ndarray) -> np.ndarray:
@@ -140,6 +137,6 @@ class ArmIK:
             q[self.arm_index] = arm
         arm = q[self.arm_index]
         # report continuous joints as the nearest equivalent to the start (wrapped motion)
-        arm = np.where(self.continuous, start + wrap(arm - start), arm)
+        arm = np.where(self.continuous, start + wrap_angle(arm - start), arm)
         converged = pos_err < position_tol * 3 and rot_err < rotation_tol * 3
         return IKResult(arm, pos_err, rot_err, bool(converged))

@@ -81,9 +81,6 @@ PRE_TUCK = np.array([1.32, -0.4, -0.2, 1.72, 0.0, 1.66, 0.0])
 TUCK_VIA = np.array([1.32, 0.6, -0.2, 1.72, 0.0, 0.6, 0.0])
 
 
-_wrap = wrap_angle
-
-
 def _full_qpos(env) -> np.ndarray:
     return env.unwrapped.agent.robot.get_qpos()[0].cpu().numpy().astype(np.float64)
 
@@ -123,7 +120,7 @@ class Turn(Stage):
         return True
 
     def step(self, env, ex):
-        err = _wrap(self.yaw - env.unwrapped.base_pose()[2])
+        err = wrap_angle(self.yaw - env.unwrapped.base_pose()[2])
         omega = float(np.clip(3.0 * err, -1.2 * ex.speed, 1.2 * ex.speed))
         done = abs(err) < self.tol
         return dict(omega=0.0 if done else omega), done
@@ -356,8 +353,8 @@ def _box_closing_yaws(env) -> list[float]:
     if u.object_spec.kind == "cylinder":
         return [side]
     cands = [obj_yaw + k * np.pi / 2 for k in range(4)]
-    cands.sort(key=lambda y: abs(_wrap(2 * (y - side)) / 2))  # gripper is symmetric under pi
-    return [side + _wrap(2 * (cands[0] - side)) / 2, side + _wrap(2 * (cands[1] - side)) / 2]
+    cands.sort(key=lambda y: abs(wrap_angle(2 * (y - side)) / 2))  # gripper is symmetric under pi
+    return [side + wrap_angle(2 * (cands[0] - side)) / 2, side + wrap_angle(2 * (cands[1] - side)) / 2]
 
 
 def _along_approach(offset: float):
@@ -530,7 +527,7 @@ class OpenDrawerExpert(ManipulationExpert):
 
     def build_stages(self, env):
         cab = env.unwrapped.layout.cabinet
-        axis_yaw = _wrap(cab.yaw + np.pi)
+        axis_yaw = wrap_angle(cab.yaw + np.pi)
 
         def handle(env):
             return env.unwrapped.handle_world()

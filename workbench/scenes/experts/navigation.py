@@ -20,9 +20,6 @@ from workbench.scenes.experts.base import GRIPPER_CLOSE, GRIPPER_OPEN, ExpertBas
 from workbench.scenes.paths import lookahead_on_path, plan_path  # noqa: F401  (plan_path: re-exported)
 
 
-_wrap = wrap_angle
-
-
 class NavigationExpert(ExpertBase):
     """Drive the base to a goal pose (x, y, yaw). ``goal`` is read at reset from
     ``env.pick_stand_pose()`` (mode ``nav_to_pick``) or ``env.place_stand_pose()``
@@ -77,7 +74,7 @@ class NavigationExpert(ExpertBase):
         v = omega = 0.0
         if dist < self.goal_radius or (self._final_turn and dist < self.xy_tol):
             self._final_turn = True
-            err = _wrap(self.goal[2] - base[2])
+            err = wrap_angle(self.goal[2] - base[2])
             omega = float(np.clip(3.0 * err, -self.max_turn, self.max_turn))
             if abs(err) < self.yaw_tol:
                 omega = 0.0
@@ -90,7 +87,7 @@ class NavigationExpert(ExpertBase):
             if remaining < self.lookahead:
                 target = self.goal[:2]
             heading = np.arctan2(target[1] - base[1], target[0] - base[0])
-            err = _wrap(heading - base[2])
+            err = wrap_angle(heading - base[2])
             vmax = self.max_speed * self.speed
             # slow down to a stop at the goal: v ~ sqrt(2 a d), a ~ 0.6 m/s^2, and near it P-control
             v_stop = min(np.sqrt(2 * 0.6 * max(remaining - 0.01, 0.0)), 2.0 * remaining)
