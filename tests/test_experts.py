@@ -115,3 +115,32 @@ def test_pick_expert_starts_its_descent_off_axis_and_still_grasps(env):
             break
     assert off_axis is not None and abs(off_axis - ex._pre_radius) < 0.02, (off_axis, ex._pre_radius)
     assert ex.done and bool(info["success"][0]), ex.stage_log
+
+
+def test_open_drawer_expert_squares_up_while_the_arm_unfolds(env):
+    """The approach turns, drives and unfolds the arm in one stage: from the first step every
+    turn label is the P-control of the yaw error still to turn (no switch from a turn to a
+    drive at the turn's tolerance), and the base is squared up to the cabinet axis before the
+    handle grasp is planned."""
+    from workbench.action_spec import OMEGA_SCALE, wrap_angle
+
+    env.reset(seed=1003, options={"layout_seed": 3, "episode": "open_drawer"})
+    u = env.unwrapped
+    axis_yaw = wrap_angle(u.layout.cabinet.yaw + np.pi)
+    ex = E.make_expert("open_drawer", E.NoiseConfig(), seed=3)
+    ex.reset(env, seed=3)
+    turns, arm_moves = [], []
+    while ex.stages[ex.index].name != "plan handle grasp":
+        err = wrap_angle(axis_yaw - u.base_pose()[2])
+        approaching = ex.stages[ex.index].name == "square up, set distance"
+        a = ex.act(env)
+        if approaching and abs(err) > 0.006:
+            turns.append((err, a[1]))
+        arm_moves.append(np.abs(a[2:9]).max())
+        env.step(a)
+        assert not ex.failed and len(arm_moves) < 300, ex.stage_log
+    assert len(turns) > 3, "the start should need a turn"
+    for err, omega in turns:  # the label is the turn's P-control at every step that needs one
+        assert np.sign(omega) == np.sign(err) and abs(omega * OMEGA_SCALE) > 0.9 * min(3 * abs(err), 1.2 * ex.speed) - 1e-3
+    assert max(arm_moves[:5]) > 0.1, "the arm unfolds while the base still turns"
+    assert abs(wrap_angle(axis_yaw - u.base_pose()[2])) < 0.01

@@ -13,7 +13,7 @@ from workbench.data.demos import write_episodes
 from workbench.data.episodes import ACTION_DIM, GRIPPER_INDEX, Episode
 from workbench.data.samples import build_sample_index, gather
 from workbench.models.encoders import ObservationEncoder
-from workbench.models.normalization import Normalizer, fit_normalization
+from workbench.models.normalization import Normalizer, config_options, fit_normalization
 from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig, obs_to_torch, save_policy_checkpoint
 from workbench.models.train_policy import PolicyTrainConfig, train_policy
 from spec_keys import with_spec_keys
@@ -78,8 +78,7 @@ class ChunkRegressor(nn.Module):
 
     def __init__(self, cfg: FlowPolicyConfig):
         super().__init__()
-        self.normalizer = Normalizer(cfg.depth_keys, depth_max_m=cfg.depth_max_m, position_log_m=cfg.position_log_m,
-                                     log_angles=cfg.log_angles)
+        self.normalizer = Normalizer(**config_options(cfg))
         self.encoder = ObservationEncoder(cfg.d_model, cfg.context, cfg.depth_shape, cfg.depth_keys,
                                           cnn_channels=cfg.cnn_channels)
         self.head = nn.Sequential(nn.Flatten(), nn.Linear(self.encoder.num_tokens * cfg.d_model, 128), nn.SiLU(),
@@ -105,7 +104,7 @@ def test_samples_cover_every_mode_where_a_regressor_collapses_to_the_mean():
     obs_row = {k: v[:1] for k, v in synthetic_episodes(1, 2, (8, 8))[0].obs.items()}
     ep = Episode({k: np.repeat(v, len(actions) + 1, 0) for k, v in obs_row.items()}, actions.astype(np.float32),
                  np.zeros(len(actions), np.float32))
-    stats = fit_normalization([ep], position_log_m=cfg.position_log_m, log_angles=cfg.log_angles)
+    stats = fit_normalization([ep], **config_options(cfg))
     obs1 = {k: torch.as_tensor(np.repeat(v[None], cfg.context, 1)) for k, v in obs_row.items()}  # (1, C, ...)
 
     policy = FlowMatchingPolicy(cfg)
@@ -445,3 +444,31 @@ def test_positions_are_log_scaled_before_standardising_and_old_configs_keep_the_
     assert stats_a.log_angles and stats_a.state_scale[col] < 0.6 * plain.state_scale[col]  # small yaws magnified
     with pytest.raises(ValueError, match="log_angles"):
         Normalizer((), position_log_m=0.1).load_stats(stats_a)
+
+
+def test_base_commands_are_log_scaled_and_sampled_back_in_action_units():
+    """With ``base_action_log`` the small turns of the manipulation modes get a large share of
+    omega's normalised range (set by the navigation modes' full-speed turns); unnormalising inverts
+    the map, so sampled chunks are in action units; old configs load with the plain min-max."""
+    from workbench.action_spec import BASE_ACTION_DIMS
+
+    eps = synthetic_episodes(4)
+    for ep in eps:  # full-speed turns in some steps, squaring-up turns of a few hundredths in others
+        ep.actions[:, 1] = np.where(np.arange(len(ep.actions)) % 2, 0.5, 0.02).astype(np.float32)
+    plain = fit_normalization(eps, depth_keys=(), base_action_log=0.0)
+    stats = fit_normalization(eps, depth_keys=(), base_action_log=0.02)
+    norm, old = Normalizer((), base_action_log=0.02), Normalizer(())
+    norm.load_stats(stats)
+    old.load_stats(plain)
+    a = torch.zeros(2, ACTION_DIM)
+    a[:, BASE_ACTION_DIMS[1]] = torch.tensor([0.02, 0.04])  # two squaring-up turns
+    gap_log = float(torch.diff(norm.normalize_actions(a)[:, 1]))
+    gap_plain = float(torch.diff(old.normalize_actions(a)[:, 1]))
+    assert gap_log > 3 * gap_plain  # they lie 3x further apart than under the plain min-max
+    x = torch.rand(64, ACTION_DIM) * 2 - 1
+    torch.testing.assert_close(norm.unnormalize_actions(norm.normalize_actions(x)), x, atol=1e-5, rtol=1e-4)
+    assert float(norm.unnormalize_actions(torch.full((1, ACTION_DIM), 50.0))[0, 1]) <= 1.0  # overshoot stays bounded
+    with pytest.raises(ValueError, match="base_action_log"):
+        Normalizer(()).load_stats(stats)
+    old_cfg = {k: v for k, v in tiny_config().to_dict().items() if k != "base_action_log"}
+    assert FlowPolicyConfig.from_dict(old_cfg).base_action_log == 0.0 and FlowPolicyConfig().base_action_log == 0.02

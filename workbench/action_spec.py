@@ -14,6 +14,8 @@ import numpy as np
 ACTION_DIM = 10
 #: Index of the gripper command in an action.
 GRIPPER_INDEX = 9
+#: Indices of the base commands (v, omega) in an action.
+BASE_ACTION_DIMS = (0, 1)
 V_SCALE = 1.0  # m/s per unit linear action
 OMEGA_SCALE = 3.14  # rad/s per unit angular action
 ARM_SCALE = 0.1  # rad per unit arm action (pd_joint_delta_pos)
@@ -31,5 +33,5 @@ def wrap_angle(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi if np.ndim(a) else float((a + np.pi) % (2 * np.pi) - np.pi)
 
 
-__all__ = ["ACTION_DIM", "ARM_JOINTS", "ARM_SCALE", "BASE_JOINTS", "CONTROL_HZ", "GRIPPER_INDEX", "GRIPPER_JOINTS",
+__all__ = ["ACTION_DIM", "ARM_JOINTS", "BASE_ACTION_DIMS", "ARM_SCALE", "BASE_JOINTS", "CONTROL_HZ", "GRIPPER_INDEX", "GRIPPER_JOINTS",
            "OMEGA_SCALE", "V_SCALE", "wrap_angle"]

@@ -92,7 +92,7 @@ def build_config(args: TrainCriticArgs, policy_config) -> "CriticConfig":
                             depth_keys=tuple(policy_config.depth_keys), depth_shape=tuple(policy_config.depth_shape),
                             state_keys=tuple(policy_config.state_keys),
                             depth_max_m=policy_config.depth_max_m, position_log_m=policy_config.position_log_m,
-                            log_angles=policy_config.log_angles,
+                            log_angles=policy_config.log_angles, base_action_log=policy_config.base_action_log,
                             extra={"scale": args.scale}, **values)
     except ValueError as exc:
         raise ValueError(f"train-critic flags: {exc}") from None

@@ -39,7 +39,8 @@ SCALES: dict[str, tuple[dict, dict]] = {
 #: scale -> the observation inputs its policies read by default (workbench.obs_spec.INPUT_SETS).
 SCALE_INPUTS = {"smoke": "state+scan+depth", "cpu": "state+scan", "paper": "state+scan+depth"}
 _POLICY_FLAGS = ("context", "horizon", "stride", "d_model", "num_heads", "condition_layers", "denoiser_layers", "ffn_mult",
-                 "integration_steps", "integrator", "depth_max_m", "position_log_m", "log_angles")
+                 "integration_steps", "integrator", "depth_max_m", "position_log_m", "log_angles",
+                 "base_action_log")
 _TRAIN_FLAGS = ("steps", "batch_size", "lr", "ema_decay", "checkpoint_every", "log_every", "val_fraction")
 
 
@@ -103,6 +104,8 @@ class TrainPolicyArgs:
     """Positions in the state are log-scaled beyond this many metres before normalisation (default 0.1; 0: off)."""
     log_angles: Optional[bool] = None
     """The goals' yaw sines get the same log map (default on)."""
+    base_action_log: Optional[float] = None
+    """The base commands (v, omega) are log-scaled beyond this many action units before normalisation (default 0.02; 0: off)."""
     max_episodes: Optional[int] = None
     """Train on the first N episodes of the dataset only."""
     threads: Optional[int] = None

@@ -13,6 +13,13 @@ fitted on the transformed values: one model of six modes keeps centimetre resolu
 grasp or a stand pose needs it while the object is metres away in the navigation modes. With
 ``log_angles`` the goals' yaw sines (:data:`workbench.obs_spec.ANGLE_DIMS`) get the same map.
 
+Base commands (``base_action_log`` > 0): the actions' v and omega
+(:data:`workbench.action_spec.BASE_ACTION_DIMS`) go through the same ``signed_log`` with
+``s = base_action_log`` (action units) before their min-max map, and back through
+:func:`signed_exp` after sampling. The range is set by the navigation modes' full-speed turns
+(0.51 action units), where the manipulation experts' squaring-up turns (0.01-0.1) are a few
+percent of it: the learned turn shrank toward zero there (measured on the demos' own states).
+
 Dimensions whose spread is below ``EPS`` (constant in the data, e.g. an unused joint) get
 scale 1, so they normalise to ``raw - shift`` instead of exploding.
 
@@ -31,6 +38,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from workbench.action_spec import BASE_ACTION_DIMS
 from workbench.data.episodes import ACTION_DIM, DEPTH_KEYS, STATE_KEYS, Episode
 from workbench.obs_spec import log_scaled_mask, state_dim
 
@@ -54,6 +62,27 @@ def signed_log(x, scale_m: float):
     if isinstance(x, torch.Tensor):
         return torch.sign(x) * scale_m * torch.log1p(x.abs() / scale_m)
     return np.sign(x) * scale_m * np.log1p(np.abs(x) / scale_m)
+
+
+def signed_exp(y, scale: float):
+    """The inverse of :func:`signed_log`: ``sign(y) * scale * (exp(|y| / scale) - 1)``."""
+    if isinstance(y, torch.Tensor):
+        return torch.sign(y) * scale * torch.expm1(y.abs() / scale)
+    return np.sign(y) * scale * np.expm1(np.abs(y) / scale)
+
+
+def _base_action_mask(action_dim: int) -> np.ndarray:
+    mask = np.zeros(action_dim, bool)
+    mask[list(BASE_ACTION_DIMS)] = True
+    return mask
+
+
+def log_scale_base_actions(actions: np.ndarray, scale: float) -> np.ndarray:
+    """``actions`` (..., ACTION_DIM) with v and omega log-scaled (unchanged when ``scale`` is 0)."""
+    if scale <= 0:
+        return actions
+    mask = _base_action_mask(actions.shape[-1])
+    return np.where(mask, signed_log(actions, scale), actions).astype(np.float32)
 
 
 def log_scale_positions(state, keys: Sequence[str], scale_m: float, angles: bool = False):
@@ -97,6 +126,7 @@ class NormalizationStats:
     action_mode: str
     position_log_m: float = 0.0
     log_angles: bool = False
+    base_action_log: float = 0.0
 
     def to_json(self) -> dict:
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in asdict(self).items()}
@@ -106,14 +136,14 @@ def fit_normalization(episodes: list[Episode], state_mode: NormMode = "mean_std"
                       depth_max_m: float = 10.0, depth_keys: Sequence[str] = DEPTH_KEYS,
                       max_depth_frames: int = 2000, seed: int = 0,
                       state_keys: Sequence[str] = STATE_KEYS, position_log_m: float = 0.0,
-                      log_angles: bool = False) -> NormalizationStats:
+                      log_angles: bool = False, base_action_log: float = 0.0) -> NormalizationStats:
     """Fit the statistics on ``episodes`` (the training split only). Depth statistics use at
     most ``max_depth_frames`` randomly chosen frames per camera (they are scalars)."""
     if not episodes:
         raise ValueError("cannot fit normalisation statistics on zero episodes")
     states = np.concatenate([concat_state(ep.obs, state_keys) for ep in episodes])
     states = log_scale_positions(states, state_keys, position_log_m, log_angles)
-    actions = np.concatenate([ep.actions for ep in episodes])
+    actions = log_scale_base_actions(np.concatenate([ep.actions for ep in episodes]), base_action_log)
     s_shift, s_scale = affine_stats(states, state_mode)
     a_shift, a_scale = affine_stats(actions, action_mode)
     rng = np.random.default_rng(seed)
@@ -130,14 +160,15 @@ def fit_normalization(episodes: list[Episode], state_mode: NormMode = "mean_std"
         d_scale.append(s[0])
     return NormalizationStats(s_shift, s_scale, a_shift, a_scale, np.asarray(d_shift, np.float32),
                               np.asarray(d_scale, np.float32), float(depth_max_m), state_mode, action_mode,
-                              float(position_log_m), bool(log_angles))
+                              float(position_log_m), bool(log_angles), float(base_action_log))
 
 
 def config_options(config) -> dict:
     """The normalisation a model config fixes (the policy's and the critic's name these fields
     alike): keyword arguments of both :class:`Normalizer` and :func:`fit_normalization`."""
     return dict(depth_keys=tuple(config.depth_keys), state_keys=tuple(config.state_keys),
-                depth_max_m=config.depth_max_m, position_log_m=config.position_log_m, log_angles=config.log_angles)
+                depth_max_m=config.depth_max_m, position_log_m=config.position_log_m, log_angles=config.log_angles,
+                base_action_log=config.base_action_log)
 
 
 class Normalizer(nn.Module):
@@ -147,7 +178,7 @@ class Normalizer(nn.Module):
 
     def __init__(self, depth_keys: Sequence[str] = DEPTH_KEYS, state_keys: Sequence[str] = STATE_KEYS,
                  action_dim: int = ACTION_DIM, depth_max_m: float = 10.0, position_log_m: float = 0.0,
-                 log_angles: bool = False):
+                 log_angles: bool = False, base_action_log: float = 0.0):
         super().__init__()
         self.depth_keys = tuple(depth_keys)
         self.state_keys = tuple(state_keys)
@@ -155,6 +186,8 @@ class Normalizer(nn.Module):
         self.depth_max_m = float(depth_max_m)
         self.position_log_m = float(position_log_m)
         self.log_angles = bool(log_angles)
+        self.base_action_log = float(base_action_log)
+        self.register_buffer("base_action_mask", torch.as_tensor(_base_action_mask(action_dim)), persistent=False)
         # derived from the keys, so not saved: checkpoints from before the log scaling load unchanged
         self.register_buffer("position_mask", torch.as_tensor(log_scaled_mask(self.state_keys, self.log_angles)),
                              persistent=False)
@@ -173,6 +206,9 @@ class Normalizer(nn.Module):
         if abs(stats.position_log_m - self.position_log_m) > 1e-9:
             raise ValueError(f"normalisation stats were fitted with position_log_m={stats.position_log_m}, "
                              f"the model uses {self.position_log_m}")
+        if abs(stats.base_action_log - self.base_action_log) > 1e-12:
+            raise ValueError(f"normalisation stats were fitted with base_action_log={stats.base_action_log}, "
+                             f"the model uses {self.base_action_log}")
         if bool(stats.log_angles) != self.log_angles:
             raise ValueError(f"normalisation stats were fitted with log_angles={stats.log_angles}, "
                              f"the model uses {self.log_angles}")
@@ -197,7 +233,14 @@ class Normalizer(nn.Module):
         return out
 
     def normalize_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        if self.base_action_log > 0:
+            actions = torch.where(self.base_action_mask, signed_log(actions, self.base_action_log), actions)
         return (actions - self.action_shift) / self.action_scale
 
     def unnormalize_actions(self, actions: torch.Tensor) -> torch.Tensor:
-        return actions * self.action_scale + self.action_shift
+        raw = actions * self.action_scale + self.action_shift
+        if self.base_action_log > 0:
+            # clamped first: an overshooting sample must not blow up through the exponential
+            logged = signed_log(torch.ones((), device=raw.device), self.base_action_log)
+            raw = torch.where(self.base_action_mask, signed_exp(raw.clamp(-logged, logged), self.base_action_log), raw)
+        return raw

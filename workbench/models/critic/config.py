@@ -39,6 +39,8 @@ class CriticConfig:
     handle scored like one closing at it."""
     log_angles: bool = True
     """The goals' yaw sines log-mapped too (the policy's, copied from it)."""
+    base_action_log: float = 0.02
+    """Action units: the candidates' v and omega log-scaled beyond this (the policy's, copied from it)."""
 
     # --- network -----------------------------------------------------------------------
     d_model: int = 64
@@ -135,7 +137,7 @@ class CriticConfig:
             raise ValueError("critic config has no 'state_keys': the checkpoint predates the observation spec "
                              "(workbench.obs_spec); train it again")
         # critics from before the position log scaling were trained on the plain mean/std
-        d = {"position_log_m": 0.0, "log_angles": False, **d}
+        d = {"position_log_m": 0.0, "log_angles": False, "base_action_log": 0.0, **d}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ValueError(f"critic config: unknown keys {unknown}")
@@ -143,7 +145,7 @@ class CriticConfig:
 
     #: Fields that change what the return targets mean; a resumed run must keep them.
     TARGET_FIELDS = ("context", "horizon", "depth_keys", "depth_shape", "state_keys", "position_log_m", "log_angles",
-                     "aggregation", "gamma",
+                     "base_action_log", "aggregation", "gamma",
                      "num_candidates", "mc_passes", "softmax_temperature", "variance_eps",
                      "resample_candidates", "flow_steps", "stride", "dropout", "d_model",
                      "hidden_dim", "head_layers", "cnn_channels", "seed", "epochs_per_iteration",

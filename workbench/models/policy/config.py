@@ -80,6 +80,11 @@ class FlowPolicyConfig:
     """The goals' yaw sines go through the same log map as the positions (``obs_spec.ANGLE_DIMS``):
     the base squaring up to the drawer (0.006 rad for the expert) against yaws that span the
     circle in navigation."""
+    base_action_log: float = 0.02
+    """Action units: the base commands (v, omega) are log-scaled beyond this before their min-max
+    normalisation (``normalization.signed_log``; 0: plain min-max). The navigation modes' full-speed
+    turns set omega's range, where the manipulation experts' squaring-up turns are a few percent of
+    it and the learned turn came out ~25 % short (measured on the open-drawer demos' own states)."""
     gripper_per_chunk: bool = True
     """Sampled chunks carry one gripper command: the majority sign of the chunk's sampled values,
     written to every action (a lone sampled flip would open the hand mid-carry and drop the object)."""
@@ -98,6 +103,8 @@ class FlowPolicyConfig:
             raise ValueError(f"FlowPolicyConfig.d_model={self.d_model} is not divisible by num_heads={self.num_heads}")
         if self.position_log_m < 0:
             raise ValueError(f"FlowPolicyConfig.position_log_m must be >= 0, got {self.position_log_m}")
+        if self.base_action_log < 0:
+            raise ValueError(f"FlowPolicyConfig.base_action_log must be >= 0, got {self.base_action_log}")
         if self.integrator not in ("euler", "midpoint"):
             raise ValueError(f"FlowPolicyConfig.integrator must be 'euler' or 'midpoint', got {self.integrator!r}")
         if len(self.depth_shape) != 2:
@@ -112,8 +119,8 @@ class FlowPolicyConfig:
         if "state_keys" not in d:
             raise ValueError("policy config has no 'state_keys': the checkpoint predates the observation spec "
                              "(workbench.obs_spec); train it again on newly collected demos")
-        # checkpoints from before the position log scaling were trained on the plain mean/std
-        d = {"position_log_m": 0.0, "log_angles": False, **d}
+        # checkpoints from before the log maps were trained on the plain mean/std and min-max
+        d = {"position_log_m": 0.0, "log_angles": False, "base_action_log": 0.0, **d}
         unknown = set(d) - known
         if unknown:
             raise ValueError(f"FlowPolicyConfig: unknown key(s) {sorted(unknown)}")

@@ -3,8 +3,9 @@
 Each is a short sequence of stages run one after another (a stage starts when the previous one
 finished, so it reads the state it actually finds):
 
-* base stages turn in place / drive straight (the base cannot move sideways) to put the object
-  in the arm's comfortable reach (0.5-0.6 m ahead, FEASIBILITY: 0.45-0.70 m for top-down grasps);
+* the approach stage turns and drives at once (the base cannot move sideways) to put the object
+  in the arm's comfortable reach (0.5-0.6 m ahead; top-down grasps reach 0.45-0.70 m), each a
+  P-control of what is left to turn / to drive, while the arm unfolds;
 * arm stages solve IK once at their start (damped least squares, :mod:`.ik`) and then run a
   joint-space P-controller ``clip((q_goal - q) / 0.1, -1, 1)`` to the solution;
 * gripper stages hold the arm and set the gripper for a few steps.
@@ -16,7 +17,7 @@ grasps put the origin ``GRASP_BACKOFF`` short of the object centre along the app
 tried first; where IK cannot reach (low drawer trays) the approach pitches up in steps.
 
 Arm transit: every expert leaves the tuck through TUCK_VIA to the raised pre-pose PRE_TUCK
-(after the base stages, so the arm is compact while the base moves) and every pick/open expert
+(during the approach: fixed joint targets, which do not move with the base) and every pick/open expert
 ends back in ``ARM_TUCKED`` (the next mode's start pose): it lifts straight up, swings the raised
 arm to PRE_TUCK, then folds through TUCK_VIA. The direct PRE_TUCK -> ARM_TUCKED line jams the
 fingers (and a held object) on the torso lift link; see TUCK_VIA.
@@ -109,44 +110,60 @@ class Stage:
 
 
 @dataclass
-class Turn(Stage):
-    """Turn in place to the yaw returned by ``yaw_fn(env)``."""
+class Approach(Stage):
+    """Turn to ``yaw_fn(env)`` and drive ``distance_fn(env)`` metres along that heading at the
+    same time, while the arm runs ``arm_stages`` (the untuck, whose joint targets do not depend
+    on where the base stands).
+
+    Why one stage and not turn, drive, turn again: every base label is then a P-control of an
+    error the policy observes (the yaw still to turn, the distance still to drive), and the arm's
+    labels do not wait for the base. With the stages in sequence the label switched from a turn
+    to a drive when the yaw error crossed the turn's tolerance (6-10 mrad): the learned policy
+    drove where the demo turned (0.1 action units of v where the label was 0, measured on the
+    demos' own states) and carried 0.1-0.16 rad of yaw error into the handle grasp.
+    ``yaw_fn`` is re-read every step (facing a point changes as the base moves toward it)."""
 
     yaw_fn: Callable = None
-    tol: float = 0.01
-
-    def start(self, env, ex):
-        self.yaw = float(self.yaw_fn(env))
-        return True
-
-    def step(self, env, ex):
-        err = wrap_angle(self.yaw - env.unwrapped.base_pose()[2])
-        omega = float(np.clip(3.0 * err, -1.2 * ex.speed, 1.2 * ex.speed))
-        done = abs(err) < self.tol
-        return dict(omega=0.0 if done else omega), done
-
-
-@dataclass
-class Drive(Stage):
-    """Drive straight along the current heading by ``distance_fn(env)`` metres (negative = back)."""
-
     distance_fn: Callable = None
-    tol: float = 0.004
+    arm_stages: list = field(default_factory=list)
+    yaw_tol: float = 0.01
+    dist_tol: float = 0.004
     max_speed: float = 0.3
+    max_steps: int = 300
 
     def start(self, env, ex):
+        if any(getattr(st, "joints", None) is None for st in self.arm_stages):
+            raise ValueError(f"{self.name}: arm stages must move to fixed joints (an IK target moves with the base)")
         b = env.unwrapped.base_pose()
-        self.origin = b[:2].copy()
-        self.heading = np.array([np.cos(b[2]), np.sin(b[2])])
-        self.distance = float(self.distance_fn(env))
+        yaw = float(self.yaw_fn(env))
+        self.goal = b[:2] + float(self.distance_fn(env)) * np.array([np.cos(yaw), np.sin(yaw)])
+        self._arm = list(self.arm_stages)
+        self._start_arm(env, ex)
         return True
 
+    def _start_arm(self, env, ex) -> None:
+        if self._arm:
+            self._arm[0].steps = 0
+            self._arm[0].start(env, ex)  # a fixed-joints target always starts
+
     def step(self, env, ex):
-        moved = float((env.unwrapped.base_pose()[:2] - self.origin) @ self.heading)
-        rem = self.distance - moved
-        v = float(np.clip(2.0 * rem, -self.max_speed * ex.speed, self.max_speed * ex.speed))
-        done = abs(rem) < self.tol
-        return dict(v=0.0 if done else v), done
+        b = env.unwrapped.base_pose()
+        err = wrap_angle(float(self.yaw_fn(env)) - b[2])
+        rem = float((self.goal - b[:2]) @ np.array([np.cos(b[2]), np.sin(b[2])]))
+        base_done = abs(err) < self.yaw_tol and abs(rem) < self.dist_tol
+        out = dict(v=0.0, omega=0.0, base_moving=not base_done)
+        if not base_done:
+            out["v"] = float(np.clip(2.0 * rem, -self.max_speed * ex.speed, self.max_speed * ex.speed))
+            out["omega"] = float(np.clip(3.0 * err, -1.2 * ex.speed, 1.2 * ex.speed))
+        if self._arm:
+            arm_stage = self._arm[0]
+            arm_stage.steps += 1
+            arm_out, finished = arm_stage.step(env, ex)
+            out.update(arm=arm_out.get("arm"), arm_moving=arm_out.get("arm_moving", False))
+            if finished:
+                self._arm.pop(0)
+                self._start_arm(env, ex)
+        return out, base_done and not self._arm
 
 
 @dataclass
@@ -296,9 +313,10 @@ class ManipulationExpert(ExpertBase):
         out, finished = st.step(env, self)
         if "gripper" in out:
             self.gripper = out["gripper"]
-        arm = out.get("arm", hold)
+        arm = out.get("arm")
+        arm = hold if arm is None else arm
         action = compose_action(out.get("v", 0.0), out.get("omega", 0.0), arm, self.gripper)
-        action = self.noisy(action, base_moving=False, arm_moving=out.get("arm_moving", False))
+        action = self.noisy(action, base_moving=out.get("base_moving", False), arm_moving=out.get("arm_moving", False))
         if finished:
             self._advance(env)
         elif st.steps >= st.max_steps:
@@ -469,10 +487,8 @@ class PickExpert(ManipulationExpert):
     def build_stages(self, env):
         obj = self.object_point
         return [
-            Turn("face", yaw_fn=_face(obj)),
-            Drive("approach", distance_fn=_approach_distance(obj, self.reach, 0.12)),
-            Turn("face again", yaw_fn=_face(obj)),
-            *_untuck(),
+            Approach("approach", yaw_fn=_face(obj), distance_fn=_approach_distance(obj, self.reach, 0.12),
+                     arm_stages=_untuck()),
             _GraspPlanner("plan grasp", obj),
             ArmTo("pregrasp", target_fn=_offset_pre(_along_approach(-PREGRASP)), max_speed=1.0, tol=0.02),
             ArmTo("descend", target_fn=_along_approach(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
@@ -490,10 +506,8 @@ class PickFromDrawerExpert(PickExpert):
     def build_stages(self, env):
         obj = self.object_point
         return [
-            Turn("face", yaw_fn=_face(obj)),
-            Drive("approach", distance_fn=_approach_distance(obj, self.reach, 0.45)),
-            Turn("face again", yaw_fn=_face(obj)),
-            *_untuck(),
+            Approach("approach", yaw_fn=_face(obj), distance_fn=_approach_distance(obj, self.reach, 0.45),
+                     arm_stages=_untuck()),
             _GraspPlanner("plan grasp", obj),
             # the joint line from PRE_TUCK straight to the pregrasp sweeps the fingers through the
             # drawer's walls and pushes it shut (contacts drawer/r_gripper_finger_link, 0.28 ->
@@ -534,22 +548,22 @@ class OpenDrawerExpert(ManipulationExpert):
 
         chosen = {}
 
-        def ahead_of_base(env):
-            b = env.unwrapped.base_pose()
-            return float((handle(env)[:2] - b[:2]) @ np.array([np.cos(b[2]), np.sin(b[2])]))
+        axis = np.array([np.cos(axis_yaw), np.sin(axis_yaw)])
+
+        def ahead_of_base(env):  # the handle's distance ahead along the axis the base squares up to
+            return float((handle(env)[:2] - env.unwrapped.base_pose()[:2]) @ axis)
 
         def choose_reach(env, ex):
             """The stand-off (handle distance ahead of the base) at which IK reaches the handle
-            with margin, tested on the base shifted there before driving (the arm's reach for a
+            with margin, tested on the base squared up and shifted there before it moves (the arm's reach for a
             horizontal grasp depends on the handle height: a fixed 0.70 m or 0.65 m each left
             some handles ~1.5 cm out of reach)."""
             u = env.unwrapped
             h, b = handle(env), u.base_pose()
-            heading = np.array([np.cos(b[2]), np.sin(b[2])])
             ahead = ahead_of_base(env)
             for reach in (handle_reach(h[2]), 0.70, 0.66, 0.62, 0.58):
-                q = _full_qpos(env)
-                q[u._base_idx.numpy()[:2]] = b[:2] + heading * float(np.clip(ahead - reach, -0.2, 0.2))
+                q = _full_qpos(env)  # the base where the approach leaves it: squared up, moved along the axis
+                q[u._base_idx.numpy()] = [*(b[:2] + axis * float(np.clip(ahead - reach, -0.2, 0.2))), axis_yaw]
                 for pitch in (0.0, 0.35, 0.7, 0.9):
                     rot = forward_rotation(axis_yaw, pitch)
                     grasp = h - rot[:, 0] * 0.01
@@ -596,11 +610,9 @@ class OpenDrawerExpert(ManipulationExpert):
             return p, [rot, None]
 
         return [
-            Turn("square up", yaw_fn=lambda env: axis_yaw, tol=0.006),
             chooser,
-            Drive("set distance", distance_fn=dist),
-            Turn("square up again", yaw_fn=lambda env: axis_yaw, tol=0.006),
-            *_untuck(),
+            Approach("square up, set distance", yaw_fn=lambda env: axis_yaw, distance_fn=dist, arm_stages=_untuck(),
+                     yaw_tol=0.006),
             planner,
             # the handle grasp flexes the wrist the other way (~3.3 rad of wrist travel, ~110 steps)
             ArmTo("pregrasp", target_fn=_offset_pre(_along_approach(-PREGRASP)), max_speed=1.0, tol=0.02, max_steps=170),
@@ -651,10 +663,8 @@ class PlaceExpert(ManipulationExpert):
         planner.step = lambda env, ex: (dict(), True)
 
         return [
-            Turn("face", yaw_fn=_face(tgt)),
-            Drive("approach", distance_fn=_approach_distance(tgt, self.reach, 0.12)),
-            Turn("face again", yaw_fn=_face(tgt)),
-            *_untuck(),
+            Approach("approach", yaw_fn=_face(tgt), distance_fn=_approach_distance(tgt, self.reach, 0.12),
+                     arm_stages=_untuck()),
             planner,
             # lowered straight down: the offset lies in the horizontal plane
             ArmTo("above target", target_fn=_offset_pre(_lift(0.10), lambda ex: np.array([0.0, 0.0, 1.0])),
