@@ -471,4 +471,5 @@ def test_base_commands_are_log_scaled_and_sampled_back_in_action_units():
     with pytest.raises(ValueError, match="base_action_log"):
         Normalizer(()).load_stats(stats)
     old_cfg = {k: v for k, v in tiny_config().to_dict().items() if k != "base_action_log"}
-    assert FlowPolicyConfig.from_dict(old_cfg).base_action_log == 0.0 and FlowPolicyConfig().base_action_log == 0.02
+    assert FlowPolicyConfig.from_dict(old_cfg).base_action_log == 0.0
+    assert FlowPolicyConfig.from_dict({**old_cfg, "base_action_log": 0.02}).base_action_log == 0.02

@@ -105,7 +105,8 @@ class TrainPolicyArgs:
     log_angles: Optional[bool] = None
     """The goals' yaw sines get the same log map (default on)."""
     base_action_log: Optional[float] = None
-    """The base commands (v, omega) are log-scaled beyond this many action units before normalisation (default 0.02; 0: off)."""
+    """The base commands (v, omega) are log-scaled beyond this many action units before normalisation
+    (default 0: off; 0.02 measured neutral)."""
     max_episodes: Optional[int] = None
     """Train on the first N episodes of the dataset only."""
     threads: Optional[int] = None

@@ -39,7 +39,7 @@ class CriticConfig:
     handle scored like one closing at it."""
     log_angles: bool = True
     """The goals' yaw sines log-mapped too (the policy's, copied from it)."""
-    base_action_log: float = 0.02
+    base_action_log: float = 0.0
     """Action units: the candidates' v and omega log-scaled beyond this (the policy's, copied from it)."""
 
     # --- network -----------------------------------------------------------------------

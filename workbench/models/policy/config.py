@@ -80,11 +80,14 @@ class FlowPolicyConfig:
     """The goals' yaw sines go through the same log map as the positions (``obs_spec.ANGLE_DIMS``):
     the base squaring up to the drawer (0.006 rad for the expert) against yaws that span the
     circle in navigation."""
-    base_action_log: float = 0.02
+    base_action_log: float = 0.0
     """Action units: the base commands (v, omega) are log-scaled beyond this before their min-max
     normalisation (``normalization.signed_log``; 0: plain min-max). The navigation modes' full-speed
     turns set omega's range, where the manipulation experts' squaring-up turns are a few percent of
-    it and the learned turn came out ~25 % short (measured on the open-drawer demos' own states)."""
+    it and the learned turn came out ~25 % short on the open-drawer demos' own states. Measured with
+    0.02 (results/skills, fifth run): the turn's error there fell by a fifth (0.026 -> 0.021 action
+    units), the held-out success did not move (110 against 108 of 120 in training layouts, 105
+    against 110 in unseen ones), so the presets keep it off."""
     gripper_per_chunk: bool = True
     """Sampled chunks carry one gripper command: the majority sign of the chunk's sampled values,
     written to every action (a lone sampled flip would open the hand mid-carry and drop the object)."""

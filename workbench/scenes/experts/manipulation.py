@@ -120,7 +120,9 @@ class Approach(Stage):
     labels do not wait for the base. With the stages in sequence the label switched from a turn
     to a drive when the yaw error crossed the turn's tolerance (6-10 mrad): the learned policy
     drove where the demo turned (0.1 action units of v where the label was 0, measured on the
-    demos' own states) and carried 0.1-0.16 rad of yaw error into the handle grasp.
+    demos' own states) and carried 0.1-0.16 rad of yaw error into the handle grasp. Measured with
+    the same policy preset (results/skills, fifth run): open_drawer 11 -> 15 and pick_from_drawer
+    16 -> 20 of 20 held-out starts, 95 -> 108 of 120 over the six modes (unseen layouts 97 -> 110).
     ``yaw_fn`` is re-read every step (facing a point changes as the base moves toward it)."""
 
     yaw_fn: Callable = None
