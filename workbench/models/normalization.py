@@ -187,6 +187,9 @@ class Normalizer(nn.Module):
         self.position_log_m = float(position_log_m)
         self.log_angles = bool(log_angles)
         self.base_action_log = float(base_action_log)
+        # log-space image of +-1 action unit: sampled base commands are clamped to it before the exponential
+        self._base_action_bound = (float(signed_log(np.float64(1.0), self.base_action_log))
+                                   if self.base_action_log > 0 else 0.0)
         self.register_buffer("base_action_mask", torch.as_tensor(_base_action_mask(action_dim)), persistent=False)
         # derived from the keys, so not saved: checkpoints from before the log scaling load unchanged
         self.register_buffer("position_mask", torch.as_tensor(log_scaled_mask(self.state_keys, self.log_angles)),
@@ -241,6 +244,6 @@ class Normalizer(nn.Module):
         raw = actions * self.action_scale + self.action_shift
         if self.base_action_log > 0:
             # clamped first: an overshooting sample must not blow up through the exponential
-            logged = signed_log(torch.ones((), device=raw.device), self.base_action_log)
-            raw = torch.where(self.base_action_mask, signed_exp(raw.clamp(-logged, logged), self.base_action_log), raw)
+            bound = self._base_action_bound
+            raw = torch.where(self.base_action_mask, signed_exp(raw.clamp(-bound, bound), self.base_action_log), raw)
         return raw

@@ -161,7 +161,7 @@ class Approach(Stage):
             arm_stage = self._arm[0]
             arm_stage.steps += 1
             arm_out, finished = arm_stage.step(env, ex)
-            out.update(arm=arm_out.get("arm"), arm_moving=arm_out.get("arm_moving", False))
+            out.update(arm=arm_out["arm"], arm_moving=arm_out["arm_moving"])  # ArmTo always returns both
             if finished:
                 self._arm.pop(0)
                 self._start_arm(env, ex)
@@ -315,8 +315,7 @@ class ManipulationExpert(ExpertBase):
         out, finished = st.step(env, self)
         if "gripper" in out:
             self.gripper = out["gripper"]
-        arm = out.get("arm")
-        arm = hold if arm is None else arm
+        arm = out.get("arm", hold)
         action = compose_action(out.get("v", 0.0), out.get("omega", 0.0), arm, self.gripper)
         action = self.noisy(action, base_moving=out.get("base_moving", False), arm_moving=out.get("arm_moving", False))
         if finished:
