@@ -25,7 +25,9 @@ process: imports, viser, then the simulator in the background) and timed from th
 
 * ``http``: the page's address answers (HTTP 200);
 * ``status`` (with ``--browser``): a headless chromium, open before the spawn as a user's browser
-  is, loads the page once it answers and shows its status line;
+  is, loads the page once it answers and shows its status: the banner the page paints before
+  viser's client has booted (``workbench/panels/boot_page.py``); then, for reference, the time
+  until viser's own GUI shows its status line;
 * ``scene``: the scene is built and the first decision made (the server prints "scene ready").
 
 Targets: the page answers and shows its status within 2 s, the scene is ready within 20 s, on a
@@ -51,6 +53,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from workbench.panels.boot_page import BANNER_ID, BANNER_PAINT_JS
 
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
@@ -109,7 +113,7 @@ def first_paint(run: Path, browser: bool, dpr: float | None) -> None:
         b = pw.chromium.launch(executable_path="/usr/bin/chromium", args=FLAGS, headless=True)
         page = b.new_page(viewport={"width": 1400, "height": 900})
         page.set_default_timeout(WAIT_MS)
-    t0 = time.perf_counter()
+    t0, t0_wall = time.perf_counter(), time.time()
     proc = subprocess.Popen([str(exe), "serve", "--run-dir", str(run), "--port", str(port)], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
     scene_at: list[float] = []
@@ -122,7 +126,7 @@ def first_paint(run: Path, browser: bool, dpr: float | None) -> None:
                 scene_at.append(time.perf_counter() - t0)
 
     threading.Thread(target=read, daemon=True).start()
-    http_s = status_s = None
+    http_s = status_s = gui_s = None
     try:
         while http_s is None and proc.poll() is None and time.perf_counter() - t0 < 300:
             try:
@@ -134,9 +138,18 @@ def first_paint(run: Path, browser: bool, dpr: float | None) -> None:
         if http_s is None:
             raise SystemExit("the page never answered:\n" + "\n".join(lines[-20:]))
         if page is not None:
-            page.goto(url + (f"?fixedDpr={dpr}" if dpr else ""))
-            page.get_by_text(str(run)).first.wait_for()  # the status line names the run
-            status_s = time.perf_counter() - t0
+            # "commit": from the first response byte, not the load event (the banner paints before it)
+            page.goto(url + (f"?fixedDpr={dpr}" if dpr else ""), wait_until="commit")
+            # the status banner painted before viser's client boots (workbench/panels/boot_page.py),
+            # then viser's own status line in the GUI: both name the run
+            # painted when the browser says so (Element Timing of the banner, on the wall clock of
+            # this machine): Playwright's own checks run on the page's main thread, which is busy
+            # unpacking viser's client for the next 1-1.5 s, so they see the banner that much later
+            origin_ms, paint_ms = page.evaluate(BANNER_PAINT_JS)
+            status_s = (origin_ms + paint_ms) / 1000 - t0_wall
+            assert str(run) in page.locator(f"#{BANNER_ID}").inner_text()
+            page.locator("#root").get_by_text(str(run)).first.wait_for()
+            gui_s = time.perf_counter() - t0
         while not scene_at and proc.poll() is None and time.perf_counter() - t0 < 900:
             time.sleep(0.05)
     finally:
@@ -150,7 +163,9 @@ def first_paint(run: Path, browser: bool, dpr: float | None) -> None:
     print(f"first paint of `workbench serve --run-dir {run}` (load average {load:.2f} at the end)")
     print(f"  page answers (HTTP 200)      {http_s:6.2f} s   {'PASS' if http_s <= 2 else 'FAIL'} (target 2 s)")
     if status_s is not None:
-        print(f"  status line in the browser   {status_s:6.2f} s   {'PASS' if status_s <= 2 else 'FAIL'} (target 2 s)")
+        print(f"  status in the browser        {status_s:6.2f} s   {'PASS' if status_s <= 2 else 'FAIL'} (target 2 s)"
+              "  (the banner before viser's client boots)")
+        print(f"  viser's GUI status line      {gui_s:6.2f} s")
     print(f"  scene ready                  {scene_s:6.2f} s   {'PASS' if scene_s <= 20 else 'FAIL'} (target 20 s)")
 
 

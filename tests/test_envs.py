@@ -102,6 +102,32 @@ def test_base_velocity_moves_the_robot_forward():
         env.close()
 
 
+def test_velocities_say_which_way_the_base_and_arm_move():
+    """base_vel is in the base's own frame (forward, left, yaw rate) and arm_qvel follows the
+    commanded joint: the keys that tell an arm tucking from the same arm unfolding."""
+    env = make_env("nav_to_place", layout_seed=2, obs_mode="state_dict")
+    try:
+        obs, _ = env.reset(seed=4)
+        assert not obs["base_vel"].abs().gt(1e-3).any() and not obs["arm_qvel"].abs().gt(1e-3).any()
+        for _ in range(4):
+            obs, *_ = env.step(np.r_[0.3, np.zeros(9)].astype(np.float32))
+        v = obs["base_vel"][0].numpy()
+        assert v[0] > 0.05 and abs(v[1]) < 0.2 * v[0] and abs(v[2]) < 0.05
+        turn = np.zeros(10, np.float32)
+        turn[1] = -0.5
+        for _ in range(6):
+            obs, *_ = env.step(turn)
+        assert obs["base_vel"][0, 2] < -0.05  # clockwise
+        lift = np.zeros(10, np.float32)
+        lift[3] = -1.0  # shoulder_lift up
+        for _ in range(3):
+            obs, *_ = env.step(lift)
+        qv = obs["arm_qvel"][0].numpy()
+        assert qv[1] < -0.1 and abs(qv[1]) == np.abs(qv).max()
+    finally:
+        env.close()
+
+
 def test_same_seed_same_observations(place_env):
     def rollout(seed):
         obs, _ = place_env.reset(seed=seed)

@@ -370,3 +370,24 @@ def test_episode_list_reads_results_files_failed_first(tmp_path):
     md = report_markdown({"steps": (20, 20), "success": (False, False), "targets_done": (0, 0), "finished": True,
                           "base_pose_diff_m": 0.0, "matches": True})
     assert "matches the record" in md and "0.00 mm" in md
+
+
+def test_boot_page_carries_the_status_and_never_stays_behind_it():
+    from workbench.panels.boot_page import BANNER_ID, BootPage, client_index
+
+    page = BootPage(client_index(), "runs/a", "`runs/a` · starting the simulator ...", min_interval_s=0.2)
+    try:
+        html = (page.root / "index.html").read_text()
+        assert html.index(f'id="{BANNER_ID}"') < html.index('<div id="root"')  # painted in front of the client
+        assert "runs/a · starting the simulator ..." in html
+        assert page.read() == {"status": "runs/a · starting the simulator ...", "run": "runs/a"}
+        page.set_status("`runs/a` · policy ✓ · **driven by the expert**  \n<small>built</small>")
+        page.set_status("`runs/a` · t 8")  # inside the interval: held back ...
+        assert page.read()["status"] == "runs/a · starting the simulator ..."
+        time.sleep(0.4)
+        assert page.read()["status"] == "runs/a · t 8"  # ... and written when it ends
+        page.set_status("`runs/b` · t 0", run="runs/b")  # another run: at once
+        assert page.read() == {"status": "runs/b · t 0", "run": "runs/b"}
+    finally:
+        page.close()
+    assert not page.root.exists()

@@ -18,8 +18,10 @@ at native resolution.
 """
 from __future__ import annotations
 
+import json
 import socket
 import time
+import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -201,6 +203,26 @@ def test_page_loads_with_scene(app, page):
     widths = page.evaluate("() => [...document.querySelectorAll('canvas')].filter(c => c.width > 0)"
                            ".map(c => c.getBoundingClientRect().width)")
     assert max(widths) > 300
+
+
+def test_status_banner_paints_before_the_client_and_gives_way_to_its_status_line(app, browser):
+    from workbench.panels.boot_page import BANNER_ID, BANNER_PAINT_JS, STATUS_FILE, plain_status
+
+    with urllib.request.urlopen(app.url(), timeout=30) as r:  # the page as served: the banner is in it
+        assert f'id="{BANNER_ID}"' in r.read().decode()
+    with urllib.request.urlopen(f"{app.url()}/{STATUS_FILE}", timeout=30) as r:
+        served = json.loads(r.read())
+    assert served == {"status": plain_status(app.status.content), "run": str(app.run_dir)}
+    fresh = browser.new_page(viewport={"width": 1400, "height": 900})
+    fresh.set_default_timeout(WAIT_S * 1000)
+    try:
+        fresh.goto(app.url(), wait_until="commit")
+        _, painted_ms = fresh.evaluate(BANNER_PAINT_JS)
+        assert painted_ms > 0
+        fresh.locator("#root").get_by_text(str(app.run_dir)).first.wait_for()  # viser's own status line ...
+        fresh.locator(f"#{BANNER_ID}").wait_for(state="detached")  # ... and the banner is gone
+    finally:
+        fresh.close()
 
 
 def test_step_changes_candidates(app, page):

@@ -17,6 +17,12 @@ navigation modes (the object's receptacle, or the drawer; the target's receptacl
 point a short way along the shortest free-space path to each, from the house's occupancy map
 (a reactive policy cannot find a doorway from local sensing and 100 demos; measured: a
 navigation policy without them 0/20). The pick goal is frozen while the object is held.
+The joint and base velocities (what MS-HAB's policies see beside the positions) say which way
+the arm is going where two modes pass the same joint positions in opposite directions: the
+tuck that ends open_drawer and the unfold that starts pick_from_drawer run the same
+waypoints in front of the same open drawer, and a policy reading positions alone, having
+swung its arm to the pre-tuck pose after the handle, drove on into the drawer as
+pick_from_drawer does and pushed it shut (measured in the failed open-drawer episodes).
 """
 from __future__ import annotations
 
@@ -38,6 +44,8 @@ STATE_SPEC: dict[str, tuple[int, str]] = {
     "object_pos": (3, "object centre"),
     "target_pos": (3, "current place target (resting object centre)"),
     "arm_qpos": (7, "Fetch arm joint positions, shoulder_pan .. wrist_roll"),
+    "arm_qvel": (7, "Fetch arm joint velocities (rad/s), shoulder_pan .. wrist_roll"),
+    "base_vel": (3, "base velocity in its own frame: forward, left (m/s), yaw rate (rad/s)"),
     "is_grasped": (1, "1 while the object is held"),
     "tcp_pos": (3, "finger centre (the end-effector)"),
     "object_rel_tcp": (3, "object centre - tcp"),

@@ -7,12 +7,14 @@ all clients); each tab keeps its own camera. The server binds 127.0.0.1 unless t
 """
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
+from workbench.panels.boot_page import BootPage, client_index, serve_from
 from workbench.panels.session import EpisodeSettings, SceneSession, SceneState
 
 RUNS_ROOT = Path("runs")
@@ -71,7 +73,13 @@ class WorkbenchApp:
         self.run_dir = Path(run_dir)
         self.runs_root = Path(runs_root)
         self.host, self.port = host, port
-        self.server = viser.ViserServer(host=host, port=port, label="workbench", verbose=verbose)
+        # a status banner the browser paints before viser's client has booted (boot_page.py)
+        try:
+            self.boot_page: BootPage | None = BootPage(client_index(), str(self.run_dir), self._status_text(None))
+        except (OSError, ValueError):
+            self.boot_page = None
+        with serve_from(self.boot_page.root) if self.boot_page is not None else contextlib.nullcontext():
+            self.server = viser.ViserServer(host=host, port=port, label="workbench", verbose=verbose)
         # "fixed" docks the panel at the right edge (viser 1.1 deprecates the word, not the layout);
         # with the floating panel Playwright's clicks on the tabs never complete
         self.server.gui.configure_theme(control_layout="fixed", control_width="large", show_logo=False,
@@ -131,6 +139,8 @@ class WorkbenchApp:
     def set_status(self, state: SceneState) -> None:
         self._last_state = state
         self.status.content = self._status_text(state)
+        if self.boot_page is not None:
+            self.boot_page.set_status(self.status.content, run=str(self.run_dir))
 
     def open_run(self, path: str) -> None:
         try:
@@ -224,3 +234,5 @@ class WorkbenchApp:
         self.jobs_panel.stop()
         self.session.stop()
         self.server.stop()
+        if self.boot_page is not None:
+            self.boot_page.close()

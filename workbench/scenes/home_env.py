@@ -416,10 +416,13 @@ class HomeEnv(BaseEnv):
 
         obj, tgt, tcp, handle = (in_base(x) for x in (self.object_world(), self._target_xyz, self.finger_center(),
                                                       self.handle_world()))
+        qvel = self.agent.robot.get_qvel()
         obs = dict(
             object_pos=obj,
             target_pos=tgt,
             arm_qpos=self.agent.robot.get_qpos()[:, self._arm_idx].float(),
+            arm_qvel=qvel[:, self._arm_idx].float(),
+            base_vel=self._base_velocity(qvel[0, self._base_idx].cpu().numpy())[None],
             is_grasped=torch.tensor([[float(self.is_holding())]]),
             tcp_pos=tcp,
             object_rel_tcp=obj - tcp,
@@ -433,6 +436,13 @@ class HomeEnv(BaseEnv):
         if self.renders_depth:
             obs.update(self.render_depth())
         return obs
+
+    def _base_velocity(self, world_vel: np.ndarray) -> torch.Tensor:
+        """The base joints' velocities (world x, y, yaw rate) in the base's own frame."""
+        yaw = float(self.base_pose()[2])
+        c, s = np.cos(yaw), np.sin(yaw)
+        vx, vy, wz = (float(v) for v in world_vel)
+        return torch.tensor([c * vx + s * vy, -s * vx + c * vy, wz], dtype=torch.float32)
 
     def base_scan(self) -> np.ndarray:
         """Range scan (SCAN_BEAMS,) in metres from PhysX raycasts in a horizontal plane around the
