@@ -25,11 +25,12 @@ def test_torch_threads_are_shared_among_live_workbench_processes(registry, monke
     monkeypatch.setattr(threads, "usable_cores", lambda: 4)
     alone = threads.choose(sample_s=0)
     assert alone.torch_threads == 4 and alone.peers == 0 and alone.omp_wait_policy == "PASSIVE"
+    assert alone.lavapipe_threads == 4
     registry.mkdir()
     (registry / str(os.getppid())).write_text("serve")  # a live process
     (registry / "999999999").write_text("eval")  # a dead one: removed, not counted
     shared = threads.choose(sample_s=0)
-    assert shared.peers == 1 and shared.torch_threads == 2
+    assert shared.peers == 1 and shared.torch_threads == 2 and shared.lavapipe_threads == 2
     assert not (registry / "999999999").exists()
 
 
@@ -41,6 +42,7 @@ def test_busy_cores_cap_the_threads_and_the_environment_overrides(registry, monk
     monkeypatch.setenv("WORKBENCH_WORKERS", "1")
     p = threads.choose()
     assert p.torch_threads == 2 and p.max_workers == 1
+    assert p.lavapipe_threads == 1  # the cores left idle, whatever torch was told
     assert "WORKBENCH_TORCH_THREADS" in p.overrides and "WORKBENCH_TORCH_THREADS" in p.line()
     monkeypatch.setenv("WORKBENCH_TORCH_THREADS", "0")
     with pytest.raises(ValueError, match="WORKBENCH_TORCH_THREADS: must be >= 1"):

@@ -9,8 +9,11 @@ where a fair share is ~2/3: the spinning threads take the cores the others need.
   among the live workbench processes (the page's simulator, page jobs, eval workers register
   here), and no more than the cores left idle by everything else (``/proc/stat`` sampled for
   0.1 s at start);
-- ``LP_NUM_THREADS`` (lavapipe's rasteriser threads) = 1: at 64x64 depth the hand-off costs
-  more than it saves, and collection and eval scale over processes instead;
+- ``LP_NUM_THREADS`` (lavapipe's threads) = the same share: a rendered 64x64 step costs the
+  same with 1 or 2 (14-18 ms against 15-16 ms, quiet), but the first picture of a process, where
+  lavapipe builds its pipelines, takes 12.7-12.8 s with 1 thread against 7.0-7.8 s with 2 (the
+  page's first scene waits for it); collection and eval workers, each one process of several,
+  get 1;
 - pool workers: at most the usable cores.
 
 Overrides, in this order of precedence: a verb's own flag (``train-policy --threads``), then
@@ -142,11 +145,12 @@ def choose(sample_s: float = LOAD_SAMPLE_S) -> ThreadPolicy:
     peers = _live_peers(_registry())
     busy = busy_cores(sample_s) if sample_s > 0 else 0.0
     overrides = []
+    share = max(1, cores // (1 + peers))
+    idle = max(1, int(round(cores - min(busy, cores))))
+    fair = max(1, min(share, idle))  # this process's cores: its share, no more than what lies idle
     torch_threads = _env_int("WORKBENCH_TORCH_THREADS")
     if torch_threads is None:
-        share = max(1, cores // (1 + peers))
-        idle = max(1, int(round(cores - min(busy, cores))))
-        torch_threads = max(1, min(share, idle))
+        torch_threads = fair
     else:
         overrides.append("WORKBENCH_TORCH_THREADS")
     given = _given()
@@ -155,7 +159,7 @@ def choose(sample_s: float = LOAD_SAMPLE_S) -> ThreadPolicy:
         overrides.append("OMP_WAIT_POLICY")
     lp = _env_int("LP_NUM_THREADS", minimum=0) if "LP_NUM_THREADS" in given else None
     if lp is None:
-        lp = 1
+        lp = fair
     else:
         overrides.append("LP_NUM_THREADS")
     workers = _env_int("WORKBENCH_WORKERS")

@@ -9,6 +9,7 @@ and caption the list: a diagnostic, never an input of the method.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import threading
 from dataclasses import dataclass, field
@@ -104,7 +105,11 @@ class ReturnsPanel:
     def __init__(self, app, container):
         self.app = app
         gui = app.server.gui
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
+        # setting a dropdown's options or value fires its callbacks: a reload that set them one by
+        # one redrew the figure four times (4.5 s of the page's start, measured); inside a reload
+        # the callbacks wait and the reload draws once
+        self._quiet = 0
         self.data = ReturnsData(app.run_dir)
         with container:
             self.message = gui.add_markdown("")
@@ -138,17 +143,36 @@ class ReturnsPanel:
         self.rmap = None
         self._mode = "line"
         self.refresh.on_click(lambda _: self.reload())
-        self.aggregation.on_update(lambda _: self._on_aggregation())
+        self.aggregation.on_update(self._unless_reloading(self._on_aggregation))
         for h in (self.label, self.min_len, self.max_len):
-            h.on_update(lambda _: self._refilter())
-        self.demo.on_update(lambda _: self.redraw())
-        self.iteration.on_update(lambda _: self.redraw())
+            h.on_update(self._unless_reloading(self._refilter))
+        self.demo.on_update(self._unless_reloading(self.redraw))
+        self.iteration.on_update(self._unless_reloading(self.redraw))
         self.mode.on_click(lambda ev: self._set_mode(str(ev.target.value)))
         for h in (self.map_show, self.map_scope, self.map_ee, self.map_scale):
-            h.on_update(lambda _: self.redraw())
+            h.on_update(self._unless_reloading(self.redraw))
         self.map_poses.on_click(lambda _: self.app.jobs_panel.start_job(
             ["data", "world-poses", "--run-dir", str(self.app.run_dir), "--no-progress"]))
-        self.reload()
+        # the first figure is drawn beside the page's start, not before the simulator starts (the
+        # tab is not the one a page opens on)
+        self.message.content = "*reading the return files ...*"
+        threading.Thread(target=self.reload, daemon=True, name="returns-first-load").start()
+
+    def _unless_reloading(self, fn):
+        def callback(_event) -> None:
+            if not self._quiet:
+                fn()
+        return callback
+
+    @contextlib.contextmanager
+    def _setting_widgets(self):
+        """Widgets set by the panel itself fire no callbacks: the caller draws once."""
+        with self._lock:
+            self._quiet += 1
+            try:
+                yield
+            finally:
+                self._quiet -= 1
 
     def on_run_changed(self, run_dir: Path) -> None:
         self.reload()
@@ -163,32 +187,37 @@ class ReturnsPanel:
             self.redraw()
 
     def reload(self) -> None:
-        self._map_key = None  # new return files or world poses: rebuild the map
-        self.data = load_returns_data(self.app.run_dir)
-        self.message.content = f"⚠️ {self.data.message}" if self.data.message else ""
-        aggs = self.data.aggregations or ["-"]
-        self.aggregation.options = aggs
-        if self.aggregation.value not in aggs:
-            self.aggregation.value = aggs[0]
-        self.label.options = [ALL] + self.data.labels()
-        if self.data.demos:
-            self.max_len.value = max(d.length for d in self.data.demos)
-        self._on_aggregation()
+        with self._setting_widgets():
+            self._map_key = None  # new return files or world poses: rebuild the map
+            self.data = load_returns_data(self.app.run_dir)
+            self.message.content = f"⚠️ {self.data.message}" if self.data.message else ""
+            aggs = self.data.aggregations or ["-"]
+            self.aggregation.options = aggs
+            if self.aggregation.value not in aggs:
+                self.aggregation.value = aggs[0]
+            self.label.options = [ALL] + self.data.labels()
+            if self.data.demos:
+                self.max_len.value = max(d.length for d in self.data.demos)
+            self._on_aggregation(draw=False)
+        self.redraw()
 
-    def _on_aggregation(self) -> None:
+    def _on_aggregation(self, draw: bool = True) -> None:
         its = self.data.iterations.get(str(self.aggregation.value), [0])
         top = max(its)
-        self.iteration.max = max(top, 1)
-        self.iteration.value = top
-        self._refilter()
+        with self._setting_widgets():
+            self.iteration.max = max(top, 1)
+            self.iteration.value = top
+        self._refilter(draw)
 
-    def _refilter(self) -> None:
+    def _refilter(self, draw: bool = True) -> None:
         demos = self.data.filtered(str(self.label.value), int(self.min_len.value), int(self.max_len.value))
         options = [d.option() for d in demos] or ["-"]
-        self.demo.options = options
-        if self.demo.value not in options:
-            self.demo.value = options[0]
-        self.redraw()
+        with self._setting_widgets():
+            self.demo.options = options
+            if self.demo.value not in options:
+                self.demo.value = options[0]
+        if draw:
+            self.redraw()
 
     def selected_demo(self) -> DemoInfo | None:
         for d in self.data.demos:
