@@ -294,15 +294,18 @@ def test_planning_stitches_returns_backwards_across_demos(tmp_path, aggregation)
 
 @pytest.fixture(scope="module")
 def stitching_policy(tmp_path_factory):
-    """A real (state-only, tiny) FlowMatchingPolicy trained 300 steps on the stitching demos."""
+    """A real (state-only, tiny) FlowMatchingPolicy trained 600 steps on the stitching demos (at 300
+    one of the three nav_b demos' returns after one iteration came out 0.15 or 0.74 depending on
+    the initialisation: the policy's candidates there had not yet learned where that demo goes;
+    at 600 all three reach 0.77-0.79 with either aggregation)."""
     from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig
     from workbench.models.train_policy import PolicyTrainConfig, train_policy
 
     out = tmp_path_factory.mktemp("policy")
     cfg = FlowPolicyConfig(context=2, horizon=4, depth_keys=(), depth_shape=(1, 1), d_model=32, num_heads=2,
                            denoiser_layers=1, integration_steps=4)
-    train_policy(stitching_episodes(), out, cfg, PolicyTrainConfig(steps=300, batch_size=32, warmup_steps=20,
-                 ema_decay=0.9, checkpoint_every=300, val_fraction=0.0), progress=False)
+    train_policy(stitching_episodes(), out, cfg, PolicyTrainConfig(steps=600, batch_size=32, warmup_steps=20,
+                 ema_decay=0.9, checkpoint_every=600, val_fraction=0.0), progress=False)
     return FlowMatchingPolicy.from_checkpoint(out)
 
 
