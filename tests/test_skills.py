@@ -74,7 +74,8 @@ def test_old_dataset_and_checkpoint_name_the_missing_key(tmp_path):
 
     obs = {"object_pos": np.zeros((3, 3)), "target_pos": np.zeros((3, 3)), "arm_qpos": np.zeros((3, 7)),
            "is_grasped": np.zeros((3, 1))}
-    with pytest.raises(ValueError, match="'tcp_pos' missing"):
+    first_missing = next(k for k in STATE_DIMS if k not in obs)  # in spec order: arm_qvel today
+    with pytest.raises(ValueError, match=f"old.h5:traj_0: observation key '{first_missing}' missing"):
         validate_obs_keys(obs, None, "old.h5:traj_0")
     old = FlowPolicyConfig().to_dict()
     del old["state_keys"]
