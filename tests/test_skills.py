@@ -11,7 +11,7 @@ from eval_fixtures import make_tiny_baselines, make_tiny_run
 from workbench.evaluation import evaluate_method
 from workbench.evaluation import MODE_MAX_STEPS, MODES, EvalSpec
 from workbench.models.policy.model import one_gripper_command
-from workbench.obs_spec import SCAN_BEAMS, SCAN_RANGE_M, STATE_DIMS
+from workbench.obs_spec import SCAN_BEAMS, SCAN_RANGE_M, STATE_DIMS, STATE_KEYS
 from workbench.skills_table import SKILL_METHODS, cell_summary, run_skills, skills_markdown, wilson_interval
 
 torch.set_num_threads(1)
@@ -74,7 +74,7 @@ def test_old_dataset_and_checkpoint_name_the_missing_key(tmp_path):
 
     obs = {"object_pos": np.zeros((3, 3)), "target_pos": np.zeros((3, 3)), "arm_qpos": np.zeros((3, 7)),
            "is_grasped": np.zeros((3, 1))}
-    first_missing = next(k for k in STATE_DIMS if k not in obs)  # in spec order: arm_qvel today
+    first_missing = next(k for k in STATE_KEYS if k not in obs)  # in the default inputs' order: tcp_pos
     with pytest.raises(ValueError, match=f"old.h5:traj_0: observation key '{first_missing}' missing"):
         validate_obs_keys(obs, None, "old.h5:traj_0")
     old = FlowPolicyConfig().to_dict()

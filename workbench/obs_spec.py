@@ -17,12 +17,16 @@ navigation modes (the object's receptacle, or the drawer; the target's receptacl
 point a short way along the shortest free-space path to each, from the house's occupancy map
 (a reactive policy cannot find a doorway from local sensing and 100 demos; measured: a
 navigation policy without them 0/20). The pick goal is frozen while the object is held.
-The joint and base velocities (what MS-HAB's policies see beside the positions) say which way
-the arm is going where two modes pass the same joint positions in opposite directions: the
-tuck that ends open_drawer and the unfold that starts pick_from_drawer run the same
-waypoints in front of the same open drawer, and a policy reading positions alone, having
-swung its arm to the pre-tuck pose after the handle, drove on into the drawer as
-pick_from_drawer does and pushed it shut (measured in the failed open-drawer episodes).
+The joint and base velocities (what MS-HAB's policies see beside the positions) are in every
+observation but not among the keys the models read by default: they tell which way the arm is
+going where two modes pass the same joint positions in opposite directions (the tuck ending
+open_drawer and the unfold starting pick_from_drawer run the same waypoints in front of the same
+open drawer, and a policy reading positions alone drove on into the drawer and pushed it shut),
+but the six-mode policy that read them (``--inputs state+scan+vel``, same preset and budget) was
+worse held out: pick_from_drawer 35/50 against 50/50, pick 41 against 45, open_drawer 35 against
+35, its misses hands that stopped 10-20 cm from the object; its validation loss was lower (0.050
+against 0.064), the copycat pattern of behaviour cloning with velocity inputs: the action is read
+off the current motion, and a hand at rest stays at rest.
 """
 from __future__ import annotations
 
@@ -76,8 +80,10 @@ ANGLE_DIMS: dict[str, tuple[int, ...]] = {"pick_goal": (2,), "place_goal": (2,)}
 PAPER_STATE_KEYS = ("object_pos", "target_pos", "arm_qpos", "is_grasped")
 #: The map-derived navigation keys.
 PATH_KEYS = ("pick_goal", "pick_waypoint", "place_goal", "place_waypoint")
-#: What the models read by default: everything in the spec.
-STATE_KEYS: tuple[str, ...] = tuple(STATE_SPEC)
+#: The velocity keys (in the observation, read only by the ``state+scan+vel`` input set).
+VELOCITY_KEYS = ("arm_qvel", "base_vel")
+#: What the models read by default: everything in the spec but the velocities.
+STATE_KEYS: tuple[str, ...] = tuple(k for k in STATE_SPEC if k not in VELOCITY_KEYS)
 #: Depth camera keys (float metres, (R, R)).
 DEPTH_KEYS = ("head_depth", "hand_depth")
 #: Named input sets the measurements compare (``--inputs`` of train-policy).
@@ -86,6 +92,7 @@ INPUT_SETS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "state": (tuple(k for k in STATE_KEYS if k != "base_scan"), ()),
     "state+scan-nopath": (tuple(k for k in STATE_KEYS if k not in PATH_KEYS), ()),
     "state+scan": (STATE_KEYS, ()),
+    "state+scan+vel": (STATE_KEYS + VELOCITY_KEYS, ()),
     "state+depth": (tuple(k for k in STATE_KEYS if k != "base_scan"), DEPTH_KEYS),
     "state+scan+depth": (STATE_KEYS, DEPTH_KEYS),
     "paper": (PAPER_STATE_KEYS, DEPTH_KEYS),
@@ -131,4 +138,4 @@ def obs_to_numpy(obs: dict) -> dict:
 
 
 __all__ = ["ANGLE_DIMS", "DEPTH_KEYS", "INPUT_SETS", "NAV_LOOKAHEAD_M", "PAPER_STATE_KEYS", "PATH_KEYS", "POSITION_DIMS", "SCAN_BEAMS",
-           "SCAN_RANGE_M", "STATE_DIMS", "STATE_KEYS", "STATE_SPEC", "log_scaled_mask", "obs_to_numpy", "state_dim"]
+           "SCAN_RANGE_M", "STATE_DIMS", "STATE_KEYS", "STATE_SPEC", "VELOCITY_KEYS", "log_scaled_mask", "obs_to_numpy", "state_dim"]

@@ -58,8 +58,8 @@ class TrainPolicyArgs:
     """Continue from the last checkpoint in <run>/policy (same optimizer state and step)."""
     seed: int = 0
     """Seed of initialisation, batches, noise and the train/validation split."""
-    inputs: Optional[Literal["state", "state+scan-nopath", "state+scan", "state+depth", "state+scan+depth",
-                             "paper"]] = None
+    inputs: Optional[Literal["state", "state+scan-nopath", "state+scan", "state+scan+vel", "state+depth",
+                             "state+scan+depth", "paper"]] = None
     """Observation keys the policy reads (workbench.obs_spec.INPUT_SETS; default: the preset's).
     state: every low-dim key but the range scan; +scan: the base range scan; -nopath: without the
     map-derived goal and waypoint keys; +depth: both depth cameras; paper: the paper's four state

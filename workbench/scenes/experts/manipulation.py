@@ -530,10 +530,7 @@ def handle_reach(height: float) -> float:
     need the base closer (a 0.41 m handle 0.70 m ahead is 1.6 cm out of the arm's reach)."""
     return float(np.clip(HANDLE_REACH - 0.8 * (0.5 - height), 0.6, HANDLE_REACH))
 
-#: Pull until the drawer is this far open (OPEN_MIN = 0.28, travel 0.35). The learned policy
-#: releases a few centimetres before its demos do (one 8-step chunk's gripper decision spans up
-#: to 2.4 cm of pull): with 0.31 three of 50 held-out episodes let go at 0.25-0.28 m.
-PULL_OPENING = 0.33
+PULL_OPENING = 0.31  # pull until the drawer is this far open (OPEN_MIN = 0.28, travel 0.35)
 
 
 class OpenDrawerExpert(ManipulationExpert):
