@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Optional
 
+from workbench.obs_spec import VELOCITY_KEYS
 from workbench.vocabulary import Scale
 
 #: scale -> (FlowPolicyConfig values, PolicyTrainConfig values) over the dataclass defaults.
@@ -229,8 +230,6 @@ def run(args: TrainPolicyArgs) -> None:
         state_keys, depth_keys = input_keys(args)
         path, episodes, depth_shape = load_demos(run_dir, depth_keys, None, args.max_episodes, state_keys)
         policy_config, train_config = build_configs(args, depth_shape, depth_keys, state_keys)
-    from workbench.obs_spec import VELOCITY_KEYS
-
     inputs = "+".join(["state"] + (["scan"] if "base_scan" in policy_config.state_keys else [])
                       + (["vel"] if set(VELOCITY_KEYS) & set(policy_config.state_keys) else [])
                       + (["depth"] if policy_config.depth_keys else []))

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import html
+import inspect
 import json
 import os
 import re
@@ -137,11 +138,11 @@ def serve_from(root: Path):
     ``root`` instead of viser's client folder."""
     try:
         import viser.infra as infra
-        base = infra.WebsockServer
-        import inspect
-        if "http_server_root" not in inspect.signature(base.__init__).parameters:
-            raise AttributeError("http_server_root")
-    except (ImportError, AttributeError):
+    except ImportError:
+        yield False
+        return
+    base = getattr(infra, "WebsockServer", None)
+    if base is None or "http_server_root" not in inspect.signature(base.__init__).parameters:
         yield False
         return
 

@@ -143,14 +143,14 @@ class ReturnsPanel:
         self.rmap = None
         self._mode = "line"
         self.refresh.on_click(lambda _: self.reload())
-        self.aggregation.on_update(self._unless_reloading(self._on_aggregation))
+        self.aggregation.on_update(self._unless_quiet(self._on_aggregation))
         for h in (self.label, self.min_len, self.max_len):
-            h.on_update(self._unless_reloading(self._refilter))
-        self.demo.on_update(self._unless_reloading(self.redraw))
-        self.iteration.on_update(self._unless_reloading(self.redraw))
+            h.on_update(self._unless_quiet(self._refilter))
+        self.demo.on_update(self._unless_quiet(self.redraw))
+        self.iteration.on_update(self._unless_quiet(self.redraw))
         self.mode.on_click(lambda ev: self._set_mode(str(ev.target.value)))
         for h in (self.map_show, self.map_scope, self.map_ee, self.map_scale):
-            h.on_update(self._unless_reloading(self.redraw))
+            h.on_update(self._unless_quiet(self.redraw))
         self.map_poses.on_click(lambda _: self.app.jobs_panel.start_job(
             ["data", "world-poses", "--run-dir", str(self.app.run_dir), "--no-progress"]))
         # the first figure is drawn beside the page's start, not before the simulator starts (the
@@ -158,7 +158,7 @@ class ReturnsPanel:
         self.message.content = "*reading the return files ...*"
         threading.Thread(target=self.reload, daemon=True, name="returns-first-load").start()
 
-    def _unless_reloading(self, fn):
+    def _unless_quiet(self, fn):
         def callback(_event) -> None:
             if not self._quiet:
                 fn()

@@ -417,12 +417,15 @@ class HomeEnv(BaseEnv):
         obj, tgt, tcp, handle = (in_base(x) for x in (self.object_world(), self._target_xyz, self.finger_center(),
                                                       self.handle_world()))
         qvel = self.agent.robot.get_qvel()
+        # the base joints move in the world frame (x, y, yaw): the same rotation puts x, y in the base's
+        vx, vy, yaw_rate = (float(v) for v in qvel[0, self._base_idx])
+        forward, left = world_to_base[:2, :2] @ np.array([vx, vy])
         obs = dict(
             object_pos=obj,
             target_pos=tgt,
             arm_qpos=self.agent.robot.get_qpos()[:, self._arm_idx].float(),
             arm_qvel=qvel[:, self._arm_idx].float(),
-            base_vel=self._base_velocity(qvel[0, self._base_idx].cpu().numpy())[None],
+            base_vel=torch.tensor([[forward, left, yaw_rate]], dtype=torch.float32),
             is_grasped=torch.tensor([[float(self.is_holding())]]),
             tcp_pos=tcp,
             object_rel_tcp=obj - tcp,
@@ -436,13 +439,6 @@ class HomeEnv(BaseEnv):
         if self.renders_depth:
             obs.update(self.render_depth())
         return obs
-
-    def _base_velocity(self, world_vel: np.ndarray) -> torch.Tensor:
-        """The base joints' velocities (world x, y, yaw rate) in the base's own frame."""
-        yaw = float(self.base_pose()[2])
-        c, s = np.cos(yaw), np.sin(yaw)
-        vx, vy, wz = (float(v) for v in world_vel)
-        return torch.tensor([c * vx + s * vy, -s * vx + c * vy, wz], dtype=torch.float32)
 
     def base_scan(self) -> np.ndarray:
         """Range scan (SCAN_BEAMS,) in metres from PhysX raycasts in a horizontal plane around the
