@@ -254,7 +254,7 @@ def test_candidates_figure_writes_three_formats(tmp_path, scores):
     assert [p.suffix for p in paths] == [".png", ".svg", ".pdf"]
     assert paths[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and paths[2].read_bytes()[:4] == b"%PDF"
     svg = paths[1].read_text()
-    assert "critic Q" in svg if scores else "no critic" in svg  # text stays text (svg.fonttype none)
+    assert "critic score" in svg if scores else "no critic" in svg  # text stays text (svg.fonttype none)
     assert not list(tmp_path.glob(".*tmp"))
 
 

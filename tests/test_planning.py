@@ -256,6 +256,48 @@ def test_select_candidate_executes_the_argmax_of_q():
         select_candidate(None, obs, cand, "max")
 
 
+class _GivenQ:
+    """A critic stand-in with given deterministic Q (B, K) and MC-dropout Q (M, B, K)."""
+
+    class config:
+        mc_passes, dropout = 4, 0.1
+
+    def __init__(self, q: torch.Tensor, q_mc: torch.Tensor):
+        self.q, self.q_mc = q, q_mc
+
+    def scores(self, obs, candidates, passes=0):
+        return self.q, self.q_mc[:passes]
+
+
+def test_a_pessimistic_critic_prefers_the_candidate_it_is_sure_of():
+    cand = torch.zeros(1, 2, 4, 10)
+    # candidate 0: the higher value (1.0), but the dropout passes disagree (std ~1.15);
+    # candidate 1: 0.8 on every pass
+    q_mc = torch.tensor([[[2.0, 0.8]], [[0.0, 0.8]], [[2.0, 0.8]], [[0.0, 0.8]]])
+    critic = _GivenQ(torch.tensor([[1.0, 0.8]]), q_mc)
+    obs = _obs(1)
+    assert select_candidate(critic, obs, cand, "max")[0].tolist() == [0]  # pessimism 0: the paper's argmax
+    idx, scores = select_candidate(critic, obs, cand, "max", generator=torch.Generator().manual_seed(0), pessimism=1.0)
+    assert idx.tolist() == [1]
+    torch.testing.assert_close(scores, torch.tensor([[1.0 - q_mc[:, 0, 0].std().item(), 0.8]]))
+    # random and single ignore it (their scores stay Q, for display)
+    _, shown = select_candidate(critic, obs, cand, "single", pessimism=1.0)
+    torch.testing.assert_close(shown, critic.q)
+
+
+def test_pessimistic_picks_are_seeded_by_the_agent_not_the_global_rng():
+    critic = Critic(tiny_config(aggregation="uncertainty")).eval()
+    obs, cand = _obs(3), torch.randn(3, 6, 4, 10, generator=torch.Generator().manual_seed(4))
+    state = torch.get_rng_state()
+    a = select_candidate(critic, obs, cand, "uncertainty", torch.Generator().manual_seed(11), pessimism=1.0)
+    assert torch.equal(torch.get_rng_state(), state)  # the masks came from a forked RNG
+    torch.manual_seed(123)  # whatever else ran in the process
+    b = select_candidate(critic, obs, cand, "uncertainty", torch.Generator().manual_seed(11), pessimism=1.0)
+    torch.testing.assert_close(a[1], b[1])
+    torch.testing.assert_close(a[0], a[1].argmax(-1))
+    assert not torch.allclose(a[1], critic(obs, cand))  # a bound below the MC mean, not Q
+
+
 # --------------------------------------------------------------------------------------------
 # Stitching: returns propagate from the placing demo back through the navigation demos
 # --------------------------------------------------------------------------------------------

@@ -287,20 +287,24 @@ def evaluate(spec: EvalSpec, make_actor: Callable, make_env: Callable, eval_dir:
 def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = False, device: str = "cpu",
                     num_candidates: int = 16, execute_horizon: int | None = None, grasp_mode: str = "magic",
                     progress: bool = True, policy_run_dir: Path | None = None, env=None, workers: int = 1,
-                    only: list[tuple[int, int]] | None = None) -> dict | None:
+                    only: list[tuple[int, int]] | None = None, pessimism: float | None = None) -> dict | None:
     """Build the actor of ``spec.method`` from ``policy_run_dir`` (default ``run_dir``) and run
     :func:`workbench.evaluation.evaluate` with records under ``run_dir/eval/<name>``; with
     ``workers`` > 1 the missing episodes first run in that many processes (see :func:`_parallel`)."""
     from workbench.runners.actors import ActorOptions, actor_depth_resolution, build_actor, set_torch_threads
+    from workbench.runners.agent import DEFAULT_PESSIMISM
     from workbench.scenes.make import make_env
+
+    pessimism = DEFAULT_PESSIMISM if pessimism is None else float(pessimism)
 
     started = time.time()
     if workers > 1 and only is None and env is None and not video:
         _parallel(spec, run_dir, workers, progress, dict(device=device, num_candidates=num_candidates,
                                                           execute_horizon=execute_horizon, grasp_mode=grasp_mode,
-                                                          policy_run_dir=policy_run_dir))
+                                                          policy_run_dir=policy_run_dir, pessimism=pessimism))
     set_torch_threads(device)
-    opts = ActorOptions(num_candidates=num_candidates, execute_horizon=execute_horizon, device=device)
+    opts = ActorOptions(num_candidates=num_candidates, execute_horizon=execute_horizon, device=device,
+                        pessimism=pessimism)
     src = Path(policy_run_dir or run_dir)
 
     def make_actor():
@@ -315,7 +319,7 @@ def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = 
     from workbench import threads
 
     info = {"policy_run_dir": str(src), "num_candidates": num_candidates, "execute_horizon": execute_horizon,
-            "grasp_mode": grasp_mode, "device": device, "threads": threads.as_dict()}
+            "pessimism": pessimism, "grasp_mode": grasp_mode, "device": device, "threads": threads.as_dict()}
     return evaluate(spec, make_actor, make_task_env, RunPaths(run_dir).eval_cell(spec.name), out=out, video=video,
                     progress=progress, run_dir=run_dir, actor_info=info, env=env, only=only, started=started)
 

@@ -38,7 +38,7 @@ def paper_style():
 # ------------------------------------------------------------------------------------ candidates
 def candidates_figure(view, title: str | None = None, radius: float = 1.0):
     """Two panels: (a) top-down map around the robot with the K base paths (solid) and
-    end-effector paths (dotted, projected) coloured by critic Q, the chosen one in magenta;
+    end-effector paths (dotted, projected) coloured by the critic score, the chosen one in magenta;
     (b) the K scores sorted, the chosen bar marked. ``view`` is a :class:`~workbench.panels.scene.DecisionView`."""
     from matplotlib import colormaps
     from matplotlib.collections import LineCollection
@@ -86,10 +86,10 @@ def candidates_figure(view, title: str | None = None, radius: float = 1.0):
             axb.set_xticks(np.arange(k), [str(i) for i in order], fontsize=6)
             pad = 0.1 * max(np.ptp(scores), 1e-3)
             axb.set_ylim(scores.min() - pad, scores.max() + 2 * pad)
-            axb.set_xlabel("candidate (sorted by Q)")
-            axb.set_ylabel("critic Q")
+            axb.set_xlabel("candidate (sorted by score)")
+            axb.set_ylabel("critic score")
             sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
-            fig.colorbar(sm, ax=ax, fraction=0.046, pad=0.02, label="critic Q")
+            fig.colorbar(sm, ax=ax, fraction=0.046, pad=0.02, label="critic score")
         else:
             axb.text(0.5, 0.5, "no critic: no scores", ha="center", va="center", transform=axb.transAxes)
             axb.set_axis_off()

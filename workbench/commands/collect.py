@@ -16,7 +16,7 @@ class CollectArgs:
     run_dir: Path
     """Run folder; demos go to <run-dir>/demos/ (full-task demos to <run-dir>/demos/full_task/)."""
     scale: Scale = "smoke"
-    """Preset: smoke = 2 demos per mode on 2 layouts; cpu = 50 per mode on 50 layouts; paper = 6,400 per mode on 1,000 layouts."""
+    """Preset: smoke = 2 demos per mode on 2 layouts; cpu = 100 per mode on 50 layouts; paper = 6,400 per mode on 1,000 layouts."""
     modes: Optional[tuple[str, ...]] = None
     """Behaviour modes to collect (default all six; with --full-task: the tasks, default all three)."""
     per_mode: Optional[int] = None

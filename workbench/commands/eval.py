@@ -53,6 +53,9 @@ class EvalArgs:
     """K: candidates per decision for ours/random/softmax."""
     execute_horizon: Optional[int] = None
     """Actions of each chosen chunk executed before the next decision (default: H, the whole chunk)."""
+    pessimism: Optional[float] = None
+    """The critic ranks the K candidates by mean - PESSIMISM x std of its MC-dropout Q (default 1;
+    0: the paper's argmax of the deterministic Q). Use --name to keep the cells apart."""
     workers: int = 1
     """Processes running episodes in parallel (one torch thread each); all seeds of an episode
     index go to the same worker, so deterministic methods still copy seed 0's record."""
@@ -76,6 +79,8 @@ def run(args: EvalArgs) -> None:
                         ("--num-candidates", args.num_candidates), ("--execute-horizon", args.execute_horizon)):
         check_positive(flag, value)
     check_positive("--episode-seed-start", args.episode_seed_start, 0)
+    if args.pessimism is not None and not args.pessimism >= 0:
+        raise ValueError(f"--pessimism must be >= 0 (standard deviations), got {args.pessimism}")
     check_run_dir(args.run_dir)
     if args.out is not None:
         check_output_file(args.out, "--out")
@@ -93,7 +98,8 @@ def run(args: EvalArgs) -> None:
         raise ValueError(field_to_flag(str(exc), "EvalSpec")) from None
     results = evaluate_method(spec, args.run_dir, out=args.out, video=args.video, device=args.device,
                               num_candidates=args.num_candidates, execute_horizon=args.execute_horizon,
-                              grasp_mode=args.grasp_mode, progress=args.progress, workers=args.workers)
+                              grasp_mode=args.grasp_mode, progress=args.progress, workers=args.workers,
+                              pessimism=args.pessimism)
     print(f"{spec.name}: success {results['success_rate_mean']:.1f} ± {results['success_rate_std']:.1f} % "
           f"over {len(spec.seeds)} seeds x {spec.episodes} episodes -> "
           f"{args.out or RunPaths(args.run_dir).eval_cell(spec.name) / 'results.json'}")

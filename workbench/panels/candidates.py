@@ -2,7 +2,9 @@
 
 Each candidate is drawn twice in the 3D scene: its commanded base path on the floor and its
 end-effector path (both from :func:`workbench.runners.kinematics.chunk_ghosts`), coloured by the
-critic's Q on a viridis scale (legend in the panel); the chosen chunk is drawn thicker in magenta.
+critic's score on a viridis scale (legend in the panel): the value the pick ranks, the lower bound
+mean - 1 std of Q over the MC-dropout masks (see ``ChunkAgent``'s ``pessimism``); the chosen chunk
+is drawn thicker in magenta.
 All K paths of a kind are one ``add_line_segments`` node whose ``points``/``colors`` are replaced
 at each decision (about a millisecond for K=16, see benchmarks/ui_latency.py).
 
@@ -74,7 +76,8 @@ def legend_html(scores: np.ndarray | None) -> str:
     lo, hi = float(np.min(scores)), float(np.max(scores))
     return (
         "<div style='font-size:0.85em;line-height:1.35;padding:0 0.75em;box-sizing:border-box'>"
-        "<div><b>colour = critic Q</b> of each candidate</div>"
+        "<div><b>colour = critic score</b> of each candidate (what the pick ranks: Q's MC-dropout mean "
+        "- 1 std)</div>"
         f"<div style='height:12px;border-radius:3px;margin:2px 0;background:linear-gradient(90deg,{stops})'></div>"
         "<div style='display:flex;justify-content:space-between'>"
         f"<span>low {lo:.3f}</span><span>high {hi:.3f}</span></div>{keys}</div>")

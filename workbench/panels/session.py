@@ -54,7 +54,7 @@ class DecisionView:
     number: int  # decisions since the last reset, from 1
     t: int  # env step at which it was made
     candidates: np.ndarray  # (K, H, 10)
-    scores: np.ndarray | None  # (K,) critic Q, None without a critic
+    scores: np.ndarray | None  # (K,) critic scores (what the pick ranks), None without a critic
     chosen: int
     selector: str
     context: dict[str, np.ndarray]  # the (C, ...) observations the policy saw

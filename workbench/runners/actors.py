@@ -19,7 +19,7 @@ from pathlib import Path
 
 import torch
 
-from workbench.runners.agent import ChunkAgent
+from workbench.runners.agent import DEFAULT_PESSIMISM, ChunkAgent
 from workbench.runners.rollout import AgentActor
 from workbench.vocabulary import RunPaths
 
@@ -39,6 +39,7 @@ class ActorOptions:
     execute_horizon: int | None = None
     integration_steps: int | None = None
     device: str = "cpu"
+    pessimism: float = DEFAULT_PESSIMISM
 
 
 def load_policy(run_dir: Path, device: str):
@@ -61,7 +62,7 @@ def agent_actor(method: str, policy, critic, opts: ActorOptions) -> AgentActor:
     selector, _, k = AGENT_METHODS[method]
     agent = ChunkAgent(policy, critic, selector=selector, num_candidates=k or opts.num_candidates,
                        execute_horizon=opts.execute_horizon, device=opts.device,
-                       integration_steps=opts.integration_steps)
+                       integration_steps=opts.integration_steps, pessimism=opts.pessimism)
     return AgentActor(agent, name=method)
 
 

@@ -30,6 +30,11 @@ import torch
 from workbench.models.planning import SELECTORS, select_candidate
 from workbench.obs_spec import obs_to_numpy
 
+#: How far below its MC-dropout mean a candidate's value is taken when the critic ranks the K
+#: candidates, in standard deviations (see :func:`workbench.models.planning.select_candidate`;
+#: 0: the paper's argmax of the deterministic Q).
+DEFAULT_PESSIMISM = 1.0
+
 
 @dataclass
 class Decision:
@@ -40,7 +45,8 @@ class Decision:
     candidates: np.ndarray
     """(K, H, 10) raw actions in [-1, 1]."""
     scores: np.ndarray | None
-    """(K,) critic Q of each candidate, or None without a critic."""
+    """(K,) critic score of each candidate (what the pick ranks: Q, or its lower bound with
+    ``pessimism``; Q for random/single), or None without a critic."""
     chosen: int
     """Index of the executed candidate."""
     selector: str
@@ -58,12 +64,14 @@ class ChunkAgent:
     ``selector``: ``uncertainty``/``softmax``/``max`` pick the highest critic Q (the first two
     also check the critic's training aggregation), ``random`` a uniform pick, ``single``
     candidate 0 (use it with ``num_candidates=1``: the policy alone). ``seed`` seeds the
-    policy's noise and the random pick, so an episode is reproducible.
+    policy's noise, the random pick and the critic's dropout masks, so an episode is
+    reproducible. ``pessimism``: the critic ranks mean - pessimism x std of its MC-dropout Q
+    (0: its deterministic Q).
     """
 
     def __init__(self, policy, critic=None, selector: str = "uncertainty", num_candidates: int = 16,
                  execute_horizon: int | None = None, seed: int = 0, device: str | torch.device = "cpu",
-                 integration_steps: int | None = None):
+                 integration_steps: int | None = None, pessimism: float = DEFAULT_PESSIMISM):
         self.set_selector(selector, critic)
         self.set_num_candidates(num_candidates)
         self.policy = policy
@@ -72,6 +80,9 @@ class ChunkAgent:
         self.set_execute_horizon(execute_horizon)
         self.device = torch.device(device)
         self.integration_steps = integration_steps
+        if not pessimism >= 0:
+            raise ValueError(f"pessimism must be >= 0, got {pessimism}")
+        self.pessimism = float(pessimism)
         self.seed = int(seed)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(self.seed)
@@ -201,10 +212,11 @@ class ChunkAgent:
 
     def _select(self, context, obs, candidates: torch.Tensor, selector: str) -> Decision:
         critic = self.critic  # with random/single the scores are still Q, for display
-        index, scores = select_candidate(critic, obs, candidates, selector=selector, generator=self.generator)
+        index, scores = select_candidate(critic, obs, candidates, selector=selector, generator=self.generator,
+                                         pessimism=self.pessimism)
         return Decision(context=context, candidates=candidates[0].detach().cpu().numpy().astype(np.float32),
                         scores=None if critic is None else scores[0].detach().cpu().numpy().astype(np.float32),
                         chosen=int(index[0]), selector=selector)
 
 
-__all__ = ["ChunkAgent", "Decision", "obs_to_numpy"]
+__all__ = ["DEFAULT_PESSIMISM", "ChunkAgent", "Decision", "obs_to_numpy"]

@@ -419,14 +419,22 @@ def _lift(height: float):
     return fn
 
 
-def _tuck() -> list[Stage]:
+def _with_wrist_roll(q: np.ndarray, roll: float) -> np.ndarray:
+    out = np.array(q, float)
+    out[6] = roll
+    return out
+
+
+def _tuck(wrist_roll: float = 0.0) -> list[Stage]:
     """From a raised arm into ARM_TUCKED along the collision-free waypoints (see TUCK_VIA).
     The swing to PRE_TUCK is kept even after the drawer handle, where the wrist is flexed the
     other way (~3.3 rad of wrist travel, hence the larger step budget): going from the handle
-    straight to TUCK_VIA jammed the hand on the open drawer (0/6 starts)."""
+    straight to TUCK_VIA jammed the hand on the open drawer (0/6 starts). ``wrist_roll``: the
+    wrist roll the two waypoints are passed with (see OPEN_DRAWER_TUCK_ROLL); the last leg rolls
+    it back to the tuck's."""
     return [
-        ArmTo("swing aside", joints=PRE_TUCK, max_speed=1.0, tol=0.1, max_steps=170),
-        ArmTo("fold", joints=TUCK_VIA, max_speed=1.0, tol=0.1),
+        ArmTo("swing aside", joints=_with_wrist_roll(PRE_TUCK, wrist_roll), max_speed=1.0, tol=0.1, max_steps=170),
+        ArmTo("fold", joints=_with_wrist_roll(TUCK_VIA, wrist_roll), max_speed=1.0, tol=0.1),
         ArmTo("tuck", joints=ARM_TUCKED, max_speed=1.0, tol=0.03),
     ]
 
@@ -531,6 +539,14 @@ def handle_reach(height: float) -> float:
     return float(np.clip(HANDLE_REACH - 0.8 * (0.5 - height), 0.6, HANDLE_REACH))
 
 PULL_OPENING = 0.31  # pull until the drawer is this far open (OPEN_MIN = 0.28, travel 0.35)
+#: The wrist roll the open-drawer tuck passes its waypoints with. Without it the tuck that ends
+#: open_drawer and the unfold that starts pick_from_drawer run the same joint path in front of
+#: the same open drawer in opposite directions, and a policy reading positions cannot tell them
+#: apart: 4 of 15 learned open-drawer misses (50 starts) released the handle at 0.29-0.30 m,
+#: then drove in and reached into the drawer like pick_from_drawer, pushing it back shut.
+#: Rolled by a quarter turn the two paths differ in one joint until the arm is within the tuck
+#: tolerance, where open_drawer has succeeded.
+OPEN_DRAWER_TUCK_ROLL = np.pi / 2
 
 
 class OpenDrawerExpert(ManipulationExpert):
@@ -625,7 +641,7 @@ class OpenDrawerExpert(ManipulationExpert):
             # after a low handle the lifted pose can lie on another IK branch (wrist flex ~1.9 rad
             # away, measured): room for that swing, not the 120 steps of a short lift
             ArmTo("raise", target_fn=raise_point, max_speed=0.8, tol=0.05, cartesian=True, max_steps=240),
-            *_tuck(),
+            *_tuck(wrist_roll=OPEN_DRAWER_TUCK_ROLL),
         ]
 
 
