@@ -70,6 +70,37 @@ def test_manipulation_expert_succeeds_and_ends_tucked(env, mode, start):
     assert bool(info["success"][0]), f"{mode} start {start}: sub-task check failed"
 
 
+def _max_norm_distance_to_path(q: np.ndarray, waypoints: list[np.ndarray], n: int = 200) -> np.ndarray:
+    """(T,) max-norm joint distance of each arm pose in ``q`` (T, 7) to the joint polyline."""
+    pts = np.concatenate([a + (b - a) * np.linspace(0, 1, n)[:, None] for a, b in zip(waypoints, waypoints[1:])])
+    return np.abs(pts[None] - q[:, None]).max(-1).min(-1)
+
+
+def test_the_open_drawer_tuck_does_not_retrace_the_unfold_of_pick_from_drawer(env):
+    """Both run in front of the same open drawer; a policy reading positions tells them apart
+    only if the tuck after the handle stays off the unfold's joint path until open_drawer has
+    succeeded (the arm within the tuck tolerance)."""
+    from workbench.scenes.experts.manipulation import PRE_TUCK, TUCK_VIA
+    from workbench.scenes.home_env import ARM_TUCKED
+    from workbench.scenes.tasks import ARM_TOL
+
+    env.reset(seed=1003, options={"layout_seed": 3, "episode": "open_drawer"})
+    ex = E.make_expert("open_drawer", E.NoiseConfig(), seed=3)
+    ex.reset(env, seed=3)
+    u, released, after_release = env.unwrapped, False, []
+    for _ in range(700):
+        _, _, _, _, info = env.step(ex.act(env))
+        released = released or (u.drawer_opening() > 0.2 and not u.holding_handle())
+        if released and u.arm_error(ARM_TUCKED) >= ARM_TOL:
+            after_release.append(u.arm_qpos().copy())
+        if ex.done or ex.failed:
+            break
+    assert ex.done and bool(info["success"][0]), ex.stage_log
+    unfold = [ARM_TUCKED, TUCK_VIA, PRE_TUCK]  # pick_from_drawer's way out of the tuck
+    assert len(after_release) > 50
+    assert _max_norm_distance_to_path(np.array(after_release), unfold).min() > 0.2
+
+
 def test_expert_actions_are_in_range_and_seeded(env):
     acts = []
     for _ in range(2):
