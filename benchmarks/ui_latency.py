@@ -145,8 +145,8 @@ def first_paint(run: Path, browser: bool, dpr: float | None) -> None:
             # painted when the browser says so (Element Timing of the banner, on the wall clock of
             # this machine): Playwright's own checks run on the page's main thread, which is busy
             # unpacking viser's client for the next 1-1.5 s, so they see the banner that much later
-            origin_ms, paint_ms = page.evaluate(BANNER_PAINT_JS)
-            status_s = (origin_ms + paint_ms) / 1000 - t0_wall
+            origin_ms, paint_ms = page.evaluate(BANNER_PAINT_JS, 120_000)
+            status_s = (origin_ms + paint_ms) / 1000 - t0_wall if paint_ms >= 0 else float("nan")
             assert str(run) in page.locator(f"#{BANNER_ID}").inner_text()
             page.locator("#root").get_by_text(str(run)).first.wait_for()
             gui_s = time.perf_counter() - t0

@@ -217,8 +217,8 @@ def test_status_banner_paints_before_the_client_and_gives_way_to_its_status_line
     fresh.set_default_timeout(WAIT_S * 1000)
     try:
         fresh.goto(app.url(), wait_until="commit")
-        _, painted_ms = fresh.evaluate(BANNER_PAINT_JS)
-        assert painted_ms > 0
+        _, painted_ms = fresh.evaluate(BANNER_PAINT_JS, WAIT_S * 1000)
+        assert painted_ms > 0, f"the banner was never painted in {WAIT_S} s"
         fresh.locator("#root").get_by_text(str(app.run_dir)).first.wait_for()  # viser's own status line ...
         fresh.locator(f"#{BANNER_ID}").wait_for(state="detached")  # ... and the banner is gone
     finally:

@@ -49,12 +49,19 @@ font:14px/1.4 system-ui,sans-serif;background:#eef2f8;color:#1d2b44;border-botto
 """
 
 
-#: Page script: [performance.timeOrigin, the banner's render time] in ms (the Element Timing API:
-#: when the browser painted it, which a check run on the busy main thread sees ~1-1.5 s later)
-BANNER_PAINT_JS = f"""() => new Promise(done => new PerformanceObserver((list, obs) => {{
-  const e = list.getEntries().find(x => x.identifier === "{BANNER_ID}");
-  if (e) {{ obs.disconnect(); done([performance.timeOrigin, e.renderTime || e.loadTime]); }}
-}}).observe({{type: "element", buffered: true}}))"""
+#: Page script, called with a timeout in ms: [performance.timeOrigin, the banner's render time] in
+#: ms (the Element Timing API: when the browser painted it, which a check run on the busy main
+#: thread sees ~1-1.5 s later); after the timeout with no paint, [timeOrigin, -1] (a page that
+#: never painted the banner, e.g. a client that replaced it first on an overloaded machine,
+#: answers instead of hanging the caller).
+BANNER_PAINT_JS = f"""timeoutMs => new Promise(done => {{
+  const obs = new PerformanceObserver(list => {{
+    const e = list.getEntries().find(x => x.identifier === "{BANNER_ID}");
+    if (e) {{ obs.disconnect(); done([performance.timeOrigin, e.renderTime || e.loadTime]); }}
+  }});
+  obs.observe({{type: "element", buffered: true}});
+  setTimeout(() => {{ obs.disconnect(); done([performance.timeOrigin, -1]); }}, timeoutMs);
+}})"""
 
 
 def plain_status(markdown: str) -> str:
