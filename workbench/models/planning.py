@@ -286,7 +286,9 @@ def select_candidate(critic: "Critic | None", obs: dict[str, torch.Tensor], cand
       samples lands on the ones where its extrapolation is most optimistic. Measured on
       open_drawer (20 held-out starts, one policy and critic): the plain argmax 6/20, its 14
       misses stalling the hand ~8 cm short of the handle and then closing on nothing; the bound
-      with pessimism 1, 15/20, as many as the policy alone.
+      with pessimism 1, 15/20, as many as the policy alone (106 against 95 of 120 over the six
+      modes). It takes the edge off without making the critic right: on the next policy's
+      critic, open_drawer 29/50 against the policy alone's 37/50 (results/skills, seventh run).
     * ``random``: uniform over K (``generator`` seeds it); ``single``: candidate 0 (the policy
       alone, meant for K = 1). Both ignore the scores for the choice; the scores are still Q
       when a critic is given (for display), else zeros.
