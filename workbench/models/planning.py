@@ -306,9 +306,10 @@ def select_candidate(critic: "Critic | None", obs: dict[str, torch.Tensor], cand
         if selector in ("uncertainty", "softmax") and critic.config.aggregation != selector:
             raise ValueError(f"selector {selector!r} given a critic trained with aggregation "
                              f"{critic.config.aggregation!r}")
-        scores, _ = critic.scores(obs, candidates, passes=0)
         if pessimism > 0 and selector not in ("random", "single") and critic.config.dropout > 0:
             scores = pessimistic_q(critic, obs, candidates, pessimism, generator)
+        else:
+            scores, _ = critic.scores(obs, candidates, passes=0)
     if selector == "random":
         gen_device = generator.device if generator is not None else "cpu"
         index = torch.randint(k, (b,), generator=generator, device=gen_device).to(candidates.device)
