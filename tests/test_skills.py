@@ -17,18 +17,40 @@ from workbench.skills_table import SKILL_METHODS, cell_summary, run_skills, skil
 torch.set_num_threads(1)
 
 
-def test_one_gripper_command_per_chunk_majority_and_ties():
-    chunks = torch.zeros(4, 8, 10)
+def test_one_gripper_command_keeps_the_switch_step_and_drops_lone_flips():
+    chunks = torch.zeros(6, 8, 10)
     chunks[0, :, 9] = -0.9
     chunks[0, 3, 9] = 0.2  # one sampled flip inside a closed chunk: stays closed
-    chunks[1, :5, 9], chunks[1, 5:, 9] = 0.7, -0.8  # 5 open, 3 closed: open
-    chunks[2, :4, 9], chunks[2, 4:, 9] = 0.1, -0.6  # 4-4 tie: the sum decides (closed)
-    chunks[3, :, 0] = 0.5  # other dimensions untouched
+    chunks[1, :5, 9], chunks[1, 5:, 9] = 0.7, -0.8  # the demo's close at step 5 stays at step 5
+    chunks[2, :7, 9], chunks[2, 7:, 9] = -0.7, 0.8  # a lone flip at the end (a carrying hand): no opening
+    chunks[3, :6, 9], chunks[3, 6:, 9] = 0.5, -0.5  # two steps after the switch: the switch stays
+    chunks[4, :, 9] = torch.tensor([0.7, 0.7, 0.7, -0.1, 0.7, -0.8, -0.8, -0.8])  # 1-1 tie: the later switch
+    chunks[5, :, 0] = 0.5  # other dimensions untouched
     out = one_gripper_command(chunks)
     assert out[0, :, 9].tolist() == [-1.0] * 8
-    assert out[1, :, 9].tolist() == [1.0] * 8
+    assert out[1, :, 9].tolist() == [1.0] * 5 + [-1.0] * 3
     assert out[2, :, 9].tolist() == [-1.0] * 8
+    assert out[3, :, 9].tolist() == [1.0] * 6 + [-1.0] * 2
+    assert out[4, :, 9].tolist() == [1.0] * 5 + [-1.0] * 3
     torch.testing.assert_close(out[..., :9], chunks[..., :9])
+    for row in out[..., 9]:  # at most one switch in every chunk
+        assert int((row[1:] != row[:-1]).sum()) <= 1
+
+
+def test_base_deadband_zeroes_only_small_base_commands():
+    from workbench.models.policy.model import base_deadband
+
+    chunks = torch.zeros(2, 8, 10)
+    chunks[0, :, 0], chunks[0, :, 1] = 0.003, -0.002  # a sampled near-zero base beside a still-base label
+    chunks[1, :, 0], chunks[1, :, 1] = -0.3, 0.006  # a drive and the squaring-up's last turn stay
+    chunks[..., 2:9] = 0.001  # arm deltas are never touched, however small
+    out = base_deadband(chunks, 0.004)
+    assert (out[0, :, :2] == 0).all()
+    torch.testing.assert_close(out[1, :, :2], chunks[1, :, :2])
+    torch.testing.assert_close(out[..., 2:], chunks[..., 2:])
+    with pytest.raises(ValueError, match="base_deadband"):
+        from workbench.models.policy import FlowPolicyConfig
+        FlowPolicyConfig(base_deadband=-0.1)
 
 
 def test_policy_samples_carry_one_gripper_command(tmp_path):
@@ -42,10 +64,10 @@ def test_policy_samples_carry_one_gripper_command(tmp_path):
     obs = {k: torch.as_tensor(v[None, :2]) for k, v in ep.obs.items()}
     g = policy.sample(obs, 16, generator=torch.Generator().manual_seed(0))[..., 9]
     assert set(g.unique().tolist()) <= {-1.0, 1.0}
-    assert (g == g[..., :1]).all()  # the same command over each chunk
+    assert ((g[..., 1:] != g[..., :-1]).sum(-1) <= 1).all()  # at most one switch in each chunk
     policy.config.gripper_per_chunk = False
     raw = policy.sample(obs, 16, generator=torch.Generator().manual_seed(0))[..., 9]
-    assert not (raw == raw[..., :1]).all()
+    assert ((raw[..., 1:] >= 0) != (raw[..., :-1] >= 0)).sum(-1).max() > 1
 
 
 def test_env_observation_spec_relative_vectors_and_scan():

@@ -88,9 +88,17 @@ class FlowPolicyConfig:
     0.02 (results/skills, fifth run): the turn's error there fell by a fifth (0.026 -> 0.021 action
     units), the held-out success did not move (110 against 108 of 120 in training layouts, 105
     against 110 in unseen ones), so the presets keep it off."""
+    base_deadband: float = 0.004
+    """Sampled base commands (v, omega, action units) smaller than this become 0. Through every arm
+    stage of the manipulation demos the base labels are exactly 0, which a sampled chunk meets only
+    up to ~0.001-0.007; at 3.14 rad/s an action unit that bias turned the base 0.025 rad over an
+    open-drawer pregrasp (traced), and the hand reached the handle 5 cm across it. The experts'
+    smallest commands of any weight are above it (the squaring-up P-controls stop at 0.0057 for
+    omega and 0.008 for v; the labels below 0.004 are their last few steps). 0: off."""
     gripper_per_chunk: bool = True
-    """Sampled chunks carry one gripper command: the majority sign of the chunk's sampled values,
-    written to every action (a lone sampled flip would open the hand mid-carry and drop the object)."""
+    """Sampled chunks switch the gripper at most once, at the step the sampled signs place it
+    (``model.one_gripper_command``): a lone sampled flip would open the hand mid-carry and drop the
+    object."""
 
     def __post_init__(self) -> None:
         self.depth_shape = tuple(self.depth_shape)
@@ -106,6 +114,8 @@ class FlowPolicyConfig:
             raise ValueError(f"FlowPolicyConfig.d_model={self.d_model} is not divisible by num_heads={self.num_heads}")
         if self.position_log_m < 0:
             raise ValueError(f"FlowPolicyConfig.position_log_m must be >= 0, got {self.position_log_m}")
+        if not 0 <= self.base_deadband < 1:
+            raise ValueError(f"FlowPolicyConfig.base_deadband must be in [0, 1), got {self.base_deadband}")
         if self.base_action_log < 0:
             raise ValueError(f"FlowPolicyConfig.base_action_log must be >= 0, got {self.base_action_log}")
         if self.integrator not in ("euler", "midpoint"):

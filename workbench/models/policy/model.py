@@ -39,6 +39,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from workbench.action_spec import BASE_ACTION_DIMS
 from workbench.data.episodes import ACTION_DIM, GRIPPER_INDEX, STATE_DIMS
 from workbench.obs_spec import state_dim
 from workbench.models import flow_matching
@@ -69,17 +70,53 @@ def sinusoidal_embedding(t: torch.Tensor, dim: int, max_period: float = 10000.0)
     return F.pad(emb, (0, dim % 2))
 
 
-def one_gripper_command(chunks: torch.Tensor) -> torch.Tensor:
-    """Chunks (..., H, 10) with one gripper command each: +1 (open) or -1 (closed) by the majority
-    of the signs of the chunk's H sampled gripper values (the env opens at >= 0), ties going to
-    the sign of their sum. A demo switches the gripper at most once in a chunk, so this moves a
-    switch by at most H/2 steps, while an isolated sampled flip (measured in ~1.4 % of chunks
-    whose demo never switches) no longer opens the hand and drops a carried object."""
+GRIPPER_SWITCH_MIN_RUN = 2
+"""A switch inside a chunk needs this many of its steps after it; a later one waits for the next
+chunk, whose first steps then carry it (a lone flip at the chunk's end would open a carrying hand)."""
+
+
+def _gripper_patterns(horizon: int, min_run: int, device) -> tuple[torch.Tensor, torch.Tensor]:
+    """Every gripper pattern with at most one switch that leaves ``min_run`` steps after it:
+    (P, H) of +-1, and each pattern's switch step (H: no switch)."""
+    rows, switch_at = [], []
+    for first in (1.0, -1.0):
+        for k in [*range(1, horizon - min_run + 1), horizon]:
+            row = torch.full((horizon,), first, device=device)
+            row[k:] = -first
+            rows.append(row)
+            switch_at.append(k)
+    return torch.stack(rows), torch.tensor(switch_at, device=device)
+
+
+def one_gripper_command(chunks: torch.Tensor, min_run: int = GRIPPER_SWITCH_MIN_RUN) -> torch.Tensor:
+    """Chunks (..., H, 10) whose gripper values become the +-1 pattern with at most one switch
+    (the env opens at >= 0) that disagrees with the fewest of the sampled values' signs; ties go to
+    the later switch (no switch before any), then to the sign of the values' sum. A demo switches
+    the gripper at most once in a chunk, at the step where the hand arrives, and this keeps that
+    step, where a chunk-wide majority moved it by up to H/2 steps (a close 4 steps early leaves the
+    hand short of the drawer handle). An isolated sampled flip (measured in ~1.4 % of the chunks
+    whose demo never switches) costs one disagreement either way and loses the tie, so it no longer
+    opens a carrying hand and drops the object."""
     g = chunks[..., GRIPPER_INDEX]
-    votes = torch.where(g >= 0, 1.0, -1.0).sum(-1)
-    votes = torch.where(votes == 0, g.sum(-1), votes)
+    horizon = g.shape[-1]
+    patterns, switch_at = _gripper_patterns(horizon, max(1, min(min_run, horizon)), g.device)
+    signs = torch.where(g >= 0, 1.0, -1.0)
+    errors = (signs.unsqueeze(-2) != patterns).sum(-1)  # (..., P)
+    against_sum = (patterns[:, 0] * torch.where(g.sum(-1, keepdim=True) >= 0, 1.0, -1.0)) < 0
+    # lexicographic: fewest errors, then the latest switch, then the sign of the sum
+    score = errors * 4 * (horizon + 1) + (horizon - switch_at) * 2 + against_sum
     out = chunks.clone()
-    out[..., GRIPPER_INDEX] = torch.where(votes >= 0, 1.0, -1.0).unsqueeze(-1)
+    out[..., GRIPPER_INDEX] = patterns[score.argmin(-1)]
+    return out
+
+
+def base_deadband(chunks: torch.Tensor, threshold: float) -> torch.Tensor:
+    """Chunks (..., H, 10) with the base commands (v, omega) below ``threshold`` in magnitude set to 0:
+    the demos hold the base exactly still while the arm works, and a sampled near-zero command
+    integrates into a drift (see ``FlowPolicyConfig.base_deadband``)."""
+    base = chunks[..., list(BASE_ACTION_DIMS)]
+    out = chunks.clone()
+    out[..., list(BASE_ACTION_DIMS)] = torch.where(base.abs() < threshold, torch.zeros_like(base), base)
     return out
 
 
@@ -346,6 +383,8 @@ class FlowMatchingPolicy(nn.Module):
             actions = self.normalizer.unnormalize_actions(x1).clamp(-1.0, 1.0)
             if self.config.gripper_per_chunk:
                 actions = one_gripper_command(actions)
+            if self.config.base_deadband > 0:
+                actions = base_deadband(actions, self.config.base_deadband)
         return actions.clone()
 
     # ----------------------------------------------------------------- checkpoints

@@ -538,7 +538,10 @@ def handle_reach(height: float) -> float:
     need the base closer (a 0.41 m handle 0.70 m ahead is 1.6 cm out of the arm's reach)."""
     return float(np.clip(HANDLE_REACH - 0.8 * (0.5 - height), 0.6, HANDLE_REACH))
 
-PULL_OPENING = 0.31  # pull until the drawer is this far open (OPEN_MIN = 0.28, travel 0.35)
+# pull until the drawer is this far open (OPEN_MIN = 0.28, travel 0.35): the learned policy lets go
+# 3-10 cm before the demos do (misses released at 0.21-0.28 m against the demos' 0.31), so the demos
+# pull to 1 cm short of the stop
+PULL_OPENING = 0.34
 #: The wrist roll the open-drawer tuck passes its waypoints with. Without it the tuck that ends
 #: open_drawer and the unfold that starts pick_from_drawer run the same joint path in front of
 #: the same open drawer in opposite directions, and a policy reading positions cannot tell them
@@ -559,6 +562,7 @@ class OpenDrawerExpert(ManipulationExpert):
     def build_stages(self, env):
         cab = env.unwrapped.layout.cabinet
         axis_yaw = wrap_angle(cab.yaw + np.pi)
+        stand_yaw = wrap_angle(axis_yaw + self.stand_yaw_offset())  # the base's; the gripper keeps axis_yaw
 
         def handle(env):
             return env.unwrapped.handle_world()
@@ -580,7 +584,7 @@ class OpenDrawerExpert(ManipulationExpert):
             ahead = ahead_of_base(env)
             for reach in (handle_reach(h[2]), 0.70, 0.66, 0.62, 0.58):
                 q = _full_qpos(env)  # the base where the approach leaves it: squared up, moved along the axis
-                q[u._base_idx.numpy()] = [*(b[:2] + axis * float(np.clip(ahead - reach, -0.2, 0.2))), axis_yaw]
+                q[u._base_idx.numpy()] = [*(b[:2] + axis * float(np.clip(ahead - reach, -0.2, 0.2))), stand_yaw]
                 for pitch in (0.0, 0.35, 0.7, 0.9):
                     rot = forward_rotation(axis_yaw, pitch)
                     grasp = h - rot[:, 0] * 0.01
@@ -628,7 +632,7 @@ class OpenDrawerExpert(ManipulationExpert):
 
         return [
             chooser,
-            Approach("square up, set distance", yaw_fn=lambda env: axis_yaw, distance_fn=dist, arm_stages=_untuck(),
+            Approach("square up, set distance", yaw_fn=lambda env: stand_yaw, distance_fn=dist, arm_stages=_untuck(),
                      yaw_tol=0.006),
             planner,
             # the handle grasp flexes the wrist the other way (~3.3 rad of wrist travel, ~110 steps)
