@@ -85,22 +85,6 @@ def test_pre_pose_offset_lies_across_the_axis_within_its_radius_and_is_seeded():
     assert none.speed == _speed_after_reset(NoiseConfig(approach_offset=0.08), 2, 3)
 
 
-def test_stand_yaw_offset_lies_within_its_half_width_and_is_seeded():
-    offsets = []
-    for s in range(20):
-        ex = _Still(NoiseConfig(stand_yaw=0.12), seed=2)
-        ex.reset(None, seed=s)
-        again = _Still(NoiseConfig(stand_yaw=0.12), seed=2)
-        again.reset(None, seed=s)
-        assert abs(ex.stand_yaw_offset()) <= 0.12 and again.stand_yaw_offset() == ex.stand_yaw_offset()
-        offsets.append(ex.stand_yaw_offset())
-    assert min(offsets) < -0.05 and max(offsets) > 0.05  # both sides of the axis, not one fixed turn
-    none = _Still(NoiseConfig(), seed=2)
-    none.reset(None, seed=3)
-    assert none.stand_yaw_offset() == 0.0
-    assert none.speed == _speed_after_reset(NoiseConfig(stand_yaw=0.12), 2, 3)  # its own stream
-
-
 def _speed_after_reset(noise, seed, episode_seed):
     ex = _Still(noise, seed=seed)
     ex.reset(None, seed=episode_seed)

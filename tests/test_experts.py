@@ -175,30 +175,3 @@ def test_open_drawer_expert_squares_up_while_the_arm_unfolds(env):
         assert np.sign(omega) == np.sign(err) and abs(omega * OMEGA_SCALE) > 0.9 * min(3 * abs(err), 1.2 * ex.speed) - 1e-3
     assert max(arm_moves[:5]) > 0.1, "the arm unfolds while the base still turns"
     assert abs(wrap_angle(axis_yaw - u.base_pose()[2])) < 0.01
-
-
-def test_open_drawer_expert_squares_up_to_its_stand_yaw_and_still_opens_the_drawer(env):
-    """With ``stand_yaw`` the base squares up off the drawer axis by the episode's offset, the
-    grasp keeps the gripper along the axis, and the drawer still opens."""
-    from workbench.action_spec import wrap_angle
-
-    env.reset(seed=1003, options={"layout_seed": 3, "episode": "open_drawer"})
-    u = env.unwrapped
-    axis_yaw = wrap_angle(u.layout.cabinet.yaw + np.pi)
-    ex = E.make_expert("open_drawer", dataclasses.replace(E.NoiseConfig.diverse(), stand_yaw=0.12), seed=3)
-    for s in range(20):  # an episode whose offset is well above the squaring-up tolerance
-        ex.reset(env, seed=s)
-        if abs(ex.stand_yaw_offset()) > 0.06:
-            break
-    info, planned_yaw = {}, None
-    for _ in range(900):
-        if ex.stages[min(ex.index, len(ex.stages) - 1)].name == "plan handle grasp" and planned_yaw is None:
-            planned_yaw = u.base_pose()[2]
-        _, _, _, _, info = env.step(ex.act(env))
-        if ex.done or ex.failed:
-            break
-    assert planned_yaw is not None
-    assert abs(wrap_angle(planned_yaw - axis_yaw - ex.stand_yaw_offset())) < 0.01, (planned_yaw, axis_yaw)
-    heading = np.arctan2(ex.grasp_rotation[1, 0], ex.grasp_rotation[0, 0])  # the gripper's, not the base's
-    assert abs(wrap_angle(heading - axis_yaw)) < 1e-6
-    assert ex.done and bool(info["success"][0]), ex.stage_log

@@ -45,10 +45,6 @@ class CollectArgs:
     approach_offset: Optional[float] = None
     """Radius (m) of a per-episode offset of the manipulation experts' pre-poses across the approach
     axis, so the demos' final approaches start off-axis (default: the preset's, 0; measured: no gain)."""
-    stand_yaw: Optional[float] = None
-    """Half-width (rad) of a per-episode offset of the yaw the open-drawer expert squares its base up
-    to, so the demos' arm reaches the handle from a base turned off the drawer axis, as the learned
-    policy's is (default: the preset's)."""
     seed: int = 0
     """Expert noise seed."""
 
@@ -74,14 +70,11 @@ def run(args: CollectArgs) -> None:
     approach_offset = preset["approach_offset"] if args.approach_offset is None else args.approach_offset
     if not 0.0 <= approach_offset <= 0.2:
         raise ValueError(f"--approach-offset must be in [0, 0.2] m, got {approach_offset}")
-    stand_yaw = preset["stand_yaw"] if args.stand_yaw is None else args.stand_yaw
-    if not 0.0 <= stand_yaw <= 0.3:
-        raise ValueError(f"--stand-yaw must be in [0, 0.3] rad, got {stand_yaw}")
     cfg = CollectConfig(run_dir=args.run_dir, modes=modes, per_mode=args.per_mode or preset["per_mode"],
                         num_layouts=args.num_layouts or preset["num_layouts"], shard_size=preset["shard_size"],
                         workers=args.workers, resume=args.resume, full_task=args.full_task,
                         grasp_mode=args.grasp_mode, depth_resolution=args.depth_resolution, noise=args.noise,
                         seed=args.seed, depth=preset["depth"] if args.depth is None else args.depth, perturb=perturb,
-                        approach_offset=approach_offset, stand_yaw=stand_yaw)
+                        approach_offset=approach_offset)
     path = collect(cfg)
     print(f"wrote {path}")

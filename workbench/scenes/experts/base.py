@@ -61,10 +61,6 @@ class NoiseConfig:
     and the pose above the place target) across their approach axis: the final straight-line
     approach then starts off-axis and closes the gap, which the learned policy must do where its
     own pre-pose lands off (see :meth:`ExpertBase.pre_pose_offset`)."""
-    stand_yaw: float = 0.0
-    """Half-width (rad) of a per-episode uniform offset of the yaw the open-drawer expert squares its
-    base up to, off the drawer axis; the grasp keeps the gripper along the axis, so the arm reaches
-    the handle from a turned base (see :meth:`ExpertBase.stand_yaw_offset`)."""
 
     @classmethod
     def diverse(cls) -> "NoiseConfig":
@@ -138,8 +134,6 @@ class ExpertBase:
         offset_rng = np.random.default_rng([11, self.seed, int(seed or 0)])
         self._pre_radius = float(offset_rng.uniform(0.0, self.noise.approach_offset))
         self._pre_direction = offset_rng.normal(size=3)
-        yaw_rng = np.random.default_rng([13, self.seed, int(seed or 0)])  # and the stand yaw its own
-        self._stand_yaw = float(yaw_rng.uniform(-self.noise.stand_yaw, self.noise.stand_yaw))
         self.label = None
         lo, hi = self.noise.speed_range
         self.speed = float(self.rng.uniform(lo, hi))
@@ -151,16 +145,6 @@ class ExpertBase:
         raise NotImplementedError
 
     # ------------------------------------------------------------------ helpers
-    def stand_yaw_offset(self) -> float:
-        """This episode's offset (rad) of the base's stand yaw off the axis the expert squares up to.
-
-        Why: the six-mode policy squares its base up to the drawer 0.03-0.15 rad off the axis
-        (traced on the failed open-drawer starts: its turn follows the demos' turn profile, not the
-        yaw still to turn), and its arm then runs the joint path the demos ran from a squared base,
-        so the hand ends ~5 cm beside the handle, against the handle's end, and closes there. Demos
-        from a turned base show the arm reaching the handle from there."""
-        return self._stand_yaw
-
     def pre_pose_offset(self, axis: np.ndarray) -> np.ndarray:
         """This episode's pre-pose offset (m, world frame) across the approach ``axis``.
 

@@ -562,7 +562,6 @@ class OpenDrawerExpert(ManipulationExpert):
     def build_stages(self, env):
         cab = env.unwrapped.layout.cabinet
         axis_yaw = wrap_angle(cab.yaw + np.pi)
-        stand_yaw = wrap_angle(axis_yaw + self.stand_yaw_offset())  # the base's; the gripper keeps axis_yaw
 
         def handle(env):
             return env.unwrapped.handle_world()
@@ -584,7 +583,7 @@ class OpenDrawerExpert(ManipulationExpert):
             ahead = ahead_of_base(env)
             for reach in (handle_reach(h[2]), 0.70, 0.66, 0.62, 0.58):
                 q = _full_qpos(env)  # the base where the approach leaves it: squared up, moved along the axis
-                q[u._base_idx.numpy()] = [*(b[:2] + axis * float(np.clip(ahead - reach, -0.2, 0.2))), stand_yaw]
+                q[u._base_idx.numpy()] = [*(b[:2] + axis * float(np.clip(ahead - reach, -0.2, 0.2))), axis_yaw]
                 for pitch in (0.0, 0.35, 0.7, 0.9):
                     rot = forward_rotation(axis_yaw, pitch)
                     grasp = h - rot[:, 0] * 0.01
@@ -632,7 +631,7 @@ class OpenDrawerExpert(ManipulationExpert):
 
         return [
             chooser,
-            Approach("square up, set distance", yaw_fn=lambda env: stand_yaw, distance_fn=dist, arm_stages=_untuck(),
+            Approach("square up, set distance", yaw_fn=lambda env: axis_yaw, distance_fn=dist, arm_stages=_untuck(),
                      yaw_tol=0.006),
             planner,
             # the handle grasp flexes the wrist the other way (~3.3 rad of wrist travel, ~110 steps)
