@@ -94,7 +94,10 @@ class FlowPolicyConfig:
     up to ~0.001-0.007; at 3.14 rad/s an action unit that bias turned the base 0.025 rad over an
     open-drawer pregrasp (traced), and the hand reached the handle 5 cm across it. The experts'
     smallest commands of any weight are above it (the squaring-up P-controls stop at 0.0057 for
-    omega and 0.008 for v; the labels below 0.004 are their last few steps). 0: off."""
+    omega and 0.008 for v; the labels below 0.004 are their last few steps). Measured on one policy
+    and the same 50 held-out open-drawer starts: the drift of the traced start went (yaw held at
+    0.032 rad through the pregrasp instead of drifting to 0.056), the successes did not move (37
+    with it, 38 without): what the turn leaves before the arm moves is the larger error. 0: off."""
     gripper_per_chunk: bool = True
     """Sampled chunks switch the gripper at most once, at the step the sampled signs place it
     (``model.one_gripper_command``): a lone sampled flip would open the hand mid-carry and drop the
