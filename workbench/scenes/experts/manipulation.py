@@ -540,7 +540,8 @@ def handle_reach(height: float) -> float:
 
 # pull until the drawer is this far open (OPEN_MIN = 0.28, travel 0.35): the learned policy lets go
 # 3-10 cm before the demos do (misses released at 0.21-0.28 m against the demos' 0.31), so the demos
-# pull to 1 cm short of the stop
+# pull to 1 cm short of the stop. Measured (results/skills, eighth run, 50 held-out starts): early
+# releases 4 with the pull to 0.31, 2 and 0 in the two trainings on demos pulled to 0.34
 PULL_OPENING = 0.34
 #: The wrist roll the open-drawer tuck passes its waypoints with. Without it the tuck that ends
 #: open_drawer and the unfold that starts pick_from_drawer run the same joint path in front of
