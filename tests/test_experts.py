@@ -175,3 +175,48 @@ def test_open_drawer_expert_squares_up_while_the_arm_unfolds(env):
         assert np.sign(omega) == np.sign(err) and abs(omega * OMEGA_SCALE) > 0.9 * min(3 * abs(err), 1.2 * ex.speed) - 1e-3
     assert max(arm_moves[:5]) > 0.1, "the arm unfolds while the base still turns"
     assert abs(wrap_angle(axis_yaw - u.base_pose()[2])) < 0.01
+
+
+@pytest.mark.parametrize("mode,stage,next_stage", [("open_drawer", "pregrasp", "reach handle"),
+                                                   ("place", "above target", "lower")])
+def test_base_comes_back_to_its_mark_under_the_moving_arm(env, mode, stage, next_stage):
+    """Through the arm stage the base holds its mark (the cabinet axis; facing the place target
+    at the reach distance): bursts push it off while the arm moves, every label brings it back
+    (the P-control of the yaw error, and of the distance for place), and the next stage starts
+    with the base on its mark again."""
+    from workbench.action_spec import OMEGA_SCALE, V_SCALE, wrap_angle
+    from workbench.scenes.experts.manipulation import REACH
+
+    env.reset(seed=1003, options={"layout_seed": 3, "episode": mode})
+    u = env.unwrapped
+
+    def errors():  # (yaw error, distance error) of the base against its mark
+        b = u.base_pose()
+        if mode == "open_drawer":
+            return wrap_angle(u.layout.cabinet.yaw + np.pi - b[2]), 0.0
+        t = u.target_world()
+        return (wrap_angle(np.arctan2(t[1] - b[1], t[0] - b[0]) - b[2]),
+                float(np.linalg.norm(t[:2] - b[:2])) - REACH)
+
+    noise = E.NoiseConfig(perturb_std=0.3, perturb_rate=0.1, hold_turn_scale=0.5)
+    ex = E.make_expert(mode, noise, seed=3)
+    ex.reset(env, seed=3)
+    held, pushed = [], 0
+    while ex.stages[ex.index].name != next_stage:
+        err, rem = errors()
+        holding = ex.stages[ex.index].name == stage
+        a = ex.act(env)
+        if holding:
+            pushed += abs(a[1] - ex.label[1]) > 1e-6
+            if abs(err) > 0.006:
+                held.append((err, ex.label[1], rem, ex.label[0]))
+        env.step(a)
+        assert not ex.failed and ex.steps < 600, ex.stage_log
+    assert pushed > 0, "the turn rate is perturbed while the arm moves"
+    assert len(held) > 3, "the bursts should turn the base off its mark"
+    for err, omega, rem, v in held:
+        assert np.sign(omega) == np.sign(err) and abs(omega * OMEGA_SCALE) > 0.9 * min(3 * abs(err), 1.2 * ex.speed) - 1e-3
+        if mode == "place" and abs(rem) > 0.004:
+            assert np.sign(v) == np.sign(rem) and abs(v * V_SCALE) > 0.9 * min(2 * abs(rem), 0.3 * ex.speed) - 1e-3
+    err, rem = errors()
+    assert abs(err) < 0.01 and abs(rem) < 0.01

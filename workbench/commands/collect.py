@@ -45,6 +45,9 @@ class CollectArgs:
     approach_offset: Optional[float] = None
     """Radius (m) of a per-episode offset of the manipulation experts' pre-poses across the approach
     axis, so the demos' final approaches start off-axis (default: the preset's, 0; measured: no gain)."""
+    hold_turn_scale: Optional[float] = None
+    """Fraction of the DART burst on the turn rate while the open-drawer base holds its yaw under the
+    moving arm (the pregrasp), so the demos turn the base back there (default: the preset's)."""
     seed: int = 0
     """Expert noise seed."""
 
@@ -70,11 +73,14 @@ def run(args: CollectArgs) -> None:
     approach_offset = preset["approach_offset"] if args.approach_offset is None else args.approach_offset
     if not 0.0 <= approach_offset <= 0.2:
         raise ValueError(f"--approach-offset must be in [0, 0.2] m, got {approach_offset}")
+    hold_turn_scale = preset["hold_turn_scale"] if args.hold_turn_scale is None else args.hold_turn_scale
+    if not 0.0 <= hold_turn_scale <= 1.0:
+        raise ValueError(f"--hold-turn-scale must be in [0, 1], got {hold_turn_scale}")
     cfg = CollectConfig(run_dir=args.run_dir, modes=modes, per_mode=args.per_mode or preset["per_mode"],
                         num_layouts=args.num_layouts or preset["num_layouts"], shard_size=preset["shard_size"],
                         workers=args.workers, resume=args.resume, full_task=args.full_task,
                         grasp_mode=args.grasp_mode, depth_resolution=args.depth_resolution, noise=args.noise,
                         seed=args.seed, depth=preset["depth"] if args.depth is None else args.depth, perturb=perturb,
-                        approach_offset=approach_offset)
+                        approach_offset=approach_offset, hold_turn_scale=hold_turn_scale)
     path = collect(cfg)
     print(f"wrote {path}")

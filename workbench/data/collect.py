@@ -55,10 +55,10 @@ SCALES = {
     # 10, 15, 19, 13 of 20 (nav_to_pick .. place) against 17, 15, 13, 15, 18, 17 without: no mode
     # gained, and the failed open-drawer starts were the same ones, the hand again 5-7 cm across
     # the axis (the cause is the base's yaw off the drawer axis, not the demos' approach)
-    "smoke": dict(per_mode=2, num_layouts=2, shard_size=1, depth=True, perturb=0.3, approach_offset=0.0),
+    "smoke": dict(per_mode=2, num_layouts=2, shard_size=1, depth=True, perturb=0.3, approach_offset=0.0, hold_turn_scale=0.15),
     # state only (the cpu policies read no images, see the README); ~1.5-3 s a demo per worker
-    "cpu": dict(per_mode=100, num_layouts=50, shard_size=5, depth=False, perturb=0.3, approach_offset=0.0),
-    "paper": dict(per_mode=6400, num_layouts=1000, shard_size=20, depth=True, perturb=0.3, approach_offset=0.0),
+    "cpu": dict(per_mode=100, num_layouts=50, shard_size=5, depth=False, perturb=0.3, approach_offset=0.0, hold_turn_scale=0.15),
+    "paper": dict(per_mode=6400, num_layouts=1000, shard_size=20, depth=True, perturb=0.3, approach_offset=0.0, hold_turn_scale=0.15),
 }
 
 
@@ -80,6 +80,7 @@ class CollectConfig:
     depth: bool = True
     perturb: float = 0.0  # DART perturbation std of the executed actions (experts/base.py NoiseConfig)
     approach_offset: float = 0.0  # m: radius of the manipulation pre-pose offsets (NoiseConfig)
+    hold_turn_scale: float = 0.0  # fraction of the turn-rate burst while the base holds its yaw (NoiseConfig)
 
 
 @dataclass
@@ -130,7 +131,8 @@ def _policy(kind: str, cfg: dict, seed: int):
 
     noise = NoiseConfig.diverse() if cfg["noise"] else NoiseConfig()
     noise = replace(noise, perturb_std=float(cfg.get("perturb", 0.0)),
-                    approach_offset=float(cfg.get("approach_offset", 0.0)))
+                    approach_offset=float(cfg.get("approach_offset", 0.0)),
+                    hold_turn_scale=float(cfg.get("hold_turn_scale", 0.0)))
     if kind in TASK_PLANS:
         return OracleComposition(TASK_PLANS[kind], noise=noise, seed=seed)
     return make_expert(kind, noise, seed)

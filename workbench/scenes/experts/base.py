@@ -62,6 +62,11 @@ class NoiseConfig:
     approach then starts off-axis and closes the gap, which the learned policy must do where its
     own pre-pose lands off (see :meth:`ExpertBase.pre_pose_offset`)."""
 
+    hold_turn_scale: float = 0.0
+    """Fraction of a burst's base offsets applied while the base holds its pose through an arm
+    stage (:class:`~workbench.scenes.experts.manipulation.HoldBase`): the base's own bursts
+    (``perturb_std`` 0.3, ~0.28 rad in 6 steps) would swing a reaching hand 20 cm."""
+
     @classmethod
     def diverse(cls) -> "NoiseConfig":
         """The collection default: small noise that keeps the experts' success rates."""
@@ -160,10 +165,13 @@ class ExpertBase:
         n = float(np.linalg.norm(d))
         return np.zeros(3) if n < 1e-9 or self._pre_radius == 0.0 else d / n * self._pre_radius
 
-    def noisy(self, action: np.ndarray, base_moving: bool, arm_moving: bool, turning: bool = False) -> np.ndarray:
+    def noisy(self, action: np.ndarray, base_moving: bool, arm_moving: bool, turning: bool = False,
+              hold_channels: tuple[int, ...] = ()) -> np.ndarray:
         """The action to execute: ``action`` plus the diversity noise and the perturbation on the
         channels that move (``turning``: the base turns in place, so only its turn rate is
-        perturbed). ``self.label`` becomes the clean ``action`` (the imitation target)."""
+        perturbed; ``hold_channels``: base channels that hold the base's pose under a moving arm,
+        which get ``hold_turn_scale`` of the burst). ``self.label`` becomes the clean ``action`` (the
+        imitation target)."""
         self.label = np.clip(action, -1.0, 1.0).astype(np.float32)
         a = action.copy()
         n = self.noise
@@ -181,6 +189,9 @@ class ExpertBase:
                 active[0:2], active[2:9] = base_moving, arm_moving  # the gripper channel: never
                 active[1] |= turning
                 a = a + np.where(active, self._offset, 0.0)
+                for ch in hold_channels:
+                    if not active[ch]:
+                        a[ch] += n.hold_turn_scale * self._offset[ch]
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
     def arm_step(self, q: np.ndarray, goal: np.ndarray, max_speed: float = 1.0) -> np.ndarray:

@@ -267,6 +267,54 @@ class ArmTo(Stage):
         return dict(arm=arm, arm_moving=True), False
 
 
+@dataclass
+class HoldBase(Stage):
+    """Run ``inner`` (an arm stage) while the base keeps closing its own errors: the yaw to
+    ``yaw_fn(env)`` and, with ``distance_fn``, the distance still to drive along the heading,
+    each the P-control of :class:`Approach`; finished once ``inner`` has and the base is within
+    ``yaw_tol`` / ``dist_tol``. ``perturbed``: the held base channels get the DART bursts (scaled
+    by ``NoiseConfig.hold_turn_scale``) while the arm moves, so the demos hold states with the
+    base off during the arm's move and the labels that bring it back.
+
+    Why: after the approach the base stood still (labels exactly 0) and the arm ran a joint path
+    planned from a base on its mark. The learned approach ends off it, and the learned arm runs
+    the demos' path relative to the base: open_drawer's hand stops 5-11 cm beside the handle at
+    0.03-0.14 rad of yaw off the drawer axis; place releases the object where the demos' base
+    would have put it, offset by -0.6 m x the yaw off the target's heading across and by 0.56 m
+    minus the distance to the target along (50 held-out starts, results/skills, eighth run)."""
+
+    inner: Stage = None
+    yaw_fn: Callable = None
+    distance_fn: Callable = None
+    yaw_tol: float = 0.006
+    dist_tol: float = 0.004
+    max_speed: float = 0.3
+    perturbed: bool = False
+
+    def __post_init__(self):
+        self.max_steps = self.inner.max_steps + 60
+
+    def start(self, env, ex):
+        self.inner.steps = 0
+        self._inner_done = False
+        return self.inner.start(env, ex)
+
+    def step(self, env, ex):
+        err = wrap_angle(float(self.yaw_fn(env)) - env.unwrapped.base_pose()[2])
+        rem = 0.0 if self.distance_fn is None else float(self.distance_fn(env))
+        out = dict(arm=np.zeros(7), arm_moving=False)
+        if not self._inner_done:
+            self.inner.steps += 1
+            out, self._inner_done = self.inner.step(env, ex)
+            out = dict(out)
+        turning, driving = abs(err) >= self.yaw_tol, abs(rem) >= self.dist_tol
+        out["omega"] = float(np.clip(3.0 * err, -1.2 * ex.speed, 1.2 * ex.speed)) if turning else 0.0
+        out["v"] = float(np.clip(2.0 * rem, -self.max_speed * ex.speed, self.max_speed * ex.speed)) if driving else 0.0
+        if self.perturbed and not self._inner_done:
+            out["hold_channels"] = (1,) if self.distance_fn is None else (0, 1)
+        return out, self._inner_done and not (turning or driving)
+
+
 class ManipulationExpert(ExpertBase):
     """Runs its stage list; ``done`` after the last stage, ``failed`` if a stage cannot start
     (no IK solution) or runs past its step budget."""
@@ -317,7 +365,8 @@ class ManipulationExpert(ExpertBase):
             self.gripper = out["gripper"]
         arm = out.get("arm", hold)
         action = compose_action(out.get("v", 0.0), out.get("omega", 0.0), arm, self.gripper)
-        action = self.noisy(action, base_moving=out.get("base_moving", False), arm_moving=out.get("arm_moving", False))
+        action = self.noisy(action, base_moving=out.get("base_moving", False), arm_moving=out.get("arm_moving", False),
+                            hold_channels=out.get("hold_channels", ()))
         if finished:
             self._advance(env)
         elif st.steps >= st.max_steps:
@@ -636,7 +685,9 @@ class OpenDrawerExpert(ManipulationExpert):
                      yaw_tol=0.006),
             planner,
             # the handle grasp flexes the wrist the other way (~3.3 rad of wrist travel, ~110 steps)
-            ArmTo("pregrasp", target_fn=_offset_pre(_along_approach(-PREGRASP)), max_speed=1.0, tol=0.02, max_steps=170),
+            HoldBase("pregrasp", inner=ArmTo("pregrasp", target_fn=_offset_pre(_along_approach(-PREGRASP)), max_speed=1.0,
+                                             tol=0.02, max_steps=170),
+                    yaw_fn=lambda env: axis_yaw, perturbed=True),
             ArmTo("reach handle", target_fn=_along_approach(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
             Gripper("close", command=GRIPPER_CLOSE, hold=6),
             BackOut("pull", until_fn=lambda env: env.unwrapped.drawer_opening() >= PULL_OPENING, max_steps=200),
@@ -688,8 +739,9 @@ class PlaceExpert(ManipulationExpert):
                      arm_stages=_untuck()),
             planner,
             # lowered straight down: the offset lies in the horizontal plane
-            ArmTo("above target", target_fn=_offset_pre(_lift(0.10), lambda ex: np.array([0.0, 0.0, 1.0])),
-                  max_speed=0.6, tol=0.02),
+            HoldBase("above target", inner=ArmTo("above target", max_speed=0.6, tol=0.02,
+                                                 target_fn=_offset_pre(_lift(0.10), lambda ex: np.array([0.0, 0.0, 1.0]))),
+                     yaw_fn=_face(tgt), distance_fn=_approach_distance(tgt, self.reach, 0.12), perturbed=True),
             ArmTo("lower", target_fn=_lift(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
             Gripper("release", command=GRIPPER_OPEN, hold=8),
             *_retreat_and_tuck(lift=0.12),
