@@ -29,11 +29,13 @@ BUSY = "while 1: pass"
 
 # ------------------------------------------------------------------ workloads (run in a child)
 def _cpu_policy(episodes: int, length: int):
-    """The cpu-scale policy (state + scan, random weights) under the thread policy, with random
-    episodes in the observation spec and their sample index."""
+    """The cpu-scale policy (train-policy's ``cpu`` preset: width 256, two denoiser blocks, state +
+    scan; random weights) under the thread policy, with random episodes in the observation spec
+    and their sample index."""
     import torch
 
     from workbench import threads
+    from workbench.commands.train_policy import SCALE_INPUTS, SCALES
     from workbench.data.samples import build_sample_index
     from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig
     from workbench.obs_spec import INPUT_SETS
@@ -42,8 +44,8 @@ def _cpu_policy(episodes: int, length: int):
     from policy_latency import random_episodes
 
     threads.apply("benchmark", announce=False)
-    state_keys, depth_keys = INPUT_SETS["state+scan"]
-    cfg = FlowPolicyConfig(denoiser_layers=2, ffn_mult=4, state_keys=state_keys, depth_keys=depth_keys)
+    state_keys, depth_keys = INPUT_SETS[SCALE_INPUTS["cpu"]]
+    cfg = FlowPolicyConfig(**SCALES["cpu"][0], state_keys=state_keys, depth_keys=depth_keys)
     eps = random_episodes(episodes, length, cfg.depth_shape)
     torch.manual_seed(0)
     policy = FlowMatchingPolicy(cfg)
