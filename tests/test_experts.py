@@ -70,6 +70,26 @@ def test_manipulation_expert_succeeds_and_ends_tucked(env, mode, start):
     assert bool(info["success"][0]), f"{mode} start {start}: sub-task check failed"
 
 
+@pytest.mark.parametrize("mode,start", [("open_drawer", 3), ("pick_from_drawer", 0)])
+def test_both_drawer_experts_square_the_base_up_to_the_cabinet_axis_before_they_close(env, mode, start):
+    """open_drawer and pick_from_drawer start in front of the same cabinet: their bases turn the
+    same way (onto the drawer axis), so a six-mode policy cannot run one mode's turn in the other."""
+    from workbench.action_spec import wrap_angle
+
+    env.reset(seed=1000 + start, options={"layout_seed": start, "episode": mode})
+    u = env.unwrapped
+    axis_yaw = wrap_angle(u.layout.cabinet.yaw + np.pi)
+    ex = E.make_expert(mode, E.NoiseConfig.diverse(), seed=start)
+    ex.reset(env, seed=start)
+    for _ in range(600):
+        a = ex.act(env)
+        if a[9] < 0:  # the first close: the base has done its approach
+            break
+        env.step(a)
+    assert a[9] < 0, f"{mode} start {start}: the expert never closed the gripper"
+    assert abs(float(wrap_angle(u.base_pose()[2] - axis_yaw))) < 0.015
+
+
 def _max_norm_distance_to_path(q: np.ndarray, waypoints: list[np.ndarray], n: int = 200) -> np.ndarray:
     """(T,) max-norm joint distance of each arm pose in ``q`` (T, 7) to the joint polyline."""
     pts = np.concatenate([a + (b - a) * np.linspace(0, 1, n)[:, None] for a, b in zip(waypoints, waypoints[1:])])

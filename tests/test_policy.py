@@ -473,3 +473,43 @@ def test_base_commands_are_log_scaled_and_sampled_back_in_action_units():
     old_cfg = {k: v for k, v in tiny_config().to_dict().items() if k != "base_action_log"}
     assert FlowPolicyConfig.from_dict(old_cfg).base_action_log == 0.0
     assert FlowPolicyConfig.from_dict({**old_cfg, "base_action_log": 0.02}).base_action_log == 0.02
+
+
+def test_fourier_features_resolve_centimetres_far_from_zero_and_fade_out_metres_away(tmp_path):
+    from workbench.obs_spec import STATE_DIMS, STATE_KEYS
+
+    start = {k: sum(STATE_DIMS[j] for j in STATE_KEYS[:i]) for i, k in enumerate(STATE_KEYS)}
+    eps = synthetic_episodes(4)
+    for ep in eps:  # the target 0.5 m ahead in some steps, 3 m in others: a plain standardisation squeezes the first
+        steps = np.arange(len(ep.actions) + 1)
+        ep.obs["target_pos"][:, 0] = np.where(steps % 2, 3.0, 0.5 + 0.002 * steps).astype(np.float32)
+    waves = (0.04, 0.16)
+    policy = FlowMatchingPolicy(tiny_config(depth_keys=(), state_fourier=waves))
+    policy.fit_normalization(eps)
+    norm = policy.normalizer
+    n_dims = sum(1 for _ in norm.fourier_dims)
+    width = sum(STATE_DIMS[k] for k in STATE_KEYS)
+    assert norm.state_width == width + 2 * len(waves) * n_dims and n_dims == 33
+    obs = {k: torch.as_tensor(eps[0].obs[k][:1]) for k in STATE_KEYS}
+
+    def state_at(x):
+        o = dict(obs, target_pos=torch.tensor([[x, 0.0, 0.7]]))
+        return norm.normalize_obs(o)["state"][0]
+
+    col = start["target_pos"]
+    near, moved = state_at(0.50), state_at(0.51)
+    assert abs(float(moved[col] - near[col])) < 0.05  # the standardised value barely moves for a centimetre
+    assert float((moved[width:] - near[width:]).abs().max()) > 0.5  # the 4 cm wave turns by a quarter
+    assert float(state_at(3.0)[width:].abs().max()) <= 1.0  # bounded everywhere
+    far = state_at(4.0)[width:].reshape(n_dims, 2 * len(waves))
+    target_row = list(map(int, norm.fourier_dims)).index(col)
+    assert float(far[target_row].abs().max()) < 1e-3  # metres away: only the standardised direction is left
+    # the policy trains, saves and loads with them; an old config loads without them
+    save_policy_checkpoint(tmp_path / "policy", policy, step=0)
+    loaded = FlowMatchingPolicy.from_checkpoint(tmp_path)
+    assert loaded.config.state_fourier == waves
+    torch.testing.assert_close(loaded.normalizer.normalize_obs(obs)["state"], norm.normalize_obs(obs)["state"])
+    old = {k: v for k, v in tiny_config().to_dict().items() if k != "state_fourier"}
+    assert FlowPolicyConfig.from_dict(old).state_fourier == ()
+    with pytest.raises(ValueError, match="state_fourier"):
+        tiny_config(state_fourier=(0.0,))

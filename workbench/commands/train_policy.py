@@ -41,7 +41,7 @@ SCALES: dict[str, tuple[dict, dict]] = {
 SCALE_INPUTS = {"smoke": "state+scan+depth", "cpu": "state+scan", "paper": "state+scan+depth"}
 _POLICY_FLAGS = ("context", "horizon", "stride", "d_model", "num_heads", "condition_layers", "denoiser_layers", "ffn_mult",
                  "integration_steps", "integrator", "depth_max_m", "position_log_m", "log_angles",
-                 "base_action_log")
+                 "base_action_log", "state_fourier")
 _TRAIN_FLAGS = ("steps", "batch_size", "lr", "ema_decay", "checkpoint_every", "log_every", "val_fraction")
 
 
@@ -108,6 +108,9 @@ class TrainPolicyArgs:
     base_action_log: Optional[float] = None
     """The base commands (v, omega) are log-scaled beyond this many action units before normalisation
     (default 0: off; 0.02 measured neutral)."""
+    state_fourier: Optional[tuple[float, ...]] = None
+    """Wavelengths of the windowed sinusoids of the state's position and yaw dimensions (default:
+    the preset's; see FlowPolicyConfig.state_fourier)."""
     max_episodes: Optional[int] = None
     """Train on the first N episodes of the dataset only."""
     threads: Optional[int] = None

@@ -31,6 +31,8 @@ in its ``state_dict`` and therefore inside its checkpoint.
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import asdict, dataclass
 from typing import Literal, Sequence
 
@@ -178,7 +180,8 @@ class Normalizer(nn.Module):
 
     def __init__(self, depth_keys: Sequence[str] = DEPTH_KEYS, state_keys: Sequence[str] = STATE_KEYS,
                  action_dim: int = ACTION_DIM, depth_max_m: float = 10.0, position_log_m: float = 0.0,
-                 log_angles: bool = False, base_action_log: float = 0.0):
+                 log_angles: bool = False, base_action_log: float = 0.0,
+                 state_fourier: Sequence[float] = (), fourier_window_m: float = 1.5):
         super().__init__()
         self.depth_keys = tuple(depth_keys)
         self.state_keys = tuple(state_keys)
@@ -194,6 +197,13 @@ class Normalizer(nn.Module):
         # derived from the keys, so not saved: checkpoints from before the log scaling load unchanged
         self.register_buffer("position_mask", torch.as_tensor(log_scaled_mask(self.state_keys, self.log_angles)),
                              persistent=False)
+        self.state_fourier = tuple(float(w) for w in state_fourier)
+        self.fourier_window_m = float(fourier_window_m)
+        fourier_mask = torch.as_tensor(log_scaled_mask(self.state_keys, angles=True))
+        self.register_buffer("fourier_dims", torch.nonzero(fourier_mask).flatten(), persistent=False)
+        self.register_buffer("fourier_freqs", 2 * math.pi / torch.as_tensor(self.state_fourier or (1.0,)),
+                             persistent=False)
+        self.state_width = state_width + 2 * len(self.state_fourier) * int(fourier_mask.sum())
         self.register_buffer("state_shift", torch.zeros(state_width))
         self.register_buffer("state_scale", torch.ones(state_width))
         self.register_buffer("action_shift", torch.zeros(action_dim))
@@ -226,14 +236,32 @@ class Normalizer(nn.Module):
     def normalize_obs(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """Raw obs (each (B, C, ...)) -> ``{"state": (B, C, STATE_DIM), depth key: (B, C, H, W)}``
         normalised."""
-        state = concat_state(obs, self.state_keys)
+        state = raw = concat_state(obs, self.state_keys)
         if self.position_log_m > 0:
             state = torch.where(self.position_mask, signed_log(state, self.position_log_m), state)
-        out = {"state": (state - self.state_shift) / self.state_scale}
+        normalized = (state - self.state_shift) / self.state_scale
+        if self.state_fourier:
+            normalized = torch.cat([normalized, self.fourier_features(raw)], dim=-1)
+        out = {"state": normalized}
         for i, key in enumerate(self.depth_keys):
             depth = obs[key].to(torch.float32).clamp(0.0, self.depth_max_m)
             out[key] = (depth - self.depth_shift[i]) / self.depth_scale[i]
         return out
+
+    def fourier_features(self, state: torch.Tensor) -> torch.Tensor:
+        """Raw state (..., S) -> ``sin`` and ``cos`` of ``2 pi x / wavelength`` of every position
+        and yaw-sine dimension ``x`` (``obs_spec.log_scaled_mask``) at every wavelength of
+        ``state_fourier``, each times ``exp(-(x / fourier_window_m)^2)``. Why: the six modes share
+        one standardisation, set by navigation, which squeezes what one mode varies in (measured on
+        the cpu demos, std over all modes / std in the mode: the drawer's yaw sine 7.6x and the
+        handle's lateral offset 6.1x in open_drawer; the target's distance ahead 122x in place), so a
+        few centimetres or milliradians reach the network as a few hundredths of a unit. A sinusoid
+        of a fixed wavelength resolves them wherever they sit, with no labels; the window fades the
+        fine waves out where a thing is metres away and only its direction matters."""
+        x = state[..., self.fourier_dims]
+        window = torch.exp(-(x / self.fourier_window_m) ** 2).unsqueeze(-1)
+        phase = x.unsqueeze(-1) * self.fourier_freqs
+        return torch.cat([torch.sin(phase) * window, torch.cos(phase) * window], dim=-1).flatten(-2)
 
     def normalize_actions(self, actions: torch.Tensor) -> torch.Tensor:
         if self.base_action_log > 0:

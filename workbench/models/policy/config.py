@@ -88,6 +88,17 @@ class FlowPolicyConfig:
     0.02 (results/skills, fifth run): the turn's error there fell by a fifth (0.026 -> 0.021 action
     units), the held-out success did not move (110 against 108 of 120 in training layouts, 105
     against 110 in unseen ones), so the presets keep it off."""
+    state_fourier: tuple[float, ...] = ()
+    """Wavelengths (metres; radians for the yaw sines): the position and yaw dimensions of the
+    state also enter as windowed sinusoids of these wavelengths
+    (``normalization.Normalizer.fourier_features``), so the centimetres one mode varies in are not
+    lost in a standardisation set by the navigation modes' metres. Empty: off, in every preset:
+    measured with (0.04, 0.08, 0.16, 0.32) on the ninth run's demos (cpu preset otherwise, 50
+    held-out starts, ``single``), open_drawer 19/50 against 34, place 42 against 41, validation
+    loss 0.0721 against 0.0625 (train 0.0477 against 0.0503): the fine waves fit the demos
+    closer and generalise worse (results/skills, tenth run)."""
+    fourier_window_m: float = 1.5
+    """The sinusoids of a dimension fade as ``exp(-(x / this)^2)``."""
     base_deadband: float = 0.004
     """Sampled base commands (v, omega, action units) smaller than this become 0. Through every arm
     stage of the manipulation demos the base labels are exactly 0, which a sampled chunk meets only
@@ -109,6 +120,10 @@ class FlowPolicyConfig:
         self.state_keys = tuple(self.state_keys)
         state_dim(self.state_keys)  # one-line error for a key the observation spec does not have
         self.cnn_channels = tuple(self.cnn_channels)
+        self.state_fourier = tuple(float(w) for w in self.state_fourier)
+        if any(w <= 0 for w in self.state_fourier) or self.fourier_window_m <= 0:
+            raise ValueError(f"FlowPolicyConfig.state_fourier wavelengths and fourier_window_m must be > 0, "
+                             f"got {self.state_fourier} and {self.fourier_window_m}")
         for name in ("context", "horizon", "stride", "d_model", "num_heads", "denoiser_layers",
                      "integration_steps", "noise_samples_per_context", "ffn_mult"):
             if getattr(self, name) < 1:

@@ -41,7 +41,6 @@ from torch import nn
 
 from workbench.action_spec import BASE_ACTION_DIMS
 from workbench.data.episodes import ACTION_DIM, GRIPPER_INDEX, STATE_DIMS
-from workbench.obs_spec import state_dim
 from workbench.models import flow_matching
 from workbench.models.checkpoint import load_checkpoint, save_checkpoint
 from workbench.models.encoders import ObservationEncoder
@@ -256,9 +255,10 @@ class FlowMatchingPolicy(nn.Module):
         super().__init__()
         self.config = config = config or FlowPolicyConfig()
         d = config.d_model
-        self.normalizer = Normalizer(**config_options(config))
+        self.normalizer = Normalizer(**config_options(config), state_fourier=config.state_fourier,
+                                     fourier_window_m=config.fourier_window_m)
         self.encoder = ObservationEncoder(d, config.context, config.depth_shape, config.depth_keys,
-                                          state_dim=state_dim(config.state_keys), cnn_channels=config.cnn_channels,
+                                          state_dim=self.normalizer.state_width, cnn_channels=config.cnn_channels,
                                           dropout=config.dropout)
         self.condition = nn.ModuleList(ConditionBlock(d, config.num_heads, config.ffn_mult, config.dropout)
                                        for _ in range(config.condition_layers))

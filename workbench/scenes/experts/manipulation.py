@@ -556,15 +556,23 @@ class PickExpert(ManipulationExpert):
 
 
 class PickFromDrawerExpert(PickExpert):
-    """Pick the object from the open drawer: drive up to it (the start may be 0.35 m back),
-    grasp from above (pitched where the tray is low), lift clear of the drawer, tuck."""
+    """Pick the object from the open drawer: square up to the cabinet's axis and drive up to it
+    (the start may be 0.35 m back), grasp from above (pitched where the tray is low), lift clear of
+    the drawer, tuck.
+
+    Squared up to the axis, not facing the object, because open_drawer starts in front of the same
+    cabinet and squares up to the axis: where the base faced the object here, a six-mode policy ran
+    this mode's approach with the drawer still shut (measured on the ninth run's open-drawer misses,
+    7 traced: at the first close the hand is laterally nearer the object behind the drawer front
+    than the handle in all 7, the base faces the object in 3 of them; results/skills, tenth run)."""
 
     mode = "pick_from_drawer"
 
     def build_stages(self, env):
         obj = self.object_point
+        axis_yaw = wrap_angle(env.unwrapped.layout.cabinet.yaw + np.pi)
         return [
-            Approach("approach", yaw_fn=_face(obj), distance_fn=_approach_distance(obj, self.reach, 0.45),
+            Approach("approach", yaw_fn=lambda env: axis_yaw, distance_fn=_approach_distance(obj, self.reach, 0.45),
                      arm_stages=_untuck()),
             _GraspPlanner("plan grasp", obj),
             # the joint line from PRE_TUCK straight to the pregrasp sweeps the fingers through the
