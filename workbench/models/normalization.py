@@ -257,7 +257,8 @@ class Normalizer(nn.Module):
         handle's lateral offset 6.1x in open_drawer; the target's distance ahead 122x in place), so a
         few centimetres or milliradians reach the network as a few hundredths of a unit. A sinusoid
         of a fixed wavelength resolves them wherever they sit, with no labels; the window fades the
-        fine waves out where a thing is metres away and only its direction matters."""
+        fine waves out where a thing is metres away and only its direction matters. Measured
+        worse than without (``FlowPolicyConfig.state_fourier``), so off in every preset."""
         x = state[..., self.fourier_dims]
         window = torch.exp(-(x / self.fourier_window_m) ** 2).unsqueeze(-1)
         phase = x.unsqueeze(-1) * self.fourier_freqs

@@ -1,10 +1,14 @@
-"""open_drawer eval episodes: hand-handle distance and arm speed when the executed gripper first closes."""
+"""open_drawer eval episodes: hand-handle distance and arm speed when the executed gripper first closes.
+With --targets (after the starts), the line before each close gives the base-frame handle, object and
+tcp and the yaw off the drawer axis instead of the yaw and pick_goal (results/skills, tenth run)."""
 import sys, numpy as np, torch
 torch.set_num_threads(1)
 from workbench.runners.actors import build_actor, ActorOptions
 from workbench.scenes.make import make_env
-run, method = sys.argv[1], sys.argv[2]
-for j in map(int, sys.argv[3:]):
+targets = "--targets" in sys.argv
+args = [a for a in sys.argv if a != "--targets"]
+run, method = args[1], args[2]
+for j in map(int, args[3:]):
     actor = build_actor(method, run, "open_drawer", ActorOptions())
     env = make_env("open_drawer", layout_seed=j % 46, obs_mode="state_dict")
     obs, info = env.reset(seed=100000000 + j, options={"layout_seed": j % 46})
@@ -16,7 +20,12 @@ for j in map(int, sys.argv[3:]):
         if a[9] < 0 and out is None:
             from workbench.action_spec import wrap_angle
             yerr = float(wrap_angle(u.layout.cabinet.yaw + np.pi - u.base_pose()[2]))
-            print(j, "yaw err %.4f rad, pick_goal %s" % (yerr, np.round(obs["pick_goal"][0].numpy(), 4).tolist()))
+            if targets:
+                hp, op, tp = (obs[k][0].numpy() for k in ("handle_pos", "object_pos", "tcp_pos"))
+                print(j, "CLOSE handle %s object %s tcp %s yaw %.4f" % (np.round(hp, 3).tolist(), np.round(op, 3).tolist(),
+                                                                      np.round(tp, 3).tolist(), yerr))
+            else:
+                print(j, "yaw err %.4f rad, pick_goal %s" % (yerr, np.round(obs["pick_goal"][0].numpy(), 4).tolist()))
             out = (step, d, min(dists), np.round(obs["handle_rel_tcp"][0].numpy(), 3).tolist(), u.holding_handle())
         obs, r, term, trunc, info = env.step(np.asarray(a, np.float32))
         if out is not None and step > out[0] + 3:
