@@ -555,6 +555,12 @@ class PickExpert(ManipulationExpert):
         ]
 
 
+def drawer_axis_yaw(env) -> float:
+    """The base yaw that faces the cabinet square on (its front's outward normal, reversed): what
+    both drawer experts turn the base to in front of the cabinet."""
+    return float(wrap_angle(env.unwrapped.layout.cabinet.yaw + np.pi))
+
+
 class PickFromDrawerExpert(PickExpert):
     """Pick the object from the open drawer: square up to the cabinet's axis and drive up to it
     (the start may be 0.35 m back), grasp from above (pitched where the tray is low), lift clear of
@@ -570,7 +576,7 @@ class PickFromDrawerExpert(PickExpert):
 
     def build_stages(self, env):
         obj = self.object_point
-        axis_yaw = wrap_angle(env.unwrapped.layout.cabinet.yaw + np.pi)
+        axis_yaw = drawer_axis_yaw(env)
         return [
             Approach("approach", yaw_fn=lambda env: axis_yaw, distance_fn=_approach_distance(obj, self.reach, 0.45),
                      arm_stages=_untuck()),
@@ -618,8 +624,7 @@ class OpenDrawerExpert(ManipulationExpert):
     mode = "open_drawer"
 
     def build_stages(self, env):
-        cab = env.unwrapped.layout.cabinet
-        axis_yaw = wrap_angle(cab.yaw + np.pi)
+        axis_yaw = drawer_axis_yaw(env)
 
         def handle(env):
             return env.unwrapped.handle_world()
