@@ -269,17 +269,26 @@ class _GivenQ:
         return self.q, self.q_mc[:passes]
 
 
-def test_a_pessimistic_critic_prefers_the_candidate_it_is_sure_of():
-    cand = torch.zeros(1, 2, 4, 10)
-    # candidate 0: the higher value (1.0), but the dropout passes disagree (std ~1.15);
-    # candidate 1: 0.8 on every pass
-    q_mc = torch.tensor([[[2.0, 0.8]], [[0.0, 0.8]], [[2.0, 0.8]], [[0.0, 0.8]]])
-    critic = _GivenQ(torch.tensor([[1.0, 0.8]]), q_mc)
+def test_a_pessimistic_critic_overrides_the_policys_sample_only_where_it_is_sure():
+    cand = torch.zeros(1, 3, 4, 10)
+    # candidate 0 (the policy's own sample): 1.0 on average, the dropout passes disagree (std ~1.15);
+    # candidate 1: 0.8 on every pass; candidate 2: 0.5 on every pass
+    q_mc = torch.tensor([[[2.0, 0.8, 0.5]], [[0.0, 0.8, 0.5]], [[2.0, 0.8, 0.5]], [[0.0, 0.8, 0.5]]])
+    critic = _GivenQ(torch.tensor([[1.0, 0.8, 0.5]]), q_mc)
     obs = _obs(1)
+    gen = lambda: torch.Generator().manual_seed(0)  # noqa: E731
     assert select_candidate(critic, obs, cand, "max")[0].tolist() == [0]  # pessimism 0: the paper's argmax
-    idx, scores = select_candidate(critic, obs, cand, "max", generator=torch.Generator().manual_seed(0), pessimism=1.0)
-    assert idx.tolist() == [1]
-    torch.testing.assert_close(scores, torch.tensor([[1.0 - q_mc[:, 0, 0].std().item(), 0.8]]))
+    std0 = q_mc[:, 0, 0].std().item()
+    idx, scores = select_candidate(critic, obs, cand, "max", generator=gen(), pessimism=1.0)
+    torch.testing.assert_close(scores, torch.tensor([[1.0 - std0, 0.8, 0.5]]))  # the lower bounds, shown
+    # candidate 1 has the best lower bound (0.8) but it does not clear candidate 0's upper one (2.15)
+    assert idx.tolist() == [0]
+    # where one does (3.0 on every pass > 2.15), the critic's pick is executed
+    q_mc[:, 0, 2] = 3.0
+    critic = _GivenQ(torch.tensor([[1.0, 0.8, 3.0]]), q_mc)
+    assert select_candidate(critic, obs, cand, "max", generator=gen(), pessimism=1.0)[0].tolist() == [2]
+    # a wider interval (2 std) keeps the policy's sample again: 3.0 < 1.0 + 2 x 1.15
+    assert select_candidate(critic, obs, cand, "max", generator=gen(), pessimism=2.0)[0].tolist() == [0]
     # random and single ignore it (their scores stay Q, for display)
     _, shown = select_candidate(critic, obs, cand, "single", pessimism=1.0)
     torch.testing.assert_close(shown, critic.q)
@@ -294,7 +303,8 @@ def test_pessimistic_picks_are_seeded_by_the_agent_not_the_global_rng():
     torch.manual_seed(123)  # whatever else ran in the process
     b = select_candidate(critic, obs, cand, "uncertainty", torch.Generator().manual_seed(11), pessimism=1.0)
     torch.testing.assert_close(a[1], b[1])
-    torch.testing.assert_close(a[0], a[1].argmax(-1))
+    torch.testing.assert_close(a[0], b[0])
+    assert all(i in (0, j) for i, j in zip(a[0].tolist(), a[1].argmax(-1).tolist()))  # the policy's sample or the best bound
     assert not torch.allclose(a[1], critic(obs, cand))  # a bound below the MC mean, not Q
 
 

@@ -63,7 +63,8 @@ def test_every_chunk_action_runs_in_order(models, execute_horizon):
     assert len(counting.calls) == 3 and all(c == ((1, policy.config.context, 3), 5) for c in counting.calls)
     for i, dec in enumerate(decisions):
         assert dec.candidates.shape == (5, policy.config.horizon, 10)
-        assert dec.chosen == int(np.argmax(dec.scores))  # highest Q is executed
+        # the best lower bound is executed where it clears the policy's own sample, else candidate 0
+        assert dec.chosen in (0, int(np.argmax(dec.scores)))
         np.testing.assert_array_equal(np.stack(executed[i * h:(i + 1) * h]), dec.chunk[:h])
     # context padding: at t=0 both frames are the reset obs; later the last C observations
     c = policy.config.context

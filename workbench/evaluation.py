@@ -319,7 +319,10 @@ def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = 
     from workbench import threads
 
     info = {"policy_run_dir": str(src), "num_candidates": num_candidates, "execute_horizon": execute_horizon,
-            "pessimism": pessimism, "grasp_mode": grasp_mode, "device": device, "threads": threads.as_dict()}
+            "pessimism": pessimism,
+            # the rule select_candidate applies with a critic (the bound argmax alone before the eleventh skills run)
+            "critic_rule": "bound argmax over candidate 0 when sure" if pessimism > 0 else "argmax Q",
+            "grasp_mode": grasp_mode, "device": device, "threads": threads.as_dict()}
     return evaluate(spec, make_actor, make_task_env, RunPaths(run_dir).eval_cell(spec.name), out=out, video=video,
                     progress=progress, run_dir=run_dir, actor_info=info, env=env, only=only, started=started)
 

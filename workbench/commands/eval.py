@@ -54,8 +54,9 @@ class EvalArgs:
     execute_horizon: Optional[int] = None
     """Actions of each chosen chunk executed before the next decision (default: H, the whole chunk)."""
     pessimism: Optional[float] = None
-    """The critic ranks the K candidates by mean - PESSIMISM x std of its MC-dropout Q (default 1;
-    0: the paper's argmax of the deterministic Q). Use --name to keep the cells apart."""
+    """The critic ranks the K candidates by mean - PESSIMISM x std of its MC-dropout Q and replaces
+    the policy's own sample (candidate 0) only where that bound clears the sample's mean + PESSIMISM
+    x std (default 1; 0: the paper's argmax of the deterministic Q). Use --name to keep the cells apart."""
     workers: int = 1
     """Processes running episodes in parallel (one torch thread each); all seeds of an episode
     index go to the same worker, so deterministic methods still copy seed 0's record."""

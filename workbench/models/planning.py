@@ -257,17 +257,19 @@ def planning_iteration(critic: "Critic", episodes: Sequence[Episode], index: Sam
 # Decision time
 # --------------------------------------------------------------------------------------------
 def pessimistic_q(critic: "Critic", obs: dict[str, torch.Tensor], candidates: torch.Tensor, pessimism: float,
-                  generator: torch.Generator | None = None) -> torch.Tensor:
-    """(B, K): mean - ``pessimism`` x std of the critic's Q over its ``mc_passes`` MC-dropout
-    masks, a lower confidence bound. The masks are drawn under a seed taken from ``generator``
-    (the global RNG is left as it was), so a seeded agent decides the same way every run."""
+                  generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, K) each: the lower and upper confidence bounds mean -/+ ``pessimism`` x std of the
+    critic's Q over its ``mc_passes`` MC-dropout masks. The masks are drawn under a seed taken
+    from ``generator`` (the global RNG is left as it was), so a seeded agent decides the same way
+    every run."""
     device = candidates.device
     seed = int(torch.randint(2**62, (1,), generator=generator, device=generator.device if generator is not None
                              else "cpu"))
     with torch.random.fork_rng(devices=[device.index or 0] if device.type == "cuda" else []):
         torch.manual_seed(seed)
         _, q_mc = critic.scores(obs, candidates, passes=critic.config.mc_passes)
-    return q_mc.mean(0) - pessimism * q_mc.std(0, unbiased=True)
+    mean, std = q_mc.mean(0), q_mc.std(0, unbiased=True)
+    return mean - pessimism * std, mean + pessimism * std
 
 
 @torch.no_grad()
@@ -280,15 +282,16 @@ def select_candidate(critic: "Critic | None", obs: dict[str, torch.Tensor], cand
       (the paper executes "the chunk with the highest predicted value"); ``uncertainty`` and
       ``softmax`` name the ablation rows and check that ``critic`` was trained with that
       aggregation. The aggregation only shapes the critic's training targets, not this choice.
-      The value is the deterministic Q with ``pessimism`` 0 (the paper's rule), else the
-      lower confidence bound of :func:`pessimistic_q` (the scores returned are then those
-      bounds). Why a bound: the critic only ever fits the demos' chunks, and the argmax over K
-      samples lands on the ones where its extrapolation is most optimistic. Measured on
-      open_drawer (20 held-out starts, one policy and critic): the plain argmax 6/20, its 14
-      misses stalling the hand ~8 cm short of the handle and then closing on nothing; the bound
-      with pessimism 1, 15/20, as many as the policy alone (106 against 95 of 120 over the six
-      modes). It takes the edge off without making the critic right: on the next policy's
-      critic, open_drawer 29/50 against the policy alone's 37/50 (results/skills, seventh run).
+      The value is the deterministic Q with ``pessimism`` 0 (the paper's rule). With
+      ``pessimism`` p > 0 the critic *overrides* the policy's own sample only where it is sure:
+      candidate 0 (a plain policy sample, what ``single`` executes) is kept unless the best lower
+      bound mean - p std of :func:`pessimistic_q` exceeds candidate 0's upper bound mean + p std;
+      the scores returned are the lower bounds. Why: the critic cannot tell one mode's K samples
+      apart. Measured on the tenth run's critic (results/skills, eleventh run): the spread of Q
+      over the K candidates is 0.02-0.36 of its MC-dropout std in every mode, so the argmax of
+      the bounds was dropout noise; with that pick open_drawer went 48 -> 38 of 50 against the
+      policy alone (the argmax of Q before it: 6 of 20, the hand stalling short of the handle),
+      with the gate 46 of 50, and place 43 (policy alone) -> 47 (bound argmax) -> 49 (gate).
     * ``random``: uniform over K (``generator`` seeds it); ``single``: candidate 0 (the policy
       alone, meant for K = 1). Both ignore the scores for the choice; the scores are still Q
       when a critic is given (for display), else zeros.
@@ -298,6 +301,7 @@ def select_candidate(critic: "Critic | None", obs: dict[str, torch.Tensor], cand
     if candidates.ndim != 4:
         raise ValueError(f"candidates must be (B, K, H, {ACTION_DIM}), got {tuple(candidates.shape)}")
     b, k = candidates.shape[:2]
+    gated = False
     if critic is None:
         if selector not in ("random", "single"):
             raise ValueError(f"selector {selector!r} needs a critic")
@@ -306,8 +310,9 @@ def select_candidate(critic: "Critic | None", obs: dict[str, torch.Tensor], cand
         if selector in ("uncertainty", "softmax") and critic.config.aggregation != selector:
             raise ValueError(f"selector {selector!r} given a critic trained with aggregation "
                              f"{critic.config.aggregation!r}")
-        if pessimism > 0 and selector not in ("random", "single") and critic.config.dropout > 0:
-            scores = pessimistic_q(critic, obs, candidates, pessimism, generator)
+        gated = pessimism > 0 and selector not in ("random", "single") and critic.config.dropout > 0
+        if gated:
+            scores, upper = pessimistic_q(critic, obs, candidates, pessimism, generator)
         else:
             scores, _ = critic.scores(obs, candidates, passes=0)
     if selector == "random":
@@ -317,4 +322,7 @@ def select_candidate(critic: "Critic | None", obs: dict[str, torch.Tensor], cand
         index = torch.zeros(b, dtype=torch.long, device=candidates.device)
     else:
         index = scores.argmax(dim=-1)
+        if gated:  # the policy's own sample stands unless a candidate's interval clears it
+            sure = scores.gather(-1, index[:, None])[:, 0] > upper[:, 0]
+            index = torch.where(sure, index, torch.zeros_like(index))
     return index, scores

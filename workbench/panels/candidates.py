@@ -3,8 +3,9 @@
 Each candidate is drawn twice in the 3D scene: its commanded base path on the floor and its
 end-effector path (both from :func:`workbench.runners.kinematics.chunk_ghosts`), coloured by the
 critic's score on a viridis scale (legend in the panel): the value the pick ranks, the lower bound
-mean - 1 std of Q over the MC-dropout masks (see ``ChunkAgent``'s ``pessimism``); the chosen chunk
-is drawn thicker in magenta.
+mean - 1 std of Q over the MC-dropout masks (see ``ChunkAgent``'s ``pessimism``; the critic's best
+replaces candidate 0, the policy's own sample, only where that bound clears candidate 0's
+mean + 1 std); the chosen chunk is drawn thicker in magenta.
 All K paths of a kind are one ``add_line_segments`` node whose ``points``/``colors`` are replaced
 at each decision (about a millisecond for K=16, see benchmarks/ui_latency.py).
 

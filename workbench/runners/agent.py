@@ -65,8 +65,10 @@ class ChunkAgent:
     also check the critic's training aggregation), ``random`` a uniform pick, ``single``
     candidate 0 (use it with ``num_candidates=1``: the policy alone). ``seed`` seeds the
     policy's noise, the random pick and the critic's dropout masks, so an episode is
-    reproducible. ``pessimism``: the critic ranks mean - pessimism x std of its MC-dropout Q
-    (0: its deterministic Q).
+    reproducible. ``pessimism`` p: the critic ranks mean - p x std of its MC-dropout Q and
+    overrides candidate 0 (the policy's own sample) only where that lower bound clears candidate
+    0's mean + p x std (0: the argmax of its deterministic Q; see
+    :func:`workbench.models.planning.select_candidate`).
     """
 
     def __init__(self, policy, critic=None, selector: str = "uncertainty", num_candidates: int = 16,

@@ -1,0 +1,49 @@
+"""Where the value is lost between two modes: at the final context of each mode's demos (where the
+next mode's demos start), the critic's Q of the K cached policy candidates, their MC-dropout
+std, and the next-context value V the planning computes (the 1/variance-weighted mean), beside
+the plain mean and the max over K (a diagnostic: it reads the demos' hidden labels).
+
+    .venv/bin/python results/skills/eval-eleventh/probes/hop_values.py RUN [CRITIC_DIR]
+"""
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from workbench.data.demos import find_trajectory, load_behavior_labels, load_episodes
+from workbench.data.samples import build_sample_index
+from workbench.evaluation import MODES
+from workbench.models.critic.model import Critic
+from workbench.models.planning import gather_contexts, to_device, unique_next_contexts
+
+torch.set_num_threads(1)
+run = Path(sys.argv[1])
+cdir = Path(sys.argv[2]) if len(sys.argv) > 2 else run / "critic-uncertainty"
+critic = Critic.from_checkpoint(cdir / "checkpoints", "cpu").eval()
+cfg = critic.config
+traj = find_trajectory(run)
+episodes = load_episodes(traj)
+labels = load_behavior_labels(traj)
+index = build_sample_index(episodes, context=cfg.context, horizon=cfg.horizon, stride=cfg.stride, gamma=cfg.gamma)
+ctx = unique_next_contexts(index)
+cands = np.load(cdir / "candidates" / "iter_1.npy", mmap_mode="r")
+obs_keys = tuple(cfg.state_keys) + tuple(cfg.depth_keys)
+last = {}
+for u, (e, t) in enumerate(zip(ctx.episode, ctx.t_end)):
+    if t >= len(episodes[e].actions):
+        last[e] = u
+print(f"critic {cdir}: at each mode's final context, over its demos (mean)")
+print(f"{'mode':17s} {'V weighted':>10s} {'mean Q':>8s} {'max Q':>8s} {'MC std':>8s} {'corr(Q, std)':>12s} {'top-weight Q':>12s}")
+for mode in MODES:
+    us = np.array([u for e, u in last.items() if labels[episodes[e].episode_id] == mode])
+    obs = to_device(gather_contexts(episodes, ctx.episode[us], ctx.t_end[us], cfg.context, obs_keys), "cpu")
+    with torch.no_grad():
+        q, qm = critic.scores(obs, torch.as_tensor(np.asarray(cands[us], np.float32)), cfg.mc_passes)
+    var = qm.var(0) + cfg.variance_eps
+    w = (1 / var) / (1 / var).sum(1, keepdim=True)
+    v = (w * q).sum(1)
+    corr = np.mean([np.corrcoef(q[i], qm.std(0)[i])[0, 1] for i in range(len(us))])
+    top = q[torch.arange(len(us)), w.argmax(1)]
+    print(f"{mode:17s} {v.mean():10.3f} {q.mean():8.3f} {q.max(1).values.mean():8.3f} {qm.std(0).mean():8.4f} "
+          f"{corr:12.2f} {top.mean():12.3f}")
