@@ -288,7 +288,7 @@ def select_candidate(critic: "Critic | None", obs: dict[str, torch.Tensor], cand
       bound mean - p std of :func:`pessimistic_q` exceeds candidate 0's upper bound mean + p std;
       the scores returned are the lower bounds. Why: the critic cannot tell one mode's K samples
       apart. Measured on the tenth run's critic (results/skills, eleventh run): the spread of Q
-      over the K candidates is 0.02-0.36 of its MC-dropout std in every mode, so the argmax of
+      over the K candidates is 0.02-0.35 of its MC-dropout std in every mode, so the argmax of
       the bounds was dropout noise; with that pick open_drawer went 48 -> 38 of 50 against the
       policy alone (the argmax of Q before it: 6 of 20, the hand stalling short of the handle),
       with the gate 46 of 50, and place 43 (policy alone) -> 47 (bound argmax) -> 49 (gate).

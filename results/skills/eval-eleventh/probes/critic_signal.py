@@ -7,16 +7,12 @@ their ratio (spread / dropout std: under ~1 the pick is mostly dropout noise).
     .venv/bin/python results/skills/eval-eleventh/probes/critic_signal.py RUN [CRITIC_DIR] [--per-mode 300]
 """
 import argparse
-from pathlib import Path
 
 import numpy as np
 import torch
 
-from workbench.data.demos import find_trajectory, load_behavior_labels, load_episodes
-from workbench.data.samples import build_sample_index
+from critic_run import load_critic_run
 from workbench.evaluation import MODES
-from workbench.models.critic.model import Critic
-from workbench.models.planning import gather_contexts, to_device, unique_next_contexts
 
 ap = argparse.ArgumentParser()
 ap.add_argument("run")
@@ -24,20 +20,9 @@ ap.add_argument("critic_dir", nargs="?", default=None)
 ap.add_argument("--per-mode", type=int, default=300)
 ap.add_argument("--pessimism", type=float, default=1.0)
 a = ap.parse_args()
-torch.set_num_threads(1)
-run = Path(a.run)
-cdir = Path(a.critic_dir) if a.critic_dir else run / "critic-uncertainty"
-critic = Critic.from_checkpoint(cdir / "checkpoints", "cpu").eval()
-cfg = critic.config
-traj = find_trajectory(run)
-episodes = load_episodes(traj)
-labels = load_behavior_labels(traj)
-index = build_sample_index(episodes, context=cfg.context, horizon=cfg.horizon, stride=cfg.stride, gamma=cfg.gamma)
-contexts = unique_next_contexts(index)
-cands = np.load(cdir / "candidates" / "iter_1.npy", mmap_mode="r")
-assert len(cands) == len(contexts), (cands.shape, len(contexts))
-mode_of = np.array([labels[episodes[e].episode_id] for e in contexts.episode])
-obs_keys = tuple(cfg.state_keys) + tuple(cfg.depth_keys)
+r = load_critic_run(a.run, a.critic_dir)
+critic, cfg, cdir = r.critic, r.critic.config, r.critic_dir
+mode_of = r.mode_of_context()
 rng = np.random.default_rng(0)
 print(f"critic {cdir} (gamma {cfg.gamma}, iterations {cfg.iterations}); return mean {float(critic.return_mean):.4f}, "
       f"std {float(critic.return_std):.4f}")
@@ -48,13 +33,11 @@ for mode in MODES:
     rows = []
     for s in range(0, len(idx), 64):
         u = idx[s:s + 64]
-        obs = to_device(gather_contexts(episodes, contexts.episode[u], contexts.t_end[u], cfg.context, obs_keys), "cpu")
-        act = torch.as_tensor(np.asarray(cands[u], np.float32))
         with torch.no_grad():
-            q, qm = critic.scores(obs, act, cfg.mc_passes)
+            q, qm = critic.scores(r.obs(u), r.cands(u), cfg.mc_passes)
         bound = qm.mean(0) - a.pessimism * qm.std(0)
         rows.append(np.stack([q.mean(1).numpy(), q.std(1).numpy(), qm.std(0).mean(1).numpy(),
                               (bound.argmax(1) == q.argmax(1)).float().numpy()], 1))
-    r = np.concatenate(rows)
-    print(f"{mode:18s} {len(r):5d} {r[:, 0].mean():9.4f} {r[:, 1].mean():9.4f} {r[:, 2].mean():9.4f} "
-          f"{(r[:, 1] / np.maximum(r[:, 2], 1e-9)).mean():9.2f} {r[:, 3].mean():12.2f}")
+    x = np.concatenate(rows)
+    print(f"{mode:18s} {len(x):5d} {x[:, 0].mean():9.4f} {x[:, 1].mean():9.4f} {x[:, 2].mean():9.4f} "
+          f"{(x[:, 1] / np.maximum(x[:, 2], 1e-9)).mean():9.2f} {x[:, 3].mean():12.2f}")

@@ -7,19 +7,14 @@ observation keys whose means differ by more than 0.5 std between the two sets.
     .venv/bin/python results/skills/eval-eleventh/probes/hop_cross.py RUN
 """
 import sys
-from pathlib import Path
-import numpy as np, torch
-from workbench.data.demos import find_trajectory, load_behavior_labels, load_episodes
-from workbench.data.samples import build_sample_index
-from workbench.models.critic.model import Critic
-from workbench.models.planning import gather_contexts, to_device, unique_next_contexts
-torch.set_num_threads(2)
-run = Path(sys.argv[1]); cdir = run / "critic-uncertainty"
-critic = Critic.from_checkpoint(cdir / "checkpoints", "cpu").eval(); cfg = critic.config
-traj = find_trajectory(run); eps = load_episodes(traj); lab = load_behavior_labels(traj)
-index = build_sample_index(eps, context=cfg.context, horizon=cfg.horizon, stride=cfg.stride, gamma=cfg.gamma)
-ctx = unique_next_contexts(index); cands = np.load(cdir / "candidates" / "iter_1.npy", mmap_mode="r")
-keys = tuple(cfg.state_keys)
+
+import numpy as np
+import torch
+
+from critic_run import load_critic_run
+
+r = load_critic_run(sys.argv[1], threads=2)
+critic, cfg, eps, lab, ctx = r.critic, r.critic.config, r.episodes, r.labels, r.contexts
 navend, plfirst = {}, {}
 for u, (e, t) in enumerate(zip(ctx.episode, ctx.t_end)):
     m = lab[eps[e].episode_id]
@@ -27,9 +22,8 @@ for u, (e, t) in enumerate(zip(ctx.episode, ctx.t_end)):
     if m == "place" and (e not in plfirst or t < ctx.t_end[plfirst[e]]): plfirst[e] = u
 a = np.array(list(navend.values()))[:100]; b = np.array(list(plfirst.values()))[:100]
 n = min(len(a), len(b)); a, b = a[:n], b[:n]
-oa = to_device(gather_contexts(eps, ctx.episode[a], ctx.t_end[a], cfg.context, keys), "cpu")
-ob = to_device(gather_contexts(eps, ctx.episode[b], ctx.t_end[b], cfg.context, keys), "cpu")
-ca = torch.as_tensor(np.asarray(cands[a], np.float32)); cb = torch.as_tensor(np.asarray(cands[b], np.float32))
+keys = r.obs_keys
+oa, ob, ca, cb = r.obs(a), r.obs(b), r.cands(a), r.cands(b)
 with torch.no_grad():
     print("Q(nav-end obs, nav-end cands) %.3f" % critic(oa, ca).mean())
     print("Q(nav-end obs, place cands)   %.3f" % critic(oa, cb).mean())

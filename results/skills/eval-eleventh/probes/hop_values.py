@@ -6,29 +6,15 @@ the plain mean and the max over K (a diagnostic: it reads the demos' hidden labe
     .venv/bin/python results/skills/eval-eleventh/probes/hop_values.py RUN [CRITIC_DIR]
 """
 import sys
-from pathlib import Path
 
 import numpy as np
 import torch
 
-from workbench.data.demos import find_trajectory, load_behavior_labels, load_episodes
-from workbench.data.samples import build_sample_index
+from critic_run import load_critic_run
 from workbench.evaluation import MODES
-from workbench.models.critic.model import Critic
-from workbench.models.planning import gather_contexts, to_device, unique_next_contexts
 
-torch.set_num_threads(1)
-run = Path(sys.argv[1])
-cdir = Path(sys.argv[2]) if len(sys.argv) > 2 else run / "critic-uncertainty"
-critic = Critic.from_checkpoint(cdir / "checkpoints", "cpu").eval()
-cfg = critic.config
-traj = find_trajectory(run)
-episodes = load_episodes(traj)
-labels = load_behavior_labels(traj)
-index = build_sample_index(episodes, context=cfg.context, horizon=cfg.horizon, stride=cfg.stride, gamma=cfg.gamma)
-ctx = unique_next_contexts(index)
-cands = np.load(cdir / "candidates" / "iter_1.npy", mmap_mode="r")
-obs_keys = tuple(cfg.state_keys) + tuple(cfg.depth_keys)
+r = load_critic_run(sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else None)
+critic, cfg, cdir, episodes, labels, ctx = r.critic, r.critic.config, r.critic_dir, r.episodes, r.labels, r.contexts
 last = {}
 for u, (e, t) in enumerate(zip(ctx.episode, ctx.t_end)):
     if t >= len(episodes[e].actions):
@@ -37,9 +23,8 @@ print(f"critic {cdir}: at each mode's final context, over its demos (mean)")
 print(f"{'mode':17s} {'V weighted':>10s} {'mean Q':>8s} {'max Q':>8s} {'MC std':>8s} {'corr(Q, std)':>12s} {'top-weight Q':>12s}")
 for mode in MODES:
     us = np.array([u for e, u in last.items() if labels[episodes[e].episode_id] == mode])
-    obs = to_device(gather_contexts(episodes, ctx.episode[us], ctx.t_end[us], cfg.context, obs_keys), "cpu")
     with torch.no_grad():
-        q, qm = critic.scores(obs, torch.as_tensor(np.asarray(cands[us], np.float32)), cfg.mc_passes)
+        q, qm = critic.scores(r.obs(us), r.cands(us), cfg.mc_passes)
     var = qm.var(0) + cfg.variance_eps
     w = (1 / var) / (1 / var).sum(1, keepdim=True)
     v = (w * q).sum(1)
