@@ -321,8 +321,7 @@ def select_candidate(critic: "Critic | None", obs: dict[str, torch.Tensor], cand
     elif selector == "single":
         index = torch.zeros(b, dtype=torch.long, device=candidates.device)
     else:
-        index = scores.argmax(dim=-1)
+        best, index = scores.max(dim=-1)
         if gated:  # the policy's own sample stands unless a candidate's interval clears it
-            sure = scores.gather(-1, index[:, None])[:, 0] > upper[:, 0]
-            index = torch.where(sure, index, torch.zeros_like(index))
+            index = torch.where(best > upper[:, 0], index, torch.zeros_like(index))
     return index, scores

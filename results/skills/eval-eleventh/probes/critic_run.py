@@ -38,6 +38,11 @@ class CriticRun:
     def cands(self, rows: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(np.asarray(self.candidates[rows], np.float32))
 
+    def final_contexts(self) -> dict[int, int]:
+        """episode index -> the row of its final next context (after its last chunk)."""
+        c = self.contexts
+        return {int(e): u for u, (e, t) in enumerate(zip(c.episode, c.t_end)) if t >= len(self.episodes[e].actions)}
+
 
 def load_critic_run(run: str | Path, critic_dir: str | Path | None = None, threads: int = 1) -> CriticRun:
     torch.set_num_threads(threads)

@@ -6,15 +6,17 @@ the hidden labels).
     .venv/bin/python results/skills/eval-eleventh/probes/end_context.py RUN
 """
 import sys
-from pathlib import Path
-import numpy as np, torch
-from workbench.data.demos import find_trajectory, load_behavior_labels, load_episodes
-from workbench.models.critic.model import Critic
+
+import numpy as np
+import torch
+
+from critic_run import load_critic_run
+from workbench.models.planning import aggregate_value
 from workbench.models.policy import FlowMatchingPolicy
-torch.set_num_threads(2)
-run = Path(sys.argv[1]); critic = Critic.from_checkpoint(run / "critic-uncertainty" / "checkpoints", "cpu").eval(); cfg = critic.config
-policy = FlowMatchingPolicy.from_checkpoint(run / "policy", "cpu").eval()
-traj = find_trajectory(run); eps = load_episodes(traj); lab = load_behavior_labels(traj)
+
+r = load_critic_run(sys.argv[1], threads=2)
+critic, cfg, eps, lab = r.critic, r.critic.config, r.episodes, r.labels
+policy = FlowMatchingPolicy.from_checkpoint(r.critic_dir.parent / "policy", "cpu").eval()
 keys = sorted(set(cfg.state_keys) | set(policy.config.state_keys))
 gen = torch.Generator().manual_seed(0)
 for mode in ["nav_to_pick", "pick", "open_drawer", "pick_from_drawer", "nav_to_place"]:
@@ -25,6 +27,6 @@ for mode in ["nav_to_pick", "pick", "open_drawer", "pick_from_drawer", "nav_to_p
         with torch.no_grad():
             c = policy.sample(obs, 16, generator=gen)
             q, qm = critic.scores({k: obs[k] for k in cfg.state_keys}, c, cfg.mc_passes)
-        var = qm.var(0) + 1e-8; w = (1 / var) / (1 / var).sum(1, keepdim=True)
-        res[name] = (float((w * q).sum(1).mean()), float(q.max(1).values.mean()), float(c[..., 2:9].abs().mean()))
+        v = aggregate_value(q, qm, "uncertainty", variance_eps=cfg.variance_eps)
+        res[name] = (float(v.mean()), float(q.max(1).values.mean()), float(c[..., 2:9].abs().mean()))
     print(f"{mode:17s} " + "  ".join(f"{n}: V {v:.3f} maxQ {m:.3f} |arm| {a:.3f}" for n, (v, m, a) in res.items()))

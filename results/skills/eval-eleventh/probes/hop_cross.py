@@ -15,11 +15,10 @@ from critic_run import load_critic_run
 
 r = load_critic_run(sys.argv[1], threads=2)
 critic, cfg, eps, lab, ctx = r.critic, r.critic.config, r.episodes, r.labels, r.contexts
-navend, plfirst = {}, {}
+navend = {e: u for e, u in r.final_contexts().items() if lab[eps[e].episode_id] == "nav_to_place"}
+plfirst = {}
 for u, (e, t) in enumerate(zip(ctx.episode, ctx.t_end)):
-    m = lab[eps[e].episode_id]
-    if m == "nav_to_place" and t >= len(eps[e].actions): navend[e] = u
-    if m == "place" and (e not in plfirst or t < ctx.t_end[plfirst[e]]): plfirst[e] = u
+    if lab[eps[e].episode_id] == "place" and (e not in plfirst or t < ctx.t_end[plfirst[e]]): plfirst[e] = u
 a = np.array(list(navend.values()))[:100]; b = np.array(list(plfirst.values()))[:100]
 n = min(len(a), len(b)); a, b = a[:n], b[:n]
 keys = r.obs_keys

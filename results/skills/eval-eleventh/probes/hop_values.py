@@ -12,21 +12,18 @@ import torch
 
 from critic_run import load_critic_run
 from workbench.evaluation import MODES
+from workbench.models.planning import candidate_weights
 
 r = load_critic_run(sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else None)
 critic, cfg, cdir, episodes, labels, ctx = r.critic, r.critic.config, r.critic_dir, r.episodes, r.labels, r.contexts
-last = {}
-for u, (e, t) in enumerate(zip(ctx.episode, ctx.t_end)):
-    if t >= len(episodes[e].actions):
-        last[e] = u
+last = r.final_contexts()
 print(f"critic {cdir}: at each mode's final context, over its demos (mean)")
 print(f"{'mode':17s} {'V weighted':>10s} {'mean Q':>8s} {'max Q':>8s} {'MC std':>8s} {'corr(Q, std)':>12s} {'top-weight Q':>12s}")
 for mode in MODES:
     us = np.array([u for e, u in last.items() if labels[episodes[e].episode_id] == mode])
     with torch.no_grad():
         q, qm = critic.scores(r.obs(us), r.cands(us), cfg.mc_passes)
-    var = qm.var(0) + cfg.variance_eps
-    w = (1 / var) / (1 / var).sum(1, keepdim=True)
+    w = candidate_weights(q, qm, "uncertainty", variance_eps=cfg.variance_eps)  # what planning_iteration weighs by
     v = (w * q).sum(1)
     corr = np.mean([np.corrcoef(q[i], qm.std(0)[i])[0, 1] for i in range(len(us))])
     top = q[torch.arange(len(us)), w.argmax(1)]

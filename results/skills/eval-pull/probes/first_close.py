@@ -19,7 +19,8 @@ for j in map(int, args[3:]):
         d = float(np.linalg.norm(obs["handle_rel_tcp"][0].numpy())); dists.append(d)
         if a[9] < 0 and out is None:
             from workbench.action_spec import wrap_angle
-            yerr = float(wrap_angle(u.layout.cabinet.yaw + np.pi - u.base_pose()[2]))
+            from workbench.scenes.experts.manipulation import drawer_axis_yaw
+            yerr = float(wrap_angle(drawer_axis_yaw(env) - u.base_pose()[2]))
             if targets:
                 hp, op, tp = (obs[k][0].numpy() for k in ("handle_pos", "object_pos", "tcp_pos"))
                 print(j, "CLOSE handle %s object %s tcp %s yaw %.4f" % (np.round(hp, 3).tolist(), np.round(op, 3).tolist(),

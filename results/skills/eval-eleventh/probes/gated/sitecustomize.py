@@ -5,6 +5,9 @@ candidate 0 (a plain policy sample, what `single` executes) is kept unless the b
 m_i - p s_i exceeds candidate 0's upper bound m_0 + p s_0 (p: the agent's pessimism, 1 by default).
 
     PYTHONPATH=results/skills/eval-eleventh/probes/gated .venv/bin/workbench eval ... --method ours --name ours-gated
+
+Kept as the record of how the `ours-gated` cells ran; ``workbench.models.planning.select_candidate``
+now applies the same rule (identical picks), so plain `--method ours` is what to run.
 """
 import torch
 
