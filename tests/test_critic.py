@@ -126,7 +126,8 @@ def _digest(path: Path) -> str:
 
 def test_resume_after_kills_keeps_finished_iterations_and_matches_an_uninterrupted_run(tmp_path, monkeypatch):
     eps = stitching_episodes()
-    cfg = tiny_config(aggregation="uncertainty", iterations=2, epochs_per_iteration=10, value_batch_size=16)
+    cfg = tiny_config(aggregation="uncertainty", iterations=2, epochs_per_iteration=10, value_batch_size=16,
+                      resample_candidates=True)  # fresh candidates each iteration: the cache of each is dropped
     ref_dir, run_dir = tmp_path / "ref", tmp_path / "run"
     ref = train_critic(eps, DatasetChunkSampler(eps, 2, 4), cfg, ref_dir, progress=False)
 
@@ -179,7 +180,7 @@ def test_resume_after_kills_keeps_finished_iterations_and_matches_an_uninterrupt
                      progress=False)
     # more iterations continue from the last one
     train_critic(eps, DatasetChunkSampler(eps, 2, 4), tiny_config(aggregation="uncertainty", iterations=3,
-                 epochs_per_iteration=10, value_batch_size=16), run_dir, resume=True, progress=False)
+                 epochs_per_iteration=10, value_batch_size=16, resample_candidates=True), run_dir, resume=True, progress=False)
     assert finished_iterations(run_dir) == [0, 1, 2, 3]
     assert _digest(returns_path(run_dir, 1)) == it1
 

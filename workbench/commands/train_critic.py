@@ -61,8 +61,10 @@ class TrainCriticArgs:
     """Steps between critic samples; must divide the policy's horizon (default: the preset's)."""
     flow_steps: int | None = None
     """ODE steps of the policy per candidate batch (default: the preset's, else the policy's own)."""
-    resample_candidates: bool = True
-    """Fresh policy candidates every iteration (False: reuse iteration 1's, as SfBC)."""
+    resample_candidates: bool = False
+    """Fresh policy candidates every planning iteration (default: iteration 1's are sampled once and
+    reused, as SfBC does; sampling them is ~96 % of a cpu-scale critic's time, 46 of 48 min for
+    K = 16 at the 48,123 next contexts of 600 demos, so each fresh set costs that again)."""
     device: Literal["cpu", "cuda"] = "cpu"
     """Torch device for policy and critic."""
     resume: bool = False

@@ -70,7 +70,7 @@ class CriticConfig:
     targets (SfBC applies its softmax to normalised values)."""
     variance_eps: float = 1e-8
     """Added to each MC-dropout variance before inverting it (return units squared)."""
-    resample_candidates: bool = True
+    resample_candidates: bool = False
     """True: fresh policy candidates at the start of every planning iteration (cached for that
     iteration). False: the candidates of iteration 1 are reused for all iterations (SfBC)."""
     flow_steps: int | None = None
