@@ -35,7 +35,7 @@ def _cpu_policy(episodes: int, length: int):
     import torch
 
     from workbench import threads
-    from workbench.commands.train_policy import SCALE_INPUTS, SCALES
+    from workbench.models.policy_run import SCALE_INPUTS, SCALES
     from workbench.data.samples import build_sample_index
     from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig
     from workbench.obs_spec import INPUT_SETS

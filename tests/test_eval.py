@@ -95,7 +95,7 @@ def test_aggregation_and_schema():
                           "episodes_per_seed": 1, "success_rate_mean": 1.0, "per_seed": [], "episodes": []})
     with pytest.raises(ValueError, match=r"EvalSpec\.num_targets must be in 1\.\.5"):  # the library names its field
         EvalSpec(task="nav-place", method="ours", num_targets=6)
-    from workbench.commands.eval import field_to_flag
+    from workbench.commands.flags import field_to_flag
 
     assert field_to_flag("EvalSpec.num_targets must be in 1..5, got 6", "EvalSpec") == "--num-targets must be in 1..5, got 6"
 

@@ -50,7 +50,7 @@ def test_cpu_scale_is_documented():
 
 
 def test_pipeline_skips_finished_stages(tmp_path):
-    from workbench.commands.pipeline import critic_done, demos_done, policy_done
+    from workbench.stages import critic_done, demos_done, policy_done
     from workbench.data.demos import write_episodes
     from workbench.models.checkpoint import save_checkpoint
 

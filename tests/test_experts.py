@@ -240,3 +240,30 @@ def test_base_comes_back_to_its_mark_under_the_moving_arm(env, mode, stage, next
             assert np.sign(v) == np.sign(rem) and abs(v * V_SCALE) > 0.9 * min(2 * abs(rem), 0.3 * ex.speed) - 1e-3
     err, rem = errors()
     assert abs(err) < 0.01 and abs(rem) < 0.01
+
+
+def test_the_oracle_hands_over_where_the_one_mode_check_holds(env):
+    """In a full task, each scripted expert finishes where mode_success (the check the sub-task
+    envs end on, and the oracle-BC plan hands over on) holds for the mode it ran."""
+    from workbench.scenes.subtasks import mode_start, mode_success
+
+    env.reset(seed=7, options={"layout_seed": 2, "episode": "nav-pick-nav-place"})
+    u = env.unwrapped
+    oracle = E.OracleComposition(TASK_PLANS["nav-pick-nav-place"], noise=None, seed=0)
+    oracle.reset(env, seed=0)
+    starts = {0: mode_start(u, oracle.current_mode)}
+    handed_over = []
+    for _ in range(2000):
+        before = oracle.index
+        action = oracle.act(env)  # decides on the current state: an expert that is done hands over here
+        for i in range(before, min(oracle.index, len(oracle.sequence))):
+            assert mode_success(u, starts[i]), f"{oracle.sequence[i]} handed over before its check held"
+            handed_over.append(oracle.sequence[i])
+        if not oracle.done and oracle.index not in starts:
+            starts[oracle.index] = mode_start(u, oracle.current_mode)
+        if oracle.done or oracle.failed:
+            break
+        env.step(action)
+    assert not oracle.failed
+    assert handed_over == ["nav_to_pick", "pick", "nav_to_place", "place"]
+    assert not mode_success(u, mode_start(u, "place"))  # a fresh place start is not already done

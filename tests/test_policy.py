@@ -387,7 +387,7 @@ def test_cli_rejects_datasets_with_wrong_keys_or_shapes(tmp_path):
         run(TrainPolicyArgs(run_dir=tmp_path / "empty", progress=False))
     assert eps  # the helper itself is deterministic and valid
     write_run(tmp_path / "ok", eps)
-    with pytest.raises(ValueError, match="train-policy flags: FlowPolicyConfig.horizon"):
+    with pytest.raises(ValueError, match="--horizon must be"):
         run(TrainPolicyArgs(run_dir=tmp_path / "ok", scale="smoke", horizon=0, progress=False))
 
 

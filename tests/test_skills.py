@@ -166,6 +166,7 @@ def test_state_only_collection_records_every_spec_key(tmp_path):
 
 
 def test_mode_vocabulary_matches_the_envs():
-    from workbench.scenes.tasks import BEHAVIOR_MODES, _SubTask
+    from workbench.scenes.subtasks import SubTaskEnv
+    from workbench.scenes.tasks import BEHAVIOR_MODES
 
-    assert MODES == BEHAVIOR_MODES and MODE_MAX_STEPS == _SubTask.MAX_STEPS
+    assert MODES == BEHAVIOR_MODES and MODE_MAX_STEPS == SubTaskEnv.MAX_STEPS

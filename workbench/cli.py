@@ -39,6 +39,18 @@ def _available() -> dict[str, tuple[object, type]]:
     return out
 
 
+def verb_fields(verb: str) -> set[str] | None:
+    """The dataclass field names of a verb's CLI (its flags), or None when the verb is not built yet."""
+    import dataclasses
+
+    mod_name, cls_name = VERBS[verb]
+    try:
+        mod = importlib.import_module(f"workbench.commands.{mod_name}")
+    except ModuleNotFoundError:
+        return None
+    return {f.name for f in dataclasses.fields(getattr(mod, cls_name))}
+
+
 def _one_line(exc: BaseException) -> str:
     text = str(exc) or exc.__class__.__name__
     return " ".join(text.split())

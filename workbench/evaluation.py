@@ -53,6 +53,8 @@ DEFAULT_NUM_LAYOUTS = 4
 # distribution), the methods and the first eval episode seed: workbench.vocabulary.
 #: Step limit of a behaviour-mode episode: the sub-task envs' registered limit.
 MODE_MAX_STEPS = 1200
+#: ``workbench eval`` presets: scale -> (episodes per seed, step limit). The paper: 100 episodes, 5,000 steps.
+EVAL_SCALES = {"smoke": (2, 400), "cpu": (10, 2500), "paper": (100, 5000)}
 RESULT_KEYS = ("schema", "task", "method", "scale", "seeds", "episodes_per_seed", "success_rate_mean",
                "success_rate_std", "per_seed", "episodes")
 

@@ -150,34 +150,32 @@ class Stages:
         self.scale = SCALES[scale]
 
     def main_agent(self) -> None:
-        from workbench.commands.pipeline import run_stages
+        from workbench.stages import run_stages
 
         run_stages(self.run_dir, self.scale_name, self.device, "uncertainty", progress=self.progress)
 
     def softmax_critic(self) -> None:
-        from workbench.commands.pipeline import critic_done, run_train_critic
+        from workbench.stages import critic_done, train_critic
 
         self.main_agent()
         if not critic_done(self.run_dir, "softmax"):
-            run_train_critic(self.run_dir, self.scale_name, "softmax", self.device, self.progress)
+            train_critic(self.run_dir, self.scale_name, "softmax", self.device, self.progress)
 
     def bc_skills(self, task: str) -> None:
-        from workbench.commands import train_policy
-        from workbench.commands.pipeline import _args, policy_done
         from workbench.models.baselines.bc import split_demos_by_mode
         from workbench.scenes.experts import TASK_PLANS
+        from workbench.stages import policy_done, train_policy
 
         self.main_agent()
         modes = sorted(set(TASK_PLANS[task].sequence(2)))
         for mode, mode_dir in split_demos_by_mode(self.run_dir, modes).items():
             if not policy_done(mode_dir):
                 extra = {} if self.scale.bc_steps is None else {"steps": self.scale.bc_steps}
-                train_policy.run(_args(train_policy.TrainPolicyArgs, run_dir=mode_dir, scale=self.scale_name,
-                                       device=self.device, resume=True, progress=self.progress, **extra))
+                train_policy(mode_dir, self.scale_name, self.device, self.progress, **extra)
 
     def full_task_demos(self) -> Path:
-        from workbench.commands.pipeline import run_collect
         from workbench.data.demos import find_full_task_trajectory
+        from workbench.stages import collect_demos
 
         try:
             return find_full_task_trajectory(self.run_dir)
@@ -189,7 +187,7 @@ class Stages:
         layouts = layouts_of_run(self.run_dir)
         if layouts:
             extra["num_layouts"] = layouts
-        run_collect(self.run_dir, self.scale_name, self.progress, **extra)
+        collect_demos(self.run_dir, self.scale_name, self.progress, **extra)
         return find_full_task_trajectory(self.run_dir)
 
     def skill_transformer(self, task: str) -> None:
@@ -215,8 +213,8 @@ class Stages:
         train_skill_transformer(episodes, load_skill_labels(path, episodes), cfg, out, self.device, self.progress)
 
     def task_specific_agent(self, task: str) -> Path:
-        from workbench.commands.pipeline import run_stages
         from workbench.data.demos import find_trajectory, load_behavior_labels, load_episodes, write_episodes
+        from workbench.stages import run_stages
         from workbench.scenes.tasks import TASK_MODES
 
         self.main_agent()

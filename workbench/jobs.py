@@ -57,17 +57,10 @@ def default_workbench_exe() -> list[str]:
 
 
 def verb_fields(verb: str) -> set[str] | None:
-    """The dataclass field names of a verb's CLI, or None when the verb is not built yet."""
-    import importlib
+    """The flag names (dataclass fields) of a verb, or None when the verb is not built yet."""
+    from workbench.cli import verb_fields as cli_verb_fields
 
-    from workbench.cli import VERBS
-
-    mod_name, cls_name = VERBS[verb]
-    try:
-        mod = importlib.import_module(f"workbench.commands.{mod_name}")
-    except ModuleNotFoundError:
-        return None
-    return {f.name for f in dataclasses.fields(getattr(mod, cls_name))}
+    return cli_verb_fields(verb)
 
 
 def build_argv(verb: str, run_dir: Path, scale: str = "smoke", aggregation: str = "uncertainty",

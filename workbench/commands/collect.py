@@ -53,34 +53,17 @@ class CollectArgs:
 
 
 def run(args: CollectArgs) -> None:
-    from workbench.data.collect import SCALES, CollectConfig, collect
-    from workbench.scenes.tasks import BEHAVIOR_MODES, TASK_ENV_IDS
-
-    from workbench.atomic import check_positive, check_run_dir
+    from workbench.atomic import check_run_dir
+    from workbench.commands.flags import FlagErrors
+    from workbench.data.collect import collect, preset_config
 
     check_run_dir(args.run_dir, must_exist=False)
-    preset = SCALES[args.scale]
-    valid = tuple(TASK_ENV_IDS) if args.full_task else BEHAVIOR_MODES
-    modes = tuple(args.modes) if args.modes else valid
-    for m in modes:
-        if m not in valid:
-            raise ValueError(f"--modes: unknown {'task' if args.full_task else 'mode'} {m!r}; expected some of {list(valid)}")
-    for flag, value in (("--per-mode", args.per_mode), ("--num-layouts", args.num_layouts), ("--workers", args.workers)):
-        check_positive(flag, value)
-    perturb = preset["perturb"] if args.perturb is None else args.perturb
-    if not 0.0 <= perturb <= 1.0:
-        raise ValueError(f"--perturb must be in [0, 1], got {perturb}")
-    approach_offset = preset["approach_offset"] if args.approach_offset is None else args.approach_offset
-    if not 0.0 <= approach_offset <= 0.2:
-        raise ValueError(f"--approach-offset must be in [0, 0.2] m, got {approach_offset}")
-    hold_turn_scale = preset["hold_turn_scale"] if args.hold_turn_scale is None else args.hold_turn_scale
-    if not 0.0 <= hold_turn_scale <= 1.0:
-        raise ValueError(f"--hold-turn-scale must be in [0, 1], got {hold_turn_scale}")
-    cfg = CollectConfig(run_dir=args.run_dir, modes=modes, per_mode=args.per_mode or preset["per_mode"],
-                        num_layouts=args.num_layouts or preset["num_layouts"], shard_size=preset["shard_size"],
-                        workers=args.workers, resume=args.resume, full_task=args.full_task,
-                        grasp_mode=args.grasp_mode, depth_resolution=args.depth_resolution, noise=args.noise,
-                        seed=args.seed, depth=preset["depth"] if args.depth is None else args.depth, perturb=perturb,
-                        approach_offset=approach_offset, hold_turn_scale=hold_turn_scale)
+    with FlagErrors(CollectArgs, "CollectConfig"):
+        cfg = preset_config(args.run_dir, args.scale, modes=tuple(args.modes) if args.modes else None,
+                            per_mode=args.per_mode, num_layouts=args.num_layouts, workers=args.workers,
+                            resume=args.resume, full_task=args.full_task, grasp_mode=args.grasp_mode,
+                            depth_resolution=args.depth_resolution, depth=args.depth, noise=args.noise,
+                            perturb=args.perturb, approach_offset=args.approach_offset,
+                            hold_turn_scale=args.hold_turn_scale, seed=args.seed)
     path = collect(cfg)
     print(f"wrote {path}")

@@ -10,10 +10,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Optional
 
+from workbench.commands.flags import field_to_flag
 from workbench.vocabulary import EVAL_EPISODE_SEED_START, Method, RunPaths, Scale, TaskOrMode
-
-#: scale -> (episodes per seed, step limit). The paper: 100 episodes, 5,000 steps.
-SCALES = {"smoke": (2, 400), "cpu": (10, 2500), "paper": (100, 5000)}
 
 
 @dataclass
@@ -71,7 +69,7 @@ class EvalArgs:
 
 
 def run(args: EvalArgs) -> None:
-    from workbench.evaluation import MODE_MAX_STEPS, MODES, EvalSpec, evaluate_method, layouts_of_run
+    from workbench.evaluation import EVAL_SCALES, MODE_MAX_STEPS, MODES, EvalSpec, evaluate_method, layouts_of_run
 
     from workbench.atomic import check_output_file, check_positive, check_run_dir
 
@@ -85,7 +83,7 @@ def run(args: EvalArgs) -> None:
     check_run_dir(args.run_dir)
     if args.out is not None:
         check_output_file(args.out, "--out")
-    episodes, max_steps = SCALES[args.scale]
+    episodes, max_steps = EVAL_SCALES[args.scale]
     if args.task in MODES:
         max_steps = MODE_MAX_STEPS
     try:
@@ -104,10 +102,3 @@ def run(args: EvalArgs) -> None:
     print(f"{spec.name}: success {results['success_rate_mean']:.1f} ± {results['success_rate_std']:.1f} % "
           f"over {len(spec.seeds)} seeds x {spec.episodes} episodes -> "
           f"{args.out or RunPaths(args.run_dir).eval_cell(spec.name) / 'results.json'}")
-
-
-def field_to_flag(message: str, owner: str) -> str:
-    """``EvalSpec.num_targets must ...`` -> ``--num-targets must ...`` (a library error as the CLI's)."""
-    import re
-
-    return re.sub(rf"\b{owner}\.([a-z_]+)", lambda m: "--" + m.group(1).replace("_", "-"), message)

@@ -9,40 +9,12 @@ an existing checkpoint is an error. Architecture and optimisation defaults come 
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Optional
 
-from workbench.obs_spec import VELOCITY_KEYS
+from workbench.models.policy_run import POLICY_FIELDS, SCALE_INPUTS, SCALES, TRAIN_FIELDS  # noqa: F401  (presets)
 from workbench.vocabulary import Scale
-
-#: scale -> (FlowPolicyConfig values, PolicyTrainConfig values) over the dataclass defaults.
-SCALES: dict[str, tuple[dict, dict]] = {
-    # a minute or two on 2 CPU cores
-    "smoke": (dict(d_model=64, num_heads=4, denoiser_layers=2, cnn_channels=(8, 16, 32)),
-              dict(steps=300, batch_size=32, warmup_steps=30, ema_decay=0.99, checkpoint_every=100, log_every=10)),
-    # state + range scan (no images): width 256, 8 heads, 2 denoiser blocks with MLP x4 (3.7 M
-    # parameters), batch 256, ~1,000-1,100 samples/s on 2 quiet cores; 8,000 steps = 2.0 M samples,
-    # ~11 epochs of the 600 cpu demos, ~33 min. Grown twice for the skills (results/skills): the
-    # one-block model chosen for decision latency learned the six modes mixed too poorly; width 128
-    # (0.94 M, 16,000 steps) against this width at half the steps, 20 held-out starts a mode:
-    # open_drawer 8 -> 13, pick_from_drawer 12 -> 15, the other modes within one episode (88 -> 95
-    # of 120). The price is the K = 16 decision: 25.7 -> 40.5 ms median on 2 threads (policy_latency).
-    "cpu": (dict(d_model=256, num_heads=8, denoiser_layers=2, ffn_mult=4),
-            dict(steps=8000, batch_size=256, warmup_steps=500, checkpoint_every=1000, log_every=50)),
-    # GPU
-    "paper": (dict(d_model=256, num_heads=8, condition_layers=2, denoiser_layers=6, ffn_mult=4,
-                   cnn_channels=(32, 64, 128, 128)),
-              dict(steps=200_000, batch_size=256, warmup_steps=2000, ema_decay=0.9995, checkpoint_every=5000,
-                   log_every=100)),
-}
-#: scale -> the observation inputs its policies read by default (workbench.obs_spec.INPUT_SETS).
-SCALE_INPUTS = {"smoke": "state+scan+depth", "cpu": "state+scan", "paper": "state+scan+depth"}
-_POLICY_FLAGS = ("context", "horizon", "stride", "d_model", "num_heads", "condition_layers", "denoiser_layers", "ffn_mult",
-                 "integration_steps", "integrator", "depth_max_m", "position_log_m", "log_angles",
-                 "base_action_log", "state_fourier")
-_TRAIN_FLAGS = ("steps", "batch_size", "lr", "ema_decay", "checkpoint_every", "log_every", "val_fraction")
 
 
 @dataclass
@@ -120,128 +92,19 @@ class TrainPolicyArgs:
     """Show the tqdm progress bar."""
 
 
-def input_keys(args: TrainPolicyArgs) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """(state keys, depth keys) of ``--inputs``, or of the scale's preset."""
-    from workbench.obs_spec import INPUT_SETS
-
-    name = args.inputs or SCALE_INPUTS[args.scale]
-    if name not in INPUT_SETS:
-        raise ValueError(f"--inputs must be one of {tuple(INPUT_SETS)}, got {name!r}")
-    return INPUT_SETS[name]
-
-
-def build_configs(args: TrainPolicyArgs, depth_shape: tuple[int, int], depth_keys: tuple[str, ...],
-                  state_keys: tuple[str, ...] | None = None):
-    """(FlowPolicyConfig, PolicyTrainConfig) of a fresh run: preset, then explicit flags."""
-    from workbench.data.episodes import STATE_KEYS
-    from workbench.models.policy import FlowPolicyConfig
-    from workbench.models.train_policy import PolicyTrainConfig
-
-    if args.scale not in SCALES:
-        raise ValueError(f"--scale must be one of {tuple(SCALES)}, got {args.scale!r}")
-    policy_values, train_values = (dict(v) for v in SCALES[args.scale])
-    policy_values["state_keys"] = tuple(state_keys or STATE_KEYS)
-    policy_values.update({k: getattr(args, k) for k in _POLICY_FLAGS if getattr(args, k) is not None})
-    train_values.update({k: getattr(args, k) for k in _TRAIN_FLAGS if getattr(args, k) is not None})
-    try:
-        return (FlowPolicyConfig(depth_shape=depth_shape, depth_keys=depth_keys, **policy_values),
-                PolicyTrainConfig(seed=args.seed, **train_values))
-    except ValueError as exc:
-        raise ValueError(f"train-policy flags: {exc}") from None
-
-
-def resumed_configs(args: TrainPolicyArgs, checkpoint: Path):
-    """The configs stored in ``checkpoint`` with the explicitly given flags applied on top (an
-    architecture flag that disagrees is then reported by the training loop)."""
-    from workbench.models.policy import FlowPolicyConfig
-    from workbench.models.train_policy import PolicyTrainConfig
-
-    meta = json.loads((checkpoint / "config.json").read_text())
-    policy_values = dict(meta["config"])
-    policy_values.update({k: getattr(args, k) for k in _POLICY_FLAGS if getattr(args, k) is not None})
-    train_values = dict(meta.get("extra", {}).get("train_config", {}))
-    train_values.update({k: getattr(args, k) for k in _TRAIN_FLAGS if getattr(args, k) is not None})
-    train_values["seed"] = args.seed
-    try:
-        return FlowPolicyConfig.from_dict(policy_values), PolicyTrainConfig.from_dict(train_values)
-    except ValueError as exc:
-        raise ValueError(f"train-policy flags: {exc}") from None
-
-
-def load_demos(run_dir: Path, depth_keys: tuple[str, ...], depth_shape: tuple[int, int] | None,
-               max_episodes: int | None, state_keys: tuple[str, ...] | None = None):
-    """The run's episodes (never labels) with every observation key checked; the depth shape is
-    the dataset's unless given. Returns (trajectory path, episodes, depth shape)."""
-    from workbench.data.demos import find_trajectory, load_episodes
-    from workbench.data.episodes import DEPTH_KEYS, validate_obs_keys
-
-    from workbench.data.episodes import STATE_KEYS
-
-    state_keys = state_keys or STATE_KEYS
-    path = find_trajectory(run_dir)
-    episodes = load_episodes(path, state_keys=state_keys)
-    if max_episodes is not None:
-        if max_episodes < 1:
-            raise ValueError(f"--max-episodes must be >= 1, got {max_episodes}")
-        episodes = episodes[:max_episodes]
-    if not episodes:
-        raise ValueError(f"{path}: holds no episodes")
-    if depth_shape is None:
-        first = episodes[0]
-        for key in depth_keys:
-            if key not in first.obs:
-                raise ValueError(f"{path}:traj_{first.episode_id}: observation key '{key}' missing")
-        # a depth-free policy still records the dataset's resolution (the eval renders at it for videos)
-        shape_key = depth_keys[0] if depth_keys else next((k for k in DEPTH_KEYS if k in first.obs), None)
-        depth_shape = tuple(int(s) for s in first.obs[shape_key].shape[1:]) if shape_key else (64, 64)
-    for ep in episodes:
-        validate_obs_keys(ep.obs, depth_shape if depth_keys else None, f"{path}:traj_{ep.episode_id}",
-                          state_keys=state_keys, depth_keys=depth_keys)
-    return path, episodes, tuple(depth_shape)
-
-
 def run(args: TrainPolicyArgs) -> None:
-    import torch
+    from workbench.atomic import check_positive, check_run_dir
+    from workbench.commands.flags import FlagErrors
+    from workbench.models.policy_run import train_run_policy
 
-    from workbench.models.checkpoint import latest_checkpoint
-    from workbench.models.policy.model import RUN_SUBDIR
-    from workbench.models.train_policy import train_policy
-
-    run_dir = Path(args.run_dir)
-    from workbench.atomic import check_run_dir
-
-    check_run_dir(run_dir)
-    if args.device == "cuda" and not torch.cuda.is_available():
-        raise ValueError("--device cuda: no CUDA device is available here")
+    check_run_dir(args.run_dir)
+    check_positive("--max-episodes", args.max_episodes)
     if args.threads is not None:
-        if args.threads < 1:
-            raise ValueError(f"--threads must be >= 1, got {args.threads}")
-        torch.set_num_threads(args.threads)
-    out = run_dir / RUN_SUBDIR
-    existing = latest_checkpoint(out) if out.is_dir() else None
-    if existing is not None and not args.resume:
-        raise FileExistsError(f"{out}: already holds a policy checkpoint ({existing.name}); pass --resume to "
-                              "continue it or choose another --run-dir")
-    if existing is not None:
-        print(f"--resume: continuing from {existing} (step {int(existing.name.split('-')[-1])})")
-        policy_config, train_config = resumed_configs(args, existing)
-        path, episodes, _ = load_demos(run_dir, policy_config.depth_keys, policy_config.depth_shape, args.max_episodes,
-                                       policy_config.state_keys)
-    else:
-        if args.resume:
-            print(f"--resume: {out} has no checkpoint yet; starting a new policy")
-        state_keys, depth_keys = input_keys(args)
-        path, episodes, depth_shape = load_demos(run_dir, depth_keys, None, args.max_episodes, state_keys)
-        policy_config, train_config = build_configs(args, depth_shape, depth_keys, state_keys)
-    inputs = "+".join(["state"] + (["scan"] if "base_scan" in policy_config.state_keys else [])
-                      + (["vel"] if set(VELOCITY_KEYS) & set(policy_config.state_keys) else [])
-                      + (["depth"] if policy_config.depth_keys else []))
-    print(f"train-policy: {len(episodes)} episodes from {path}; inputs {inputs}; "
-          f"C={policy_config.context} H={policy_config.horizon} stride={policy_config.stride}; "
-          f"{train_config.steps} steps of {train_config.batch_size} on {args.device}")
-    result = train_policy(episodes, out, policy_config, train_config, device=args.device, resume=args.resume,
-                          progress=args.progress, extra={"scale": args.scale, "trajectory": str(path)})
-    last = f"train loss {result.losses[-1][1]:.4f}" if result.losses else "nothing left to train"
-    val = f", val loss {result.val_loss:.4f}" if result.val_loss is not None else ""
-    print(f"policy at step {result.step}: {last}{val} -> {result.checkpoint}")
+        check_positive("--threads", args.threads)
+        import torch
 
+        torch.set_num_threads(args.threads)
+    overrides = {k: getattr(args, k) for k in POLICY_FIELDS + TRAIN_FIELDS}
+    with FlagErrors(TrainPolicyArgs, "FlowPolicyConfig", "PolicyTrainConfig"):
+        train_run_policy(Path(args.run_dir), args.scale, args.device, resume=args.resume, seed=args.seed,
+                         inputs=args.inputs, max_episodes=args.max_episodes, progress=args.progress, **overrides)

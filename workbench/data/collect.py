@@ -27,7 +27,7 @@ import json
 import multiprocessing as mp
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import h5py
@@ -81,6 +81,32 @@ class CollectConfig:
     perturb: float = 0.0  # DART perturbation std of the executed actions (experts/base.py NoiseConfig)
     approach_offset: float = 0.0  # m: radius of the manipulation pre-pose offsets (NoiseConfig)
     hold_turn_scale: float = 0.0  # fraction of the turn-rate burst while the base holds its yaw (NoiseConfig)
+
+
+def preset_config(run_dir: Path, scale: str = "smoke", **overrides) -> CollectConfig:
+    """The collection of ``scale``'s preset (:data:`SCALES`) with ``overrides`` (CollectConfig
+    fields; None keeps the preset's). Modes default to all six (tasks with ``full_task``)."""
+    from workbench.scenes.tasks import BEHAVIOR_MODES, TASK_ENV_IDS
+
+    if scale not in SCALES:
+        raise ValueError(f"scale must be one of {tuple(SCALES)}, got {scale!r}")
+    values = {**SCALES[scale], **{k: v for k, v in overrides.items() if v is not None}}
+    unknown = set(values) - {f.name for f in fields(CollectConfig)}
+    if unknown:
+        raise ValueError(f"unknown collection fields {sorted(unknown)}")
+    valid = tuple(TASK_ENV_IDS) if values.get("full_task") else BEHAVIOR_MODES
+    values["modes"] = tuple(values.get("modes") or valid)
+    for m in values["modes"]:
+        if m not in valid:
+            raise ValueError(f"CollectConfig.modes: unknown {'task' if values.get('full_task') else 'mode'} {m!r}; "
+                             f"expected some of {list(valid)}")
+    for name in ("per_mode", "num_layouts", "workers"):
+        if name in values and values[name] < 1:
+            raise ValueError(f"CollectConfig.{name} must be >= 1, got {values[name]}")
+    for name, hi, unit in (("perturb", 1.0, ""), ("approach_offset", 0.2, " m"), ("hold_turn_scale", 1.0, "")):
+        if not 0.0 <= values[name] <= hi:
+            raise ValueError(f"CollectConfig.{name} must be in [0, {hi:g}]{unit}, got {values[name]}")
+    return CollectConfig(run_dir=Path(run_dir), **values)
 
 
 @dataclass

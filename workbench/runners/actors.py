@@ -76,11 +76,11 @@ def build_actor(method: str, run_dir: Path, task: str, opts: ActorOptions | None
         critic = load_critic(run_dir, aggregation, opts.device) if aggregation else None
         return agent_actor(method, policy, critic, opts)
     if method == "oracle-expert":
-        from workbench.models.baselines.bc import OracleExpertActor
+        from workbench.runners.oracle import OracleExpertActor
 
         return OracleExpertActor(task)
     if method == "oracle-bc":
-        from workbench.models.baselines.bc import load_oracle_bc_actor
+        from workbench.runners.oracle import load_oracle_bc_actor
 
         return load_oracle_bc_actor(run_dir, task, opts.device, opts.execute_horizon)
     if method == "skill-transformer":

@@ -2,7 +2,7 @@
 
 An actor is anything with the small :class:`Actor` protocol: the method's
 :class:`~workbench.runners.agent.ChunkAgent` (wrapped by :class:`AgentActor`), an oracle plan
-executing scripted experts or BC skills (:mod:`workbench.models.baselines.bc`), or the
+executing scripted experts or BC skills (:mod:`workbench.runners.oracle`), or the
 Skill-Transformer baseline (:mod:`workbench.models.baselines.skill_transformer`).
 
 Step limit: ``max_steps`` (default :data:`DEFAULT_MAX_STEPS` = 5,000 control steps, the paper's

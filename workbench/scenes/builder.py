@@ -15,6 +15,32 @@ import trimesh
 
 from workbench.scenes.layout import DRAWER_TRAVEL, Cabinet, HomeLayout
 
+
+@dataclass
+class ObjectSpec:
+    kind: str  # box | cylinder
+    size: np.ndarray  # full extents (x, y, z); cylinder: (r, r, h)
+
+    @property
+    def rest_height(self) -> float:
+        """Height of the centre above a supporting surface."""
+        return float(self.size[2] / 2)
+
+
+def sample_object_spec(rng: np.random.Generator) -> ObjectSpec:
+    """Gripper-sized objects: 3.5-5 cm cubes-ish boxes or 2-2.5 cm radius cylinders."""
+    if rng.random() < 0.6:
+        s = rng.uniform(0.035, 0.05, 3)
+        s[2] = rng.uniform(0.04, 0.06)
+        return ObjectSpec("box", s)
+    r = rng.uniform(0.02, 0.025)
+    return ObjectSpec("cylinder", np.array([r, r, rng.uniform(0.05, 0.08)]))
+
+
+def yaw_to_quat(yaw: float) -> list[float]:
+    return [float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2))]
+
+
 WALL_COLOR = (0.85, 0.83, 0.78)
 TABLE_COLOR = (0.55, 0.38, 0.22)
 CABINET_COLOR = (0.45, 0.5, 0.55)

@@ -26,8 +26,6 @@ episode succeeds after the last one (``info["targets_done"]`` counts).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import sapien
 import sapien.physx as physx
@@ -40,7 +38,9 @@ from gymnasium import spaces
 
 from workbench.action_spec import (ACTION_DIM, ARM_JOINTS, BASE_JOINTS, CONTROL_HZ, GRIPPER_JOINTS,  # noqa: F401
                                    wrap_angle)
-from workbench.scenes.builder import BuiltHome, build_home, build_object, build_target_marker
+from workbench.atomic import check_positive
+from workbench.scenes.builder import (BuiltHome, build_home, build_object, build_target_marker, sample_object_spec,
+                                      yaw_to_quat)
 from workbench.scenes.layout import HomeLayout, Receptacle, generate_layout
 
 TORSO_JOINT = "torso_lift_joint"
@@ -57,36 +57,6 @@ PLACE_TOLERANCE_Z = 0.03  # m above the resting height
 REST_SPEED = 0.05  # m/s: "resting"
 #: physics steps that establish the contact of a physical grasp in a start state that holds
 PHYSICAL_GRASP_SETTLE_STEPS = 5
-
-
-@dataclass
-class ObjectSpec:
-    kind: str  # box | cylinder
-    size: np.ndarray  # full extents (x, y, z); cylinder: (r, r, h)
-
-    @property
-    def rest_height(self) -> float:
-        """Height of the centre above a supporting surface."""
-        return float(self.size[2] / 2)
-
-
-def sample_object_spec(rng: np.random.Generator) -> ObjectSpec:
-    """Gripper-sized objects: 3.5-5 cm cubes-ish boxes or 2-2.5 cm radius cylinders."""
-    if rng.random() < 0.6:
-        s = rng.uniform(0.035, 0.05, 3)
-        s[2] = rng.uniform(0.04, 0.06)
-        return ObjectSpec("box", s)
-    r = rng.uniform(0.02, 0.025)
-    return ObjectSpec("cylinder", np.array([r, r, rng.uniform(0.05, 0.08)]))
-
-
-def yaw_to_quat(yaw: float) -> list[float]:
-    return [float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2))]
-
-
-def check_positive(name: str, value, minimum=1) -> None:
-    if value is None or value < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value}")
 
 
 class HomeEnv(BaseEnv):
@@ -296,6 +266,11 @@ class HomeEnv(BaseEnv):
         p = link_pose * Pose.create_from_pq(p=torch.tensor(self.home.handle_local, dtype=torch.float32)[None])
         return p.p[0].cpu().numpy().astype(np.float64)
 
+    @property
+    def targets_done(self) -> int:
+        """Placements done this episode (``info["targets_done"]``)."""
+        return int(self._targets_done)
+
     def is_holding(self) -> bool:
         if self.grasp_mode == "magic":
             return self._magic_held == "object"
@@ -441,41 +416,20 @@ class HomeEnv(BaseEnv):
         return obs
 
     def base_scan(self) -> np.ndarray:
-        """Range scan (SCAN_BEAMS,) in metres from PhysX raycasts in a horizontal plane around the
-        base, beam 0 straight ahead, counter-clockwise; no hit reads SCAN_RANGE_M. No rendering."""
-        from workbench.obs_spec import SCAN_BEAMS, SCAN_HEIGHT_M, SCAN_RANGE_M, SCAN_START_RADIUS_M
+        """The base's 2-D range scan (:func:`workbench.scenes.sensors.range_scan`): no rendering."""
+        from workbench.scenes.sensors import range_scan
 
-        x, y, yaw = self.base_pose()
-        system = self.scene.px
-        out = np.full(SCAN_BEAMS, SCAN_RANGE_M, np.float32)
-        reach = SCAN_RANGE_M - SCAN_START_RADIUS_M
-        for i in range(SCAN_BEAMS):
-            a = yaw + 2 * np.pi * i / SCAN_BEAMS
-            d = np.array([np.cos(a), np.sin(a), 0.0])
-            origin = np.array([x, y, SCAN_HEIGHT_M]) + SCAN_START_RADIUS_M * d
-            hit = system.raycast(origin, d, reach)
-            if hit is not None:
-                out[i] = SCAN_START_RADIUS_M + min(float(hit.distance), reach)
-        return out
+        return range_scan(self.scene.px, self.base_pose())
 
     @property
     def renders_depth(self) -> bool:
         return bool(self.obs_mode_struct.visual.depth)
 
     def render_depth(self) -> dict[str, torch.Tensor]:
-        """Both depth cameras as float metres (B, R, R), clipped to ``max_depth``; "no hit" = max."""
-        # capture and read depth only (the generic sensor path also reads colour in state modes)
-        for obj in self._hidden_objects:
-            obj.hide_visual()
-        self.scene.update_render(update_sensors=True, update_human_render_cameras=False)
-        self.capture_sensor_data()
-        out = {}
-        for cam, key in (("fetch_head", "head_depth"), ("fetch_hand", "hand_depth")):
-            raw = self.scene.sensors[cam].get_obs(rgb=False, depth=True, position=False, segmentation=False)
-            d = raw["depth"][..., 0].float() / 1000.0
-            d = torch.where(d <= 0, torch.full_like(d, self.max_depth), d)
-            out[key] = d.clamp(0, self.max_depth)
-        return out
+        """Both depth cameras (:func:`workbench.scenes.sensors.render_depth`)."""
+        from workbench.scenes.sensors import render_depth
+
+        return render_depth(self)
 
     # ------------------------------------------------------------------ layout switching
     def reset(self, seed=None, options=None):

@@ -1,4 +1,4 @@
-"""The three rearrangement tasks and the six sub-task envs (one per behaviour mode).
+"""The three rearrangement tasks, their shared base env and the mode tolerances.
 
 Tasks (sparse reward, success after ``num_targets`` placements):
 
@@ -6,35 +6,16 @@ Tasks (sparse reward, success after ``num_targets`` placements):
 * ``workbench/NavPickNavPlace-v0``: the object rests on a receptacle.
 * ``workbench/NavOpenPickNavPlace-v0``: the object lies in the closed drawer.
 
-Sub-task envs (``workbench/Sub<Mode>-v0``): each starts from its own start distribution and
-succeeds on its own check; their reward is still the sparse *task* reward (1 when the object
-rests at the target), which is what the critic learns from. How each start distribution covers
-the end states of the mode before it (the overlap that lets the critic stitch demos):
-
-==================  ========================================  ===========================================
-mode                start distribution                        success (= the next mode's start)
-==================  ========================================  ===========================================
-nav_to_pick         any free pose, arm tucked, object on a    base within NAV_TOL of the pick stand pose
-                    receptacle or (1/3) in the closed drawer  (drawer: the open-drawer stand pose)
-pick                pick stand pose + START_NOISE, tucked     held, lifted LIFT above the surface, arm
-                                                              within ARM_TOL of ARM_TUCKED
-open_drawer         open-drawer stand pose + START_NOISE,     drawer open >= OPEN_MIN, handle released,
-                    drawer closed, object inside              arm within ARM_TOL of ARM_TUCKED
-pick_from_drawer    facing the open drawer (0.28-0.35 m) from held, lifted LIFT above the tray, arm
-                    the stand pose up to 0.35 m further back  within ARM_TOL of ARM_TUCKED
-nav_to_place        any free pose, holding, arm tucked        base within NAV_TOL of the target's stand pose
-place               target stand pose + START_NOISE, holding  object resting at the target, released
-==================  ========================================  ===========================================
-
-START_NOISE (+-0.08 m, +-0.12 rad) is wider than NAV_TOL (0.05 m, 0.08 rad), and "any free pose"
-covers wherever the previous mode ended, so every end state lies inside the next start set.
+The six sub-task envs, one per behaviour mode, and the success check of every mode are in
+:mod:`workbench.scenes.subtasks`; the mode tolerances (``NAV_TOL``, ``LIFT``, ``OPEN_MIN``, ...) are
+here because the tasks' start states and the experts share them.
 """
 from __future__ import annotations
 
 import numpy as np
 from mani_skill.utils.registration import register_env
 
-from workbench.scenes.home_env import ARM_TUCKED, PLACE_TOLERANCE_XY, HomeEnv, wrap_angle
+from workbench.scenes.home_env import ARM_TUCKED, HomeEnv, wrap_angle
 from workbench.scenes.layout import DRAWER_STANDOFF
 from workbench.vocabulary import MODES, TASKS
 
@@ -76,7 +57,7 @@ def noisy(pose: np.ndarray, rng: np.random.Generator, xy: float = START_NOISE_XY
     return np.array([pose[0] + rng.uniform(-xy, xy), pose[1] + rng.uniform(-xy, xy), wrap_angle(pose[2] + rng.uniform(-yaw, yaw))])
 
 
-class _Rearrange(HomeEnv):
+class RearrangeEnv(HomeEnv):
     """Shared start-state pieces of tasks and sub-task envs, and the path observation."""
 
     def _initialize_episode(self, env_idx, options):
@@ -160,15 +141,10 @@ class _Rearrange(HomeEnv):
     def arm_near(self, q: np.ndarray) -> bool:
         return self.arm_error(q) < ARM_TOL
 
-    def held_lifted_and_tucked(self, info, support_height: float) -> bool:
-        """The end state of every pick mode: held, LIFT above its support, arm back in the tuck."""
-        lifted = self.object_world()[2] > support_height + self.object_spec.rest_height + LIFT
-        return bool(info["is_grasped"][0]) and lifted and self.arm_near(ARM_TUCKED)
-
 
 # ---------------------------------------------------------------------------------- tasks
 @register_env("workbench/NavPlace-v0", max_episode_steps=MAX_STEPS)
-class NavPlaceEnv(_Rearrange):
+class NavPlaceEnv(RearrangeEnv):
     def _sample_episode(self, rng, options):
         _, dst = self._two_receptacles(rng)
         self.set_drawer(0.0)
@@ -178,7 +154,7 @@ class NavPlaceEnv(_Rearrange):
 
 
 @register_env("workbench/NavPickNavPlace-v0", max_episode_steps=MAX_STEPS)
-class NavPickNavPlaceEnv(_Rearrange):
+class NavPickNavPlaceEnv(RearrangeEnv):
     def _sample_episode(self, rng, options):
         src, dst = self._two_receptacles(rng)
         self.set_drawer(0.0)
@@ -188,7 +164,7 @@ class NavPickNavPlaceEnv(_Rearrange):
 
 
 @register_env("workbench/NavOpenPickNavPlace-v0", max_episode_steps=MAX_STEPS)
-class NavOpenPickNavPlaceEnv(_Rearrange):
+class NavOpenPickNavPlaceEnv(RearrangeEnv):
     def _sample_episode(self, rng, options):
         dst = int(rng.integers(len(self.layout.receptacles)))
         self.set_drawer(0.0)
@@ -197,169 +173,5 @@ class NavOpenPickNavPlaceEnv(_Rearrange):
         self.set_target(dst, rng)
 
 
-# ---------------------------------------------------------------------------------- sub-task envs
-class _SubTask(_Rearrange):
-    mode: str = ""
-    # twice the experts' collection limit (600): a learned skill may be slower than its expert
-    # (the perturbed open_drawer demos take 490-570 steps; a learned open_drawer that succeeded
-    # took 495-586, and 7 of 20 were cut off at 600 mid-pull or mid-tuck), and the sub-task eval
-    # asks whether the skill succeeds. The full tasks keep the paper's 5000 for the whole chain.
-    MAX_STEPS = 1200
-
-    def failure_reason(self, ever_grasped: bool) -> str:
-        """Why the sub-task's success check does not hold now (for eval records)."""
-        raise NotImplementedError
-
-    def _nav_reason(self, goal: np.ndarray) -> str:
-        b = self.base_pose()
-        return (f"base {np.linalg.norm(b[:2] - goal[:2]):.2f} m / {abs(wrap_angle(b[2] - goal[2])):.2f} rad "
-                f"from the stand pose (tolerance {NAV_TOL_XY} m / {NAV_TOL_YAW} rad)")
-
-    def _pick_reason(self, ever_grasped: bool, support_height: float) -> str:
-        if not self.is_holding():
-            gap = np.linalg.norm(self.finger_center() - self.object_world())
-            return ("object dropped after a grasp" if ever_grasped else "object never grasped") + \
-                f" (hand {gap:.2f} m from it)"
-        lift = self.object_world()[2] - (support_height + self.object_spec.rest_height)
-        if lift <= LIFT:
-            return f"held, lifted {lift:.3f} m < {LIFT} m"
-        return "held and lifted, " + self._tuck_reason()
-
-    def _tuck_reason(self) -> str:
-        return f"arm not tucked (max joint error {self.arm_error(ARM_TUCKED):.2f} rad > {ARM_TOL})"
-
-
-@register_env("workbench/SubNavToPick-v0", max_episode_steps=_SubTask.MAX_STEPS)
-class SubNavToPickEnv(_SubTask):
-    mode = "nav_to_pick"
-
-    def _sample_episode(self, rng, options):
-        src, dst = self._two_receptacles(rng)
-        in_drawer = rng.random() < 1 / 3
-        self.set_drawer(0.0)
-        if in_drawer:
-            self.set_object_pose(self.object_in_drawer(rng), self.layout.cabinet.yaw)
-        else:
-            self.set_object_pose(self.object_on_receptacle(rng, src), float(rng.uniform(-np.pi, np.pi)))
-        self.set_robot(self._free_pose(rng), ARM_TUCKED)
-        self.set_target(dst, rng)
-        self.goal_pose = self.pick_stand_pose()
-
-    def _subtask_success(self, info):
-        return self.base_near(self.goal_pose)
-
-    def failure_reason(self, ever_grasped):
-        return self._nav_reason(self.goal_pose)
-
-
-@register_env("workbench/SubPick-v0", max_episode_steps=_SubTask.MAX_STEPS)
-class SubPickEnv(_SubTask):
-    mode = "pick"
-
-    def _sample_episode(self, rng, options):
-        src, dst = self._two_receptacles(rng)
-        self.set_drawer(0.0)
-        p = self.object_on_receptacle(rng, src)
-        self.set_object_pose(p, float(rng.uniform(-np.pi, np.pi)))
-        self.support_height = self.layout.receptacles[src].height
-        self.set_robot(noisy(self.layout.receptacles[src].stand_pose(p[:2]), rng), ARM_TUCKED)
-        self.set_target(dst, rng)
-
-    def _subtask_success(self, info):
-        return self.held_lifted_and_tucked(info, self.support_height)
-
-    def failure_reason(self, ever_grasped):
-        return self._pick_reason(ever_grasped, self.support_height)
-
-
-@register_env("workbench/SubOpenDrawer-v0", max_episode_steps=_SubTask.MAX_STEPS)
-class SubOpenDrawerEnv(_SubTask):
-    mode = "open_drawer"
-
-    def _sample_episode(self, rng, options):
-        dst = int(rng.integers(len(self.layout.receptacles)))
-        self.set_drawer(0.0)
-        self.set_object_pose(self.object_in_drawer(rng), self.layout.cabinet.yaw)
-        self.set_robot(noisy(self.layout.cabinet.open_stand_pose(), rng), ARM_TUCKED)
-        self.set_target(dst, rng)
-
-    def _subtask_success(self, info):
-        return self.drawer_opening() >= OPEN_MIN and not self.holding_handle() and self.arm_near(ARM_TUCKED)
-
-    def failure_reason(self, ever_grasped):
-        if self.drawer_opening() < OPEN_MIN:
-            how = "handle held" if self.holding_handle() else "handle not held"
-            return f"drawer open {self.drawer_opening():.2f} m < {OPEN_MIN} m ({how})"
-        if self.holding_handle():
-            return "drawer open, handle still held"
-        return "drawer open, " + self._tuck_reason()
-
-
-@register_env("workbench/SubPickFromDrawer-v0", max_episode_steps=_SubTask.MAX_STEPS)
-class SubPickFromDrawerEnv(_SubTask):
-    mode = "pick_from_drawer"
-
-    def _sample_episode(self, rng, options):
-        dst = int(rng.integers(len(self.layout.receptacles)))
-        cab = self.layout.cabinet
-        opening = float(rng.uniform(OPEN_MIN, 0.35))
-        self.set_drawer(0.0)
-        p = self.object_in_drawer(rng)
-        p[:2] += cab.front * opening  # rides in the tray as the drawer opens
-        self.set_drawer(opening)
-        self.set_object_pose(p, cab.yaw + float(rng.uniform(-0.3, 0.3)))
-        stand = cab.open_stand_pose()
-        back = rng.uniform(-0.05, 0.35)
-        stand[:2] = stand[:2] + cab.front * back
-        self.set_robot(noisy(stand, rng), ARM_TUCKED)
-        self.set_target(dst, rng)
-
-    def _subtask_success(self, info):
-        return self.held_lifted_and_tucked(info, self.layout.cabinet.tray_height)
-
-    def failure_reason(self, ever_grasped):
-        return self._pick_reason(ever_grasped, self.layout.cabinet.tray_height)
-
-
-@register_env("workbench/SubNavToPlace-v0", max_episode_steps=_SubTask.MAX_STEPS)
-class SubNavToPlaceEnv(_SubTask):
-    mode = "nav_to_place"
-
-    def _sample_episode(self, rng, options):
-        _, dst = self._two_receptacles(rng)
-        self.set_drawer(0.0)
-        self.set_robot(self._free_pose(rng), ARM_TUCKED)
-        self.set_target(dst, rng)
-        self.hold_object()
-
-    def _subtask_success(self, info):
-        return self.base_near(self.place_stand_pose()) and bool(info["is_grasped"][0])
-
-    def failure_reason(self, ever_grasped):
-        if not self.is_holding():
-            return "object dropped on the way"
-        return self._nav_reason(self.place_stand_pose())
-
-
-@register_env("workbench/SubPlace-v0", max_episode_steps=_SubTask.MAX_STEPS)
-class SubPlaceEnv(_SubTask):
-    mode = "place"
-
-    def _sample_episode(self, rng, options):
-        _, dst = self._two_receptacles(rng)
-        self.set_drawer(0.0)
-        self.set_target(dst, rng)
-        self.set_robot(noisy(self.place_stand_pose(), rng), ARM_TUCKED)
-        self.hold_object()
-
-    def _subtask_success(self, info):
-        return bool(info["task_success"][0])
-
-    def failure_reason(self, ever_grasped):
-        if self.is_holding():
-            return "still holding the object (not released)"
-        gap = np.linalg.norm(self.object_world()[:2] - self._target_xyz[:2])
-        return f"object released {gap:.2f} m from the target (tolerance {PLACE_TOLERANCE_XY} m)"
-
-
-__all__ = ["BEHAVIOR_MODES", "TASK_ENV_IDS", "SUBTASK_ENV_IDS", "TASK_MODES", "env_id_for", "DRAWER_STANDOFF"]
+__all__ = ["BEHAVIOR_MODES", "DRAWER_STANDOFF", "RearrangeEnv", "SUBTASK_ENV_IDS", "TASK_ENV_IDS", "TASK_MODES",
+           "env_id_for", "noisy"]

@@ -1,206 +1,21 @@
-"""Oracle-planner baselines: the privileged task plan executing scripted experts or BC skills.
+"""Training data of the oracle-BC baseline: one BC skill per behaviour mode.
 
-* ``oracle-expert`` (:class:`OracleExpertActor`): :class:`~workbench.scenes.experts.plans.OracleComposition`
-  runs the scripted experts of the task plan one after another, switching when an expert
-  reports ``done``. It is the upper bound that stands in for the paper's "Oracle Planner + RL
-  Skills". Without action noise it is deterministic, and it reads no images (it runs on a
-  state-only env: no rendering).
-* ``oracle-bc`` (:class:`OracleBCActor`): the same plan, but each behaviour mode is executed
-  by a **BC skill**: one flow-matching policy per mode (the method's own
-  :class:`~workbench.models.policy.FlowMatchingPolicy` class and training, on that mode's
-  demonstrations only; the behaviour labels are read here and only here, to split the demos).
-  Each skill runs like the method's agent with one candidate and no critic (K=1): sample one
-  chunk, execute it. The oracle switches skills on the privileged sub-task success checks of
-  :mod:`workbench.scenes.tasks` (:func:`mode_done`), evaluated at every decision point (each
-  ``execute_horizon`` steps), and fails an episode when a skill exceeds the plan's per-mode step
-  limit (600): it "follows a fixed predefined plan and can fail when any individual skill
-  execution fails".
+A BC skill is the method's own :class:`~workbench.models.policy.FlowMatchingPolicy`, trained
+by ``train-policy`` on one mode's demonstrations only. The behaviour labels are read here and
+only here, to split the demos. The oracle plan that runs the skills is
+:class:`workbench.runners.oracle.OracleBCActor`.
 
-Checkpoints: ``<run>/baselines/oracle-bc/<mode>/policy/`` (a run folder per mode, so the
-policy engineer's ``train-policy`` writes it unchanged).
+Layout: ``<run>/baselines/oracle-bc/<mode>/`` is a run folder (``demos/``, ``policy/``).
 """
 from __future__ import annotations
 
 from pathlib import Path
-
-import numpy as np
-
-from workbench.runners.agent import ChunkAgent
-
-
-
-# ------------------------------------------------------------------------------------ oracle expert
-class OracleExpertActor:
-    """The oracle plan executing the scripted experts (privileged, state only)."""
-
-    name = "oracle-expert"
-    stochastic = False
-    needs_depth = False
-    depth_resolution = None
-
-    def __init__(self, task: str, num_targets: int = 1):
-        self.task = task
-        self.num_targets = num_targets
-
-    def reset(self, env, obs, seed):
-        from workbench.scenes.experts import OracleComposition, plan_for
-
-        self.oracle = OracleComposition(plan_for(self.task), noise=None, seed=0,
-                                        num_targets=int(env.unwrapped.num_targets))
-        self.oracle.reset(env, seed=0)
-
-    def act(self, env, obs):
-        return self.oracle.act(env)
-
-    def needs_observation(self) -> bool:
-        return False
-
-    def gave_up(self) -> bool:
-        return self.oracle.failed
-
-    def failure_reason(self, env) -> str | None:
-        if self.oracle.failed_mode:
-            return f"skill {self.oracle.failed_mode} failed"
-        mode = self.oracle.current_mode
-        return f"in skill {mode}" if mode else None
-
-    def summary(self) -> dict:
-        return {"skills_run": self.oracle.index + (0 if self.oracle.done else 1)}
-
-
-# ------------------------------------------------------------------------------------ privileged checks
-class ModeMonitor:
-    """Privileged success check of each behaviour mode inside a full-task env, as the sub-task
-    envs of :mod:`workbench.scenes.tasks` define them (same tolerances)."""
-
-    def __init__(self, env):
-        self.u = env.unwrapped
-
-    def start(self, mode: str) -> None:
-        from workbench.scenes.tasks import LIFT
-
-        u = self.u
-        self.mode = mode
-        self.targets_at_start = int(u._targets_done)
-        p = u.object_world()
-        if mode == "pick":
-            rec = u.receptacle_under(p)
-            self.lift_above = (rec.height if rec is not None else p[2] - u.object_spec.rest_height) + \
-                u.object_spec.rest_height + LIFT
-        elif mode == "pick_from_drawer":
-            self.lift_above = u.layout.cabinet.tray_height + u.object_spec.rest_height + LIFT
-        if mode in ("nav_to_pick",):
-            self.goal = u.pick_stand_pose()
-
-    def done(self) -> bool:
-        from workbench.scenes.home_env import ARM_TUCKED
-        from workbench.scenes.tasks import OPEN_MIN
-
-        u, m = self.u, self.mode
-        if m == "nav_to_pick":
-            return u.base_near(self.goal)
-        if m in ("pick", "pick_from_drawer"):
-            return u.is_holding() and u.object_world()[2] > self.lift_above and u.arm_near(ARM_TUCKED)
-        if m == "open_drawer":
-            return u.drawer_opening() >= OPEN_MIN and not u.holding_handle() and u.arm_near(ARM_TUCKED)
-        if m == "nav_to_place":
-            return u.base_near(u.place_stand_pose()) and u.is_holding()
-        if m == "place":
-            return int(u._targets_done) > self.targets_at_start
-        raise ValueError(f"unknown behaviour mode {m!r}")
-
-
-# ------------------------------------------------------------------------------------ oracle BC
-class OracleBCActor:
-    """The oracle plan executing one BC skill policy per behaviour mode (see module docstring)."""
-
-    name = "oracle-bc"
-    stochastic = True
-    needs_depth = True
-
-    def __init__(self, task: str, policies: dict, device: str = "cpu", execute_horizon: int | None = None,
-                 mode_step_limit: int | None = None):
-        from workbench.scenes.experts import plan_for
-
-        self.task = task
-        self.plan = plan_for(task)
-        missing = [m for m in set(self.plan.sequence(2)) if m not in policies]
-        if missing:
-            raise ValueError(f"oracle-bc for {task}: no BC skill for mode(s) {sorted(missing)}")
-        self.agents = {m: ChunkAgent(p, None, selector="single", num_candidates=1, execute_horizon=execute_horizon,
-                                     device=device) for m, p in policies.items()}
-        first = next(iter(policies.values()))
-        self.depth_resolution = int(first.config.depth_shape[0])
-        self.needs_depth = any(bool(p.config.depth_keys) for p in policies.values())
-        self.mode_step_limit = mode_step_limit or self.plan.mode_step_limit
-
-    def reset(self, env, obs, seed):
-        self.sequence = self.plan.sequence(int(env.unwrapped.num_targets))
-        self.monitor = ModeMonitor(env)
-        self.index, self.failed_mode, self.seed = 0, None, int(seed)
-        self._start(obs)
-
-    def _start(self, obs) -> None:
-        mode = self.sequence[self.index]
-        self.agent = self.agents[mode]
-        self.agent.reset(obs, seed=self.seed * 1000 + self.index)
-        self.monitor.start(mode)
-        self.mode_steps = 0
-
-    def act(self, env, obs):
-        agent = self.agent
-        at_decision = not agent._queue
-        if at_decision and self.failed_mode is None and self.index < len(self.sequence):
-            if self.monitor.done():  # the oracle hands over to the next skill at a decision point
-                self.index += 1
-                if self.index < len(self.sequence):
-                    self._start(obs)
-                    return self.agent.act(obs)
-            elif self.mode_steps >= self.mode_step_limit:
-                self.failed_mode = self.sequence[self.index]
-        if self.failed_mode is not None or self.index >= len(self.sequence):
-            a = np.zeros(10, np.float32)
-            a[9] = -1.0 if env.unwrapped.is_holding() else 1.0
-            return a
-        self.mode_steps += 1
-        return agent.act(obs)
-
-    def needs_observation(self) -> bool:
-        return self.agent.needs_observation()
-
-    def gave_up(self) -> bool:
-        return self.failed_mode is not None
-
-    def failure_reason(self, env) -> str | None:
-        if self.failed_mode is not None:
-            return f"skill {self.failed_mode} exceeded {self.mode_step_limit} steps"
-        if self.index < len(self.sequence):
-            return f"in skill {self.sequence[self.index]}"
-        return None
-
-    def summary(self) -> dict:
-        return {"skills_run": min(self.index + 1, len(self.sequence)), "failed_mode": self.failed_mode}
 
 
 def bc_skill_dir(run_dir: Path | str, mode: str) -> Path:
     from workbench.vocabulary import RunPaths
 
     return RunPaths(run_dir).oracle_bc(mode)
-
-
-def load_oracle_bc_actor(run_dir: Path | str, task: str, device: str = "cpu",
-                         execute_horizon: int | None = None) -> OracleBCActor:
-    from workbench.models.policy import FlowMatchingPolicy
-    from workbench.scenes.experts import plan_for
-
-    policies = {}
-    for mode in sorted(set(plan_for(task).sequence(2))):
-        d = bc_skill_dir(run_dir, mode)
-        if not (d / "policy").exists():
-            raise FileNotFoundError(f"{d}/policy: no BC skill for mode {mode!r} (run `workbench experiment table1` "
-                                    f"or `workbench experiment skills` first)")
-        policies[mode] = FlowMatchingPolicy.from_checkpoint(d, device)
-    return OracleBCActor(task, policies, device, execute_horizon)
 
 
 # ------------------------------------------------------------------------------------ training
@@ -224,3 +39,6 @@ def split_demos_by_mode(run_dir: Path | str, modes: list[str] | None = None) -> 
         write_episodes(dst, load_episodes(src, episode_ids=ids), [mode] * len(ids),
                        env_info={"source": str(src), "behavior": mode})
     return out
+
+
+__all__ = ["bc_skill_dir", "split_demos_by_mode"]

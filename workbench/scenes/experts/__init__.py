@@ -2,13 +2,14 @@
 
 ``make_expert(mode)`` returns the expert of one of the six behaviour modes
 (:data:`workbench.scenes.tasks.BEHAVIOR_MODES`); :mod:`.plans` composes them into full tasks.
-Importing this package also registers ``workbench/AnyEpisode-v0`` (see :mod:`.plans`), the env
-that the collected datasets name so ManiSkill's replay tool can replay every mode from one file.
+``ANY_EPISODE_ENV_ID`` (the env the collected datasets name, so ManiSkill's replay tool can replay
+every mode from one file) is re-exported from :mod:`workbench.scenes.subtasks`.
 """
 from __future__ import annotations
 
 from workbench.scenes.experts.base import Expert, ExpertBase, NoiseConfig
-from workbench.scenes.experts.manipulation import OpenDrawerExpert, PickExpert, PickFromDrawerExpert, PlaceExpert
+from workbench.scenes.experts.drawer import OpenDrawerExpert, PickFromDrawerExpert
+from workbench.scenes.experts.manipulation import PickExpert, PlaceExpert
 from workbench.scenes.experts.navigation import NavigationExpert
 
 EXPERTS = {
@@ -28,7 +29,6 @@ def make_expert(mode: str, noise: NoiseConfig | None = None, seed: int = 0) -> E
     return EXPERTS[mode](noise=noise, seed=seed)
 
 
-from workbench.scenes.experts import plans  # noqa: E402,F401  (registers workbench/AnyEpisode-v0)
 from workbench.scenes.experts.plans import ANY_EPISODE_ENV_ID, TASK_PLANS, OracleComposition, TaskPlan, plan_for  # noqa: E402,F401
 
 __all__ = ["Expert", "ExpertBase", "NoiseConfig", "make_expert", "EXPERTS", "TASK_PLANS", "TaskPlan",

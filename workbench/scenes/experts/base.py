@@ -64,7 +64,7 @@ class NoiseConfig:
 
     hold_turn_scale: float = 0.0
     """Fraction of a burst's base offsets applied while the base holds its pose through an arm
-    stage (:class:`~workbench.scenes.experts.manipulation.HoldBase`): the base's own bursts
+    stage (:class:`~workbench.scenes.experts.stages.HoldBase`): the base's own bursts
     (``perturb_std`` 0.3, ~0.28 rad in 6 steps) would swing a reaching hand 20 cm."""
 
     @classmethod

@@ -7,56 +7,18 @@ next mode's expert as soon as the current one reports ``done``, and records the 
 label (used by ``collect --full-task`` for the Skill-Transformer baseline and by the
 ``oracle-expert`` eval method). With ``num_targets > 1`` (chained targets) the pick-and-place
 cycle repeats after each placement.
-
-This module also registers ``workbench/AnyEpisode-v0``: one env id whose reset option
-``{"episode": <mode or task>}`` selects any sub-task start distribution or task. It samples
-exactly what ``workbench/Sub<Mode>-v0`` (or the task env) samples for the same seeds, so a
-dataset that mixes all six modes can name one env and still be replayed by ManiSkill's replay
-tool (which makes one env per trajectory file).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 import numpy as np
-from mani_skill.utils.registration import register_env
 
 from workbench.scenes import tasks
+from workbench.scenes.subtasks import ANY_EPISODE_ENV_ID, SubTaskEnv  # noqa: F401  (re-exported)
 from workbench.scenes.experts.base import NoiseConfig, act_labelled, compose_action
 
-ANY_EPISODE_ENV_ID = "workbench/AnyEpisode-v0"
-#: reset option key that selects the episode kind (a behaviour mode or a task name)
-EPISODE_OPTION = "episode"
-_KIND_CLASSES = {
-    "nav_to_pick": tasks.SubNavToPickEnv,
-    "pick": tasks.SubPickEnv,
-    "open_drawer": tasks.SubOpenDrawerEnv,
-    "pick_from_drawer": tasks.SubPickFromDrawerEnv,
-    "nav_to_place": tasks.SubNavToPlaceEnv,
-    "place": tasks.SubPlaceEnv,
-    "nav-place": tasks.NavPlaceEnv,
-    "nav-pick-nav-place": tasks.NavPickNavPlaceEnv,
-    "nav-open-pick-nav-place": tasks.NavOpenPickNavPlaceEnv,
-}
-SUBTASK_STEP_LIMIT = tasks._SubTask.MAX_STEPS
-
-
-@register_env(ANY_EPISODE_ENV_ID, max_episode_steps=tasks.MAX_STEPS)
-class AnyEpisodeEnv(tasks._Rearrange):
-    """Any sub-task or task start distribution, chosen per reset by ``options["episode"]``
-    (it persists until changed); ``info["success"]`` is that kind's success check."""
-
-    kind = "nav-pick-nav-place"
-
-    def _sample_episode(self, rng, options):
-        kind = options.get(EPISODE_OPTION, self.kind)
-        if kind not in _KIND_CLASSES:
-            raise ValueError(f"reset option {EPISODE_OPTION!r}={kind!r}; expected one of {list(_KIND_CLASSES)}")
-        self.kind = kind
-        _KIND_CLASSES[kind]._sample_episode(self, rng, options)
-
-    def _subtask_success(self, info):
-        return _KIND_CLASSES[self.kind]._subtask_success(self, info)
+SUBTASK_STEP_LIMIT = SubTaskEnv.MAX_STEPS
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ for j in map(int, args[3:]):
         d = float(np.linalg.norm(obs["handle_rel_tcp"][0].numpy())); dists.append(d)
         if a[9] < 0 and out is None:
             from workbench.action_spec import wrap_angle
-            from workbench.scenes.experts.manipulation import drawer_axis_yaw
+            from workbench.scenes.experts.drawer import drawer_axis_yaw
             yerr = float(wrap_angle(drawer_axis_yaw(env) - u.base_pose()[2]))
             if targets:
                 hp, op, tp = (obs[k][0].numpy() for k in ("handle_pos", "object_pos", "tcp_pos"))

@@ -1,0 +1,176 @@
+"""A run folder's policy training: the presets of each scale, resuming, and the demos it reads.
+
+``workbench train-policy`` (flags) and :mod:`workbench.stages` (presets) both call
+:func:`train_run_policy`; the training loop itself is :func:`workbench.models.train_policy.train_policy`.
+Reads ``<run>/demos`` (observations and actions only: the behaviour labels are never read) and
+writes ``<run>/policy/``. Errors name the fields of the configs (``FlowPolicyConfig.horizon``,
+``max_episodes``); the command maps them to its flags.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from workbench.obs_spec import VELOCITY_KEYS
+
+#: scale -> (FlowPolicyConfig values, PolicyTrainConfig values) over the dataclass defaults.
+SCALES: dict[str, tuple[dict, dict]] = {
+    # a minute or two on 2 CPU cores
+    "smoke": (dict(d_model=64, num_heads=4, denoiser_layers=2, cnn_channels=(8, 16, 32)),
+              dict(steps=300, batch_size=32, warmup_steps=30, ema_decay=0.99, checkpoint_every=100, log_every=10)),
+    # state + range scan (no images): width 256, 8 heads, 2 denoiser blocks with MLP x4 (3.7 M
+    # parameters), batch 256, ~1,000-1,100 samples/s on 2 quiet cores; 8,000 steps = 2.0 M samples,
+    # ~11 epochs of the 600 cpu demos, ~33 min. Grown twice for the skills (results/skills): the
+    # one-block model chosen for decision latency learned the six modes mixed too poorly; width 128
+    # (0.94 M, 16,000 steps) against this width at half the steps, 20 held-out starts a mode:
+    # open_drawer 8 -> 13, pick_from_drawer 12 -> 15, the other modes within one episode (88 -> 95
+    # of 120). The price is the K = 16 decision: 25.7 -> 40.5 ms median on 2 threads (policy_latency).
+    "cpu": (dict(d_model=256, num_heads=8, denoiser_layers=2, ffn_mult=4),
+            dict(steps=8000, batch_size=256, warmup_steps=500, checkpoint_every=1000, log_every=50)),
+    # GPU
+    "paper": (dict(d_model=256, num_heads=8, condition_layers=2, denoiser_layers=6, ffn_mult=4,
+                   cnn_channels=(32, 64, 128, 128)),
+              dict(steps=200_000, batch_size=256, warmup_steps=2000, ema_decay=0.9995, checkpoint_every=5000,
+                   log_every=100)),
+}
+#: scale -> the observation inputs its policies read by default (workbench.obs_spec.INPUT_SETS).
+SCALE_INPUTS = {"smoke": "state+scan+depth", "cpu": "state+scan", "paper": "state+scan+depth"}
+#: The FlowPolicyConfig and PolicyTrainConfig fields a caller may override over a preset.
+POLICY_FIELDS = ("context", "horizon", "stride", "d_model", "num_heads", "condition_layers", "denoiser_layers",
+                 "ffn_mult", "integration_steps", "integrator", "depth_max_m", "position_log_m", "log_angles",
+                 "base_action_log", "state_fourier")
+TRAIN_FIELDS = ("steps", "batch_size", "lr", "ema_decay", "checkpoint_every", "log_every", "val_fraction")
+
+
+def _check_scale(scale: str) -> None:
+    if scale not in SCALES:
+        raise ValueError(f"scale must be one of {tuple(SCALES)}, got {scale!r}")
+
+
+def _split_overrides(overrides: dict) -> tuple[dict, dict]:
+    unknown = set(overrides) - set(POLICY_FIELDS) - set(TRAIN_FIELDS)
+    if unknown:
+        raise ValueError(f"unknown policy training fields {sorted(unknown)}; expected some of "
+                         f"{POLICY_FIELDS + TRAIN_FIELDS}")
+    return ({k: v for k, v in overrides.items() if k in POLICY_FIELDS and v is not None},
+            {k: v for k, v in overrides.items() if k in TRAIN_FIELDS and v is not None})
+
+
+def input_keys(scale: str, inputs: str | None = None) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(state keys, depth keys) of the input set ``inputs``, or of the scale's preset."""
+    from workbench.obs_spec import INPUT_SETS
+
+    _check_scale(scale)
+    name = inputs or SCALE_INPUTS[scale]
+    if name not in INPUT_SETS:
+        raise ValueError(f"inputs must be one of {tuple(INPUT_SETS)}, got {name!r}")
+    return INPUT_SETS[name]
+
+
+def build_configs(scale: str, depth_shape: tuple[int, int], depth_keys: tuple[str, ...],
+                  state_keys: tuple[str, ...] | None = None, seed: int = 0, **overrides):
+    """(FlowPolicyConfig, PolicyTrainConfig) of a fresh run: the preset, then ``overrides``."""
+    from workbench.data.episodes import STATE_KEYS
+    from workbench.models.policy import FlowPolicyConfig
+    from workbench.models.train_policy import PolicyTrainConfig
+
+    _check_scale(scale)
+    policy_values, train_values = (dict(v) for v in SCALES[scale])
+    policy_over, train_over = _split_overrides(overrides)
+    policy_values["state_keys"] = tuple(state_keys or STATE_KEYS)
+    policy_values.update(policy_over)
+    train_values.update(train_over)
+    return (FlowPolicyConfig(depth_shape=depth_shape, depth_keys=depth_keys, **policy_values),
+            PolicyTrainConfig(seed=seed, **train_values))
+
+
+def resumed_configs(checkpoint: Path, seed: int = 0, **overrides):
+    """The configs stored in ``checkpoint`` with ``overrides`` on top (an architecture value that
+    disagrees is then reported by the training loop)."""
+    from workbench.models.policy import FlowPolicyConfig
+    from workbench.models.train_policy import PolicyTrainConfig
+
+    meta = json.loads((checkpoint / "config.json").read_text())
+    policy_over, train_over = _split_overrides(overrides)
+    policy_values = {**meta["config"], **policy_over}
+    train_values = {**meta.get("extra", {}).get("train_config", {}), **train_over, "seed": seed}
+    return FlowPolicyConfig.from_dict(policy_values), PolicyTrainConfig.from_dict(train_values)
+
+
+def load_demos(run_dir: Path, depth_keys: tuple[str, ...], depth_shape: tuple[int, int] | None,
+               max_episodes: int | None, state_keys: tuple[str, ...] | None = None):
+    """The run's episodes (never labels) with every observation key checked; the depth shape is
+    the dataset's unless given. Returns (trajectory path, episodes, depth shape)."""
+    from workbench.data.demos import find_trajectory, load_episodes
+    from workbench.data.episodes import DEPTH_KEYS, STATE_KEYS, validate_obs_keys
+
+    state_keys = state_keys or STATE_KEYS
+    path = find_trajectory(run_dir)
+    episodes = load_episodes(path, state_keys=state_keys)
+    if max_episodes is not None:
+        if max_episodes < 1:
+            raise ValueError(f"max_episodes must be >= 1, got {max_episodes}")
+        episodes = episodes[:max_episodes]
+    if not episodes:
+        raise ValueError(f"{path}: holds no episodes")
+    if depth_shape is None:
+        first = episodes[0]
+        for key in depth_keys:
+            if key not in first.obs:
+                raise ValueError(f"{path}:traj_{first.episode_id}: observation key '{key}' missing")
+        # a depth-free policy still records the dataset's resolution (the eval renders at it for videos)
+        shape_key = depth_keys[0] if depth_keys else next((k for k in DEPTH_KEYS if k in first.obs), None)
+        depth_shape = tuple(int(s) for s in first.obs[shape_key].shape[1:]) if shape_key else (64, 64)
+    for ep in episodes:
+        validate_obs_keys(ep.obs, depth_shape if depth_keys else None, f"{path}:traj_{ep.episode_id}",
+                          state_keys=state_keys, depth_keys=depth_keys)
+    return path, episodes, tuple(depth_shape)
+
+
+def train_run_policy(run_dir: Path, scale: str = "cpu", device: str = "cpu", resume: bool = False, seed: int = 0,
+                     inputs: str | None = None, max_episodes: int | None = None, progress: bool = True,
+                     **overrides):
+    """Train (or, with ``resume``, continue) the policy of ``run_dir`` at the ``scale`` preset with
+    ``overrides`` (fields of :data:`POLICY_FIELDS` / :data:`TRAIN_FIELDS`); returns the
+    training loop's result. A finished checkpoint without ``resume`` is an error."""
+    import torch
+
+    from workbench.models.checkpoint import latest_checkpoint
+    from workbench.models.policy.model import RUN_SUBDIR
+    from workbench.models.train_policy import train_policy
+
+    run_dir = Path(run_dir)
+    if device == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device cuda: no CUDA device is available here")
+    out = run_dir / RUN_SUBDIR
+    existing = latest_checkpoint(out) if out.is_dir() else None
+    if existing is not None and not resume:
+        raise FileExistsError(f"{out}: already holds a policy checkpoint ({existing.name}); pass --resume to "
+                              "continue it or choose another --run-dir")
+    if existing is not None:
+        print(f"--resume: continuing from {existing} (step {int(existing.name.split('-')[-1])})")
+        policy_config, train_config = resumed_configs(existing, seed, **overrides)
+        path, episodes, _ = load_demos(run_dir, policy_config.depth_keys, policy_config.depth_shape, max_episodes,
+                                       policy_config.state_keys)
+    else:
+        if resume:
+            print(f"--resume: {out} has no checkpoint yet; starting a new policy")
+        state_keys, depth_keys = input_keys(scale, inputs)
+        path, episodes, depth_shape = load_demos(run_dir, depth_keys, None, max_episodes, state_keys)
+        policy_config, train_config = build_configs(scale, depth_shape, depth_keys, state_keys, seed, **overrides)
+    used = "+".join(["state"] + (["scan"] if "base_scan" in policy_config.state_keys else [])
+                    + (["vel"] if set(VELOCITY_KEYS) & set(policy_config.state_keys) else [])
+                    + (["depth"] if policy_config.depth_keys else []))
+    print(f"train-policy: {len(episodes)} episodes from {path}; inputs {used}; "
+          f"C={policy_config.context} H={policy_config.horizon} stride={policy_config.stride}; "
+          f"{train_config.steps} steps of {train_config.batch_size} on {device}")
+    result = train_policy(episodes, out, policy_config, train_config, device=device, resume=resume,
+                          progress=progress, extra={"scale": scale, "trajectory": str(path)})
+    last = f"train loss {result.losses[-1][1]:.4f}" if result.losses else "nothing left to train"
+    val = f", val loss {result.val_loss:.4f}" if result.val_loss is not None else ""
+    print(f"policy at step {result.step}: {last}{val} -> {result.checkpoint}")
+    return result
+
+
+__all__ = ["POLICY_FIELDS", "SCALES", "SCALE_INPUTS", "TRAIN_FIELDS", "build_configs", "input_keys", "load_demos",
+           "resumed_configs", "train_run_policy"]

@@ -1,0 +1,44 @@
+"""The sensors of the home env beyond its state: the base's range scan and the two depth cameras.
+
+The range scan is Fetch's real base laser, taken from PhysX raycasts (no rendering, ~0.1 ms);
+the depth cameras render through SAPIEN (on the CPU through lavapipe, the costly part of a step).
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+
+def range_scan(physx_system, base_pose: np.ndarray) -> np.ndarray:
+    """Range scan (SCAN_BEAMS,) in metres from PhysX raycasts in a horizontal plane around the
+    base, beam 0 straight ahead, counter-clockwise; no hit reads SCAN_RANGE_M."""
+    from workbench.obs_spec import SCAN_BEAMS, SCAN_HEIGHT_M, SCAN_RANGE_M, SCAN_START_RADIUS_M
+
+    x, y, yaw = base_pose
+    out = np.full(SCAN_BEAMS, SCAN_RANGE_M, np.float32)
+    reach = SCAN_RANGE_M - SCAN_START_RADIUS_M
+    for i in range(SCAN_BEAMS):
+        a = yaw + 2 * np.pi * i / SCAN_BEAMS
+        d = np.array([np.cos(a), np.sin(a), 0.0])
+        origin = np.array([x, y, SCAN_HEIGHT_M]) + SCAN_START_RADIUS_M * d
+        hit = physx_system.raycast(origin, d, reach)
+        if hit is not None:
+            out[i] = SCAN_START_RADIUS_M + min(float(hit.distance), reach)
+    return out
+
+
+def render_depth(env) -> dict[str, torch.Tensor]:
+    """Both depth cameras of a home env as float metres (B, R, R), clipped to ``env.max_depth``;
+    "no hit" reads the maximum."""
+    # capture and read depth only (the generic sensor path also reads colour in state modes)
+    for obj in env._hidden_objects:
+        obj.hide_visual()
+    env.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+    env.capture_sensor_data()
+    out = {}
+    for cam, key in (("fetch_head", "head_depth"), ("fetch_hand", "hand_depth")):
+        raw = env.scene.sensors[cam].get_obs(rgb=False, depth=True, position=False, segmentation=False)
+        d = raw["depth"][..., 0].float() / 1000.0
+        d = torch.where(d <= 0, torch.full_like(d, env.max_depth), d)
+        out[key] = d.clamp(0, env.max_depth)
+    return out
