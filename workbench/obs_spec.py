@@ -137,5 +137,27 @@ def obs_to_numpy(obs: dict) -> dict:
     return out
 
 
-__all__ = ["ANGLE_DIMS", "DEPTH_KEYS", "INPUT_SETS", "NAV_LOOKAHEAD_M", "PAPER_STATE_KEYS", "PATH_KEYS", "POSITION_DIMS", "SCAN_BEAMS",
-           "SCAN_RANGE_M", "STATE_DIMS", "STATE_KEYS", "STATE_SPEC", "VELOCITY_KEYS", "log_scaled_mask", "obs_to_numpy", "state_dim"]
+#: What a model config saved before the normalisation's log maps reads as: those models were
+#: trained on the plain mean / std and min-max.
+PRE_LOG_MAP_DEFAULTS = {"position_log_m": 0.0, "log_angles": False, "base_action_log": 0.0}
+
+
+def saved_config(cls, d: dict, what: str, retrain: str):
+    """A model config dataclass ``cls`` from its saved dict: a one-line error for a checkpoint
+    from before this observation spec (no ``state_keys``) or with unknown keys; configs from
+    before the log maps get :data:`PRE_LOG_MAP_DEFAULTS`."""
+    from dataclasses import fields
+
+    if "state_keys" not in d:
+        raise ValueError(f"{what} config has no 'state_keys': the checkpoint predates the observation spec "
+                         f"(workbench.obs_spec); {retrain}")
+    d = {**PRE_LOG_MAP_DEFAULTS, **d}
+    unknown = sorted(set(d) - {f.name for f in fields(cls)})
+    if unknown:
+        raise ValueError(f"{what} config: unknown key(s) {unknown}")
+    return cls(**d)
+
+
+__all__ = ["ANGLE_DIMS", "DEPTH_KEYS", "INPUT_SETS", "NAV_LOOKAHEAD_M", "PAPER_STATE_KEYS", "PATH_KEYS", "POSITION_DIMS",
+           "PRE_LOG_MAP_DEFAULTS", "SCAN_BEAMS", "SCAN_RANGE_M", "STATE_DIMS", "STATE_KEYS", "STATE_SPEC", "VELOCITY_KEYS",
+           "log_scaled_mask", "obs_to_numpy", "saved_config", "state_dim"]

@@ -7,7 +7,7 @@ candidates the critic scores: the critic must see the same context and chunk sha
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from typing import Literal
 
 from workbench.data.episodes import DEPTH_KEYS, STATE_KEYS
@@ -132,16 +132,9 @@ class CriticConfig:
 
     @classmethod
     def from_json(cls, d: dict) -> "CriticConfig":
-        known = {f.name for f in fields(cls)}
-        if "state_keys" not in d:
-            raise ValueError("critic config has no 'state_keys': the checkpoint predates the observation spec "
-                             "(workbench.obs_spec); train it again")
-        # critics from before the position log scaling were trained on the plain mean/std
-        d = {"position_log_m": 0.0, "log_angles": False, "base_action_log": 0.0, **d}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"critic config: unknown keys {unknown}")
-        return cls(**d)
+        from workbench.obs_spec import saved_config
+
+        return saved_config(cls, d, "critic", "train it again")
 
     #: Fields that change what the return targets mean; a resumed run must keep them.
     TARGET_FIELDS = ("context", "horizon", "depth_keys", "depth_shape", "state_keys", "position_log_m", "log_angles",

@@ -26,7 +26,7 @@ Choices the paper leaves to its (missing) appendix, made here and documented:
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Literal
 
 from workbench.data.episodes import DEPTH_KEYS, STATE_KEYS
@@ -146,13 +146,6 @@ class FlowPolicyConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "FlowPolicyConfig":
-        known = {f.name for f in fields(cls)}
-        if "state_keys" not in d:
-            raise ValueError("policy config has no 'state_keys': the checkpoint predates the observation spec "
-                             "(workbench.obs_spec); train it again on newly collected demos")
-        # checkpoints from before the log maps were trained on the plain mean/std and min-max
-        d = {"position_log_m": 0.0, "log_angles": False, "base_action_log": 0.0, **d}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"FlowPolicyConfig: unknown key(s) {sorted(unknown)}")
-        return cls(**d)
+        from workbench.obs_spec import saved_config
+
+        return saved_config(cls, d, "policy", "train it again on newly collected demos")

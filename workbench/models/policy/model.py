@@ -17,8 +17,8 @@ Architecture (the paper defers it to an appendix we do not have; this is our cho
    the gates start at zero, so each block starts as the identity). A final modulated
    LayerNorm and linear layer give the velocity of each action.
 
-Cost per decision, and why it beats the reference in FEASIBILITY.md (which re-ran all
-condition tokens through every layer at every step): the CNNs and the condition attention run
+Cost per decision, and why it beats a denoiser that re-runs all condition tokens through every
+layer at every integration step: the CNNs and the condition attention run
 once per decision; the K candidate chunks of a context share one copy of the memory
 keys/values (broadcast, not recomputed); all time modulations of the decision's evaluation
 times are computed in one batched call before integrating; each integration step is then a

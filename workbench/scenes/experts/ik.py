@@ -6,7 +6,7 @@ The finger centre (the point the magic grasp measures from) is the ``gripper_lin
 the fingertip pads reach :data:`~workbench.scenes.home_env.FINGERTIP_OFFSET` further along the
 gripper's x axis, so a physical grasp puts the origin that much short of the object centre.
 
-Gotchas handled here (measured in ``FEASIBILITY.md``):
+Gotchas handled here (each measured on Fetch in SAPIEN when the IK was written):
 
 * the three roll joints are continuous and the simulator reports them wrapped to [-pi, pi):
   joint errors are wrapped, and the solution is kept within +-(2 pi - 0.5) so the wrist never
