@@ -440,7 +440,7 @@ def run_experiment(name: str, run_dir: Path | str, scale: str = "cpu", device: s
     if name not in TABLES:
         raise ValueError(f"unknown experiment {name!r}; expected one of {TABLES}")
     if scale not in SCALES:
-        raise ValueError(f"--scale must be one of {tuple(SCALES)}, got {scale!r}")
+        raise ValueError(f"scale must be one of {tuple(SCALES)}, got {scale!r}")
     Path(run_dir).mkdir(parents=True, exist_ok=True)
     return run_table(name, Path(run_dir), scale, device, progress, video, episodes)
 

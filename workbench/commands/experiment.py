@@ -46,5 +46,5 @@ def run(args: ExperimentArgs) -> None:
         raise ValueError(f"--episodes applies to `experiment skills` and must be >= 1 (got {args.episodes} "
                          f"for {args.name})")
     out = run_experiment(args.name, args.run_dir, args.scale, args.device, args.progress, video=args.video,
-                         episodes=args.episodes)
+                         episodes=args.episodes)  # --scale is a Literal: tyro rejects others before this
     print(f"wrote {out}")
