@@ -215,9 +215,10 @@ def _save_untrained_policy(run_dir: Path, eps) -> None:
 
 def _cli_checks(run_dir: Path) -> None:
     from workbench.commands.train_critic import TrainCriticArgs, run
+    from workbench.models.critic_run import CriticOverrides
 
-    args = TrainCriticArgs(run_dir=run_dir, aggregation="uncertainty", scale="smoke", iterations=1,
-                           epochs_per_iteration=1, num_candidates=4, progress=False)
+    args = TrainCriticArgs(run_dir=run_dir, aggregation="uncertainty", scale="smoke", progress=False,
+                           overrides=CriticOverrides(iterations=1, epochs_per_iteration=1, num_candidates=4))
     run(args)
     out = run_dir / "critic-uncertainty"
     assert finished_iterations(out) == [0, 1]
@@ -235,7 +236,7 @@ def _cli_checks(run_dir: Path) -> None:
     mtime = returns_path(out, 1).stat().st_mtime_ns
     with pytest.raises(FileExistsError, match="--resume"):
         run(args)
-    args.resume, args.iterations = True, 2
+    args.resume, args.overrides.iterations = True, 2
     run(args)
     assert finished_iterations(out) == [0, 1, 2] and returns_path(out, 1).stat().st_mtime_ns == mtime
 
@@ -260,7 +261,7 @@ def test_cli_parses_with_tyro():
 
     args = tyro.cli(TrainCriticArgs, args=["--run-dir", "runs/x", "--aggregation", "softmax", "--scale", "cpu",
                                            "--iterations", "4", "--device", "cpu", "--resume", "--seed", "3"])
-    assert args.aggregation == "softmax" and args.iterations == 4 and args.resume and args.seed == 3
+    assert args.aggregation == "softmax" and args.overrides.iterations == 4 and args.resume and args.overrides.seed == 3
 
 
 @pytest.mark.skipif(importlib.util.find_spec("workbench.commands.train_policy") is None,
@@ -269,7 +270,9 @@ def test_cli_end_to_end_after_train_policy(tmp_path):
     """`train-policy` then `train-critic` on the same run folder, as a user runs them."""
     from workbench.commands.train_policy import TrainPolicyArgs
     from workbench.commands.train_policy import run as train_policy_run
+    from workbench.models.policy_run import PolicyOverrides
 
     _write_synthetic_run(tmp_path)
-    train_policy_run(TrainPolicyArgs(run_dir=tmp_path, scale="smoke", steps=20, horizon=4, progress=False))
+    train_policy_run(TrainPolicyArgs(run_dir=tmp_path, scale="smoke", progress=False,
+                                     overrides=PolicyOverrides(steps=20, horizon=4)))
     _cli_checks(tmp_path)

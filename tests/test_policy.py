@@ -346,11 +346,12 @@ def test_ctrl_c_saves_a_consistent_checkpoint_that_resumes_exactly(tmp_path):
 # --------------------------------------------------------------------------------------------
 def test_cli_run_end_to_end(tmp_path, capsys):
     from workbench.commands.train_policy import TrainPolicyArgs, run
+    from workbench.models.policy_run import PolicyOverrides
 
     run_dir = tmp_path / "run"
     write_run(run_dir, synthetic_episodes(4, 10))
-    args = TrainPolicyArgs(run_dir=run_dir, scale="smoke", steps=4, checkpoint_every=2, log_every=2, progress=False,
-                           threads=1)
+    args = TrainPolicyArgs(run_dir=run_dir, scale="smoke", progress=False, threads=1,
+                           overrides=PolicyOverrides(steps=4, checkpoint_every=2, log_every=2))
     run(args)
     assert "policy at step 4" in capsys.readouterr().out
     policy = FlowMatchingPolicy.from_checkpoint(run_dir, "cpu")
@@ -361,7 +362,7 @@ def test_cli_run_end_to_end(tmp_path, capsys):
     assert list((run_dir / "policy" / "tb").glob("events.out.tfevents.*"))
     with pytest.raises(FileExistsError, match="--resume"):
         run(args)
-    args.resume, args.steps = True, 6
+    args.resume, args.overrides.steps = True, 6
     run(args)
     assert FlowMatchingPolicy.from_checkpoint(run_dir).checkpoint_step == 6
     assert sorted(p.name for p in (run_dir / "policy").glob("step-*")) == ["step-00000004", "step-00000006"]
@@ -369,6 +370,7 @@ def test_cli_run_end_to_end(tmp_path, capsys):
 
 def test_cli_rejects_datasets_with_wrong_keys_or_shapes(tmp_path):
     from workbench.commands.train_policy import TrainPolicyArgs, run
+    from workbench.models.policy_run import PolicyOverrides
 
     eps = synthetic_episodes(2, 5)
     for name, edit, message in [
@@ -380,7 +382,8 @@ def test_cli_rejects_datasets_with_wrong_keys_or_shapes(tmp_path):
         edit(bad[1])
         write_run(tmp_path / name, bad)
         with pytest.raises(ValueError, match=message) as info:
-            run(TrainPolicyArgs(run_dir=tmp_path / name, scale="smoke", steps=1, progress=False))
+            run(TrainPolicyArgs(run_dir=tmp_path / name, scale="smoke", progress=False,
+                                overrides=PolicyOverrides(steps=1)))
         assert "\n" not in str(info.value) and "traj_1" in str(info.value)
     with pytest.raises(FileNotFoundError, match="collect"):
         (tmp_path / "empty").mkdir()
@@ -388,7 +391,7 @@ def test_cli_rejects_datasets_with_wrong_keys_or_shapes(tmp_path):
     assert eps  # the helper itself is deterministic and valid
     write_run(tmp_path / "ok", eps)
     with pytest.raises(ValueError, match="--horizon must be"):
-        run(TrainPolicyArgs(run_dir=tmp_path / "ok", scale="smoke", horizon=0, progress=False))
+        run(TrainPolicyArgs(run_dir=tmp_path / "ok", scale="smoke", progress=False, overrides=PolicyOverrides(horizon=0)))
 
 
 def test_cli_parses_with_tyro():
@@ -398,8 +401,8 @@ def test_cli_parses_with_tyro():
 
     args = tyro.cli(TrainPolicyArgs, args=["--run-dir", "runs/x", "--scale", "smoke", "--device", "cpu", "--resume",
                                            "--seed", "3", "--steps", "10", "--integrator", "midpoint"])
-    assert args.scale == "smoke" and args.resume and args.seed == 3 and args.steps == 10
-    assert args.integrator == "midpoint" and args.horizon is None
+    assert args.scale == "smoke" and args.resume and args.seed == 3 and args.overrides.steps == 10
+    assert args.overrides.integrator == "midpoint" and args.overrides.horizon is None
 
 
 def test_positions_are_log_scaled_before_standardising_and_old_configs_keep_the_plain_map():

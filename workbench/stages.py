@@ -61,20 +61,23 @@ def collect_demos(run_dir: Path, scale: str, progress: bool = True, **overrides)
 
 
 def train_policy(run_dir: Path, scale: str, device: str = "cpu", progress: bool = True, **overrides) -> None:
-    """Train (or resume) the run's policy at ``scale`` (:mod:`workbench.models.policy_run` ``overrides``)."""
-    from workbench.models.policy_run import train_run_policy
+    """Train (or resume) the run's policy at ``scale`` (``overrides``: fields of
+    :class:`~workbench.models.policy_run.PolicyOverrides`)."""
+    from workbench.models.policy_run import PolicyOverrides, train_run_policy
 
-    train_run_policy(Path(run_dir), scale, device, resume=True, progress=progress, **overrides)
+    train_run_policy(Path(run_dir), scale, device, resume=True, progress=progress,
+                     overrides=PolicyOverrides(**overrides))
 
 
 def train_critic(run_dir: Path, scale: str, aggregation: str = "uncertainty", device: str = "cpu",
                  progress: bool = True, **overrides) -> None:
-    """Train (or resume) the run's ``aggregation`` critic at ``scale``."""
-    from workbench.models.critic_run import train_run_critic
+    """Train (or resume) the run's ``aggregation`` critic at ``scale`` (``overrides``: fields of
+    :class:`~workbench.models.critic_run.CriticOverrides`)."""
+    from workbench.models.critic_run import CriticOverrides, train_run_critic
     from workbench.vocabulary import RunPaths
 
     train_run_critic(Path(run_dir), scale, aggregation, device, resume=RunPaths(run_dir).critic(aggregation).exists(),
-                     progress=progress, **overrides)
+                     progress=progress, overrides=CriticOverrides(**overrides))
 
 
 def run_stages(run_dir: Path, scale: str, device: str = "cpu", aggregation: str = "uncertainty",

@@ -22,9 +22,10 @@ def field_to_flag(message: str, owner: str, flags: set[str] | None = None) -> st
     return re.sub(rf"\b{owner}\.([a-z_]+)", sub, message)
 
 
-def as_flags(message: str, args_cls, owners: tuple[str, ...] = ()) -> str:
-    """A library error in the words of the verb whose flags are the fields of ``args_cls``."""
-    flags = {f.name for f in dataclasses.fields(args_cls)}
+def as_flags(message: str, flag_classes: tuple = (), owners: tuple[str, ...] = ()) -> str:
+    """A library error in the words of the verb whose flags are the fields of ``flag_classes``
+    (its Args and any dataclass nested in it without a prefix)."""
+    flags = {f.name for cls in flag_classes for f in dataclasses.fields(cls)}
     for owner in owners:
         message = field_to_flag(message, owner, flags)
     m = re.match(r"([a-z_]+)(?=[ :])", message)
@@ -34,15 +35,17 @@ def as_flags(message: str, args_cls, owners: tuple[str, ...] = ()) -> str:
 
 
 class FlagErrors:
-    """``with FlagErrors(Args, "FlowPolicyConfig"):`` re-raises a library ValueError in flags."""
+    """``with FlagErrors(Args, "FlowPolicyConfig"):`` re-raises a library ValueError in flags
+    (dataclass arguments give the flag names, strings the library classes whose fields they are)."""
 
-    def __init__(self, args_cls, *owners: str):
-        self.args_cls, self.owners = args_cls, owners
+    def __init__(self, *sources):
+        self.flag_classes = tuple(s for s in sources if not isinstance(s, str))
+        self.owners = tuple(s for s in sources if isinstance(s, str))
 
     def __enter__(self):
         return self
 
     def __exit__(self, kind, exc, tb):
         if kind is not None and issubclass(kind, ValueError) and type(exc) is ValueError:
-            raise ValueError(as_flags(str(exc), self.args_cls, self.owners)) from None
+            raise ValueError(as_flags(str(exc), self.flag_classes, self.owners)) from None
         return False

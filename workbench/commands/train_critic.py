@@ -9,11 +9,13 @@ for the target equation.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
-from workbench.models.critic_run import OVERRIDE_FIELDS, SCALES  # noqa: F401  (presets)
+import tyro
+
+from workbench.models.critic_run import SCALES, CriticOverrides  # noqa: F401  (presets)
 from workbench.vocabulary import Aggregation, Scale
 
 
@@ -28,40 +30,15 @@ class TrainCriticArgs:
     the method), softmax (SfBC), none (plain discounted returns, no planning)."""
     scale: Scale = "smoke"
     """Preset of iterations, epochs, K, network width (smoke: minutes on CPU, cpu: hours, paper: GPU)."""
-    iterations: int | None = None
-    """Planning iterations after iteration 0 (default: the preset's)."""
-    epochs_per_iteration: int | None = None
-    """Critic training epochs per iteration (default: the preset's)."""
-    num_candidates: int | None = None
-    """K policy candidates per next context (default: the preset's)."""
-    mc_passes: int | None = None
-    """M Monte-Carlo dropout passes per candidate (default: the preset's)."""
-    dropout: float = 0.1
-    """Dropout probability of the critic head."""
-    softmax_temperature: float = 1.0
-    """Temperature of the softmax aggregation, in units of the return std."""
-    gamma: float = 0.99
-    """Per-step discount."""
-    stride: int | None = None
-    """Steps between critic samples; must divide the policy's horizon (default: the preset's)."""
-    flow_steps: int | None = None
-    """ODE steps of the policy per candidate batch (default: the preset's, else the policy's own)."""
-    resample_candidates: bool = False
-    """Fresh policy candidates every planning iteration (default: iteration 1's are sampled once and
-    reused, as SfBC does; sampling them is ~96 % of a cpu-scale critic's time, 46 of 48 min for
-    K = 16 at the 48,123 next contexts of 600 demos, so each fresh set costs that again)."""
+    overrides: Annotated[CriticOverrides, tyro.conf.OmitArgPrefixes] = field(default_factory=CriticOverrides)
+    """Planning and critic values over the preset (``--iterations``, ``--gamma``, ...: the fields of
+    workbench.models.critic_run.CriticOverrides, flags without a prefix)."""
     device: Literal["cpu", "cuda"] = "cpu"
     """Torch device for policy and critic."""
     resume: bool = False
     """Continue an interrupted run in the same folder (finished iterations are kept)."""
-    seed: int = 0
-    """Seed of candidates, dropout, shuffling and initialisation."""
     progress: bool = True
     """Show tqdm progress bars."""
-
-
-def _overrides(args: TrainCriticArgs) -> dict:
-    return {k: getattr(args, k) for k in OVERRIDE_FIELDS}
 
 
 def build_config(args: TrainCriticArgs, policy_config) -> "CriticConfig":
@@ -69,8 +46,8 @@ def build_config(args: TrainCriticArgs, policy_config) -> "CriticConfig":
     from workbench.commands.flags import FlagErrors
     from workbench.models.critic_run import build_config as library_config
 
-    with FlagErrors(TrainCriticArgs, "CriticConfig"):
-        return library_config(args.scale, policy_config, args.aggregation, **_overrides(args))
+    with FlagErrors(TrainCriticArgs, CriticOverrides, "CriticConfig"):
+        return library_config(args.scale, policy_config, args.aggregation, args.overrides)
 
 
 def run(args: TrainCriticArgs) -> None:
@@ -79,6 +56,6 @@ def run(args: TrainCriticArgs) -> None:
     from workbench.models.critic_run import train_run_critic
 
     check_run_dir(args.run_dir)
-    with FlagErrors(TrainCriticArgs, "CriticConfig"):
+    with FlagErrors(TrainCriticArgs, CriticOverrides, "CriticConfig"):
         train_run_critic(Path(args.run_dir), args.scale, args.aggregation, args.device, resume=args.resume,
-                         progress=args.progress, **_overrides(args))
+                         progress=args.progress, overrides=args.overrides)

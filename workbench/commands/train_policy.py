@@ -9,11 +9,13 @@ an existing checkpoint is an error. Architecture and optimisation defaults come 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Optional
+from typing import Annotated, Literal, Optional
 
-from workbench.models.policy_run import POLICY_FIELDS, SCALE_INPUTS, SCALES, TRAIN_FIELDS  # noqa: F401  (presets)
+import tyro
+
+from workbench.models.policy_run import SCALE_INPUTS, SCALES, PolicyOverrides  # noqa: F401  (presets)
 from workbench.vocabulary import Scale
 
 
@@ -37,52 +39,9 @@ class TrainPolicyArgs:
     state: every low-dim key but the range scan; +scan: the base range scan; -nopath: without the
     map-derived goal and waypoint keys; +depth: both depth cameras; paper: the paper's four state
     keys and depth."""
-    steps: Optional[int] = None
-    """Total optimisation steps (default: the preset's; on --resume it may be raised to train longer)."""
-    batch_size: Optional[int] = None
-    """Samples per step (default: the preset's)."""
-    lr: Optional[float] = None
-    """Peak AdamW learning rate (default 3e-4)."""
-    ema_decay: Optional[float] = None
-    """Decay of the EMA weights used for sampling (default: the preset's)."""
-    checkpoint_every: Optional[int] = None
-    """Steps between checkpoints (default: the preset's)."""
-    log_every: Optional[int] = None
-    """Steps between TensorBoard points (default: the preset's)."""
-    val_fraction: Optional[float] = None
-    """Fraction of episodes held out for the validation loss (default 0.05)."""
-    context: Optional[int] = None
-    """C: observations per context (default 2)."""
-    horizon: Optional[int] = None
-    """H: actions per chunk (default 8)."""
-    stride: Optional[int] = None
-    """Steps between training samples of an episode (default 1)."""
-    d_model: Optional[int] = None
-    """Transformer width (default: the preset's)."""
-    num_heads: Optional[int] = None
-    """Attention heads (default: the preset's)."""
-    condition_layers: Optional[int] = None
-    """Self-attention layers over the condition tokens (default: the preset's)."""
-    denoiser_layers: Optional[int] = None
-    """Denoiser blocks over the action tokens (default: the preset's)."""
-    ffn_mult: Optional[int] = None
-    """MLP width of every block as a multiple of d_model (default: the preset's)."""
-    integration_steps: Optional[int] = None
-    """Default ODE steps per decision stored with the policy (default 10)."""
-    integrator: Optional[Literal["euler", "midpoint"]] = None
-    """Default ODE integrator stored with the policy (default euler)."""
-    depth_max_m: Optional[float] = None
-    """Depth clip in metres before normalisation (default 10)."""
-    position_log_m: Optional[float] = None
-    """Positions in the state are log-scaled beyond this many metres before normalisation (default 0.1; 0: off)."""
-    log_angles: Optional[bool] = None
-    """The goals' yaw sines get the same log map (default on)."""
-    base_action_log: Optional[float] = None
-    """The base commands (v, omega) are log-scaled beyond this many action units before normalisation
-    (default 0: off; 0.02 measured neutral)."""
-    state_fourier: Optional[tuple[float, ...]] = None
-    """Wavelengths of the windowed sinusoids of the state's position and yaw dimensions (default:
-    the preset's; see FlowPolicyConfig.state_fourier)."""
+    overrides: Annotated[PolicyOverrides, tyro.conf.OmitArgPrefixes] = field(default_factory=PolicyOverrides)
+    """Architecture and optimisation values over the preset (``--steps``, ``--d-model``, ...: the
+    fields of workbench.models.policy_run.PolicyOverrides, flags without a prefix)."""
     max_episodes: Optional[int] = None
     """Train on the first N episodes of the dataset only."""
     threads: Optional[int] = None
@@ -104,7 +63,7 @@ def run(args: TrainPolicyArgs) -> None:
         import torch
 
         torch.set_num_threads(args.threads)
-    overrides = {k: getattr(args, k) for k in POLICY_FIELDS + TRAIN_FIELDS}
-    with FlagErrors(TrainPolicyArgs, "FlowPolicyConfig", "PolicyTrainConfig"):
+    with FlagErrors(TrainPolicyArgs, PolicyOverrides, "FlowPolicyConfig", "PolicyTrainConfig"):
         train_run_policy(Path(args.run_dir), args.scale, args.device, resume=args.resume, seed=args.seed,
-                         inputs=args.inputs, max_episodes=args.max_episodes, progress=args.progress, **overrides)
+                         inputs=args.inputs, max_episodes=args.max_episodes, progress=args.progress,
+                         overrides=args.overrides)

@@ -9,7 +9,7 @@ writes ``<run>/critic-<aggregation>/``.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 #: Preset values per scale; any field given explicitly overrides its preset. The critic's
@@ -30,24 +30,50 @@ SCALES: dict[str, dict] = {
 }
 
 
-#: CriticConfig fields a caller may override over a preset (None: keep the preset's).
-OVERRIDE_FIELDS = ("iterations", "epochs_per_iteration", "num_candidates", "mc_passes", "stride", "flow_steps",
-                   "dropout", "softmax_temperature", "gamma", "resample_candidates", "seed")
+@dataclass
+class CriticOverrides:
+    """CriticConfig values over a scale's preset (None: the preset's); the others are always the
+    run's. ``train-critic`` takes each as a flag of the same name."""
+
+    iterations: int | None = None
+    """Planning iterations after iteration 0 (default: the preset's)."""
+    epochs_per_iteration: int | None = None
+    """Critic training epochs per iteration (default: the preset's)."""
+    num_candidates: int | None = None
+    """K policy candidates per next context (default: the preset's)."""
+    mc_passes: int | None = None
+    """M Monte-Carlo dropout passes per candidate (default: the preset's)."""
+    dropout: float = 0.1
+    """Dropout probability of the critic head."""
+    softmax_temperature: float = 1.0
+    """Temperature of the softmax aggregation, in units of the return std."""
+    gamma: float = 0.99
+    """Per-step discount."""
+    stride: int | None = None
+    """Steps between critic samples; must divide the policy's horizon (default: the preset's)."""
+    flow_steps: int | None = None
+    """ODE steps of the policy per candidate batch (default: the preset's, else the policy's own)."""
+    resample_candidates: bool = False
+    """Fresh policy candidates every planning iteration (default: iteration 1's are sampled once and
+    reused, as SfBC does; sampling them is ~96 % of a cpu-scale critic's time, 46 of 48 min for
+    K = 16 at the 48,123 next contexts of 600 demos, so each fresh set costs that again)."""
+    seed: int = 0
+    """Seed of candidates, dropout, shuffling and initialisation."""
+
+    def values(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
 
 
-def build_config(scale: str, policy_config, aggregation: str = "uncertainty", **overrides) -> "CriticConfig":
+def build_config(scale: str, policy_config, aggregation: str = "uncertainty",
+                 overrides: CriticOverrides | None = None) -> "CriticConfig":
     """The critic config of ``scale``'s preset with ``overrides``, and the policy's shapes."""
     from workbench.models.critic import CriticConfig
 
     if scale not in SCALES:
         raise ValueError(f"scale must be one of {tuple(SCALES)}, got {scale!r}")
-    unknown = set(overrides) - set(OVERRIDE_FIELDS)
-    if unknown:
-        raise ValueError(f"unknown critic fields {sorted(unknown)}; expected some of {OVERRIDE_FIELDS}")
-    values = dict(SCALES[scale])
-    values.update({k: v for k, v in overrides.items() if v is not None})
-    values["aggregation"] = aggregation
-    if overrides.get("stride") is None:  # a preset's stride never breaks the policy's horizon
+    overrides = overrides or CriticOverrides()
+    values = {**SCALES[scale], **overrides.values(), "aggregation": aggregation}
+    if overrides.stride is None:  # a preset's stride never breaks the policy's horizon
         values["stride"] = math.gcd(values["stride"], policy_config.horizon)
     return CriticConfig(context=policy_config.context, horizon=policy_config.horizon,
                         depth_keys=tuple(policy_config.depth_keys), depth_shape=tuple(policy_config.depth_shape),
@@ -58,7 +84,7 @@ def build_config(scale: str, policy_config, aggregation: str = "uncertainty", **
 
 
 def train_run_critic(run_dir: Path, scale: str = "smoke", aggregation: str = "uncertainty", device: str = "cpu",
-                     resume: bool = False, progress: bool = True, **overrides):
+                     resume: bool = False, progress: bool = True, overrides: CriticOverrides | None = None):
     """Train the ``aggregation`` critic of ``run_dir`` on its demos and policy; returns the critic."""
     import numpy as np
     import torch
@@ -76,7 +102,7 @@ def train_run_critic(run_dir: Path, scale: str = "smoke", aggregation: str = "un
     except FileNotFoundError:
         raise FileNotFoundError(f"{policy_dir}: no policy checkpoint (run `workbench train-policy --run-dir {run_dir}` "
                                 "first)") from None
-    config = build_config(scale, policy.config, aggregation, **overrides)
+    config = build_config(scale, policy.config, aggregation, overrides)
     config = replace(config, extra={**config.extra, "policy": str(policy_dir),
                                     "policy_step": int(getattr(policy, "checkpoint_step", -1))})
     trajectory = find_trajectory(run_dir)
@@ -96,4 +122,4 @@ def train_run_critic(run_dir: Path, scale: str = "smoke", aggregation: str = "un
     return critic
 
 
-__all__ = ["OVERRIDE_FIELDS", "SCALES", "build_config", "train_run_critic"]
+__all__ = ["CriticOverrides", "SCALES", "build_config", "train_run_critic"]

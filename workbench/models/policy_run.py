@@ -9,7 +9,9 @@ writes ``<run>/policy/``. Errors name the fields of the configs (``FlowPolicyCon
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Literal, Optional
 
 from workbench.obs_spec import VELOCITY_KEYS
 
@@ -20,7 +22,7 @@ SCALES: dict[str, tuple[dict, dict]] = {
               dict(steps=300, batch_size=32, warmup_steps=30, ema_decay=0.99, checkpoint_every=100, log_every=10)),
     # state + range scan (no images): width 256, 8 heads, 2 denoiser blocks with MLP x4 (3.7 M
     # parameters), batch 256, ~1,000-1,100 samples/s on 2 quiet cores; 8,000 steps = 2.0 M samples,
-    # ~11 epochs of the 600 cpu demos, ~33 min. Grown twice for the skills (results/skills): the
+    # ~11 epochs of the 600 cpu demos (~1,300 steps a mode), 36-55 min measured. Grown twice for the skills (results/skills): the
     # one-block model chosen for decision latency learned the six modes mixed too poorly; width 128
     # (0.94 M, 16,000 steps) against this width at half the steps, 20 held-out starts a mode:
     # open_drawer 8 -> 13, pick_from_drawer 12 -> 15, the other modes within one episode (88 -> 95
@@ -35,25 +37,73 @@ SCALES: dict[str, tuple[dict, dict]] = {
 }
 #: scale -> the observation inputs its policies read by default (workbench.obs_spec.INPUT_SETS).
 SCALE_INPUTS = {"smoke": "state+scan+depth", "cpu": "state+scan", "paper": "state+scan+depth"}
-#: The FlowPolicyConfig and PolicyTrainConfig fields a caller may override over a preset.
-POLICY_FIELDS = ("context", "horizon", "stride", "d_model", "num_heads", "condition_layers", "denoiser_layers",
-                 "ffn_mult", "integration_steps", "integrator", "depth_max_m", "position_log_m", "log_angles",
-                 "base_action_log", "state_fourier")
-TRAIN_FIELDS = ("steps", "batch_size", "lr", "ema_decay", "checkpoint_every", "log_every", "val_fraction")
+
+
+@dataclass
+class PolicyOverrides:
+    """FlowPolicyConfig and PolicyTrainConfig values over a scale's preset; None keeps the preset's
+    (or, resuming, the checkpoint's). ``train-policy`` takes each as a flag of the same name."""
+
+    steps: Optional[int] = None
+    """Total optimisation steps (default: the preset's; on --resume it may be raised to train longer)."""
+    batch_size: Optional[int] = None
+    """Samples per step (default: the preset's)."""
+    lr: Optional[float] = None
+    """Peak AdamW learning rate (default 3e-4)."""
+    ema_decay: Optional[float] = None
+    """Decay of the EMA weights used for sampling (default: the preset's)."""
+    checkpoint_every: Optional[int] = None
+    """Steps between checkpoints (default: the preset's)."""
+    log_every: Optional[int] = None
+    """Steps between TensorBoard points (default: the preset's)."""
+    val_fraction: Optional[float] = None
+    """Fraction of episodes held out for the validation loss (default 0.05)."""
+    context: Optional[int] = None
+    """C: observations per context (default 2)."""
+    horizon: Optional[int] = None
+    """H: actions per chunk (default 8)."""
+    stride: Optional[int] = None
+    """Steps between training samples of an episode (default 1)."""
+    d_model: Optional[int] = None
+    """Transformer width (default: the preset's)."""
+    num_heads: Optional[int] = None
+    """Attention heads (default: the preset's)."""
+    condition_layers: Optional[int] = None
+    """Self-attention layers over the condition tokens (default: the preset's)."""
+    denoiser_layers: Optional[int] = None
+    """Denoiser blocks over the action tokens (default: the preset's)."""
+    ffn_mult: Optional[int] = None
+    """MLP width of every block as a multiple of d_model (default: the preset's)."""
+    integration_steps: Optional[int] = None
+    """Default ODE steps per decision stored with the policy (default 10)."""
+    integrator: Optional[Literal["euler", "midpoint"]] = None
+    """Default ODE integrator stored with the policy (default euler)."""
+    depth_max_m: Optional[float] = None
+    """Depth clip in metres before normalisation (default 10)."""
+    position_log_m: Optional[float] = None
+    """Positions in the state are log-scaled beyond this many metres before normalisation (default 0.1; 0: off)."""
+    log_angles: Optional[bool] = None
+    """The goals' yaw sines get the same log map (default on)."""
+    base_action_log: Optional[float] = None
+    """The base commands (v, omega) are log-scaled beyond this many action units before normalisation
+    (default 0: off; 0.02 measured neutral)."""
+    state_fourier: Optional[tuple[float, ...]] = None
+    """Wavelengths of the windowed sinusoids of the state's position and yaw dimensions (default:
+    the preset's; see FlowPolicyConfig.state_fourier)."""
+
+    def split(self) -> tuple[dict, dict]:
+        """(FlowPolicyConfig values, PolicyTrainConfig values) that are set."""
+        from workbench.models.policy import FlowPolicyConfig
+
+        policy_names = {f.name for f in fields(FlowPolicyConfig)}
+        given = {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
+        return ({k: v for k, v in given.items() if k in policy_names},
+                {k: v for k, v in given.items() if k not in policy_names})
 
 
 def _check_scale(scale: str) -> None:
     if scale not in SCALES:
         raise ValueError(f"scale must be one of {tuple(SCALES)}, got {scale!r}")
-
-
-def _split_overrides(overrides: dict) -> tuple[dict, dict]:
-    unknown = set(overrides) - set(POLICY_FIELDS) - set(TRAIN_FIELDS)
-    if unknown:
-        raise ValueError(f"unknown policy training fields {sorted(unknown)}; expected some of "
-                         f"{POLICY_FIELDS + TRAIN_FIELDS}")
-    return ({k: v for k, v in overrides.items() if k in POLICY_FIELDS and v is not None},
-            {k: v for k, v in overrides.items() if k in TRAIN_FIELDS and v is not None})
 
 
 def input_keys(scale: str, inputs: str | None = None) -> tuple[tuple[str, ...], tuple[str, ...]]:
@@ -68,7 +118,8 @@ def input_keys(scale: str, inputs: str | None = None) -> tuple[tuple[str, ...], 
 
 
 def build_configs(scale: str, depth_shape: tuple[int, int], depth_keys: tuple[str, ...],
-                  state_keys: tuple[str, ...] | None = None, seed: int = 0, **overrides):
+                  state_keys: tuple[str, ...] | None = None, seed: int = 0,
+                  overrides: PolicyOverrides | None = None):
     """(FlowPolicyConfig, PolicyTrainConfig) of a fresh run: the preset, then ``overrides``."""
     from workbench.data.episodes import STATE_KEYS
     from workbench.models.policy import FlowPolicyConfig
@@ -76,7 +127,7 @@ def build_configs(scale: str, depth_shape: tuple[int, int], depth_keys: tuple[st
 
     _check_scale(scale)
     policy_values, train_values = (dict(v) for v in SCALES[scale])
-    policy_over, train_over = _split_overrides(overrides)
+    policy_over, train_over = (overrides or PolicyOverrides()).split()
     policy_values["state_keys"] = tuple(state_keys or STATE_KEYS)
     policy_values.update(policy_over)
     train_values.update(train_over)
@@ -84,14 +135,14 @@ def build_configs(scale: str, depth_shape: tuple[int, int], depth_keys: tuple[st
             PolicyTrainConfig(seed=seed, **train_values))
 
 
-def resumed_configs(checkpoint: Path, seed: int = 0, **overrides):
+def resumed_configs(checkpoint: Path, seed: int = 0, overrides: PolicyOverrides | None = None):
     """The configs stored in ``checkpoint`` with ``overrides`` on top (an architecture value that
     disagrees is then reported by the training loop)."""
     from workbench.models.policy import FlowPolicyConfig
     from workbench.models.train_policy import PolicyTrainConfig
 
     meta = json.loads((checkpoint / "config.json").read_text())
-    policy_over, train_over = _split_overrides(overrides)
+    policy_over, train_over = (overrides or PolicyOverrides()).split()
     policy_values = {**meta["config"], **policy_over}
     train_values = {**meta.get("extra", {}).get("train_config", {}), **train_over, "seed": seed}
     return FlowPolicyConfig.from_dict(policy_values), PolicyTrainConfig.from_dict(train_values)
@@ -129,10 +180,9 @@ def load_demos(run_dir: Path, depth_keys: tuple[str, ...], depth_shape: tuple[in
 
 def train_run_policy(run_dir: Path, scale: str = "cpu", device: str = "cpu", resume: bool = False, seed: int = 0,
                      inputs: str | None = None, max_episodes: int | None = None, progress: bool = True,
-                     **overrides):
+                     overrides: PolicyOverrides | None = None):
     """Train (or, with ``resume``, continue) the policy of ``run_dir`` at the ``scale`` preset with
-    ``overrides`` (fields of :data:`POLICY_FIELDS` / :data:`TRAIN_FIELDS`); returns the
-    training loop's result. A finished checkpoint without ``resume`` is an error."""
+    ``overrides``; returns the training loop's result. A checkpoint without ``resume`` is an error."""
     import torch
 
     from workbench.models.checkpoint import latest_checkpoint
@@ -149,7 +199,7 @@ def train_run_policy(run_dir: Path, scale: str = "cpu", device: str = "cpu", res
                               "continue it or choose another --run-dir")
     if existing is not None:
         print(f"--resume: continuing from {existing} (step {int(existing.name.split('-')[-1])})")
-        policy_config, train_config = resumed_configs(existing, seed, **overrides)
+        policy_config, train_config = resumed_configs(existing, seed, overrides)
         path, episodes, _ = load_demos(run_dir, policy_config.depth_keys, policy_config.depth_shape, max_episodes,
                                        policy_config.state_keys)
     else:
@@ -157,7 +207,7 @@ def train_run_policy(run_dir: Path, scale: str = "cpu", device: str = "cpu", res
             print(f"--resume: {out} has no checkpoint yet; starting a new policy")
         state_keys, depth_keys = input_keys(scale, inputs)
         path, episodes, depth_shape = load_demos(run_dir, depth_keys, None, max_episodes, state_keys)
-        policy_config, train_config = build_configs(scale, depth_shape, depth_keys, state_keys, seed, **overrides)
+        policy_config, train_config = build_configs(scale, depth_shape, depth_keys, state_keys, seed, overrides)
     used = "+".join(["state"] + (["scan"] if "base_scan" in policy_config.state_keys else [])
                     + (["vel"] if set(VELOCITY_KEYS) & set(policy_config.state_keys) else [])
                     + (["depth"] if policy_config.depth_keys else []))
@@ -172,5 +222,5 @@ def train_run_policy(run_dir: Path, scale: str = "cpu", device: str = "cpu", res
     return result
 
 
-__all__ = ["POLICY_FIELDS", "SCALES", "SCALE_INPUTS", "TRAIN_FIELDS", "build_configs", "input_keys", "load_demos",
+__all__ = ["PolicyOverrides", "SCALES", "SCALE_INPUTS", "build_configs", "input_keys", "load_demos",
            "resumed_configs", "train_run_policy"]

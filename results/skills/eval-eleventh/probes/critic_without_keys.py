@@ -14,7 +14,7 @@ import shutil
 from dataclasses import replace
 from pathlib import Path
 
-from workbench.commands.train_critic import TrainCriticArgs, build_config
+from workbench.models.critic_run import CriticOverrides, build_config
 from workbench.data.demos import find_trajectory, load_episodes
 from workbench.models.policy import FlowMatchingPolicy
 from workbench.models.train_critic import output_dir, train_critic
@@ -35,9 +35,8 @@ cache = output_dir(out, "uncertainty") / "candidates"
 if not cache.exists():
     shutil.copytree(output_dir(run, "uncertainty") / "candidates", cache)
 policy = FlowMatchingPolicy.from_checkpoint(run / "policy", "cpu")
-args = TrainCriticArgs(run_dir=out, scale="cpu", aggregation="uncertainty", gamma=a.gamma, iterations=a.iterations,
-                       resample_candidates=False, progress=False)
-config = build_config(args, policy.config)
+config = build_config("cpu", policy.config, "uncertainty",
+                      CriticOverrides(gamma=a.gamma, iterations=a.iterations, resample_candidates=False))
 missing = [k for k in a.drop if k not in config.state_keys]
 if missing:
     raise SystemExit(f"--drop: {missing} not among the critic's state keys {config.state_keys}")
