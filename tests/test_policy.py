@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import inspect
+import json
 from pathlib import Path
 
 import numpy as np
@@ -366,6 +367,17 @@ def test_cli_run_end_to_end(tmp_path, capsys):
     run(args)
     assert FlowMatchingPolicy.from_checkpoint(run_dir).checkpoint_step == 6
     assert sorted(p.name for p in (run_dir / "policy").glob("step-*")) == ["step-00000004", "step-00000006"]
+
+    # the BC skills of an experiment train as many epochs of their own demos as this policy made
+    from workbench.models.policy_run import bc_steps_for_epochs, policy_epochs
+
+    meta = json.loads((run_dir / "policy" / "step-00000006" / "config.json").read_text())["extra"]
+    epochs = policy_epochs(run_dir)
+    assert epochs == pytest.approx(6 * 32 / meta["num_train_samples"])  # the smoke batch is 32
+    short = tmp_path / "short"
+    write_run(short, synthetic_episodes(2, 10))  # 20 samples, 19 after the 5 % validation share
+    assert bc_steps_for_epochs(short, 3.0, "smoke") == 2  # ceil(3 x 19 / 32)
+    assert bc_steps_for_epochs(short, 10.0, "smoke") == 6
 
 
 def test_cli_rejects_datasets_with_wrong_keys_or_shapes(tmp_path):

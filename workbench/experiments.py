@@ -84,7 +84,10 @@ class ExperimentScale:
     episodes: int
     max_steps: dict
     chained_max_steps: int
-    bc_steps: int | None  # BC skill policy training steps (None: the train-policy preset)
+    bc_steps: int | None  # BC skill policy training steps (None: the train-policy preset) ...
+    # ... unless bc_epochs is set: then each skill trains for that many epochs of its own demos
+    # ("main": as many as the main policy made of the whole set), so a long mode gets its steps
+    bc_epochs: float | str | None
     st_steps: int  # Skill Transformer training steps
     full_task_per_task: int | None  # full-task demos per task for the Skill Transformer (None: the collect preset)
     num_candidates: int = 16
@@ -102,11 +105,11 @@ CHAINED_STEP_LIMIT = 5000
 
 SCALES = {
     "smoke": ExperimentScale(seeds=2, episodes=1, max_steps=dict(STEP_LIMITS), chained_max_steps=CHAINED_STEP_LIMIT,
-                             bc_steps=60, st_steps=60, full_task_per_task=2, num_candidates=4),
+                             bc_steps=60, bc_epochs=None, st_steps=60, full_task_per_task=2, num_candidates=4),
     "cpu": ExperimentScale(seeds=3, episodes=2, max_steps=dict(STEP_LIMITS), chained_max_steps=CHAINED_STEP_LIMIT,
-                           bc_steps=1500, st_steps=2000, full_task_per_task=10, eval_workers=2),
+                           bc_steps=None, bc_epochs="main", st_steps=2000, full_task_per_task=10, eval_workers=2),
     "paper": ExperimentScale(seeds=3, episodes=100, max_steps={t: 5000 for t in TASKS}, chained_max_steps=5000,
-                             bc_steps=None, st_steps=50_000, full_task_per_task=None),
+                             bc_steps=None, bc_epochs=None, st_steps=50_000, full_task_per_task=None),
 }
 
 #: The paper's numbers (Habitat 2.0), for the comparison columns: (mean, std).
@@ -170,8 +173,18 @@ class Stages:
         modes = sorted(set(TASK_PLANS[task].sequence(2)))
         for mode, mode_dir in split_demos_by_mode(self.run_dir, modes).items():
             if not policy_done(mode_dir):
-                extra = {} if self.scale.bc_steps is None else {"steps": self.scale.bc_steps}
-                train_policy(mode_dir, self.scale_name, self.device, self.progress, **extra)
+                train_policy(mode_dir, self.scale_name, self.device, self.progress, **self._bc_steps(mode_dir))
+
+    def _bc_steps(self, mode_dir: Path) -> dict:
+        """The ``steps`` override of one BC skill (see :attr:`ExperimentScale.bc_epochs`)."""
+        from workbench.models.policy_run import bc_steps_for_epochs, policy_epochs
+
+        epochs = self.scale.bc_epochs
+        if epochs is None:
+            return {} if self.scale.bc_steps is None else {"steps": self.scale.bc_steps}
+        if epochs == "main":
+            epochs = policy_epochs(self.run_dir)
+        return {"steps": bc_steps_for_epochs(mode_dir, float(epochs), self.scale_name)}
 
     def full_task_demos(self) -> Path:
         from workbench.data.demos import find_full_task_trajectory

@@ -9,6 +9,7 @@ writes ``<run>/policy/``. Errors name the fields of the configs (``FlowPolicyCon
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Literal, Optional
@@ -178,6 +179,33 @@ def load_demos(run_dir: Path, depth_keys: tuple[str, ...], depth_shape: tuple[in
     return path, episodes, tuple(depth_shape)
 
 
+def policy_epochs(run_dir: Path) -> float:
+    """Epochs the run's finished policy made of its training samples (steps x batch / samples)."""
+    from workbench.models.checkpoint import latest_checkpoint
+    from workbench.models.policy.model import RUN_SUBDIR
+
+    ckpt = latest_checkpoint(Path(run_dir) / RUN_SUBDIR)
+    if ckpt is None:
+        raise FileNotFoundError(f"{Path(run_dir) / RUN_SUBDIR}: no policy checkpoint to take the epochs from")
+    extra = json.loads((ckpt / "config.json").read_text()).get("extra", {})
+    train = extra.get("train_config", {})
+    return float(train["steps"]) * float(train["batch_size"]) / float(extra["num_train_samples"])
+
+
+def bc_steps_for_epochs(run_dir: Path, epochs: float, scale: str) -> int:
+    """Steps at ``scale``'s batch size that make ``epochs`` passes over the training part of the
+    run's demos (every step of an episode is a sample; the preset's validation share held out)."""
+    from workbench.data.demos import find_trajectory
+    from workbench.models.train_policy import PolicyTrainConfig
+
+    _check_scale(scale)
+    meta = json.loads(find_trajectory(run_dir).with_suffix(".json").read_text())
+    samples = sum(int(e["elapsed_steps"]) for e in meta["episodes"])
+    train = {**{"batch_size": PolicyTrainConfig().batch_size, "val_fraction": PolicyTrainConfig().val_fraction},
+             **SCALES[scale][1]}
+    return max(1, math.ceil(epochs * samples * (1 - train["val_fraction"]) / train["batch_size"]))
+
+
 def train_run_policy(run_dir: Path, scale: str = "cpu", device: str = "cpu", resume: bool = False, seed: int = 0,
                      inputs: str | None = None, max_episodes: int | None = None, progress: bool = True,
                      overrides: PolicyOverrides | None = None):
@@ -222,5 +250,5 @@ def train_run_policy(run_dir: Path, scale: str = "cpu", device: str = "cpu", res
     return result
 
 
-__all__ = ["PolicyOverrides", "SCALES", "SCALE_INPUTS", "build_configs", "input_keys", "load_demos",
+__all__ = ["PolicyOverrides", "SCALES", "SCALE_INPUTS", "bc_steps_for_epochs", "build_configs", "policy_epochs", "input_keys", "load_demos",
            "resumed_configs", "train_run_policy"]
