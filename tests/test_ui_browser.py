@@ -297,8 +297,10 @@ def test_return_map_colours_follow_the_iteration_slider(app, page, browser):
     lo, hi = panel.rmap.vmin, panel.rmap.vmax
     slider.press("End")
     _wait(lambda: panel.map_iteration() == top, what="the slider back at the last iteration")
+    # the slider's value changes at once, the scene's colours when the redraw has run (later on a busy machine)
+    page.get_by_text("6 demos (layout 0) at planning iteration 2; one linear colour scale").first.wait_for()
+    _wait(lambda: np.array_equal(panel.map_colors(), at_top), what="the map's colours back at the last iteration")
     assert (panel.rmap.vmin, panel.rmap.vmax) == (lo, hi)  # one colour scale for every iteration
-    assert np.array_equal(panel.map_colors(), at_top)
     native_screenshot(browser, app, ARTIFACTS / "ui_return_map.png", tab="Returns")
     # the same view exported for papers
     _tab(page, "Export")
