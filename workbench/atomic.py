@@ -54,8 +54,9 @@ def check_run_dir(path: Path | str, flag: str = "--run-dir", must_exist: bool = 
     return path
 
 
-def check_positive(flag: str, value, minimum: int = 1):
-    """A count flag where 0 (or less) is meaningless: a one-line error instead of a default."""
-    if value is not None and value < minimum:
+def check_positive(flag: str, value, minimum: int = 1, allow_none: bool = True):
+    """A count flag where 0 (or less) is meaningless: a one-line error instead of a default. None
+    (a flag not given) passes unless ``allow_none`` is False (a value that must be there)."""
+    if (value is None and not allow_none) or (value is not None and value < minimum):
         raise ValueError(f"{flag} must be >= {minimum}, got {value}")
     return value

@@ -27,13 +27,11 @@ def demos_done(run_dir: Path) -> bool:
 
 def policy_done(run_dir: Path) -> bool:
     """The newest policy checkpoint reached the step count it was trained for."""
-    from workbench.models.checkpoint import latest_checkpoint
+    from workbench.models.policy_run import policy_checkpoint_meta
 
-    root = Path(run_dir) / "policy"
-    ckpt = latest_checkpoint(root) if root.is_dir() else None
-    if ckpt is None:
+    meta = policy_checkpoint_meta(run_dir)
+    if meta is None:
         return False
-    meta = json.loads((ckpt / "config.json").read_text())
     target = meta.get("extra", {}).get("train_config", {}).get("steps")
     return target is not None and int(meta.get("step", -1)) >= int(target)
 

@@ -8,6 +8,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
+from workbench.models.policy_run import policy_checkpoint_meta
 from workbench.skills_table import SKILL_METHODS, SPLITS, cell_summary
 from workbench.vocabulary import MODES
 
@@ -29,11 +30,9 @@ for split in SPLITS:
         print(f"  {mode:18s}" + " ".join(f"{x:>14s}" for x in row))
 print("eval wall time per method (min, both splits):", {m: round(s / 60, 1) for m, s in wall.items()},
       "total", round(sum(wall.values()) / 60, 1))
-for mode in MODES:  # the BC skills: steps, epochs, training time from their TensorBoard-free checkpoint meta
-    d = run / "baselines" / "oracle-bc" / mode / "policy"
-    latest = d / "LATEST"
-    if latest.exists():
-        meta = json.loads((d / latest.read_text().strip() / "config.json").read_text())
+for mode in MODES:  # the BC skills: steps, epochs and validation loss from their newest checkpoint
+    meta = policy_checkpoint_meta(run / "baselines" / "oracle-bc" / mode)
+    if meta is not None:
         ex = meta["extra"]
         tc = ex["train_config"]
         print(f"BC {mode}: {tc['steps']} steps of {tc['batch_size']}, {ex['num_train_samples']} samples, "

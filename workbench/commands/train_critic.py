@@ -15,7 +15,7 @@ from typing import Annotated, Literal
 
 import tyro
 
-from workbench.models.critic_run import SCALES, CriticOverrides  # noqa: F401  (presets)
+from workbench.models.critic_run import CriticOverrides
 from workbench.vocabulary import Aggregation, Scale
 
 
@@ -39,15 +39,6 @@ class TrainCriticArgs:
     """Continue an interrupted run in the same folder (finished iterations are kept)."""
     progress: bool = True
     """Show tqdm progress bars."""
-
-
-def build_config(args: TrainCriticArgs, policy_config) -> "CriticConfig":
-    """The critic config of these flags: preset, explicit overrides, and the policy's shapes."""
-    from workbench.commands.flags import FlagErrors
-    from workbench.models.critic_run import build_config as library_config
-
-    with FlagErrors(TrainCriticArgs, CriticOverrides, "CriticConfig"):
-        return library_config(args.scale, policy_config, args.aggregation, args.overrides)
 
 
 def run(args: TrainCriticArgs) -> None:

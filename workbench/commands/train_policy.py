@@ -15,7 +15,7 @@ from typing import Annotated, Literal, Optional
 
 import tyro
 
-from workbench.models.policy_run import SCALE_INPUTS, SCALES, PolicyOverrides  # noqa: F401  (presets)
+from workbench.models.policy_run import PolicyOverrides
 from workbench.vocabulary import Scale
 
 

@@ -179,15 +179,22 @@ def load_demos(run_dir: Path, depth_keys: tuple[str, ...], depth_shape: tuple[in
     return path, episodes, tuple(depth_shape)
 
 
-def policy_epochs(run_dir: Path) -> float:
-    """Epochs the run's finished policy made of its training samples (steps x batch / samples)."""
+def policy_checkpoint_meta(run_dir: Path) -> dict | None:
+    """The ``config.json`` of the run's newest policy checkpoint, or None without one."""
     from workbench.models.checkpoint import latest_checkpoint
     from workbench.models.policy.model import RUN_SUBDIR
 
-    ckpt = latest_checkpoint(Path(run_dir) / RUN_SUBDIR)
-    if ckpt is None:
-        raise FileNotFoundError(f"{Path(run_dir) / RUN_SUBDIR}: no policy checkpoint to take the epochs from")
-    extra = json.loads((ckpt / "config.json").read_text()).get("extra", {})
+    root = Path(run_dir) / RUN_SUBDIR
+    ckpt = latest_checkpoint(root) if root.is_dir() else None
+    return None if ckpt is None else json.loads((ckpt / "config.json").read_text())
+
+
+def policy_epochs(run_dir: Path) -> float:
+    """Epochs the run's finished policy made of its training samples (steps x batch / samples)."""
+    meta = policy_checkpoint_meta(run_dir)
+    if meta is None:
+        raise FileNotFoundError(f"{Path(run_dir) / 'policy'}: no policy checkpoint to take the epochs from")
+    extra = meta.get("extra", {})
     train = extra.get("train_config", {})
     return float(train["steps"]) * float(train["batch_size"]) / float(extra["num_train_samples"])
 
@@ -250,5 +257,5 @@ def train_run_policy(run_dir: Path, scale: str = "cpu", device: str = "cpu", res
     return result
 
 
-__all__ = ["PolicyOverrides", "SCALES", "SCALE_INPUTS", "bc_steps_for_epochs", "build_configs", "policy_epochs", "input_keys", "load_demos",
-           "resumed_configs", "train_run_policy"]
+__all__ = ["PolicyOverrides", "SCALES", "SCALE_INPUTS", "bc_steps_for_epochs", "build_configs", "input_keys",
+           "load_demos", "policy_checkpoint_meta", "policy_epochs", "resumed_configs", "train_run_policy"]

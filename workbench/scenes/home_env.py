@@ -70,9 +70,9 @@ class HomeEnv(BaseEnv):
     def __init__(self, *args, robot_uids="fetch", layout_seed: int = 0, num_targets: int = 1,
                  depth_resolution: int = 64, max_depth: float = 4.0, grasp_mode: str = "magic",
                  num_distractors: int | None = None, exact_resets: bool = True, **kwargs):
-        check_positive("layout_seed", layout_seed, 0)
-        check_positive("num_targets", num_targets, 1)
-        check_positive("depth_resolution", depth_resolution, 1)
+        check_positive("layout_seed", layout_seed, 0, allow_none=False)
+        check_positive("num_targets", num_targets, 1, allow_none=False)
+        check_positive("depth_resolution", depth_resolution, 1, allow_none=False)
         if grasp_mode not in ("magic", "physical"):
             raise ValueError(f"grasp_mode must be 'magic' or 'physical', got {grasp_mode!r}")
         self.layout_seed = int(layout_seed)
@@ -436,7 +436,7 @@ class HomeEnv(BaseEnv):
         options = dict(options or {})
         if "layout_seed" in options:
             new = int(options.pop("layout_seed"))
-            check_positive("layout_seed", new, 0)
+            check_positive("layout_seed", new, 0, allow_none=False)
             if new != self.layout_seed:
                 self.layout_seed = new
                 options["reconfigure"] = True
