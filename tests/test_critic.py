@@ -254,6 +254,35 @@ def test_cli_end_to_end_with_an_untrained_policy(tmp_path, capsys):
     assert "non-zero" in capsys.readouterr().out
 
 
+def test_a_second_critic_adopts_the_first_ones_candidates_and_they_equal_its_own(tmp_path, capsys):
+    """The softmax ablation reuses the uncertainty critic's K candidates (same policy step, demos and
+    sampling settings) instead of sampling them again, and they are the ones it would have drawn."""
+    import shutil
+
+    from workbench.commands.train_critic import TrainCriticArgs, run
+    from workbench.models.critic_run import CriticOverrides
+
+    eps = _write_synthetic_run(tmp_path / "a")
+    _save_untrained_policy(tmp_path / "a", eps)
+    shutil.copytree(tmp_path / "a", tmp_path / "b")  # the same run, without the first critic
+
+    def critic(run_dir, aggregation, **kw):
+        run(TrainCriticArgs(run_dir=run_dir, aggregation=aggregation, scale="smoke", progress=False,
+                            overrides=CriticOverrides(iterations=1, epochs_per_iteration=1, **kw)))
+        return run_dir / f"critic-{aggregation}" / "candidates" / "iter_1.npy"
+
+    first = critic(tmp_path / "a", "uncertainty", num_candidates=4)
+    capsys.readouterr()
+    adopted = critic(tmp_path / "a", "softmax", num_candidates=4)
+    assert "candidates of" in capsys.readouterr().out and adopted.stat().st_ino == first.stat().st_ino
+    own = critic(tmp_path / "b", "softmax", num_candidates=4)
+    assert "candidates of" not in capsys.readouterr().out and _digest(own) == _digest(adopted)
+    # other sampling settings sample anew
+    shutil.rmtree(tmp_path / "a" / "critic-softmax")
+    critic(tmp_path / "a", "softmax", num_candidates=3)
+    assert "candidates of" not in capsys.readouterr().out
+
+
 def test_cli_parses_with_tyro():
     import tyro
 

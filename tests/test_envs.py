@@ -168,6 +168,35 @@ def test_holding_blocks_success(place_env):
     assert float(r[0]) == 0 and bool(info["is_grasped"][0])
 
 
+def test_only_the_path_of_the_next_navigation_is_read(place_env):
+    """The pick path is read while the object is not held, the place path while it is; the other
+    reads "arrived", and a path is planned afresh when it becomes active, so the path keys say
+    where the robot is, not where its episode began."""
+    from workbench.scenes.tasks import INACTIVE_PATH_GOAL, INACTIVE_PATH_WAYPOINT
+
+    def path_keys(obs):
+        return {k: np.asarray(obs[k][0]) for k in ("pick_goal", "pick_waypoint", "place_goal", "place_waypoint")}
+
+    obs, _ = place_env.reset(seed=3)
+    u = place_env.unwrapped
+    keys = path_keys(obs)
+    assert u.is_holding()
+    np.testing.assert_allclose(keys["pick_goal"], INACTIVE_PATH_GOAL)
+    np.testing.assert_allclose(keys["pick_waypoint"], INACTIVE_PATH_WAYPOINT)
+    assert keys["place_waypoint"][2] < 0.2  # the place start stands at the place stand pose
+    for _ in range(5):
+        obs, *_ = place_env.step(RELEASE)
+    assert not u.is_holding()
+    keys = path_keys(obs)
+    np.testing.assert_allclose(keys["place_goal"], INACTIVE_PATH_GOAL)
+    np.testing.assert_allclose(keys["place_waypoint"], INACTIVE_PATH_WAYPOINT)
+    # the pick path, active now, starts where the robot stands: the lookahead point is at most
+    # NAV_LOOKAHEAD_M ahead of the base
+    from workbench.obs_spec import NAV_LOOKAHEAD_M
+
+    assert np.linalg.norm(keys["pick_waypoint"][:2]) <= NAV_LOOKAHEAD_M + 0.1
+
+
 @pytest.mark.parametrize("mode", ["place", "nav_to_place"])
 def test_physical_grasp_start_states_already_hold(mode):
     """Start states that begin holding must hold through friction alone from the first

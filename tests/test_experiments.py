@@ -5,37 +5,83 @@ import csv
 import io
 import json
 
-from workbench.experiments import SCALES, TASKS, table_csv, table_markdown, write_table
+import pytest
+
+from workbench.experiments import SCALES, TASKS
+from workbench.rates import mcnemar_exact, paired_comparison
+from workbench.tables import table_csv, table_markdown, task_cell, write_table
 
 
-def test_table1_layout_and_format():
-    cells = {("oracle-expert", "nav-place"): (100.0, 0.0), ("ours", "nav-open-pick-nav-place"): (41.666, 14.43),
-             ("skill-transformer", "nav-pick-nav-place"): (25.0, 0.0)}
-    md = table_markdown("table1", cells, "cpu")
-    lines = md.splitlines()
-    assert lines[0] == "| Method | Coordination / Supervision | Nav-Place | Nav-Pick-Nav-Place | Nav-Open-Pick-Nav-Place |"
-    assert "| Oracle Planner + Expert Skills | Oracle plan + scripted expert skills | 100.0 ± 0.0 | -- | -- |" in lines
-    assert "| Ours | Unlabeled sub-task demos | -- | -- | 41.7 ± 14.4 |" in lines
+def results(successes, seeds=(0,), task="nav-place", targets=None, **kw):
+    """A results.json of one cell: episode j of seed s succeeds where successes[s][j]."""
+    eps = [{"seed": s, "episode_index": j, "success": bool(ok), "targets_done": (targets or {}).get(j, int(ok)),
+            "failure_reason": None if ok else "step limit 900: base 0.31 m from the goal", "steps": 10}
+           for s, row in zip(seeds, successes) for j, ok in enumerate(row)]
+    rates = [100.0 * sum(r) / len(r) for r in successes]
+    import numpy as np
+
+    n_t = 5 if targets else 1
+    tr = [[100.0 * np.mean([e["targets_done"] >= k + 1 for e in eps if e["seed"] == s]) for k in range(n_t)]
+          for s in seeds]
+    return {"task": task, "num_targets": n_t, "episode_seed_start": 100_000_000, "unseen_layouts": False,
+            "num_layouts": 12, "max_steps": 900, "seeds": list(seeds), "episodes_per_seed": len(successes[0]),
+            "success_rate_mean": float(np.mean(rates)), "success_rate_std": float(np.std(rates, ddof=1)) if len(rates) > 1 else 0.0,
+            "targets_rate_mean": list(np.mean(tr, 0)), "targets_rate_std": [0.0] * n_t, "episodes": eps, **kw}
+
+
+def test_mcnemar_exact_matches_the_binomial_tail():
+    assert mcnemar_exact(0, 0) == 1.0
+    assert abs(mcnemar_exact(10, 2) - 2 * (1 + 12 + 66) / 2 ** 12) < 1e-12
+    assert mcnemar_exact(2, 10) == mcnemar_exact(10, 2)
+    assert mcnemar_exact(5, 5) == 1.0  # capped at 1
+
+
+def test_paired_comparison_counts_the_discordant_episodes():
+    a = results([[1, 1, 1, 0, 1, 0]])
+    b = results([[1, 0, 0, 0, 1, 1]])
+    c = paired_comparison("ours", a, "single", b)
+    assert (c.episodes, c.a_successes, c.b_successes, c.only_a, c.only_b) == (6, 4, 3, 2, 1)
+    assert abs(c.difference - 100 / 6) < 1e-9 and c.p_value == 1.0
+    with pytest.raises(ValueError, match="max_steps"):
+        paired_comparison("ours", a, "other", {**b, "max_steps": 1800})
+
+
+def test_cells_print_the_wilson_interval_and_seed_spread():
+    one = task_cell(results([[1] * 45 + [0] * 5]))
+    assert (one["successes"], one["episodes"], one["seeds"]) == (45, 50, 1)
+    assert one["failure_reasons"] == {"step limit #: base # m from the goal": 5}
+    md = table_markdown("table2", {"single": one}, "cpu")
+    assert "| Single candidate, no critic | 90 [79, 96] (45/50) | 61.5 ± 2.4 |" in md
+    three = task_cell(results([[1, 1], [1, 0], [0, 0]], seeds=(0, 1, 2)))
+    assert table_markdown("table2", {"ours": three}, "cpu").count("50.0 ± 50.0; 50 [19, 81] (3/6)") == 1
+
+
+def test_table1_has_a_block_per_split_and_the_paper_beside_it():
+    cell = task_cell(results([[1] * 10]))
+    cells = {("seen", "oracle-expert", "nav-place"): cell, ("seen", "skill-transformer", "nav-pick-nav-place"): cell,
+             ("unseen", "ours", "nav-open-pick-nav-place"): cell}
+    lines = table_markdown("table1", cells, "cpu").splitlines()
+    assert lines[0].startswith("### training layouts") and any(x.startswith("### unseen layouts") for x in lines)
+    assert "| Oracle Planner + Expert Skills | Oracle plan + scripted expert skills | 100 [72, 100] (10/10) | -- | -- |" in lines
     # one ST row per task, filled on its own task only (the paper's diagonal)
-    assert "| ST<sub>Nav-Pick-Nav-Place</sub> | Skill-labeled full-task demos | -- | 25.0 ± 0.0 | -- |" in lines
-    assert "| Ours | 89.3 ± 2.0 | 75.3 ± 2.5 | 68.5 ± 2.4 |" in lines  # the paper's row beside ours
+    assert "| ST<sub>Nav-Pick-Nav-Place</sub> | Skill-labeled full-task demos | -- | 100 [72, 100] (10/10) | -- |" in lines
+    assert "| Ours | Unlabeled sub-task demos | -- | -- | 100 [72, 100] (10/10) |" in lines
+    assert "| Ours | 89.3 ± 2.0 | 75.3 ± 2.5 | 68.5 ± 2.4 |" in lines  # the paper's row
 
 
-def test_table2_3_4_and_csv(tmp_path):
-    md2 = table_markdown("table2", {"single": (8.333, 14.434), "ours": (50.0, 0.0)}, "smoke")
-    assert "| Single candidate, no critic | 8.3 ± 14.4 | 61.5 ± 2.4 |" in md2
-    assert "| Multiple candidates, random selection | -- | 62.0 ± 2.6 |" in md2
-    md3 = table_markdown("table3", {("task-specific", "nav-place"): (75.0, 25.0), ("full", "nav-place"): (50.0, 0.0)}, "cpu")
-    assert "| Nav-Place | 2 | 75.0 ± 25.0 | 50.0 ± 0.0 | 87.5 ± 2.1 / 89.3 ± 2.0 |" in md3
-    cells4 = {("ours", k): (100.0 - 20 * k, 5.0) for k in range(5)}
-    md4 = table_markdown("table4", cells4, "cpu")
-    assert "| Ours | 100.0 ± 5.0 | 80.0 ± 5.0 | 60.0 ± 5.0 | 40.0 ± 5.0 | 20.0 ± 5.0 |" in md4
-    rows = list(csv.reader(io.StringIO(table_csv("table4", cells4, {("ours", 0): {"seeds": 3, "episodes": 4}}))))
-    assert rows[0] == ["table", "row", "column", "mean", "std", "seeds", "episodes_per_seed"]
-    assert rows[1] == ["table4", "ours", "0", "100.00", "5.00", "3", "4"]
-    md = write_table(tmp_path, "table4", cells4, "cpu")
-    assert md.read_text() == md4 and (tmp_path / "tables" / "table4.csv").exists()
-    assert json.loads((tmp_path / "tables" / "table4.json").read_text())["cells"][0] == [["ours", 0], [100.0, 5.0]]
+def test_table4_counts_targets_and_the_files_are_written(tmp_path):
+    r = results([[1, 1, 0, 1]], targets={0: 5, 1: 2, 2: 0, 3: 1})
+    cells = {("ours", k): task_cell(r, k) for k in range(5)}
+    assert [cells[("ours", k)]["successes"] for k in range(5)] == [3, 2, 1, 1, 1]
+    md4 = table_markdown("table4", cells, "cpu")
+    assert "| Ours | 75 [30, 95] (3/4) | 50 [15, 85] (2/4) | 25 [5, 70] (1/4) |" in md4
+    pair = paired_comparison("ours", r, "single", results([[0, 1, 0, 1]], targets={1: 1, 3: 1}))
+    md = write_table(tmp_path, "table4", cells, "cpu", [pair])
+    assert "| ours | single | 4 | 3 | 2 | 1 | 0 | +25 | 1 |" in md.read_text()
+    rows = list(csv.reader(io.StringIO((tmp_path / "tables" / "table4.csv").read_text())))
+    assert rows[1][:4] == ["table4", "ours/0", "3", "4"]
+    saved = json.loads((tmp_path / "tables" / "table4.json").read_text())
+    assert saved["cells"][0]["key"] == ["ours", 0] and saved["comparisons"][0]["only_a"] == 1
 
 
 def test_cpu_scale_is_documented():
@@ -43,7 +89,7 @@ def test_cpu_scale_is_documented():
 
     s = SCALES["cpu"]
     # the statistics paragraph and the scale table must describe the preset in force
-    assert f"{s.seeds} seeds x {s.episodes} episodes = {s.seeds * s.episodes} episodes per cell" in experiments.__doc__
+    assert f"{s.seeds} seed x {s.episodes} episodes = {s.seeds * s.episodes} distinct episodes per cell" in experiments.__doc__
     limits = " / ".join(str(s.max_steps[t]) for t in TASKS)
     assert any(line.split()[:3] == ["cpu", str(s.seeds), str(s.episodes)] and limits in line
                and str(s.chained_max_steps) in line for line in experiments.__doc__.splitlines())

@@ -12,7 +12,8 @@ from workbench.evaluation import evaluate_method
 from workbench.evaluation import MODE_MAX_STEPS, MODES, EvalSpec
 from workbench.models.policy.model import one_gripper_command
 from workbench.obs_spec import SCAN_BEAMS, SCAN_RANGE_M, STATE_DIMS, STATE_KEYS
-from workbench.skills_table import SKILL_METHODS, cell_summary, run_skills, skills_markdown, wilson_interval
+from workbench.rates import wilson_interval
+from workbench.skills_table import SKILL_METHODS, cell_summary, run_skills, skills_markdown
 
 torch.set_num_threads(1)
 

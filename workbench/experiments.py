@@ -2,8 +2,9 @@
 
 ``run_experiment(name, run_dir, scale)`` runs what a table needs, skipping what the run folder
 already holds (every stage resumes: collection shards, policy/critic checkpoints, per-episode
-eval records), then writes ``<run>/tables/<name>.md`` (the paper's layout, ``mean ± std`` over
-seeds, with the paper's numbers beside ours) and ``<run>/tables/<name>.csv``.
+eval records), then writes ``<run>/tables/<name>.md`` (the paper's layout: every cell's rate,
+95 % Wilson interval and successes / episodes, ``mean ± std`` over seeds where there are several,
+the paper's numbers beside ours, the paired comparisons) and ``<run>/tables/<name>.csv`` / ``.json``.
 
 What each table needs (one main run folder; everything else lives inside it):
 
@@ -21,46 +22,36 @@ What each table needs (one main run folder; everything else lives inside it):
   oracle-bc and oracle-expert from each sub-task's start distribution, in training and unseen
   layouts, 50 start states a cell at ``cpu`` scale (``--episodes`` overrides).
 
+Every cell of a table runs the same held-out episodes (episode j: layout ``j % layouts`` of the
+training houses, or unseen house ``1,000,000 + j``, and episode seed ``100,000,000 + j``), so
+methods pair episode by episode: tables 1, 2, 3 and 4 print the paired difference and the exact
+McNemar p of their comparisons (:mod:`workbench.tables`, :mod:`workbench.rates`). Table 1 has a
+second block on unseen layouts.
+
 Scales (evaluation part; ``SCALES``):
 
 =======  =====  ========  =====================================  ========================
 scale    seeds  episodes  step limit (nav-place / npnp / nopnp)  chained (5 targets)
 =======  =====  ========  =====================================  ========================
 smoke    2      1         900 / 1800 / 2700                      5000
-cpu      3      2         900 / 1800 / 2700                      5000
+cpu      1      50        900 / 1800 / 2700                      5000
 paper    3      100       5000 / 5000 / 5000 (the paper's)       5000
 =======  =====  ========  =====================================  ========================
 
-The ``cpu`` scale is sized for about 3 hours of this 2-core machine for all four tables,
-training included (estimates from the measured per-step costs on a quiet machine; the run
-folder resumes every stage, so a longer budget just means running again):
+Statistics at ``cpu`` scale: 1 seed x 50 episodes = 50 distinct episodes per cell (one trained
+agent; its sampling noise is seeded), so a cell is a binomial rate with a 95 % Wilson interval of
+about +-13 points near 50 % (25/50 -> [37, 63]) and +-8 near 90 % (45/50 -> [79, 96]); a paired
+comparison resolves what the discordant episodes say (10 against 2 of 50: p = 0.039). The
+paper's 4-10 point gaps need the ``paper`` scale (300 episodes a cell, +-5.5 points near 50 %).
 
-* data: 50 demos per mode (300, ~100k samples; ~15-20 min with 2 workers) and 10 skill-labeled
-  full-task demos per task (~7 min);
-* training (13 models): the main policy 8,000 steps (~17 min at ~500 samples/s), two critics
-  (~10-15 min each), 6 BC skills and 3 Skill Transformers at 2,000 steps (~4 min each), and
-  the 3 task-specific agents (policy + critic each, ~25 min each): ~2 h;
-  measured on runs/cpu (quiet, one job at a time): policy ~19 min, critic ~13 min, BC skills
-  ~5 min each, full-task demos ~9 min, Skill Transformers 8-16 min each (longer than estimated),
-  the softmax critic ~9 min; table1's 12 evaluation cells took 11 min, table2's 3 cells ~6 min,
-  table4's 4 cells 6 min (failed learner episodes stop early only for oracle-BC). Tables 1, 2, 4
-  came to ~2.5 h with the collection; table3's three task-specific agents (policy 19-22 min,
-  critic 3-10 min, eval 1-2 min each) added ~1.5 h, so the whole cpu scale is ~4 h, over the
-  ~3 h target;
-* evaluation: 21 cells x 6 episodes. The chunk agents render only the C=2 observations before
-  each decision (2 of 8 steps): ~25 ms a step for ours/single/random/softmax/oracle-bc, the
-  Skill Transformer (acts and renders every step) ~60 ms a step but runs one seed
-  (deterministic), the oracle expert ~5 ms. Worst case (every learned episode at its limit):
-  table1 ~2,400 s, table2 ~1,200 s, table3 ~800 s, table4 ~2,250 s of one core, i.e. ~1 h
-  with 2 eval workers; less when episodes succeed early.
-
-Statistics at ``cpu`` scale: 3 seeds x 2 episodes = 6 episodes per cell, so a cell's success
-rate is a binomial estimate with a 95 % Wilson interval of about +-35 percentage points near
-50 % (3/6 -> [19 %, 81 %]; 6/6 -> [61 %, 100 %]; 0/6 -> [0 %, 39 %]); the std over seeds (of 2
-episodes each) moves in steps of 50 %. Only gaps of more than ~50 points between methods are
-resolvable at this scale: it shows that the pipeline works and where a method breaks, not
-the paper's gaps (4-10 points), which need the ``paper`` scale (300 episodes per cell:
-+-5.5 points near 50 %).
+Cost at ``cpu`` scale on the 2-core machine (measured; README "The tables at cpu scale" has the
+breakdown of the committed run): the main agent (collection ~10 min, policy 36-55 min, critic
+~48 min of which 46 sample the K = 16 candidates), six BC skills ~43 min, the softmax critic
+reuses the main critic's candidates (:func:`workbench.models.train_critic.adopt_candidates`), the
+task-specific agents train the main policy's epochs of their own demos. Episodes cost ~16-18 ms a
+step a worker (no rendering: the cpu preset reads state and the range scan; physics ~4 ms, the
+rest the K = 16 decision and the critic every 8 steps), 2 workers: a 50-episode nav-place cell
+of ``ours`` is ~6-8 min when its episodes run to the 900-step limit.
 """
 from __future__ import annotations
 
@@ -69,13 +60,12 @@ import io
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from workbench.atomic import atomic_write_json, atomic_write_text
-from workbench.evaluation import EvalSpec, format_rate, layouts_of_run
+from workbench.atomic import atomic_write_text
+from workbench.evaluation import EvalSpec, layouts_of_run
+from workbench.tables import TABLE1_METHODS, TABLE2_ROWS
 from workbench.vocabulary import TASKS
 
 TABLES = ("table1", "table2", "table3", "table4", "returns-figure", "skills")
-TASK_TITLES = {"nav-place": "Nav-Place", "nav-pick-nav-place": "Nav-Pick-Nav-Place",
-               "nav-open-pick-nav-place": "Nav-Open-Pick-Nav-Place"}
 
 
 @dataclass
@@ -88,6 +78,9 @@ class ExperimentScale:
     # ... unless bc_epochs is set: then each skill trains for that many epochs of its own demos
     # ("main": as many as the main policy made of the whole set), so a long mode gets its steps
     bc_epochs: float | str | None
+    # epochs of each task-specific agent's policy on its own demos ("main": the main policy's;
+    # None: the train-policy preset's steps, whatever the demos' size)
+    task_specific_epochs: float | str | None
     st_steps: int  # Skill Transformer training steps
     full_task_per_task: int | None  # full-task demos per task for the Skill Transformer (None: the collect preset)
     num_candidates: int = 16
@@ -105,42 +98,14 @@ CHAINED_STEP_LIMIT = 5000
 
 SCALES = {
     "smoke": ExperimentScale(seeds=2, episodes=1, max_steps=dict(STEP_LIMITS), chained_max_steps=CHAINED_STEP_LIMIT,
-                             bc_steps=60, bc_epochs=None, st_steps=60, full_task_per_task=2, num_candidates=4),
-    "cpu": ExperimentScale(seeds=3, episodes=2, max_steps=dict(STEP_LIMITS), chained_max_steps=CHAINED_STEP_LIMIT,
-                           bc_steps=None, bc_epochs="main", st_steps=2000, full_task_per_task=10, eval_workers=2),
+                             bc_steps=60, bc_epochs=None, task_specific_epochs=None, st_steps=60,
+                             full_task_per_task=2, num_candidates=4),
+    "cpu": ExperimentScale(seeds=1, episodes=50, max_steps=dict(STEP_LIMITS), chained_max_steps=CHAINED_STEP_LIMIT,
+                           bc_steps=None, bc_epochs="main", task_specific_epochs="main", st_steps=2000,
+                           full_task_per_task=10, eval_workers=2),
     "paper": ExperimentScale(seeds=3, episodes=100, max_steps={t: 5000 for t in TASKS}, chained_max_steps=5000,
-                             bc_steps=None, bc_epochs=None, st_steps=50_000, full_task_per_task=None),
+                             bc_steps=None, bc_epochs=None, task_specific_epochs=None, st_steps=50_000, full_task_per_task=None),
 }
-
-#: The paper's numbers (Habitat 2.0), for the comparison columns: (mean, std).
-PAPER = {
-    "table1": {
-        ("oracle-expert", "nav-place"): (100.0, 0.0), ("oracle-expert", "nav-pick-nav-place"): (95.7, 0.5),
-        ("oracle-expert", "nav-open-pick-nav-place"): (93.0, 2.2),
-        ("oracle-bc", "nav-place"): (97.0, 0.8), ("oracle-bc", "nav-pick-nav-place"): (80.3, 1.2),
-        ("oracle-bc", "nav-open-pick-nav-place"): (70.0, 4.5),
-        ("skill-transformer", "nav-place"): (91.0, 1.0), ("skill-transformer", "nav-pick-nav-place"): (65.6, 1.2),
-        ("skill-transformer", "nav-open-pick-nav-place"): (58.5, 2.0),
-        ("ours", "nav-place"): (89.3, 2.0), ("ours", "nav-pick-nav-place"): (75.3, 2.5),
-        ("ours", "nav-open-pick-nav-place"): (68.5, 2.4),
-    },
-    "table2": {"single": (61.5, 2.4), "random": (62.0, 2.6), "softmax": (61.3, 1.7), "ours": (68.5, 2.3)},
-    "table3": {("task-specific", "nav-place"): (87.5, 2.1), ("full", "nav-place"): (89.3, 2.0),
-               ("task-specific", "nav-pick-nav-place"): (78.5, 2.1), ("full", "nav-pick-nav-place"): (76.3, 1.5),
-               ("task-specific", "nav-open-pick-nav-place"): (69.5, 0.7),
-               ("full", "nav-open-pick-nav-place"): (68.5, 2.3)},
-    "table4": {"oracle-expert": [(95.6, 0.5), (88.0, 1.7), (78.0, 3.6), (68.6, 2.8), (62.0, 1.7)],
-               "oracle-bc": [(80.5, 0.7), (69.5, 0.7), (61.0, 1.4), (49.0, 4.2), (42.0, 5.0)],
-               "skill-transformer": [(65.0, 1.4), (23.5, 2.1), (8.0, 2.8), (2.0, 1.4), (0.5, 0.7)],
-               "ours": [(76.0, 2.8), (62.5, 4.9), (50.5, 0.7), (43.5, 3.5), (32.0, 4.2)]},
-}
-ROW_TITLES = {"oracle-expert": ("Oracle Planner + Expert Skills", "Oracle plan + scripted expert skills"),
-              "oracle-bc": ("Oracle Planner + BC Skills", "Oracle plan + BC skill policies"),
-              "skill-transformer": ("ST", "Skill-labeled full-task demos"),
-              "ours": ("Ours", "Unlabeled sub-task demos")}
-TABLE2_ROWS = {"single": "Single candidate, no critic", "random": "Multiple candidates, random selection",
-               "softmax": "Multiple candidates + softmax critic",
-               "ours": "Multiple candidates + uncertainty-weighted critic (Ours)"}
 
 
 # ------------------------------------------------------------------------------------ stages
@@ -177,14 +142,18 @@ class Stages:
 
     def _bc_steps(self, mode_dir: Path) -> dict:
         """The ``steps`` override of one BC skill (see :attr:`ExperimentScale.bc_epochs`)."""
+        if self.scale.bc_epochs is None:
+            return {} if self.scale.bc_steps is None else {"steps": self.scale.bc_steps}
+        return self._steps_for_epochs(mode_dir, self.scale.bc_epochs)
+
+    def _steps_for_epochs(self, run_dir: Path, epochs: float | str) -> dict:
+        """The ``steps`` override that makes ``epochs`` passes over ``run_dir``'s demos ("main": as
+        many as the main policy made of all of them)."""
         from workbench.models.policy_run import bc_steps_for_epochs, policy_epochs
 
-        epochs = self.scale.bc_epochs
-        if epochs is None:
-            return {} if self.scale.bc_steps is None else {"steps": self.scale.bc_steps}
         if epochs == "main":
             epochs = policy_epochs(self.run_dir)
-        return {"steps": bc_steps_for_epochs(mode_dir, float(epochs), self.scale_name)}
+        return {"steps": bc_steps_for_epochs(run_dir, float(epochs), self.scale_name)}
 
     def full_task_demos(self) -> Path:
         from workbench.data.demos import find_full_task_trajectory
@@ -227,8 +196,8 @@ class Stages:
 
     def task_specific_agent(self, task: str) -> Path:
         from workbench.data.demos import find_trajectory, load_behavior_labels, load_episodes, write_episodes
-        from workbench.stages import run_stages
         from workbench.scenes.tasks import TASK_MODES
+        from workbench.stages import critic_done, policy_done, run_stages, train_critic, train_policy
 
         self.main_agent()
         sub = self.run_dir / "task-specific" / task
@@ -242,153 +211,82 @@ class Stages:
             seeds = self.run_dir / "demos" / "episode_seeds.json"
             if seeds.exists():
                 (sub / "demos" / seeds.name).write_text(seeds.read_text())
-        run_stages(sub, self.scale_name, self.device, "uncertainty", stages=("train-policy", "train-critic"),
-                   progress=self.progress)
+        if self.scale.task_specific_epochs is None:
+            run_stages(sub, self.scale_name, self.device, "uncertainty", stages=("train-policy", "train-critic"),
+                       progress=self.progress)
+            return sub
+        if not policy_done(sub):  # the main policy's epochs of its own demos, as the BC skills
+            train_policy(sub, self.scale_name, self.device, self.progress,
+                         **self._steps_for_epochs(sub, self.scale.task_specific_epochs))
+        if not critic_done(sub, "uncertainty"):
+            train_critic(sub, self.scale_name, "uncertainty", self.device, self.progress)
         return sub
 
     # -------------------------------------------------------------------------------- evals
     def evaluate(self, task: str, method: str, num_targets: int = 1, label: str | None = None,
-                 policy_run_dir: Path | None = None) -> dict:
+                 policy_run_dir: Path | None = None, unseen: bool = False) -> dict:
+        """One cell: every method of a table gets the same episodes (episode j: the same layout and
+        start state), so cells pair episode by episode."""
         from workbench.evaluation import evaluate_method
 
         s = self.scale
         max_steps = s.chained_max_steps if num_targets > 1 else s.max_steps[task]
         spec = EvalSpec(task=task, method=method, seeds=list(range(s.seeds)), episodes=s.episodes,
                         num_targets=num_targets, num_layouts=layouts_of_run(self.run_dir) or 4,
-                        max_steps=max_steps, scale=self.scale_name, label=label)
+                        unseen_layouts=unseen, max_steps=max_steps, scale=self.scale_name, label=label)
         return evaluate_method(spec, self.run_dir, device=self.device, num_candidates=s.num_candidates,
                                progress=self.progress, policy_run_dir=policy_run_dir, video=self.video,
                                workers=s.eval_workers if self.device == "cpu" else 1)
 
 
 # ------------------------------------------------------------------------------------ tables
-def _cell(res: dict | None, k: int | None = None) -> tuple[float, float] | None:
-    if res is None:
-        return None
-    if k is None:
-        return res["success_rate_mean"], res["success_rate_std"]
-    return res["targets_rate_mean"][k], res["targets_rate_std"][k]
-
-
-def _fmt(cell) -> str:
-    return "--" if cell is None else format_rate(*cell)
-
-
-def table_markdown(name: str, cells: dict, scale: str, note: str = "") -> str:
-    """The paper's layout for ``name`` from ``cells`` (key -> (mean, std) or None), ours then the paper's."""
-    out = io.StringIO()
-    paper = PAPER.get(name, {})
-    w = out.write
-    if name == "table1":
-        w("| Method | Coordination / Supervision | " + " | ".join(TASK_TITLES[t] for t in TASKS) + " |\n")
-        w("|---|---|---|---|---|\n")
-        for section, methods in (("Privileged explicit-skill systems", ("oracle-expert", "oracle-bc")),
-                                 ("Task-specific full-task imitation", ("skill-transformer",)),
-                                 ("Implicit behavior coordination", ("ours",))):
-            w(f"| *{section}* | | | | |\n")
-            for m in methods:
-                if m == "skill-transformer":
-                    for t in TASKS:
-                        vals = [_fmt(cells.get((m, u))) if u == t else "--" for u in TASKS]
-                        w(f"| ST<sub>{TASK_TITLES[t]}</sub> | {ROW_TITLES[m][1]} | " + " | ".join(vals) + " |\n")
-                else:
-                    w(f"| {ROW_TITLES[m][0]} | {ROW_TITLES[m][1]} | "
-                      + " | ".join(_fmt(cells.get((m, t))) for t in TASKS) + " |\n")
-        w("\nPaper (Habitat 2.0; the oracle row is Oracle Planner + RL Skills):\n\n")
-        w("| Method | " + " | ".join(TASK_TITLES[t] for t in TASKS) + " |\n|---|---|---|---|\n")
-        for m in ("oracle-expert", "oracle-bc", "skill-transformer", "ours"):
-            w(f"| {ROW_TITLES[m][0]} | " + " | ".join(_fmt(paper.get((m, t))) for t in TASKS) + " |\n")
-    elif name == "table2":
-        w("| Variant | Success Rate (%) | Paper |\n|---|---|---|\n")
-        for m, title in TABLE2_ROWS.items():
-            w(f"| {title} | {_fmt(cells.get(m))} | {_fmt(paper.get(m))} |\n")
-    elif name == "table3":
-        from workbench.scenes.tasks import TASK_MODES
-
-        w("| Task | Required Behavior Modes | Task-Specific Agent | Full-Repertoire Agent | Paper (task-specific / full) |\n")
-        w("|---|---|---|---|---|\n")
-        for t in TASKS:
-            w(f"| {TASK_TITLES[t]} | {len(TASK_MODES[t])} | {_fmt(cells.get(('task-specific', t)))} | "
-              f"{_fmt(cells.get(('full', t)))} | {_fmt(paper.get(('task-specific', t)))} / "
-              f"{_fmt(paper.get(('full', t)))} |\n")
-    elif name == "table4":
-        w("| Method | " + " | ".join(f"{k} Target{'s' if k > 1 else ''}" for k in range(1, 6)) + " |\n")
-        w("|---|---|---|---|---|---|\n")
-        for m in ("oracle-expert", "oracle-bc", "skill-transformer", "ours"):
-            title = ROW_TITLES[m][0] + ("<sub>Nav-Pick-Nav-Place</sub>" if m == "skill-transformer" else "")
-            w(f"| {title} | " + " | ".join(_fmt(cells.get((m, k))) for k in range(5)) + " |\n")
-        w("\nPaper:\n\n| Method | 1 | 2 | 3 | 4 | 5 |\n|---|---|---|---|---|---|\n")
-        for m in ("oracle-expert", "oracle-bc", "skill-transformer", "ours"):
-            w(f"| {ROW_TITLES[m][0]} | " + " | ".join(_fmt(c) for c in paper[m]) + " |\n")
-    else:
-        raise ValueError(f"unknown table {name!r}")
-    w(f"\nSuccess rate (%), mean ± std over seeds; scale `{scale}`. {note}\n")
-    return out.getvalue()
-
-
-def table_csv(name: str, cells: dict, meta: dict | None = None) -> str:
-    out = io.StringIO()
-    wr = csv.writer(out)
-    wr.writerow(["table", "row", "column", "mean", "std", "seeds", "episodes_per_seed"])
-    meta = meta or {}
-    for key, cell in cells.items():
-        row, col = key if isinstance(key, tuple) else (key, "success")
-        m = meta.get(key, {})
-        wr.writerow([name, row, col, "" if cell is None else f"{cell[0]:.2f}", "" if cell is None else f"{cell[1]:.2f}",
-                     m.get("seeds", ""), m.get("episodes", "")])
-    return out.getvalue()
-
-
-def write_table(run_dir: Path, name: str, cells: dict, scale: str, meta: dict | None = None, note: str = "") -> Path:
-    d = Path(run_dir) / "tables"
-    md = d / f"{name}.md"
-    atomic_write_text(md, table_markdown(name, cells, scale, note))
-    atomic_write_text(d / f"{name}.csv", table_csv(name, cells, meta))
-    atomic_write_json(d / f"{name}.json", {"cells": [[list(k) if isinstance(k, tuple) else k, v]
-                                                     for k, v in cells.items()], "meta": {str(k): v for k, v in (meta or {}).items()}})
-    return md
-
-
-def _meta(res: dict) -> dict:
-    return {"seeds": len(res["seeds"]), "episodes": res["episodes_per_seed"], "max_steps": res["max_steps"]}
+#: The pairs each table compares episode by episode (table 1: ours against each baseline, per task
+#: and split; table 2: every pair of variants; table 3: the two agents per task).
+TABLE2_PAIRS = [("ours", "single"), ("ours", "random"), ("ours", "softmax"), ("softmax", "single"),
+                ("random", "single"), ("softmax", "random")]
 
 
 def run_table(name: str, run_dir: Path, scale: str, device: str = "cpu", progress: bool = True,
               video: bool = False, episodes: int | None = None) -> Path:
+    from workbench.rates import PairedComparison
+    from workbench.tables import comparisons, task_cell, write_table
+
     st = Stages(run_dir, scale, device, progress, video)
-    cells, meta = {}, {}
-
-    def put(key, res, k=None):
-        cells[key] = _cell(res, k)
-        meta[key] = _meta(res)
-
+    cells: dict = {}
+    pairs: list[PairedComparison] = []
     if name == "table1":
         st.main_agent()
         for t in TASKS:
             st.bc_skills(t)
             st.skill_transformer(t)
-        for t in TASKS:
-            for m in ("oracle-expert", "oracle-bc", "skill-transformer", "ours"):
-                put((m, t), st.evaluate(t, m))
+        for split in ("seen", "unseen"):
+            for t in TASKS:
+                res = {m: st.evaluate(t, m, unseen=split == "unseen") for m in TABLE1_METHODS}
+                cells.update({(split, m, t): task_cell(r) for m, r in res.items()})
+                pairs += [_labelled(c, f"{t} {split}") for c in
+                          comparisons([("ours", m) for m in TABLE1_METHODS if m != "ours"], res)]
     elif name == "table2":
         t = "nav-open-pick-nav-place"
         st.softmax_critic()
-        for m in ("single", "random", "softmax", "ours"):
-            put(m, st.evaluate(t, m))
+        res = {m: st.evaluate(t, m) for m in TABLE2_ROWS}
+        cells = {m: task_cell(r) for m, r in res.items()}
+        pairs = comparisons(TABLE2_PAIRS, res)
     elif name == "table3":
         for t in TASKS:
             sub = st.task_specific_agent(t)
-            put(("task-specific", t), st.evaluate(t, "ours", label="task-specific", policy_run_dir=sub))
-            put(("full", t), st.evaluate(t, "ours"))
+            res = {"task-specific": st.evaluate(t, "ours", label="task-specific", policy_run_dir=sub),
+                   "full": st.evaluate(t, "ours")}
+            cells.update({(a, t): task_cell(r) for a, r in res.items()})
+            pairs += [_labelled(c, t) for c in comparisons([("task-specific", "full")], res)]
     elif name == "table4":
         t = "nav-pick-nav-place"
         st.main_agent()
         st.bc_skills(t)
         st.skill_transformer(t)
-        for m in ("oracle-expert", "oracle-bc", "skill-transformer", "ours"):
-            res = st.evaluate(t, m, num_targets=5)
-            for k in range(5):
-                put((m, k), res, k)
+        res = {m: st.evaluate(t, m, num_targets=5) for m in TABLE1_METHODS}
+        cells = {(m, k): task_cell(r, k) for m, r in res.items() for k in range(5)}
+        pairs = comparisons([("ours", m) for m in TABLE1_METHODS if m != "ours"],
+                            {m: _at_target(r, 4) for m, r in res.items()})
     elif name == "returns-figure":
         return returns_figure(run_dir)
     elif name == "skills":
@@ -397,7 +295,23 @@ def run_table(name: str, run_dir: Path, scale: str, device: str = "cpu", progres
         return run_skills(run_dir, scale, device, progress, episodes=episodes)
     else:
         raise ValueError(f"unknown experiment {name!r}; expected one of {TABLES}")
-    return write_table(run_dir, name, cells, scale, meta)
+    s = st.scale
+    meta = {"seeds": s.seeds, "episodes": s.episodes, "num_candidates": s.num_candidates,
+            "max_steps": dict(s.max_steps), "chained_max_steps": s.chained_max_steps}
+    return write_table(run_dir, name, cells, scale, pairs, meta)
+
+
+def _labelled(c, where: str):
+    """A comparison whose method names say where it was made (task, split)."""
+    from dataclasses import replace
+
+    return replace(c, a=f"{c.a} ({where})", b=f"{c.b} ({where})")
+
+
+def _at_target(results: dict, k: int) -> dict:
+    """``results`` with success meaning "completed at least k + 1 chained targets" (for pairing)."""
+    eps = [{**e, "success": int(e["targets_done"]) >= k + 1} for e in results["episodes"]]
+    return {**results, "episodes": eps}
 
 
 def demos_per_kind(episode_ids, labels: dict, kinds, max_demos: int) -> dict[str, list]:
@@ -458,5 +372,4 @@ def run_experiment(name: str, run_dir: Path | str, scale: str = "cpu", device: s
     return run_table(name, Path(run_dir), scale, device, progress, video, episodes)
 
 
-__all__ = ["PAPER", "SCALES", "Stages", "TABLES", "returns_figure", "run_experiment", "table_csv", "table_markdown",
-           "write_table"]
+__all__ = ["SCALES", "Stages", "TABLES", "returns_figure", "run_experiment"]

@@ -16,7 +16,9 @@ waypoint keys are what a mapped home gives a navigation stack: the stand poses o
 navigation modes (the object's receptacle, or the drawer; the target's receptacle) and the
 point a short way along the shortest free-space path to each, from the house's occupancy map
 (a reactive policy cannot find a doorway from local sensing and 100 demos; measured: a
-navigation policy without them 0/20). The pick goal is frozen while the object is held.
+navigation policy without them 0/20). The pick path is read while the object is not held, the
+place path while it is; the other reads "arrived" (see ``RearrangeEnv.path_observation``: a path
+kept after it stopped mattering told the policy where the episode began, and the mode with it).
 The joint and base velocities (what MS-HAB's policies see beside the positions) are in every
 observation but not among the keys the models read by default: they tell which way the arm is
 going where two modes pass the same joint positions in opposite directions (the tuck ending

@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 import re
 from collections import Counter
 from pathlib import Path
 
 from workbench.atomic import atomic_write_json, atomic_write_text
 from workbench.evaluation import MODE_MAX_STEPS, MODES, EvalSpec, layouts_of_run
+from workbench.rates import wilson_interval
 
 #: Columns of the table: the method, the policy alone, the oracle-BC skill and the scripted expert.
 SKILL_METHODS = ("ours", "single", "oracle-bc", "oracle-expert")
@@ -31,16 +31,6 @@ SPLITS = ("seen", "unseen")
 EPISODES_PER_CELL = {"smoke": 1, "cpu": 50, "paper": 200}
 MODE_TITLES = {"nav_to_pick": "Navigate to pick", "pick": "Pick", "open_drawer": "Open drawer",
                "pick_from_drawer": "Pick from drawer", "nav_to_place": "Navigate to place", "place": "Place"}
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a binomial rate, in percent."""
-    if n <= 0:
-        return 0.0, 100.0
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return 100 * max(0.0, centre - half), 100 * min(1.0, centre + half)
 
 
 def skill_spec(mode: str, method: str, split: str, episodes: int, num_layouts: int, scale: str) -> EvalSpec:
@@ -142,4 +132,4 @@ def run_skills(run_dir: Path, scale: str, device: str = "cpu", progress: bool = 
 
 
 __all__ = ["EPISODES_PER_CELL", "SKILL_METHODS", "cell_summary", "run_skills", "skill_spec", "skills_markdown",
-           "wilson_interval", "write_skills_table"]
+           "write_skills_table"]

@@ -91,7 +91,9 @@ def train_run_critic(run_dir: Path, scale: str = "smoke", aggregation: str = "un
 
     from workbench.data.demos import find_trajectory, load_episodes
     from workbench.models.policy import FlowMatchingPolicy
-    from workbench.models.train_critic import finished_iterations, output_dir, read_returns, returns_path, train_critic
+    from workbench.vocabulary import AGGREGATIONS
+    from workbench.models.train_critic import (adopt_candidates, finished_iterations, output_dir, read_returns,
+                                              returns_path, train_critic)
 
     run_dir = Path(run_dir)
     if device == "cuda" and not torch.cuda.is_available():
@@ -111,6 +113,12 @@ def train_run_critic(run_dir: Path, scale: str = "smoke", aggregation: str = "un
         print(f"warning: {trajectory}: no demonstration reaches the task reward; every return target will be 0")
     out = output_dir(run_dir, aggregation)
     sampler = None if aggregation == "none" else policy
+    for other in AGGREGATIONS:
+        if sampler is not None and other != aggregation and adopt_candidates(output_dir(run_dir, other), out, config,
+                                                                            episodes):
+            print(f"critic ({aggregation}): the K candidates of {output_dir(run_dir, other)} (same policy step, demos "
+                  "and sampling settings) are reused")
+            break
     critic = train_critic(episodes, sampler, config, out, device=device, resume=resume, progress=progress)
 
     done = finished_iterations(out)

@@ -5,7 +5,8 @@ Iteration 0 trains Q on the plain discounted returns. Each planning iteration i 
 1. samples K policy candidates at every distinct next context s_{n+} (once per iteration,
    cached on disk in ``candidates/iter_<i>.npy``, float16, filled batch by batch so a killed
    run continues where it stopped; with ``resample_candidates=False`` iteration 1's cache is
-   reused, as SfBC does);
+   reused, as SfBC does; a second critic of the same policy, demos and sampling settings
+   adopts the first one's finished cache, :func:`adopt_candidates`);
 2. computes V_{n+} with the critic of iteration i-1 and the new targets R^(i) (planning.py);
 3. writes every sample's target to ``returns/iter_<i>.npz`` (atomically);
 4. re-normalises the targets and trains the critic by MSE for ``epochs_per_iteration`` epochs
@@ -201,6 +202,47 @@ def cached_candidates(sampler: CandidateSampler, episodes: Sequence[Episode], co
             atomic_write_json(prog_path, {"filled_rows": filled, "shape": list(shape), "seed": config.seed})
             bar.update(filled - bar.n)
     return data
+
+
+#: The config fields that decide iteration 1's candidates (with the policy, its step and the
+#: demos): two critics that agree on them sample the same candidates, bit for bit.
+CANDIDATE_FIELDS = ("context", "horizon", "stride", "gamma", "state_keys", "depth_keys", "depth_shape",
+                    "num_candidates", "flow_steps", "value_batch_size", "seed", "resample_candidates")
+
+
+def adopt_candidates(source_dir: Path, out_dir: Path, config: CriticConfig, episodes: Sequence[Episode]) -> bool:
+    """Hard-link (or copy) another critic's finished iteration-1 candidate cache into ``out_dir``
+    when it was sampled from the same policy step, demos and :data:`CANDIDATE_FIELDS`, so that a
+    second critic (the softmax ablation) does not sample the same K candidates again; False when
+    the source does not match, is unfinished, or ``out_dir`` already has a cache."""
+    source_dir, out_dir = Path(source_dir), Path(out_dir)
+    src_state, cache = source_dir / STATE_NAME, source_dir / "candidates"
+    if config.resample_candidates or (out_dir / "candidates" / "iter_1.json").exists() or not src_state.exists():
+        return False
+    state = json.loads(src_state.read_text())
+    old, new = state["config"], config.to_json()
+    if any(old.get(k) != new.get(k) for k in CANDIDATE_FIELDS):
+        return False
+    if any(old.get("extra", {}).get(k) != new.get("extra", {}).get(k) for k in ("policy", "policy_step")):
+        return False
+    if state.get("episode_ids") != [ep.episode_id for ep in episodes]:
+        return False
+    try:
+        prog = json.loads((cache / "iter_1.json").read_text())
+    except (OSError, ValueError):
+        return False
+    if prog.get("seed") != config.seed or prog.get("filled_rows") != (prog.get("shape") or [None])[0]:
+        return False
+    (out_dir / "candidates").mkdir(parents=True, exist_ok=True)
+    for name in ("iter_1.npy", "iter_1.json"):  # the data first: the json marks the cache as filled
+        dst, tmp = out_dir / "candidates" / name, out_dir / "candidates" / f".{name}.tmp"
+        tmp.unlink(missing_ok=True)
+        try:
+            os.link(cache / name, tmp)
+        except OSError:
+            shutil.copyfile(cache / name, tmp)
+        os.replace(tmp, dst)
+    return True
 
 
 # --------------------------------------------------------------------------------------------

@@ -53,6 +53,13 @@ def env_id_for(name: str) -> str:
     raise ValueError(f"unknown task {name!r}; expected one of {sorted(TASK_ENV_IDS) + sorted(SUBTASK_ENV_IDS)}")
 
 
+#: What an inactive path reads (the pick path while the object is held, the place path while it
+#: is not): the goal at the base with no yaw to turn, nothing left to go; what an arrival reads,
+#: so a path switching off at its goal (the grasp, the release) does not jump.
+INACTIVE_PATH_GOAL = np.array([0.0, 0.0, 0.0, 1.0])
+INACTIVE_PATH_WAYPOINT = np.zeros(3)
+
+
 def noisy(pose: np.ndarray, rng: np.random.Generator, xy: float = START_NOISE_XY, yaw: float = START_NOISE_YAW) -> np.ndarray:
     return np.array([pose[0] + rng.uniform(-xy, xy), pose[1] + rng.uniform(-xy, xy), wrap_angle(pose[2] + rng.uniform(-yaw, yaw))])
 
@@ -72,8 +79,18 @@ class RearrangeEnv(HomeEnv):
 
     def path_observation(self) -> dict:
         """``pick_goal``, ``pick_waypoint``, ``place_goal``, ``place_waypoint`` (workbench.obs_spec)
-        in the base frame. A path is planned when its goal appears or moves (>2 cm / 0.05 rad);
-        the pick goal is frozen while the object is held (it moves with the hand)."""
+        in the base frame. The pick path is read while the object is not held, the place path
+        while it is; the other one reads "arrived" (goal at the base, nothing left to go,
+        :data:`INACTIVE_PATH_GOAL`) and its cache is dropped, so a path is planned from where the
+        robot stands when it becomes active, and re-planned when its goal moves (>2 cm / 0.05 rad).
+
+        Why not keep the inactive path: a path read long after it was planned encodes where the
+        episode began, not where the robot is. The pick path planned at the start of a
+        nav_to_place demo, left behind as the robot drove off, read 8.9 m to go at that demo's
+        end, where a place demo (whose path is planned at its first frame) read 4.3; the policy
+        keyed the mode on that: at the end of a learned nav-place drive, at the stand pose, its
+        16 candidates moved the arm 0.017 a step; with the place start's ``pick_waypoint``
+        swapped in (every other key kept) 0.219, a place chunk."""
         import torch
 
         from workbench.obs_spec import NAV_LOOKAHEAD_M
@@ -83,13 +100,15 @@ class RearrangeEnv(HomeEnv):
         c, s_ = np.cos(base[2]), np.sin(base[2])
         to_base = lambda xy: np.array([c * (xy[0] - base[0]) + s_ * (xy[1] - base[1]),  # noqa: E731
                                        -s_ * (xy[0] - base[0]) + c * (xy[1] - base[1])])
+        holding = self.is_holding()
         out = {}
         for which in ("pick", "place"):
+            if (which == "place") != holding:
+                self._paths.pop(which, None)
+                out[f"{which}_goal"], out[f"{which}_waypoint"] = INACTIVE_PATH_GOAL, INACTIVE_PATH_WAYPOINT
+                continue
             cached = self._paths.get(which)
-            if which == "pick":
-                goal = cached[0] if cached is not None and self.is_holding() else self.pick_stand_pose()
-            else:
-                goal = self.place_stand_pose()
+            goal = self.pick_stand_pose() if which == "pick" else self.place_stand_pose()
             if cached is None or np.abs(cached[0][:2] - goal[:2]).max() > 0.02 or \
                     abs(wrap_angle(cached[0][2] - goal[2])) > 0.05:
                 try:
