@@ -39,6 +39,20 @@ def test_overlap_ratio_separates_stitched_from_disjoint(tmp_path):
     assert pick(good).ratio < 0.1 < 10 < pick(bad).ratio
 
 
+def test_key_separation_names_a_key_that_tells_the_modes_apart(tmp_path):
+    """A key that differs between A's ends and B's starts while the state matches (a stale path
+    reading, say) tops the per-key separation; the stitched keys stay near 0."""
+    path = _dataset(tmp_path, stitched=True)
+    import h5py
+
+    with h5py.File(path, "r+") as f:  # a cue: 5 at every place start, 0 at every nav_to_place end
+        for i in range(4, 8):
+            f[f"traj_{i}"]["obs"]["pick_waypoint"][0] = 5.0
+    sep = next(o for o in dataset_stats(path)[1] if (o.before, o.after) == ("nav_to_place", "place")).key_separation
+    assert next(iter(sep)) == "pick_waypoint" and sep["pick_waypoint"] > 1.0
+    assert all(sep[k] < 0.5 for k in PAPER_STATE_KEYS)
+
+
 def test_modes_and_pairs(tmp_path):
     modes, _ = dataset_stats(_dataset(tmp_path, stitched=True), {"place": [4, 5]})
     by = {m.mode: m for m in modes}

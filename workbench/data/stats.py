@@ -14,6 +14,14 @@ small, as they are for the policy). The figure of merit
 is the median of those distances against the median nearest-neighbour distance among B's start
 states themselves (leave-one-out): a ratio near 1 means A's ends look like B's starts, a large
 ratio that the start distribution of B misses where A ends.
+
+Per key: a mode cue that is not in the state. For every pair and every low-dimensional
+observation key, the separation is the largest ``|mean over A's ends - mean over B's starts|``
+of its dimensions in units of that dimension's std over every step. Where B starts in a narrow
+set (a manipulation after a navigation) a key far above ~1 tells the policy which mode it is in
+although the robot stands in the same place: the stale pick path at the end of nav_to_place
+read 2.44 against the place starts (pick_waypoint; the learned policy never placed there). Where
+B starts anywhere (a navigation), large separations are its broader start set, not a cue.
 """
 from __future__ import annotations
 
@@ -50,6 +58,7 @@ class Overlap:
     pairs: int
     median_end_to_start: float
     median_start_to_start: float
+    key_separation: dict[str, float] | None = None  # key -> separation (largest first), see above
 
     @property
     def ratio(self) -> float:
@@ -87,6 +96,39 @@ def _read_states(path: Path) -> tuple[dict[int, str], dict[int, tuple[np.ndarray
     return labels, out, np.sqrt(np.maximum(total_sq / rows - mean ** 2, 0.0))
 
 
+def _key_ends(path: Path) -> tuple[dict[str, dict[int, tuple[np.ndarray, np.ndarray]]], dict[str, np.ndarray]]:
+    """key -> episode id -> (first, last) frame of every low-dimensional observation key, and each
+    key's per-dimension std over every step."""
+    ends: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
+    moments: dict[str, list] = {}
+    with h5py.File(path, "r") as f:
+        for name in f:
+            if not name.startswith("traj_"):
+                continue
+            obs = f[name]["obs"]
+            for k in obs:
+                if not isinstance(obs[k], h5py.Dataset) or obs[k].ndim > 2:
+                    continue  # depth images: not a low-dim key
+                x = np.asarray(obs[k][()], np.float64).reshape(len(obs[k]), -1)
+                ends.setdefault(k, {})[int(name[5:])] = (x[0], x[-1])
+                m = moments.setdefault(k, [0.0, 0.0, 0])
+                m[0], m[1], m[2] = m[0] + x.sum(0), m[1] + (x ** 2).sum(0), m[2] + len(x)
+    std = {k: np.sqrt(np.maximum(s2 / n - (s1 / n) ** 2, 0.0)) for k, (s1, s2, n) in moments.items()}
+    return ends, std
+
+
+def key_separation(ends: dict, std: dict, before: list[int], after: list[int]) -> dict[str, float]:
+    """key -> largest standardised mean difference between the last frames of ``before`` and the
+    first frames of ``after`` (episode ids), largest first."""
+    out = {}
+    for k, frames in ends.items():
+        scale = np.where(std[k] < 1e-6, 1.0, std[k])
+        e = np.stack([frames[i][1] for i in before]).mean(0)
+        s = np.stack([frames[i][0] for i in after]).mean(0)
+        out[k] = float(np.max(np.abs(e - s) / scale))
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]))
+
+
 def _nearest(a: np.ndarray, b: np.ndarray, exclude_self: bool = False) -> np.ndarray:
     d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=-1)
     if exclude_self:
@@ -119,6 +161,7 @@ def dataset_stats(path: Path | str, expert_stats: dict | None = None) -> tuple[l
         ok, n = (expert_stats or {}).get(m, (None, None))
         modes.append(ModeStats(m, len(lengths), float(np.mean(lengths)), min(lengths), max(lengths), ok, n))
     scale = np.where(scale < 1e-6, 1.0, scale)
+    key_ends, key_std = _key_ends(path)
     overlaps = []
     for a, b in mode_pairs():
         if len(by_mode.get(a, [])) < 1 or len(by_mode.get(b, [])) < 2:
@@ -126,7 +169,8 @@ def dataset_stats(path: Path | str, expert_stats: dict | None = None) -> tuple[l
         ends = np.stack([states[i][1] for i in by_mode[a]]) / scale
         starts = np.stack([states[i][0] for i in by_mode[b]]) / scale
         overlaps.append(Overlap(a, b, len(ends), float(np.median(_nearest(ends, starts))),
-                                float(np.median(_nearest(starts, starts, exclude_self=True)))))
+                                float(np.median(_nearest(starts, starts, exclude_self=True))),
+                                key_separation(key_ends, key_std, by_mode[a], by_mode[b])))
     return modes, overlaps
 
 
@@ -141,4 +185,9 @@ def format_stats(modes: list[ModeStats], overlaps: list[Overlap]) -> str:
     for o in overlaps:
         lines.append(f"{o.before + ' -> ' + o.after:34s} {o.pairs:5d} {o.median_end_to_start:11.3f} "
                      f"{o.median_start_to_start:13.3f} {o.ratio:6.2f}")
+    lines += ["", "per key: |mean of A's ends - mean of B's starts| / std, the three largest (a cue of the mode "
+              "where B starts in a narrow set)"]
+    for o in overlaps:
+        top = list((o.key_separation or {}).items())[:3]
+        lines.append(f"{o.before + ' -> ' + o.after:34s} " + "  ".join(f"{k} {v:.2f}" for k, v in top))
     return "\n".join(lines)
