@@ -92,7 +92,11 @@ def make_tiny_baselines(run_dir: Path, steps: int = 5) -> Path:
     for task, modes in TASK_MODES.items():
         labels = {ep.episode_id: np.array([modes[min(t * len(modes) // ep.length, len(modes) - 1)]
                                            for t in range(ep.length)]) for ep in eps}
+        # the method's inputs of the cpu preset (range scan, path keys, log-scaled positions) beside depth
         cfg = SkillTransformerConfig(context=2, depth_shape=(DEPTH, DEPTH), cnn_channels=(8, 8), d_model=32,
-                                     num_heads=2, layers=1, steps=steps, batch_size=16)
+                                     num_heads=2, layers=1, steps=steps, batch_size=16,
+                                     state_keys=("object_pos", "target_pos", "arm_qpos", "is_grasped", "base_scan",
+                                                 "pick_goal", "pick_waypoint", "place_goal", "place_waypoint"),
+                                     position_log_m=0.1, log_angles=True)
         train_skill_transformer(eps, labels, cfg, skill_transformer_dir(run_dir, task), progress=False)
     return run_dir

@@ -189,10 +189,22 @@ class Stages:
         first = episodes[0].obs
         depth = {"depth_keys": ()} if "head_depth" not in first else {"depth_shape": tuple(first["head_depth"].shape[1:])}
         small = self.scale_name == "smoke"
-        cfg = SkillTransformerConfig(**depth, steps=self.scale.st_steps,
+        cfg = SkillTransformerConfig(**depth, **self._method_inputs(first), steps=self.scale.st_steps,
                                      **(dict(d_model=32, num_heads=2, layers=1, cnn_channels=(8, 16), batch_size=16)
                                         if small else {}))
         train_skill_transformer(episodes, load_skill_labels(path, episodes), cfg, out, self.device, self.progress)
+
+    def _method_inputs(self, obs: dict) -> dict:
+        """The main policy's low-dim keys and their scaling, so the Skill Transformer reads what
+        the method reads (the keys the full-task demos hold; the paper's four without a policy)."""
+        from workbench.models.policy_run import policy_checkpoint_meta
+
+        meta = policy_checkpoint_meta(self.run_dir)
+        if meta is None:
+            return {}
+        c = meta["config"]
+        return {"state_keys": tuple(k for k in c["state_keys"] if k in obs),
+                "position_log_m": float(c.get("position_log_m", 0.0)), "log_angles": bool(c.get("log_angles", False))}
 
     def task_specific_agent(self, task: str) -> Path:
         from workbench.data.demos import find_trajectory, load_behavior_labels, load_episodes, write_episodes

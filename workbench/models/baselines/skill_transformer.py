@@ -7,8 +7,10 @@ the 10-number action, MSE; the binary gripper is thresholded by the env). Traini
 forcing (the true skill conditions the action head); at test time the predicted skill does.
 It is trained per task on skill-labeled complete-task demonstrations from the oracle-expert
 system (``collect --full-task``), with the same observations (state + two depth cameras) and
-the same action space as the method. It acts every control step (no chunking), so it reads
-(and renders) every observation.
+the same action space as the method: the experiments give it the main policy's state keys,
+position scaling and depth keys (the cpu preset: state, range scan and the map's path keys, no
+depth; the paper's list of four keys alone cannot find a doorway, measured for the policy: 0/20).
+It acts every control step (no chunking), so it reads (and renders, with depth) every observation.
 
 Architecture: the shared :class:`~workbench.models.encoders.ObservationEncoder` turns the C
 context frames into tokens; a learned skill token and action token join them through
@@ -31,6 +33,7 @@ from workbench.data.episodes import ACTION_DIM, DEPTH_KEYS, STATE_KEYS, Episode
 from workbench.models.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from workbench.models.encoders import ObservationEncoder
 from workbench.models.normalization import Normalizer, fit_normalization
+from workbench.obs_spec import state_dim
 from workbench.scenes.tasks import BEHAVIOR_MODES
 
 CHECKPOINT_KIND = "skill_transformer"
@@ -44,6 +47,12 @@ class SkillTransformerConfig:
     """(height, width) of the depth images (must match the dataset)."""
     depth_keys: tuple[str, ...] = DEPTH_KEYS
     """Depth cameras."""
+    state_keys: tuple[str, ...] = STATE_KEYS
+    """Low-dim observation keys, concatenated in order (the method's: ``FlowPolicyConfig.state_keys``)."""
+    position_log_m: float = 0.0
+    """Signed-log scale of positions before standardisation (0: none; as the policy's)."""
+    log_angles: bool = False
+    """Also log-scale the yaw sines (as the policy's)."""
     cnn_channels: tuple[int, ...] = (16, 32, 64, 64)
     """Channels of each depth CNN."""
     d_model: int = 128
@@ -70,6 +79,7 @@ class SkillTransformerConfig:
     def __post_init__(self) -> None:
         self.depth_shape = tuple(self.depth_shape)
         self.depth_keys = tuple(self.depth_keys)
+        self.state_keys = tuple(self.state_keys)
         self.cnn_channels = tuple(self.cnn_channels)
         self.skills = tuple(self.skills)
         for name in ("context", "d_model", "num_heads", "layers", "steps", "batch_size"):
@@ -92,8 +102,10 @@ class SkillTransformer(nn.Module):
         super().__init__()
         self.config = c = config
         d = c.d_model
-        self.normalizer = Normalizer(c.depth_keys, depth_max_m=c.depth_max_m)
-        self.encoder = ObservationEncoder(d, c.context, c.depth_shape, c.depth_keys, cnn_channels=c.cnn_channels)
+        self.normalizer = Normalizer(c.depth_keys, c.state_keys, depth_max_m=c.depth_max_m,
+                                     position_log_m=c.position_log_m, log_angles=c.log_angles)
+        self.encoder = ObservationEncoder(d, c.context, c.depth_shape, c.depth_keys, state_dim=state_dim(c.state_keys),
+                                          cnn_channels=c.cnn_channels)
         self.queries = nn.Parameter(torch.randn(2, d) * 0.02)  # skill token, action token
         self.transformer = nn.TransformerEncoder(
             nn.TransformerEncoderLayer(d, c.num_heads, 4 * d, 0.0, activation="gelu", batch_first=True, norm_first=True),
@@ -162,11 +174,10 @@ def load_skill_labels(path: Path | str, episodes: Sequence[Episode]) -> dict[int
     return out
 
 
-def _context_batch(episodes, rows_ep, rows_t, context):
+def _context_batch(episodes, rows_ep, rows_t, config: SkillTransformerConfig):
     from workbench.models.planning import gather_contexts
 
-    keys = list(STATE_KEYS) + [k for k in DEPTH_KEYS if k in episodes[0].obs]
-    return gather_contexts(episodes, rows_ep, rows_t, context, keys)
+    return gather_contexts(episodes, rows_ep, rows_t, config.context, list(config.state_keys) + list(config.depth_keys))
 
 
 def train_skill_transformer(episodes: list[Episode], skill_labels: dict[int, np.ndarray], config: SkillTransformerConfig,
@@ -182,7 +193,9 @@ def train_skill_transformer(episodes: list[Episode], skill_labels: dict[int, np.
     rng = np.random.default_rng(config.seed)
     model = SkillTransformer(config)
     model.normalizer.load_stats(fit_normalization(episodes, depth_max_m=config.depth_max_m,
-                                                  depth_keys=config.depth_keys))
+                                                  depth_keys=config.depth_keys, state_keys=config.state_keys,
+                                                  position_log_m=config.position_log_m,
+                                                  log_angles=config.log_angles))
     model.to(device).train()
     skill_id = {s: i for i, s in enumerate(config.skills)}
     ep_idx = np.concatenate([np.full(ep.length, e) for e, ep in enumerate(episodes)])
@@ -194,7 +207,7 @@ def train_skill_transformer(episodes: list[Episode], skill_labels: dict[int, np.
     for _ in bar:
         rows = rng.integers(len(t_idx), size=config.batch_size)
         obs = {k: torch.as_tensor(v, device=device) for k, v in _context_batch(episodes, ep_idx[rows], t_idx[rows],
-                                                                              config.context).items()}
+                                                                              config).items()}
         acts = torch.as_tensor(np.stack([episodes[e].actions[t] for e, t in zip(ep_idx[rows], t_idx[rows])]),
                                device=device)
         loss, stats = model.loss(obs, acts, torch.as_tensor(skills[rows], device=device))
@@ -253,7 +266,7 @@ class SkillTransformerActor:
         self.first = False
         frames = list(self.buffer)
         ctx = {k: torch.as_tensor(np.stack([f[k] for f in frames]), device=self.device).unsqueeze(0)
-               for k in list(STATE_KEYS) + list(self.model.config.depth_keys)}
+               for k in list(self.model.config.state_keys) + list(self.model.config.depth_keys)}
         action, skill = self.model.predict(ctx)
         name = self.model.config.skills[skill]
         if not self.skills_seen or self.skills_seen[-1] != name:
