@@ -1,8 +1,10 @@
 """`workbench experiment`: reproduce one of the paper's tables (or the return figure) in a run folder.
 
 Runs what the table needs (collect, train, eval), skipping what the run folder already holds,
-and writes ``<run>/tables/<name>.md`` (paper layout, mean ± std) and ``.csv``; see
-:mod:`workbench.experiments` for the stages, the scales and their cost.
+and writes ``<run>/tables/<name>.md`` (paper layout: rate, 95 % Wilson interval, successes /
+episodes, paired McNemar comparisons) with ``.csv`` and ``.json``; ``all`` runs the four tables
+and the figure in one folder. See :mod:`workbench.experiments` for the stages, the scales and
+their cost.
 """
 from __future__ import annotations
 
@@ -19,15 +21,16 @@ from workbench.vocabulary import Scale
 class ExperimentArgs:
     """Reproduce a paper table end to end (resumable)."""
 
-    name: tyro.conf.Positional[Literal["table1", "table2", "table3", "table4", "returns-figure", "skills"]]
-    """table1: main comparison; table2: ablation; table3: repertoire scaling; table4: chained targets;
+    name: tyro.conf.Positional[Literal["all", "table1", "table2", "table3", "table4", "returns-figure", "skills"]]
+    """all: the four tables and the return figure (table 3, the most training, last); table1: main comparison; table2: ablation; table3: repertoire scaling; table4: chained targets;
     returns-figure: returns along navigation and place demos with and without in-sample planning;
     skills: every behaviour mode on its own (ours, single, oracle-bc, oracle-expert; training and
     unseen layouts; 95 % Wilson intervals)."""
     run_dir: Path = Path("runs/experiments")
     """Run folder holding (or receiving) demos, checkpoints, eval records and tables/."""
     scale: Scale = "cpu"
-    """smoke: minutes to an hour; cpu: ~3 h on 2 cores for all four tables, training included; paper: GPU, the paper's counts."""
+    """smoke: minutes to an hour; cpu: 50 distinct episodes a cell, hours on 2 cores (README: the measured
+    breakdown), resumable; paper: GPU, the paper's counts."""
     device: Literal["cpu", "cuda"] = "cpu"
     """Torch device of training and evaluation."""
     video: bool = False
@@ -45,6 +48,13 @@ def run(args: ExperimentArgs) -> None:
     if args.episodes is not None and (args.name != "skills" or args.episodes < 1):
         raise ValueError(f"--episodes applies to `experiment skills` and must be >= 1 (got {args.episodes} "
                          f"for {args.name})")
-    out = run_experiment(args.name, args.run_dir, args.scale, args.device, args.progress, video=args.video,
-                         episodes=args.episodes)  # --scale is a Literal: tyro rejects others before this
-    print(f"wrote {out}")
+    names = ALL_TABLES if args.name == "all" else (args.name,)
+    for name in names:  # --scale is a Literal: tyro rejects others before this
+        out = run_experiment(name, args.run_dir, args.scale, args.device, args.progress, video=args.video,
+                             episodes=args.episodes)
+        print(f"wrote {out}")
+
+
+#: What ``all`` runs, in this order: the tables that share the main agent first, table 3's three
+#: task-specific agents (the most training) last.
+ALL_TABLES = ("table1", "table2", "table4", "returns-figure", "table3")
