@@ -137,3 +137,15 @@ def test_returns_figure_draws_every_kind_even_when_one_kind_has_many_demos():
     labels = {i: "nav_to_place" for i in range(10)} | {10: "place", 11: "nav_to_pick", 12: "place"}
     chosen = demos_per_kind(labels, labels, ("nav_to_place", "nav_to_pick", "place"), 3)
     assert chosen == {"nav_to_place": [0, 1, 2], "nav_to_pick": [11], "place": [10, 12]}
+
+
+def test_experiment_all_runs_every_table_and_the_figure_in_one_folder(tmp_path, monkeypatch):
+    from workbench import experiments
+    from workbench.commands.experiment import ALL_TABLES, ExperimentArgs, run
+
+    seen = []
+    monkeypatch.setattr(experiments, "run_experiment", lambda name, run_dir, *a, **kw: seen.append((name, run_dir)) or
+                        tmp_path / f"{name}.md")
+    run(ExperimentArgs(name="all", run_dir=tmp_path, progress=False))
+    assert [n for n, _ in seen] == list(ALL_TABLES) and {d for _, d in seen} == {tmp_path}
+    assert set(ALL_TABLES) == set(experiments.TABLES) - {"skills"}
