@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from eval_fixtures import DEPTH, make_tiny_baselines, make_tiny_run
+from eval_fixtures import DEPTH, make_tiny_baselines, make_tiny_run, synthetic_episodes
 from workbench.evaluation import evaluate_method
 from workbench.evaluation import EvalSpec, aggregate, episode_path, load_results, validate_results
 
@@ -192,3 +192,34 @@ def test_an_episode_opened_from_its_record_replays_to_the_recorded_end(run_dir, 
     assert report["steps"] == (record["steps"], record["steps"]) and report["base_pose_diff_m"] < 1e-3
     with pytest.raises(ValueError, match="replays the agent methods"):
         SceneSession(run_dir).open_episode({**record, "method": "oracle-expert"})
+
+
+def test_skill_transformer_resumes_after_a_kill_to_the_same_weights(tmp_path, monkeypatch):
+    """A Skill Transformer killed after a checkpoint continues from it (weights, optimizer, batch
+    sampler) and ends where an uninterrupted training ends; only the final one counts as done."""
+    import torch
+
+    from workbench.models.baselines import skill_transformer as st
+
+    eps = synthetic_episodes(2, length=10)
+    labels = {ep.episode_id: np.array(["nav_to_place"] * 5 + ["place"] * 5) for ep in eps}
+    cfg = st.SkillTransformerConfig(context=2, depth_keys=(), d_model=16, num_heads=2, layers=1, steps=4,
+                                    batch_size=8, state_keys=("object_pos", "base_scan", "place_waypoint"))
+    monkeypatch.setattr(st, "CHECKPOINT_EVERY", 2)
+    st.train_skill_transformer(eps, labels, cfg, tmp_path / "ref", progress=False)
+    original = st.save_checkpoint
+
+    def save_then_die(*a, **kw):
+        original(*a, **kw)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(st, "save_checkpoint", save_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        st.train_skill_transformer(eps, labels, cfg, tmp_path / "run", progress=False)
+    assert not st.skill_transformer_done(tmp_path / "run")
+    monkeypatch.setattr(st, "save_checkpoint", original)
+    st.train_skill_transformer(eps, labels, cfg, tmp_path / "run", progress=False)
+    assert st.skill_transformer_done(tmp_path / "run")
+    a, b = st.load_skill_transformer(tmp_path / "ref"), st.load_skill_transformer(tmp_path / "run")
+    for k, v in a.state_dict().items():
+        torch.testing.assert_close(b.state_dict()[k], v, msg=k)

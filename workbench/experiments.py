@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -81,8 +82,12 @@ class ExperimentScale:
     # epochs of each task-specific agent's policy on its own demos ("main": the main policy's;
     # None: the train-policy preset's steps, whatever the demos' size)
     task_specific_epochs: float | str | None
-    st_steps: int  # Skill Transformer training steps
-    full_task_per_task: int | None  # full-task demos per task for the Skill Transformer (None: the collect preset)
+    st_steps: int  # Skill Transformer training steps, unless st_epochs is set ...
+    # ... then epochs of its own task's full-task demos at its batch size ("main": the main policy's)
+    st_epochs: float | str | None
+    # full-task demos per task for the Skill Transformer (None: the collect preset); cpu: as many as
+    # the sub-task demos of one mode (the paper: 10,000 per task against 6,400 per mode)
+    full_task_per_task: int | None
     num_candidates: int = 16
     eval_workers: int = 1  # processes per evaluation (workbench eval --workers)
     extra: dict = field(default_factory=dict)
@@ -99,12 +104,13 @@ CHAINED_STEP_LIMIT = 5000
 SCALES = {
     "smoke": ExperimentScale(seeds=2, episodes=1, max_steps=dict(STEP_LIMITS), chained_max_steps=CHAINED_STEP_LIMIT,
                              bc_steps=60, bc_epochs=None, task_specific_epochs=None, st_steps=60,
-                             full_task_per_task=2, num_candidates=4),
+                             st_epochs=None, full_task_per_task=2, num_candidates=4),
     "cpu": ExperimentScale(seeds=1, episodes=50, max_steps=dict(STEP_LIMITS), chained_max_steps=CHAINED_STEP_LIMIT,
                            bc_steps=None, bc_epochs="main", task_specific_epochs="main", st_steps=2000,
-                           full_task_per_task=10, eval_workers=2),
+                           st_epochs="main", full_task_per_task=100, eval_workers=2),
     "paper": ExperimentScale(seeds=3, episodes=100, max_steps={t: 5000 for t in TASKS}, chained_max_steps=5000,
-                             bc_steps=None, bc_epochs=None, task_specific_epochs=None, st_steps=50_000, full_task_per_task=None),
+                             bc_steps=None, bc_epochs=None, task_specific_epochs=None, st_steps=50_000,
+                             st_epochs=None, full_task_per_task=None),
 }
 
 
@@ -175,11 +181,11 @@ class Stages:
     def skill_transformer(self, task: str) -> None:
         from workbench.data.demos import load_behavior_labels, load_episodes
         from workbench.models.baselines.skill_transformer import (SkillTransformerConfig, load_skill_labels,
-                                                                  skill_transformer_dir, train_skill_transformer)
-        from workbench.models.checkpoint import latest_checkpoint
+                                                                  skill_transformer_dir, skill_transformer_done,
+                                                                  train_skill_transformer)
 
         out = skill_transformer_dir(self.run_dir, task)
-        if out.exists() and latest_checkpoint(out) is not None:
+        if skill_transformer_done(out):
             return
         path = self.full_task_demos()
         ids = [i for i, kind in load_behavior_labels(path).items() if kind == task]
@@ -189,7 +195,14 @@ class Stages:
         first = episodes[0].obs
         depth = {"depth_keys": ()} if "head_depth" not in first else {"depth_shape": tuple(first["head_depth"].shape[1:])}
         small = self.scale_name == "smoke"
-        cfg = SkillTransformerConfig(**depth, **self._method_inputs(first), steps=self.scale.st_steps,
+        steps = self.scale.st_steps
+        if self.scale.st_epochs is not None:  # every learned baseline trains the main policy's epochs
+            from workbench.models.policy_run import policy_epochs
+
+            epochs = policy_epochs(self.run_dir) if self.scale.st_epochs == "main" else float(self.scale.st_epochs)
+            batch = SkillTransformerConfig().batch_size
+            steps = max(1, math.ceil(epochs * sum(ep.length for ep in episodes) / batch))
+        cfg = SkillTransformerConfig(**depth, **self._method_inputs(first), steps=steps,
                                      **(dict(d_model=32, num_heads=2, layers=1, cnn_channels=(8, 16), batch_size=16)
                                         if small else {}))
         train_skill_transformer(episodes, load_skill_labels(path, episodes), cfg, out, self.device, self.progress)

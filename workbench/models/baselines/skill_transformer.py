@@ -20,6 +20,7 @@ embedding of the (true or predicted) skill gives the action. Checkpoint:
 """
 from __future__ import annotations
 
+import json
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Sequence
@@ -37,6 +38,8 @@ from workbench.obs_spec import state_dim
 from workbench.scenes.tasks import BEHAVIOR_MODES
 
 CHECKPOINT_KIND = "skill_transformer"
+#: Steps between the checkpoints a killed training resumes from (weights, optimizer, batch sampler).
+CHECKPOINT_EVERY = 1000
 
 
 @dataclass
@@ -182,13 +185,21 @@ def _context_batch(episodes, rows_ep, rows_t, config: SkillTransformerConfig):
 
 def train_skill_transformer(episodes: list[Episode], skill_labels: dict[int, np.ndarray], config: SkillTransformerConfig,
                             out_dir: Path | str, device: str = "cpu", progress: bool = True) -> Path:
-    """Train and checkpoint (atomically) under ``out_dir``; a finished checkpoint is kept (skip)."""
+    """Train and checkpoint (atomically) under ``out_dir`` every :data:`CHECKPOINT_EVERY` steps; a
+    finished checkpoint is kept (skip), an unfinished one resumed (same batches, same result)."""
     from tqdm.auto import tqdm
 
     out_dir = Path(out_dir)
-    done = latest_checkpoint(out_dir) if out_dir.exists() else None
-    if done is not None:
-        return done
+    last = latest_checkpoint(out_dir) if out_dir.exists() else None
+    start = 0
+    if last is not None:
+        ckpt = load_checkpoint(last, device, kind=CHECKPOINT_KIND)
+        if ckpt.step >= config.steps:
+            return last
+        if ckpt.config != config.to_dict():
+            raise ValueError(f"{last}: cannot resume, the checkpoint's config differs from this run's "
+                             "(use a new folder or the old settings)")
+        start = ckpt.step
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     model = SkillTransformer(config)
@@ -202,9 +213,14 @@ def train_skill_transformer(episodes: list[Episode], skill_labels: dict[int, np.
     t_idx = np.concatenate([np.arange(ep.length) for ep in episodes])
     skills = np.concatenate([[skill_id[s] for s in skill_labels[ep.episode_id]] for ep in episodes])
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=1e-4)
-    bar = tqdm(range(config.steps), desc="skill-transformer", disable=not progress)
+    if start:  # the weights, the optimizer and the batch sampler where the last checkpoint left them
+        model.load_state_dict(ckpt.tensors["model"])
+        opt.load_state_dict(ckpt.optimizer_state)
+        rng.bit_generator.state = ckpt.extra["rng_state"]
+    bar = tqdm(range(start, config.steps), desc="skill-transformer", disable=not progress, initial=start,
+               total=config.steps)
     stats = {}
-    for _ in bar:
+    for step in bar:
         rows = rng.integers(len(t_idx), size=config.batch_size)
         obs = {k: torch.as_tensor(v, device=device) for k, v in _context_batch(episodes, ep_idx[rows], t_idx[rows],
                                                                               config).items()}
@@ -215,9 +231,20 @@ def train_skill_transformer(episodes: list[Episode], skill_labels: dict[int, np.
         loss.backward()
         opt.step()
         bar.set_postfix(loss=f"{float(loss.detach()):.3f}", acc=f"{stats['skill_acc']:.2f}")
+        done = step + 1
+        if done % CHECKPOINT_EVERY == 0 and done < config.steps:
+            save_checkpoint(out_dir, kind=CHECKPOINT_KIND, step=done, config=config.to_dict(),
+                            tensors={"model": model.state_dict()}, optimizer=opt,
+                            extra={"rng_state": rng.bit_generator.state, "episodes": len(episodes)})
     model.eval()
     return save_checkpoint(out_dir, kind=CHECKPOINT_KIND, step=config.steps, config=config.to_dict(),
                            tensors={"model": model.state_dict()}, extra={"final": stats, "episodes": len(episodes)})
+
+
+def skill_transformer_done(out_dir: Path | str) -> bool:
+    """Whether ``out_dir`` holds a finished Skill Transformer (not a checkpoint to resume)."""
+    last = latest_checkpoint(out_dir) if Path(out_dir).is_dir() else None
+    return last is not None and "final" in json.loads((last / "config.json").read_text()).get("extra", {})
 
 
 def load_skill_transformer(path: Path | str, device: str = "cpu") -> SkillTransformer:
