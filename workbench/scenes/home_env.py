@@ -262,9 +262,11 @@ class HomeEnv(BaseEnv):
         return ((a.finger1_link.pose.p + a.finger2_link.pose.p) / 2)[0].cpu().numpy().astype(np.float64)
 
     def handle_world(self) -> np.ndarray:
-        link_pose = self.home.drawer_link.pose
-        p = link_pose * Pose.create_from_pq(p=torch.tensor(self.home.handle_local, dtype=torch.float32)[None])
-        return p.p[0].cpu().numpy().astype(np.float64)
+        # SAPIEN's (C++) pose product: ManiSkill's batched Pose product cost 1.1 ms a call here,
+        # 11 % of an oracle-expert step (cProfile, 382 steps of nav-place)
+        link = self.home.drawer_link.pose
+        pose = sapien.Pose(link.p[0].cpu().numpy(), link.q[0].cpu().numpy())
+        return (pose * sapien.Pose(np.asarray(self.home.handle_local, np.float32))).p.astype(np.float64)
 
     @property
     def targets_done(self) -> int:
