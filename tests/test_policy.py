@@ -375,9 +375,9 @@ def test_cli_run_end_to_end(tmp_path, capsys):
     epochs = policy_epochs(run_dir)
     assert epochs == pytest.approx(6 * 32 / meta["num_train_samples"])  # the smoke batch is 32
     short = tmp_path / "short"
-    write_run(short, synthetic_episodes(2, 10))  # 20 samples, 19 after the 5 % validation share
-    assert bc_steps_for_epochs(short, 3.0, "smoke") == 2  # ceil(3 x 19 / 32)
-    assert bc_steps_for_epochs(short, 10.0, "smoke") == 6
+    write_run(short, synthetic_episodes(2, 40))  # 2 x 33 whole chunks of 8, 62.7 after the 5 % validation share
+    assert bc_steps_for_epochs(short, 3.0, "smoke") == 6  # ceil(3 x 62.7 / 32)
+    assert bc_steps_for_epochs(short, 10.0, "smoke") == 20
 
 
 def test_cli_rejects_datasets_with_wrong_keys_or_shapes(tmp_path):

@@ -50,6 +50,18 @@ def test_end_padding_zero_deltas_and_last_gripper():
     np.testing.assert_array_equal(gather([ep], index, np.array([0]))["actions"][0], ep.actions[0:4])  # no padding
 
 
+def test_full_chunks_leave_out_the_end_padded_decision_times():
+    """The policy's samples: only decision times whose H actions all happened (a short episode
+    keeps its first); every chunk then equals the demo's own actions."""
+    ep, short = _episode(6), _episode(3, episode_id=1)
+    index = build_sample_index([ep, short], context=1, horizon=4, full_chunks=True)
+    assert index.t.tolist() == [0, 1, 2, 0] and index.episode.tolist() == [0, 0, 0, 1]
+    chunks = gather([ep, short], index, np.arange(3))["actions"]
+    for t in range(3):
+        np.testing.assert_array_equal(chunks[t], ep.actions[t:t + 4])
+    assert build_sample_index([ep], context=1, horizon=4).t.tolist() == [0, 1, 2, 3, 4, 5]  # the critic's: all
+
+
 def test_stride_next_t_and_next_sample():
     eps = [_episode(7, 0), _episode(4, 1)]
     index = build_sample_index(eps, context=2, horizon=4, stride=2)

@@ -50,13 +50,16 @@ def chunk_reward_and_done(rewards: np.ndarray, t: int, horizon: int, gamma: floa
 
 
 def build_sample_index(episodes: list[Episode], context: int = 2, horizon: int = 8, stride: int = 1,
-                       gamma: float = 0.99) -> SampleIndex:
+                       gamma: float = 0.99, full_chunks: bool = False) -> SampleIndex:
+    """The samples of ``episodes`` (convention above); ``full_chunks``: only decision times whose
+    H actions all happened (``t <= T - H``; an episode shorter than H keeps ``t = 0``), so no
+    chunk is end-padded (what the policy trains on, see ``PolicyTrainConfig.full_chunks``)."""
     if context < 1 or horizon < 1 or stride < 1:
         raise ValueError(f"context, horizon and stride must be >= 1, got {context}, {horizon}, {stride}")
     ep_l, t_l, nt_l, ns_l, r_l, d_l = [], [], [], [], [], []
     offset = 0
     for e, ep in enumerate(episodes):
-        ts = np.arange(0, ep.length, stride)
+        ts = np.arange(0, max(ep.length - horizon + 1, 1) if full_chunks else ep.length, stride)
         nts = np.minimum(ts + horizon, ep.length)
         on_grid = (nts < ep.length) & (nts % stride == 0)
         ns = np.where(on_grid, offset + nts // stride, -1)

@@ -59,6 +59,9 @@ class PolicyOverrides:
     """Steps between TensorBoard points (default: the preset's)."""
     val_fraction: Optional[float] = None
     """Fraction of episodes held out for the validation loss (default 0.05)."""
+    full_chunks: Optional[bool] = None
+    """Train only on chunks whose H actions all happened (default; --no-full-chunks end-pads them with
+    zero deltas, ManiSkill's diffusion-policy convention)."""
     context: Optional[int] = None
     """C: observations per context (default 2)."""
     horizon: Optional[int] = None
@@ -145,7 +148,8 @@ def resumed_configs(checkpoint: Path, seed: int = 0, overrides: PolicyOverrides 
     meta = json.loads((checkpoint / "config.json").read_text())
     policy_over, train_over = (overrides or PolicyOverrides()).split()
     policy_values = {**meta["config"], **policy_over}
-    train_values = {**meta.get("extra", {}).get("train_config", {}), **train_over, "seed": seed}
+    # a run from before full_chunks existed trained on end-padded chunks: it resumes that way
+    train_values = {"full_chunks": False, **meta.get("extra", {}).get("train_config", {}), **train_over, "seed": seed}
     return FlowPolicyConfig.from_dict(policy_values), PolicyTrainConfig.from_dict(train_values)
 
 
@@ -201,13 +205,19 @@ def policy_epochs(run_dir: Path) -> float:
 
 def bc_steps_for_epochs(run_dir: Path, epochs: float, scale: str) -> int:
     """Steps at ``scale``'s batch size that make ``epochs`` passes over the training part of the
-    run's demos (every step of an episode is a sample; the preset's validation share held out)."""
+    run's demos (every decision time of an episode with a whole chunk after it is a sample; the
+    preset's validation share held out)."""
     from workbench.data.demos import find_trajectory
     from workbench.models.train_policy import PolicyTrainConfig
 
     _check_scale(scale)
     meta = json.loads(find_trajectory(run_dir).with_suffix(".json").read_text())
-    samples = sum(int(e["elapsed_steps"]) for e in meta["episodes"])
+    from workbench.models.policy import FlowPolicyConfig
+
+    horizon = int(SCALES[scale][0].get("horizon", FlowPolicyConfig().horizon))
+    full = SCALES[scale][1].get("full_chunks", PolicyTrainConfig().full_chunks)
+    samples = sum(max(int(e["elapsed_steps"]) - horizon + 1, 1) if full else int(e["elapsed_steps"])
+                  for e in meta["episodes"])
     train = {**{"batch_size": PolicyTrainConfig().batch_size, "val_fraction": PolicyTrainConfig().val_fraction},
              **SCALES[scale][1]}
     return max(1, math.ceil(epochs * samples * (1 - train["val_fraction"]) / train["batch_size"]))

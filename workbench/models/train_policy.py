@@ -54,6 +54,13 @@ class PolicyTrainConfig:
     val_batches: int = 8
     keep_last: int = 2
     seed: int = 0
+    full_chunks: bool = True
+    """Train only on chunks whose H actions all happened: an end-padded chunk ("stand still", the
+    zero deltas past a demo's end) is a behaviour no demo shows, and at a navigation demo's end,
+    where the next mode's demos start, its 7 padded windows a demo outnumbered the one first
+    window of each manipulation demo: the learned nav-place drive stopped at the stand pose and
+    none of 16 candidates a decision was a place chunk, 900 steps long (False: pad, ManiSkill's
+    diffusion-policy convention)."""
 
     def __post_init__(self) -> None:
         for name in ("steps", "batch_size", "checkpoint_every", "log_every", "keep_last"):
@@ -175,8 +182,8 @@ def train_policy(episodes: list[Episode], out_dir: Path | str, policy_config: Fl
     cfg = train_config
     train_eps, val_eps = split_episodes(episodes, cfg.val_fraction, cfg.seed)
     c = policy_config
-    train_index = build_sample_index(train_eps, c.context, c.horizon, c.stride)
-    val_index = build_sample_index(val_eps, c.context, c.horizon, c.stride)
+    train_index = build_sample_index(train_eps, c.context, c.horizon, c.stride, full_chunks=cfg.full_chunks)
+    val_index = build_sample_index(val_eps, c.context, c.horizon, c.stride, full_chunks=cfg.full_chunks)
     if not len(train_index):
         raise ValueError("no training samples: the dataset has no episode with at least one step")
 
