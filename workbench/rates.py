@@ -11,6 +11,7 @@ binomial tail ``min(1, 2 P[X <= min(b, c)])``, ``X ~ Bin(b + c, 1/2)``.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import asdict, dataclass
 
 
@@ -22,6 +23,13 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
     return 100 * max(0.0, centre - half), 100 * min(1.0, centre + half)
+
+
+def reason_kind(reason: str | None) -> str:
+    """A failure reason with its numbers replaced by '#', so that a cell's failures group
+    ("base 0.31 m / 0.2 rad from ..." -> "base # m / # rad from ..."); the per-episode records
+    keep the numbers."""
+    return re.sub(r"-?\d+(\.\d+)?", "#", reason) if reason else "unknown"
 
 
 def mcnemar_exact(b: int, c: int) -> float:
@@ -78,4 +86,4 @@ def paired_comparison(a: str, results_a: dict, b: str, results_b: dict) -> Paire
                             mcnemar_exact(only_a, only_b))
 
 
-__all__ = ["PairedComparison", "episode_outcomes", "mcnemar_exact", "paired_comparison", "wilson_interval"]
+__all__ = ["PairedComparison", "episode_outcomes", "mcnemar_exact", "paired_comparison", "reason_kind", "wilson_interval"]

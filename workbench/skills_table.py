@@ -16,13 +16,12 @@ from __future__ import annotations
 
 import csv
 import io
-import re
 from collections import Counter
 from pathlib import Path
 
 from workbench.atomic import atomic_write_json, atomic_write_text
 from workbench.evaluation import MODE_MAX_STEPS, MODES, EvalSpec, layouts_of_run
-from workbench.rates import wilson_interval
+from workbench.rates import reason_kind, wilson_interval
 
 #: Columns of the table: the method, the policy alone, the oracle-BC skill and the scripted expert.
 SKILL_METHODS = ("ours", "single", "oracle-bc", "oracle-expert")
@@ -44,16 +43,9 @@ def cell_summary(results: dict) -> dict:
     eps = results["episodes"]
     k, n = sum(bool(e["success"]) for e in eps), len(eps)
     lo, hi = wilson_interval(k, n)
-    reasons = Counter(_reason_kind(e["failure_reason"]) for e in eps if not e["success"])
+    reasons = Counter(reason_kind(e["failure_reason"]) for e in eps if not e["success"])
     return {"successes": k, "episodes": n, "rate": 100.0 * k / max(n, 1), "wilson_low": lo, "wilson_high": hi,
             "mean_steps": results.get("mean_steps"), "failure_reasons": dict(reasons.most_common())}
-
-
-def _reason_kind(reason: str | None) -> str:
-    """A failure reason with its numbers replaced by '#', so that a cell's failures group
-    ("base 0.31 m / 0.2 rad from ..." -> "base # m / # rad from ..."); the per-episode records
-    keep the numbers."""
-    return re.sub(r"-?\d+(\.\d+)?", "#", reason) if reason else "unknown"
 
 
 def skills_markdown(cells: dict, scale: str, note: str = "") -> str:

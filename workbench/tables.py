@@ -12,13 +12,12 @@ from __future__ import annotations
 
 import csv
 import io
-import re
 from collections import Counter
 from pathlib import Path
 
 from workbench.atomic import atomic_write_json, atomic_write_text
 from workbench.evaluation import format_rate
-from workbench.rates import PairedComparison, paired_comparison, wilson_interval
+from workbench.rates import PairedComparison, paired_comparison, reason_kind, wilson_interval
 from workbench.vocabulary import TASKS
 
 TASK_TITLES = {"nav-place": "Nav-Place", "nav-pick-nav-place": "Nav-Pick-Nav-Place",
@@ -70,8 +69,7 @@ def task_cell(results: dict, target: int | None = None) -> dict:
         mean, std = results["targets_rate_mean"][target], results["targets_rate_std"][target]
     k, n = sum(wins), len(wins)
     lo, hi = wilson_interval(k, n)
-    reasons = Counter(re.sub(r"-?\d+(\.\d+)?", "#", e["failure_reason"] or "unknown")
-                      for e in eps if not e["success"])
+    reasons = Counter(reason_kind(e["failure_reason"]) for e in eps if not e["success"])
     return {"successes": k, "episodes": n, "distinct_episodes": results["episodes_per_seed"],
             "seeds": len(results["seeds"]), "rate": 100.0 * k / max(n, 1), "wilson_low": lo, "wilson_high": hi,
             "seed_mean": mean, "seed_std": std, "mean_steps": results.get("mean_steps"),
