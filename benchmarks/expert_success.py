@@ -17,10 +17,11 @@ SEED_START = 200_000_000  # start states disjoint from the training collection's
 
 
 def _run(job):
-    kind, seeds, grasp, noise, perturb, hold_turn_scale = job
+    kind, seeds, grasp, noise, perturb, hold_turn_scale, carry_arm_scale = job
     from workbench.data.collect import _make, run_expert
 
-    cfg = dict(grasp_mode=grasp, depth_resolution=64, noise=noise, perturb=perturb, hold_turn_scale=hold_turn_scale, seed=0,
+    cfg = dict(grasp_mode=grasp, depth_resolution=64, noise=noise, perturb=perturb, hold_turn_scale=hold_turn_scale,
+               carry_arm_scale=carry_arm_scale, seed=0,
                step_limit=600)
     env, _ = _make("state_dict", cfg)
     ok, lens, t0 = 0, [], time.time()
@@ -44,18 +45,20 @@ def main():
     p.add_argument("--perturb", type=float, default=0.0, help="DART burst std (collect's cpu scale: 0.3)")
     p.add_argument("--hold-turn-scale", type=float, default=0.0,
                    help="fraction of the turn-rate burst while the base holds its yaw (collect's presets: 0.15)")
+    p.add_argument("--carry-arm-scale", type=float, default=0.0,
+                   help="fraction of the arm burst while a navigation expert holds the tuck (collect's presets: 0.5)")
     p.add_argument("--first", type=int, default=0, help="first start index (extend an earlier run with new seeds)")
     a = p.parse_args()
     jobs = []
     for k in a.kinds:  # split each kind in two halves so both workers stay busy
         seeds = list(range(a.first, a.first + a.n))
-        jobs += [(k, seeds[i::a.workers], a.grasp, not a.no_noise, a.perturb, a.hold_turn_scale) for i in range(a.workers)]
+        jobs += [(k, seeds[i::a.workers], a.grasp, not a.no_noise, a.perturb, a.hold_turn_scale, a.carry_arm_scale) for i in range(a.workers)]
     agg = {}
     with mp.get_context("spawn").Pool(a.workers) as pool:
         for kind, ok, n, mean_len, secs in pool.imap_unordered(_run, jobs):
             r = agg.setdefault(kind, [0, 0, 0.0, 0.0])
             r[0] += ok; r[1] += n; r[2] += mean_len * n; r[3] += secs
-    print(f"grasp={a.grasp}  noise={not a.no_noise}  perturb={a.perturb}  hold_turn_scale={a.hold_turn_scale}  N={a.n}  starts {a.first}..{a.first + a.n - 1}")
+    print(f"grasp={a.grasp}  noise={not a.no_noise}  perturb={a.perturb}  hold_turn_scale={a.hold_turn_scale}  carry_arm_scale={a.carry_arm_scale}  N={a.n}  starts {a.first}..{a.first + a.n - 1}")
     print(f"{'kind':26s} {'success':>10s} {'rate':>7s} {'mean steps':>11s} {'s/episode':>10s}")
     for k in a.kinds:
         ok, n, sl, secs = agg[k]

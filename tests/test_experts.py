@@ -242,6 +242,32 @@ def test_base_comes_back_to_its_mark_under_the_moving_arm(env, mode, stage, next
     assert abs(err) < 0.01 and abs(rem) < 0.01
 
 
+def test_navigation_bursts_push_the_carried_arm_and_the_labels_pull_it_back(env):
+    """With ``carry_arm_scale`` the navigation expert's executed arm deltas get a share of the
+    burst while the labels stay the hold-tucked P-control (towards the tuck), and the drive ends
+    only with the arm back within ARM_SETTLED of the tuck."""
+    from workbench.scenes.experts.base import arm_error, wrapped_error
+    from workbench.scenes.experts.navigation import ARM_SETTLED
+    from workbench.scenes.home_env import ARM_TUCKED
+
+    env.reset(seed=1005, options={"layout_seed": 2, "episode": "nav_to_place"})
+    u = env.unwrapped
+    ex = E.make_expert("nav_to_place", E.NoiseConfig(perturb_std=0.3, perturb_rate=0.1, carry_arm_scale=0.5), seed=4)
+    ex.reset(env, seed=4)
+    pushed = corrected = 0
+    while not ex.done:
+        err = wrapped_error(ARM_TUCKED, u.arm_qpos())
+        a = ex.act(env)
+        pushed += bool(np.abs(a[2:9] - ex.label[2:9]).max() > 1e-6)
+        if np.abs(err).max() > 0.02:  # off the tuck: the label points back to it
+            corrected += 1
+            assert float(ex.label[2:9] @ err) > 0
+        env.step(a)
+        assert not ex.failed and ex.steps < 600
+    assert pushed > 0 and corrected > 0
+    assert arm_error(env, ARM_TUCKED) < ARM_SETTLED
+
+
 def test_the_oracle_hands_over_where_the_one_mode_check_holds(env):
     """In a full task, each scripted expert finishes where mode_success (the check the sub-task
     envs end on, and the oracle-BC plan hands over on) holds for the mode it ran."""

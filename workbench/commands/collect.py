@@ -48,6 +48,9 @@ class CollectArgs:
     hold_turn_scale: Optional[float] = None
     """Fraction of the DART burst on the turn rate while the open-drawer base holds its yaw under the
     moving arm (the pregrasp), so the demos turn the base back there (default: the preset's)."""
+    carry_arm_scale: Optional[float] = None
+    """Fraction of the DART burst on the arm while a navigation expert holds the tuck, so the demos
+    show the arm pulled back into the tuck while driving (default: the preset's)."""
     seed: int = 0
     """Expert noise seed."""
 
@@ -64,6 +67,7 @@ def run(args: CollectArgs) -> None:
                             resume=args.resume, full_task=args.full_task, grasp_mode=args.grasp_mode,
                             depth_resolution=args.depth_resolution, depth=args.depth, noise=args.noise,
                             perturb=args.perturb, approach_offset=args.approach_offset,
-                            hold_turn_scale=args.hold_turn_scale, seed=args.seed)
+                            hold_turn_scale=args.hold_turn_scale, carry_arm_scale=args.carry_arm_scale,
+                            seed=args.seed)
     path = collect(cfg)
     print(f"wrote {path}")

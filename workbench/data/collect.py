@@ -55,10 +55,10 @@ SCALES = {
     # 10, 15, 19, 13 of 20 (nav_to_pick .. place) against 17, 15, 13, 15, 18, 17 without: no mode
     # gained, and the failed open-drawer starts were the same ones, the hand again 5-7 cm across
     # the axis (the cause is the base's yaw off the drawer axis, not the demos' approach)
-    "smoke": dict(per_mode=2, num_layouts=2, shard_size=1, depth=True, perturb=0.3, approach_offset=0.0, hold_turn_scale=0.15),
+    "smoke": dict(per_mode=2, num_layouts=2, shard_size=1, depth=True, perturb=0.3, approach_offset=0.0, hold_turn_scale=0.15, carry_arm_scale=0.5),
     # state only (the cpu policies read no images, see the README); ~1.5-3 s a demo per worker
-    "cpu": dict(per_mode=100, num_layouts=50, shard_size=5, depth=False, perturb=0.3, approach_offset=0.0, hold_turn_scale=0.15),
-    "paper": dict(per_mode=6400, num_layouts=1000, shard_size=20, depth=True, perturb=0.3, approach_offset=0.0, hold_turn_scale=0.15),
+    "cpu": dict(per_mode=100, num_layouts=50, shard_size=5, depth=False, perturb=0.3, approach_offset=0.0, hold_turn_scale=0.15, carry_arm_scale=0.5),
+    "paper": dict(per_mode=6400, num_layouts=1000, shard_size=20, depth=True, perturb=0.3, approach_offset=0.0, hold_turn_scale=0.15, carry_arm_scale=0.5),
 }
 
 
@@ -81,6 +81,7 @@ class CollectConfig:
     perturb: float = 0.0  # DART perturbation std of the executed actions (experts/base.py NoiseConfig)
     approach_offset: float = 0.0  # m: radius of the manipulation pre-pose offsets (NoiseConfig)
     hold_turn_scale: float = 0.0  # fraction of the turn-rate burst while the base holds its yaw (NoiseConfig)
+    carry_arm_scale: float = 0.0  # fraction of the arm burst while a navigation expert holds the tuck (NoiseConfig)
 
 
 def preset_config(run_dir: Path, scale: str = "smoke", **overrides) -> CollectConfig:
@@ -103,7 +104,8 @@ def preset_config(run_dir: Path, scale: str = "smoke", **overrides) -> CollectCo
     for name in ("per_mode", "num_layouts", "workers"):
         if name in values and values[name] < 1:
             raise ValueError(f"CollectConfig.{name} must be >= 1, got {values[name]}")
-    for name, hi, unit in (("perturb", 1.0, ""), ("approach_offset", 0.2, " m"), ("hold_turn_scale", 1.0, "")):
+    for name, hi, unit in (("perturb", 1.0, ""), ("approach_offset", 0.2, " m"), ("hold_turn_scale", 1.0, ""),
+                           ("carry_arm_scale", 1.0, "")):
         if not 0.0 <= values[name] <= hi:
             raise ValueError(f"CollectConfig.{name} must be in [0, {hi:g}]{unit}, got {values[name]}")
     return CollectConfig(run_dir=Path(run_dir), **values)
@@ -158,7 +160,8 @@ def _policy(kind: str, cfg: dict, seed: int):
     noise = NoiseConfig.diverse() if cfg["noise"] else NoiseConfig()
     noise = replace(noise, perturb_std=float(cfg.get("perturb", 0.0)),
                     approach_offset=float(cfg.get("approach_offset", 0.0)),
-                    hold_turn_scale=float(cfg.get("hold_turn_scale", 0.0)))
+                    hold_turn_scale=float(cfg.get("hold_turn_scale", 0.0)),
+                    carry_arm_scale=float(cfg.get("carry_arm_scale", 0.0)))
     if kind in TASK_PLANS:
         return OracleComposition(TASK_PLANS[kind], noise=noise, seed=seed)
     return make_expert(kind, noise, seed)

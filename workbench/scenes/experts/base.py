@@ -67,6 +67,14 @@ class NoiseConfig:
     stage (:class:`~workbench.scenes.experts.stages.HoldBase`): the base's own bursts
     (``perturb_std`` 0.3, ~0.28 rad in 6 steps) would swing a reaching hand 20 cm."""
 
+    carry_arm_scale: float = 0.0
+    """Fraction of a burst's arm offsets applied while the arm only holds the tuck (the
+    navigation experts, ``hold_arm``). Why: the navigation experts hold the tuck exactly, so the
+    policy never saw the arm corrected while driving; on Nav-Place its arm sagged under the held
+    object (0.01-0.03 rad off the tuck by step 300, the hand 1.12 -> 0.98 m by step 900) and no
+    place chunk was sampled on the stand pose. With the bursts the hold-tucked P-controller's
+    labels show the correction."""
+
     @classmethod
     def diverse(cls) -> "NoiseConfig":
         """The collection default: small noise that keeps the experts' success rates."""
@@ -166,11 +174,12 @@ class ExpertBase:
         return np.zeros(3) if n < 1e-9 or self._pre_radius == 0.0 else d / n * self._pre_radius
 
     def noisy(self, action: np.ndarray, base_moving: bool, arm_moving: bool, turning: bool = False,
-              hold_channels: tuple[int, ...] = ()) -> np.ndarray:
+              hold_channels: tuple[int, ...] = (), hold_arm: bool = False) -> np.ndarray:
         """The action to execute: ``action`` plus the diversity noise and the perturbation on the
         channels that move (``turning``: the base turns in place, so only its turn rate is
         perturbed; ``hold_channels``: base channels that hold the base's pose under a moving arm,
-        which get ``hold_turn_scale`` of the burst). ``self.label`` becomes the clean ``action`` (the
+        which get ``hold_turn_scale`` of the burst; ``hold_arm``: the arm holds the tuck, and its
+        channels get ``carry_arm_scale`` of the burst). ``self.label`` becomes the clean ``action`` (the
         imitation target)."""
         self.label = np.clip(action, -1.0, 1.0).astype(np.float32)
         a = action.copy()
@@ -192,6 +201,8 @@ class ExpertBase:
                 for ch in hold_channels:
                     if not active[ch]:
                         a[ch] += n.hold_turn_scale * self._offset[ch]
+                if hold_arm and not arm_moving:
+                    a[2:9] += n.carry_arm_scale * self._offset[2:9]
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
     def arm_step(self, q: np.ndarray, goal: np.ndarray, max_speed: float = 1.0) -> np.ndarray:

@@ -16,8 +16,12 @@ from __future__ import annotations
 import numpy as np
 
 from workbench.action_spec import wrap_angle
-from workbench.scenes.experts.base import GRIPPER_CLOSE, GRIPPER_OPEN, ExpertBase, compose_action, hold_tucked
+from workbench.scenes.experts.base import GRIPPER_CLOSE, GRIPPER_OPEN, ExpertBase, arm_error, compose_action, hold_tucked
+from workbench.scenes.home_env import ARM_TUCKED
 from workbench.scenes.paths import lookahead_on_path, plan_path  # noqa: F401  (plan_path: re-exported)
+
+
+ARM_SETTLED = 0.01  # rad: the largest joint error from the tuck a finished drive may leave
 
 
 class NavigationExpert(ExpertBase):
@@ -79,7 +83,8 @@ class NavigationExpert(ExpertBase):
             if abs(err) < self.yaw_tol:
                 omega = 0.0
                 qvel = u.agent.robot.get_qvel()[0, :3].cpu().numpy()
-                if np.abs(qvel).max() < 0.05:
+                # the arm back in the tuck too: a late arm burst (carry_arm_scale) must not end the demo
+                if np.abs(qvel).max() < 0.05 and arm_error(env, ARM_TUCKED) < ARM_SETTLED:
                     self._done = True
         else:
             self._final_turn = False
@@ -100,4 +105,4 @@ class NavigationExpert(ExpertBase):
         moving = not self._final_turn and v > 0.05
         # turning in place (the final turn, or before driving on): perturb the turn only, which the
         # turn corrects (a push off the stand position would not be, and the demo would fail)
-        return self.noisy(action, base_moving=moving, arm_moving=False, turning=not moving)
+        return self.noisy(action, base_moving=moving, arm_moving=False, turning=not moving, hold_arm=True)
