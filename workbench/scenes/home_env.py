@@ -50,6 +50,9 @@ ARM_TUCKED = np.array([1.32, 1.40, -0.20, 1.72, 0.0, 1.66, 0.0])
 #: Arm pose for carrying a held object in front of the robot, clear of furniture.
 ARM_CARRY = np.array([0.0, -0.6, 0.0, 1.6, 0.0, 0.6, 0.0])
 GRIPPER_OPEN = 0.05
+#: the bit ManiSkill's Fetch sets in both fingers' collision group 2 (shapes sharing a group-2 bit
+#: do not collide): set on the magically held object, the fingers pass through it
+FINGER_COLLISION_BIT = 128
 MAGIC_GRASP_DIST = 0.06  # m between the finger centre and the object/handle for a magic grasp
 FINGERTIP_OFFSET = 0.031  # fingertips sit this far past the gripper_link origin (measured on the Fetch model)
 PLACE_TOLERANCE_XY = 0.10  # m
@@ -84,6 +87,7 @@ class HomeEnv(BaseEnv):
         self.exact_resets = exact_resets
         self.layout: HomeLayout | None = None
         self._magic_drive = None
+        self._magic_body = None  # the held object's rigid body (gravity off while held)
         self._magic_held = None  # "object" | "handle" | None
         self._targets_done = 0
         self._reward_now = 0.0
@@ -302,12 +306,32 @@ class HomeEnv(BaseEnv):
         drive.set_limit_twist(0, 0)
         drive.set_limit_cone(0, 0)
         body.entity.add_component(drive)
+        if what == "object":
+            # rigid in the hand like Habitat's magic grasp: no weight and no squeeze on the arm. Why:
+            # the delta controller re-targets the arm at its current joints every step, so any
+            # steady load creeps it; the closed fingers pressed the drive-held object unevenly
+            # (contact impulses 0.277 / 0.290 a step) and crept the tucked arm 0.014 rad / 100
+            # steps (forearm roll) under zero deltas, and a learned driver that did not cancel it
+            # sagged the hand 10-50 cm while carrying
+            body.disable_gravity = True
+            for shape in body.collision_shapes:
+                groups = list(shape.collision_groups)
+                groups[2] |= FINGER_COLLISION_BIT
+                shape.set_collision_groups(groups)
+            self._magic_body = body
         self._magic_drive = drive
         self._magic_held = what
 
     def _release_magic(self) -> None:
         if self._magic_drive is not None:
             self._magic_drive.entity.remove_component(self._magic_drive)
+        if self._magic_body is not None:
+            self._magic_body.disable_gravity = False
+            for shape in self._magic_body.collision_shapes:
+                groups = list(shape.collision_groups)
+                groups[2] &= ~FINGER_COLLISION_BIT
+                shape.set_collision_groups(groups)
+            self._magic_body = None
         self._magic_drive = None
         self._magic_held = None
 
