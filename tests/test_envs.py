@@ -213,6 +213,33 @@ def test_physical_grasp_start_states_already_hold(mode):
         env.close()
 
 
+def test_a_magically_held_object_leaves_the_tucked_arm_where_it_was(place_env):
+    """Held (magic grasp), the object neither weighs on the arm nor is squeezed by the fingers: under
+    zero arm deltas the tucked arm stays as still as an empty-handed one (it crept 0.014 rad / 100
+    steps before), and on release it weighs and collides again."""
+    import sapien.physx as physx
+
+    from workbench.scenes.experts.base import wrapped_error
+    from workbench.scenes.home_env import ARM_TUCKED, FINGER_COLLISION_BIT
+
+    obs, _ = place_env.reset(seed=5)
+    u = place_env.unwrapped
+    body = u.obj._objs[0].find_component_by_type(physx.PhysxRigidDynamicComponent)
+    assert u.is_holding() and body.disable_gravity
+    assert all(shape.collision_groups[2] & FINGER_COLLISION_BIT for shape in body.collision_shapes)
+    closed = np.r_[np.zeros(9), -1.0].astype(np.float32)
+    settled = None
+    for t in range(200):
+        place_env.step(closed)
+        if t == 20:
+            settled = wrapped_error(ARM_TUCKED, u.arm_qpos())
+    assert u.is_holding()
+    assert np.abs(wrapped_error(ARM_TUCKED, u.arm_qpos()) - settled).max() < 2e-3
+    place_env.step(RELEASE)
+    assert not u.is_holding() and not body.disable_gravity
+    assert not any(shape.collision_groups[2] & FINGER_COLLISION_BIT for shape in body.collision_shapes)
+
+
 def test_drawer_opens_when_its_joint_is_driven():
     env = make_env("open_drawer", layout_seed=3, obs_mode="state_dict")
     try:
