@@ -15,7 +15,8 @@ at zero delta so the torso stays up). The gripper is binary after thresholding: 
 Grasping: ``grasp_mode="physical"`` uses the gripper's friction only; ``grasp_mode="magic"``
 (Habitat style, the paper's simulator) attaches the object (or the drawer handle) with a rigid
 SAPIEN drive when the gripper closes within :data:`MAGIC_GRASP_DIST` of it, and releases it when
-the gripper opens. It happens inside ``env.step`` so recorded actions replay exactly.
+the gripper opens. A held object is kinematic in effect: no gravity and no contact with the
+fingers, so it puts no load on the arm. It happens inside ``env.step`` so recorded actions replay exactly.
 
 Seeding: with ``exact_resets`` (default) a seeded reset rebuilds the scene, so the same
 (layout seed, episode seed) and actions give bit-identical states whatever ran before.
