@@ -63,6 +63,15 @@ REST_SPEED = 0.05  # m/s: "resting"
 PHYSICAL_GRASP_SETTLE_STEPS = 5
 
 
+def _hold_rigidly(body, held: bool) -> None:
+    """Gravity off and the fingers' contact off on a magically held rigid body (``held``), or both back."""
+    body.disable_gravity = held
+    for shape in body.collision_shapes:
+        groups = list(shape.collision_groups)
+        groups[2] = groups[2] | FINGER_COLLISION_BIT if held else groups[2] & ~FINGER_COLLISION_BIT
+        shape.set_collision_groups(groups)
+
+
 class HomeEnv(BaseEnv):
     """Base class of all workbench envs (tasks and sub-task envs). Subclasses define
     :meth:`_sample_episode` (start distribution) and :meth:`_subtask_success`."""
@@ -314,11 +323,7 @@ class HomeEnv(BaseEnv):
             # (contact impulses 0.277 / 0.290 a step) and crept the tucked arm 0.014 rad / 100
             # steps (forearm roll) under zero deltas, and a learned driver that did not cancel it
             # sagged the hand 10-50 cm while carrying
-            body.disable_gravity = True
-            for shape in body.collision_shapes:
-                groups = list(shape.collision_groups)
-                groups[2] |= FINGER_COLLISION_BIT
-                shape.set_collision_groups(groups)
+            _hold_rigidly(body, True)
             self._magic_body = body
         self._magic_drive = drive
         self._magic_held = what
@@ -327,11 +332,7 @@ class HomeEnv(BaseEnv):
         if self._magic_drive is not None:
             self._magic_drive.entity.remove_component(self._magic_drive)
         if self._magic_body is not None:
-            self._magic_body.disable_gravity = False
-            for shape in self._magic_body.collision_shapes:
-                groups = list(shape.collision_groups)
-                groups[2] &= ~FINGER_COLLISION_BIT
-                shape.set_collision_groups(groups)
+            _hold_rigidly(self._magic_body, False)
             self._magic_body = None
         self._magic_drive = None
         self._magic_held = None

@@ -73,7 +73,9 @@ class NoiseConfig:
     policy never saw the arm corrected while driving; on Nav-Place its arm sagged under the held
     object (0.01-0.03 rad off the tuck by step 300, the hand 1.12 -> 0.98 m by step 900) and no
     place chunk was sampled on the stand pose. With the bursts the hold-tucked P-controller's
-    labels show the correction."""
+    labels show the correction. Measured (`single`, 20 held-out Nav-Place episodes): 16/20 against
+    12/20 without (p = 0.22); most of the sag was the held object's creep, fixed in the magic grasp
+    (:class:`~workbench.scenes.home_env.HomeEnv`), after which the same probe made 19/20."""
 
     @classmethod
     def diverse(cls) -> "NoiseConfig":
