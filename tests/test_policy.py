@@ -528,3 +528,29 @@ def test_fourier_features_resolve_centimetres_far_from_zero_and_fade_out_metres_
     assert FlowPolicyConfig.from_dict(old).state_fourier == ()
     with pytest.raises(ValueError, match="state_fourier"):
         tiny_config(state_fourier=(0.0,))
+
+
+def test_a_policy_can_read_its_inputs_on_another_policys_scale(tmp_path):
+    """The oracle-BC skills' case: trained on one mode's demos, where a key is nearly constant, a
+    policy takes the statistics of the policy trained on every demo instead of fitting its own."""
+    from workbench.models.checkpoint import latest_checkpoint, load_checkpoint
+    from workbench.models.policy_run import normalizer_state_of
+
+    eps = synthetic_episodes(6)
+    cfg = tiny_config()
+    train_policy(eps, tmp_path / "main" / "policy", cfg, small_train(steps=2), progress=False)
+    narrow = [Episode({**e.obs, "target_pos": e.obs["target_pos"] * 0 + 0.7}, e.actions, e.rewards, episode_id=e.episode_id)
+              for e in eps[:3]]  # one "mode" whose target never moves: its own scale would be EPS-floored
+    state = normalizer_state_of(tmp_path / "main", cfg)
+    assert set(state) >= {"normalizer.state_shift", "normalizer.state_scale", "normalizer.action_scale"}
+    train_policy(narrow, tmp_path / "skill" / "policy", cfg, small_train(steps=2), progress=False, normalizer_state=state)
+    own = FlowMatchingPolicy(cfg)
+    own.fit_normalization(narrow)
+    skill = load_checkpoint(latest_checkpoint(tmp_path / "skill" / "policy"), "cpu", kind="flow_policy").tensors["model"]
+    for k, v in state.items():
+        assert torch.equal(skill[k], v), k  # the main policy's, kept through training
+    assert not torch.equal(skill["normalizer.state_scale"], own.normalizer.state_scale)
+    with pytest.raises(ValueError, match="reads its inputs differently.*position_log_m"):
+        normalizer_state_of(tmp_path / "main", tiny_config(position_log_m=0.5))
+    with pytest.raises(FileNotFoundError, match="no policy checkpoint"):
+        normalizer_state_of(tmp_path / "nowhere", cfg)

@@ -143,8 +143,9 @@ class Stages:
         self.main_agent()
         modes = sorted(set(TASK_PLANS[task].sequence(2)))
         for mode, mode_dir in split_demos_by_mode(self.run_dir, modes).items():
-            if not policy_done(mode_dir):
-                train_policy(mode_dir, self.scale_name, self.device, self.progress, **self._bc_steps(mode_dir))
+            if not policy_done(mode_dir):  # on the main policy's input scale (normalizer_state_of says why)
+                train_policy(mode_dir, self.scale_name, self.device, self.progress, normalization_from=self.run_dir,
+                             **self._bc_steps(mode_dir))
 
     def _bc_steps(self, mode_dir: Path) -> dict:
         """The ``steps`` override of one BC skill (see :attr:`ExperimentScale.bc_epochs`)."""

@@ -58,13 +58,15 @@ def collect_demos(run_dir: Path, scale: str, progress: bool = True, **overrides)
     return collect(preset_config(run_dir, scale, resume=True, **overrides), progress=progress)
 
 
-def train_policy(run_dir: Path, scale: str, device: str = "cpu", progress: bool = True, **overrides) -> None:
+def train_policy(run_dir: Path, scale: str, device: str = "cpu", progress: bool = True,
+                 normalization_from: Path | None = None, **overrides) -> None:
     """Train (or resume) the run's policy at ``scale`` (``overrides``: fields of
-    :class:`~workbench.models.policy_run.PolicyOverrides`)."""
+    :class:`~workbench.models.policy_run.PolicyOverrides`; ``normalization_from``: a run whose
+    policy's normalisation statistics it takes instead of fitting its own)."""
     from workbench.models.policy_run import PolicyOverrides, train_run_policy
 
     train_run_policy(Path(run_dir), scale, device, resume=True, progress=progress,
-                     overrides=PolicyOverrides(**overrides))
+                     overrides=PolicyOverrides(**overrides), normalization_from=normalization_from)
 
 
 def train_critic(run_dir: Path, scale: str, aggregation: str = "uncertainty", device: str = "cpu",

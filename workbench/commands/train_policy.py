@@ -44,6 +44,9 @@ class TrainPolicyArgs:
     fields of workbench.models.policy_run.PolicyOverrides, flags without a prefix)."""
     max_episodes: Optional[int] = None
     """Train on the first N episodes of the dataset only."""
+    normalization_from: Optional[Path] = None
+    """Run folder whose policy's normalisation statistics a new policy takes instead of fitting them on
+    these demos (the oracle-BC skills read their inputs on the main policy's scale); same inputs required."""
     threads: Optional[int] = None
     """torch CPU threads (default: torch's choice, one per core). On a 2-core machine shared with
     other jobs, 1 is much faster: measured 6x on a busy machine, as OpenMP threads wait for each other."""
@@ -66,4 +69,4 @@ def run(args: TrainPolicyArgs) -> None:
     with FlagErrors(TrainPolicyArgs, PolicyOverrides, "FlowPolicyConfig", "PolicyTrainConfig"):
         train_run_policy(Path(args.run_dir), args.scale, args.device, resume=args.resume, seed=args.seed,
                          inputs=args.inputs, max_episodes=args.max_episodes, progress=args.progress,
-                         overrides=args.overrides)
+                         overrides=args.overrides, normalization_from=args.normalization_from)

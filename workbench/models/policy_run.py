@@ -223,11 +223,45 @@ def bc_steps_for_epochs(run_dir: Path, epochs: float, scale: str) -> int:
     return max(1, math.ceil(epochs * samples * (1 - train["val_fraction"]) / train["batch_size"]))
 
 
+def normalizer_state_of(source_run: Path, policy_config) -> dict:
+    """The normalisation statistics (``normalizer.*`` tensors) of ``source_run``'s newest policy,
+    for a policy of ``policy_config`` that is to read its inputs on the same scale.
+
+    Why the BC skills take the main policy's: fitted on one mode's demos alone, a key that mode
+    holds nearly constant gets a tiny scale, and a hand-over that moves it a little blows the
+    input up. Measured on the nav_to_place skill (100 demos, all starting from the sub-task's
+    exact snap of the object to the hand): the held object's offset from the hand had scale
+    ~1e-5 m and the object's robot-frame position 2e-4 - 1e-3 m, so after a real grasp (offset
+    1-3 cm) those inputs read 10^3 - 10^4 and every chunk drove the same way; the oracle-BC plan
+    failed nav_to_place on 50 of 50 nav-pick-nav-place episodes while making 48/50 nav-place
+    episodes, which start from the snap. The statistics use no labels (the main policy's are
+    fitted on every demo)."""
+    from workbench.models.checkpoint import latest_checkpoint, load_checkpoint
+    from workbench.models.normalization import config_options
+    from workbench.models.policy.config import FlowPolicyConfig
+    from workbench.models.policy.model import CHECKPOINT_KIND, RUN_SUBDIR
+
+    root = Path(source_run) / RUN_SUBDIR
+    ckpt_dir = latest_checkpoint(root) if root.is_dir() else None
+    if ckpt_dir is None:
+        raise FileNotFoundError(f"{root}: no policy checkpoint to take the normalisation statistics from")
+    ckpt = load_checkpoint(ckpt_dir, "cpu", kind=CHECKPOINT_KIND)
+    source = FlowPolicyConfig.from_dict(ckpt.config)
+    mine, theirs = config_options(policy_config), config_options(source)
+    diff = [k for k in mine if mine[k] != theirs.get(k)]
+    if diff or tuple(policy_config.state_fourier) != tuple(source.state_fourier):
+        raise ValueError(f"{ckpt_dir}: its policy reads its inputs differently ({', '.join(diff) or 'state_fourier'}); "
+                         "normalisation statistics can only be shared between policies with the same inputs")
+    return {k: v for k, v in ckpt.tensors["model"].items() if k.startswith("normalizer.")}
+
+
 def train_run_policy(run_dir: Path, scale: str = "cpu", device: str = "cpu", resume: bool = False, seed: int = 0,
                      inputs: str | None = None, max_episodes: int | None = None, progress: bool = True,
-                     overrides: PolicyOverrides | None = None):
+                     overrides: PolicyOverrides | None = None, normalization_from: Path | None = None):
     """Train (or, with ``resume``, continue) the policy of ``run_dir`` at the ``scale`` preset with
-    ``overrides``; returns the training loop's result. A checkpoint without ``resume`` is an error."""
+    ``overrides``; returns the training loop's result. A checkpoint without ``resume`` is an error.
+    ``normalization_from``: a run folder whose policy's normalisation statistics a new policy takes
+    instead of fitting its own (:func:`normalizer_state_of`)."""
     import torch
 
     from workbench.models.checkpoint import latest_checkpoint
@@ -259,8 +293,15 @@ def train_run_policy(run_dir: Path, scale: str = "cpu", device: str = "cpu", res
     print(f"train-policy: {len(episodes)} episodes from {path}; inputs {used}; "
           f"C={policy_config.context} H={policy_config.horizon} stride={policy_config.stride}; "
           f"{train_config.steps} steps of {train_config.batch_size} on {device}")
+    extra = {"scale": scale, "trajectory": str(path)}
+    norm = None
+    if normalization_from is not None and existing is None:
+        norm = normalizer_state_of(normalization_from, policy_config)
+        print(f"train-policy: normalisation statistics of {Path(normalization_from) / RUN_SUBDIR}")
+    if normalization_from is not None:
+        extra["normalization_from"] = str(normalization_from)
     result = train_policy(episodes, out, policy_config, train_config, device=device, resume=resume,
-                          progress=progress, extra={"scale": scale, "trajectory": str(path)})
+                          progress=progress, extra=extra, normalizer_state=norm)
     last = f"train loss {result.losses[-1][1]:.4f}" if result.losses else "nothing left to train"
     val = f", val loss {result.val_loss:.4f}" if result.val_loss is not None else ""
     print(f"policy at step {result.step}: {last}{val} -> {result.checkpoint}")
@@ -268,4 +309,4 @@ def train_run_policy(run_dir: Path, scale: str = "cpu", device: str = "cpu", res
 
 
 __all__ = ["PolicyOverrides", "SCALES", "SCALE_INPUTS", "bc_steps_for_epochs", "build_configs", "input_keys",
-           "load_demos", "policy_checkpoint_meta", "policy_epochs", "resumed_configs", "train_run_policy"]
+           "load_demos", "normalizer_state_of", "policy_checkpoint_meta", "policy_epochs", "resumed_configs", "train_run_policy"]

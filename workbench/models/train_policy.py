@@ -166,8 +166,13 @@ def _config_diff(a: dict, b: dict) -> list[str]:
 
 def train_policy(episodes: list[Episode], out_dir: Path | str, policy_config: FlowPolicyConfig,
                  train_config: PolicyTrainConfig, device: torch.device | str = "cpu", resume: bool = False,
-                 progress: bool = True, extra: dict | None = None) -> TrainResult:
+                 progress: bool = True, extra: dict | None = None,
+                 normalizer_state: dict[str, torch.Tensor] | None = None) -> TrainResult:
     """Train (or with ``resume`` continue) a policy on ``episodes``; checkpoints in ``out_dir``.
+
+    ``normalizer_state`` (the ``normalizer.*`` tensors of another policy with the same inputs) is
+    installed instead of fitting the statistics on ``episodes``: a BC skill trained on one mode's
+    demos reads its inputs on the main policy's scale (see :func:`workbench.models.policy_run.normalizer_state_of`).
 
     Without ``resume`` an existing checkpoint in ``out_dir`` is an error (nothing is
     overwritten); with it, the checkpoint's architecture must equal ``policy_config`` and
@@ -207,6 +212,8 @@ def train_policy(episodes: list[Episode], out_dir: Path | str, policy_config: Fl
                              "resume with the same ones")
         policy.load_state_dict(ckpt.tensors["model"])
         start = ckpt.step
+    elif normalizer_state is not None:
+        policy.load_state_dict({**policy.state_dict(), **normalizer_state})
     else:
         policy.fit_normalization(train_eps, seed=cfg.seed)
     policy.to(device).train()
