@@ -9,7 +9,7 @@ the paper's numbers beside ours, the paired comparisons) and ``<run>/tables/<nam
 What each table needs (one main run folder; everything else lives inside it):
 
 * table1: main run (6-mode demos, policy, uncertainty critic); BC skills per mode
-  (``baselines/oracle-bc/<mode>``); full-task skill-labeled demos (``demos/full_task``) and one
+  (``baselines/oracle-bc/<mode>``, on the main policy's normalisation statistics); full-task skill-labeled demos (``demos/full_task``) and one
   Skill Transformer per task; evals of oracle-expert, oracle-bc, skill-transformer, ours on 3 tasks.
 * table2 (Nav-Open-Pick-Nav-Place): single, random, softmax (a softmax critic), ours.
 * table3: a task-specific agent per task (``task-specific/<task>``: policy + critic trained only
