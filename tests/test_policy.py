@@ -552,5 +552,7 @@ def test_a_policy_can_read_its_inputs_on_another_policys_scale(tmp_path):
     assert not torch.equal(skill["normalizer.state_scale"], own.normalizer.state_scale)
     with pytest.raises(ValueError, match="reads its inputs differently.*position_log_m"):
         normalizer_state_of(tmp_path / "main", tiny_config(position_log_m=0.5))
+    with pytest.raises(ValueError, match="reads its inputs differently.*state_fourier"):
+        normalizer_state_of(tmp_path / "main", tiny_config(state_fourier=(0.5,)))
     with pytest.raises(FileNotFoundError, match="no policy checkpoint"):
         normalizer_state_of(tmp_path / "nowhere", cfg)

@@ -247,10 +247,13 @@ def normalizer_state_of(source_run: Path, policy_config) -> dict:
         raise FileNotFoundError(f"{root}: no policy checkpoint to take the normalisation statistics from")
     ckpt = load_checkpoint(ckpt_dir, "cpu", kind=CHECKPOINT_KIND)
     source = FlowPolicyConfig.from_dict(ckpt.config)
-    mine, theirs = config_options(policy_config), config_options(source)
-    diff = [k for k in mine if mine[k] != theirs.get(k)]
-    if diff or tuple(policy_config.state_fourier) != tuple(source.state_fourier):
-        raise ValueError(f"{ckpt_dir}: its policy reads its inputs differently ({', '.join(diff) or 'state_fourier'}); "
+    def inputs(c) -> dict:  # what the policy's Normalizer is built from
+        return {**config_options(c), "state_fourier": tuple(c.state_fourier), "fourier_window_m": c.fourier_window_m}
+
+    mine, theirs = inputs(policy_config), inputs(source)
+    diff = [k for k in mine if mine[k] != theirs[k]]
+    if diff:
+        raise ValueError(f"{ckpt_dir}: its policy reads its inputs differently ({', '.join(diff)}); "
                          "normalisation statistics can only be shared between policies with the same inputs")
     return {k: v for k, v in ckpt.tensors["model"].items() if k.startswith("normalizer.")}
 
