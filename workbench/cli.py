@@ -23,6 +23,8 @@ VERBS = {
     "serve": ("serve", "ServeArgs"),
     "export": ("export", "ExportArgs"),
     "pipeline": ("pipeline", "PipelineArgs"),
+    "archive": ("archive", "ArchiveArgs"),
+    "restore": ("restore", "RestoreArgs"),
 }
 
 

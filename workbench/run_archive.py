@@ -1,0 +1,176 @@
+"""Carry a run folder's finished work to a fresh checkout (another machine or session), through git.
+
+A run folder resumes after a kill, but it is not small: its demos (~180 MB at ``cpu`` scale),
+candidate caches and optimizer states are what let a killed stage continue. :func:`archive_run`
+keeps what a later stage or table reads and what costs more than minutes to make again:
+
+* every checkpoint root's newest step (``LATEST`` and that ``step-*`` folder, weights and config,
+  no optimizer state), so ``policy_done`` / ``critic_done`` hold and the evals load the same weights;
+* the critics' ``state.json`` and return targets (``returns/``: the figure and ``critic_done`` read them);
+* every finished eval cell's ``spec.json`` and ``results.json`` (its per-episode records);
+* the experiment tables.
+
+Left out: demos (re-collected from their seeds: collection is deterministic), candidate caches,
+optimizer states, TensorBoard logs, videos, older checkpoints.
+
+:func:`restore_run` copies an archive into a run folder without replacing anything there, then
+seeds each cell's per-episode records from its ``results.json``, so a resumed experiment runs
+only what is missing. A cell is seeded only after its first ``verify`` episodes, replayed with the
+run folder's checkpoints, give the same records (steps, success, targets done, failure, end
+state to 1e-5 m): a cell made by other weights or other code is not carried. A cell whose
+checkpoints are not in the run folder yet is left for a later restore (after that training).
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from workbench.atomic import atomic_write_json
+
+#: Files of a checkpoint folder that stay behind (resume-only state).
+_OPTIMIZER_FILES = ("optimizer.safetensors", "optimizer.json")
+#: Folder names never archived, wherever they are.
+_SKIPPED_DIRS = {"demos", "candidates", "tb", "videos", "episodes", "exports"}
+#: Record fields that must agree for a replayed episode to verify a cell.
+_RECORD_KEYS = ("steps", "success", "targets_done", "failure_reason", "end_state")
+
+
+def _checkpoint_roots(run_dir: Path) -> list[Path]:
+    return sorted(p.parent for p in run_dir.rglob("LATEST") if not _SKIPPED_DIRS & set(p.relative_to(run_dir).parts))
+
+
+def _copy_file(src: Path, dst: Path) -> None:
+    """Copy via a temporary name and a rename (an interrupted archive leaves no torn file)."""
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(dst.name + ".tmp")
+    shutil.copyfile(src, tmp)
+    tmp.replace(dst)
+
+
+def archive_files(run_dir: Path | str) -> list[Path]:
+    """The files :func:`archive_run` keeps, relative to ``run_dir``."""
+    run_dir = Path(run_dir)
+    keep: list[Path] = []
+    for root in _checkpoint_roots(run_dir):
+        step = (root / "LATEST").read_text().strip()
+        keep.append(root / "LATEST")
+        keep += [f for f in sorted((root / step).iterdir()) if f.is_file() and f.name not in _OPTIMIZER_FILES]
+    for critic in sorted(run_dir.rglob("critic-*")):
+        if critic.is_dir() and not _SKIPPED_DIRS & set(critic.relative_to(run_dir).parts):
+            keep += [p for p in [critic / "state.json", *sorted((critic / "returns").glob("iter_*.npz"))] if p.is_file()]
+    for cell in sorted((run_dir / "eval").glob("*/results.json")):
+        keep += [cell, *([cell.parent / "spec.json"] if (cell.parent / "spec.json").is_file() else [])]
+    keep += sorted(p for p in (run_dir / "tables").glob("*") if p.is_file())
+    return [p.relative_to(run_dir) for p in keep]
+
+
+def archive_run(run_dir: Path | str, dest: Path | str) -> list[Path]:
+    """Copy :func:`archive_files` of ``run_dir`` into ``dest`` (same relative layout); returns them."""
+    run_dir, dest = Path(run_dir), Path(dest)
+    if not run_dir.is_dir():
+        raise FileNotFoundError(f"{run_dir}: no run folder to archive")
+    files = archive_files(run_dir)
+    for rel in files:
+        _copy_file(run_dir / rel, dest / rel)
+    return files
+
+
+@dataclass
+class CellRestore:
+    name: str
+    outcome: str  # "seeded", "present", "deferred" (checkpoints missing), "mismatch"
+    detail: str = ""
+
+
+def _same_record(a: dict, b: dict) -> str:
+    """'' when the two episode records agree on :data:`_RECORD_KEYS`, else what differs."""
+    for k in _RECORD_KEYS:
+        x, y = a.get(k), b.get(k)
+        if k == "end_state" and isinstance(x, dict) and isinstance(y, dict):
+            for name in sorted(set(x) | set(y)):
+                u, v = x.get(name), y.get(name)
+                if u is None or v is None or len(u) != len(v) or any(abs(p - q) > 1e-5 for p, q in zip(u, v)):
+                    return f"end_state.{name}: {u} vs {v}"
+        elif x != y:
+            return f"{k}: {x!r} vs {y!r}"
+    return ""
+
+
+def _policy_source(results: dict, run_dir: Path) -> Path:
+    """Where the cell's actor reads its checkpoints, inside ``run_dir`` (the cell recorded it in its
+    own run folder: the run itself or a task-specific agent under it)."""
+    src, own = results.get("actor", {}).get("policy_run_dir"), results.get("run_dir")
+    if not src or not own or Path(src) == Path(own):
+        return run_dir
+    try:
+        return run_dir / Path(src).relative_to(own)
+    except ValueError:
+        raise ValueError(f"{results.get('eval_dir')}: its actor read {src}, outside its run folder {own}") from None
+
+
+def _spec_of(results: dict, episodes: int):
+    from workbench.evaluation import EvalSpec
+
+    label = results.get("label")
+    return EvalSpec(task=results["task"], method=results["method"], seeds=list(results["seeds"]), episodes=episodes,
+                    num_targets=int(results["num_targets"]), episode_seed_start=int(results["episode_seed_start"]),
+                    unseen_layouts=bool(results["unseen_layouts"]), num_layouts=int(results["num_layouts"]),
+                    max_steps=int(results["max_steps"]), scale=results.get("scale", "cpu"),
+                    label=None if label == results["method"] else label)
+
+
+def restore_cell(results_json: Path, run_dir: Path, verify: int = 1, device: str = "cpu") -> CellRestore:
+    """Seed one cell's records into ``run_dir`` (see the module docstring)."""
+    from workbench.evaluation import episode_path, evaluate_method, read_record
+    from workbench.vocabulary import RunPaths
+
+    results = json.loads(results_json.read_text())
+    records = results.get("episodes") or []
+    spec = _spec_of(results, int(results["episodes_per_seed"]))
+    if len(records) != len(spec.seeds) * spec.episodes:
+        raise ValueError(f"{results_json}: {len(records)} episode records, expected "
+                         f"{len(spec.seeds) * spec.episodes}")
+    cell = RunPaths(run_dir).eval_cell(spec.name)
+    by_key = {(int(r["seed"]), int(r["episode_index"])): r for r in records}
+    if all(read_record(episode_path(cell, s, j)) is not None for s, j in by_key):
+        return CellRestore(spec.name, "present")
+    src = _policy_source(results, run_dir)
+    if verify > 0:
+        check = _spec_of(results, min(verify, spec.episodes))
+        check.seeds = check.seeds[:1]
+        with tempfile.TemporaryDirectory(prefix="restore-") as scratch:
+            try:
+                evaluate_method(check, Path(scratch), device=device, progress=False, policy_run_dir=src,
+                                num_candidates=int(results.get("actor", {}).get("num_candidates", 16)))
+            except FileNotFoundError as exc:
+                return CellRestore(spec.name, "deferred", str(exc).split(":")[0])
+            for j in range(check.episodes):
+                replayed = read_record(episode_path(RunPaths(scratch).eval_cell(check.name), check.seeds[0], j))
+                diff = _same_record(replayed or {}, by_key[(check.seeds[0], j)])
+                if diff:
+                    return CellRestore(spec.name, "mismatch", f"episode {j}: {diff}")
+    for (s, j), rec in sorted(by_key.items()):
+        path = episode_path(cell, s, j)
+        if read_record(path) is None:
+            atomic_write_json(path, {**rec, "carried": {"from": str(results_json), "verified_episodes": verify}})
+    return CellRestore(spec.name, "seeded", f"{len(by_key)} records, {verify} replayed")
+
+
+def restore_run(archive: Path | str, run_dir: Path | str, verify: int = 1, device: str = "cpu") -> list[CellRestore]:
+    """Copy ``archive`` into ``run_dir`` (files already there are kept) and seed its eval cells."""
+    archive, run_dir = Path(archive), Path(run_dir)
+    if not archive.is_dir():
+        raise FileNotFoundError(f"{archive}: no archive folder")
+    for src in sorted(p for p in archive.rglob("*") if p.is_file()):
+        rel = src.relative_to(archive)
+        if rel.parts[0] == "eval" or rel.name == "README.md":
+            continue  # cells go through restore_cell; the archive's README describes the archive
+        if not (run_dir / rel).exists():
+            _copy_file(src, run_dir / rel)
+    return [restore_cell(p, run_dir, verify, device) for p in sorted(archive.glob("eval/*/results.json"))]
+
+
+__all__ = ["CellRestore", "archive_files", "archive_run", "restore_cell", "restore_run"]
