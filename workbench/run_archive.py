@@ -122,6 +122,15 @@ def _spec_of(results: dict, episodes: int):
                     label=None if label == results["method"] else label)
 
 
+def _eval_workers(results: dict) -> int:
+    """Worker processes the experiments run a cell of this scale in (the thread count of an
+    episode's matrix products must match for its floats, and so its record, to)."""
+    from workbench.experiments import SCALES
+
+    scale = SCALES.get(results.get("scale", ""))
+    return scale.eval_workers if scale is not None else 1
+
+
 def restore_cell(results_json: Path, run_dir: Path, verify: int = 1, device: str = "cpu") -> CellRestore:
     """Seed one cell's records into ``run_dir`` (see the module docstring)."""
     from workbench.evaluation import episode_path, evaluate_method, read_record
@@ -142,9 +151,10 @@ def restore_cell(results_json: Path, run_dir: Path, verify: int = 1, device: str
         check = _spec_of(results, min(verify, spec.episodes))
         check.seeds = check.seeds[:1]
         with tempfile.TemporaryDirectory(prefix="restore-") as scratch:
-            try:
+            try:  # in as many worker processes as the cell's scale runs (one torch thread each, as there)
                 evaluate_method(check, Path(scratch), device=device, progress=False, policy_run_dir=src,
-                                num_candidates=int(results.get("actor", {}).get("num_candidates", 16)))
+                                num_candidates=int(results.get("actor", {}).get("num_candidates", 16)),
+                                workers=_eval_workers(results) if device == "cpu" else 1)
             except FileNotFoundError as exc:
                 return CellRestore(spec.name, "deferred", str(exc).split(":")[0])
             for j in range(check.episodes):
