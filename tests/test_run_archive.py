@@ -72,3 +72,15 @@ def test_restore_refuses_a_cell_other_weights_made_and_defers_one_without_weight
     assert read_record(episode_path(tmp_path / "a" / "eval" / SPEC.name, 0, 1)) is None
     shutil.rmtree(forged / "policy")
     assert restore_run(forged, tmp_path / "b", verify=1)[0].outcome == "deferred"
+
+
+def test_an_experiment_with_an_archive_archives_each_cell_and_a_fresh_run_takes_it_back(tmp_path):
+    from workbench.experiments import Stages
+
+    archive = tmp_path / "archive"
+    first = Stages(tmp_path / "a", "smoke", progress=False, archive=archive).evaluate("nav-place", "oracle-expert")
+    cell = archive / "eval" / first["eval_dir"].split("/")[-1] / "results.json"
+    assert cell.is_file()
+    again = Stages(tmp_path / "b", "smoke", progress=False, archive=archive).evaluate("nav-place", "oracle-expert")
+    assert [r["end_state"] for r in again["episodes"]] == [r["end_state"] for r in first["episodes"]]
+    assert all("carried" in r for r in again["episodes"])

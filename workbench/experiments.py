@@ -118,10 +118,18 @@ SCALES = {
 class Stages:
     """Everything a table needs, each step skipped when the run folder already holds it."""
 
-    def __init__(self, run_dir: Path, scale: str, device: str = "cpu", progress: bool = True, video: bool = False):
+    def __init__(self, run_dir: Path, scale: str, device: str = "cpu", progress: bool = True, video: bool = False,
+                 archive: Path | None = None):
         self.run_dir, self.scale_name, self.device, self.progress = Path(run_dir), scale, device, progress
         self.video = video
         self.scale = SCALES[scale]
+        # an earlier session's work (workbench.run_archive): its weights now, so finished training
+        # is skipped; each of its cells when that cell comes up, replayed against the weights then
+        self.archive = None if archive is None else Path(archive)
+        if self.archive is not None and self.archive.is_dir():  # a new archive starts empty
+            from workbench.run_archive import restore_files
+
+            restore_files(self.archive, self.run_dir)
 
     def main_agent(self) -> None:
         from workbench.stages import run_stages
@@ -260,9 +268,22 @@ class Stages:
         spec = EvalSpec(task=task, method=method, seeds=list(range(s.seeds)), episodes=s.episodes,
                         num_targets=num_targets, num_layouts=layouts_of_run(self.run_dir) or 4,
                         unseen_layouts=unseen, max_steps=max_steps, scale=self.scale_name, label=label)
-        return evaluate_method(spec, self.run_dir, device=self.device, num_candidates=s.num_candidates,
-                               progress=self.progress, policy_run_dir=policy_run_dir, video=self.video,
-                               workers=s.eval_workers if self.device == "cpu" else 1)
+        carried = None if self.archive is None else self.archive / "eval" / spec.name / "results.json"
+        if carried is not None and carried.is_file():
+            from workbench.run_archive import restore_cell
+
+            r = restore_cell(carried, self.run_dir, verify=1, device=self.device)
+            if r.outcome == "mismatch":
+                raise ValueError(f"{carried}: the archived cell does not replay with this run's weights "
+                                 f"({r.detail}); move it aside to evaluate the cell afresh")
+        res = evaluate_method(spec, self.run_dir, device=self.device, num_candidates=s.num_candidates,
+                              progress=self.progress, policy_run_dir=policy_run_dir, video=self.video,
+                              workers=s.eval_workers if self.device == "cpu" else 1)
+        if self.archive is not None:
+            from workbench.run_archive import archive_run
+
+            archive_run(self.run_dir, self.archive)
+        return res
 
 
 # ------------------------------------------------------------------------------------ tables
@@ -273,11 +294,11 @@ TABLE2_PAIRS = [("ours", "single"), ("ours", "random"), ("ours", "softmax"), ("s
 
 
 def run_table(name: str, run_dir: Path, scale: str, device: str = "cpu", progress: bool = True,
-              video: bool = False, episodes: int | None = None) -> Path:
+              video: bool = False, episodes: int | None = None, archive: Path | None = None) -> Path:
     from workbench.rates import PairedComparison
     from workbench.tables import comparisons, task_cell, write_table
 
-    st = Stages(run_dir, scale, device, progress, video)
+    st = Stages(run_dir, scale, device, progress, video, archive)
     cells: dict = {}
     pairs: list[PairedComparison] = []
     if name == "table1":
@@ -389,13 +410,20 @@ def returns_figure(run_dir: Path, max_demos: int = 3) -> Path:
 
 
 def run_experiment(name: str, run_dir: Path | str, scale: str = "cpu", device: str = "cpu",
-                   progress: bool = True, video: bool = False, episodes: int | None = None) -> Path:
+                   progress: bool = True, video: bool = False, episodes: int | None = None,
+                   archive: Path | str | None = None) -> Path:
     if name not in TABLES:
         raise ValueError(f"unknown experiment {name!r}; expected one of {TABLES}")
     if scale not in SCALES:
         raise ValueError(f"scale must be one of {tuple(SCALES)}, got {scale!r}")
     Path(run_dir).mkdir(parents=True, exist_ok=True)
-    return run_table(name, Path(run_dir), scale, device, progress, video, episodes)
+    out = run_table(name, Path(run_dir), scale, device, progress, video, episodes,
+                    None if archive is None else Path(archive))
+    if archive is not None:  # the table itself (and the figure) travel too
+        from workbench.run_archive import archive_run
+
+        archive_run(run_dir, archive)
+    return out
 
 
 __all__ = ["SCALES", "Stages", "TABLES", "returns_figure", "run_experiment"]

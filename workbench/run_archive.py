@@ -42,8 +42,23 @@ def _checkpoint_roots(run_dir: Path) -> list[Path]:
     return sorted(p.parent for p in run_dir.rglob("LATEST") if not _SKIPPED_DIRS & set(p.relative_to(run_dir).parts))
 
 
+def _same_bytes(a: Path, b: Path) -> bool:
+    if not b.is_file() or a.stat().st_size != b.stat().st_size:
+        return False
+    with open(a, "rb") as fa, open(b, "rb") as fb:
+        while True:
+            x, y = fa.read(1 << 20), fb.read(1 << 20)
+            if x != y:
+                return False
+            if not x:
+                return True
+
+
 def _copy_file(src: Path, dst: Path) -> None:
-    """Copy via a temporary name and a rename (an interrupted archive leaves no torn file)."""
+    """Copy via a temporary name and a rename (an interrupted archive leaves no torn file); a
+    destination with the same bytes is left alone."""
+    if _same_bytes(src, dst):
+        return
     dst.parent.mkdir(parents=True, exist_ok=True)
     tmp = dst.with_name(dst.name + ".tmp")
     shutil.copyfile(src, tmp)
@@ -169,8 +184,8 @@ def restore_cell(results_json: Path, run_dir: Path, verify: int = 1, device: str
     return CellRestore(spec.name, "seeded", f"{len(by_key)} records, {verify} replayed")
 
 
-def restore_run(archive: Path | str, run_dir: Path | str, verify: int = 1, device: str = "cpu") -> list[CellRestore]:
-    """Copy ``archive`` into ``run_dir`` (files already there are kept) and seed its eval cells."""
+def restore_files(archive: Path | str, run_dir: Path | str) -> None:
+    """Copy the archive's files, its cells aside, into ``run_dir``; files already there are kept."""
     archive, run_dir = Path(archive), Path(run_dir)
     if not archive.is_dir():
         raise FileNotFoundError(f"{archive}: no archive folder")
@@ -180,7 +195,12 @@ def restore_run(archive: Path | str, run_dir: Path | str, verify: int = 1, devic
             continue  # cells go through restore_cell; the archive's README describes the archive
         if not (run_dir / rel).exists():
             _copy_file(src, run_dir / rel)
-    return [restore_cell(p, run_dir, verify, device) for p in sorted(archive.glob("eval/*/results.json"))]
 
 
-__all__ = ["CellRestore", "archive_files", "archive_run", "restore_cell", "restore_run"]
+def restore_run(archive: Path | str, run_dir: Path | str, verify: int = 1, device: str = "cpu") -> list[CellRestore]:
+    """Copy ``archive`` into ``run_dir`` (files already there are kept) and seed its eval cells."""
+    restore_files(archive, run_dir)
+    return [restore_cell(p, Path(run_dir), verify, device) for p in sorted(Path(archive).glob("eval/*/results.json"))]
+
+
+__all__ = ["CellRestore", "archive_files", "archive_run", "restore_cell", "restore_files", "restore_run"]

@@ -40,6 +40,10 @@ class ExperimentArgs:
     """Show progress bars."""
     episodes: Optional[int] = None
     """skills only: held-out start states per cell (default: the scale's; cpu 50)."""
+    archive: Optional[Path] = None
+    """An archive folder (`workbench archive`) that carries the work between sessions: its weights are
+    restored first (finished training is skipped), each of its cells is replayed (first episode) and
+    seeded when it comes up, and every finished cell is archived into it (tables 1-4)."""
 
 
 def run(args: ExperimentArgs) -> None:
@@ -51,7 +55,7 @@ def run(args: ExperimentArgs) -> None:
     names = ALL_TABLES if args.name == "all" else (args.name,)
     for name in names:  # --scale is a Literal: tyro rejects others before this
         out = run_experiment(name, args.run_dir, args.scale, args.device, args.progress, video=args.video,
-                             episodes=args.episodes)
+                             episodes=args.episodes, archive=args.archive)
         print(f"wrote {out}")
 
 
