@@ -5,13 +5,18 @@ candidate caches and optimizer states are what let a killed stage continue. :fun
 keeps what a later stage or table reads and what costs more than minutes to make again:
 
 * every checkpoint root's newest step (``LATEST`` and that ``step-*`` folder, weights and config,
-  no optimizer state), so ``policy_done`` / ``critic_done`` hold and the evals load the same weights;
+  no optimizer state) of the agents (the main one, task-specific ones), so ``policy_done`` /
+  ``critic_done`` hold and the evals load the same weights;
 * the critics' ``state.json`` and return targets (``returns/``: the figure and ``critic_done`` read them);
 * every finished eval cell's ``spec.json`` and ``results.json`` (its per-episode records);
 * the experiment tables.
 
 Left out: demos (re-collected from their seeds: collection is deterministic), candidate caches,
-optimizer states, TensorBoard logs, videos, older checkpoints.
+optimizer states, TensorBoard logs, videos, older checkpoints, and the baselines' weights: at
+``cpu`` scale each BC skill is the main policy's size (29 MB of weights), six of them ~175 MB, and
+the baselines re-train in ~75 min (six skills ~33, full-task demos ~8, three Skill Transformers
+~35) against the main agent's ~90; their cells are replayed against the re-trained weights like
+any other.
 
 :func:`restore_run` copies an archive into a run folder without replacing anything there, then
 seeds each cell's per-episode records from its ``results.json``, so a resumed experiment runs
@@ -39,7 +44,9 @@ _RECORD_KEYS = ("steps", "success", "targets_done", "failure_reason", "end_state
 
 
 def _checkpoint_roots(run_dir: Path) -> list[Path]:
-    return sorted(p.parent for p in run_dir.rglob("LATEST") if not _SKIPPED_DIRS & set(p.relative_to(run_dir).parts))
+    """Every checkpoint root but the baselines' (see the module docstring)."""
+    return sorted(p.parent for p in run_dir.rglob("LATEST")
+                  if not (_SKIPPED_DIRS | {"baselines"}) & set(p.relative_to(run_dir).parts))
 
 
 def _same_bytes(a: Path, b: Path) -> bool:
