@@ -44,14 +44,20 @@ about +-13 points near 50 % (25/50 -> [37, 63]) and +-8 near 90 % (45/50 -> [79,
 comparison resolves what the discordant episodes say (10 against 2 of 50: p = 0.039). The
 paper's 4-10 point gaps need the ``paper`` scale (300 episodes a cell, +-5.5 points near 50 %).
 
-Cost at ``cpu`` scale on the 2-core machine (measured; README "The tables at cpu scale" has the
-breakdown of the committed run): the main agent (collection ~10 min, policy 36-55 min, critic
-~48 min of which 46 sample the K = 16 candidates), six BC skills ~43 min, the softmax critic
-reuses the main critic's candidates (:func:`workbench.models.train_critic.adopt_candidates`), the
-task-specific agents train the main policy's epochs of their own demos. Episodes cost ~16-18 ms a
-step a worker (no rendering: the cpu preset reads state and the range scan; physics ~4 ms, the
-rest the K = 16 decision and the critic every 8 steps), 2 workers: a 50-episode nav-place cell
-of ``ours`` is ~6-8 min when its episodes run to the 900-step limit.
+Cost at ``cpu`` scale on the 2-core machine (measured on ``runs/tables-cpu3``, re-made from an
+empty folder on 2026-12-18: README "The paper's tables at cpu scale"): the main agent 75 min
+(collection 7, policy 31.5, critic 37 of which 35.5 sample the K = 16 candidates of 48,239 next
+contexts); the softmax critic 1 min (it adopts those candidates,
+:func:`workbench.models.train_critic.adopt_candidates`); six BC skills 33 min (3.3 / 3.3 / 4.7 /
+5.1 / 8.4 / ~8), full-task demos ~8, three Skill Transformers 5.5 / 12 / 17; the task-specific
+agents train the main policy's epochs of their own demos (not measured yet). Episodes cost ~16-18
+ms a step a worker (no rendering: the cpu preset reads state and the range scan; physics ~4 ms,
+the rest the K = 16 decision and the critic every 8 steps), 2 workers: 50-episode cells of ``ours``
+take ~5 min (nav-place), ~10 (nav-pick-nav-place) and 14.5 (nav-open-pick-nav-place), the oracle
+expert 1-4.5, oracle-BC 2.7-6.3, ``single`` on nav-open-pick-nav-place ~8. Table 1's training
+alone is ~2.5 h, so the set (~9 h with its 30 cells, table 4's 5,000-step episodes and table 3's
+three agents) does not fit the <= 3 h asked for, nor one working session: ``--archive`` carries
+the finished work from one session to the next (:mod:`workbench.run_archive`).
 """
 from __future__ import annotations
 

@@ -17,7 +17,7 @@ from workbench.scenes.make import make_env
 torch.set_num_threads(1)
 run, method, task, j = Path(sys.argv[1]), sys.argv[2], sys.argv[3], int(sys.argv[4])
 max_steps = int(sys.argv[5]) if len(sys.argv) > 5 else 900
-layout, seed = j % 12, 100_000_000 + j
+layout, seed = j % 47, 100_000_000 + j  # the run's 47 training houses (layouts_of_run)
 actor = build_actor(method, run, task, ActorOptions(num_candidates=16))
 env = make_env(task, layout_seed=layout, obs_mode="state_dict")
 obs, _ = env.reset(seed=seed, options={"layout_seed": layout})
