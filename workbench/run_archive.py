@@ -27,6 +27,7 @@ checkpoints are not in the run folder yet is left for a later restore (after tha
 """
 from __future__ import annotations
 
+import filecmp
 import json
 import shutil
 import tempfile
@@ -34,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from workbench.atomic import atomic_write_json
+from workbench.models.checkpoint import LATEST, latest_checkpoint
 
 #: Files of a checkpoint folder that stay behind (resume-only state).
 _OPTIMIZER_FILES = ("optimizer.safetensors", "optimizer.json")
@@ -45,26 +47,14 @@ _RECORD_KEYS = ("steps", "success", "targets_done", "failure_reason", "end_state
 
 def _checkpoint_roots(run_dir: Path) -> list[Path]:
     """Every checkpoint root but the baselines' (see the module docstring)."""
-    return sorted(p.parent for p in run_dir.rglob("LATEST")
+    return sorted(p.parent for p in run_dir.rglob(LATEST)
                   if not (_SKIPPED_DIRS | {"baselines"}) & set(p.relative_to(run_dir).parts))
-
-
-def _same_bytes(a: Path, b: Path) -> bool:
-    if not b.is_file() or a.stat().st_size != b.stat().st_size:
-        return False
-    with open(a, "rb") as fa, open(b, "rb") as fb:
-        while True:
-            x, y = fa.read(1 << 20), fb.read(1 << 20)
-            if x != y:
-                return False
-            if not x:
-                return True
 
 
 def _copy_file(src: Path, dst: Path) -> None:
     """Copy via a temporary name and a rename (an interrupted archive leaves no torn file); a
     destination with the same bytes is left alone."""
-    if _same_bytes(src, dst):
+    if dst.is_file() and filecmp.cmp(src, dst, shallow=False):
         return
     dst.parent.mkdir(parents=True, exist_ok=True)
     tmp = dst.with_name(dst.name + ".tmp")
@@ -77,9 +67,9 @@ def archive_files(run_dir: Path | str) -> list[Path]:
     run_dir = Path(run_dir)
     keep: list[Path] = []
     for root in _checkpoint_roots(run_dir):
-        step = (root / "LATEST").read_text().strip()
-        keep.append(root / "LATEST")
-        keep += [f for f in sorted((root / step).iterdir()) if f.is_file() and f.name not in _OPTIMIZER_FILES]
+        step = latest_checkpoint(root)  # a pointer to an incomplete folder is a one-line error
+        keep.append(root / LATEST)
+        keep += [f for f in sorted(step.iterdir()) if f.is_file() and f.name not in _OPTIMIZER_FILES]
     for critic in sorted(run_dir.rglob("critic-*")):
         if critic.is_dir() and not _SKIPPED_DIRS & set(critic.relative_to(run_dir).parts):
             keep += [p for p in [critic / "state.json", *sorted((critic / "returns").glob("iter_*.npz"))] if p.is_file()]
