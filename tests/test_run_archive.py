@@ -44,8 +44,10 @@ def test_archive_keeps_the_newest_weights_and_the_cells_not_demos_or_optimizer_s
     assert (dest / "critic-uncertainty" / "state.json").is_file()
     assert (dest / "critic-uncertainty" / "returns" / "iter_0.npz").is_file()
     assert (dest / "critic-softmax" / "checkpoints" / "LATEST").is_file()
-    assert (run / "baselines" / "skill-transformer" / "nav-place" / "LATEST").is_file()
-    assert "baselines" not in parts  # re-trained, not carried
+    st = run / "baselines" / "skill-transformer" / "nav-place"
+    assert (dest / st.relative_to(run) / (st / "LATEST").read_text().strip() / "model.safetensors").is_file()
+    assert any((run / "baselines" / "oracle-bc").rglob("LATEST"))
+    assert "oracle-bc" not in parts  # the BC skills are re-trained, not carried
 
 
 def test_restore_replays_a_cell_then_seeds_its_records_so_a_rerun_runs_nothing(archived, tmp_path):

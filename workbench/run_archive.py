@@ -12,11 +12,12 @@ keeps what a later stage or table reads and what costs more than minutes to make
 * the experiment tables.
 
 Left out: demos (re-collected from their seeds: collection is deterministic), candidate caches,
-optimizer states, TensorBoard logs, videos, older checkpoints, and the baselines' weights: at
-``cpu`` scale each BC skill is the main policy's size (29 MB of weights), six of them ~175 MB, and
-the baselines re-train in ~75 min (six skills ~33, full-task demos ~8, three Skill Transformers
-~35) against the main agent's ~90; their cells are replayed against the re-trained weights like
-any other.
+optimizer states, TensorBoard logs, videos, older checkpoints, and the oracle-BC skills' weights:
+at ``cpu`` scale each BC skill is the main policy's size (29 MB of weights), six of them ~175 MB,
+re-trained in ~33 min (deterministic: a re-trained skill has the same bytes); their cells are
+replayed against the re-trained weights like any other. The Skill Transformers are kept (2.7 MB
+each, ~35 min to train, and a re-training in another session gave an end pose 3e-4 m off: their
+cells did not replay).
 
 :func:`restore_run` copies an archive into a run folder without replacing anything there, then
 seeds each cell's per-episode records from its ``results.json``, so a resumed experiment runs
@@ -41,14 +42,16 @@ from workbench.models.checkpoint import LATEST, latest_checkpoint
 _OPTIMIZER_FILES = ("optimizer.safetensors", "optimizer.json")
 #: Folder names never archived, wherever they are.
 _SKIPPED_DIRS = {"demos", "candidates", "tb", "videos", "episodes", "exports"}
+#: Checkpoint roots under these folders stay behind (size; see the module docstring).
+_UNARCHIVED_WEIGHTS = {"oracle-bc"}
 #: Record fields that must agree for a replayed episode to verify a cell.
 _RECORD_KEYS = ("steps", "success", "targets_done", "failure_reason", "end_state")
 
 
 def _checkpoint_roots(run_dir: Path) -> list[Path]:
-    """Every checkpoint root but the baselines' (see the module docstring)."""
+    """Every checkpoint root but the oracle-BC skills' (see the module docstring)."""
     return sorted(p.parent for p in run_dir.rglob(LATEST)
-                  if not (_SKIPPED_DIRS | {"baselines"}) & set(p.relative_to(run_dir).parts))
+                  if not (_SKIPPED_DIRS | _UNARCHIVED_WEIGHTS) & set(p.relative_to(run_dir).parts))
 
 
 def _copy_file(src: Path, dst: Path) -> None:
