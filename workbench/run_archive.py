@@ -14,8 +14,10 @@ keeps what a later stage or table reads and what costs more than minutes to make
 Left out: demos (re-collected from their seeds: collection is deterministic), candidate caches,
 optimizer states, TensorBoard logs, videos, older checkpoints, and the oracle-BC skills' weights:
 at ``cpu`` scale each BC skill is the main policy's size (29 MB of weights), six of them ~175 MB,
-re-trained in ~33 min (deterministic: a re-trained skill has the same bytes); their cells are
-replayed against the re-trained weights like any other. The Skill Transformers are kept (2.7 MB
+re-trained in ~33-45 min. A skill re-trained on the same machine has the same bytes, but not one
+re-trained in another session (nav-place episode 0 of the oracle-BC cell: 558, 900, 553, 900
+steps in four sessions), so their cells are replayed against the re-trained weights like any
+other, and every oracle-BC cell of a table is made in the session that trained its skills. The Skill Transformers are kept (2.7 MB
 each, ~35 min to train, and a re-training in another session gave an end pose 3e-4 m off: their
 cells did not replay).
 
