@@ -88,3 +88,31 @@ def test_an_experiment_with_an_archive_archives_each_cell_and_a_fresh_run_takes_
     again = Stages(tmp_path / "b", "smoke", progress=False, archive=archive).evaluate("nav-place", "oracle-expert")
     assert [r["end_state"] for r in again["episodes"]] == [r["end_state"] for r in first["episodes"]]
     assert all("carried" in r for r in again["episodes"])
+
+
+def test_tables_from_an_archive_read_its_cells_without_training_or_replay_and_name_a_missing_one(tmp_path):
+    from workbench.experiments import ArchivedStages, Stages, run_experiment
+
+    archive = tmp_path / "archive"
+    first = Stages(tmp_path / "a", "smoke", progress=False, archive=archive).evaluate("nav-place", "oracle-expert")
+    st = ArchivedStages(tmp_path / "b", "smoke", archive)
+    st.main_agent(), st.bc_skills("nav-place"), st.skill_transformer("nav-place")  # train nothing
+    assert st.evaluate("nav-place", "oracle-expert")["episodes"] == first["episodes"]
+    assert not (tmp_path / "b" / "eval").exists() and not (tmp_path / "b" / "policy").exists()
+    with pytest.raises(FileNotFoundError, match="nav-place_ours_t1_seen.*lacks this cell"):
+        st.evaluate("nav-place", "ours")
+    with pytest.raises(FileNotFoundError, match="lacks this cell"):  # table 1 needs every method's cells
+        run_experiment("table1", tmp_path / "b", "smoke", archive=archive, from_archive=True)
+    with pytest.raises(ValueError, match="needs --archive"):
+        run_experiment("table2", tmp_path / "b", "smoke", from_archive=True)
+    # table 2's four cells, each an archived copy of that cell's records: the table is written from them
+    from workbench.tables import TABLE2_ROWS
+
+    for m in TABLE2_ROWS:
+        name = st._spec("nav-open-pick-nav-place", m, 1, None, False).name
+        (archive / "eval" / name).mkdir(parents=True)
+        (archive / "eval" / name / "results.json").write_text(json.dumps({**first, "method": m}))
+    out = run_experiment("table2", tmp_path / "b", "smoke", archive=archive, from_archive=True)
+    k = sum(bool(e["success"]) for e in first["episodes"])
+    assert out.read_text().count(f"({k}/{len(first['episodes'])})") == len(TABLE2_ROWS)
+    assert (archive / "tables" / out.name).is_file()  # the table travels with the archive

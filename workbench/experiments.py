@@ -270,10 +270,7 @@ class Stages:
         from workbench.evaluation import evaluate_method
 
         s = self.scale
-        max_steps = s.chained_max_steps if num_targets > 1 else s.max_steps[task]
-        spec = EvalSpec(task=task, method=method, seeds=list(range(s.seeds)), episodes=s.episodes,
-                        num_targets=num_targets, num_layouts=layouts_of_run(self.run_dir) or 4,
-                        unseen_layouts=unseen, max_steps=max_steps, scale=self.scale_name, label=label)
+        spec = self._spec(task, method, num_targets, label, unseen)
         carried = None if self.archive is None else self.archive / "eval" / spec.name / "results.json"
         if carried is not None and carried.is_file():
             from workbench.run_archive import restore_cell
@@ -292,6 +289,57 @@ class Stages:
         return res
 
 
+    def _spec(self, task: str, method: str, num_targets: int, label: str | None, unseen: bool) -> EvalSpec:
+        s = self.scale
+        max_steps = s.chained_max_steps if num_targets > 1 else s.max_steps[task]
+        return EvalSpec(task=task, method=method, seeds=list(range(s.seeds)), episodes=s.episodes,
+                        num_targets=num_targets, num_layouts=layouts_of_run(self.run_dir) or 4,
+                        unseen_layouts=unseen, max_steps=max_steps, scale=self.scale_name, label=label)
+
+
+class ArchivedStages(Stages):
+    """A table written from an archive's finished cells alone: no training, no evaluation.
+
+    Why: at ``cpu`` scale the set takes several sessions, and weights trained again in a later
+    session need not match the bytes an archived cell came from (the BC skills are not archived,
+    and re-training them in another session gave other episodes), so replaying every cell before
+    writing a table would refuse cells that are sound. Each cell keeps its per-episode records and
+    the actor that made it; a cell the archive lacks is an error naming it."""
+
+    def __init__(self, run_dir: Path, scale: str, archive: Path, **_):
+        if not Path(archive, "eval").is_dir():
+            raise FileNotFoundError(f"{archive}/eval: no archived cells to write tables from")
+        super().__init__(run_dir, scale, archive=None)
+        self.archive = Path(archive)
+
+    def main_agent(self) -> None:
+        pass
+
+    softmax_critic = main_agent
+
+    def bc_skills(self, task: str) -> None:
+        pass
+
+    skill_transformer = bc_skills
+
+    def task_specific_agent(self, task: str) -> Path:
+        return self.run_dir / "task-specific" / task
+
+    def evaluate(self, task: str, method: str, num_targets: int = 1, label: str | None = None,
+                 policy_run_dir: Path | None = None, unseen: bool = False) -> dict:
+        import json
+
+        spec = self._spec(task, method, num_targets, label, unseen)
+        path = self.archive / "eval" / spec.name / "results.json"
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: the archive lacks this cell; evaluate it with --archive first")
+        res = json.loads(path.read_text())
+        want = len(spec.seeds) * spec.episodes
+        if len(res.get("episodes") or []) != want:
+            raise ValueError(f"{path}: {len(res.get('episodes') or [])} episode records, expected {want}")
+        return res
+
+
 # ------------------------------------------------------------------------------------ tables
 #: The pairs each table compares episode by episode (table 1: ours against each baseline, per task
 #: and split; table 2: every pair of variants; table 3: the two agents per task).
@@ -300,11 +348,15 @@ TABLE2_PAIRS = [("ours", "single"), ("ours", "random"), ("ours", "softmax"), ("s
 
 
 def run_table(name: str, run_dir: Path, scale: str, device: str = "cpu", progress: bool = True,
-              video: bool = False, episodes: int | None = None, archive: Path | None = None) -> Path:
+              video: bool = False, episodes: int | None = None, archive: Path | None = None,
+              from_archive: bool = False) -> Path:
     from workbench.rates import PairedComparison
     from workbench.tables import comparisons, task_cell, write_table
 
-    st = Stages(run_dir, scale, device, progress, video, archive)
+    if from_archive and archive is None:
+        raise ValueError("--from-archive needs --archive: the folder whose cells the tables are written from")
+    st = ArchivedStages(run_dir, scale, archive) if from_archive else Stages(run_dir, scale, device, progress, video,
+                                                                             archive)
     cells: dict = {}
     pairs: list[PairedComparison] = []
     if name == "table1":
@@ -417,14 +469,17 @@ def returns_figure(run_dir: Path, max_demos: int = 3) -> Path:
 
 def run_experiment(name: str, run_dir: Path | str, scale: str = "cpu", device: str = "cpu",
                    progress: bool = True, video: bool = False, episodes: int | None = None,
-                   archive: Path | str | None = None) -> Path:
+                   archive: Path | str | None = None, from_archive: bool = False) -> Path:
     if name not in TABLES:
         raise ValueError(f"unknown experiment {name!r}; expected one of {TABLES}")
     if scale not in SCALES:
         raise ValueError(f"scale must be one of {tuple(SCALES)}, got {scale!r}")
     Path(run_dir).mkdir(parents=True, exist_ok=True)
+    if from_archive and name == "skills":
+        raise ValueError("--from-archive writes tables 1-4 (and the figure, from the run folder); `skills` has no "
+                         "archived cells")
     out = run_table(name, Path(run_dir), scale, device, progress, video, episodes,
-                    None if archive is None else Path(archive))
+                    None if archive is None else Path(archive), from_archive)
     if archive is not None:  # the table itself (and the figure) travel too
         from workbench.run_archive import archive_run
 
@@ -432,4 +487,4 @@ def run_experiment(name: str, run_dir: Path | str, scale: str = "cpu", device: s
     return out
 
 
-__all__ = ["SCALES", "Stages", "TABLES", "returns_figure", "run_experiment"]
+__all__ = ["ArchivedStages", "SCALES", "Stages", "TABLES", "returns_figure", "run_experiment"]

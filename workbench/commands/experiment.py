@@ -44,6 +44,10 @@ class ExperimentArgs:
     """An archive folder (`workbench archive`) that carries the work between sessions: its weights are
     restored first (finished training is skipped), each of its cells is replayed (first episode) and
     seeded when it comes up, and every finished cell is archived into it (tables 1-4)."""
+    from_archive: bool = False
+    """With --archive: write tables 1-4 from the archive's finished cells alone (no training, no
+    evaluation, no replay; a cell it lacks is an error naming it): for a set run over several
+    sessions, whose re-trained weights need not match the bytes an archived cell came from."""
 
 
 def run(args: ExperimentArgs) -> None:
@@ -55,7 +59,7 @@ def run(args: ExperimentArgs) -> None:
     names = ALL_TABLES if args.name == "all" else (args.name,)
     for name in names:  # --scale is a Literal: tyro rejects others before this
         out = run_experiment(name, args.run_dir, args.scale, args.device, args.progress, video=args.video,
-                             episodes=args.episodes, archive=args.archive)
+                             episodes=args.episodes, archive=args.archive, from_archive=args.from_archive)
         print(f"wrote {out}")
 
 
