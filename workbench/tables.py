@@ -73,7 +73,8 @@ def task_cell(results: dict, target: int | None = None) -> dict:
     return {"successes": k, "episodes": n, "distinct_episodes": results["episodes_per_seed"],
             "seeds": len(results["seeds"]), "rate": 100.0 * k / max(n, 1), "wilson_low": lo, "wilson_high": hi,
             "seed_mean": mean, "seed_std": std, "mean_steps": results.get("mean_steps"),
-            "wall_s": results.get("wall_s"), "failure_reasons": dict(reasons.most_common())}
+            "wall_s": results.get("wall_s"),
+            "episodes_wall_s": results.get("episodes_wall_s"), "failure_reasons": dict(reasons.most_common())}
 
 
 def format_cell(cell: dict | None) -> str:
