@@ -1,0 +1,52 @@
+"""The cells `results/cpu/tables-cpu3-so-far/` still lacks, made in a fresh checkout from the archive.
+
+    make setup
+    .venv/bin/python results/cpu/tables-cpu3-remaining.py
+
+Why not `workbench experiment all --archive ...`: table 1 and table 4 would train the oracle-BC
+skills again (their 175 MB of weights are not archived) and replay each archived oracle-BC cell
+with them; re-trained in another session they give other episodes (README "Across sessions"), so
+the replay refuses sound cells. This script makes only what is missing, each Skill Transformer's
+cells right after it trains (a cut-off session keeps whole rows), then table 3's task-specific
+agents; every finished cell and model is archived at once (commit the archive before a session
+ends). The archived main agent is restored, not trained; the demos are collected again from their
+seeds. Then write the four tables from the archived cells:
+
+    .venv/bin/workbench experiment all --scale cpu --run-dir runs/tables-cpu3 \\
+        --archive results/cpu/tables-cpu3-so-far --from-archive
+"""
+import sys
+import time
+from pathlib import Path
+
+if __name__ == "__main__":  # the eval workers import this module again
+    from workbench.experiments import Stages
+    from workbench.run_archive import archive_run
+    from workbench.vocabulary import TASKS
+
+    run, archive = Path("runs/tables-cpu3"), Path("results/cpu/tables-cpu3-so-far")
+    stages = Stages(run, "cpu", archive=archive)
+    t0 = time.time()
+
+    def say(what: str) -> None:
+        print(f"tables-cpu3-remaining [{(time.time() - t0) / 60:.1f} min]: {what}", file=sys.stderr, flush=True)
+
+    stages.main_agent()
+    say("main agent ready")
+    for task in TASKS:  # an archived cell is replayed (its first episode) and carried, not run again
+        stages.skill_transformer(task)
+        archive_run(run, archive)
+        say(f"skill transformer {task} archived")
+        for unseen in (False, True):
+            stages.evaluate(task, "skill-transformer", unseen=unseen)
+            say(f"skill-transformer {task} {'unseen' if unseen else 'seen'} done")
+        if task == "nav-pick-nav-place":
+            stages.evaluate(task, "skill-transformer", num_targets=5)
+            say("skill-transformer chained done")
+    for task in TASKS:  # table 3 ("ours" of each task is table 1's cell, archived)
+        sub = stages.task_specific_agent(task)
+        archive_run(run, archive)
+        say(f"task-specific agent {task} trained")
+        stages.evaluate(task, "ours", label="task-specific", policy_run_dir=sub)
+        say(f"task-specific {task} done")
+    say("done")
