@@ -288,7 +288,6 @@ class Stages:
             archive_run(self.run_dir, self.archive)
         return res
 
-
     def _spec(self, task: str, method: str, num_targets: int, label: str | None, unseen: bool) -> EvalSpec:
         s = self.scale
         max_steps = s.chained_max_steps if num_targets > 1 else s.max_steps[task]
@@ -306,7 +305,7 @@ class ArchivedStages(Stages):
     writing a table would refuse cells that are sound. Each cell keeps its per-episode records and
     the actor that made it; a cell the archive lacks is an error naming it."""
 
-    def __init__(self, run_dir: Path, scale: str, archive: Path, **_):
+    def __init__(self, run_dir: Path, scale: str, archive: Path):
         if not Path(archive, "eval").is_dir():
             raise FileNotFoundError(f"{archive}/eval: no archived cells to write tables from")
         super().__init__(run_dir, scale, archive=None)
