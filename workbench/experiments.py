@@ -49,8 +49,10 @@ empty folder on 2026-12-18: README "The paper's tables at cpu scale"): the main 
 (collection 7, policy 31.5, critic 37 of which 35.5 sample the K = 16 candidates of 48,239 next
 contexts); the softmax critic 1 min (it adopts those candidates,
 :func:`workbench.models.train_critic.adopt_candidates`); six BC skills 33 min (3.3 / 3.3 / 4.7 /
-5.1 / 8.4 / ~8), full-task demos ~8, three Skill Transformers 5.5 / 12 / 17; the task-specific
-agents train the main policy's epochs of their own demos (not measured yet). Episodes cost ~16-18
+5.1 / 8.4 / ~8), full-task demos ~8, three Skill Transformers 5.5 / 12 / 17 (the third 29.8 min
+for 29,706 steps when re-trained on 2026-12-21); the task-specific agents train the main policy's
+epochs of their own demos: nav-place 24.5 min (policy 11.2, critic 13), nav-pick-nav-place 47.1
+(23.9 + 23), nav-open-pick-nav-place ~60-70 (6,759 policy steps; measured 2026-12-21). Episodes cost ~16-18
 ms a step a worker (no rendering: the cpu preset reads state and the range scan; physics ~4 ms,
 the rest the K = 16 decision and the critic every 8 steps), 2 workers: 50-episode cells of ``ours``
 take ~5 min (nav-place), ~10 (nav-pick-nav-place) and 14.5 (nav-open-pick-nav-place), the oracle
