@@ -52,7 +52,7 @@ contexts); the softmax critic 1 min (it adopts those candidates,
 5.1 / 8.4 / ~8), full-task demos ~8, three Skill Transformers 5.5 / 12 / 17 (the third 29.8 min
 for 29,706 steps when re-trained on 2026-12-21); the task-specific agents train the main policy's
 epochs of their own demos: nav-place 24.5 min (policy 11.2, critic 13), nav-pick-nav-place 47.1
-(23.9 + 23), nav-open-pick-nav-place ~60-70 (6,759 policy steps; measured 2026-12-21). Episodes cost ~16-18
+(23.9 + 23), nav-open-pick-nav-place ~60-70 estimated (6,759 policy steps; the first two measured 2026-12-21). Episodes cost ~16-18
 ms a step a worker (no rendering: the cpu preset reads state and the range scan; physics ~4 ms,
 the rest the K = 16 decision and the critic every 8 steps), 2 workers: 50-episode cells of ``ours``
 take ~5 min (nav-place), ~10 (nav-pick-nav-place) and 14.5 (nav-open-pick-nav-place), the oracle
