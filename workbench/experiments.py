@@ -44,22 +44,23 @@ about +-13 points near 50 % (25/50 -> [37, 63]) and +-8 near 90 % (45/50 -> [79,
 comparison resolves what the discordant episodes say (10 against 2 of 50: p = 0.039). The
 paper's 4-10 point gaps need the ``paper`` scale (300 episodes a cell, +-5.5 points near 50 %).
 
-Cost at ``cpu`` scale on the 2-core machine (measured on ``runs/tables-cpu3``, re-made from an
-empty folder on 2026-12-18: README "The paper's tables at cpu scale"): the main agent 75 min
-(collection 7, policy 31.5, critic 37 of which 35.5 sample the K = 16 candidates of 48,239 next
-contexts); the softmax critic 1 min (it adopts those candidates,
-:func:`workbench.models.train_critic.adopt_candidates`); six BC skills 33 min (3.3 / 3.3 / 4.7 /
-5.1 / 8.4 / ~8), full-task demos ~8, three Skill Transformers 5.5 / 12 / 17 (the third 29.8 min
-for 29,706 steps when re-trained on 2026-12-21); the task-specific agents train the main policy's
-epochs of their own demos: nav-place 24.5 min (policy 11.2, critic 13), nav-pick-nav-place 47.1
-(23.9 + 23), nav-open-pick-nav-place ~60-70 estimated (6,759 policy steps; the first two measured 2026-12-21). Episodes cost ~16-18
-ms a step a worker (no rendering: the cpu preset reads state and the range scan; physics ~4 ms,
-the rest the K = 16 decision and the critic every 8 steps), 2 workers: 50-episode cells of ``ours``
-take ~5 min (nav-place), ~10 (nav-pick-nav-place) and 14.5 (nav-open-pick-nav-place), the oracle
-expert 1-4.5, oracle-BC 2.7-6.3, ``single`` on nav-open-pick-nav-place ~8. Table 1's training
-alone is ~2.5 h, so the set (~9 h with its 30 cells, table 4's 5,000-step episodes and table 3's
-three agents) does not fit the <= 3 h asked for, nor one working session: ``--archive`` carries
-the finished work from one session to the next (:mod:`workbench.run_archive`).
+Cost at ``cpu`` scale on the 2-core machine (measured on ``runs/tables-cpu3``, re-made from an empty
+folder on 2026-12-18: README "The paper's tables at cpu scale"): the main agent 75 min (collection
+7, policy 31.5, critic 37 of which 35.5 sample the K = 16 candidates of 48,239 next contexts); the
+softmax critic 1 min (it adopts those candidates,
+:func:`workbench.models.train_critic.adopt_candidates`); six BC skills 33 min (3.3 / 3.3 / 4.7 / 5.1
+/ 8.4 / ~8), full-task demos ~8, three Skill Transformers 5.5 / 12 / 17 (the third 29.8 min for
+29,706 steps when re-trained on 2026-12-21); the task-specific agents train the main policy's epochs
+of their own demos: nav-place 24.5 min (policy 11.2, critic 13), nav-pick-nav-place 47.1 (23.9 +
+23), both measured 2026-12-21, nav-open-pick-nav-place ~60-70 estimated (6,759 policy steps).
+Episodes cost ~16-18 ms a step a worker (no rendering: the cpu preset reads state and the range
+scan; physics ~4 ms, the rest the K = 16 decision and the critic every 8 steps), 2 workers:
+50-episode cells of ``ours`` take ~5 min (nav-place), ~10 (nav-pick-nav-place) and 14.5
+(nav-open-pick-nav-place), the oracle expert 1-4.5, oracle-BC 2.7-6.3, ``single`` on
+nav-open-pick-nav-place ~8. Table 1's training alone is ~2.5 h, so the set (~9 h with its 30 cells,
+table 4's 5,000-step episodes and table 3's three agents) does not fit the <= 3 h asked for, nor one
+working session: ``--archive`` carries the finished work from one session to the next
+(:mod:`workbench.run_archive`).
 """
 from __future__ import annotations
 
