@@ -85,9 +85,14 @@ def test_an_experiment_with_an_archive_archives_each_cell_and_a_fresh_run_takes_
     first = Stages(tmp_path / "a", "smoke", progress=False, archive=archive).evaluate("nav-place", "oracle-expert")
     cell = archive / "eval" / first["eval_dir"].split("/")[-1] / "results.json"
     assert cell.is_file()
+    made = cell.read_bytes()
+    # the same run again carries every record: the archive keeps the seconds that made the cell
+    assert Stages(tmp_path / "a", "smoke", progress=False, archive=archive).evaluate("nav-place", "oracle-expert")["wall_s"] < 1
+    assert cell.read_bytes() == made
     again = Stages(tmp_path / "b", "smoke", progress=False, archive=archive).evaluate("nav-place", "oracle-expert")
     assert [r["end_state"] for r in again["episodes"]] == [r["end_state"] for r in first["episodes"]]
     assert all("carried" in r for r in again["episodes"])
+    assert cell.read_bytes() == made  # a fresh run that carried the cell leaves it as it was made
 
 
 def test_tables_from_an_archive_read_its_cells_without_training_or_replay_and_name_a_missing_one(tmp_path):

@@ -8,7 +8,9 @@ keeps what a later stage or table reads and what costs more than minutes to make
   no optimizer state) of the agents (the main one, task-specific ones), so ``policy_done`` /
   ``critic_done`` hold and the evals load the same weights;
 * the critics' ``state.json`` and return targets (``returns/``: the figure and ``critic_done`` read them);
-* every finished eval cell's ``spec.json`` and ``results.json`` (its per-episode records);
+* every finished eval cell's ``spec.json`` and ``results.json`` (its per-episode records); an
+  archived cell whose records a later invocation only carried is left as it was made (that
+  invocation writes its own ``wall_s``, ~0 s, and run folder);
 * the experiment tables.
 
 Left out: demos (re-collected from their seeds: collection is deterministic), candidate caches,
@@ -67,6 +69,19 @@ def _copy_file(src: Path, dst: Path) -> None:
     tmp.replace(dst)
 
 
+def _same_records(src: Path, dst: Path) -> bool:
+    """Whether two cells' ``results.json`` hold the same episode records (but each record's
+    ``carried``): then ``src`` was written by an invocation that only carried them, with its own
+    ``wall_s`` (~0) and run folder, and ``dst`` is the cell as it was made."""
+    if not dst.is_file():
+        return False
+
+    def records(path: Path) -> list[dict]:
+        return [{k: v for k, v in r.items() if k != "carried"} for r in json.loads(path.read_text()).get("episodes", [])]
+
+    return records(src) == records(dst)
+
+
 def archive_files(run_dir: Path | str) -> list[Path]:
     """The files :func:`archive_run` keeps, relative to ``run_dir``."""
     run_dir = Path(run_dir)
@@ -91,6 +106,8 @@ def archive_run(run_dir: Path | str, dest: Path | str) -> list[Path]:
         raise FileNotFoundError(f"{run_dir}: no run folder to archive")
     files = archive_files(run_dir)
     for rel in files:
+        if rel.name == "results.json" and rel.parts[0] == "eval" and _same_records(run_dir / rel, dest / rel):
+            continue
         _copy_file(run_dir / rel, dest / rel)
     return files
 
