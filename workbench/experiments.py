@@ -52,7 +52,8 @@ softmax critic 1 min (it adopts those candidates,
 / 8.4 / ~8), full-task demos ~8, three Skill Transformers 5.5 / 12 / 17 (the third 29.8 min for
 29,706 steps when re-trained on 2026-12-21); the task-specific agents train the main policy's epochs
 of their own demos: nav-place 24.5 min (policy 11.2, critic 13), nav-pick-nav-place 47.1 (23.9 +
-23), both measured 2026-12-21, nav-open-pick-nav-place ~60-70 estimated (6,759 policy steps).
+23), both measured 2026-12-21 on a quiet machine; nav-open-pick-nav-place ~90 (2026-12-21, a slower
+day: policy 6,759 steps at 2.57 it/s ~44, critic 46.6 of which 44.9 sample 40,749 contexts).
 Episodes cost ~16-18 ms a step a worker (no rendering: the cpu preset reads state and the range
 scan; physics ~4 ms, the rest the K = 16 decision and the critic every 8 steps), 2 workers:
 50-episode cells of ``ours`` take ~5 min (nav-place), ~10 (nav-pick-nav-place) and 14.5

@@ -1,4 +1,5 @@
-"""The cells `results/cpu/tables-cpu3-so-far/` still lacks, made in a fresh checkout from the archive.
+"""The cells `results/cpu/tables-cpu3-so-far/` lacks, made in a fresh checkout from the archive (it
+holds every cell of the four tables now: a run replays and carries each).
 
     make setup
     .venv/bin/python results/cpu/tables-cpu3-remaining.py
