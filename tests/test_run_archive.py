@@ -50,6 +50,17 @@ def test_archive_keeps_the_newest_weights_and_the_cells_not_demos_or_optimizer_s
     assert "oracle-bc" not in parts  # the BC skills are re-trained, not carried
 
 
+def test_archiving_again_after_more_training_drops_the_older_step(archived):
+    run, dest, _, _ = archived
+    step = (run / "policy" / "LATEST").read_text().strip()
+    older = dest / "policy" / "step-00000000"  # archived mid-training, before the newest step
+    older.mkdir()
+    (older / "model.safetensors").write_bytes(b"superseded weights")
+    archive_run(run, dest)
+    assert not older.exists() and (dest / "policy" / step / "model.safetensors").is_file()
+    assert (dest / "policy" / "LATEST").read_text().strip() == step
+
+
 def test_restore_replays_a_cell_then_seeds_its_records_so_a_rerun_runs_nothing(archived, tmp_path):
     _, dest, _, res = archived
     new = tmp_path / "new"

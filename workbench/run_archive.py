@@ -6,7 +6,8 @@ keeps what a later stage or table reads and what costs more than minutes to make
 
 * every checkpoint root's newest step (``LATEST`` and that ``step-*`` folder, weights and config,
   no optimizer state) of the agents (the main one, task-specific ones), so ``policy_done`` /
-  ``critic_done`` hold and the evals load the same weights;
+  ``critic_done`` hold and the evals load the same weights; an older step the archive holds (a
+  root archived mid-training) is removed once a newer one is in;
 * the critics' ``state.json`` and return targets (``returns/``: the figure and ``critic_done`` read them);
 * every finished eval cell's ``spec.json`` and ``results.json`` (its per-episode records); an
   archived cell whose records a later invocation only carried is left as it was made (that
@@ -109,6 +110,11 @@ def archive_run(run_dir: Path | str, dest: Path | str) -> list[Path]:
         if rel.name == "results.json" and rel.parts[0] == "eval" and _same_records(run_dir / rel, dest / rel):
             continue
         _copy_file(run_dir / rel, dest / rel)
+    for root in _checkpoint_roots(run_dir):  # a root archived mid-training keeps only its newest step
+        newest = latest_checkpoint(root).name
+        for old in (dest / root.relative_to(run_dir)).glob("step-*"):
+            if old.is_dir() and old.name != newest:
+                shutil.rmtree(old)
     return files
 
 
