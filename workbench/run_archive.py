@@ -41,7 +41,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from workbench.atomic import atomic_write_json
-from workbench.models.checkpoint import LATEST, latest_checkpoint
+from workbench.models.checkpoint import LATEST, latest_checkpoint, step_folders
 
 #: Files of a checkpoint folder that stay behind (resume-only state).
 _OPTIMIZER_FILES = ("optimizer.safetensors", "optimizer.json")
@@ -78,7 +78,8 @@ def _same_records(src: Path, dst: Path) -> bool:
         return False
 
     def records(path: Path) -> list[dict]:
-        return [{k: v for k, v in r.items() if k != "carried"} for r in json.loads(path.read_text()).get("episodes", [])]
+        episodes = json.loads(path.read_text()).get("episodes", [])
+        return [{k: v for k, v in r.items() if k != "carried"} for r in episodes]
 
     return records(src) == records(dst)
 
@@ -110,10 +111,10 @@ def archive_run(run_dir: Path | str, dest: Path | str) -> list[Path]:
         if rel.name == "results.json" and rel.parts[0] == "eval" and _same_records(run_dir / rel, dest / rel):
             continue
         _copy_file(run_dir / rel, dest / rel)
-    for root in _checkpoint_roots(run_dir):  # a root archived mid-training keeps only its newest step
-        newest = latest_checkpoint(root).name
-        for old in (dest / root.relative_to(run_dir)).glob("step-*"):
-            if old.is_dir() and old.name != newest:
+    for root in (dest / rel.parent for rel in files if rel.name == LATEST):
+        newest = latest_checkpoint(root)  # a root archived mid-training keeps only its newest step
+        for old in step_folders(root):
+            if old != newest:
                 shutil.rmtree(old)
     return files
 

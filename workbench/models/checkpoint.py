@@ -124,11 +124,15 @@ def save_checkpoint(root: Path | str, *, kind: str, step: int, config: dict,
     _fsync_file(latest_tmp)
     os.replace(latest_tmp, root / LATEST)
     if keep_last > 0:
-        complete = sorted(p for p in root.glob(f"{_PREFIX}*") if p.is_dir())
-        for old in complete[:-keep_last]:
+        for old in step_folders(root)[:-keep_last]:
             if old != final:
                 shutil.rmtree(old, ignore_errors=True)
     return final
+
+
+def step_folders(root: Path | str) -> list[Path]:
+    """The ``step-*`` folders of a checkpoint root, oldest first."""
+    return sorted(p for p in Path(root).glob(f"{_PREFIX}*") if p.is_dir())
 
 
 def latest_checkpoint(root: Path | str) -> Path | None:
