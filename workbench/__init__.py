@@ -12,3 +12,10 @@ import os as _os
 ENV_GIVEN = frozenset(k for k in ("LP_NUM_THREADS", "OMP_WAIT_POLICY") if _os.environ.get(k))
 _os.environ.setdefault("LP_NUM_THREADS", "1")
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+# The numeric mode of runs of record pins MKL, ATen and oneDNN to one code path, which they read
+# when torch first computes: so it is set here, before any workbench module imports torch
+# (workbench/numeric.py; WORKBENCH_NUMERIC=native leaves the CPU's own paths).
+from workbench import numeric as _numeric  # noqa: E402
+
+_numeric.prepare_environment()

@@ -228,6 +228,7 @@ def evaluate(spec: EvalSpec, make_actor: Callable, make_env: Callable, eval_dir:
     # the models load before anything is written: a run without them (or with a broken
     # checkpoint) is a one-line error that leaves no eval folder behind
     actor, own_env = (make_actor() if todo else None), env is None
+    actor_info = _with_fingerprint(actor_info or {}, actor, eval_dir)
     atomic_write_json(eval_dir / "spec.json", {"name": spec.name, "task": spec.task, "method": spec.method,
                                                "seeds": spec.seeds, "episodes": spec.episodes,
                                                "num_targets": spec.num_targets, "max_steps": spec.max_steps,
@@ -286,6 +287,21 @@ def evaluate(spec: EvalSpec, make_actor: Callable, make_env: Callable, eval_dir:
     return results
 
 
+def _with_fingerprint(actor_info: dict, actor, eval_dir: Path) -> dict:
+    """``actor_info`` with the numeric fingerprint of the process that ran the episodes
+    (workbench/numeric.py): this one's when it built the actor, else the one the cell's
+    ``spec.json`` kept from the invocation (or worker) that did."""
+    from workbench import numeric
+
+    if actor is not None:
+        return {**actor_info, "numeric": numeric.fingerprint(actor)}
+    try:
+        kept = json.loads((Path(eval_dir) / "spec.json").read_text()).get("actor", {}).get("numeric")
+    except (OSError, ValueError):
+        kept = None
+    return {**actor_info, **({"numeric": kept} if kept else {})}
+
+
 def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = False, device: str = "cpu",
                     num_candidates: int = 16, execute_horizon: int | None = None, grasp_mode: str = "magic",
                     progress: bool = True, policy_run_dir: Path | None = None, env=None, workers: int = 1,
@@ -331,10 +347,10 @@ def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = 
 
 def _eval_share(job) -> int:
     """A worker process's share: the (seed, episode) pairs of one episode index."""
-    import torch
+    from workbench import numeric
 
     spec, run_dir, pairs, kwargs = job
-    torch.set_num_threads(1)  # the workers share the cores; one intra-op thread each
+    numeric.configure_torch("episode", 1)  # the workers share the cores; one intra-op thread each
     evaluate_method(spec, run_dir, progress=False, only=pairs, **kwargs)
     return len(pairs)
 

@@ -25,6 +25,20 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     return 100 * max(0.0, centre - half), 100 * min(1.0, centre + half)
 
 
+def replay_consistent(replayed: int, n: int, successes: int, total: int, alpha: float = 0.05) -> bool:
+    """Whether ``replayed`` successes in ``n`` replayed episodes could come from a success rate
+    inside the cell's 95 % Wilson interval (``successes`` of ``total``): neither binomial tail,
+    at the interval's far end, is below ``alpha / 2``. Where another machine's floats send a
+    chaotic episode elsewhere, a replay is a fresh draw of the same rate, not a copy of the
+    record; this refuses a cell whose rate the replay contradicts (other code, other weights)."""
+    from scipy.stats import binom
+
+    if not 0 <= replayed <= n or n < 1:
+        raise ValueError(f"replayed successes must be in [0, {n}], got {replayed}")
+    lo, hi = (x / 100 for x in wilson_interval(successes, total))
+    return bool(binom.cdf(replayed, n, hi) >= alpha / 2 and binom.sf(replayed - 1, n, lo) >= alpha / 2)
+
+
 def reason_kind(reason: str | None) -> str:
     """A failure reason with its numbers replaced by '#', so that a cell's failures group
     ("base 0.31 m / 0.2 rad from ..." -> "base # m / # rad from ..."); the per-episode records

@@ -26,9 +26,14 @@ cells did not replay).
 
 :func:`restore_run` copies an archive into a run folder without replacing anything there, then
 seeds each cell's per-episode records from its ``results.json``, so a resumed experiment runs
-only what is missing. A cell is seeded only after its first ``verify`` episodes, replayed with the
-run folder's checkpoints, give the same records (steps, success, targets done, failure, end
-state to 1e-5 m): a cell made by other weights or other code is not carried. A cell whose
+only what is missing. A cell is seeded only after its first ``verify`` episodes are replayed with the
+run folder's checkpoints. Where the cell's numeric fingerprint (workbench/numeric.py) is this
+process's, the replay must give the same records (steps, success, targets done, failure, end
+state to 1e-5 m). Where it is another's (another CPU or numeric mode, or a cell made before
+fingerprints), a learned episode's floats, and with them a chaotic episode's course, differ, so
+the cell is carried when the replayed successes agree with its rate within its 95 % interval
+(:func:`workbench.rates.replay_consistent`), and its records say so (``carried.across_machines``).
+A cell whose weights digest differs from the run folder's is never carried. A cell whose
 checkpoints are not in the run folder yet is left for a later restore (after that training).
 """
 from __future__ import annotations
@@ -172,6 +177,48 @@ def _eval_workers(results: dict) -> int:
     return scale.eval_workers if scale is not None else 1
 
 
+def _replay_verdict(results: dict, replayed: list[dict], here: dict | None, by_key: dict, seed: int
+                    ) -> tuple[str, str, dict]:
+    """``(outcome, detail, carried)`` of a cell whose first episodes were replayed here.
+
+    * Other weights (their digests differ): refused, whatever the outcomes.
+    * The same fingerprint: the replay must be bitwise; a difference means stale weights or code.
+    * Another fingerprint (another CPU or numeric mode), or none (a cell made before fingerprints):
+      bitwise agreement is reported as such; otherwise the cell is carried when the replayed
+      successes are consistent with its rate (:func:`workbench.rates.replay_consistent`)."""
+    from workbench.rates import replay_consistent
+
+    made = results.get("actor", {}).get("numeric") or {}
+    here = here or {}
+    if made.get("weights") and here.get("weights") and made["weights"] != here["weights"]:
+        differ = [k for k in sorted(set(made["weights"]) | set(here["weights"]))
+                  if made["weights"].get(k) != here["weights"].get(k)]
+        return "mismatch", ("made with other weights: " + ", ".join(
+            f"{k} {made['weights'].get(k)} (archive) vs {here['weights'].get(k)} (here)" for k in differ)), {}
+    diffs = [(j, _same_record(rec, by_key[(seed, j)])) for j, rec in enumerate(replayed)]
+    diffs = [(j, d) for j, d in diffs if d]
+    n = len(replayed)
+    if made.get("id") and made.get("id") == here.get("id"):
+        if diffs:
+            j, d = diffs[0]
+            return "mismatch", f"same fingerprint {here.get('id')} but episode {j}: {d} (stale weights or code)", {}
+        return "seeded", f"{n} replayed bitwise", {"replay": "bitwise", "fingerprint": here.get("id")}
+    where = (f"another numeric path: fingerprint {made.get('id')} (archive) vs {here.get('id')} (here)"
+             if made.get("id") else f"made before fingerprints, {here.get('id')} here")
+    carried = {"across_machines": True, "fingerprint_made": made.get("id"), "fingerprint_here": here.get("id")}
+    if not diffs:
+        return "seeded", f"{where}; {n} replayed alike", {**carried, "replay": "alike"}
+    records = results.get("episodes") or []
+    total, wins = len(records), sum(bool(r["success"]) for r in records)
+    k = sum(bool(r.get("success")) for r in replayed)
+    alike = sum(bool(r.get("success")) == bool(by_key[(seed, j)]["success"]) for j, r in enumerate(replayed))
+    stats = f"{k}/{n} replayed successes against the cell's {wins}/{total}, {alike}/{n} ended alike"
+    if not replay_consistent(k, n, wins, total):
+        return "mismatch", f"{where}: {stats}: outside the cell's 95 % interval", {}
+    return "seeded", f"carried statistically ({where}; {stats})", {
+        **carried, "replay": "statistical", "replayed_successes": k, "replayed_alike": alike}
+
+
 def restore_cell(results_json: Path, run_dir: Path, verify: int = 1, device: str = "cpu") -> CellRestore:
     """Seed one cell's records into ``run_dir`` (see the module docstring)."""
     from workbench.evaluation import episode_path, evaluate_method, read_record
@@ -188,26 +235,29 @@ def restore_cell(results_json: Path, run_dir: Path, verify: int = 1, device: str
     if all(read_record(episode_path(cell, s, j)) is not None for s, j in by_key):
         return CellRestore(spec.name, "present")
     src = _policy_source(results, run_dir)
+    outcome, detail, carried = "seeded", "trusted (--verify 0)", {"replay": "none"}
     if verify > 0:
         check = _spec_of(results, min(verify, spec.episodes))
         check.seeds = check.seeds[:1]
         with tempfile.TemporaryDirectory(prefix="restore-") as scratch:
             try:  # in as many worker processes as the cell's scale runs (one torch thread each, as there)
-                evaluate_method(check, Path(scratch), device=device, progress=False, policy_run_dir=src,
-                                num_candidates=int(results.get("actor", {}).get("num_candidates", 16)),
-                                workers=_eval_workers(results) if device == "cpu" else 1)
+                replay = evaluate_method(check, Path(scratch), device=device, progress=False, policy_run_dir=src,
+                                         num_candidates=int(results.get("actor", {}).get("num_candidates", 16)),
+                                         workers=_eval_workers(results) if device == "cpu" else 1)
             except FileNotFoundError as exc:
                 return CellRestore(spec.name, "deferred", str(exc).split(":")[0])
-            for j in range(check.episodes):
-                replayed = read_record(episode_path(RunPaths(scratch).eval_cell(check.name), check.seeds[0], j))
-                diff = _same_record(replayed or {}, by_key[(check.seeds[0], j)])
-                if diff:
-                    return CellRestore(spec.name, "mismatch", f"episode {j}: {diff}")
+            replayed = [read_record(episode_path(RunPaths(scratch).eval_cell(check.name), check.seeds[0], j)) or {}
+                        for j in range(check.episodes)]
+        outcome, detail, carried = _replay_verdict(results, replayed, replay.get("actor", {}).get("numeric"), by_key,
+                                                   check.seeds[0])
+        if outcome != "seeded":
+            return CellRestore(spec.name, outcome, detail)
     for (s, j), rec in sorted(by_key.items()):
         path = episode_path(cell, s, j)
         if read_record(path) is None:
-            atomic_write_json(path, {**rec, "carried": {"from": str(results_json), "verified_episodes": verify}})
-    return CellRestore(spec.name, "seeded", f"{len(by_key)} records, {verify} replayed")
+            atomic_write_json(path, {**rec, "carried": {"from": str(results_json), "verified_episodes": verify,
+                                                         **carried}})
+    return CellRestore(spec.name, "seeded", f"{len(by_key)} records, {detail}")
 
 
 def restore_files(archive: Path | str, run_dir: Path | str) -> None:

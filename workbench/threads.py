@@ -50,10 +50,12 @@ class ThreadPolicy:
 
     def line(self) -> str:
         over = f"; from the environment: {', '.join(self.overrides)}" if self.overrides else ""
+        from workbench import numeric
+
         return (f"threads: torch {self.torch_threads}, OMP_WAIT_POLICY {self.omp_wait_policy}, "
                 f"LP_NUM_THREADS {self.lavapipe_threads}, workers <= {self.max_workers} "
                 f"({self.cores} cores, {self.busy_cores:.1f} busy, {self.peers} other workbench "
-                f"process{'es' if self.peers != 1 else ''}{over})")
+                f"process{'es' if self.peers != 1 else ''}{over}); {numeric.line()}")
 
 
 _current: ThreadPolicy | None = None
@@ -177,6 +179,9 @@ def apply(role: str = "main", announce: bool = True, sample_s: float = LOAD_SAMP
     page jobs), configure torch if it is already loaded, and register this process (as ``role``:
     the verb) as a peer of the processes that start after it."""
     global _current
+    from workbench import numeric
+
+    numeric.mode()  # a bad WORKBENCH_NUMERIC is a one-line error before anything starts
     policy = choose(sample_s)
     os.environ["OMP_WAIT_POLICY"] = policy.omp_wait_policy
     os.environ["OMP_NUM_THREADS"] = str(policy.torch_threads)
@@ -219,7 +224,9 @@ def torch_threads(default: int | None = None) -> int:
 
 
 def as_dict() -> dict | None:
-    return None if _current is None else asdict(_current)
+    from workbench import numeric
+
+    return None if _current is None else {**asdict(_current), "numeric": numeric.mode()}
 
 
 __all__ = ["LOAD_SAMPLE_S", "ThreadPolicy", "apply", "apply_in_worker", "as_dict", "busy_cores", "choose",

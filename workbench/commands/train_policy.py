@@ -48,8 +48,9 @@ class TrainPolicyArgs:
     """Run folder whose policy's normalisation statistics a new policy takes instead of fitting them on
     these demos (the oracle-BC skills read their inputs on the main policy's scale); same inputs required."""
     threads: Optional[int] = None
-    """torch CPU threads (default: torch's choice, one per core). On a 2-core machine shared with
-    other jobs, 1 is much faster: measured 6x on a busy machine, as OpenMP threads wait for each other."""
+    """torch CPU threads (default: the numeric mode's fixed count, workbench/numeric.py; in native
+    mode the thread policy's share). On a 2-core machine shared with other jobs, 1 is much faster:
+    measured 6x on a busy machine, as OpenMP threads wait for each other."""
     progress: bool = True
     """Show the tqdm progress bar."""
 
@@ -63,9 +64,9 @@ def run(args: TrainPolicyArgs) -> None:
     check_positive("--max-episodes", args.max_episodes)
     if args.threads is not None:
         check_positive("--threads", args.threads)
-        import torch
+        import os
 
-        torch.set_num_threads(args.threads)
+        os.environ["WORKBENCH_TORCH_THREADS"] = str(args.threads)  # over the numeric mode's count
     with FlagErrors(TrainPolicyArgs, PolicyOverrides, "FlowPolicyConfig", "PolicyTrainConfig"):
         train_run_policy(Path(args.run_dir), args.scale, args.device, resume=args.resume, seed=args.seed,
                          inputs=args.inputs, max_episodes=args.max_episodes, progress=args.progress,

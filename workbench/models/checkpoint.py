@@ -104,8 +104,9 @@ def save_checkpoint(root: Path | str, *, kind: str, step: int, config: dict,
             opt_tensors, opt_meta = optimizer_state_to_files(optimizer.state_dict())
             save_file(opt_tensors, str(tmp / "optimizer.safetensors"))
             _write_json(tmp / "optimizer.json", opt_meta)
+        extra = {"numeric": _numeric_fingerprint(), **(extra or {})}
         _write_json(tmp / CONFIG_FILE, {"format": FORMAT_VERSION, "kind": kind, "step": int(step), "config": config,
-                                        "extra": extra or {}, "tensors": sorted(tensors)})
+                                        "extra": extra, "tensors": sorted(tensors)})
         for f in tmp.iterdir():
             _fsync_file(f)
         final = root / name
@@ -128,6 +129,14 @@ def save_checkpoint(root: Path | str, *, kind: str, step: int, config: dict,
             if old != final:
                 shutil.rmtree(old, ignore_errors=True)
     return final
+
+
+def _numeric_fingerprint() -> dict:
+    """The numeric mode and the reference digest of the process that trained these weights
+    (workbench/numeric.py): a checkpoint re-trained elsewhere with other bits says where."""
+    from workbench import numeric
+
+    return numeric.fingerprint()
 
 
 def step_folders(root: Path | str) -> list[Path]:

@@ -311,6 +311,9 @@ def train_critic(episodes: Sequence[Episode], sampler: CandidateSampler | None, 
                  progress: bool = True) -> Critic:
     """Train a critic with in-sample planning and write the folder described in the module
     docstring. ``sampler`` may be None only for aggregation ``none``."""
+    from workbench import numeric
+
+    numeric.configure_torch("training")  # a fixed thread count in record mode (workbench/numeric.py)
     out_dir = Path(out_dir)
     episodes = list(episodes)
     if not episodes:

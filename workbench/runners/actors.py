@@ -97,9 +97,12 @@ def actor_depth_resolution(actor) -> int | None:
 
 
 def set_torch_threads(device: str) -> None:
-    """The thread policy's torch threads (workbench/threads.py): the cores shared among the
-    workbench's live processes, never more than are idle."""
-    from workbench import threads
+    """torch threads for episodes: the numeric mode's fixed count (workbench/numeric.py: one
+    thread, whatever ``--workers`` is, so a record does not depend on how it was run), or in
+    native mode the thread policy's share (workbench/threads.py)."""
+    from workbench import numeric, threads
 
     if str(device).startswith("cpu"):
-        torch.set_num_threads(threads.torch_threads(max(1, min(2, torch.get_num_threads()))))
+        numeric.configure_torch("episode", threads.torch_threads(max(1, min(2, torch.get_num_threads()))))
+    else:
+        numeric.configure_torch("episode", torch.get_num_threads())
