@@ -324,6 +324,25 @@ def test_no_planning_leaves_navigation_returns_at_zero(tmp_path):
         assert np.all(_stage_returns(tmp_path, it, 2) > 0.8)
 
 
+@pytest.mark.parametrize("discount, exponent", [("per_chunk", 11 / 4), ("per_step", 11)])
+def test_the_discount_is_applied_once_a_chunk_or_every_step(tmp_path, discount, exponent):
+    """The placing demo's reward arrives at step 11; its first sample (t = 0, H = 4) is worth
+    gamma ** (11 / H) with the paper's per-chunk discount, gamma ** 11 with the per-step one."""
+    cfg = tiny_config(aggregation="none", iterations=0, epochs_per_iteration=0, discount=discount, gamma=0.9)
+    train_critic(stitching_episodes(), None, cfg, tmp_path, progress=False)
+    meta, _ = read_returns(returns_path(tmp_path, 0))
+    np.testing.assert_allclose(_stage_returns(tmp_path, 0, 2)[:, 0], 0.9 ** exponent, rtol=2e-3)  # float16 file
+    assert meta["gamma"] == pytest.approx(cfg.step_gamma)
+
+
+def test_a_critic_saved_before_the_discount_was_selectable_reads_as_per_step():
+    saved = tiny_config().to_json()
+    del saved["discount"]
+    assert CriticConfig.from_json(saved).discount == "per_step"
+    with pytest.raises(ValueError, match="discount"):
+        tiny_config(discount="per_episode")
+
+
 @pytest.mark.parametrize("aggregation", ["uncertainty", "softmax"])
 def test_planning_stitches_returns_backwards_across_demos(tmp_path, aggregation):
     eps = stitching_episodes()

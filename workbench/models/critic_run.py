@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
+from typing import Literal
 
 #: Preset values per scale; any field given explicitly overrides its preset. The critic's
 #: depth CNN is narrower than the policy's on CPU: it encodes every next context once per
@@ -48,7 +49,10 @@ class CriticOverrides:
     softmax_temperature: float = 1.0
     """Temperature of the softmax aggregation, in units of the return std."""
     gamma: float = 0.99
-    """Per-step discount."""
+    """The discount, per chunk or per control step (``--discount``)."""
+    discount: Literal["per_chunk", "per_step"] = "per_chunk"
+    """per_chunk (the paper's recursion: gamma once per context-chunk sample) or per_step (gamma
+    every control step, the earlier setting)."""
     stride: int | None = None
     """Steps between critic samples; must divide the policy's horizon (default: the preset's)."""
     flow_steps: int | None = None

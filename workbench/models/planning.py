@@ -10,9 +10,11 @@ Return targets (the paper's critic equation, adapted to context-chunk samples):
 * ``n+`` is ``next_sample[n]`` of :mod:`workbench.data.samples`: the sample whose context ends
   where chunk n ends (``next_t = min(t + H, T)``), same episode. ``stride`` must divide ``H``
   so that it exists everywhere except after the last chunk of an episode.
-* ``g_n = gamma ** (next_t - t)``: per-step discounting, so a full chunk is discounted by
-  ``gamma ** H`` and the shorter last chunk by ``gamma ** (T - t)``; together with the chunk
-  reward this makes ``R_n`` the per-step discounted return of the stitched trajectory.
+* ``g_n = gamma ** (next_t - t)`` with ``gamma`` the discount of one control step
+  (``CriticConfig.step_gamma``: the config's gamma once per chunk by default, as the paper's
+  recursion, so a full chunk is discounted by the config's gamma and the shorter last chunk by
+  less); together with the chunk reward this makes ``R_n`` the discounted return of the
+  stitched trajectory.
 * ``V_{n+}`` is the value of the next context ``s_{n+}`` (which also exists after the last
   chunk: the episode's final observations, where another demonstration may begin), from K
   policy candidates scored by the critic of the previous iteration:
@@ -250,7 +252,7 @@ def planning_iteration(critic: "Critic", episodes: Sequence[Episode], index: Sam
     previous iteration and this iteration's candidates."""
     v_ctx = next_context_values(critic, episodes, contexts, candidates, obs_keys, device)
     v = v_ctx[contexts.inverse]
-    return plan_returns(index, critic.config.gamma, v, levels), v
+    return plan_returns(index, critic.config.step_gamma, v, levels), v
 
 
 # --------------------------------------------------------------------------------------------

@@ -93,7 +93,7 @@ def write_returns(path: Path, episodes: Sequence[Episode], index: SampleIndex, r
     """``returns/iter_<i>.npz``: for every episode id ``E``: ``return_E`` (float16, the target of
     each of its samples), ``t_E`` (int32, the samples' decision times) and ``next_value_E``
     (float16 V_{n+}, NaN where none was computed); plus ``episode_ids``, ``iteration``,
-    ``aggregation``, ``gamma``, ``horizon``, ``context``, ``stride``. Written to a temporary
+    ``aggregation``, ``gamma`` (per control step), ``horizon``, ``context``, ``stride``. Written to a temporary
     file and renamed."""
     path.parent.mkdir(parents=True, exist_ok=True)
     counts = np.bincount(index.episode, minlength=len(episodes))
@@ -108,7 +108,7 @@ def write_returns(path: Path, episodes: Sequence[Episode], index: SampleIndex, r
         arrays[f"t_{eid}"] = t.astype(np.int32)
         arrays[f"next_value_{eid}"] = nv.astype(np.float16)
     arrays.update(episode_ids=np.asarray(ids, np.int64), iteration=np.int64(iteration),
-                  aggregation=np.str_(config.aggregation), gamma=np.float64(config.gamma),
+                  aggregation=np.str_(config.aggregation), gamma=np.float64(config.step_gamma),
                   horizon=np.int64(config.horizon), context=np.int64(config.context), stride=np.int64(config.stride))
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:
@@ -322,7 +322,7 @@ def train_critic(episodes: Sequence[Episode], sampler: CandidateSampler | None, 
         raise ValueError(f"aggregation {config.aggregation!r} needs a candidate sampler (the policy)")
     obs_keys = tuple(config.state_keys) + tuple(config.depth_keys)
     index = build_sample_index(episodes, context=config.context, horizon=config.horizon, stride=config.stride,
-                               gamma=config.gamma)
+                               gamma=config.step_gamma)
     levels = planning_levels(index)
     state_path = out_dir / STATE_NAME
 
@@ -348,7 +348,7 @@ def train_critic(episodes: Sequence[Episode], sampler: CandidateSampler | None, 
     from torch.utils.tensorboard import SummaryWriter
     writer = SummaryWriter(str(out_dir / "tb"))
     contexts = unique_next_contexts(index) if config.aggregation != "none" else None
-    plain = plan_returns(index, config.gamma, None, levels)
+    plain = plan_returns(index, config.step_gamma, None, levels)
     try:
         for it in range(completed + 1, config.iterations + 1):
             if it == 0 or config.aggregation == "none":

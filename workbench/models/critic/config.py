@@ -60,7 +60,13 @@ class CriticConfig:
     """V_{n+} from the K candidates: ``uncertainty`` (weights 1/variance over MC dropout, the
     paper), ``softmax`` (SfBC), ``none`` (plain discounted returns, no planning)."""
     gamma: float = 0.99
-    """Per-step discount; a chunk of H steps is discounted by gamma**H (see planning.py)."""
+    """The discount, per chunk decision or per control step (``discount``)."""
+    discount: Literal["per_chunk", "per_step"] = "per_chunk"
+    """``per_chunk``: ``gamma`` once per context-chunk sample, as the paper's recursion
+    ``R_n = r_n + gamma max(R_{n+}, V_{n+})`` discounts (a per-step ``gamma ** (1 / H)``, horizon
+    1 / (1 - gamma) = 100 chunks = 800 steps at H = 8); ``per_step``: ``gamma`` every control step,
+    ``gamma ** H`` a chunk (the earlier setting: 0.99 ** 1,000 = 4e-5 a thousand steps before the
+    reward, below the critic's MC-dropout noise; docs/findings.md, "Critic discount")."""
     num_candidates: int = 16
     """K: policy samples at every next context."""
     mc_passes: int = 8
@@ -111,6 +117,8 @@ class CriticConfig:
         if self.aggregation == "uncertainty" and (self.dropout <= 0.0 or self.mc_passes < 2):
             raise ValueError("aggregation 'uncertainty' needs dropout > 0 and mc_passes >= 2 "
                              f"(got dropout={self.dropout}, mc_passes={self.mc_passes})")
+        if self.discount not in ("per_chunk", "per_step"):
+            raise ValueError(f"discount must be 'per_chunk' or 'per_step', got {self.discount!r}")
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")
         if self.num_candidates < 1:
@@ -124,6 +132,11 @@ class CriticConfig:
             raise ValueError(f"iterations and epochs_per_iteration must be >= 0, got "
                              f"{self.iterations}, {self.epochs_per_iteration}")
 
+    @property
+    def step_gamma(self) -> float:
+        """The discount of one control step (what the sample index and the recursion apply)."""
+        return self.gamma if self.discount == "per_step" else self.gamma ** (1.0 / self.horizon)
+
     def to_json(self) -> dict:
         d = asdict(self)
         for k in ("depth_keys", "depth_shape", "cnn_channels", "state_keys"):
@@ -134,11 +147,12 @@ class CriticConfig:
     def from_json(cls, d: dict) -> "CriticConfig":
         from workbench.obs_spec import saved_config
 
-        return saved_config(cls, d, "critic", "train it again")
+        # a critic saved before the discount was selectable discounted every control step
+        return saved_config(cls, {"discount": "per_step", **d}, "critic", "train it again")
 
     #: Fields that change what the return targets mean; a resumed run must keep them.
     TARGET_FIELDS = ("context", "horizon", "depth_keys", "depth_shape", "state_keys", "position_log_m", "log_angles",
-                     "base_action_log", "aggregation", "gamma",
+                     "base_action_log", "aggregation", "gamma", "discount",
                      "num_candidates", "mc_passes", "softmax_temperature", "variance_eps",
                      "resample_candidates", "flow_steps", "stride", "dropout", "d_model",
                      "hidden_dim", "head_layers", "cnn_channels", "seed", "epochs_per_iteration",
