@@ -25,6 +25,7 @@ VERBS = {
     "pipeline": ("pipeline", "PipelineArgs"),
     "archive": ("archive", "ArchiveArgs"),
     "restore": ("restore", "RestoreArgs"),
+    "critic-report": ("critic_report", "CriticReportArgs"),
 }
 
 

@@ -53,6 +53,9 @@ class CollectArgs:
     show the arm pulled back into the tuck while driving (default: the preset's)."""
     seed: int = 0
     """Expert noise seed."""
+    episode_seed_offset: int = 0
+    """Added to every episode seed: 0 for training demos; e.g. 200000000 for a held-out development
+    block (disjoint from the training seeds and from the tables' episodes)."""
 
 
 def run(args: CollectArgs) -> None:
@@ -68,6 +71,6 @@ def run(args: CollectArgs) -> None:
                             depth_resolution=args.depth_resolution, depth=args.depth, noise=args.noise,
                             perturb=args.perturb, approach_offset=args.approach_offset,
                             hold_turn_scale=args.hold_turn_scale, carry_arm_scale=args.carry_arm_scale,
-                            seed=args.seed)
+                            seed=args.seed, episode_seed_offset=args.episode_seed_offset)
     path = collect(cfg)
     print(f"wrote {path}")

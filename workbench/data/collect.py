@@ -82,6 +82,9 @@ class CollectConfig:
     approach_offset: float = 0.0  # m: radius of the manipulation pre-pose offsets (NoiseConfig)
     hold_turn_scale: float = 0.0  # fraction of the turn-rate burst while the base holds its yaw (NoiseConfig)
     carry_arm_scale: float = 0.0  # fraction of the arm burst while a navigation expert holds the tuck (NoiseConfig)
+    # added to every episode seed: 0 for training demos; a development block (200,000,000 and up,
+    # disjoint from the training seeds and the tables' 100,000,000 + j) gives held-out demos
+    episode_seed_offset: int = 0
 
 
 def preset_config(run_dir: Path, scale: str = "smoke", **overrides) -> CollectConfig:
@@ -101,6 +104,8 @@ def preset_config(run_dir: Path, scale: str = "smoke", **overrides) -> CollectCo
         if m not in valid:
             raise ValueError(f"CollectConfig.modes: unknown {'task' if values.get('full_task') else 'mode'} {m!r}; "
                              f"expected some of {list(valid)}")
+    if values.get("episode_seed_offset", 0) < 0:
+        raise ValueError(f"CollectConfig.episode_seed_offset must be >= 0, got {values['episode_seed_offset']}")
     for name in ("per_mode", "num_layouts", "workers"):
         if name in values and values[name] < 1:
             raise ValueError(f"CollectConfig.{name} must be >= 1, got {values[name]}")
@@ -278,7 +283,7 @@ def collect_shard(shard: Shard) -> dict:
 
     cfg = shard.cfg
     state_env, record_env, kw = _worker_envs(cfg)
-    base = kind_seed_base(shard.kind) + shard.first_demo * ATTEMPTS_PER_DEMO
+    base = kind_seed_base(shard.kind) + shard.first_demo * ATTEMPTS_PER_DEMO + int(cfg.get("episode_seed_offset", 0))
     kept, attempts, steps = [], 0, 0
     for j in range(shard.demos * ATTEMPTS_PER_DEMO):
         if len(kept) == shard.demos:

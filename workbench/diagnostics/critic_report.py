@@ -1,0 +1,223 @@
+"""The critic report: does the critic's score stand clear of its own noise where it must rank?
+
+Per behaviour mode (the demos' hidden labels, read here for this diagnosis only; no learner reads
+them):
+
+* **targets**: the mean return target at the first chunk of the mode's training demos, after
+  the last planning iteration (and before planning, iteration 0), against the critic's median
+  MC-dropout std of Q(s, a_demo) at those contexts. Where the target is not >= 2x that std, the
+  reward has not reached the mode's start in any form the critic can tell from noise (the
+  per-step discount's failure: 0.99 ** 1,000 = 4e-5).
+* **spread**: at held-out contexts (expert demos of a development block of episode seeds,
+  200,000,000 and up, disjoint from the training demos and from the tables' episodes), the std
+  over the K policy samples of the critic's deterministic Q, against the median MC-dropout std of
+  those candidates. A critic can rank a mode's samples only where the spread is >= 1x its noise.
+  Beside it: how often the demo's own chunk scores above the median policy sample there.
+
+The report is one JSON and one Markdown table (``<out>/critic_report.json|.md``); the command
+prints the table. Why these figures and what they measured: docs/findings.md, "Critic report".
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from workbench.atomic import atomic_write_json, atomic_write_text
+
+#: Episode seeds of the held-out demos start here (a development block).
+HELDOUT_SEED_OFFSET = 200_000_000
+#: Policy samples per held-out context (the decision's K).
+REPORT_CANDIDATES = 16
+
+
+@dataclass
+class ModeFigures:
+    mode: str
+    demos: int = 0
+    first_target: float = float("nan")  # mean return target at the first chunk, last iteration
+    first_target_plain: float = float("nan")  # the same before planning (iteration 0)
+    first_mc_std: float = float("nan")  # median MC-dropout std of Q(s, a_demo) there
+    target_over_std: float = float("nan")
+    heldout_contexts: int = 0
+    q_mean: float = float("nan")  # mean deterministic Q of the policy samples at held-out contexts
+    spread: float = float("nan")  # median over contexts of the std of Q over the K samples
+    mc_std: float = float("nan")  # median MC-dropout std of the samples' Q
+    spread_over_std: float = float("nan")  # median over contexts of spread / MC-dropout std
+    demo_above_median: float = float("nan")  # fraction of contexts where the demo chunk beats the median sample
+
+
+@dataclass
+class CriticReport:
+    critic: str
+    iteration: int
+    discount: str
+    gamma: float
+    heldout: str
+    modes: list[ModeFigures] = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    def markdown(self) -> str:
+        rows = [f"Critic `{self.critic}` (iteration {self.iteration}, discount {self.discount}, gamma {self.gamma}); "
+                f"held-out contexts from `{self.heldout}`.", "",
+                "| mode | first-chunk target (plain) | MC-dropout std | target / std | held-out contexts | Q | "
+                "spread over K | MC std | spread / std | demo chunk above median sample |",
+                "|---|---|---|---|---|---|---|---|---|---|"]
+        for m in self.modes:
+            rows.append(f"| {m.mode} | {m.first_target:.4f} ({m.first_target_plain:.4f}) | {m.first_mc_std:.4f} | "
+                        f"{m.target_over_std:.2f} | {m.heldout_contexts} | {m.q_mean:.4f} | {m.spread:.4f} | "
+                        f"{m.mc_std:.4f} | {m.spread_over_std:.2f} | {m.demo_above_median:.0%} |")
+        return "\n".join(rows) + "\n"
+
+
+def _mc_q(critic, obs: dict[str, torch.Tensor], chunks: torch.Tensor, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Deterministic Q (B, K) and MC-dropout std (B, K) of ``chunks`` (B, K, H, 10), with the
+    dropout masks drawn under ``seed`` (the global RNG is left as it was)."""
+    with torch.no_grad(), torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        q, q_mc = critic.scores(obs, chunks, passes=critic.config.mc_passes)
+    return q.cpu().numpy(), q_mc.std(0, unbiased=True).cpu().numpy()
+
+
+def _batches(n: int, size: int):
+    for s in range(0, n, size):
+        yield slice(s, min(n, s + size))
+
+
+def first_chunk_figures(critic, episodes, labels: dict[int, str], returns_dir: Path, obs_keys: Sequence[str],
+                        device: str, batch: int = 128) -> dict[str, dict]:
+    """Per mode: the mean target at t = 0 after the last and the first iteration, and the median
+    MC-dropout std of Q(s_0, a_demo)."""
+    from workbench.models.planning import gather_chunks, gather_contexts, to_device
+    from workbench.models.train_critic import read_returns, return_iterations
+
+    its = return_iterations(returns_dir)
+    if not its:
+        raise FileNotFoundError(f"{returns_dir}/returns: no return targets (train the critic first)")
+    _, last = read_returns(returns_dir / "returns" / f"iter_{its[-1]}.npz")
+    _, plain = read_returns(returns_dir / "returns" / f"iter_{its[0]}.npz")
+    cfg = critic.config
+    ep_idx = np.arange(len(episodes))
+    zeros = np.zeros(len(episodes), np.int64)
+    stds = np.zeros(len(episodes), np.float32)
+    for sl in _batches(len(episodes), batch):
+        obs = to_device(gather_contexts(episodes, ep_idx[sl], zeros[sl], cfg.context, obs_keys), device)
+        chunks = torch.as_tensor(gather_chunks(episodes, ep_idx[sl], zeros[sl], cfg.horizon), device=device)[:, None]
+        stds[sl] = _mc_q(critic, obs, chunks, seed=sl.start)[1][:, 0]
+    out: dict[str, dict] = {}
+    for e, ep in enumerate(episodes):
+        mode = labels.get(ep.episode_id, "?")
+        d = out.setdefault(mode, {"targets": [], "plain": [], "stds": []})
+        if ep.episode_id in last:
+            d["targets"].append(float(last[ep.episode_id].returns[0]))
+            d["plain"].append(float(plain[ep.episode_id].returns[0]))
+        d["stds"].append(float(stds[e]))
+    return out
+
+
+def heldout_figures(critic, policy, episodes, labels: dict[int, str], obs_keys: Sequence[str], device: str,
+                    per_demo: int = 6, candidates: int = REPORT_CANDIDATES, seed: int = 0) -> dict[str, dict]:
+    """Per mode, at ``per_demo`` evenly spaced decision times of each held-out demo: Q of K policy
+    samples (its mean, its spread, the MC-dropout std) and whether the demo's own chunk beats the
+    median sample."""
+    from workbench.models.planning import gather_chunks, gather_contexts, to_device
+
+    cfg = critic.config
+    ep_rows, t_rows = [], []
+    for e, ep in enumerate(episodes):
+        for t in np.unique(np.linspace(0, max(ep.length - cfg.horizon, 0), per_demo).astype(np.int64)):
+            ep_rows.append(e)
+            t_rows.append(int(t))
+    ep_rows, t_rows = np.asarray(ep_rows), np.asarray(t_rows)
+    gen = torch.Generator(device=device).manual_seed(seed)
+    out: dict[str, dict] = {}
+    for sl in _batches(len(ep_rows), 32):
+        obs = to_device(gather_contexts(episodes, ep_rows[sl], t_rows[sl], cfg.context, obs_keys), device)
+        samples = policy.sample(obs, candidates, generator=gen)
+        demo = torch.as_tensor(gather_chunks(episodes, ep_rows[sl], t_rows[sl], cfg.horizon), device=device)[:, None]
+        q, std = _mc_q(critic, obs, torch.cat([samples, demo], 1), seed=seed + sl.start)
+        for row, e in enumerate(ep_rows[sl]):
+            mode = labels.get(episodes[e].episode_id, "?")
+            d = out.setdefault(mode, {"q": [], "spread": [], "std": [], "ratio": [], "demo_above": []})
+            qs, ss = q[row, :-1], std[row, :-1]
+            d["q"].append(float(qs.mean()))
+            d["spread"].append(float(qs.std()))
+            d["std"].append(float(np.median(ss)))
+            d["ratio"].append(float(qs.std() / max(np.median(ss), 1e-12)))
+            d["demo_above"].append(float(q[row, -1] > np.median(qs)))
+    return out
+
+
+def heldout_demos(run_dir: Path, heldout_dir: Path, per_mode: int, scale: str, depth: bool,
+                  progress: bool = True) -> Path:
+    """The held-out demos' trajectory (collected into ``heldout_dir`` when missing, resumable)."""
+    from workbench.data.demos import find_trajectory
+    from workbench.stages import collect_demos
+
+    try:
+        return find_trajectory(heldout_dir)
+    except FileNotFoundError:
+        pass
+    collect_demos(heldout_dir, scale, progress=progress, per_mode=per_mode, depth=depth,
+                  episode_seed_offset=HELDOUT_SEED_OFFSET, resume=True)
+    return find_trajectory(heldout_dir)
+
+
+def critic_report(run_dir: Path, critic_dir: Path | None = None, heldout_dir: Path | None = None,
+                  per_mode: int = 10, scale: str = "cpu", device: str = "cpu", out: Path | None = None,
+                  progress: bool = True) -> CriticReport:
+    """Write and return the report of ``critic_dir`` (default ``<run>/critic-uncertainty``) with
+    the policy of ``run_dir``; held-out demos from ``heldout_dir`` (default
+    ``<run>/critic-report/heldout``, collected there when missing)."""
+    from workbench.data.demos import find_trajectory, load_behavior_labels, load_episodes
+    from workbench.models.critic import Critic
+    from workbench.models.policy import FlowMatchingPolicy
+    from workbench.models.train_critic import return_iterations
+
+    run_dir = Path(run_dir)
+    critic_dir = Path(critic_dir) if critic_dir else run_dir / "critic-uncertainty"
+    heldout_dir = Path(heldout_dir) if heldout_dir else run_dir / "critic-report" / "heldout"
+    out = Path(out) if out else run_dir / "critic-report" / critic_dir.name
+    critic = Critic.from_checkpoint(critic_dir, device)
+    policy = FlowMatchingPolicy.from_checkpoint(run_dir, device)
+    cfg = critic.config
+    obs_keys = tuple(cfg.state_keys) + tuple(cfg.depth_keys)
+    depth_shape = tuple(cfg.depth_shape) if cfg.depth_keys else None
+
+    train_path = find_trajectory(run_dir)
+    train = load_episodes(train_path, depth_shape=depth_shape)
+    first = first_chunk_figures(critic, train, load_behavior_labels(train_path), critic_dir, obs_keys, device)
+    held_path = heldout_demos(run_dir, heldout_dir, per_mode, scale, depth=bool(cfg.depth_keys), progress=progress)
+    held = heldout_figures(critic, policy, load_episodes(held_path, depth_shape=depth_shape),
+                           load_behavior_labels(held_path), obs_keys, device)
+    report = CriticReport(critic=str(critic_dir), iteration=return_iterations(critic_dir)[-1], discount=cfg.discount,
+                          gamma=cfg.gamma, heldout=str(heldout_dir))
+    from workbench.vocabulary import MODES
+
+    for mode in [m for m in MODES if m in first or m in held]:
+        f, h = first.get(mode, {}), held.get(mode, {})
+        m = ModeFigures(mode=mode, demos=len(f.get("stds", [])))
+        if f.get("targets"):
+            m.first_target, m.first_target_plain = float(np.mean(f["targets"])), float(np.mean(f["plain"]))
+            m.first_mc_std = float(np.median(f["stds"]))
+            m.target_over_std = m.first_target / max(m.first_mc_std, 1e-12)
+        if h:
+            m.heldout_contexts = len(h["q"])
+            m.q_mean, m.spread = float(np.mean(h["q"])), float(np.median(h["spread"]))
+            m.mc_std, m.spread_over_std = float(np.median(h["std"])), float(np.median(h["ratio"]))
+            m.demo_above_median = float(np.mean(h["demo_above"]))
+        report.modes.append(m)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "critic_report.json", report.to_json())
+    atomic_write_text(out / "critic_report.md", report.markdown())
+    return report
+
+
+__all__ = ["HELDOUT_SEED_OFFSET", "CriticReport", "ModeFigures", "critic_report", "first_chunk_figures",
+           "heldout_demos", "heldout_figures"]
