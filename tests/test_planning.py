@@ -391,3 +391,50 @@ def test_planning_stitches_with_a_trained_flow_matching_policy(tmp_path, stitchi
     assert np.all(nav_a[0] == 0) and np.all(nav_b[0] == 0)
     assert nav_b[1].min() > 0.25  # one iteration: the demo ending where placing starts
     assert nav_a[2].min() > max(0.1, 3 * nav_a[1].max())  # the next iteration: one demo further back
+
+
+def _demo_and_flipped_q(critic, eps, stage: int) -> tuple[np.ndarray, np.ndarray]:
+    from workbench.models.critic.negatives import corrupt
+
+    rows = [e for e, ep in enumerate(eps) if ep.episode_id % 3 == stage]
+    ep_idx, t = np.repeat(rows, 8), np.tile(np.arange(8), len(rows))
+    keys = tuple(critic.config.state_keys)
+    obs = {k: torch.as_tensor(v) for k, v in gather_contexts(eps, ep_idx, t, critic.config.context, keys).items()}
+    demo = torch.as_tensor(gather_chunks(eps, ep_idx, t, critic.config.horizon))
+    with torch.no_grad():
+        q = critic(obs, torch.stack([demo, corrupt(demo, ("gripper",))], 1)).numpy()
+    return q[:, 0], q[:, 1]
+
+
+def test_graded_negatives_teach_the_critic_that_a_flipped_gripper_is_worse(tmp_path):
+    """Trained on demos alone, the critic has never seen the placing chunk with its gripper
+    flipped (a hold where the demo releases); with the gripper negatives it scores it below the
+    demo's chunk by about the graded gap (beta 3: d = 0.32, so ~95 % of the target)."""
+    eps = stitching_episodes()
+    gaps = {}
+    for name, negatives in (("plain", ()), ("negatives", ("gripper",))):
+        cfg = tiny_config(aggregation="none", iterations=0, epochs_per_iteration=60, negatives=negatives)
+        critic = train_critic(eps, None, cfg, tmp_path / name, progress=False)
+        demo, flipped = _demo_and_flipped_q(critic, eps, stage=2)
+        gaps[name] = float(np.mean(demo - flipped) / np.mean(demo))
+    assert gaps["negatives"] > 0.6, gaps
+    assert gaps["negatives"] > gaps["plain"] + 0.3, gaps
+
+
+def test_negative_kinds_corrupt_what_they_name():
+    from workbench.models.critic.negatives import chunk_distance, corrupt, graded_targets
+
+    demo = torch.full((6, 4, 10), 0.5)
+    demo[..., 9] = -1.0
+    gen = torch.Generator().manual_seed(0)
+    flipped = corrupt(demo, ("gripper",), gen)
+    assert torch.all(flipped[..., 9] == 1.0) and torch.equal(flipped[..., :9], demo[..., :9])
+    noisy = corrupt(demo, ("noise",), gen)
+    assert torch.equal(noisy[..., 9], demo[..., 9]) and not torch.equal(noisy, demo) and noisy.abs().max() <= 1.0
+    cut = corrupt(demo, ("truncate",), gen)
+    assert torch.all(cut[:, 2:, :9] == 0) and torch.equal(cut[:, :2], demo[:, :2]) and torch.all(cut[..., 9] == -1.0)
+    assert torch.allclose(chunk_distance(demo, demo), torch.zeros(6))
+    r = torch.ones(6)
+    assert torch.all(graded_targets(r, demo, flipped, beta=3.0) < graded_targets(r, demo, demo, beta=3.0))
+    with pytest.raises(ValueError, match="negative kinds"):
+        corrupt(demo, ("shuffle",))

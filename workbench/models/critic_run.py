@@ -61,6 +61,13 @@ class CriticOverrides:
     """Fresh policy candidates every planning iteration (default: iteration 1's are sampled once and
     reused, as SfBC does; sampling them is ~96 % of a cpu-scale critic's time, 46 of 48 min for
     K = 16 at the 48,123 next contexts of 600 demos, so each fresh set costs that again)."""
+    negatives: tuple[str, ...] = ()
+    """Graded negatives beside every demo chunk: some of noise, gripper, truncate (default none: the
+    paper's critic; workbench/models/critic/negatives.py)."""
+    negative_beta: float = 3.0
+    """A negative's target: the demo's R * max(0, 1 - beta * distance)."""
+    ranking_weight: float = 1.0
+    """Weight of the pairwise hinge demo over negative."""
     seed: int = 0
     """Seed of candidates, dropout, shuffling and initialisation."""
 

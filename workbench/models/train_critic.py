@@ -257,6 +257,8 @@ def _train_epochs(critic: Critic, episodes: Sequence[Episode], index: SampleInde
     opt = torch.optim.AdamW(critic.parameters(), lr=config.lr, weight_decay=config.weight_decay, foreach=True)
     mean, std = float(critic.return_mean), float(critic.return_std)
     targets = torch.as_tensor((returns - mean) / std, dtype=torch.float32)
+    raw_targets = torch.as_tensor(returns, dtype=torch.float32)
+    negatives = torch.Generator().manual_seed(_seed(config.seed, iteration, 4))  # the corruptions
     n = len(index)
     steps_per_epoch = max(1, -(-n // config.batch_size))
     critic.train()
@@ -272,8 +274,12 @@ def _train_epochs(critic: Critic, episodes: Sequence[Episode], index: SampleInde
                             device)
             acts = torch.as_tensor(gather_chunks(episodes, index.episode[rows], index.t[rows], config.horizon),
                                    device=device)[:, None]
-            pred = critic.forward_normalised(obs, acts)[:, 0]
-            loss = F.mse_loss(pred, targets[rows].to(device))
+            if config.negatives:
+                loss = _loss_with_negatives(critic, obs, acts[:, 0], raw_targets[rows].to(device), mean, std,
+                                            config, negatives)
+            else:
+                pred = critic.forward_normalised(obs, acts)[:, 0]
+                loss = F.mse_loss(pred, targets[rows].to(device))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(critic.parameters(), 1.0)
@@ -286,6 +292,23 @@ def _train_epochs(critic: Critic, episodes: Sequence[Episode], index: SampleInde
         last = total / max(n, 1)
     critic.eval()
     return last
+
+
+def _loss_with_negatives(critic: Critic, obs: dict[str, torch.Tensor], demo: torch.Tensor, returns: torch.Tensor,
+                         mean: float, std: float, config: CriticConfig, generator: torch.Generator) -> torch.Tensor:
+    """MSE of the demo chunk and of one graded negative onto their targets, plus the pairwise
+    hinge that keeps the demo's Q above the negative's by their targets' gap (normalised units;
+    workbench/models/critic/negatives.py). One encoding of the context scores both chunks."""
+    from workbench.models.critic.negatives import corrupt, graded_targets
+
+    negative = corrupt(demo, config.negatives, generator)
+    pred = critic.forward_normalised(obs, torch.stack([demo, negative], 1))
+    target = (torch.stack([returns, graded_targets(returns, demo, negative, config.negative_beta)], 1) - mean) / std
+    loss = F.mse_loss(pred, target)
+    if config.ranking_weight > 0:
+        gap = (pred[:, 1] - pred[:, 0]) - (target[:, 1] - target[:, 0])
+        loss = loss + config.ranking_weight * F.relu(gap).mean()
+    return loss
 
 
 def _check_resume(state: dict, config: CriticConfig, index: SampleIndex, episodes: Sequence[Episode],

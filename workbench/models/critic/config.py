@@ -82,6 +82,15 @@ class CriticConfig:
     flow_steps: int | None = None
     """ODE steps for the policy's candidates; None: the policy's own default."""
 
+    # --- contrast ------------------------------------------------------------------------
+    negatives: tuple[str, ...] = ()
+    """Graded negatives trained beside every demo chunk (workbench/models/critic/negatives.py):
+    some of ``noise``, ``gripper``, ``truncate``; empty: the paper's critic, demos only."""
+    negative_beta: float = 3.0
+    """A negative's target is the demo's ``R * max(0, 1 - beta * d)``, d its distance to the demo chunk."""
+    ranking_weight: float = 1.0
+    """Weight of the pairwise hinge that keeps Q(demo) - Q(negative) at least their targets' gap."""
+
     # --- training ------------------------------------------------------------------------
     iterations: int = 3
     """Planning iterations after iteration 0 (iteration 0 trains on plain returns)."""
@@ -128,6 +137,14 @@ class CriticConfig:
         if self.stride < 1 or self.horizon % self.stride:
             raise ValueError(f"stride ({self.stride}) must divide horizon ({self.horizon}) so that the "
                              "next chunk n+ starts on a sample")
+        self.negatives = tuple(self.negatives)
+        from workbench.models.critic.negatives import NEGATIVE_KINDS
+
+        if set(self.negatives) - set(NEGATIVE_KINDS):
+            raise ValueError(f"negatives must be some of {NEGATIVE_KINDS}, got {self.negatives!r}")
+        if self.negative_beta < 0 or self.ranking_weight < 0:
+            raise ValueError(f"negative_beta and ranking_weight must be >= 0, got {self.negative_beta}, "
+                             f"{self.ranking_weight}")
         if self.iterations < 0 or self.epochs_per_iteration < 0:
             raise ValueError(f"iterations and epochs_per_iteration must be >= 0, got "
                              f"{self.iterations}, {self.epochs_per_iteration}")
@@ -139,7 +156,7 @@ class CriticConfig:
 
     def to_json(self) -> dict:
         d = asdict(self)
-        for k in ("depth_keys", "depth_shape", "cnn_channels", "state_keys"):
+        for k in ("depth_keys", "depth_shape", "cnn_channels", "state_keys", "negatives"):
             d[k] = list(d[k])
         return d
 
@@ -156,4 +173,5 @@ class CriticConfig:
                      "num_candidates", "mc_passes", "softmax_temperature", "variance_eps",
                      "resample_candidates", "flow_steps", "stride", "dropout", "d_model",
                      "hidden_dim", "head_layers", "cnn_channels", "seed", "epochs_per_iteration",
-                     "batch_size", "lr", "weight_decay", "return_std_floor", "value_batch_size")
+                     "batch_size", "lr", "weight_decay", "return_std_floor", "value_batch_size", "negatives",
+                     "negative_beta", "ranking_weight")
