@@ -287,6 +287,18 @@ def test_a_pessimistic_critic_overrides_the_policys_sample_only_where_it_is_sure
     q_mc[:, 0, 2] = 3.0
     critic = _GivenQ(torch.tensor([[1.0, 0.8, 3.0]]), q_mc)
     assert select_candidate(critic, obs, cand, "max", generator=gen(), pessimism=1.0)[0].tolist() == [2]
+    # ... by the margin the page shows: the best lower bound over candidate 0's upper bound
+    idx, scores, bar = select_candidate(critic, obs, cand, "max", generator=gen(), pessimism=1.0,
+                                        return_threshold=True)
+    torch.testing.assert_close(bar, torch.tensor([1.0 + std0]))
+    from workbench.panels.candidates import override_line
+    from workbench.runners.agent import Decision
+
+    decision = Decision({}, cand[0].numpy(), scores[0].numpy(), int(idx[0]), "max", float(bar[0]))
+    assert decision.overrode and decision.margin == pytest.approx(3.0 - 1.0 - std0, abs=1e-5)
+    assert "critic overrode" in override_line(decision) and f"{decision.margin:+.4f}" in override_line(decision)
+    kept = Decision({}, cand[0].numpy(), np.array([1.0, 0.8, 0.5], np.float32), 0, "max", 1.0)
+    assert not kept.overrode and "stood" in override_line(kept)
     # a wider interval (2 std) keeps the policy's sample again: 3.0 < 1.0 + 2 x 1.15
     assert select_candidate(critic, obs, cand, "max", generator=gen(), pessimism=2.0)[0].tolist() == [0]
     # random and single ignore it (their scores stay Q, for display)

@@ -276,9 +276,12 @@ def pessimistic_q(critic: "Critic", obs: dict[str, torch.Tensor], candidates: to
 
 @torch.no_grad()
 def select_candidate(critic: "Critic | None", obs: dict[str, torch.Tensor], candidates: torch.Tensor,
-                     selector: Selector = "max", generator: torch.Generator | None = None, pessimism: float = 0.0
-                     ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Pick one of K candidate chunks per context: ``(index (B,) long, scores (B, K))``.
+                     selector: Selector = "max", generator: torch.Generator | None = None, pessimism: float = 0.0,
+                     return_threshold: bool = False):
+    """Pick one of K candidate chunks per context: ``(index (B,) long, scores (B, K))``, and with
+    ``return_threshold`` a third tensor (B,): the score a candidate had to exceed to override the
+    policy's own sample (candidate 0's upper bound when gated, its score otherwise; NaN for
+    ``random`` and ``single``), so that a caller can show by what margin the critic overrode it.
 
     * ``max``, ``uncertainty``, ``softmax``: the argmax of the critic's value of each candidate
       (the paper executes "the chunk with the highest predicted value"); ``uncertainty`` and
@@ -326,4 +329,10 @@ def select_candidate(critic: "Critic | None", obs: dict[str, torch.Tensor], cand
         best, index = scores.max(dim=-1)
         if gated:  # the policy's own sample stands unless a candidate's interval clears it
             index = torch.where(best > upper[:, 0], index, torch.zeros_like(index))
-    return index, scores
+    if not return_threshold:
+        return index, scores
+    if selector in ("random", "single"):
+        threshold = torch.full((b,), float("nan"), device=candidates.device)
+    else:
+        threshold = upper[:, 0] if gated else scores[:, 0]
+    return index, scores, threshold

@@ -107,6 +107,18 @@ def scores_html(view: DecisionView, max_rows: int = 32) -> str:
     return ("<table style='width:100%;font-size:0.82em;border-collapse:collapse'>" + head + "".join(rows) + "</table>")
 
 
+def override_line(decision) -> str:
+    """Whether the critic overrode the policy's own sample (candidate 0) at this decision, and by
+    what margin over the score it had to clear (:attr:`workbench.runners.agent.Decision.margin`)."""
+    margin = getattr(decision, "margin", None)
+    if margin is None:
+        return "the policy's own sample (#0) or a random pick: no critic override"
+    if decision.overrode:
+        return (f"<b>critic overrode</b> the policy's sample #0 by <b>{margin:+.4f}</b> "
+                f"(best score over the bar #0 set, {decision.threshold:.4f})")
+    return f"the policy's sample #0 <b>stood</b>: the best candidate fell {-margin:.4f} short of overriding it"
+
+
 def scale_cue(view: DecisionView) -> str:
     """How big a chunk is: its duration and the chosen chunk's base and hand travel in metres."""
     from workbench.scenes.home_env import CONTROL_HZ
@@ -231,7 +243,8 @@ class CandidatesPanel:
             q = "" if view.scores is None else f" · Q = {view.scores[view.chosen]:.4f}"
             self.summary.content = (f"**Decision {view.number}** at t = {view.t} · K = {k} · "
                                     f"chosen **#{view.chosen}** by **{view.selector}**{q} · "
-                                    f"decided in {view.decide_ms:.0f} ms<br><small>{scale_cue(view)}</small>")
+                                    f"decided in {view.decide_ms:.0f} ms<br>{override_line(view.raw)}"
+                                    f"<br><small>{scale_cue(view)}</small>")
             self.legend.content = legend_html(view.scores)
             self.table.content = scores_html(view)
         self.last_update_ms = (time.perf_counter() - view.result_time) * 1000.0 if view.result_time else 0.0

@@ -51,6 +51,22 @@ class Decision:
     """Index of the executed candidate."""
     selector: str
     """The rule that picked it (uncertainty | softmax | random | single | max)."""
+    threshold: float | None = None
+    """The score a candidate had to exceed to override candidate 0, the policy's own sample
+    (:func:`workbench.models.planning.select_candidate`); None without a critic choosing."""
+
+    @property
+    def overrode(self) -> bool:
+        """Whether the critic executed another candidate than the policy's own sample."""
+        return self.threshold is not None and self.chosen != 0
+
+    @property
+    def margin(self) -> float | None:
+        """The best candidate's score minus :attr:`threshold`: > 0 where the critic overrode the
+        policy's sample (by this much), <= 0 where the sample stood (the best fell this short)."""
+        if self.threshold is None or self.scores is None:
+            return None
+        return float(np.max(self.scores) - self.threshold)
 
     @property
     def chunk(self) -> np.ndarray:
@@ -214,11 +230,13 @@ class ChunkAgent:
 
     def _select(self, context, obs, candidates: torch.Tensor, selector: str) -> Decision:
         critic = self.critic  # with random/single the scores are still Q, for display
-        index, scores = select_candidate(critic, obs, candidates, selector=selector, generator=self.generator,
-                                         pessimism=self.pessimism)
+        index, scores, threshold = select_candidate(critic, obs, candidates, selector=selector,
+                                                    generator=self.generator, pessimism=self.pessimism,
+                                                    return_threshold=True)
+        threshold = float(threshold[0]) if critic is not None else float("nan")
         return Decision(context=context, candidates=candidates[0].detach().cpu().numpy().astype(np.float32),
                         scores=None if critic is None else scores[0].detach().cpu().numpy().astype(np.float32),
-                        chosen=int(index[0]), selector=selector)
+                        chosen=int(index[0]), selector=selector, threshold=None if np.isnan(threshold) else threshold)
 
 
 __all__ = ["DEFAULT_PESSIMISM", "ChunkAgent", "Decision", "obs_to_numpy"]
