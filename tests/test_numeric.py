@@ -92,6 +92,8 @@ def test_a_restore_across_numeric_paths_carries_a_sound_cell_and_refuses_other_w
 def test_the_statistical_check_accepts_a_fresh_draw_and_refuses_a_contradicting_rate():
     assert replay_consistent(0, 1, 27, 50) and replay_consistent(1, 1, 27, 50)
     assert replay_consistent(1, 1, 0, 50)  # one success against 0/50 is not yet a contradiction
+    assert replay_consistent(0, 1, 47, 50) and replay_consistent(0, 1, 50, 50)  # nor one failure against 94-100 %
+    assert not replay_consistent(0, 4, 50, 50) and not replay_consistent(1, 6, 47, 50)
     assert not replay_consistent(0, 10, 50, 50) and not replay_consistent(10, 10, 0, 50)
     with pytest.raises(ValueError, match="replayed successes"):
         replay_consistent(3, 2, 1, 2)

@@ -27,8 +27,9 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
 
 def replay_consistent(replayed: int, n: int, successes: int, total: int, alpha: float = 0.05) -> bool:
     """Whether ``replayed`` successes in ``n`` replayed episodes could come from a success rate
-    inside the cell's 95 % Wilson interval (``successes`` of ``total``): neither binomial tail,
-    at the interval's far end, is below ``alpha / 2``. Where another machine's floats send a
+    inside the cell's 95 % Wilson interval (``successes`` of ``total``): the lower tail at the
+    interval's low end and the upper tail at its high end are both >= ``alpha / 2`` (the rate
+    most in favour of each direction). Where another machine's floats send a
     chaotic episode elsewhere, a replay is a fresh draw of the same rate, not a copy of the
     record; this refuses a cell whose rate the replay contradicts (other code, other weights)."""
     from scipy.stats import binom
@@ -36,7 +37,7 @@ def replay_consistent(replayed: int, n: int, successes: int, total: int, alpha: 
     if not 0 <= replayed <= n or n < 1:
         raise ValueError(f"replayed successes must be in [0, {n}], got {replayed}")
     lo, hi = (x / 100 for x in wilson_interval(successes, total))
-    return bool(binom.cdf(replayed, n, hi) >= alpha / 2 and binom.sf(replayed - 1, n, lo) >= alpha / 2)
+    return bool(binom.cdf(replayed, n, lo) >= alpha / 2 and binom.sf(replayed - 1, n, hi) >= alpha / 2)
 
 
 def reason_kind(reason: str | None) -> str:
