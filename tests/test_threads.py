@@ -53,6 +53,7 @@ def test_a_verb_prints_its_thread_line(registry):
     out = subprocess.run([sys.executable, "-m", "workbench.cli", "eval", "--run-dir", "/nonexistent-run"],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and "threads: torch" in out.stderr and "OMP_WAIT_POLICY PASSIVE" in out.stderr
+    assert "numeric record (MKL_CBWR=AVX2" in out.stderr  # the numeric mode of runs of record (numeric.py)
 
 
 def test_orphan_tmp_files_are_removed_but_a_live_writers_are_kept(tmp_path):
