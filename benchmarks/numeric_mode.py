@@ -110,8 +110,10 @@ def main() -> None:
         print(f"{name:<18} | {r['decision_ms'][0]:>14.1f} / {r['decision_ms'][1]:<14.1f} | {r['decision_threads']:>7} | "
               f"{r['samples_per_s']:>15.0f} | {r['train_threads']:>7} | {r['bits']}")
     rec = rows["record"]
+    one = rows["native, 1 thread"]
     print(f"record / native-2: decision x{rec['decision_ms'][0] / base['decision_ms'][0]:.2f}, "
-          f"training throughput x{rec['samples_per_s'] / base['samples_per_s']:.2f}")
+          f"training throughput x{rec['samples_per_s'] / base['samples_per_s']:.2f}; record / native-1 (what an "
+          f"eval worker ran at): decision x{rec['decision_ms'][0] / one['decision_ms'][0]:.2f}")
 
 
 if __name__ == "__main__":

@@ -16,9 +16,10 @@ same at 1 and 2 threads.
 
 The ``record`` mode (the default; ``WORKBENCH_NUMERIC=native`` turns it off):
 
-* pins the three libraries to their AVX2 path (any x86-64 CPU of the last decade has it), set in
-  the environment at ``import workbench``, before torch's libraries read it; a value the user
-  already set wins (this is how a test stands in for another machine);
+* pins the three libraries, and numpy's SIMD loops and OpenBLAS, to their AVX2 path (any x86-64
+  CPU of the last decade has it), set in the environment at ``import workbench``, before the
+  libraries read it; a value the user already set wins (this is how a test stands in for another
+  machine);
 * runs the policy's and the critic's math in an episode on :data:`EPISODE_THREADS` torch thread,
   whatever ``--workers`` is, and training on :data:`TRAINING_THREADS`, whatever the load;
 * asks torch for deterministic algorithms where it has them (``warn_only``: CPU ops without a
@@ -42,6 +43,10 @@ MODE_ENV = "WORKBENCH_NUMERIC"
 MODES = ("record", "native")
 #: The code paths the record mode pins (environment variable -> value).
 RECORD_PATHS = {"MKL_CBWR": "AVX2", "ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2",
+                # numpy's own SIMD loops and its OpenBLAS (the experts' IK, the observation maps):
+                # the expert demos re-collected on an AVX-512 machine differed from another's in 3
+                # of 600 episodes (docs/findings.md)
+                "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR", "OPENBLAS_CORETYPE": "Haswell",
                 # cuBLAS needs a fixed workspace for deterministic matrix products on a GPU
                 "CUBLAS_WORKSPACE_CONFIG": ":4096:8"}
 #: torch threads of the policy's and the critic's math in an episode (record mode).
@@ -116,9 +121,9 @@ def line() -> str:
     """One line for the ``threads:`` print."""
     if mode() != "record":
         return "numeric native (the CPU's own code paths; records may differ on another machine)"
-    paths = ", ".join(f"{k}={os.environ.get(k)}" for k in RECORD_PATHS if k != "CUBLAS_WORKSPACE_CONFIG")
-    return (f"numeric record ({paths}; {EPISODE_THREADS} torch thread in episodes, {TRAINING_THREADS} in "
-            "training)")
+    paths = ", ".join(f"{k}={os.environ.get(k)}" for k in ("MKL_CBWR", "ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA"))
+    return (f"numeric record ({paths}, numpy on AVX2; {EPISODE_THREADS} torch thread in episodes, "
+            f"{TRAINING_THREADS} in training)")
 
 
 def _digest(*arrays) -> str:
@@ -130,8 +135,9 @@ def _digest(*arrays) -> str:
 
 def reference_digest() -> str:
     """Hash of a fixed, seeded reference computation (convolution, attention, layer norm, GELU,
-    matrix products and reductions, the ops the models are made of) on this process's code path
-    and thread count: the part of the fingerprint that needs no weights."""
+    matrix products and reductions, the ops the models are made of, and numpy's loops and
+    solves) on this process's code path and thread count: the part of the fingerprint that needs
+    no weights."""
     import torch
     from torch import nn
 
@@ -143,7 +149,18 @@ def reference_digest() -> str:
         feats = conv(x)
         tokens = nn.functional.linear(feats, torch.randn(64 * 6, feats.shape[1]) * 0.05).reshape(16, 6, 64)
         out = layer(tokens)
-        return _digest(out, out.sum(1), torch.softmax(out.mean(-1), -1))
+        return _digest(out, out.sum(1), torch.softmax(out.mean(-1), -1), torch.from_numpy(_numpy_reference()))
+
+
+def _numpy_reference():
+    """numpy's part of the reference: its SIMD loops and its LAPACK (the experts' IK solves)."""
+    import numpy as np
+
+    rng = np.random.default_rng(12345)
+    a = rng.normal(size=(64, 64))
+    x = rng.normal(size=4096)
+    return np.concatenate([np.linalg.solve(a @ a.T + np.eye(64), a[:, 0]), np.exp(x), np.sin(x), np.arctan2(x, x[::-1]),
+                           [np.sum(x * x)]]).astype(np.float64)
 
 
 def _models(actor) -> dict[str, Any]:
