@@ -28,6 +28,8 @@ from pathlib import Path
 import torch
 from safetensors.torch import load_file, save_file
 
+from workbench import numeric
+
 FORMAT_VERSION = 1
 LATEST = "LATEST"
 CONFIG_FILE = "config.json"
@@ -104,7 +106,9 @@ def save_checkpoint(root: Path | str, *, kind: str, step: int, config: dict,
             opt_tensors, opt_meta = optimizer_state_to_files(optimizer.state_dict())
             save_file(opt_tensors, str(tmp / "optimizer.safetensors"))
             _write_json(tmp / "optimizer.json", opt_meta)
-        extra = {"numeric": _numeric_fingerprint(), **(extra or {})}
+        # the numeric mode and reference digest of the process that trained these weights
+        # (workbench/numeric.py): a checkpoint re-trained elsewhere with other bits says where
+        extra = {"numeric": numeric.fingerprint(), **(extra or {})}
         _write_json(tmp / CONFIG_FILE, {"format": FORMAT_VERSION, "kind": kind, "step": int(step), "config": config,
                                         "extra": extra, "tensors": sorted(tensors)})
         for f in tmp.iterdir():
@@ -129,14 +133,6 @@ def save_checkpoint(root: Path | str, *, kind: str, step: int, config: dict,
             if old != final:
                 shutil.rmtree(old, ignore_errors=True)
     return final
-
-
-def _numeric_fingerprint() -> dict:
-    """The numeric mode and the reference digest of the process that trained these weights
-    (workbench/numeric.py): a checkpoint re-trained elsewhere with other bits says where."""
-    from workbench import numeric
-
-    return numeric.fingerprint()
 
 
 def step_folders(root: Path | str) -> list[Path]:

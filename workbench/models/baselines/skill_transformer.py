@@ -187,10 +187,11 @@ def train_skill_transformer(episodes: list[Episode], skill_labels: dict[int, np.
                             out_dir: Path | str, device: str = "cpu", progress: bool = True) -> Path:
     """Train and checkpoint (atomically) under ``out_dir`` every :data:`CHECKPOINT_EVERY` steps; a
     finished checkpoint is kept (skip), an unfinished one resumed (same batches, same result)."""
+    from tqdm.auto import tqdm
+
     from workbench import numeric
 
     numeric.configure_torch("training")  # a fixed thread count in record mode (workbench/numeric.py)
-    from tqdm.auto import tqdm
 
     out_dir = Path(out_dir)
     last = latest_checkpoint(out_dir) if out_dir.exists() else None
