@@ -55,7 +55,7 @@ def test_the_same_ours_episode_gives_identical_records_at_one_and_two_workers(ti
 def test_checkpoints_keep_the_fingerprint_of_the_process_that_trained_them(tiny):
     run, _ = tiny
     step = run / "policy" / (run / "policy" / "LATEST").read_text().strip()
-    meta = json.loads((step / "config.json").read_text())["extra"]["numeric"]
+    meta = json.loads((step / "config.json").read_text())["numeric"]
     assert meta["mode"] == "record" and meta["paths"]["MKL_CBWR"] == "AVX2" and len(meta["reference"]) == 16
 
 

@@ -3,7 +3,7 @@
 Layout of a checkpoint root (the policy uses ``<run>/policy``, the critic its own)::
 
     <root>/LATEST                      name of the newest complete checkpoint folder
-    <root>/step-00001000/config.json   {"format", "kind", "step", "config", "extra", "tensors": [...]}
+    <root>/step-00001000/config.json   {"format", "kind", "step", "config", "extra", "tensors": [...], "numeric"}
     <root>/step-00001000/<name>.safetensors        one per tensor set, e.g. model, ema
     <root>/step-00001000/optimizer.safetensors     optimizer tensors (when saved)
     <root>/step-00001000/optimizer.json            optimizer param groups and scalars
@@ -47,6 +47,7 @@ class Checkpoint:
     tensors: dict[str, dict[str, torch.Tensor]]
     optimizer_state: dict | None = None
     extra: dict = field(default_factory=dict)
+    numeric: dict | None = None  # the fingerprint of the process that saved it (None before fingerprints)
 
 
 def _fsync_file(path: Path) -> None:
@@ -106,11 +107,11 @@ def save_checkpoint(root: Path | str, *, kind: str, step: int, config: dict,
             opt_tensors, opt_meta = optimizer_state_to_files(optimizer.state_dict())
             save_file(opt_tensors, str(tmp / "optimizer.safetensors"))
             _write_json(tmp / "optimizer.json", opt_meta)
-        # the numeric mode and reference digest of the process that trained these weights
+        # "numeric": the mode and reference digest of the process that trained these weights
         # (workbench/numeric.py): a checkpoint re-trained elsewhere with other bits says where
-        extra = {"numeric": numeric.fingerprint(), **(extra or {})}
         _write_json(tmp / CONFIG_FILE, {"format": FORMAT_VERSION, "kind": kind, "step": int(step), "config": config,
-                                        "extra": extra, "tensors": sorted(tensors)})
+                                        "extra": extra or {}, "tensors": sorted(tensors),
+                                        "numeric": numeric.fingerprint()})
         for f in tmp.iterdir():
             _fsync_file(f)
         final = root / name
@@ -193,7 +194,8 @@ def load_checkpoint(path: Path | str, device: torch.device | str = "cpu", kind: 
         except json.JSONDecodeError as exc:
             raise ValueError(f"{folder / 'optimizer.json'}: not valid JSON ({exc})") from None
         opt = optimizer_state_from_files(_load_tensors(folder / "optimizer.safetensors", "cpu"), opt_meta)
-    return Checkpoint(folder, meta["kind"], int(meta["step"]), meta["config"], tensors, opt, meta.get("extra", {}))
+    return Checkpoint(folder, meta["kind"], int(meta["step"]), meta["config"], tensors, opt, meta.get("extra", {}),
+                      meta.get("numeric"))
 
 
 def _load_tensors(path: Path, device: str) -> dict[str, torch.Tensor]:
