@@ -7,7 +7,7 @@
 Needs the committed agent restored into ``runs/verify`` with its demos collected again (above).
 Trains, beside the committed critic (per-step discount), a per-chunk critic (``runs/chunk``) and
 a per-chunk critic with graded negatives (``runs/chunk-neg``, adopting the first one's K policy
-candidates), writes the critic report of each, then evaluates ``single`` and ``ours`` with each
+candidates), both with one sample a chunk (``STRIDE``), writes the critic report of each, then evaluates ``single`` and ``ours`` with each
 critic on Nav-Open-Pick-Nav-Place episodes of the development block (episode seeds 200,000,000 +
 j, training layouts j % 47), never the tables' episodes. Every step resumes (trained critics and
 finished episodes are kept). Prints one line per step and a summary table at the end.
@@ -24,6 +24,9 @@ from pathlib import Path
 
 WB = str(Path(sys.executable).with_name("workbench"))
 TASK, MAX_STEPS, LAYOUTS, SEED_START = "nav-open-pick-nav-place", 2700, 47, 200_000_000
+#: One critic sample a chunk (the cpu preset's stride is 4): half the next contexts, so the K = 16
+#: candidates take ~26 min here instead of ~52 (the record mode samples ~20 % slower than native).
+STRIDE = ("--stride", "8")
 
 
 def sh(*args: str) -> None:
@@ -59,6 +62,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--base", type=Path, default=Path("runs/verify"))
+    ap.add_argument("--cells", type=int, default=6, help="evaluate only the first N cells (single first)")
     args = ap.parse_args()
     base, chunk, neg = args.base, Path("runs/chunk"), Path("runs/chunk-neg")
     if not (base / "policy" / "LATEST").is_file() or not (base / "demos").is_dir():
@@ -66,11 +70,11 @@ def main() -> None:
     t0 = time.time()
     agent_folder(base, chunk)
     if not critic_done(chunk):
-        sh(WB, "train-critic", "--run-dir", str(chunk), "--scale", "cpu", "--resume", "--no-progress")
+        sh(WB, "train-critic", "--run-dir", str(chunk), "--scale", "cpu", "--resume", "--no-progress", *STRIDE)
     agent_folder(base, neg)
     adopt_candidates(chunk, neg)
     if not critic_done(neg):
-        sh(WB, "train-critic", "--run-dir", str(neg), "--scale", "cpu", "--resume", "--no-progress",
+        sh(WB, "train-critic", "--run-dir", str(neg), "--scale", "cpu", "--resume", "--no-progress", *STRIDE,
            "--negatives", "noise", "gripper", "truncate")
     print(f"[{(time.time() - t0) / 60:.1f} min] critics trained", flush=True)
     heldout = base / "critic-report" / "heldout"
@@ -81,8 +85,8 @@ def main() -> None:
     common = ["--task", TASK, "--seeds", "1", "--episodes", str(args.episodes), "--episode-seed-start",
               str(SEED_START), "--max-steps", str(MAX_STEPS), "--num-layouts", str(LAYOUTS), "--workers", "2",
               "--no-progress"]
-    cells = [(base, "single", None), (base, "ours", 1.0), (chunk, "ours", 1.0), (neg, "ours", 1.0), (neg, "ours", 0.0),
-             (chunk, "ours", 0.0)]
+    cells = [(base, "single", None), (chunk, "ours", 1.0), (neg, "ours", 1.0), (base, "ours", 1.0), (neg, "ours", 0.0),
+             (chunk, "ours", 0.0)][: args.cells]
     for run, method, pessimism in cells:
         extra = [] if pessimism is None else ["--pessimism", str(pessimism), "--name", f"ours-p{pessimism:g}"]
         sh(WB, "eval", "--run-dir", str(run), "--method", method, *common, *extra)
