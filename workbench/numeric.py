@@ -168,11 +168,10 @@ def _models(actor) -> dict[str, Any]:
     from torch import nn
 
     found: dict[str, Any] = {}
-    holders = [("", actor)] + ([("", actor.agent)] if hasattr(actor, "agent") else [])
-    for prefix, holder in holders:
+    for holder in [actor] + ([actor.agent] if hasattr(actor, "agent") else []):
         for name, value in vars(holder).items():
             if isinstance(value, nn.Module):
-                found[prefix + name] = value
+                found[name] = value
             elif isinstance(value, dict):
                 found.update({f"{name}.{k}": v for k, v in value.items() if isinstance(v, nn.Module)})
     return dict(sorted(found.items()))
