@@ -8,11 +8,8 @@ cells do on any machine), but the policy's and the critic's math follows
 * the CPU's code path: MKL, ATen's vectorised kernels and oneDNN's convolutions each dispatch to
   AVX2 or AVX-512 by what the CPU has.
 
-Measured on a 2-core AMD EPYC with AVX-512 (the policy's K = 16 sample and the critic's Q, hashed;
-docs/findings.md, "Numeric mode"): native bits differ between 1 and 2 torch threads, and
-``MKL_CBWR=AVX2``, ``MKL_CBWR=COMPATIBLE``, ``ATEN_CPU_CAPABILITY=avx2`` and
-``ONEDNN_MAX_CPU_ISA=AVX2`` each change the bits. With all three pinned to AVX2 the bits are the
-same at 1 and 2 threads.
+Each of these changes the bits on its own, and the thread count does too (docs/findings.md,
+"Numeric mode", has the measurements).
 
 The ``record`` mode (the default; ``WORKBENCH_NUMERIC=native`` turns it off):
 

@@ -24,8 +24,8 @@ from pathlib import Path
 
 WB = str(Path(sys.executable).with_name("workbench"))
 TASK, MAX_STEPS, LAYOUTS, SEED_START = "nav-open-pick-nav-place", 2700, 47, 200_000_000
-#: One critic sample a chunk (the cpu preset's stride is 4): half the next contexts, so the K = 16
-#: candidates take ~26 min here instead of ~52 (the record mode samples ~20 % slower than native).
+#: One critic sample a chunk (the cpu preset's stride is 4): half the next contexts whose K = 16
+#: candidates are sampled (their cost: results/cpu/critic/README.md).
 STRIDE = ("--stride", "8")
 
 
