@@ -80,3 +80,47 @@ def test_skills_experiment_killed_mid_table_resumes_to_the_uninterrupted_table(t
     assert all(after[k] == v for k, v in done_before.items()) and after == _records(whole)
     table = lambda run: json.loads((run / "tables" / "skills.json").read_text())["cells"]  # noqa: E731
     assert table(killed) == table(whole)
+
+
+ROLLOUTS = ["rollouts", "--envs", "place", "--episodes", "4", "--max-steps", "24", "--no-progress"]
+
+
+def _rollout_episodes(run: Path) -> dict[str, dict]:
+    """Every finished rollout episode's arrays, its record without the wall time."""
+    from workbench.runners.explore import read_episode
+
+    out = {}
+    for p in sorted((run / "rollouts" / "episodes").glob("*.npz")):
+        d = read_episode(p)
+        d["record"] = {k: v for k, v in d["record"].items() if k != "wall_s"}
+        out[p.name] = {k: (v.tobytes() if hasattr(v, "tobytes") else v) for k, v in d.items()}
+    return out
+
+
+def test_rollouts_killed_mid_run_resume_without_losing_or_duplicating_a_decision(tmp_path):
+    from eval_fixtures import make_tiny_run
+
+    cli = [sys.executable, "-m", "workbench.cli"]
+    whole, killed = make_tiny_run(tmp_path / "whole", ("uncertainty",)), make_tiny_run(tmp_path / "killed", ("uncertainty",))
+    subprocess.run(cli + ROLLOUTS + ["--run-dir", str(whole)], check=True, capture_output=True, timeout=600)
+    kill_after = random.Random(40).randint(1, 2)
+    proc = subprocess.Popen(cli + ROLLOUTS + ["--workers", "2", "--run-dir", str(killed)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline, workers = time.time() + 600, set()
+    while time.time() < deadline and proc.poll() is None:
+        workers |= child_pids(proc.pid)
+        if len(list((killed / "rollouts" / "episodes").glob("*.npz"))) >= kill_after:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the rollouts finished before the kill point"
+    done_before = _rollout_episodes(killed)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    time.sleep(3)
+    assert [w for w in workers if pid_running(w)] == [], "pool workers outlived their parent"
+    subprocess.run(cli + ROLLOUTS + ["--workers", "2", "--run-dir", str(killed), "--resume"], check=True,
+                   capture_output=True, timeout=600)
+    after = _rollout_episodes(killed)
+    assert all(after[k] == v for k, v in done_before.items())  # nothing recorded before the kill was lost
+    assert after == _rollout_episodes(whole)  # and none duplicated or changed: the uninterrupted rollouts
+    assert not list((killed / "rollouts" / "episodes").glob("*.tmp*"))

@@ -26,6 +26,7 @@ VERBS = {
     "archive": ("archive", "ArchiveArgs"),
     "restore": ("restore", "RestoreArgs"),
     "critic-report": ("critic_report", "CriticReportArgs"),
+    "rollouts": ("rollouts", "RolloutsArgs"),
 }
 
 

@@ -305,7 +305,8 @@ def _with_fingerprint(actor_info: dict, actor, eval_dir: Path) -> dict:
 def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = False, device: str = "cpu",
                     num_candidates: int = 16, execute_horizon: int | None = None, grasp_mode: str = "magic",
                     progress: bool = True, policy_run_dir: Path | None = None, env=None, workers: int = 1,
-                    only: list[tuple[int, int]] | None = None, pessimism: float | None = None) -> dict | None:
+                    only: list[tuple[int, int]] | None = None, pessimism: float | None = None,
+                    critic_step: int | None = None) -> dict | None:
     """Build the actor of ``spec.method`` from ``policy_run_dir`` (default ``run_dir``) and run
     :func:`workbench.evaluation.evaluate` with records under ``run_dir/eval/<name>``; with
     ``workers`` > 1 the missing episodes first run in that many processes (see :func:`_parallel`)."""
@@ -319,10 +320,11 @@ def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = 
     if workers > 1 and only is None and env is None and not video:
         _parallel(spec, run_dir, workers, progress, dict(device=device, num_candidates=num_candidates,
                                                           execute_horizon=execute_horizon, grasp_mode=grasp_mode,
-                                                          policy_run_dir=policy_run_dir, pessimism=pessimism))
+                                                          policy_run_dir=policy_run_dir, pessimism=pessimism,
+                                                          critic_step=critic_step))
     set_torch_threads(device)
     opts = ActorOptions(num_candidates=num_candidates, execute_horizon=execute_horizon, device=device,
-                        pessimism=pessimism)
+                        pessimism=pessimism, critic_step=critic_step)
     src = Path(policy_run_dir or run_dir)
 
     def make_actor():
@@ -337,7 +339,7 @@ def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = 
     from workbench import threads
 
     info = {"policy_run_dir": str(src), "num_candidates": num_candidates, "execute_horizon": execute_horizon,
-            "pessimism": pessimism,
+            "pessimism": pessimism, **({"critic_step": critic_step} if critic_step is not None else {}),
             # the rule select_candidate applies with a critic (the bound argmax alone before the eleventh skills run)
             "critic_rule": "bound argmax over candidate 0 when sure" if pessimism > 0 else "argmax Q",
             "grasp_mode": grasp_mode, "device": device, "threads": threads.as_dict()}

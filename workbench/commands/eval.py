@@ -55,6 +55,9 @@ class EvalArgs:
     """The critic ranks the K candidates by mean - PESSIMISM x std of its MC-dropout Q and replaces
     the policy's own sample (candidate 0) only where that bound clears the sample's mean + PESSIMISM
     x std (default 1; 0: the paper's argmax of the deterministic Q). Use --name to keep the cells apart."""
+    critic_step: Optional[int] = None
+    """Checkpoint step of the critic to decide with (default: its newest; after `train-critic --refit`
+    the last planning iteration's step is the offline critic). Use --name to keep the cells apart."""
     workers: int = 1
     """Processes running episodes in parallel (one torch thread each); all seeds of an episode
     index go to the same worker, so deterministic methods still copy seed 0's record."""
@@ -78,6 +81,7 @@ def run(args: EvalArgs) -> None:
                         ("--num-candidates", args.num_candidates), ("--execute-horizon", args.execute_horizon)):
         check_positive(flag, value)
     check_positive("--episode-seed-start", args.episode_seed_start, 0)
+    check_positive("--critic-step", args.critic_step, 0)
     if args.pessimism is not None and not args.pessimism >= 0:
         raise ValueError(f"--pessimism must be >= 0 (standard deviations), got {args.pessimism}")
     check_run_dir(args.run_dir)
@@ -98,7 +102,7 @@ def run(args: EvalArgs) -> None:
     results = evaluate_method(spec, args.run_dir, out=args.out, video=args.video, device=args.device,
                               num_candidates=args.num_candidates, execute_horizon=args.execute_horizon,
                               grasp_mode=args.grasp_mode, progress=args.progress, workers=args.workers,
-                              pessimism=args.pessimism)
+                              pessimism=args.pessimism, critic_step=args.critic_step)
     print(f"{spec.name}: success {results['success_rate_mean']:.1f} ± {results['success_rate_std']:.1f} % "
           f"over {len(spec.seeds)} seeds x {spec.episodes} episodes -> "
           f"{args.out or RunPaths(args.run_dir).eval_cell(spec.name) / 'results.json'}")

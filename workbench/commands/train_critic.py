@@ -39,6 +39,18 @@ class TrainCriticArgs:
     """Continue an interrupted run in the same folder (finished iterations are kept)."""
     progress: bool = True
     """Show tqdm progress bars."""
+    refit: bool = False
+    """Instead of planning: refit the finished critic on its demos plus the agent's own rollouts
+    (``workbench rollouts``) with Monte-Carlo returns, saved as its next checkpoint
+    (workbench/models/critic/refit.py)."""
+    rollouts: Path | None = None
+    """Rollout folder of ``--refit`` (default <run>/rollouts); refused when another policy made it."""
+    refit_epochs: int = 3
+    """Passes of ``--refit`` over the rollout decisions."""
+    rollout_fraction: float = 0.5
+    """Share of every ``--refit`` batch taken from the rollout decisions."""
+    pushdown_weight: float = 0.0
+    """``--refit``: weight of the push-down of an unexecuted candidate to the decision's Monte-Carlo return."""
 
 
 def run(args: TrainCriticArgs) -> None:
@@ -47,6 +59,15 @@ def run(args: TrainCriticArgs) -> None:
     from workbench.models.critic_run import train_run_critic
 
     check_run_dir(args.run_dir)
+    if args.refit:
+        from workbench.models.critic.refit import RefitConfig, refit_critic
+        from workbench.runners.explore import rollouts_dir
+
+        config = RefitConfig(epochs=args.refit_epochs, rollout_fraction=args.rollout_fraction,
+                             pushdown_weight=args.pushdown_weight)
+        refit_critic(args.run_dir, args.rollouts or rollouts_dir(args.run_dir), args.aggregation, config, args.device,
+                     args.progress)
+        return
     with FlagErrors(TrainCriticArgs, CriticOverrides, "CriticConfig"):
         train_run_critic(Path(args.run_dir), args.scale, args.aggregation, args.device, resume=args.resume,
                          progress=args.progress, overrides=args.overrides)

@@ -40,6 +40,8 @@ class ActorOptions:
     integration_steps: int | None = None
     device: str = "cpu"
     pessimism: float = DEFAULT_PESSIMISM
+    critic_step: int | None = None
+    """The critic's checkpoint step (None: its newest)."""
 
 
 def load_policy(run_dir: Path, device: str):
@@ -48,13 +50,21 @@ def load_policy(run_dir: Path, device: str):
     return FlowMatchingPolicy.from_checkpoint(Path(run_dir), device)
 
 
-def load_critic(run_dir: Path, aggregation: str, device: str):
+def load_critic(run_dir: Path, aggregation: str, device: str, step: int | None = None):
+    """The run's ``aggregation`` critic: its newest checkpoint, or the one of ``step``."""
+    from workbench.models.checkpoint import step_folders
     from workbench.models.critic import Critic
+    from workbench.models.critic.model import CHECKPOINT_SUBDIR
 
     path = RunPaths(run_dir).critic(aggregation)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no critic (run `workbench train-critic --run-dir {run_dir} "
                                 f"--aggregation {aggregation}` first)")
+    if step is not None:
+        steps = {int(p.name.split("-")[-1]): p for p in step_folders(path / CHECKPOINT_SUBDIR)}
+        if step not in steps:
+            raise ValueError(f"--critic-step {step}: {path / CHECKPOINT_SUBDIR} has steps {sorted(steps)}")
+        path = steps[step]
     return Critic.from_checkpoint(path, device)
 
 
@@ -73,7 +83,7 @@ def build_actor(method: str, run_dir: Path, task: str, opts: ActorOptions | None
     if method in AGENT_METHODS:
         _, aggregation, _ = AGENT_METHODS[method]
         policy = load_policy(run_dir, opts.device)
-        critic = load_critic(run_dir, aggregation, opts.device) if aggregation else None
+        critic = load_critic(run_dir, aggregation, opts.device, opts.critic_step) if aggregation else None
         return agent_actor(method, policy, critic, opts)
     if method == "oracle-expert":
         from workbench.runners.oracle import OracleExpertActor

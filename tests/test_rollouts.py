@@ -1,0 +1,125 @@
+"""The agent's own rollouts and the critic's refit on them (workbench/runners/explore.py,
+workbench/models/critic/refit.py), on a tiny run in the real envs (short episodes, seconds)."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from eval_fixtures import make_tiny_run, synthetic_episodes
+from workbench.data.demos import write_episodes
+from workbench.models.critic.refit import mc_returns
+from workbench.runners.explore import read_episode, read_rollouts
+
+TRAJ = "demos/trajectory.depth.pd_joint_delta_pos.physx_cpu.h5"
+ROLLOUTS = ["rollouts", "--envs", "place", "nav-place", "--episodes", "2", "--max-steps", "24", "--no-progress"]
+
+
+def cli(*args: str, timeout: int = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "workbench.cli", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def errors(out: subprocess.CompletedProcess) -> list[str]:
+    return [line for line in out.stderr.splitlines() if not line.startswith("threads:")]
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """A tiny run with demos and a critic trained by one planning iteration, and its rollouts."""
+    from workbench.models.critic import CriticConfig
+    from workbench.models.policy import FlowMatchingPolicy
+    from workbench.models.train_critic import train_critic
+
+    run = make_tiny_run(tmp_path_factory.mktemp("run"), aggregations=())
+    eps = synthetic_episodes(n=4, length=24)
+    write_episodes(run / TRAJ, eps)
+    cfg = CriticConfig(depth_shape=(16, 16), cnn_channels=(8, 8), d_model=16, hidden_dim=32, num_candidates=4,
+                       mc_passes=4, iterations=1, epochs_per_iteration=1, batch_size=32, value_batch_size=32, stride=4)
+    train_critic(eps, FlowMatchingPolicy.from_checkpoint(run), cfg, run / "critic-uncertainty", progress=False)
+    out = cli(*ROLLOUTS, "--run-dir", str(run))
+    assert out.returncode == 0, out.stderr[-2000:]
+    return run
+
+
+def test_every_decision_executes_the_policy_sample_or_the_critic_pick(run):
+    eps = read_rollouts(run / "rollouts")
+    assert sorted(e.env for e in eps) == ["nav-place", "nav-place", "place", "place"]
+    for e in eps:
+        a = e.arrays
+        d = len(a["t"])
+        assert d == 3 and list(a["t"]) == [0, 8, 16] and e.steps == 24  # H = 8, a decision every chunk
+        assert a["candidates"].shape == (d, 16, 8, 10) and a["scores"].shape == (d, 16)
+        assert np.array_equal(a["critic_pick"], a["scores"].argmax(1))
+        assert np.array_equal(a["chosen"], np.where(a["explored"], a["critic_pick"], 0))
+        assert a["ctx__head_depth"].shape == (d, 2, 16, 16) and a["ctx__head_depth"].dtype == np.float16
+    summary = json.loads((run / "rollouts" / "summary.json").read_text())
+    assert summary["episodes"] == 4 and summary["decisions"] == 12
+
+
+def test_a_resume_keeps_every_episode_and_adds_none(run):
+    files = sorted((run / "rollouts" / "episodes").glob("*.npz"))
+    before = {p.name: p.read_bytes() for p in files}
+    out = cli(*ROLLOUTS, "--run-dir", str(run), "--resume")
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert {p.name: p.read_bytes() for p in sorted((run / "rollouts" / "episodes").glob("*.npz"))} == before
+    again = cli(*ROLLOUTS, "--run-dir", str(run))  # without --resume: refused, nothing touched
+    assert again.returncode == 2 and len(errors(again)) == 1 and "--resume" in errors(again)[0]
+
+
+def test_monte_carlo_returns_follow_the_outcome():
+    a = {"t": np.array([0, 8, 16]), "terminal_value": np.float32(0.5)}
+    g = 0.99
+    assert np.allclose(mc_returns(a, 24, True, True, g), g ** np.array([23, 15, 7]))
+    assert np.allclose(mc_returns(a, 24, True, False, g), 0.5 * g ** np.array([24, 16, 8]))
+    assert np.all(mc_returns({"t": a["t"]}, 24, False, False, g) == 0)
+    assert np.all(mc_returns(a, 24, False, True, g) == 0)  # a failed task earns nothing
+
+
+def test_the_refit_adds_a_checkpoint_and_keeps_the_offline_critic(run, tmp_path):
+    import shutil
+
+    from workbench.models.critic import Critic
+
+    work = tmp_path / "run"
+    shutil.copytree(run, work, symlinks=True)
+    out = cli("train-critic", "--run-dir", str(work), "--refit", "--no-progress", "--refit-epochs", "1",
+              "--pushdown-weight", "1")
+    assert out.returncode == 0, out.stderr[-2000:]
+    refit = Critic.from_checkpoint(work / "critic-uncertainty")
+    assert refit.checkpoint_step == 2 and refit.config.extra["refit"]["decisions"] == 12
+    offline = Critic.from_checkpoint(work / "critic-uncertainty" / "checkpoints" / "step-00000001")
+    assert "refit" not in offline.config.extra
+    again = cli("train-critic", "--run-dir", str(work), "--refit", "--no-progress")
+    assert again.returncode == 2 and "already a refit" in errors(again)[0]
+
+
+def test_rollouts_of_another_policy_are_refused_naming_both(run, tmp_path):
+    import shutil
+
+    import torch
+
+    from workbench.models.policy import FlowMatchingPolicy, save_policy_checkpoint
+
+    work = tmp_path / "run"
+    shutil.copytree(run, work, symlinks=True)
+    policy = FlowMatchingPolicy.from_checkpoint(work / "policy")
+    with torch.no_grad():
+        next(policy.parameters()).add_(0.01)
+    save_policy_checkpoint(work / "policy", policy, step=99)  # the run's policy trained on
+    out = cli("train-critic", "--run-dir", str(work), "--refit", "--no-progress")
+    assert out.returncode == 2 and len(errors(out)) == 1
+    line = errors(out)[0]
+    assert "step-00000005" in line and "step-00000099" in line and "rollouts" in line
+    resumed = cli(*ROLLOUTS, "--run-dir", str(work), "--resume")
+    assert resumed.returncode == 2 and "step-00000099" in errors(resumed)[0]
+
+
+def test_an_episode_file_is_whole_or_absent(run, tmp_path):
+    path = next((run / "rollouts" / "episodes").glob("*.npz"))
+    torn = tmp_path / path.name
+    torn.write_bytes(path.read_bytes()[: 200])
+    assert read_episode(torn) is None and read_episode(path) is not None

@@ -1,0 +1,207 @@
+"""Refit a trained critic on demos plus the agent's own rollouts, with Monte-Carlo returns.
+
+The policy stays frozen; the critic of ``<run>/critic-<aggregation>`` is trained further on
+
+* the demo samples with the return targets of its last planning iteration (and its graded
+  negatives, when it was trained with them), so that what in-sample planning learned stays;
+* every executed chunk of the rollouts (:mod:`workbench.runners.explore`) with its Monte-Carlo
+  return from the real outcome: ``gamma^(T-1-t)`` where the episode earned the task reward at its
+  last step T-1 (a task, or the place sub-task), ``gamma^(T-t) * V_T`` where a sub-task without
+  the task reward succeeded (V_T: the critic's uncertainty-weighted value at its end, recorded
+  with the episode), 0 where the episode failed (per control step, the critic's ``step_gamma``);
+* optionally (``pushdown_weight`` > 0, Cal-QL's conservative term) one chunk the decision did not
+  execute, pushed down to no more than the decision's Monte-Carlo return: a candidate nobody
+  tried is not worth more than what the agent got from there.
+
+Each step draws ``batch_size`` samples, ``rollout_fraction`` of them rollout decisions. The result
+is saved as one more checkpoint of the same critic folder (step = the last planning iteration + 1,
+``extra.refit`` says from which rollouts), so the offline critic stays loadable at its own step
+and every reader of the folder (eval, the page) takes the refit one as the newest.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+from tqdm.auto import tqdm
+
+
+@dataclass
+class RefitConfig:
+    epochs: int = 3
+    """Passes over the rollout decisions."""
+    rollout_fraction: float = 0.5
+    """Share of every batch drawn from the rollout decisions (the rest: demo samples)."""
+    pushdown_weight: float = 0.0
+    """Weight of the push-down of one unexecuted candidate to the decision's Monte-Carlo return."""
+    lr: float = 1e-4
+    batch_size: int = 256
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1:
+            raise ValueError(f"--refit-epochs must be >= 1, got {self.epochs}")
+        if not 0.0 < self.rollout_fraction < 1.0:
+            raise ValueError(f"--rollout-fraction must be in (0, 1), got {self.rollout_fraction}")
+        if self.pushdown_weight < 0:
+            raise ValueError(f"--pushdown-weight must be >= 0, got {self.pushdown_weight}")
+
+
+def mc_returns(arrays: dict, steps: int, success: bool, rewarded: bool, step_gamma: float) -> np.ndarray:
+    """(D,) Monte-Carlo return of every decision of one rollout episode (the module docstring);
+    ``rewarded``: the episode's success is the task reward (a task, or the place sub-task)."""
+    t = arrays["t"].astype(np.float64)
+    if success and rewarded:
+        return (step_gamma ** (steps - 1 - t)).astype(np.float32)
+    if success and "terminal_value" in arrays:
+        return (step_gamma ** (steps - t) * max(float(arrays["terminal_value"]), 0.0)).astype(np.float32)
+    return np.zeros(len(t), np.float32)
+
+
+@dataclass
+class RolloutSamples:
+    context: dict[str, np.ndarray]  # {key: (N, C, ...)}
+    candidates: np.ndarray  # (N, K, H, 10) float16
+    chosen: np.ndarray  # (N,)
+    returns: np.ndarray  # (N,) Monte-Carlo return of the executed chunk
+    env: np.ndarray  # (N,) env name of each decision
+    episode: np.ndarray  # (N,) rollout episode number
+    success: np.ndarray  # (N,) bool: the episode succeeded
+    scores: np.ndarray  # (N, K) the exploring critic's Q at recording time
+    overrode: np.ndarray  # (N,) bool: the critic's pick was executed over the policy's sample
+
+    def __len__(self) -> int:
+        return len(self.returns)
+
+    @property
+    def executed(self) -> np.ndarray:
+        return self.candidates[np.arange(len(self)), self.chosen].astype(np.float32)
+
+
+def rollout_samples(episodes: Sequence, keys: Sequence[str], step_gamma: float) -> RolloutSamples:
+    """Every decision of ``episodes`` (:func:`workbench.runners.explore.read_rollouts`) as one set."""
+    eps = [ep for ep in episodes if len(ep.arrays.get("t", ())) > 0]
+    if not eps:
+        raise ValueError("rollouts: no recorded decision")
+    missing = [k for k in keys if f"ctx__{k}" not in eps[0].arrays]
+    if missing:
+        raise ValueError(f"rollouts: the recorded contexts lack {missing} (recorded with another critic's keys)")
+    cat = np.concatenate
+    n = [len(ep.arrays["t"]) for ep in eps]
+    return RolloutSamples(
+        context={k: cat([ep.arrays[f"ctx__{k}"] for ep in eps]) for k in keys},
+        candidates=cat([ep.arrays["candidates"] for ep in eps]),
+        chosen=cat([ep.arrays["chosen"] for ep in eps]).astype(np.int64),
+        returns=cat([mc_returns(ep.arrays, ep.steps, ep.success, ep.rewarded, step_gamma) for ep in eps]),
+        env=np.repeat(np.array([ep.env for ep in eps]), n),
+        episode=np.repeat(np.arange(len(eps)), n),
+        success=np.repeat(np.array([ep.success for ep in eps]), n),
+        scores=cat([ep.arrays["scores"] for ep in eps]),
+        overrode=cat([ep.arrays["chosen"] != 0 for ep in eps]))
+
+
+def _demo_targets(critic_dir: Path, episodes, index) -> np.ndarray:
+    """The last planning iteration's return target of every demo sample, in ``index`` order."""
+    from workbench.models.train_critic import finished_iterations, read_returns, returns_path
+
+    done = finished_iterations(critic_dir)
+    if not done:
+        raise ValueError(f"{critic_dir}: no finished planning iteration to refit from")
+    _, per_episode = read_returns(returns_path(critic_dir, done[-1]))
+    out = []
+    for e, ep in enumerate(episodes):
+        r = per_episode.get(ep.episode_id)
+        t = index.t[index.episode == e]
+        if r is None or len(r.t) != len(t) or not np.array_equal(r.t, t):
+            raise ValueError(f"{returns_path(critic_dir, done[-1])}: its samples of demo {ep.episode_id} do not match "
+                             "the demos (collected again since the critic was trained?)")
+        out.append(r.returns)
+    return np.concatenate(out)
+
+
+def refit_critic(run_dir: Path | str, rollouts: Path | str, aggregation: str = "uncertainty",
+                 config: RefitConfig | None = None, device: str = "cpu", progress: bool = True):
+    """Refit ``<run>/critic-<aggregation>`` on its demos and the rollouts in ``rollouts`` (module
+    docstring); returns the refit critic (saved as the folder's newest checkpoint)."""
+    from workbench import numeric
+    from workbench.data.demos import find_trajectory, load_episodes
+    from workbench.data.samples import build_sample_index
+    from workbench.models.critic.model import Critic
+    from workbench.models.planning import gather_chunks, gather_contexts, to_device
+    from workbench.models.train_critic import _loss_with_negatives, _seed, checkpoint_root, output_dir
+    from workbench.runners.explore import check_same_policy, read_rollouts
+
+    numeric.configure_torch("training")
+    config = config or RefitConfig()
+    run_dir, rollouts = Path(run_dir), Path(rollouts)
+    manifest = check_same_policy(rollouts, run_dir)
+    critic_dir = output_dir(run_dir, aggregation)
+    base = Critic.from_checkpoint(critic_dir, device)
+    if base.config.extra.get("refit"):
+        raise ValueError(f"{critic_dir}: its newest checkpoint is already a refit (step {base.checkpoint_step}); "
+                         "refit from a folder whose newest checkpoint is the offline critic")
+    cfg = base.config
+    keys = tuple(cfg.state_keys) + tuple(cfg.depth_keys)
+    episodes = load_episodes(find_trajectory(run_dir), depth_shape=cfg.depth_shape if cfg.depth_keys else None)
+    index = build_sample_index(episodes, context=cfg.context, horizon=cfg.horizon, stride=cfg.stride,
+                               gamma=cfg.step_gamma)
+    demo_returns = _demo_targets(critic_dir, episodes, index)
+    roll = rollout_samples(read_rollouts(rollouts), keys, cfg.step_gamma)
+
+    critic = base
+    rng = np.random.default_rng(_seed(config.seed, 11))
+    torch.manual_seed(_seed(config.seed, 12))
+    negatives = torch.Generator().manual_seed(_seed(config.seed, 13))
+    opt = torch.optim.AdamW(critic.parameters(), lr=config.lr, weight_decay=cfg.weight_decay, foreach=True)
+    mean, std = float(critic.return_mean), float(critic.return_std)
+    n_roll = max(1, int(round(config.batch_size * config.rollout_fraction)))
+    n_demo = config.batch_size - n_roll
+    steps = config.epochs * -(-len(roll) // n_roll)
+    roll_targets = torch.as_tensor((roll.returns - mean) / std)
+    critic.train()
+    losses = []
+    for step in tqdm(range(steps), desc="critic refit", disable=not progress):
+        rows = rng.integers(len(index), size=n_demo)
+        obs = to_device(gather_contexts(episodes, index.episode[rows], index.t[rows], cfg.context, keys), device)
+        demo = torch.as_tensor(gather_chunks(episodes, index.episode[rows], index.t[rows], cfg.horizon), device=device)
+        demo_r = torch.as_tensor(demo_returns[rows], device=device)
+        if cfg.negatives:
+            loss_demo = _loss_with_negatives(critic, obs, demo, demo_r, mean, std, cfg, negatives)
+        else:
+            loss_demo = F.mse_loss(critic.forward_normalised(obs, demo[:, None])[:, 0], (demo_r - mean) / std)
+        r_rows = rng.integers(len(roll), size=n_roll)
+        r_obs = {k: torch.as_tensor(v[r_rows], dtype=torch.float32, device=device) for k, v in roll.context.items()}
+        executed = torch.as_tensor(roll.candidates[r_rows, roll.chosen[r_rows]], dtype=torch.float32, device=device)
+        target = roll_targets[r_rows].to(device)
+        if config.pushdown_weight > 0:
+            k = roll.candidates.shape[1]
+            other = (roll.chosen[r_rows] + rng.integers(1, k, size=n_roll)) % k  # any candidate but the executed one
+            untried = torch.as_tensor(roll.candidates[r_rows, other], dtype=torch.float32, device=device)
+            pred = critic.forward_normalised(r_obs, torch.stack([executed, untried], 1))
+            loss_roll = F.mse_loss(pred[:, 0], target) + config.pushdown_weight * F.relu(pred[:, 1] - target).mean()
+        else:
+            loss_roll = F.mse_loss(critic.forward_normalised(r_obs, executed[:, None])[:, 0], target)
+        loss = loss_demo + loss_roll
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(critic.parameters(), 1.0)
+        opt.step()
+        losses.append(loss.item())
+    critic.eval()
+    refit = {"rollouts": str(rollouts), "rollout_critic": manifest.get("critic"), "decisions": len(roll),
+             "episodes": int(roll.episode.max()) + 1, "base_step": base.checkpoint_step, "config": asdict(config)}
+    critic.config.extra = {**cfg.extra, "refit": refit}
+    step = base.checkpoint_step + 1
+    critic.save(checkpoint_root(critic_dir), step, {"refit": refit, "last_loss": float(np.mean(losses[-20:]))})
+    print(f"critic refit: {len(roll)} rollout decisions of {refit['episodes']} episodes "
+          f"(mean Monte-Carlo return {roll.returns.mean():.3f}) and {len(index)} demo samples, {steps} steps; "
+          f"saved as step {step} of {critic_dir} (the offline critic stays at step {base.checkpoint_step})")
+    return critic
+
+
+__all__ = ["RefitConfig", "RolloutSamples", "mc_returns", "refit_critic", "rollout_samples"]

@@ -1,0 +1,382 @@
+"""The agent's own rollouts, recorded for the critic: decisions, candidates, executed chunk, outcome.
+
+Why: trained on successful demonstrations alone, the critic has never seen a chunk that fails, so
+its ranking of one mode's K samples is extrapolation (docs/findings.md, "Critic report"; its
+overrides at the place released the object off target). Here the current agent (the run's policy
+and critic) runs in the training layouts, in the six sub-task envs and the three task envs, never
+on evaluation seeds, and every decision is written down with what followed it, so that the critic
+can be refit on real outcomes (:mod:`workbench.models.critic.refit`) while the policy stays frozen.
+
+Exploration: at each decision the agent samples K candidates and scores them with the critic;
+with probability ``explore`` it executes the critic's argmax, otherwise candidate 0 (the policy's
+own sample, what ``single`` executes). The K samples are i.i.d. draws of the policy, so a
+uniform pick would add nothing over candidate 0; the critic's argmax is what an override executes,
+so its real outcomes are what the critic must learn (the chunks it overrates, V-GPS's "exploited"
+actions).
+
+Layout (``<run>/rollouts/``)::
+
+    manifest.json                       the policy and critic the rollouts come from, the settings
+    episodes/<env>_ep<j>.npz            one finished episode (temp file + rename: a kill loses only
+                                        the episodes in flight, a resume duplicates none)
+
+An episode file holds, for its D decisions: ``t`` (D,) decision step, ``chosen`` (D,) executed
+candidate, ``critic_pick`` (D,) the critic's argmax, ``explored`` (D,) whether the argmax was
+executed by the exploration coin, ``scores`` (D, K) the critic's deterministic Q,
+``candidates`` (D, K, H, 10) float16, ``ctx__<key>`` (D, C, ...) the context of the critic's keys
+(depth float16); for a successful sub-task that carries no task reward (every mode but place) the
+terminal context ``terminal__<key>`` (C, ...) and ``terminal_value`` (the critic's
+uncertainty-weighted V over K policy candidates there, the bootstrap of the Monte-Carlo return);
+and ``record``: the episode record as JSON (:class:`~workbench.runners.rollout.EpisodeRecord`
+plus ``env``, ``rewarded``).
+
+Seeds: episode ``j`` of env number ``i`` (in :data:`ROLLOUT_ENVS` order) has episode seed
+``ROLLOUT_EPISODE_SEED_START + i * SEED_BLOCK + j`` and layout ``j % num_layouts`` (the run's
+training layouts); the block starts at 300,000,000, above the evaluation (100,000,000) and the
+development (200,000,000) blocks.
+"""
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from workbench.runners.agent import ChunkAgent
+from workbench.runners.rollout import AgentActor, run_episode
+from workbench.vocabulary import MODES, SEED_BLOCK, TASKS
+
+#: Where the rollouts' episode seeds start (disjoint from demos, evaluation and development blocks).
+ROLLOUT_EPISODE_SEED_START = 300_000_000
+#: The envs rollouts run in: the six sub-task envs, then the three tasks.
+ROLLOUT_ENVS: tuple[str, ...] = MODES + TASKS
+#: The sub-task whose success is the task reward (the others bootstrap at their end).
+REWARDED_MODES = ("place",)
+#: Episodes per env and the envs of each scale (``cpu``: measured in results/cpu/critic/README.md).
+ROLLOUT_SCALES = {"smoke": dict(episodes=1, envs=("place", "nav-place"), max_steps=120),
+                  "cpu": dict(episodes=24, envs=ROLLOUT_ENVS, max_steps=None),
+                  "paper": dict(episodes=100, envs=ROLLOUT_ENVS, max_steps=None)}
+
+
+@dataclass
+class RolloutConfig:
+    """What a rollout collection runs (all of it must match for a resume)."""
+
+    envs: tuple[str, ...] = ROLLOUT_ENVS
+    episodes: int = 24
+    """Episodes per env."""
+    explore: float = 0.5
+    """Probability that a decision executes the critic's argmax instead of the policy's own sample."""
+    num_candidates: int = 16
+    episode_seed_start: int = ROLLOUT_EPISODE_SEED_START
+    num_layouts: int = 47
+    """Training layouts the episodes cycle through (the run's, when it says)."""
+    max_steps: int | None = None
+    """Step limit of every episode; None: a mode's sub-task limit, a task's table limit."""
+    seed: int = 0
+    """Seeds the agent's noise and the exploration coin (with the episode)."""
+
+    def __post_init__(self) -> None:
+        self.envs = tuple(self.envs)
+        unknown = [e for e in self.envs if e not in ROLLOUT_ENVS]
+        if unknown or not self.envs:
+            raise ValueError(f"rollout envs must be some of {ROLLOUT_ENVS}, got {list(self.envs)}")
+        if self.episodes < 1:
+            raise ValueError(f"--episodes must be >= 1, got {self.episodes}")
+        if not 0.0 <= self.explore <= 1.0:
+            raise ValueError(f"--explore must be in [0, 1], got {self.explore}")
+        if self.num_candidates < 2:
+            raise ValueError(f"--num-candidates must be >= 2 (the critic picks among them), got {self.num_candidates}")
+
+    def steps_for(self, env: str) -> int:
+        from workbench.evaluation import MODE_MAX_STEPS
+        from workbench.experiments import STEP_LIMITS
+
+        if self.max_steps is not None:
+            return int(self.max_steps)
+        return MODE_MAX_STEPS if env in MODES else STEP_LIMITS[env]
+
+    def episode(self, env: str, j: int) -> tuple[int, int]:
+        """(layout_seed, episode_seed) of episode ``j`` of ``env``."""
+        return j % self.num_layouts, self.episode_seed_start + ROLLOUT_ENVS.index(env) * SEED_BLOCK + j
+
+
+def rollouts_dir(run_dir: Path | str) -> Path:
+    return Path(run_dir) / "rollouts"
+
+
+def episode_file(out_dir: Path, env: str, j: int) -> Path:
+    return Path(out_dir) / "episodes" / f"{env}_ep{j:04d}.npz"
+
+
+def _file_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:16]
+
+
+def model_identity(root: Path) -> dict:
+    """``{"checkpoint": <step folder>, "step": n, "digest": sha256 of its weights}`` of the newest
+    checkpoint under ``root`` (a policy or critic folder)."""
+    from workbench.models.checkpoint import resolve_checkpoint
+
+    ckpt = resolve_checkpoint(root, "checkpoints")
+    weights = ckpt / "model.safetensors"
+    if not weights.is_file():
+        raise FileNotFoundError(f"{weights}: no weights")
+    step = json.loads((ckpt / "config.json").read_text()).get("step")
+    return {"checkpoint": str(ckpt), "step": step, "digest": _file_digest(weights)}
+
+
+def check_same_policy(out_dir: Path, run_dir: Path) -> dict:
+    """The manifest of ``out_dir``; a one-line error naming both checkpoints when its rollouts
+    come from another policy than the run's current one."""
+    manifest_path = Path(out_dir) / "manifest.json"
+    try:
+        manifest = json.loads(manifest_path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{manifest_path}: not a readable rollout manifest ({exc})") from None
+    current = model_identity(Path(run_dir) / "policy")
+    old = manifest.get("policy", {})
+    if old.get("digest") != current["digest"]:
+        raise ValueError(f"{manifest_path}: the rollouts come from the policy {old.get('checkpoint')} (weights "
+                         f"{old.get('digest')}), the run's policy is now {current['checkpoint']} (weights "
+                         f"{current['digest']}); record them again in a new folder")
+    return manifest
+
+
+class ExploringActor(AgentActor):
+    """The chunk agent with the exploration coin of the module docstring, recording every decision."""
+
+    def __init__(self, agent: ChunkAgent, explore: float, keys: Sequence[str], rewarded: bool,
+                 mc_passes: int = 8):
+        super().__init__(agent, name="rollout")
+        self.explore, self.keys, self.rewarded, self.mc_passes = float(explore), tuple(keys), rewarded, mc_passes
+        self.coin = np.random.default_rng(0)
+        self.decisions: list[dict] = []
+
+    def reset(self, env, obs, seed):
+        super().reset(env, obs, seed)
+        self.coin = np.random.default_rng([int(seed), 7])
+        self.decisions = []
+
+    def act(self, env, obs):
+        a = self.agent
+        a.observe(obs)
+        if a.actions_left == 0:
+            decision = a.decide()  # K candidates, the critic's argmax as ``chosen``
+            pick = decision.chosen
+            explored = bool(self.coin.random() < self.explore)
+            if not explored:
+                decision = replace(decision, chosen=0)
+            a.queue(decision)
+            self.decisions.append({"t": a.step, "chosen": decision.chosen, "critic_pick": pick, "explored": explored,
+                                   "scores": decision.scores, "candidates": decision.candidates,
+                                   "context": {k: decision.context[k] for k in self.keys}})
+        return a.pop_action()
+
+    @torch.no_grad()
+    def terminal(self, env) -> tuple[dict[str, np.ndarray], float]:
+        """The context at the episode's end (C copies of the final observation, the padding of an
+        episode start) and the critic's uncertainty-weighted V over K policy candidates there."""
+        from workbench.models.planning import aggregate_value
+        from workbench.obs_spec import obs_to_numpy
+        from workbench.runners.rollout import set_depth_rendering
+
+        a = self.agent
+        set_depth_rendering(env, True) if "depth" in str(getattr(env.unwrapped, "obs_mode", "")) else None
+        last = obs_to_numpy(env.unwrapped.get_obs())
+        context = {k: np.stack([last[k]] * a.context) for k in last}
+        obs = a._torch_context(context)
+        candidates = a.policy.sample(obs, num_samples=a.num_candidates, generator=a.generator)
+        torch.manual_seed(int(torch.randint(2**62, (1,), generator=a.generator)))
+        q, q_mc = a.critic.scores(obs, candidates, passes=self.mc_passes)
+        value = float(aggregate_value(q, q_mc, "uncertainty", variance_eps=a.critic.config.variance_eps)[0])
+        return {k: context[k] for k in self.keys}, value
+
+
+def _pack(actor: ExploringActor, record: dict, terminal: tuple | None) -> dict[str, np.ndarray]:
+    d = actor.decisions
+    arrays = {"t": np.array([x["t"] for x in d], np.int32), "chosen": np.array([x["chosen"] for x in d], np.int16),
+              "critic_pick": np.array([x["critic_pick"] for x in d], np.int16),
+              "explored": np.array([x["explored"] for x in d], bool),
+              "scores": np.stack([x["scores"] for x in d]).astype(np.float32),
+              "candidates": np.stack([x["candidates"] for x in d]).astype(np.float16),
+              "record": np.str_(json.dumps(record))}
+    for k in actor.keys:
+        v = np.stack([x["context"][k] for x in d])
+        arrays[f"ctx__{k}"] = v.astype(np.float16 if v.ndim >= 4 else np.float32)
+    if terminal is not None:
+        context, value = terminal
+        for k, v in context.items():
+            arrays[f"terminal__{k}"] = v.astype(np.float16 if v.ndim >= 3 else np.float32)
+        arrays["terminal_value"] = np.float32(value)
+    return arrays
+
+
+def write_episode(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """One episode file, written to a temporary name and renamed."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    try:
+        tmp.write_bytes(buf.getvalue())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def read_episode(path: Path) -> dict | None:
+    """The arrays of a finished episode file (``record`` parsed), None when unreadable."""
+    import zipfile
+
+    try:
+        with np.load(path) as z:
+            out = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        return None
+    out["record"] = json.loads(str(out["record"]))
+    return out
+
+
+def _run_share(job) -> int:
+    """Episodes ``js`` of one env, in this process (a pool worker or the caller)."""
+    from workbench import numeric
+    from workbench.runners.actors import load_critic, load_policy
+    from workbench.scenes.make import make_env
+
+    run_dir, out_dir, config, env_name, js, device = job
+    numeric.configure_torch("episode", 1)
+    todo = [j for j in js if read_episode(episode_file(out_dir, env_name, j)) is None]
+    if not todo:
+        return 0
+    policy, critic = load_policy(run_dir, device), load_critic(run_dir, "uncertainty", device)
+    agent = ChunkAgent(policy, critic, selector="uncertainty", num_candidates=config.num_candidates, device=device,
+                       pessimism=0.0, seed=config.seed)
+    keys = tuple(critic.config.state_keys) + tuple(critic.config.depth_keys)
+    actor = ExploringActor(agent, config.explore, keys, rewarded=env_name in TASKS + REWARDED_MODES,
+                           mc_passes=critic.config.mc_passes)
+    env = make_env(env_name, layout_seed=config.episode(env_name, todo[0])[0],
+                   obs_mode="depth" if critic.config.depth_keys or policy.config.depth_keys else "state_dict",
+                   depth_resolution=int(policy.config.depth_shape[0]))
+    try:
+        for j in todo:
+            layout, episode_seed = config.episode(env_name, j)
+            rec = run_episode(env, actor, task=env_name, method="rollout", seed=config.seed, episode_index=j,
+                              layout_seed=layout, episode_seed=episode_seed, max_steps=config.steps_for(env_name))
+            terminal = actor.terminal(env) if rec.success and not actor.rewarded else None
+            record = {**rec.to_json(), "env": env_name, "rewarded": bool(rec.success and actor.rewarded)}
+            write_episode(episode_file(out_dir, env_name, j), _pack(actor, record, terminal))
+    finally:
+        env.close()
+    return len(todo)
+
+
+def collect_rollouts(run_dir: Path | str, config: RolloutConfig, out_dir: Path | str | None = None,
+                     device: str = "cpu", workers: int = 1, resume: bool = False, progress: bool = True) -> dict:
+    """Run (or resume) the rollouts of ``config`` with the run's current policy and critic into
+    ``out_dir`` (default ``<run>/rollouts``); returns the summary written to ``summary.json``."""
+    import multiprocessing as mp
+
+    from tqdm.auto import tqdm
+
+    from workbench import threads
+    from workbench.atomic import atomic_write_json
+
+    run_dir = Path(run_dir)
+    out_dir = Path(out_dir) if out_dir is not None else rollouts_dir(run_dir)
+    manifest_path = out_dir / "manifest.json"
+    manifest = {"config": asdict(config), "policy": model_identity(run_dir / "policy"),
+                "critic": model_identity(run_dir / "critic-uncertainty")}
+    if manifest_path.exists():
+        if not resume:
+            raise FileExistsError(f"{out_dir}: rollouts exist; pass --resume to continue them or use another --out")
+        old = check_same_policy(out_dir, run_dir)
+        if old.get("config") != json.loads(json.dumps(manifest["config"])) or old.get("critic") != manifest["critic"]:
+            raise ValueError(f"{manifest_path}: cannot resume, the rollout settings or the critic changed "
+                             "(use a new --out or the old settings)")
+    else:
+        atomic_write_json(manifest_path, manifest)
+    for stale in (out_dir / "episodes").glob("*.tmp*"):  # an episode a kill caught mid-write
+        stale.unlink()
+    t0 = time.time()
+    jobs = [(run_dir, out_dir, config, env, [j], device) for env in config.envs for j in range(config.episodes)
+            if read_episode(episode_file(out_dir, env, j)) is None]
+    # one job a few episodes of one env: an env is built once a job (its scene costs seconds)
+    grouped: dict[str, list[int]] = {}
+    for _, _, _, env, js, _ in jobs:
+        grouped.setdefault(env, []).extend(js)
+    shares = [(run_dir, out_dir, config, env, js[i:i + 4], device) for env, js in grouped.items()
+              for i in range(0, len(js), 4)]
+    total = len(config.envs) * config.episodes
+    with tqdm(total=total, initial=total - len(jobs), desc="rollouts", unit="ep", disable=not progress,
+              dynamic_ncols=True) as bar:
+        n_workers = threads.workers(workers)
+        if n_workers > 1 and len(shares) > 1:
+            with mp.get_context("spawn").Pool(min(n_workers, len(shares)), initializer=threads.apply_in_worker) as pool:
+                for n in pool.imap_unordered(_run_share, shares):
+                    bar.update(n)
+        else:
+            for share in shares:
+                bar.update(_run_share(share))
+    summary = summarize(out_dir)
+    summary["wall_s_this_call"] = round(time.time() - t0, 1)
+    atomic_write_json(out_dir / "summary.json", summary)
+    return summary
+
+
+@dataclass
+class RolloutEpisode:
+    env: str
+    success: bool
+    rewarded: bool
+    steps: int
+    wall_s: float
+    arrays: dict = field(repr=False, default_factory=dict)
+
+
+def read_rollouts(out_dir: Path | str, with_arrays: bool = True) -> list[RolloutEpisode]:
+    """Every finished episode under ``out_dir`` (sorted by file name)."""
+    eps = []
+    for path in sorted((Path(out_dir) / "episodes").glob("*.npz")):
+        d = read_episode(path)
+        if d is None:
+            continue
+        r = d["record"]
+        eps.append(RolloutEpisode(env=r["env"], success=bool(r["success"]), rewarded=bool(r["rewarded"]),
+                                  steps=int(r["steps"]), wall_s=float(r["wall_s"]),
+                                  arrays=d if with_arrays else {}))
+    return eps
+
+
+def summarize(out_dir: Path | str) -> dict:
+    """Per env: episodes, successes, decisions, executed overrides (the critic's pick executed and
+    not candidate 0) and the episodes' compute."""
+    per_env: dict[str, dict] = {}
+    for ep in read_rollouts(out_dir):
+        s = per_env.setdefault(ep.env, {"episodes": 0, "successes": 0, "decisions": 0, "overrides": 0, "wall_s": 0.0})
+        a = ep.arrays
+        s["episodes"] += 1
+        s["successes"] += int(ep.success)
+        s["decisions"] += int(len(a["t"]))
+        s["overrides"] += int(np.sum(a["chosen"] != 0))
+        s["wall_s"] = round(s["wall_s"] + ep.wall_s, 1)
+    return {"per_env": per_env, "episodes": sum(s["episodes"] for s in per_env.values()),
+            "decisions": sum(s["decisions"] for s in per_env.values()),
+            "episodes_wall_s": round(sum(s["wall_s"] for s in per_env.values()), 1)}
+
+
+__all__ = ["ExploringActor", "REWARDED_MODES", "ROLLOUT_ENVS", "ROLLOUT_EPISODE_SEED_START", "ROLLOUT_SCALES",
+           "RolloutConfig", "RolloutEpisode", "check_same_policy", "collect_rollouts", "episode_file",
+           "model_identity", "read_episode", "read_rollouts", "rollouts_dir", "summarize", "write_episode"]
