@@ -123,3 +123,18 @@ def test_an_episode_file_is_whole_or_absent(run, tmp_path):
     torn = tmp_path / path.name
     torn.write_bytes(path.read_bytes()[: 200])
     assert read_episode(torn) is None and read_episode(path) is not None
+
+
+def test_the_report_scores_the_rollouts_per_env(run):
+    from workbench.diagnostics.critic_report import _auc, rollout_figures
+    from workbench.models.critic import Critic
+
+    figs = {f.env: f for f in rollout_figures(Critic.from_checkpoint(run / "critic-uncertainty"), run / "rollouts",
+                                              "cpu")}
+    assert list(figs) == ["place", "nav-place", "all"]
+    assert figs["all"].decisions == 12 and figs["place"].episodes == 2
+    for f in figs.values():
+        assert 0.0 <= f.gated_override_rate <= 1.0
+        assert np.isnan(f.auc)  # 24 steps: no episode succeeds, so nothing to rank against a failure
+    assert _auc(np.array([3.0, 2.0]), np.array([1.0, 0.0])) == 1.0
+    assert _auc(np.array([1.0]), np.array([1.0])) == 0.5 and _auc(np.array([0.0]), np.array([1.0])) == 0.0

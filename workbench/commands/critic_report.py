@@ -25,6 +25,9 @@ class CriticReportArgs:
     """Held-out demos per behaviour mode."""
     scale: Scale = "cpu"
     """Collection preset of the held-out demos (the run's)."""
+    rollouts: Optional[Path] = None
+    """Held-out rollouts of the agent (`workbench rollouts --episode-seed-start 200000000 --out DIR`):
+    adds per env the rollout AUC, the overrides and the release correlation."""
     out: Optional[Path] = None
     """Folder of critic_report.json / .md (default <run-dir>/critic-report/<critic folder name>)."""
     device: Literal["cpu", "cuda"] = "cpu"
@@ -39,6 +42,8 @@ def run(args: CriticReportArgs) -> None:
     check_positive("--per-mode", args.per_mode)
     if args.critic is not None and not args.critic.is_dir():
         raise FileNotFoundError(f"--critic {args.critic}: no critic folder")
+    if args.rollouts is not None and not (args.rollouts / "episodes").is_dir():
+        raise FileNotFoundError(f"--rollouts {args.rollouts}: no rollout folder (no episodes/)")
     report = critic_report(args.run_dir, args.critic, args.heldout, args.per_mode, args.scale, args.device, args.out,
-                           args.progress)
+                           args.progress, args.rollouts)
     print(report.markdown())

@@ -14,6 +14,19 @@ them):
   those candidates. A critic can rank a mode's samples only where the spread is >= 1x its noise.
   Beside it: how often the demo's own chunk scores above the median policy sample there.
 
+With held-out rollouts of the agent (``workbench rollouts --episode-seed-start 200000000``,
+workbench/runners/explore.py), per env (a sub-task env is one mode; the tasks are whole chains):
+
+* **rollout AUC**: the probability that the critic scores an executed chunk followed by success
+  above one followed by failure (decisions of successful against failed episodes, ties half);
+* **overrides**: how often this critic's gated rule (``pessimism`` 1, the default ``ours``) would
+  replace the policy's sample, and the mean Monte-Carlo return after the executed critic's pick
+  against after the policy's own sample (the exploration coin chose between them at random, so
+  the two are compared on the same contexts' distribution);
+* **release correlation** (place and the tasks): Spearman's rank correlation, over episodes, of Q
+  of the chunk executed at the release decision (the last decision still holding the object)
+  with minus the release error it led to (the object's xy distance to the target).
+
 The report is one JSON and one Markdown table (``<out>/critic_report.json|.md``); the command
 prints the table. Why these figures and what they measured: docs/findings.md, "Critic report".
 """
@@ -52,6 +65,20 @@ class ModeFigures:
 
 
 @dataclass
+class RolloutFigures:
+    env: str
+    episodes: int = 0
+    successes: int = 0
+    decisions: int = 0
+    auc: float = float("nan")  # executed chunks before success over those before failure
+    gated_override_rate: float = float("nan")  # decisions where the gated rule replaces candidate 0
+    return_after_pick: float = float("nan")  # mean MC return after an executed critic's pick (not candidate 0)
+    return_after_sample: float = float("nan")  # mean MC return after the executed policy sample
+    releases: int = 0
+    release_spearman: float = float("nan")  # rank correlation of Q at the release with -(release error)
+
+
+@dataclass
 class CriticReport:
     critic: str
     iteration: int
@@ -59,9 +86,22 @@ class CriticReport:
     gamma: float
     heldout: str
     modes: list[ModeFigures] = field(default_factory=list)
+    rollouts: list[RolloutFigures] = field(default_factory=list)
+    rollouts_dir: str | None = None
 
     def to_json(self) -> dict:
         return asdict(self)
+
+    def rollout_markdown(self) -> str:
+        rows = [f"Held-out rollouts `{self.rollouts_dir}`:", "",
+                "| env | episodes | successes | decisions | rollout AUC | gated override rate | MC return after "
+                "the critic's pick | after the policy's sample | releases | release Spearman |",
+                "|---|---|---|---|---|---|---|---|---|---|"]
+        for r in self.rollouts:
+            rows.append(f"| {r.env} | {r.episodes} | {r.successes} | {r.decisions} | {r.auc:.2f} | "
+                        f"{r.gated_override_rate:.1%} | {r.return_after_pick:.3f} | {r.return_after_sample:.3f} | "
+                        f"{r.releases} | {r.release_spearman:.2f} |")
+        return "\n".join(rows) + "\n"
 
     def markdown(self) -> str:
         rows = [f"Critic `{self.critic}` (iteration {self.iteration}, discount {self.discount}, gamma {self.gamma}); "
@@ -73,7 +113,7 @@ class CriticReport:
             rows.append(f"| {m.mode} | {m.first_target:.4f} ({m.first_target_plain:.4f}) | {m.first_mc_std:.4f} | "
                         f"{m.target_over_std:.2f} | {m.heldout_contexts} | {m.q_mean:.4f} | {m.spread:.4f} | "
                         f"{m.mc_std:.4f} | {m.spread_over_std:.2f} | {m.demo_above_median:.0%} |")
-        return "\n".join(rows) + "\n"
+        return "\n".join(rows) + "\n" + ("\n" + self.rollout_markdown() if self.rollouts else "")
 
 
 def _mc_q(critic, obs: dict[str, torch.Tensor], chunks: torch.Tensor, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -154,6 +194,70 @@ def heldout_figures(critic, policy, episodes, labels: dict[int, str], obs_keys: 
     return out
 
 
+def _auc(pos: np.ndarray, neg: np.ndarray) -> float:
+    """P(a positive scores above a negative), ties counted half (the Mann-Whitney statistic)."""
+    if len(pos) == 0 or len(neg) == 0:
+        return float("nan")
+    from scipy.stats import rankdata
+
+    ranks = rankdata(np.concatenate([pos, neg]))
+    return float((ranks[: len(pos)].sum() - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg)))
+
+
+def rollout_figures(critic, rollouts_dir: Path, device: str, pessimism: float = 1.0,
+                    batch: int = 64) -> list[RolloutFigures]:
+    """The rollout figures of the module docstring, per env in :data:`ROLLOUT_ENVS` order, then
+    ``all`` (every decision pooled)."""
+    from scipy.stats import spearmanr
+
+    from workbench.models.critic.refit import rollout_samples
+    from workbench.models.planning import select_candidate
+    from workbench.runners.explore import ROLLOUT_ENVS, read_rollouts
+
+    cfg = critic.config
+    keys = tuple(cfg.state_keys) + tuple(cfg.depth_keys)
+    episodes = read_rollouts(rollouts_dir)
+    if not episodes:
+        raise FileNotFoundError(f"--rollouts {rollouts_dir}: no recorded episode")
+    s = rollout_samples(episodes, keys, cfg.step_gamma)
+    q_exec = np.zeros(len(s), np.float32)
+    gated = np.zeros(len(s), bool)
+    gen = torch.Generator(device=device).manual_seed(0)
+    for sl in _batches(len(s), batch):
+        obs = {k: torch.as_tensor(v[sl], dtype=torch.float32, device=device) for k, v in s.context.items()}
+        cands = torch.as_tensor(s.candidates[sl], dtype=torch.float32, device=device)
+        with torch.no_grad():
+            q, _ = critic.scores(obs, cands, passes=0)
+            index, _ = select_candidate(critic, obs, cands, selector="max", generator=gen, pessimism=pessimism)
+        q_exec[sl] = q.cpu().numpy()[np.arange(sl.stop - sl.start), s.chosen[sl]]
+        gated[sl] = index.cpu().numpy() != 0
+    out = []
+    for env in [e for e in ROLLOUT_ENVS if e in set(s.env)] + ["all"]:
+        rows = np.ones(len(s), bool) if env == "all" else s.env == env
+        eps = [ep for ep in episodes if env in ("all", ep.env)]
+        f = RolloutFigures(env=env, episodes=len(eps), successes=sum(ep.success for ep in eps), decisions=int(rows.sum()))
+        f.auc = _auc(q_exec[rows & s.success], q_exec[rows & ~s.success])
+        f.gated_override_rate = float(gated[rows].mean())
+        pick, sample = rows & s.overrode, rows & ~s.overrode
+        f.return_after_pick = float(s.returns[pick].mean()) if pick.any() else float("nan")
+        f.return_after_sample = float(s.returns[sample].mean()) if sample.any() else float("nan")
+        # the release decision of each episode that let go: its last decision still holding the object
+        q_rel, err = [], []
+        for e, ep in enumerate(episodes):
+            error = ep.arrays["record"].get("release_error")
+            if env not in ("all", ep.env) or error is None or "ctx__is_grasped" not in ep.arrays:
+                continue
+            held = np.nonzero(ep.arrays["ctx__is_grasped"][:, -1, 0] > 0.5)[0]
+            if len(held):
+                q_rel.append(q_exec[np.nonzero(s.episode == e)[0][held[-1]]])
+                err.append(error)
+        f.releases = len(err)
+        if len(err) >= 3 and np.std(err) > 0 and np.std(q_rel) > 0:
+            f.release_spearman = float(spearmanr(q_rel, -np.asarray(err)).statistic)
+        out.append(f)
+    return out
+
+
 def heldout_demos(run_dir: Path, heldout_dir: Path, per_mode: int, scale: str, depth: bool,
                   progress: bool = True) -> Path:
     """The held-out demos' trajectory (collected into ``heldout_dir`` when missing, resumable)."""
@@ -171,7 +275,7 @@ def heldout_demos(run_dir: Path, heldout_dir: Path, per_mode: int, scale: str, d
 
 def critic_report(run_dir: Path, critic_dir: Path | None = None, heldout_dir: Path | None = None,
                   per_mode: int = 10, scale: str = "cpu", device: str = "cpu", out: Path | None = None,
-                  progress: bool = True) -> CriticReport:
+                  progress: bool = True, rollouts_dir: Path | None = None) -> CriticReport:
     """Write and return the report of ``critic_dir`` (default ``<run>/critic-uncertainty``) with
     the policy of ``run_dir``; held-out demos from ``heldout_dir`` (default
     ``<run>/critic-report/heldout``, collected there when missing)."""
@@ -213,11 +317,13 @@ def critic_report(run_dir: Path, critic_dir: Path | None = None, heldout_dir: Pa
             m.mc_std, m.spread_over_std = float(np.median(h["std"])), float(np.median(h["ratio"]))
             m.demo_above_median = float(np.mean(h["demo_above"]))
         report.modes.append(m)
+    if rollouts_dir is not None:
+        report.rollouts, report.rollouts_dir = rollout_figures(critic, Path(rollouts_dir), device), str(rollouts_dir)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "critic_report.json", report.to_json())
     atomic_write_text(out / "critic_report.md", report.markdown())
     return report
 
 
-__all__ = ["HELDOUT_SEED_OFFSET", "CriticReport", "ModeFigures", "critic_report", "first_chunk_figures",
+__all__ = ["HELDOUT_SEED_OFFSET", "CriticReport", "ModeFigures", "RolloutFigures", "rollout_figures", "critic_report", "first_chunk_figures",
            "heldout_demos", "heldout_figures"]

@@ -28,7 +28,7 @@ executed by the exploration coin, ``scores`` (D, K) the critic's deterministic Q
 terminal context ``terminal__<key>`` (C, ...) and ``terminal_value`` (the critic's
 uncertainty-weighted V over K policy candidates there, the bootstrap of the Monte-Carlo return);
 and ``record``: the episode record as JSON (:class:`~workbench.runners.rollout.EpisodeRecord`
-plus ``env``, ``rewarded``).
+plus ``env``, ``rewarded``, ``release_error``: the object's xy distance to the target at the end).
 
 Seeds: episode ``j`` of env number ``i`` (in :data:`ROLLOUT_ENVS` order) has episode seed
 ``ROLLOUT_EPISODE_SEED_START + i * SEED_BLOCK + j`` and layout ``j % num_layouts`` (the run's
@@ -250,6 +250,14 @@ def read_episode(path: Path) -> dict | None:
     return out
 
 
+def release_error(env) -> float | None:
+    """Metres (xy) between the object and the target at the episode's end, None while it is held."""
+    u = env.unwrapped
+    if u.is_holding():
+        return None
+    return round(float(np.linalg.norm(u.object_world()[:2] - u.target_world()[:2])), 4)
+
+
 def _run_share(job) -> int:
     """Episodes ``js`` of one env, in this process (a pool worker or the caller)."""
     from workbench import numeric
@@ -276,7 +284,8 @@ def _run_share(job) -> int:
             rec = run_episode(env, actor, task=env_name, method="rollout", seed=config.seed, episode_index=j,
                               layout_seed=layout, episode_seed=episode_seed, max_steps=config.steps_for(env_name))
             terminal = actor.terminal(env) if rec.success and not actor.rewarded else None
-            record = {**rec.to_json(), "env": env_name, "rewarded": bool(rec.success and actor.rewarded)}
+            record = {**rec.to_json(), "env": env_name, "rewarded": bool(rec.success and actor.rewarded),
+                      "release_error": release_error(env)}
             write_episode(episode_file(out_dir, env_name, j), _pack(actor, record, terminal))
     finally:
         env.close()
