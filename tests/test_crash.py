@@ -101,7 +101,8 @@ def test_rollouts_killed_mid_run_resume_without_losing_or_duplicating_a_decision
     from eval_fixtures import make_tiny_run
 
     cli = [sys.executable, "-m", "workbench.cli"]
-    whole, killed = make_tiny_run(tmp_path / "whole", ("uncertainty",)), make_tiny_run(tmp_path / "killed", ("uncertainty",))
+    whole = make_tiny_run(tmp_path / "whole", ("uncertainty",))
+    killed = make_tiny_run(tmp_path / "killed", ("uncertainty",))
     subprocess.run(cli + ROLLOUTS + ["--run-dir", str(whole)], check=True, capture_output=True, timeout=600)
     kill_after = random.Random(40).randint(1, 2)
     proc = subprocess.Popen(cli + ROLLOUTS + ["--workers", "2", "--run-dir", str(killed)], stdout=subprocess.DEVNULL,

@@ -54,7 +54,8 @@ def run(args: RolloutsArgs) -> None:
     check_positive("--max-steps", args.max_steps)
     preset = ROLLOUT_SCALES[args.scale]
     extra = {} if args.episode_seed_start is None else {"episode_seed_start": args.episode_seed_start}
-    config = RolloutConfig(**extra, envs=tuple(args.envs or preset["envs"]), episodes=args.episodes or preset["episodes"],
+    config = RolloutConfig(**extra, envs=tuple(args.envs or preset["envs"]),
+                           episodes=args.episodes or preset["episodes"],
                            explore=args.explore, num_layouts=layouts_of_run(args.run_dir) or 1,
                            max_steps=args.max_steps if args.max_steps is not None else preset["max_steps"])
     summary = collect_rollouts(args.run_dir, config, out_dir=args.out, device=args.device, workers=args.workers,

@@ -235,7 +235,8 @@ def rollout_figures(critic, rollouts_dir: Path, device: str, pessimism: float = 
     for env in [e for e in ROLLOUT_ENVS if e in set(s.env)] + ["all"]:
         rows = np.ones(len(s), bool) if env == "all" else s.env == env
         eps = [ep for ep in episodes if env in ("all", ep.env)]
-        f = RolloutFigures(env=env, episodes=len(eps), successes=sum(ep.success for ep in eps), decisions=int(rows.sum()))
+        f = RolloutFigures(env=env, episodes=len(eps), successes=sum(ep.success for ep in eps),
+                           decisions=int(rows.sum()))
         f.auc = _auc(q_exec[rows & s.success], q_exec[rows & ~s.success])
         f.gated_override_rate = float(gated[rows].mean())
         pick, sample = rows & s.overrode, rows & ~s.overrode
@@ -325,5 +326,6 @@ def critic_report(run_dir: Path, critic_dir: Path | None = None, heldout_dir: Pa
     return report
 
 
-__all__ = ["HELDOUT_SEED_OFFSET", "CriticReport", "ModeFigures", "RolloutFigures", "rollout_figures", "critic_report", "first_chunk_figures",
+__all__ = ["HELDOUT_SEED_OFFSET", "CriticReport", "ModeFigures", "RolloutFigures", "rollout_figures", "critic_report",
+           "first_chunk_figures",
            "heldout_demos", "heldout_figures"]

@@ -193,7 +193,8 @@ class ExploringActor(AgentActor):
         from workbench.runners.rollout import set_depth_rendering
 
         a = self.agent
-        set_depth_rendering(env, True) if "depth" in str(getattr(env.unwrapped, "obs_mode", "")) else None
+        if "depth" in str(getattr(env.unwrapped, "obs_mode", "")):
+            set_depth_rendering(env, True)
         last = obs_to_numpy(env.unwrapped.get_obs())
         context = {k: np.stack([last[k]] * a.context) for k in last}
         obs = a._torch_context(context)
@@ -320,17 +321,15 @@ def collect_rollouts(run_dir: Path | str, config: RolloutConfig, out_dir: Path |
     for stale in (out_dir / "episodes").glob("*.tmp*"):  # an episode a kill caught mid-write
         stale.unlink()
     t0 = time.time()
-    jobs = [(run_dir, out_dir, config, env, [j], device) for env in config.envs for j in range(config.episodes)
-            if read_episode(episode_file(out_dir, env, j)) is None]
-    # one job a few episodes of one env: an env is built once a job (its scene costs seconds)
-    grouped: dict[str, list[int]] = {}
-    for _, _, _, env, js, _ in jobs:
-        grouped.setdefault(env, []).extend(js)
-    shares = [(run_dir, out_dir, config, env, js[i:i + 4], device) for env, js in grouped.items()
+    todo: dict[str, list[int]] = {}
+    for env in config.envs:
+        todo[env] = [j for j in range(config.episodes) if read_episode(episode_file(out_dir, env, j)) is None]
+    # a share is a few episodes of one env: an env is built once a share (its scene costs seconds)
+    shares = [(run_dir, out_dir, config, env, js[i:i + 4], device) for env, js in todo.items()
               for i in range(0, len(js), 4)]
     total = len(config.envs) * config.episodes
-    with tqdm(total=total, initial=total - len(jobs), desc="rollouts", unit="ep", disable=not progress,
-              dynamic_ncols=True) as bar:
+    with tqdm(total=total, initial=total - sum(map(len, todo.values())), desc="rollouts", unit="ep",
+              disable=not progress, dynamic_ncols=True) as bar:
         n_workers = threads.workers(workers)
         if n_workers > 1 and len(shares) > 1:
             with mp.get_context("spawn").Pool(min(n_workers, len(shares)), initializer=threads.apply_in_worker) as pool:

@@ -20,7 +20,6 @@ and every reader of the folder (eval, the page) takes the refit one as the newes
 """
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Sequence
