@@ -95,6 +95,15 @@ def test_the_refit_adds_a_checkpoint_and_keeps_the_offline_critic(run, tmp_path)
     assert "refit" not in offline.config.extra
     again = cli("train-critic", "--run-dir", str(work), "--refit", "--no-progress")
     assert again.returncode == 2 and "already a refit" in errors(again)[0]
+    episode = ["eval", "--run-dir", str(work), "--task", "place", "--method", "ours", "--seeds", "1", "--episodes", "1",
+               "--max-steps", "8", "--no-progress"]
+    missing = cli(*episode, "--critic-step", "7")
+    assert missing.returncode == 2 and errors(missing) == [
+        f"workbench: error: --critic-step 7: {work / 'critic-uncertainty' / 'checkpoints'} has steps [0, 1, 2]"]
+    offline_cell = cli(*episode, "--critic-step", "1", "--name", "ours-offline")
+    assert offline_cell.returncode == 0, offline_cell.stderr[-2000:]
+    (spec,) = (work / "eval").glob("place_ours-offline_*/spec.json")
+    assert json.loads(spec.read_text())["actor"]["critic_step"] == 1
 
 
 def test_rollouts_of_another_policy_are_refused_naming_both(run, tmp_path):
