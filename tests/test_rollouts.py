@@ -86,9 +86,11 @@ def test_the_refit_adds_a_checkpoint_and_keeps_the_offline_critic(run, tmp_path)
 
     work = tmp_path / "run"
     shutil.copytree(run, work, symlinks=True)
-    out = cli("train-critic", "--run-dir", str(work), "--refit", "--no-progress", "--refit-epochs", "1",
-              "--pushdown-weight", "1")
+    out = cli("train-critic", "--run-dir", str(work), "--refit", "--no-progress", "--refit-epochs", "1")
     assert out.returncode == 0, out.stderr[-2000:]
+    from workbench.stages import refit_done, rollouts_done
+
+    assert rollouts_done(work) and refit_done(work) and not refit_done(run)  # the pipeline skips both now
     refit = Critic.from_checkpoint(work / "critic-uncertainty")
     assert refit.checkpoint_step == 2 and refit.config.extra["refit"]["decisions"] == 12
     offline = Critic.from_checkpoint(work / "critic-uncertainty" / "checkpoints" / "step-00000001")

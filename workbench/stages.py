@@ -1,6 +1,7 @@
 """The training stages of a run folder, each skipped when its output is complete.
 
-collect -> train-policy -> train-critic, at a scale's presets: the library layer that
+collect -> train-policy -> train-critic -> rollouts -> refit-critic, at a scale's presets: the
+library layer that
 ``workbench pipeline``, ``workbench experiment`` (:mod:`workbench.experiments`) and the page's
 jobs share. A stage whose output is complete is skipped; an interrupted one resumes from what
 the run folder holds (collection shards, policy checkpoints, finished planning iterations).
@@ -11,7 +12,11 @@ import json
 from pathlib import Path
 from typing import Sequence
 
-STAGES = ("collect", "train-policy", "train-critic")
+#: ``rollouts`` records the agent's own decisions in the training layouts and ``refit-critic`` fits
+#: the critic on them (workbench/runners/explore.py, workbench/models/critic/refit.py): the refit
+#: critic with the gate of DEFAULT_PESSIMISM was the best critic on the development block
+#: (results/cpu/critic/README.md).
+STAGES = ("collect", "train-policy", "train-critic", "rollouts", "refit-critic")
 
 
 def demos_done(run_dir: Path) -> bool:
@@ -49,6 +54,44 @@ def critic_done(run_dir: Path, aggregation: str) -> bool:
     iterations = int(cfg.get("iterations", 0))
     done = finished_iterations(out)
     return bool(done) and max(done) >= iterations
+
+
+def rollouts_done(run_dir: Path) -> bool:
+    """Every episode the run's rollouts were started for is recorded (``summary.json`` is written
+    after the last)."""
+    from workbench.runners.explore import read_rollouts, rollouts_dir
+
+    out = rollouts_dir(run_dir)
+    try:
+        config = json.loads((out / "manifest.json").read_text())["config"]
+        json.loads((out / "summary.json").read_text())
+    except (OSError, ValueError, KeyError):
+        return False
+    return len(read_rollouts(out, with_arrays=False)) >= len(config["envs"]) * int(config["episodes"])
+
+
+def refit_done(run_dir: Path, aggregation: str = "uncertainty") -> bool:
+    """The newest checkpoint of the run's critic is a refit on rollouts."""
+    from workbench.models.checkpoint import latest_checkpoint
+    from workbench.models.critic.model import CHECKPOINT_SUBDIR
+    from workbench.vocabulary import RunPaths
+
+    latest = latest_checkpoint(RunPaths(run_dir).critic(aggregation) / CHECKPOINT_SUBDIR)
+    if latest is None:
+        return False
+    return bool(json.loads((latest / "config.json").read_text()).get("config", {}).get("extra", {}).get("refit"))
+
+
+def record_rollouts(run_dir: Path, scale: str, device: str = "cpu", progress: bool = True) -> None:
+    """Record (or resume) the agent's rollouts at ``scale``'s preset, on the cores left free."""
+    from workbench.evaluation import layouts_of_run
+    from workbench.runners.explore import ROLLOUT_SCALES, RolloutConfig, collect_rollouts, rollouts_dir
+
+    preset = ROLLOUT_SCALES[scale]
+    config = RolloutConfig(envs=preset["envs"], episodes=preset["episodes"], max_steps=preset["max_steps"],
+                           num_layouts=layouts_of_run(run_dir) or 1)
+    collect_rollouts(run_dir, config, device=device, workers=2, resume=rollouts_dir(run_dir).exists(),
+                     progress=progress)
 
 
 def collect_demos(run_dir: Path, scale: str, progress: bool = True, **overrides) -> Path:
@@ -104,11 +147,27 @@ def run_stages(run_dir: Path, scale: str, device: str = "cpu", aggregation: str 
                 print(f"pipeline: train-critic done ({RunPaths(run_dir).critic(aggregation)}), skipped")
                 continue
             train_critic(run_dir, scale, aggregation, device, progress)
+        elif stage in ("rollouts", "refit-critic") and aggregation != "uncertainty":
+            print(f"pipeline: {stage} is the method's (uncertainty) critic's, skipped for {aggregation}")
+            continue
+        elif stage == "rollouts":
+            if rollouts_done(run_dir) or refit_done(run_dir, aggregation):
+                print(f"pipeline: rollouts done ({run_dir / 'rollouts'}), skipped")
+                continue
+            record_rollouts(run_dir, scale, device, progress)
+        elif stage == "refit-critic":
+            if refit_done(run_dir, aggregation):
+                print(f"pipeline: refit-critic done ({RunPaths(run_dir).critic(aggregation)}), skipped")
+                continue
+            from workbench.models.critic.refit import refit_critic
+            from workbench.runners.explore import rollouts_dir
+
+            refit_critic(run_dir, rollouts_dir(run_dir), aggregation, device=device, progress=progress)
         else:
             raise ValueError(f"unknown pipeline stage {stage!r}; expected one of {STAGES}")
         ran.append(stage)
     return ran
 
 
-__all__ = ["STAGES", "collect_demos", "critic_done", "demos_done", "policy_done", "run_stages", "train_critic",
-           "train_policy"]
+__all__ = ["STAGES", "collect_demos", "critic_done", "demos_done", "policy_done", "record_rollouts", "refit_done",
+           "rollouts_done", "run_stages", "train_critic", "train_policy"]

@@ -1,4 +1,5 @@
-"""`workbench pipeline`: collect -> train-policy -> train-critic (uncertainty), skipping finished stages.
+"""`workbench pipeline`: collect -> train-policy -> train-critic (uncertainty) -> rollouts -> refit-critic,
+skipping finished stages.
 
 The stages are :mod:`workbench.stages` (the library layer the verbs share), run in-process at
 this verb's ``--scale`` (and ``--device``); a stage whose output is complete is skipped, an
@@ -18,7 +19,7 @@ class PipelineArgs:
     """Run the method's whole training pipeline in one run folder, skipping what is done."""
 
     run_dir: Path
-    """Run folder (created if missing): demos/, policy/, critic-uncertainty/."""
+    """Run folder (created if missing): demos/, policy/, critic-uncertainty/, rollouts/."""
     scale: Scale = "smoke"
     """Preset passed to every stage (smoke: minutes on CPU, cpu: hours, paper: GPU)."""
     device: Literal["cpu", "cuda"] = "cpu"

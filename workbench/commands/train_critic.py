@@ -49,8 +49,9 @@ class TrainCriticArgs:
     """Passes of ``--refit`` over the rollout decisions."""
     rollout_fraction: float = 0.5
     """Share of every ``--refit`` batch taken from the rollout decisions."""
-    pushdown_weight: float = 0.0
-    """``--refit``: weight of the push-down of an unexecuted candidate to the decision's Monte-Carlo return."""
+    pushdown_weight: float = 1.0
+    """``--refit``: weight of the push-down of an unexecuted candidate to the decision's Monte-Carlo
+    return (0: none)."""
 
 
 def run(args: TrainCriticArgs) -> None:

@@ -3,9 +3,9 @@
 Each candidate is drawn twice in the 3D scene: its commanded base path on the floor and its
 end-effector path (both from :func:`workbench.runners.kinematics.chunk_ghosts`), coloured by the
 critic's score on a viridis scale (legend in the panel): the value the pick ranks, the lower bound
-mean - 1 std of Q over the MC-dropout masks (see ``ChunkAgent``'s ``pessimism``; the critic's best
-replaces candidate 0, the policy's own sample, only where that bound clears candidate 0's
-mean + 1 std); the chosen chunk is drawn thicker in magenta.
+mean - p std of Q over the MC-dropout masks (p: ``ChunkAgent``'s ``pessimism``, default 3; the
+critic's best replaces candidate 0, the policy's own sample, only where that bound clears
+candidate 0's mean + p std); the chosen chunk is drawn thicker in magenta.
 All K paths of a kind are one ``add_line_segments`` node whose ``points``/``colors`` are replaced
 at each decision (about a millisecond for K=16, see benchmarks/ui_latency.py).
 
@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 from workbench.panels.session import MAX_CANDIDATES, SELECTORS, DecisionView, SceneSession
+from workbench.runners.agent import DEFAULT_PESSIMISM
 
 CHOSEN_RGB = (222, 45, 190)  # magenta: outside the viridis range, readable on the grey floor
 NO_SCORE_RGB = (90, 150, 220)
@@ -78,7 +79,7 @@ def legend_html(scores: np.ndarray | None) -> str:
     return (
         "<div style='font-size:0.85em;line-height:1.35;padding:0 0.75em;box-sizing:border-box'>"
         "<div><b>colour = critic score</b> of each candidate (what the pick ranks: Q's MC-dropout mean "
-        "- 1 std)</div>"
+        f"- {DEFAULT_PESSIMISM:g} std)</div>"
         f"<div style='height:12px;border-radius:3px;margin:2px 0;background:linear-gradient(90deg,{stops})'></div>"
         "<div style='display:flex;justify-content:space-between'>"
         f"<span>low {lo:.3f}</span><span>high {hi:.3f}</span></div>{keys}</div>")

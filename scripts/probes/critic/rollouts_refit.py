@@ -62,7 +62,7 @@ def main() -> None:
     sh(WB, "rollouts", "--run-dir", str(agent), "--scale", "cpu", "--episodes", "8", "--episode-seed-start",
        str(SEED_START), "--out", str(heldout), "--workers", "2", "--resume", "--no-progress")
     print(f"[{(time.time() - t0) / 60:.1f} min] rollouts recorded", flush=True)
-    variants = {Path("runs/ro"): [], Path("runs/ro-push"): ["--pushdown-weight", "1"]}
+    variants = {Path("runs/ro"): ["--pushdown-weight", "0"], Path("runs/ro-push"): ["--pushdown-weight", "1"]}
     for run, flags in variants.items():
         refit_folder(agent, run)
         if not refit_done(run):

@@ -9,8 +9,8 @@ The policy stays frozen; the critic of ``<run>/critic-<aggregation>`` is trained
   last step T-1 (a task, or the place sub-task), ``gamma^(T-t) * V_T`` where a sub-task without
   the task reward succeeded (V_T: the critic's uncertainty-weighted value at its end, recorded
   with the episode), 0 where the episode failed (per control step, the critic's ``step_gamma``);
-* optionally (``pushdown_weight`` > 0, Cal-QL's conservative term) one chunk the decision did not
-  execute, pushed down to no more than the decision's Monte-Carlo return: a candidate nobody
+* (``pushdown_weight`` > 0, the default; Cal-QL's conservative term) one chunk the decision did
+  not execute, pushed down to no more than the decision's Monte-Carlo return: a candidate nobody
   tried is not worth more than what the agent got from there.
 
 Each step draws ``batch_size`` samples, ``rollout_fraction`` of them rollout decisions. The result
@@ -36,8 +36,9 @@ class RefitConfig:
     """Passes over the rollout decisions."""
     rollout_fraction: float = 0.5
     """Share of every batch drawn from the rollout decisions (the rest: demo samples)."""
-    pushdown_weight: float = 0.0
-    """Weight of the push-down of one unexecuted candidate to the decision's Monte-Carlo return."""
+    pushdown_weight: float = 1.0
+    """Weight of the push-down of one unexecuted candidate to the decision's Monte-Carlo return
+    (0: none; 1 measured best, results/cpu/critic/README.md)."""
     lr: float = 1e-4
     batch_size: int = 256
     seed: int = 0
