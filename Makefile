@@ -8,8 +8,8 @@ RUN ?= runs/demo
 setup:
 	bash scripts/setup.sh
 
-# The main job: the smoke pipeline (collect -> train-policy -> train-critic; finished stages are
-# skipped on a rerun), then the viser page on 127.0.0.1:$(PORT) (ssh -L $(PORT):localhost:$(PORT)).
+# The main job: the smoke pipeline (collect -> train-policy -> train-critic -> rollouts -> refit-critic;
+# finished stages are skipped on a rerun), then the viser page on 127.0.0.1:$(PORT) (ssh -L $(PORT):localhost:$(PORT)).
 PORT ?= 8080
 run: setup
 	$(VENV)/bin/workbench pipeline --run-dir $(RUN) --scale smoke
