@@ -66,7 +66,7 @@ def rollouts_done(run_dir: Path) -> bool:
         json.loads((out / "summary.json").read_text())
     except (OSError, ValueError, KeyError):
         return False
-    return len(read_rollouts(out, with_arrays=False)) >= len(config["envs"]) * int(config["episodes"])
+    return len(read_rollouts(out, keys=())) >= len(config["envs"]) * int(config["episodes"])
 
 
 def refit_done(run_dir: Path, aggregation: str = "uncertainty") -> bool:
@@ -83,13 +83,10 @@ def refit_done(run_dir: Path, aggregation: str = "uncertainty") -> bool:
 
 def record_rollouts(run_dir: Path, scale: str, device: str = "cpu", progress: bool = True) -> None:
     """Record (or resume) the agent's rollouts at ``scale``'s preset, on the cores left free."""
-    from workbench.evaluation import layouts_of_run
-    from workbench.runners.explore import ROLLOUT_SCALES, RolloutConfig, collect_rollouts, rollouts_dir
+    from workbench.runners.explore import collect_rollouts, preset_config, rollouts_dir
 
-    preset = ROLLOUT_SCALES[scale]
-    config = RolloutConfig(envs=preset["envs"], episodes=preset["episodes"], max_steps=preset["max_steps"],
-                           num_layouts=layouts_of_run(run_dir) or 1)
-    collect_rollouts(run_dir, config, device=device, workers=2, resume=rollouts_dir(run_dir).exists(),
+    collect_rollouts(run_dir, preset_config(run_dir, scale), device=device, workers=2,
+                     resume=rollouts_dir(run_dir).exists(),
                      progress=progress)
 
 
@@ -122,6 +119,14 @@ def train_critic(run_dir: Path, scale: str, aggregation: str = "uncertainty", de
                      progress=progress, overrides=CriticOverrides(**overrides))
 
 
+def refit_critic(run_dir: Path, aggregation: str = "uncertainty", device: str = "cpu", progress: bool = True) -> None:
+    """Refit the run's critic on its rollouts (workbench/models/critic/refit.py, default settings)."""
+    from workbench.models.critic.refit import refit_critic as refit
+    from workbench.runners.explore import rollouts_dir
+
+    refit(run_dir, rollouts_dir(run_dir), aggregation, device=device, progress=progress)
+
+
 def run_stages(run_dir: Path, scale: str, device: str = "cpu", aggregation: str = "uncertainty",
                stages: Sequence[str] = STAGES, progress: bool = True, collect_extra: dict | None = None) -> list[str]:
     """Run the ``stages`` that are not finished; returns the names of those that ran."""
@@ -129,44 +134,35 @@ def run_stages(run_dir: Path, scale: str, device: str = "cpu", aggregation: str 
 
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    critic_dir = RunPaths(run_dir).critic(aggregation)
+    # stage -> (is it done, the folder it writes, how to run it)
+    table = {
+        "collect": (lambda: demos_done(run_dir), run_dir / "demos",
+                    lambda: collect_demos(run_dir, scale, progress, **(collect_extra or {}))),
+        "train-policy": (lambda: policy_done(run_dir), run_dir / "policy",
+                         lambda: train_policy(run_dir, scale, device, progress)),
+        "train-critic": (lambda: critic_done(run_dir, aggregation), critic_dir,
+                         lambda: train_critic(run_dir, scale, aggregation, device, progress)),
+        "rollouts": (lambda: rollouts_done(run_dir) or refit_done(run_dir, aggregation), run_dir / "rollouts",
+                     lambda: record_rollouts(run_dir, scale, device, progress)),
+        "refit-critic": (lambda: refit_done(run_dir, aggregation), critic_dir,
+                         lambda: refit_critic(run_dir, aggregation, device, progress)),
+    }
     ran = []
     for stage in stages:
-        if stage == "collect":
-            if demos_done(run_dir):
-                print(f"pipeline: collect done ({run_dir / 'demos'}), skipped")
-                continue
-            collect_demos(run_dir, scale, progress, **(collect_extra or {}))
-        elif stage == "train-policy":
-            if policy_done(run_dir):
-                print(f"pipeline: train-policy done ({run_dir / 'policy'}), skipped")
-                continue
-            train_policy(run_dir, scale, device, progress)
-        elif stage == "train-critic":
-            if critic_done(run_dir, aggregation):
-                print(f"pipeline: train-critic done ({RunPaths(run_dir).critic(aggregation)}), skipped")
-                continue
-            train_critic(run_dir, scale, aggregation, device, progress)
-        elif stage in ("rollouts", "refit-critic") and aggregation != "uncertainty":
+        if stage not in table:
+            raise ValueError(f"unknown pipeline stage {stage!r}; expected one of {STAGES}")
+        if stage in ("rollouts", "refit-critic") and aggregation != "uncertainty":
             print(f"pipeline: {stage} is the method's (uncertainty) critic's, skipped for {aggregation}")
             continue
-        elif stage == "rollouts":
-            if rollouts_done(run_dir) or refit_done(run_dir, aggregation):
-                print(f"pipeline: rollouts done ({run_dir / 'rollouts'}), skipped")
-                continue
-            record_rollouts(run_dir, scale, device, progress)
-        elif stage == "refit-critic":
-            if refit_done(run_dir, aggregation):
-                print(f"pipeline: refit-critic done ({RunPaths(run_dir).critic(aggregation)}), skipped")
-                continue
-            from workbench.models.critic.refit import refit_critic
-            from workbench.runners.explore import rollouts_dir
-
-            refit_critic(run_dir, rollouts_dir(run_dir), aggregation, device=device, progress=progress)
-        else:
-            raise ValueError(f"unknown pipeline stage {stage!r}; expected one of {STAGES}")
+        done, where, run = table[stage]
+        if done():
+            print(f"pipeline: {stage} done ({where}), skipped")
+            continue
+        run()
         ran.append(stage)
     return ran
 
 
 __all__ = ["STAGES", "collect_demos", "critic_done", "demos_done", "policy_done", "record_rollouts", "refit_done",
-           "rollouts_done", "run_stages", "train_critic", "train_policy"]
+           "refit_critic", "rollouts_done", "run_stages", "train_critic", "train_policy"]

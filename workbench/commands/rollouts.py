@@ -45,19 +45,15 @@ class RolloutsArgs:
 
 def run(args: RolloutsArgs) -> None:
     from workbench.atomic import check_positive, check_run_dir
-    from workbench.evaluation import layouts_of_run
-    from workbench.runners.explore import ROLLOUT_SCALES, RolloutConfig, collect_rollouts
+    from workbench.runners.explore import collect_rollouts, preset_config
 
     check_run_dir(args.run_dir)
     check_positive("--episodes", args.episodes)
     check_positive("--workers", args.workers)
     check_positive("--max-steps", args.max_steps)
-    preset = ROLLOUT_SCALES[args.scale]
-    extra = {} if args.episode_seed_start is None else {"episode_seed_start": args.episode_seed_start}
-    config = RolloutConfig(**extra, envs=tuple(args.envs or preset["envs"]),
-                           episodes=args.episodes or preset["episodes"],
-                           explore=args.explore, num_layouts=layouts_of_run(args.run_dir) or 1,
-                           max_steps=args.max_steps if args.max_steps is not None else preset["max_steps"])
+    config = preset_config(args.run_dir, args.scale, envs=args.envs or None, episodes=args.episodes,
+                           explore=args.explore, max_steps=args.max_steps,
+                           episode_seed_start=args.episode_seed_start)
     summary = collect_rollouts(args.run_dir, config, out_dir=args.out, device=args.device, workers=args.workers,
                                resume=args.resume, progress=args.progress)
     print(f"rollouts: {summary['episodes']} episodes, {summary['decisions']} decisions, "

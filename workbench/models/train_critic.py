@@ -270,16 +270,8 @@ def _train_epochs(critic: Critic, episodes: Sequence[Episode], index: SampleInde
                    f"/{config.epochs_per_iteration}", disable=not progress, leave=False)
         for step, s in enumerate(bar):
             rows = perm[s:s + config.batch_size]
-            obs = to_device(gather_contexts(episodes, index.episode[rows], index.t[rows], config.context, obs_keys),
-                            device)
-            acts = torch.as_tensor(gather_chunks(episodes, index.episode[rows], index.t[rows], config.horizon),
-                                   device=device)[:, None]
-            if config.negatives:
-                loss = _loss_with_negatives(critic, obs, acts[:, 0], raw_targets[rows].to(device), mean, std,
-                                            config, negatives)
-            else:
-                pred = critic.forward_normalised(obs, acts)[:, 0]
-                loss = F.mse_loss(pred, targets[rows].to(device))
+            loss = demo_loss(critic, episodes, index, rows, raw_targets[rows], targets[rows], config, obs_keys,
+                             device, negatives)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(critic.parameters(), 1.0)
@@ -292,6 +284,22 @@ def _train_epochs(critic: Critic, episodes: Sequence[Episode], index: SampleInde
         last = total / max(n, 1)
     critic.eval()
     return last
+
+
+def demo_loss(critic: Critic, episodes: Sequence[Episode], index: SampleIndex, rows: np.ndarray,
+              returns: torch.Tensor, normalised: torch.Tensor, config: CriticConfig, obs_keys: Sequence[str],
+              device: torch.device | str, generator: torch.Generator) -> torch.Tensor:
+    """The critic's loss on the demo samples ``rows`` with their targets ``returns`` (and the same
+    ``normalised``): the MSE of Q(s, a_demo), or with ``config.negatives`` that plus a graded
+    negative and the pairwise hinge (:func:`_loss_with_negatives`). Planning's epochs and the
+    refit on rollouts (workbench/models/critic/refit.py) both train on it."""
+    obs = to_device(gather_contexts(episodes, index.episode[rows], index.t[rows], config.context, obs_keys), device)
+    acts = torch.as_tensor(gather_chunks(episodes, index.episode[rows], index.t[rows], config.horizon),
+                           device=device)[:, None]
+    if config.negatives:
+        return _loss_with_negatives(critic, obs, acts[:, 0], returns.to(device), float(critic.return_mean),
+                                    float(critic.return_std), config, generator)
+    return F.mse_loss(critic.forward_normalised(obs, acts)[:, 0], normalised.to(device))
 
 
 def _loss_with_negatives(critic: Critic, obs: dict[str, torch.Tensor], demo: torch.Tensor, returns: torch.Tensor,

@@ -32,10 +32,8 @@ from workbench.obs_spec import obs_to_numpy
 
 #: How far below its MC-dropout mean a candidate's value is taken when the critic ranks the K
 #: candidates, in standard deviations (see :func:`workbench.models.planning.select_candidate`;
-#: 0: the paper's argmax of the deterministic Q). 3, settled on 20 development episodes of
-#: Nav-Open-Pick-Nav-Place with the critic refit on the agent's own rollouts: 14/20 at 3 (the
-#: policy alone: 14/20), 12/20 at 1, 5/20 at 0; the per-chunk offline critic at 1: 8/20 (3 against
-#: 1: 6 / 0 discordant, p = 0.031). results/cpu/critic/README.md.
+#: 0: the paper's argmax of the deterministic Q). 3: the best rule measured with the critic refit
+#: on the agent's own rollouts, on a development block (results/cpu/critic/README.md).
 DEFAULT_PESSIMISM = 3.0
 
 

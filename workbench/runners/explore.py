@@ -108,6 +108,16 @@ class RolloutConfig:
         return j % self.num_layouts, self.episode_seed_start + ROLLOUT_ENVS.index(env) * SEED_BLOCK + j
 
 
+def preset_config(run_dir: Path | str, scale: str, **overrides) -> RolloutConfig:
+    """``scale``'s preset (:data:`ROLLOUT_SCALES`) in the run's training layouts, with ``overrides``
+    (RolloutConfig fields; None keeps the preset's value)."""
+    from workbench.evaluation import layouts_of_run
+
+    values = {**ROLLOUT_SCALES[scale], "num_layouts": layouts_of_run(run_dir) or 1}
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    return RolloutConfig(**values)
+
+
 def rollouts_dir(run_dir: Path | str) -> Path:
     return Path(run_dir) / "rollouts"
 
@@ -238,14 +248,15 @@ def write_episode(path: Path, arrays: dict[str, np.ndarray]) -> None:
         raise
 
 
-def read_episode(path: Path) -> dict | None:
-    """The arrays of a finished episode file (``record`` parsed), None when unreadable."""
+def read_episode(path: Path, keys: Sequence[str] | None = None) -> dict | None:
+    """The arrays of a finished episode file (``keys`` of them and ``record``; all by default),
+    ``record`` parsed; None when unreadable. An npz reads only the members asked for."""
     import zipfile
 
     try:
         with np.load(path) as z:
-            out = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+            out = {k: z[k] for k in (z.files if keys is None else (*keys, "record"))}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile):
         return None
     out["record"] = json.loads(str(out["record"]))
     return out
@@ -354,17 +365,17 @@ class RolloutEpisode:
     arrays: dict = field(repr=False, default_factory=dict)
 
 
-def read_rollouts(out_dir: Path | str, with_arrays: bool = True) -> list[RolloutEpisode]:
-    """Every finished episode under ``out_dir`` (sorted by file name)."""
+def read_rollouts(out_dir: Path | str, keys: Sequence[str] | None = None) -> list[RolloutEpisode]:
+    """Every finished episode under ``out_dir`` (sorted by file name), with the arrays ``keys``
+    (all by default; ``()``: the records only)."""
     eps = []
     for path in sorted((Path(out_dir) / "episodes").glob("*.npz")):
-        d = read_episode(path)
+        d = read_episode(path, keys)
         if d is None:
             continue
         r = d["record"]
         eps.append(RolloutEpisode(env=r["env"], success=bool(r["success"]), rewarded=bool(r["rewarded"]),
-                                  steps=int(r["steps"]), wall_s=float(r["wall_s"]),
-                                  arrays=d if with_arrays else {}))
+                                  steps=int(r["steps"]), wall_s=float(r["wall_s"]), arrays=d))
     return eps
 
 
@@ -372,7 +383,7 @@ def summarize(out_dir: Path | str) -> dict:
     """Per env: episodes, successes, decisions, executed overrides (the critic's pick executed and
     not candidate 0) and the episodes' compute."""
     per_env: dict[str, dict] = {}
-    for ep in read_rollouts(out_dir):
+    for ep in read_rollouts(out_dir, keys=("t", "chosen")):
         s = per_env.setdefault(ep.env, {"episodes": 0, "successes": 0, "decisions": 0, "overrides": 0, "wall_s": 0.0})
         a = ep.arrays
         s["episodes"] += 1
@@ -387,4 +398,5 @@ def summarize(out_dir: Path | str) -> dict:
 
 __all__ = ["ExploringActor", "REWARDED_MODES", "ROLLOUT_ENVS", "ROLLOUT_EPISODE_SEED_START", "ROLLOUT_SCALES",
            "RolloutConfig", "RolloutEpisode", "check_same_policy", "collect_rollouts", "episode_file",
-           "model_identity", "read_episode", "read_rollouts", "rollouts_dir", "summarize", "write_episode"]
+           "model_identity", "preset_config", "read_episode", "read_rollouts", "rollouts_dir", "summarize",
+           "write_episode"]

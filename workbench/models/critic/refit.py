@@ -132,8 +132,7 @@ def refit_critic(run_dir: Path | str, rollouts: Path | str, aggregation: str = "
     from workbench.data.demos import find_trajectory, load_episodes
     from workbench.data.samples import build_sample_index
     from workbench.models.critic.model import Critic
-    from workbench.models.planning import gather_chunks, gather_contexts, to_device
-    from workbench.models.train_critic import _loss_with_negatives, _seed, checkpoint_root, output_dir
+    from workbench.models.train_critic import _seed, checkpoint_root, demo_loss, output_dir
     from workbench.runners.explore import check_same_policy, read_rollouts
 
     numeric.configure_torch("training")
@@ -167,13 +166,9 @@ def refit_critic(run_dir: Path | str, rollouts: Path | str, aggregation: str = "
     losses = []
     for step in tqdm(range(steps), desc="critic refit", disable=not progress):
         rows = rng.integers(len(index), size=n_demo)
-        obs = to_device(gather_contexts(episodes, index.episode[rows], index.t[rows], cfg.context, keys), device)
-        demo = torch.as_tensor(gather_chunks(episodes, index.episode[rows], index.t[rows], cfg.horizon), device=device)
         demo_r = torch.as_tensor(demo_returns[rows], device=device)
-        if cfg.negatives:
-            loss_demo = _loss_with_negatives(critic, obs, demo, demo_r, mean, std, cfg, negatives)
-        else:
-            loss_demo = F.mse_loss(critic.forward_normalised(obs, demo[:, None])[:, 0], (demo_r - mean) / std)
+        loss_demo = demo_loss(critic, episodes, index, rows, demo_r, (demo_r - mean) / std, cfg, keys, device,
+                              negatives)
         r_rows = rng.integers(len(roll), size=n_roll)
         r_obs = {k: torch.as_tensor(v[r_rows], dtype=torch.float32, device=device) for k, v in roll.context.items()}
         executed = torch.as_tensor(roll.candidates[r_rows, roll.chosen[r_rows]], dtype=torch.float32, device=device)
