@@ -7,10 +7,11 @@
 Needs the committed agent restored into ``runs/verify`` with its demos collected again (above).
 Trains, beside the committed critic (per-step discount), a per-chunk critic (``runs/chunk``) and
 a per-chunk critic with graded negatives (``runs/chunk-neg``, adopting the first one's K policy
-candidates), both with one sample a chunk (``STRIDE``), writes the critic report of each, then evaluates ``single`` and ``ours`` with each
-critic on Nav-Open-Pick-Nav-Place episodes of the development block (episode seeds 200,000,000 +
-j, training layouts j % 47), never the tables' episodes. Every step resumes (trained critics and
-finished episodes are kept). Prints one line per step and a summary table at the end.
+candidates), both with one sample a chunk (``STRIDE``), writes the critic report of each, then
+evaluates ``single`` and ``ours`` with each critic on Nav-Open-Pick-Nav-Place episodes of the
+development block (episode seeds 200,000,000 + j, training layouts j % 47), never the tables'
+episodes. Every step resumes (trained critics and finished episodes are kept). Prints one line
+per step and a summary table at the end.
 """
 from __future__ import annotations
 
