@@ -12,6 +12,7 @@ from pathlib import Path
 
 from workbench.data.collect import CollectConfig, collect
 from workbench.data.demos import load_episodes
+from workbench.system import environment
 
 
 def main():
@@ -34,4 +35,5 @@ def main():
 
 
 if __name__ == "__main__":
+    environment.prepare()  # the verbs' thread defaults and numeric mode, before torch computes
     main()

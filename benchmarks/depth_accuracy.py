@@ -17,6 +17,7 @@ import json
 import time
 
 import numpy as np
+from workbench.system import environment
 
 
 def main() -> None:
@@ -98,4 +99,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    environment.prepare()  # the verbs' thread defaults and numeric mode, before torch computes
     main()

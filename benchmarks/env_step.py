@@ -24,6 +24,7 @@ import sys
 import time
 
 import numpy as np
+from workbench.system import environment
 
 
 def actions(n: int, seed: int) -> np.ndarray:
@@ -245,4 +246,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    environment.prepare()  # the verbs' thread defaults and numeric mode, before torch computes
     main()

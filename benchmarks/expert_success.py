@@ -10,6 +10,7 @@ import multiprocessing as mp
 import time
 
 import numpy as np
+from workbench.system import environment
 
 MODES = ("nav_to_pick", "pick", "open_drawer", "pick_from_drawer", "nav_to_place", "place")
 TASKS = ("nav-place", "nav-pick-nav-place", "nav-open-pick-nav-place")
@@ -66,4 +67,5 @@ def main():
 
 
 if __name__ == "__main__":
+    environment.prepare()  # the verbs' thread defaults and numeric mode, before torch computes
     main()

@@ -26,6 +26,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from workbench.system import environment
 
 SETTINGS = {"native, 2 threads": {"WORKBENCH_NUMERIC": "native", "WORKBENCH_TORCH_THREADS": "2"},
             "native, 1 thread": {"WORKBENCH_NUMERIC": "native", "WORKBENCH_TORCH_THREADS": "1"},
@@ -48,7 +49,7 @@ def child(run_dir: Path, reps: int, batch: int) -> dict:
     import numpy as np
     import torch
 
-    from workbench import numeric
+    from workbench.system import numeric
     from workbench.models.train_policy import PolicyTrainConfig, make_optimizer
     from workbench.obs_spec import STATE_DIMS
     from workbench.runners.actors import ActorOptions, build_actor
@@ -117,4 +118,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    environment.prepare()  # the verbs' thread defaults and numeric mode, before torch computes
     main()

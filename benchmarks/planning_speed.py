@@ -25,6 +25,7 @@ from workbench.models.critic import Critic, CriticConfig
 from workbench.obs_spec import DEPTH_KEYS, STATE_DIMS, STATE_KEYS
 from workbench.models.planning import gather_contexts, plan_returns, planning_iteration, planning_levels, to_device, \
     unique_next_contexts
+from workbench.system import environment
 
 OBS_KEYS = STATE_KEYS + DEPTH_KEYS
 
@@ -116,4 +117,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    environment.prepare()  # the verbs' thread defaults and numeric mode, before torch computes
     main()

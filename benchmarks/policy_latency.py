@@ -29,6 +29,7 @@ from workbench.data.samples import build_sample_index, gather
 from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig
 from workbench.obs_spec import STATE_DIMS
 from workbench.models.train_policy import PolicyTrainConfig, batch_to_torch, make_optimizer, update_ema
+from workbench.system import environment
 
 
 def random_episodes(n: int, length: int, depth_shape: tuple[int, int], seed: int = 0) -> list[Episode]:
@@ -148,4 +149,5 @@ def _encode(policy: FlowMatchingPolicy, obs: dict) -> None:
 
 
 if __name__ == "__main__":
+    environment.prepare()  # the verbs' thread defaults and numeric mode, before torch computes
     main()

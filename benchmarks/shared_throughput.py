@@ -22,6 +22,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from workbench.system import environment
 
 ROOT = Path(__file__).resolve().parents[1]
 BUSY = "while 1: pass"
@@ -34,8 +35,8 @@ def _cpu_policy(episodes: int, length: int):
     and their sample index."""
     import torch
 
-    from workbench import threads
-    from workbench.models.policy_run import SCALE_INPUTS, SCALES
+    from workbench.system import threads
+    from workbench.presets import POLICY_INPUT_PRESETS, POLICY_PRESETS
     from workbench.data.samples import build_sample_index
     from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig
     from workbench.obs_spec import INPUT_SETS
@@ -44,8 +45,8 @@ def _cpu_policy(episodes: int, length: int):
     from policy_latency import random_episodes
 
     threads.apply("benchmark", announce=False)
-    state_keys, depth_keys = INPUT_SETS[SCALE_INPUTS["cpu"]]
-    cfg = FlowPolicyConfig(**SCALES["cpu"][0], state_keys=state_keys, depth_keys=depth_keys)
+    state_keys, depth_keys = INPUT_SETS[POLICY_INPUT_PRESETS["cpu"]]
+    cfg = FlowPolicyConfig(**POLICY_PRESETS["cpu"][0], state_keys=state_keys, depth_keys=depth_keys)
     eps = random_episodes(episodes, length, cfg.depth_shape)
     torch.manual_seed(0)
     policy = FlowMatchingPolicy(cfg)
@@ -56,7 +57,7 @@ def _cpu_policy(episodes: int, length: int):
 def work_train(seconds: float) -> dict:
     import numpy as np
 
-    from workbench import threads
+    from workbench.system import threads
     from workbench.data.samples import gather
     from workbench.models.train_policy import PolicyTrainConfig, batch_to_torch, make_optimizer
 
@@ -86,7 +87,7 @@ def work_decision(seconds: float) -> dict:
 
     import numpy as np
 
-    from workbench import threads
+    from workbench.system import threads
     from workbench.data.samples import gather
     from workbench.models.train_policy import batch_to_torch
     from workbench.runners.actors import set_torch_threads
@@ -109,7 +110,7 @@ def work_decision(seconds: float) -> dict:
 def work_render(seconds: float) -> dict:
     import numpy as np
 
-    from workbench import threads
+    from workbench.system import threads
 
     threads.apply("benchmark", announce=False)
     from workbench.scenes.make import make_env
@@ -130,11 +131,11 @@ def work_render(seconds: float) -> dict:
 def work_eval(seconds: float) -> dict:
     import tempfile
 
-    from workbench import threads
+    from workbench.system import threads
 
     threads.apply("benchmark", announce=False)
-    from workbench.evaluation import evaluate_method
-    from workbench.evaluation import EvalSpec
+    from workbench.runners.evaluation import evaluate_method
+    from workbench.runners.evaluation import EvalSpec
 
     with tempfile.TemporaryDirectory() as tmp:
         episodes = max(2, int(seconds // 5))
@@ -189,7 +190,7 @@ def main() -> None:
     if args.child:
         print(json.dumps(WORKLOADS[args.child](args.seconds)))
         return
-    from workbench.threads import usable_cores
+    from workbench.system.threads import usable_cores
 
     cores = usable_cores()
     print(f"load average {os.getloadavg()[0]:.2f} at the start, {cores} usable cores, {args.seconds:.0f} s a figure")
@@ -219,4 +220,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    environment.prepare()  # the verbs' thread defaults and numeric mode, before torch computes
     main()

@@ -55,6 +55,7 @@ from pathlib import Path
 import numpy as np
 
 from workbench.panels.boot_page import BANNER_ID, BANNER_PAINT_JS
+from workbench.system import environment
 
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
@@ -273,4 +274,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    environment.prepare()  # the verbs' thread defaults and numeric mode, before torch computes
     main()

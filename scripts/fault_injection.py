@@ -37,7 +37,8 @@ import time
 from contextlib import redirect_stderr
 from pathlib import Path
 
-from workbench.procs import child_pids, pid_running
+from workbench.system.procs import child_pids, pid_running
+from workbench.system import environment
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "workbench.cli"]
@@ -211,4 +212,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    environment.prepare()  # the verbs' thread defaults and numeric mode, before torch computes
     main()

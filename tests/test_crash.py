@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from workbench.procs import child_pids, pid_running
+from workbench.system.procs import child_pids, pid_running
 
 EVAL = ["eval", "--task", "place", "--method", "oracle-expert", "--seeds", "1", "--episodes", "6", "--num-layouts", "2",
         "--no-progress"]
@@ -60,7 +60,7 @@ def test_eval_workers_killed_mid_run_resume_to_the_uninterrupted_result(tmp_path
 
 def test_skills_experiment_killed_mid_table_resumes_to_the_uninterrupted_table(tmp_path):
     """The experiment machinery (stages + cells + table writer) at smoke scale, oracle column only."""
-    code = ("import sys; from pathlib import Path; from workbench.skills_table import run_skills; "
+    code = ("import sys; from pathlib import Path; from workbench.experiments.skills import run_skills; "
             "run_skills(Path(sys.argv[1]), 'smoke', progress=False, methods=('oracle-expert',))")
     whole, killed = tmp_path / "whole", tmp_path / "killed"
     subprocess.run([sys.executable, "-c", code, str(whole)], check=True, capture_output=True, timeout=900)

@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from eval_fixtures import DEPTH, make_tiny_baselines, make_tiny_run, synthetic_episodes
-from workbench.evaluation import evaluate_method
-from workbench.evaluation import EvalSpec, aggregate, episode_path, load_results, validate_results
+from workbench.runners.evaluation import evaluate_method
+from workbench.runners.evaluation import EvalSpec, aggregate, episode_path, load_results, validate_results
 
 torch.set_num_threads(1)
 TASK = "nav-place"

@@ -7,9 +7,10 @@ import json
 
 import pytest
 
-from workbench.experiments import SCALES, TASKS
-from workbench.rates import mcnemar_exact, paired_comparison
-from workbench.tables import table_csv, table_markdown, task_cell, write_table
+from workbench.presets import EXPERIMENT_PRESETS
+from workbench.vocabulary import TASKS
+from workbench.reporting.rates import mcnemar_exact, paired_comparison
+from workbench.experiments.tables import table_csv, table_markdown, task_cell, write_table
 
 
 def results(successes, seeds=(0,), task="nav-place", targets=None, **kw):
@@ -84,15 +85,15 @@ def test_table4_counts_targets_and_the_files_are_written(tmp_path):
     assert saved["cells"][0]["key"] == ["ours", 0] and saved["comparisons"][0]["only_a"] == 1
 
 
-def test_cpu_scale_is_documented():
-    from workbench import experiments
+def test_scales_are_documented_as_the_presets_in_force():
+    from workbench.experiments import run as experiments
 
-    s = SCALES["cpu"]
-    # the statistics paragraph and the scale table must describe the preset in force
-    assert f"{s.seeds} seed x {s.episodes} episodes = {s.seeds * s.episodes} distinct episodes per cell" in experiments.__doc__
-    limits = " / ".join(str(s.max_steps[t]) for t in TASKS)
-    assert any(line.split()[:3] == ["cpu", str(s.seeds), str(s.episodes)] and limits in line
-               and str(s.chained_max_steps) in line for line in experiments.__doc__.splitlines())
+    doc = " ".join(experiments.__doc__.split())
+    for name in ("smoke", "cpu", "paper"):
+        s = EXPERIMENT_PRESETS[name]
+        assert f"{name}: {s.seeds} " in doc and f"x {s.episodes}" in doc
+    limits = " / ".join(str(EXPERIMENT_PRESETS["cpu"].max_steps[t]) for t in TASKS)
+    assert f"step limits {limits} at smoke and cpu" in doc
 
 
 def test_pipeline_skips_finished_stages(tmp_path):
@@ -118,21 +119,21 @@ def test_pipeline_skips_finished_stages(tmp_path):
 
 def test_experiment_video_flag_reaches_every_evaluation(tmp_path, monkeypatch):
     """`workbench experiment ... --video` asks each evaluation for its per-episode mp4s."""
-    from workbench import evaluation
-    from workbench.experiments import Stages
+    from workbench.runners import evaluation
+    from workbench.experiments.work import TableWork
 
     seen = []
     monkeypatch.setattr(evaluation, "evaluate_method", lambda spec, run_dir, **kw: seen.append((spec, kw)) or {})
-    Stages(tmp_path, "smoke", video=True).evaluate("nav-place", "oracle-expert")
-    Stages(tmp_path, "cpu").evaluate("nav-place", "ours", num_targets=5)
+    TableWork(tmp_path, "smoke", video=True).evaluate("nav-place", "oracle-expert")
+    TableWork(tmp_path, "cpu").evaluate("nav-place", "ours", num_targets=5)
     (spec_v, kw_v), (spec_c, kw_c) = seen
     assert kw_v["video"] is True and kw_c["video"] is False
-    assert spec_v.max_steps == SCALES["smoke"].max_steps["nav-place"]
-    assert spec_c.max_steps == SCALES["cpu"].chained_max_steps and kw_c["workers"] == SCALES["cpu"].eval_workers
+    assert spec_v.max_steps == EXPERIMENT_PRESETS["smoke"].max_steps["nav-place"]
+    assert spec_c.max_steps == EXPERIMENT_PRESETS["cpu"].chained_max_steps and kw_c["workers"] == EXPERIMENT_PRESETS["cpu"].eval_workers
 
 
 def test_returns_figure_draws_every_kind_even_when_one_kind_has_many_demos():
-    from workbench.experiments import demos_per_kind
+    from workbench.experiments.run import demos_per_kind
 
     labels = {i: "nav_to_place" for i in range(10)} | {10: "place", 11: "nav_to_pick", 12: "place"}
     chosen = demos_per_kind(labels, labels, ("nav_to_place", "nav_to_pick", "place"), 3)
@@ -140,7 +141,7 @@ def test_returns_figure_draws_every_kind_even_when_one_kind_has_many_demos():
 
 
 def test_experiment_all_runs_every_table_and_the_figure_in_one_folder(tmp_path, monkeypatch):
-    from workbench import experiments
+    from workbench.experiments import run as experiments
     from workbench.commands.experiment import ALL_TABLES, ExperimentArgs, run
 
     seen = []

@@ -66,7 +66,7 @@ def test_manipulation_expert_succeeds_and_ends_tucked(env, mode, start):
         _, _, _, _, info = env.step(a)
         if ex.done or ex.failed:
             break
-    assert ex.done and not ex.failed, f"{mode} start {start}: {getattr(ex, 'stage_log', '')}"
+    assert ex.done and not ex.failed, f"{mode} start {start}: {getattr(ex, 'phase_log', '')}"
     assert bool(info["success"][0]), f"{mode} start {start}: sub-task check failed"
 
 
@@ -115,7 +115,7 @@ def test_the_open_drawer_tuck_does_not_retrace_the_unfold_of_pick_from_drawer(en
             after_release.append(u.arm_qpos().copy())
         if ex.done or ex.failed:
             break
-    assert ex.done and bool(info["success"][0]), ex.stage_log
+    assert ex.done and bool(info["success"][0]), ex.phase_log
     unfold = [ARM_TUCKED, TUCK_VIA, PRE_TUCK]  # pick_from_drawer's way out of the tuck
     assert len(after_release) > 50
     assert _max_norm_distance_to_path(np.array(after_release), unfold).min() > 0.2
@@ -156,8 +156,8 @@ def test_pick_expert_starts_its_descent_off_axis_and_still_grasps(env):
             break
     off_axis, info = None, {}
     for _ in range(600):
-        stage = ex.stages[min(ex.index, len(ex.stages) - 1)].name
-        if stage == "descend" and off_axis is None:
+        phase = ex.phases[min(ex.index, len(ex.phases) - 1)].name
+        if phase == "descend" and off_axis is None:
             axis = ex.grasp_rotation[:, 0]
             rel = env.unwrapped.finger_center() - (ex.grasp_point - axis * PREGRASP)
             off_axis = float(np.linalg.norm(rel - (rel @ axis) * axis))
@@ -165,11 +165,11 @@ def test_pick_expert_starts_its_descent_off_axis_and_still_grasps(env):
         if ex.done or ex.failed:
             break
     assert off_axis is not None and abs(off_axis - ex._pre_radius) < 0.02, (off_axis, ex._pre_radius)
-    assert ex.done and bool(info["success"][0]), ex.stage_log
+    assert ex.done and bool(info["success"][0]), ex.phase_log
 
 
 def test_open_drawer_expert_squares_up_while_the_arm_unfolds(env):
-    """The approach turns, drives and unfolds the arm in one stage: from the first step every
+    """The approach turns, drives and unfolds the arm in one phase: from the first step every
     turn label is the P-control of the yaw error still to turn (no switch from a turn to a
     drive at the turn's tolerance), and the base is squared up to the cabinet axis before the
     handle grasp is planned."""
@@ -181,15 +181,15 @@ def test_open_drawer_expert_squares_up_while_the_arm_unfolds(env):
     ex = E.make_expert("open_drawer", E.NoiseConfig(), seed=3)
     ex.reset(env, seed=3)
     turns, arm_moves = [], []
-    while ex.stages[ex.index].name != "plan handle grasp":
+    while ex.phases[ex.index].name != "plan handle grasp":
         err = wrap_angle(axis_yaw - u.base_pose()[2])
-        approaching = ex.stages[ex.index].name == "square up, set distance"
+        approaching = ex.phases[ex.index].name == "square up, set distance"
         a = ex.act(env)
         if approaching and abs(err) > 0.006:
             turns.append((err, a[1]))
         arm_moves.append(np.abs(a[2:9]).max())
         env.step(a)
-        assert not ex.failed and len(arm_moves) < 300, ex.stage_log
+        assert not ex.failed and len(arm_moves) < 300, ex.phase_log
     assert len(turns) > 3, "the start should need a turn"
     for err, omega in turns:  # the label is the turn's P-control at every step that needs one
         assert np.sign(omega) == np.sign(err) and abs(omega * OMEGA_SCALE) > 0.9 * min(3 * abs(err), 1.2 * ex.speed) - 1e-3
@@ -197,12 +197,12 @@ def test_open_drawer_expert_squares_up_while_the_arm_unfolds(env):
     assert abs(wrap_angle(axis_yaw - u.base_pose()[2])) < 0.01
 
 
-@pytest.mark.parametrize("mode,stage,next_stage", [("open_drawer", "pregrasp", "reach handle"),
+@pytest.mark.parametrize("mode,phase,next_phase", [("open_drawer", "pregrasp", "reach handle"),
                                                    ("place", "above target", "lower")])
-def test_base_comes_back_to_its_mark_under_the_moving_arm(env, mode, stage, next_stage):
-    """Through the arm stage the base holds its mark (the cabinet axis; facing the place target
+def test_base_comes_back_to_its_mark_under_the_moving_arm(env, mode, phase, next_phase):
+    """Through the arm phase the base holds its mark (the cabinet axis; facing the place target
     at the reach distance): bursts push it off while the arm moves, every label brings it back
-    (the P-control of the yaw error, and of the distance for place), and the next stage starts
+    (the P-control of the yaw error, and of the distance for place), and the next phase starts
     with the base on its mark again."""
     from workbench.action_spec import OMEGA_SCALE, V_SCALE, wrap_angle
     from workbench.scenes.experts.manipulation import REACH
@@ -222,16 +222,16 @@ def test_base_comes_back_to_its_mark_under_the_moving_arm(env, mode, stage, next
     ex = E.make_expert(mode, noise, seed=3)
     ex.reset(env, seed=3)
     held, pushed = [], 0
-    while ex.stages[ex.index].name != next_stage:
+    while ex.phases[ex.index].name != next_phase:
         err, rem = errors()
-        holding = ex.stages[ex.index].name == stage
+        holding = ex.phases[ex.index].name == phase
         a = ex.act(env)
         if holding:
             pushed += abs(a[1] - ex.label[1]) > 1e-6
             if abs(err) > 0.006:
                 held.append((err, ex.label[1], rem, ex.label[0]))
         env.step(a)
-        assert not ex.failed and ex.steps < 600, ex.stage_log
+        assert not ex.failed and ex.steps < 600, ex.phase_log
     assert pushed > 0, "the turn rate is perturbed while the arm moves"
     assert len(held) > 3, "the bursts should turn the base off its mark"
     for err, omega, rem, v in held:

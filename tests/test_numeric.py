@@ -14,10 +14,10 @@ from pathlib import Path
 import pytest
 
 from eval_fixtures import make_tiny_run
-from workbench import numeric
-from workbench.evaluation import EvalSpec, episode_path, evaluate_method, read_record
-from workbench.rates import replay_consistent
-from workbench.run_archive import archive_run, restore_run
+from workbench.system import numeric
+from workbench.runners.evaluation import EvalSpec, episode_path, evaluate_method, read_record
+from workbench.reporting.rates import replay_consistent
+from workbench.experiments.archive import archive_run, restore_run
 
 SPEC = EvalSpec(task="nav-place", method="ours", seeds=[0], episodes=2, max_steps=16, num_layouts=1, scale="smoke")
 TESTS = Path(__file__).parent
@@ -31,7 +31,7 @@ def _records(res: dict) -> list[dict]:
 def _eval_elsewhere(run: Path, env: dict) -> dict:
     """Evaluate SPEC in ``run`` in a fresh process with ``env`` (another numeric path)."""
     code = ("import sys; sys.path.insert(0, sys.argv[2]); from pathlib import Path; from test_numeric import SPEC; "
-            "from workbench.evaluation import evaluate_method; evaluate_method(SPEC, Path(sys.argv[1]), progress=False)")
+            "from workbench.runners.evaluation import evaluate_method; evaluate_method(SPEC, Path(sys.argv[1]), progress=False)")
     subprocess.run([sys.executable, "-c", code, str(run), str(TESTS)], check=True, env={**os.environ, **env},
                    timeout=300)
     return json.loads((run / "eval" / SPEC.name / "results.json").read_text())
@@ -60,7 +60,7 @@ def test_checkpoints_keep_the_fingerprint_of_the_process_that_trained_them(tiny)
 
 
 def test_two_mkl_code_paths_give_other_bits_and_another_fingerprint():
-    code = "from workbench import numeric; print(numeric.reference_digest())"
+    code = "from workbench.system import numeric; print(numeric.reference_digest())"
     digests = {subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
                               env={**os.environ, "MKL_CBWR": cbwr}).stdout.strip() for cbwr in ("AVX2", "COMPATIBLE")}
     assert len(digests) == 2

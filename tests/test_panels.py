@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from workbench.panels.export import sanitize_name
-from workbench.jobs import JobManager, JobRecord, build_argv
-from workbench.result_markdown import results_markdown
+from workbench.system.jobs import JobManager, JobRecord, build_argv
+from workbench.reporting.markdown import results_markdown
 from workbench.panels.server import check_run_dir
 
 
@@ -172,9 +172,9 @@ def test_build_argv_eval_task_method_and_out_inside_run(tmp_path):
 
 
 def _eval_results(tmp_path, num_targets=2):
-    """A results.json exactly as ``workbench.evaluation.evaluate`` writes it (same keys and
+    """A results.json exactly as ``workbench.runners.evaluation.evaluate`` writes it (same keys and
     aggregation code), from hand-made episode records."""
-    from workbench.evaluation import SCHEMA, EvalSpec, aggregate, atomic_write_json, validate_results
+    from workbench.runners.evaluation import SCHEMA, EvalSpec, aggregate, atomic_write_json, validate_results
 
     spec = EvalSpec(task="nav-pick-nav-place", method="ours", seeds=[0, 1], episodes=3, num_targets=num_targets,
                     scale="smoke", max_steps=400)
@@ -200,7 +200,7 @@ def _eval_results(tmp_path, num_targets=2):
 
 
 def test_results_markdown_eval_results_json(tmp_path):
-    from workbench.evaluation import format_rate
+    from workbench.runners.evaluation import format_rate
 
     path, res = _eval_results(tmp_path)
     md = results_markdown(path)
@@ -248,7 +248,7 @@ def _view(k=6, h=8, scores=True):
 
 @pytest.mark.parametrize("scores", [True, False])
 def test_candidates_figure_writes_three_formats(tmp_path, scores):
-    from workbench.figures import candidates_figure, save_figure
+    from workbench.reporting.figures import candidates_figure, save_figure
 
     paths = save_figure(candidates_figure(_view(scores=scores)), tmp_path, "cand")
     assert [p.suffix for p in paths] == [".png", ".svg", ".pdf"]
@@ -259,7 +259,7 @@ def test_candidates_figure_writes_three_formats(tmp_path, scores):
 
 
 def test_returns_figure_line_and_heatmap(tmp_path):
-    from workbench.figures import figure_to_rgb, returns_figure
+    from workbench.reporting.figures import figure_to_rgb, returns_figure
     from workbench.models.train_critic import EpisodeReturns
 
     t = np.arange(0, 30)
@@ -354,7 +354,7 @@ def test_episode_list_reads_results_files_failed_first(tmp_path):
                  num_targets=1, max_steps=20, steps=20 if i else 7, success=i == 0, targets_done=0,
                  failure_reason=None if i == 0 else "step limit 20: object never grasped (hand 0.09 m from it)",
                  actor={"num_candidates": 1, "selector": "single", "execute_horizon": 8}) for i in range(3)]
-    from workbench.evaluation import SCHEMA, EvalSpec, aggregate
+    from workbench.runners.evaluation import SCHEMA, EvalSpec, aggregate
 
     res = {"schema": SCHEMA, "task": "pick", "method": "single", "scale": "cpu", "seeds": [0], "episodes_per_seed": 3,
            **aggregate(EvalSpec(task="pick", method="single", seeds=[0], episodes=3, max_steps=20), recs),

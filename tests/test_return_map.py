@@ -9,7 +9,7 @@ from test_ui_browser import make_tiny_run
 
 
 def test_step_values_hold_each_decision_target_until_the_next():
-    from workbench.return_map import step_values
+    from workbench.reporting.return_map import step_values
 
     v = step_values(np.array([8, 0, 4]), np.array([0.8, 0.0, 0.4]), 11)
     np.testing.assert_allclose(v, [0, 0, 0, 0, 0.4, 0.4, 0.4, 0.4, 0.8, 0.8, 0.8])
@@ -23,7 +23,7 @@ def tiny(tmp_path_factory):
 
 def test_map_spans_every_iteration_on_one_scale_and_filters_by_label(tiny):
     from workbench.models.train_critic import read_returns, returns_path
-    from workbench.return_map import build_return_map
+    from workbench.reporting.return_map import build_return_map
 
     rmap = build_return_map(tiny, "uncertainty", layout_seed=0)
     assert rmap.iterations == [0, 1, 2] and len(rmap.paths) == 6
@@ -38,9 +38,9 @@ def test_map_spans_every_iteration_on_one_scale_and_filters_by_label(tiny):
     assert any(not np.array_equal(linear.colors(0, q.episode_id), linear.colors(2, q.episode_id)) for q in rmap.paths)
     assert rmap.scale == "log" and not np.allclose(linear.colors(2, p.episode_id), rmap.colors(2, p.episode_id))
     from workbench.panels.returns import MAP_COLOR_SCALES
-    from workbench.return_map import SCALES
+    from workbench.reporting.return_map import COLOR_SCALES
 
-    assert MAP_COLOR_SCALES == SCALES
+    assert MAP_COLOR_SCALES == COLOR_SCALES
     picks = build_return_map(tiny, "uncertainty", layout_seed=0, label="pick")
     assert {q.label for q in picks.paths} == {"pick"} and len(picks.paths) < len(rmap.paths)
     with pytest.raises(FileNotFoundError, match="no demo of the run matches"):

@@ -137,7 +137,7 @@ def test_an_episode_file_is_whole_or_absent(run, tmp_path):
 
 
 def test_the_report_scores_the_rollouts_per_env(run):
-    from workbench.diagnostics.critic_report import _auc, rollout_figures
+    from workbench.reporting.critic_report import _auc, rollout_figures
     from workbench.models.critic import Critic
 
     figs = {f.env: f for f in rollout_figures(Critic.from_checkpoint(run / "critic-uncertainty"), run / "rollouts",

@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from eval_fixtures import make_tiny_baselines, make_tiny_run
-from workbench.evaluation import EvalSpec, episode_path, evaluate_method, read_record
-from workbench.run_archive import archive_run, restore_run
+from workbench.runners.evaluation import EvalSpec, episode_path, evaluate_method, read_record
+from workbench.experiments.archive import archive_run, restore_run
 
 torch.set_num_threads(1)
 SPEC = EvalSpec(task="nav-place", method="single", seeds=[0], episodes=2, max_steps=12, num_layouts=1, scale="smoke")
@@ -90,28 +90,29 @@ def test_restore_refuses_a_cell_other_weights_made_and_defers_one_without_weight
 
 
 def test_an_experiment_with_an_archive_archives_each_cell_and_a_fresh_run_takes_it_back(tmp_path):
-    from workbench.experiments import Stages
+    from workbench.experiments.work import TableWork
 
     archive = tmp_path / "archive"
-    first = Stages(tmp_path / "a", "smoke", progress=False, archive=archive).evaluate("nav-place", "oracle-expert")
+    first = TableWork(tmp_path / "a", "smoke", progress=False, archive=archive).evaluate("nav-place", "oracle-expert")
     cell = archive / "eval" / first["eval_dir"].split("/")[-1] / "results.json"
     assert cell.is_file()
     made = cell.read_bytes()
     # the same run again carries every record: the archive keeps the seconds that made the cell
-    assert Stages(tmp_path / "a", "smoke", progress=False, archive=archive).evaluate("nav-place", "oracle-expert")["wall_s"] < 1
+    assert TableWork(tmp_path / "a", "smoke", progress=False, archive=archive).evaluate("nav-place", "oracle-expert")["wall_s"] < 1
     assert cell.read_bytes() == made
-    again = Stages(tmp_path / "b", "smoke", progress=False, archive=archive).evaluate("nav-place", "oracle-expert")
+    again = TableWork(tmp_path / "b", "smoke", progress=False, archive=archive).evaluate("nav-place", "oracle-expert")
     assert [r["end_state"] for r in again["episodes"]] == [r["end_state"] for r in first["episodes"]]
     assert all("carried" in r for r in again["episodes"])
     assert cell.read_bytes() == made  # a fresh run that carried the cell leaves it as it was made
 
 
 def test_tables_from_an_archive_read_its_cells_without_training_or_replay_and_name_a_missing_one(tmp_path):
-    from workbench.experiments import ArchivedStages, Stages, run_experiment
+    from workbench.experiments import run_experiment
+    from workbench.experiments.work import ArchivedTableWork, TableWork
 
     archive = tmp_path / "archive"
-    first = Stages(tmp_path / "a", "smoke", progress=False, archive=archive).evaluate("nav-place", "oracle-expert")
-    st = ArchivedStages(tmp_path / "b", "smoke", archive)
+    first = TableWork(tmp_path / "a", "smoke", progress=False, archive=archive).evaluate("nav-place", "oracle-expert")
+    st = ArchivedTableWork(tmp_path / "b", "smoke", archive)
     st.main_agent(), st.bc_skills("nav-place"), st.skill_transformer("nav-place")  # train nothing
     assert st.evaluate("nav-place", "oracle-expert")["episodes"] == first["episodes"]
     assert not (tmp_path / "b" / "eval").exists() and not (tmp_path / "b" / "policy").exists()
@@ -122,7 +123,7 @@ def test_tables_from_an_archive_read_its_cells_without_training_or_replay_and_na
     with pytest.raises(ValueError, match="needs --archive"):
         run_experiment("table2", tmp_path / "b", "smoke", from_archive=True)
     # table 2's four cells, each an archived copy of that cell's records: the table is written from them
-    from workbench.tables import TABLE2_ROWS
+    from workbench.experiments.tables import TABLE2_ROWS
 
     for m in TABLE2_ROWS:
         name = st._spec("nav-open-pick-nav-place", m, 1, None, False).name

@@ -8,12 +8,13 @@ import pytest
 import torch
 
 from eval_fixtures import make_tiny_baselines, make_tiny_run
-from workbench.evaluation import evaluate_method
-from workbench.evaluation import MODE_MAX_STEPS, MODES, EvalSpec
+from workbench.runners.evaluation import evaluate_method
+from workbench.presets import MODE_MAX_STEPS
+from workbench.runners.evaluation import MODES, EvalSpec
 from workbench.models.policy.model import one_gripper_command
 from workbench.obs_spec import SCAN_BEAMS, SCAN_RANGE_M, STATE_DIMS, STATE_KEYS
-from workbench.rates import wilson_interval
-from workbench.skills_table import SKILL_METHODS, cell_summary, run_skills, skills_markdown
+from workbench.reporting.rates import wilson_interval
+from workbench.experiments.skills import SKILL_METHODS, cell_summary, run_skills, skills_markdown
 
 torch.set_num_threads(1)
 

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from workbench import procs, threads
+from workbench.system import procs, threads
 
 
 @pytest.fixture
@@ -70,7 +70,7 @@ def test_pool_workers_die_within_seconds_of_a_kill_9_of_their_parent(tmp_path):
     pids = tmp_path / "pids"
     parent = textwrap.dedent(f"""
         import multiprocessing as mp, os, time
-        from workbench import threads
+        from workbench.system import threads
 
         def work(i):
             open({str(pids)!r}, "a").write(f"{{os.getpid()}}\\n")

@@ -317,8 +317,8 @@ def test_return_map_colours_follow_the_iteration_slider(app, page, browser):
 def test_an_episode_opened_from_a_results_file_replays_to_its_outcome(app, page, browser):
     """Episodes tab: a results.json of the run, one of its episodes opened in the scene, stepped
     through (candidates per decision) and replayed to the end: the recorded outcome and end state."""
-    from workbench.evaluation import evaluate_method
-    from workbench.evaluation import EvalSpec
+    from workbench.runners.evaluation import evaluate_method
+    from workbench.runners.evaluation import EvalSpec
 
     spec = EvalSpec(task="nav-place", method="ours", seeds=[1], episodes=1, max_steps=24, num_layouts=1, scale="smoke")
     res = evaluate_method(spec, app.run_dir, progress=False, num_candidates=4)

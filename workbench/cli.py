@@ -10,6 +10,8 @@ import sys
 
 import tyro
 
+from workbench.system import environment
+
 #: verb -> (module under workbench.commands, dataclass name)
 VERBS = {
     "scene": ("scene", "SceneArgs"),
@@ -61,15 +63,16 @@ def _one_line(exc: BaseException) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    environment.prepare()  # before any verb imports torch, OpenMP or SAPIEN
     verbs = _available()
     args = tyro.extras.subcommand_cli_from_dict({v: cls for v, (_, cls) in verbs.items()}, args=argv,
                                                 prog="workbench")
     for verb, (mod, cls) in verbs.items():
         if isinstance(args, cls):
             try:
-                from workbench import threads
+                from workbench.system import threads
 
-                threads.apply(verb)  # before torch, OpenMP or lavapipe start (see workbench/threads.py)
+                threads.apply(verb)  # before torch, OpenMP or lavapipe start (see workbench/system/threads.py)
                 mod.run(args)
             except (ValueError, OSError) as exc:
                 # every bad file or flag is raised as one of these with the file or flag named

@@ -7,28 +7,29 @@ on the floor); "tcp" is the centre between the two fingers.
 
 The paper's list (object and target relative to the robot, arm joints, holding flag, two depth
 cameras) is the floor. The keys after it exist because the skills need them to be learnable
-from few demonstrations (measured: a pick policy with ``object_rel_tcp`` 20/20 against 16/20
-without, its failures hovering 6-10 cm from the object because it had to learn forward
-kinematics from the joint angles); Habitat's and MS-HAB's skills see the same relative vectors.
+from few demonstrations: without the end-effector-relative vectors a pick policy has to learn
+forward kinematics from the joint angles, and its hand hovered short of the object; Habitat's
+and MS-HAB's skills see the same relative vectors.
 ``base_scan`` is a 2-D range scan like Fetch's base laser, cast in the physics scene (no
 rendering), so navigation can see walls and furniture without depth images. The goal and
 waypoint keys are what a mapped home gives a navigation stack: the stand poses of the two
 navigation modes (the object's receptacle, or the drawer; the target's receptacle) and the
 point a short way along the shortest free-space path to each, from the house's occupancy map
-(a reactive policy cannot find a doorway from local sensing and 100 demos; measured: a
-navigation policy without them 0/20). The pick path is read while the object is not held, the
-place path while it is; the other reads "arrived" (see ``RearrangeEnv.path_observation``: a path
-kept after it stopped mattering told the policy where the episode began, and the mode with it).
+(a reactive policy cannot find a doorway from local sensing and 100 demos). The pick path is
+read while the object is not held, the place path while it is; the other reads "arrived" (see
+``RearrangeEnv.path_observation``: a path kept after it stopped mattering told the policy where
+the episode began, and the mode with it).
 The joint and base velocities (what MS-HAB's policies see beside the positions) are in every
 observation but not among the keys the models read by default: they tell which way the arm is
 going where two modes pass the same joint positions in opposite directions (the tuck ending
 open_drawer and the unfold starting pick_from_drawer run the same waypoints in front of the same
 open drawer, and a policy reading positions alone drove on into the drawer and pushed it shut),
 but the six-mode policy that read them (``--inputs state+scan+vel``, same preset and budget) was
-worse held out: pick_from_drawer 35/50 against 50/50, pick 41 against 45, open_drawer 35 against
-35, its misses hands that stopped 10-20 cm from the object; its validation loss was lower (0.050
-against 0.064), the copycat pattern of behaviour cloning with velocity inputs: the action is read
-off the current motion, and a hand at rest stays at rest.
+worse held out, its misses hands that stopped short of the object, although its validation loss
+was lower: the copycat pattern of behaviour cloning with velocity inputs, where the action is
+read off the current motion and a hand at rest stays at rest.
+
+Evidence for the key sets: docs/findings.md, "Observation keys beyond the paper's list".
 """
 from __future__ import annotations
 
@@ -113,13 +114,11 @@ def log_scaled_mask(keys, angles: bool = False) -> list[bool]:
     """Per dimension of the concatenated state of ``keys``: whether it is a position of
     :data:`POSITION_DIMS` (or, with ``angles``, a yaw sine of :data:`ANGLE_DIMS`). Why: the six behaviour modes share one standardisation, and in the
     navigation modes the object and the handle are metres away, so a plain mean/std gives the
-    last centimetres of a grasp a fifth to a tenth of the resolution a one-mode model sees
-    (measured on the DART demos: std of object_rel_tcp x 0.77 m over all modes against 0.22 m in
-    the pick demos; handle_rel_tcp x 2.38 m against 0.24 m in the open-drawer demos). These
+    last centimetres of a grasp a small fraction of the resolution a one-mode model sees. These
     dimensions are log-scaled before the standardisation (``workbench.models.normalization``).
-    The yaw sines have the same problem: std of ``pick_goal``'s sin(dyaw) 0.40 over all modes, so the
-    0.10-0.16 rad the six-mode policy left the base off the drawer axis in its failed open-drawer
-    episodes (0.00-0.06 rad in its successes) was a quarter of a std."""
+    The yaw sines have the same problem: the yaw off the drawer axis that told the six-mode
+    policy's failed open-drawer episodes from its successes was a fraction of one std of the
+    goals' yaw sines over all modes (evidence: docs/findings.md, "Positions and yaw sines on a log scale")."""
     state_dim(keys)
     return [i in POSITION_DIMS.get(k, ()) or (angles and i in ANGLE_DIMS.get(k, ()))
             for k in keys for i in range(STATE_DIMS[k])]

@@ -1,7 +1,7 @@
 """The training stages of a run folder, each skipped when its output is complete.
 
 collect -> train-policy -> train-critic -> rollouts -> refit-critic, at a scale's presets: the
-library layer that ``workbench pipeline``, ``workbench experiment`` (:mod:`workbench.experiments`)
+library layer that ``workbench pipeline``, ``workbench experiment`` (:mod:`workbench.experiments.run`)
 and the page's jobs share. A stage whose output is complete is skipped; an interrupted one resumes from what
 the run folder holds (collection shards, policy checkpoints, finished planning iterations).
 """

@@ -40,6 +40,11 @@ Aggregation = Literal[AGGREGATIONS]
 PageSelector = Literal[PAGE_SELECTORS]
 Scale = Literal[SCALES]
 
+#: The one default run folder: where ``make run`` puts the smoke pipeline, and what ``serve`` and
+#: ``export`` open when no ``--run-dir`` is given (``experiment`` always asks for one: its scale's
+#: training would otherwise share a folder with the smoke run's).
+DEFAULT_RUN_DIR = "runs/demo"
+
 
 class RunPaths:
     """Where a run folder keeps each thing (paths only: nothing is created or read)::
@@ -97,5 +102,5 @@ class RunPaths:
         return self.root / "exports"
 
 
-__all__ = ["AGGREGATIONS", "EVAL_EPISODE_SEED_START", "METHODS", "MODES", "PAGE_SELECTORS", "SCALES", "SEED_BLOCK",
+__all__ = ["AGGREGATIONS", "DEFAULT_RUN_DIR", "EVAL_EPISODE_SEED_START", "METHODS", "MODES", "PAGE_SELECTORS", "SCALES", "SEED_BLOCK",
            "SELECTORS", "TASKS", "Aggregation", "Method", "Mode", "PageSelector", "RunPaths", "Scale", "Task", "TaskOrMode"]

@@ -1,4 +1,4 @@
-"""`workbench archive`: a run folder's finished work, small enough to commit (workbench.run_archive)."""
+"""`workbench archive`: a run folder's finished work, small enough to commit (workbench.experiments.archive)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -18,7 +18,7 @@ class ArchiveArgs:
 
 
 def run(args: ArchiveArgs) -> None:
-    from workbench.run_archive import archive_run
+    from workbench.experiments.archive import archive_run
 
     if args.dest.resolve() == args.run_dir.resolve():
         raise ValueError(f"--dest {args.dest}: is the run folder itself")

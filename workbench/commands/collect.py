@@ -44,7 +44,8 @@ class CollectArgs:
     (default: the preset's; 0 turns it off)."""
     approach_offset: Optional[float] = None
     """Radius (m) of a per-episode offset of the manipulation experts' pre-poses across the approach
-    axis, so the demos' final approaches start off-axis (default: the preset's, 0; measured: no gain)."""
+    axis, so the demos' final approaches start off-axis (default: the preset's, 0: no gain, see
+    docs/findings.md, "Approach offsets off by default")."""
     hold_turn_scale: Optional[float] = None
     """Fraction of the DART burst on the turn rate while the open-drawer base holds its yaw under the
     moving arm (the pregrasp), so the demos turn the base back there (default: the preset's)."""
@@ -59,7 +60,7 @@ class CollectArgs:
 
 
 def run(args: CollectArgs) -> None:
-    from workbench.atomic import check_run_dir
+    from workbench.system.checks import check_run_dir
     from workbench.commands.flags import FlagErrors
     from workbench.data.collect import collect, preset_config
 

@@ -1,5 +1,5 @@
 """`workbench critic-report`: does the critic's score stand clear of its own noise where it must rank?
-(workbench.diagnostics.critic_report)."""
+(workbench.reporting.critic_report)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -35,8 +35,8 @@ class CriticReportArgs:
 
 
 def run(args: CriticReportArgs) -> None:
-    from workbench.atomic import check_positive, check_run_dir
-    from workbench.diagnostics.critic_report import critic_report
+    from workbench.system.checks import check_positive, check_run_dir
+    from workbench.reporting.critic_report import critic_report
 
     check_run_dir(args.run_dir)
     check_positive("--per-mode", args.per_mode)

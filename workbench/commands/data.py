@@ -31,9 +31,9 @@ def run(args: DataArgs) -> None:
     from workbench.data.collect import SEED_RECORD
     from workbench.data.demos import find_full_task_trajectory, find_trajectory
     from workbench.data.stats import dataset_stats, format_stats
-    from workbench.atomic import atomic_write_json
+    from workbench.system.atomic import atomic_write_json
 
-    from workbench.atomic import check_output_file, check_run_dir
+    from workbench.system.checks import check_output_file, check_run_dir
 
     check_run_dir(args.run_dir)
     if args.json_out is not None:

@@ -2,7 +2,7 @@
 
 Exit status 0 whenever the evaluation ran, whatever the success rate. Finished episodes are
 kept under ``<run>/eval/<name>/episodes/`` and are not re-run after a kill; see
-:mod:`workbench.evaluation` for the episode split and the results schema.
+:mod:`workbench.runners.evaluation` for the episode split and the results schema.
 """
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Literal, Optional
 
 from workbench.commands.flags import field_to_flag
+from workbench.presets import NUM_CANDIDATES
 from workbench.vocabulary import EVAL_EPISODE_SEED_START, Method, RunPaths, Scale, TaskOrMode
 
 
@@ -27,10 +28,11 @@ class EvalArgs:
     """ours: K candidates + uncertainty critic; single: 1 candidate, no critic; random: K, random pick;
     softmax: K + softmax-trained critic; oracle-expert / oracle-bc: privileged plan + experts / BC skills;
     skill-transformer: the skill-labeled full-task imitation baseline."""
-    seeds: int = 3
-    """Number of evaluation seeds (0 .. seeds-1); each runs all episodes."""
+    seeds: Optional[int] = None
+    """Number of evaluation seeds (0 .. seeds-1); each runs all episodes (default from --scale: smoke 2,
+    cpu 1, paper 3)."""
     episodes: Optional[int] = None
-    """Episodes per seed (default from --scale: smoke 2, cpu 10, paper 100)."""
+    """Episodes per seed (default from --scale: smoke 1, cpu 50, paper 100, as a table cell has)."""
     num_targets: int = 1
     """Chained targets per episode (1..5); success is reported up to each target."""
     episode_seed_start: int = EVAL_EPISODE_SEED_START
@@ -42,19 +44,22 @@ class EvalArgs:
     out: Optional[Path] = None
     """Also write the results JSON here (it always lands in <run>/eval/<name>/results.json)."""
     max_steps: Optional[int] = None
-    """Episode step limit in control steps (default from --scale: smoke 400, cpu 2500, paper 5000 = the paper's)."""
+    """Episode step limit in control steps (default from --scale, as a table cell has: smoke and cpu 900 /
+    1800 / 2700 for the three tasks and 5000 for chained targets, paper 5000 = the paper's; a behaviour
+    mode 1200)."""
     scale: Scale = "cpu"
-    """Preset for --episodes and --max-steps."""
+    """Preset for --seeds, --episodes and --max-steps (workbench.presets.EXPERIMENT_PRESETS: a cell of
+    `workbench eval` at a scale is the table cell of `workbench experiment` at that scale)."""
     num_layouts: Optional[int] = None
     """Training layouts the episodes cycle through (default: those of the run's demos, else 4)."""
-    num_candidates: int = 16
+    num_candidates: int = NUM_CANDIDATES
     """K: candidates per decision for ours/random/softmax."""
     execute_horizon: Optional[int] = None
     """Actions of each chosen chunk executed before the next decision (default: H, the whole chunk)."""
     pessimism: Optional[float] = None
     """The critic ranks the K candidates by mean - PESSIMISM x std of its MC-dropout Q and replaces
     the policy's own sample (candidate 0) only where that bound clears the sample's mean + PESSIMISM
-    x std (default 1; 0: the paper's argmax of the deterministic Q). Use --name to keep the cells apart."""
+    x std (default 3; 0: the paper's argmax of the deterministic Q). Use --name to keep the cells apart."""
     critic_step: Optional[int] = None
     """Checkpoint step of the critic to decide with (default: its newest; after `train-critic --refit`
     the last planning iteration's step is the offline critic). Use --name to keep the cells apart."""
@@ -72,9 +77,10 @@ class EvalArgs:
 
 
 def run(args: EvalArgs) -> None:
-    from workbench.evaluation import EVAL_SCALES, MODE_MAX_STEPS, MODES, EvalSpec, evaluate_method, layouts_of_run
+    from workbench.presets import EXPERIMENT_PRESETS
+    from workbench.runners.evaluation import EvalSpec, evaluate_method, layouts_of_run
 
-    from workbench.atomic import check_output_file, check_positive, check_run_dir
+    from workbench.system.checks import check_output_file, check_positive, check_run_dir
 
     for flag, value in (("--seeds", args.seeds), ("--workers", args.workers), ("--episodes", args.episodes),
                         ("--max-steps", args.max_steps), ("--num-layouts", args.num_layouts),
@@ -87,11 +93,11 @@ def run(args: EvalArgs) -> None:
     check_run_dir(args.run_dir)
     if args.out is not None:
         check_output_file(args.out, "--out")
-    episodes, max_steps = EVAL_SCALES[args.scale]
-    if args.task in MODES:
-        max_steps = MODE_MAX_STEPS
+    preset = EXPERIMENT_PRESETS[args.scale]
+    max_steps = preset.step_limit(args.task, args.num_targets)
+    episodes, seeds = preset.episodes, preset.seeds if args.seeds is None else args.seeds
     try:
-        spec = EvalSpec(task=args.task, method=args.method, seeds=list(range(args.seeds)),
+        spec = EvalSpec(task=args.task, method=args.method, seeds=list(range(seeds)),
                         episodes=episodes if args.episodes is None else args.episodes, num_targets=args.num_targets,
                         episode_seed_start=args.episode_seed_start, unseen_layouts=args.unseen_layouts,
                         num_layouts=args.num_layouts or layouts_of_run(args.run_dir) or 4,

@@ -3,7 +3,7 @@
 Runs what the table needs (collect, train, eval), skipping what the run folder already holds,
 and writes ``<run>/tables/<name>.md`` (paper layout: rate, 95 % Wilson interval, successes /
 episodes, paired McNemar comparisons) with ``.csv`` and ``.json``; ``all`` runs the four tables
-and the figure in one folder. See :mod:`workbench.experiments` for the stages, the scales and
+and the figure in one folder. See :mod:`workbench.experiments.run` for the stages, the scales and
 their cost.
 """
 from __future__ import annotations
@@ -26,11 +26,12 @@ class ExperimentArgs:
     returns-figure: returns along navigation and place demos with and without in-sample planning;
     skills: every behaviour mode on its own (ours, single, oracle-bc, oracle-expert; training and
     unseen layouts; 95 % Wilson intervals)."""
-    run_dir: Path = Path("runs/experiments")
-    """Run folder holding (or receiving) demos, checkpoints, eval records and tables/."""
+    run_dir: Path
+    """Run folder holding (or receiving) demos, checkpoints, eval records and tables/ (required: a
+    scale's tables train their own agents, so they never share the smoke demo's folder)."""
     scale: Scale = "cpu"
-    """smoke: minutes to an hour; cpu: 50 distinct episodes a cell, hours on 2 cores (README: the measured
-    breakdown), resumable; paper: GPU, the paper's counts."""
+    """smoke: minutes to an hour; cpu: 50 distinct episodes a cell, hours on 2 cores (docs/benchmarks.md,
+    "What each table costs on 2 cores"), resumable; paper: GPU, the paper's counts."""
     device: Literal["cpu", "cuda"] = "cpu"
     """Torch device of training and evaluation."""
     video: bool = False
@@ -51,7 +52,7 @@ class ExperimentArgs:
 
 
 def run(args: ExperimentArgs) -> None:
-    from workbench.experiments import run_experiment
+    from workbench.experiments.run import run_experiment
 
     if args.episodes is not None and (args.name != "skills" or args.episodes < 1):
         raise ValueError(f"--episodes applies to `experiment skills` and must be >= 1 (got {args.episodes} "

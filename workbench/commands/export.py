@@ -5,7 +5,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Optional
 
-from workbench.vocabulary import Aggregation, PageSelector, Task
+from workbench.vocabulary import DEFAULT_RUN_DIR, Aggregation, PageSelector, Task
 
 
 @dataclass
@@ -13,7 +13,7 @@ class ExportArgs:
     """Write the candidates figure, the return figure, the return map (PNG, SVG, PDF; the map also as
     HTML with an iteration slider) or the 3D scene (HTML) of a run."""
 
-    run_dir: Path = Path("runs/smoke")
+    run_dir: Path = Path(DEFAULT_RUN_DIR)
     """Run folder (policy/, critic-*/, demos/); files go to <run-dir>/exports/."""
     what: Literal["candidates", "returns", "return-map", "scene"] = "candidates"
     """candidates: the first decision of an episode; returns: one demo's return targets; return-map: every
@@ -51,7 +51,7 @@ class ExportArgs:
 
 
 def _export_returns(args: ExportArgs, stem: str) -> list[Path]:
-    from workbench.figures import returns_figure
+    from workbench.reporting.figures import returns_figure
     from workbench.panels.export import export_returns_figure
     from workbench.panels.returns import load_episode_iterations, load_returns_data
 
@@ -72,7 +72,7 @@ def _export_returns(args: ExportArgs, stem: str) -> list[Path]:
 
 def _export_return_map(args: ExportArgs, stem: str) -> list[Path]:
     from workbench.panels.export import export_return_map
-    from workbench.return_map import build_return_map
+    from workbench.reporting.return_map import build_return_map
 
     if args.aggregation == "none":
         raise ValueError("--aggregation none: the return map needs a critic's return files (uncertainty or softmax)")
@@ -115,7 +115,7 @@ def _export_with_scene(args: ExportArgs, stem: str) -> list[Path]:
 
 
 def run(args: ExportArgs) -> None:
-    from workbench.atomic import check_run_dir
+    from workbench.system.checks import check_run_dir
 
     check_run_dir(args.run_dir)
     if args.num_candidates < 1 or args.decisions < 1:

@@ -1,4 +1,4 @@
-"""`workbench restore`: put an archive (`workbench archive`) back into a run folder (workbench.run_archive)."""
+"""`workbench restore`: put an archive (`workbench archive`) back into a run folder (workbench.experiments.archive)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -22,7 +22,7 @@ class RestoreArgs:
 
 
 def run(args: RestoreArgs) -> None:
-    from workbench.run_archive import restore_run
+    from workbench.experiments.archive import restore_run
 
     if args.verify < 0:
         raise ValueError(f"--verify {args.verify}: expected >= 0 episodes")

@@ -44,7 +44,7 @@ class RolloutsArgs:
 
 
 def run(args: RolloutsArgs) -> None:
-    from workbench.atomic import check_positive, check_run_dir
+    from workbench.system.checks import check_positive, check_run_dir
     from workbench.runners.explore import collect_rollouts, preset_config
 
     check_run_dir(args.run_dir)

@@ -4,14 +4,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from workbench.vocabulary import PageSelector, Task
+from workbench.vocabulary import DEFAULT_RUN_DIR, PageSelector, Task
 
 
 @dataclass
 class ServeArgs:
     """Serve the viser workbench (scene, candidates, depth, returns, episodes, jobs, export) for a run."""
 
-    run_dir: Path = Path("runs/smoke")
+    run_dir: Path = Path(DEFAULT_RUN_DIR)
     """Run folder (created if missing). The page opens without trained checkpoints too."""
     host: str = "127.0.0.1"
     """Interface to bind; the default keeps the page local (use `ssh -L 8080:localhost:8080`).
@@ -79,7 +79,7 @@ def run(args: ServeArgs) -> None:
     from workbench.panels.session import EpisodeSettings
     from workbench.panels.server import WorkbenchApp
 
-    from workbench.atomic import check_run_dir
+    from workbench.system.checks import check_run_dir
 
     check_run_dir(args.run_dir, must_exist=False)
     check_port_free(args.host, args.port)

@@ -55,7 +55,7 @@ class TrainCriticArgs:
 
 
 def run(args: TrainCriticArgs) -> None:
-    from workbench.atomic import check_run_dir
+    from workbench.system.checks import check_run_dir
     from workbench.commands.flags import FlagErrors
     from workbench.models.critic_run import train_run_critic
 

@@ -49,14 +49,14 @@ class TrainPolicyArgs:
     these demos (the oracle-BC skills read their inputs on the main policy's scale); same inputs required."""
     threads: Optional[int] = None
     """torch CPU threads (default: the numeric mode's fixed count, workbench/numeric.py; in native
-    mode the thread policy's share). On a 2-core machine shared with other jobs, 1 is much faster:
-    measured 6x on a busy machine, as OpenMP threads wait for each other."""
+    mode the thread policy's share). On a 2-core machine shared with other jobs, 1 is much faster,
+    as OpenMP threads wait for each other (docs/benchmarks.md, "Timings behind the presets and defaults")."""
     progress: bool = True
     """Show the tqdm progress bar."""
 
 
 def run(args: TrainPolicyArgs) -> None:
-    from workbench.atomic import check_positive, check_run_dir
+    from workbench.system.checks import check_positive, check_run_dir
     from workbench.commands.flags import FlagErrors
     from workbench.models.policy_run import train_run_policy
 

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
-import os
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -36,6 +35,8 @@ import numpy as np
 from workbench.data.demos import DEPTH_SCALE
 from workbench.data.episodes import DEPTH_KEYS, LABEL_KEY
 from workbench.obs_spec import obs_to_numpy
+from workbench.presets import COLLECT_PRESETS
+from workbench.system.atomic import atomic_trajectory, atomic_write_text
 from workbench.vocabulary import EVAL_EPISODE_SEED_START, MODES, SEED_BLOCK, TASKS, RunPaths
 
 TRAJ_NAME = "trajectory.depth.pd_joint_delta_pos.physx_cpu"
@@ -47,19 +48,6 @@ SEED_RECORD = "episode_seeds.json"
 KIND_ORDER = MODES + TASKS
 ATTEMPTS_PER_DEMO = 4  # seed budget per kept demo in a shard (experts that fail use up a seed)
 
-SCALES = {
-    # perturb: DART bursts of std 0.3 (experts/base.py). Measured on pick (100 demos, 4k steps of
-    # 64, 20 held-out starts): 6/20 learned successes from clean demos, 19/20 from perturbed ones.
-    # approach_offset (NoiseConfig; `collect --approach-offset 0.08`): off by default. Measured with
-    # the 0.08 m offsets (600 demos, the width-256 six-mode policy, 20 held-out starts a mode): 16, 13,
-    # 10, 15, 19, 13 of 20 (nav_to_pick .. place) against 17, 15, 13, 15, 18, 17 without: no mode
-    # gained, and the failed open-drawer starts were the same ones, the hand again 5-7 cm across
-    # the axis (the cause is the base's yaw off the drawer axis, not the demos' approach)
-    "smoke": dict(per_mode=2, num_layouts=2, shard_size=1, depth=True, perturb=0.3, approach_offset=0.0, hold_turn_scale=0.15, carry_arm_scale=0.5),
-    # state only (the cpu policies read no images, see the README); ~1.5-3 s a demo per worker
-    "cpu": dict(per_mode=100, num_layouts=50, shard_size=5, depth=False, perturb=0.3, approach_offset=0.0, hold_turn_scale=0.15, carry_arm_scale=0.5),
-    "paper": dict(per_mode=6400, num_layouts=1000, shard_size=20, depth=True, perturb=0.3, approach_offset=0.0, hold_turn_scale=0.15, carry_arm_scale=0.5),
-}
 
 
 @dataclass
@@ -88,13 +76,13 @@ class CollectConfig:
 
 
 def preset_config(run_dir: Path, scale: str = "smoke", **overrides) -> CollectConfig:
-    """The collection of ``scale``'s preset (:data:`SCALES`) with ``overrides`` (CollectConfig
+    """The collection of ``scale``'s preset (:data:`COLLECT_PRESETS`) with ``overrides`` (CollectConfig
     fields; None keeps the preset's). Modes default to all six (tasks with ``full_task``)."""
     from workbench.scenes.tasks import BEHAVIOR_MODES, TASK_ENV_IDS
 
-    if scale not in SCALES:
-        raise ValueError(f"scale must be one of {tuple(SCALES)}, got {scale!r}")
-    values = {**SCALES[scale], **{k: v for k, v in overrides.items() if v is not None}}
+    if scale not in COLLECT_PRESETS:
+        raise ValueError(f"scale must be one of {tuple(COLLECT_PRESETS)}, got {scale!r}")
+    values = {**COLLECT_PRESETS[scale], **{k: v for k, v in overrides.items() if v is not None}}
     unknown = set(values) - {f.name for f in fields(CollectConfig)}
     if unknown:
         raise ValueError(f"unknown collection fields {sorted(unknown)}")
@@ -150,7 +138,7 @@ def _make(obs_mode: str, cfg: dict):
     from workbench.scenes.experts import ANY_EPISODE_ENV_ID
     from workbench.scenes.fast_render import LOWPOLY_UID
 
-    # the low-poly Fetch (same physics; a rendered step ~18 ms instead of ~45-80 ms here) is
+    # the low-poly Fetch (same physics, a rendered step a few times cheaper: docs/benchmarks.md) is
     # what make_env gives the evaluation too, so demos and rollouts see the same meshes
     kw = dict(obs_mode=obs_mode, grasp_mode=cfg["grasp_mode"], depth_resolution=cfg["depth_resolution"],
               robot_uids=LOWPOLY_UID)
@@ -230,36 +218,33 @@ def render_episode(env, demo: dict) -> dict | None:
 def _write_shard(path: Path, episodes: list[dict], env_info: dict, attempts: int) -> None:
     """Write one shard (ManiSkill trajectory layout) to a temp name, then rename. The json also
     keeps the expert's attempts, so a resumed collection still reports every shard's statistics."""
-    tmp = path.with_name(path.stem + f".tmp{os.getpid()}.h5")
     meta = {"env_info": env_info, "episodes": [], "expert_attempts": int(attempts)}
-    with h5py.File(tmp, "w") as f:
-        for i, ep in enumerate(episodes):
-            g = f.create_group(f"traj_{i}")
-            og = g.create_group("obs")
-            for k, v in ep["obs"].items():
-                og.create_dataset(k, data=v, compression="gzip" if k in DEPTH_KEYS else None)
-            t = len(ep["actions"])
-            g.create_dataset("actions", data=ep["actions"].astype(np.float32))
-            if not np.array_equal(ep["expert_actions"], ep["actions"]):  # perturbed: the labels apart
-                g.create_dataset("expert_actions", data=ep["expert_actions"].astype(np.float32))
-            g.create_dataset("rewards", data=ep["rewards"].astype(np.float32))
-            g.create_dataset("terminated", data=np.zeros(t, bool))
-            g.create_dataset("truncated", data=np.zeros(t, bool))
-            succ = np.zeros(t, bool)
-            succ[-1] = True
-            g.create_dataset("success", data=succ)
-            if ep.get("skills"):
-                from workbench.scenes.tasks import BEHAVIOR_MODES
+    with atomic_trajectory(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            for i, ep in enumerate(episodes):
+                g = f.create_group(f"traj_{i}")
+                og = g.create_group("obs")
+                for k, v in ep["obs"].items():
+                    og.create_dataset(k, data=v, compression="gzip" if k in DEPTH_KEYS else None)
+                t = len(ep["actions"])
+                g.create_dataset("actions", data=ep["actions"].astype(np.float32))
+                if not np.array_equal(ep["expert_actions"], ep["actions"]):  # perturbed: the labels apart
+                    g.create_dataset("expert_actions", data=ep["expert_actions"].astype(np.float32))
+                g.create_dataset("rewards", data=ep["rewards"].astype(np.float32))
+                g.create_dataset("terminated", data=np.zeros(t, bool))
+                g.create_dataset("truncated", data=np.zeros(t, bool))
+                succ = np.zeros(t, bool)
+                succ[-1] = True
+                g.create_dataset("success", data=succ)
+                if ep.get("skills"):
+                    from workbench.scenes.tasks import BEHAVIOR_MODES
 
-                g.create_dataset("skill", data=np.array([BEHAVIOR_MODES.index(s) for s in ep["skills"][:t]], np.int8))
-            meta["episodes"].append(dict(
-                episode_id=i, episode_seed=ep["reset_kwargs"]["seed"], reset_kwargs=ep["reset_kwargs"],
-                control_mode="pd_joint_delta_pos", elapsed_steps=t, layout_seed=ep["reset_kwargs"]["options"]["layout_seed"],
-                **{LABEL_KEY: ep["kind"]}))
-    tmp_json = tmp.with_suffix(".json")
-    tmp_json.write_text(json.dumps(meta, indent=1))
-    os.replace(tmp_json, path.with_suffix(".json"))
-    os.replace(tmp, path)
+                    g.create_dataset("skill", data=np.array([BEHAVIOR_MODES.index(s) for s in ep["skills"][:t]], np.int8))
+                meta["episodes"].append(dict(
+                    episode_id=i, episode_seed=ep["reset_kwargs"]["seed"], reset_kwargs=ep["reset_kwargs"],
+                    control_mode="pd_joint_delta_pos", elapsed_steps=t, layout_seed=ep["reset_kwargs"]["options"]["layout_seed"],
+                    **{LABEL_KEY: ep["kind"]}))
+        tmp.with_suffix(".json").write_text(json.dumps(meta, indent=1))
 
 
 _ENVS: dict = {}
@@ -325,10 +310,8 @@ def merge(paths: list[Path], out: Path) -> Path:
 
     if out.exists():
         raise FileExistsError(f"{out}: exists; refusing to overwrite a dataset (use a new --run-dir)")
-    tmp = out.with_name(out.name.replace(".h5", ".merging.h5"))
-    merge_trajectories(str(tmp), [str(p) for p in paths])
-    os.replace(tmp.with_suffix(".json"), out.with_suffix(".json"))
-    os.replace(tmp, out)
+    with atomic_trajectory(out) as tmp:
+        merge_trajectories(str(tmp), [str(p) for p in paths])
     return out
 
 
@@ -336,8 +319,8 @@ def collect(cfg: CollectConfig, progress: bool = True) -> Path:
     """Collect (or resume) the dataset of ``cfg``; returns the merged trajectory h5 path."""
     from tqdm import tqdm
 
-    from workbench import threads
-    from workbench.procs import remove_orphan_tmp
+    from workbench.system import threads
+    from workbench.system.procs import remove_orphan_tmp
 
     out_dir = RunPaths(cfg.run_dir).demos
     if cfg.full_task:
@@ -392,8 +375,7 @@ def collect(cfg: CollectConfig, progress: bool = True) -> Path:
         for e in meta["episodes"]:
             seeds.setdefault(s.kind, []).append(int(e["episode_seed"]))
             layouts.add(int(e["layout_seed"]))
-    tmp = record.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(dict(train_episode_seeds=seeds, train_layouts=sorted(layouts),
-                                   eval_episode_seed_start=EVAL_EPISODE_SEED_START, expert_stats=stats), indent=1))
-    os.replace(tmp, record)
+    atomic_write_text(record, json.dumps(dict(train_episode_seeds=seeds, train_layouts=sorted(layouts),
+                                              eval_episode_seed_start=EVAL_EPISODE_SEED_START, expert_stats=stats),
+                                         indent=1))
     return merge([Path(s.path) for s in shards], final)

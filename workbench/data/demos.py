@@ -19,6 +19,7 @@ import h5py
 import numpy as np
 
 from workbench.data.episodes import DEPTH_KEYS, LABEL_KEY, STATE_KEYS, Episode, validate_obs_keys
+from workbench.system.atomic import atomic_trajectory
 
 DEPTH_SCALE = 1000.0  # uint16 millimetres on disk
 
@@ -136,32 +137,29 @@ def write_episodes(path: Path | str, episodes: list[Episode], labels: list[str] 
     if path.exists():
         raise FileExistsError(f"{path}: exists; refusing to overwrite a dataset")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
     meta = {"env_info": env_info or {}, "episodes": []}
-    with h5py.File(tmp, "w") as f:
-        for j, ep in enumerate(episodes):
-            g = f.create_group(f"traj_{ep.episode_id}")
-            og = g.create_group("obs")
-            for k, v in ep.obs.items():
-                if k in DEPTH_KEYS:
-                    v = np.clip(np.round(v * DEPTH_SCALE), 0, 65535).astype(np.uint16)
-                og.create_dataset(k, data=v, compression="gzip" if k in DEPTH_KEYS else None)
-            if ep.executed_actions is None:
-                g.create_dataset("actions", data=ep.actions.astype(np.float32))
-            else:  # as collect writes it: what ran (replayable), and the labels apart
-                g.create_dataset("actions", data=ep.executed_actions.astype(np.float32))
-                g.create_dataset("expert_actions", data=ep.actions.astype(np.float32))
-            g.create_dataset("rewards", data=ep.rewards.astype(np.float32))
-            g.create_dataset("terminated", data=np.zeros(ep.length, bool))
-            g.create_dataset("truncated", data=np.zeros(ep.length, bool))
-            rec = {"episode_id": ep.episode_id, "elapsed_steps": ep.length, "control_mode": "pd_joint_delta_pos"}
-            if labels is not None:
-                rec[LABEL_KEY] = labels[j]
-            if episode_meta is not None:
-                rec.update(episode_meta[j])
-            meta["episodes"].append(rec)
-    tmp_json = path.with_suffix(".json.tmp")
-    tmp_json.write_text(json.dumps(meta, indent=1))
-    tmp.rename(path)
-    tmp_json.rename(path.with_suffix(".json"))
+    with atomic_trajectory(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            for j, ep in enumerate(episodes):
+                g = f.create_group(f"traj_{ep.episode_id}")
+                og = g.create_group("obs")
+                for k, v in ep.obs.items():
+                    if k in DEPTH_KEYS:
+                        v = np.clip(np.round(v * DEPTH_SCALE), 0, 65535).astype(np.uint16)
+                    og.create_dataset(k, data=v, compression="gzip" if k in DEPTH_KEYS else None)
+                if ep.executed_actions is None:
+                    g.create_dataset("actions", data=ep.actions.astype(np.float32))
+                else:  # as collect writes it: what ran (replayable), and the labels apart
+                    g.create_dataset("actions", data=ep.executed_actions.astype(np.float32))
+                    g.create_dataset("expert_actions", data=ep.actions.astype(np.float32))
+                g.create_dataset("rewards", data=ep.rewards.astype(np.float32))
+                g.create_dataset("terminated", data=np.zeros(ep.length, bool))
+                g.create_dataset("truncated", data=np.zeros(ep.length, bool))
+                rec = {"episode_id": ep.episode_id, "elapsed_steps": ep.length, "control_mode": "pd_joint_delta_pos"}
+                if labels is not None:
+                    rec[LABEL_KEY] = labels[j]
+                if episode_meta is not None:
+                    rec.update(episode_meta[j])
+                meta["episodes"].append(rec)
+        tmp.with_suffix(".json").write_text(json.dumps(meta, indent=1))
     return path

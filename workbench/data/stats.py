@@ -19,9 +19,9 @@ Per key: a mode cue that is not in the state. For every pair and every low-dimen
 observation key, the separation is the largest ``|mean over A's ends - mean over B's starts|``
 of its dimensions in units of that dimension's std over every step. Where B starts in a narrow
 set (a manipulation after a navigation) a key far above ~1 tells the policy which mode it is in
-although the robot stands in the same place: the stale pick path at the end of nav_to_place
-read 2.44 against the place starts (pick_waypoint; the learned policy never placed there). Where
-B starts anywhere (a navigation), large separations are its broader start set, not a cue.
+although the robot stands in the same place: the stale pick path at the end of nav_to_place was
+such a cue (pick_waypoint; the learned policy never placed there: docs/findings.md, "Learned skills").
+Where B starts anywhere (a navigation), large separations are its broader start set, not a cue.
 """
 from __future__ import annotations
 

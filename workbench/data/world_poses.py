@@ -16,12 +16,12 @@ written. These are display data: no learner reads them.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
 import numpy as np
+from workbench.system.atomic import atomic_path
 
 POSES_DIR = "world_poses"
 
@@ -117,9 +117,8 @@ def compute_world_poses(trajectory: Path | str, progress: bool = True) -> Path:
             for layout in todo:
                 arrays = replay_layout(env, h5, by_layout[layout])
                 final = layout_file(trajectory, layout)
-                tmp = final.with_name(f".{final.stem}.tmp{os.getpid()}.npz")
-                np.savez(tmp, **arrays)
-                os.replace(tmp, final)
+                with atomic_path(final, ".npz") as tmp:  # numpy appends .npz to a name without it
+                    np.savez(tmp, **arrays)
                 if bar is not None:
                     bar.update(len(by_layout[layout]))
     finally:

@@ -17,12 +17,12 @@ keeps what a later stage or table reads and what costs more than minutes to make
 Left out: demos (re-collected from their seeds: collection is deterministic), candidate caches,
 optimizer states, TensorBoard logs, videos, older checkpoints, and the oracle-BC skills' weights:
 at ``cpu`` scale each BC skill is the main policy's size (29 MB of weights), six of them ~175 MB,
-re-trained in ~33-45 min. A skill re-trained on the same machine has the same bytes, but not one
-re-trained in another session (nav-place episode 0 of the oracle-BC cell: 558, 900, 553, 900
-steps in four sessions), so their cells are replayed against the re-trained weights like any
-other, and every oracle-BC cell of a table is made in the session that trained its skills. The Skill Transformers are kept (2.7 MB
-each, ~35 min to train, and a re-training in another session gave an end pose 3e-4 m off: their
-cells did not replay).
+re-trained in about half an hour (docs/benchmarks.md, "Timings behind the presets and defaults").
+A skill re-trained on the same machine has the same bytes, but not one re-trained in another
+session, so their cells are replayed against the re-trained weights like any other, and every
+oracle-BC cell of a table is made in the session that trained its skills. The Skill Transformers
+are kept (2.7 MB each, and one re-trained in another session did not replay its cells). Evidence:
+docs/findings.md, "Weights the archive keeps and leaves out".
 
 :func:`restore_run` copies an archive into a run folder without replacing anything there, then
 seeds each cell's per-episode records from its ``results.json``, so a resumed experiment runs
@@ -32,7 +32,7 @@ process's, the replay must give the same records (steps, success, targets done, 
 state to 1e-5 m). Where it is another's (another CPU or numeric mode, or a cell made before
 fingerprints), a learned episode's floats, and with them a chaotic episode's course, differ, so
 the cell is carried when the replayed successes agree with its rate within its 95 % interval
-(:func:`workbench.rates.replay_consistent`), and its records say so (``carried.across_machines``).
+(:func:`workbench.reporting.rates.replay_consistent`), and its records say so (``carried.across_machines``).
 A cell whose weights digest differs from the run folder's is never carried. A cell whose
 checkpoints are not in the run folder yet is left for a later restore (after that training).
 """
@@ -45,7 +45,8 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from workbench.atomic import atomic_write_json
+from workbench.presets import EXPERIMENT_PRESETS
+from workbench.system.atomic import atomic_path, atomic_write_json
 from workbench.models.checkpoint import LATEST, latest_checkpoint, step_folders
 
 #: Files of a checkpoint folder that stay behind (resume-only state).
@@ -70,9 +71,8 @@ def _copy_file(src: Path, dst: Path) -> None:
     if dst.is_file() and filecmp.cmp(src, dst, shallow=False):
         return
     dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_name(dst.name + ".tmp")
-    shutil.copyfile(src, tmp)
-    tmp.replace(dst)
+    with atomic_path(dst) as tmp:
+        shutil.copyfile(src, tmp)
 
 
 def _same_records(src: Path, dst: Path) -> bool:
@@ -158,7 +158,7 @@ def _policy_source(results: dict, run_dir: Path) -> Path:
 
 
 def _spec_of(results: dict, episodes: int):
-    from workbench.evaluation import EvalSpec
+    from workbench.runners.evaluation import EvalSpec
 
     label = results.get("label")
     return EvalSpec(task=results["task"], method=results["method"], seeds=list(results["seeds"]), episodes=episodes,
@@ -171,9 +171,8 @@ def _spec_of(results: dict, episodes: int):
 def _eval_workers(results: dict) -> int:
     """Worker processes the experiments run a cell of this scale in (the thread count of an
     episode's matrix products must match for its floats, and so its record, to)."""
-    from workbench.experiments import SCALES
 
-    scale = SCALES.get(results.get("scale", ""))
+    scale = EXPERIMENT_PRESETS.get(results.get("scale", ""))
     return scale.eval_workers if scale is not None else 1
 
 
@@ -185,8 +184,8 @@ def _replay_verdict(results: dict, replayed: list[dict], here: dict | None, by_k
     * The same fingerprint: the replay must be bitwise; a difference means stale weights or code.
     * Another fingerprint (another CPU or numeric mode), or none (a cell made before fingerprints):
       bitwise agreement is reported as such; otherwise the cell is carried when the replayed
-      successes are consistent with its rate (:func:`workbench.rates.replay_consistent`)."""
-    from workbench.rates import replay_consistent
+      successes are consistent with its rate (:func:`workbench.reporting.rates.replay_consistent`)."""
+    from workbench.reporting.rates import replay_consistent
 
     made = results.get("actor", {}).get("numeric") or {}
     here = here or {}
@@ -221,7 +220,7 @@ def _replay_verdict(results: dict, replayed: list[dict], here: dict | None, by_k
 
 def restore_cell(results_json: Path, run_dir: Path, verify: int = 1, device: str = "cpu") -> CellRestore:
     """Seed one cell's records into ``run_dir`` (see the module docstring)."""
-    from workbench.evaluation import episode_path, evaluate_method, read_record
+    from workbench.runners.evaluation import episode_path, evaluate_method, read_record
     from workbench.vocabulary import RunPaths
 
     results = json.loads(results_json.read_text())

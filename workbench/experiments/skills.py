@@ -1,7 +1,7 @@
 """The skills table: every behaviour mode evaluated on its own, one row per mode, one column per method.
 
 ``workbench experiment skills`` trains what the methods need (the main agent's policy and
-uncertainty critic, one BC skill per mode) with the stages of :mod:`workbench.experiments`,
+uncertainty critic, one BC skill per mode) with the stages of :mod:`workbench.experiments.run`,
 then runs each (mode, method, split) cell as a ``workbench eval --task <mode>``: the method
 starts from that sub-task's start distribution (held-out start states: episode seeds from
 ``EVAL_EPISODE_SEED_START``, disjoint from the demos' seed blocks) and succeeds when the
@@ -19,9 +19,12 @@ import io
 from collections import Counter
 from pathlib import Path
 
-from workbench.atomic import atomic_write_json, atomic_write_text
-from workbench.evaluation import MODE_MAX_STEPS, MODES, EvalSpec, layouts_of_run
-from workbench.rates import reason_kind, wilson_interval
+from workbench.system.atomic import atomic_write_json, atomic_write_text
+from workbench.experiments.work import TableWork
+from workbench.presets import EXPERIMENT_PRESETS, MODE_MAX_STEPS
+from workbench.runners.evaluation import MODES, EvalSpec, layouts_of_run
+from workbench.vocabulary import TASKS
+from workbench.reporting.rates import reason_kind, wilson_interval
 
 #: Columns of the table: the method, the policy alone, the oracle-BC skill and the scripted expert.
 SKILL_METHODS = ("ours", "single", "oracle-bc", "oracle-expert")
@@ -99,10 +102,9 @@ def run_skills(run_dir: Path, scale: str, device: str = "cpu", progress: bool = 
                methods: tuple[str, ...] = SKILL_METHODS, episodes: int | None = None) -> Path:
     """Train what the methods need (skipping what exists), evaluate every cell (resumable), write the
     table. ``episodes``: start states per cell (default :data:`EPISODES_PER_CELL` of the scale)."""
-    from workbench.evaluation import evaluate_method
-    from workbench.experiments import SCALES, TASKS, Stages
+    from workbench.runners.evaluation import evaluate_method
 
-    st = Stages(run_dir, scale, device, progress)
+    st = TableWork(run_dir, scale, device, progress)
     if {"ours", "single"} & set(methods):
         st.main_agent()
     if "oracle-bc" in methods:
@@ -110,7 +112,7 @@ def run_skills(run_dir: Path, scale: str, device: str = "cpu", progress: bool = 
             st.bc_skills(task)
     episodes = episodes or EPISODES_PER_CELL[scale]
     layouts = layouts_of_run(run_dir) or 4
-    s = SCALES[scale]
+    s = EXPERIMENT_PRESETS[scale]
     cells = {}
     for mode in MODES:
         for method in methods:

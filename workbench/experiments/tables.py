@@ -15,9 +15,9 @@ import io
 from collections import Counter
 from pathlib import Path
 
-from workbench.atomic import atomic_write_json, atomic_write_text
-from workbench.evaluation import format_rate
-from workbench.rates import PairedComparison, paired_comparison, reason_kind, wilson_interval
+from workbench.system.atomic import atomic_write_json, atomic_write_text
+from workbench.runners.evaluation import format_rate
+from workbench.reporting.rates import PairedComparison, paired_comparison, reason_kind, wilson_interval
 from workbench.vocabulary import TASKS
 
 TASK_TITLES = {"nav-place": "Nav-Place", "nav-pick-nav-place": "Nav-Pick-Nav-Place",

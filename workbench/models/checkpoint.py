@@ -28,7 +28,7 @@ from pathlib import Path
 import torch
 from safetensors.torch import load_file, save_file
 
-from workbench import numeric
+from workbench.system import numeric
 
 FORMAT_VERSION = 1
 LATEST = "LATEST"

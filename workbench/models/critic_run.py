@@ -13,22 +13,8 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Literal
 
-#: Preset values per scale; any field given explicitly overrides its preset. The critic's
-#: depth CNN is narrower than the policy's on CPU: it encodes every next context once per
-#: planning iteration, and the task reward is mostly a function of the low-dim state.
-SCALES: dict[str, dict] = {
-    # a minute or two on 2 CPU cores with a smoke-scale run
-    "smoke": dict(iterations=2, epochs_per_iteration=2, num_candidates=8, mc_passes=8, hidden_dim=128, d_model=32,
-                  cnn_channels=(8, 16, 32, 32), stride=2, flow_steps=4, batch_size=128, value_batch_size=64),
-    # measured 48 min on 2 cores with the 600 cpu demos and the width-256 policy (results/skills,
-    # the eleventh run): the K = 16 candidates at the 48,123 next contexts (every 4th step) take 46
-    # of them, ~1 min a planning iteration and the critic's epochs the rest
-    "cpu": dict(iterations=2, epochs_per_iteration=3, num_candidates=16, mc_passes=8, hidden_dim=128, d_model=64,
-                cnn_channels=(8, 16, 32, 32), stride=4, flow_steps=None, batch_size=256, value_batch_size=128),
-    # GPU
-    "paper": dict(iterations=5, epochs_per_iteration=20, num_candidates=16, mc_passes=8, hidden_dim=512, d_model=128,
-                  cnn_channels=(16, 32, 64, 64), stride=1, flow_steps=None, batch_size=512, value_batch_size=1024),
-}
+from workbench.presets import CRITIC_PRESETS
+
 
 
 @dataclass
@@ -59,8 +45,8 @@ class CriticOverrides:
     """ODE steps of the policy per candidate batch (default: the preset's, else the policy's own)."""
     resample_candidates: bool = False
     """Fresh policy candidates every planning iteration (default: iteration 1's are sampled once and
-    reused, as SfBC does; sampling them is ~96 % of a cpu-scale critic's time, 46 of 48 min for
-    K = 16 at the 48,123 next contexts of 600 demos, so each fresh set costs that again)."""
+    reused, as SfBC does; sampling them is nearly all of a cpu-scale critic's time, so each fresh
+    set costs that again: docs/benchmarks.md, "Timings behind the presets and defaults")."""
     negatives: tuple[str, ...] = ()
     """Graded negatives beside every demo chunk: some of noise, gripper, truncate (default none: the
     paper's critic; workbench/models/critic/negatives.py)."""
@@ -80,10 +66,10 @@ def build_config(scale: str, policy_config, aggregation: str = "uncertainty",
     """The critic config of ``scale``'s preset with ``overrides``, and the policy's shapes."""
     from workbench.models.critic import CriticConfig
 
-    if scale not in SCALES:
-        raise ValueError(f"scale must be one of {tuple(SCALES)}, got {scale!r}")
+    if scale not in CRITIC_PRESETS:
+        raise ValueError(f"scale must be one of {tuple(CRITIC_PRESETS)}, got {scale!r}")
     overrides = overrides or CriticOverrides()
-    values = {**SCALES[scale], **overrides.values(), "aggregation": aggregation}
+    values = {**CRITIC_PRESETS[scale], **overrides.values(), "aggregation": aggregation}
     if overrides.stride is None:  # a preset's stride never breaks the policy's horizon
         values["stride"] = math.gcd(values["stride"], policy_config.horizon)
     return CriticConfig(context=policy_config.context, horizon=policy_config.horizon,
@@ -141,4 +127,4 @@ def train_run_critic(run_dir: Path, scale: str = "smoke", aggregation: str = "un
     return critic
 
 
-__all__ = ["CriticOverrides", "SCALES", "build_config", "train_run_critic"]
+__all__ = ["CriticOverrides", "build_config", "train_run_critic"]

@@ -16,9 +16,9 @@ grasp or a stand pose needs it while the object is metres away in the navigation
 Base commands (``base_action_log`` > 0): the actions' v and omega
 (:data:`workbench.action_spec.BASE_ACTION_DIMS`) go through the same ``signed_log`` with
 ``s = base_action_log`` (action units) before their min-max map, and back through
-:func:`signed_exp` after sampling. The range is set by the navigation modes' full-speed turns
-(0.51 action units), where the manipulation experts' squaring-up turns (0.01-0.1) are a few
-percent of it: the learned turn shrank toward zero there (measured on the demos' own states).
+:func:`signed_exp` after sampling. The range is set by the navigation modes' full-speed turns,
+where the manipulation experts' squaring-up turns are a few percent of it: the learned turn
+shrank toward zero there (evidence: docs/findings.md, "Base commands not log-scaled").
 
 Dimensions whose spread is below ``EPS`` (constant in the data, e.g. an unused joint) get
 scale 1, so they normalise to ``raw - shift`` instead of exploding.
@@ -252,13 +252,12 @@ class Normalizer(nn.Module):
         """Raw state (..., S) -> ``sin`` and ``cos`` of ``2 pi x / wavelength`` of every position
         and yaw-sine dimension ``x`` (``obs_spec.log_scaled_mask``) at every wavelength of
         ``state_fourier``, each times ``exp(-(x / fourier_window_m)^2)``. Why: the six modes share
-        one standardisation, set by navigation, which squeezes what one mode varies in (measured on
-        the cpu demos, std over all modes / std in the mode: the drawer's yaw sine 7.6x and the
-        handle's lateral offset 6.1x in open_drawer; the target's distance ahead 122x in place), so a
-        few centimetres or milliradians reach the network as a few hundredths of a unit. A sinusoid
+        one standardisation, set by navigation, which squeezes what one mode varies in, so a few
+        centimetres or milliradians reach the network as a few hundredths of a unit. A sinusoid
         of a fixed wavelength resolves them wherever they sit, with no labels; the window fades the
-        fine waves out where a thing is metres away and only its direction matters. Measured
-        worse than without (``FlowPolicyConfig.state_fourier``), so off in every preset."""
+        fine waves out where a thing is metres away and only its direction matters. It did worse
+        than without, so off in every preset (``FlowPolicyConfig.state_fourier``; evidence:
+        docs/findings.md, "No Fourier features of the state")."""
         x = state[..., self.fourier_dims]
         window = torch.exp(-(x / self.fourier_window_m) ** 2).unsqueeze(-1)
         phase = x.unsqueeze(-1) * self.fourier_freqs

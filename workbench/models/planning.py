@@ -56,7 +56,6 @@ from workbench.vocabulary import SELECTORS
 
 if TYPE_CHECKING:  # the critic imports nothing from here; avoid a cycle at import time
     from workbench.models.critic.model import Critic
-    from workbench.models.critic.config import CriticConfig
 
 Selector = Literal[SELECTORS]
 
@@ -292,11 +291,10 @@ def select_candidate(critic: "Critic | None", obs: dict[str, torch.Tensor], cand
       candidate 0 (a plain policy sample, what ``single`` executes) is kept unless the best lower
       bound mean - p std of :func:`pessimistic_q` exceeds candidate 0's upper bound mean + p std;
       the scores returned are the lower bounds. Why: the critic cannot tell one mode's K samples
-      apart. Measured on the tenth run's critic (results/skills, eleventh run): the spread of Q
-      over the K candidates is 0.02-0.35 of its MC-dropout std in every mode, so the argmax of
-      the bounds was dropout noise; with that pick open_drawer went 48 -> 38 of 50 against the
-      policy alone (the argmax of Q before it: 6 of 20, the hand stalling short of the handle),
-      with the gate 46 of 50, and place 43 (policy alone) -> 47 (bound argmax) -> 49 (gate).
+      apart (the spread of Q over them is a fraction of its MC-dropout std in every mode), so an
+      argmax over them is dropout noise, which lost open_drawer episodes the policy alone solves;
+      the gate keeps the policy's sample there and still lets the critic help where it can
+      (evidence: docs/findings.md, "The critic overrides the policy only behind a gate").
     * ``random``: uniform over K (``generator`` seeds it); ``single``: candidate 0 (the policy
       alone, meant for K = 1). Both ignore the scores for the choice; the scores are still Q
       when a critic is given (for display), else zeros.

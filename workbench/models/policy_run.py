@@ -15,29 +15,8 @@ from pathlib import Path
 from typing import Literal, Optional
 
 from workbench.obs_spec import VELOCITY_KEYS
+from workbench.presets import POLICY_INPUT_PRESETS, POLICY_PRESETS
 
-#: scale -> (FlowPolicyConfig values, PolicyTrainConfig values) over the dataclass defaults.
-SCALES: dict[str, tuple[dict, dict]] = {
-    # a minute or two on 2 CPU cores
-    "smoke": (dict(d_model=64, num_heads=4, denoiser_layers=2, cnn_channels=(8, 16, 32)),
-              dict(steps=300, batch_size=32, warmup_steps=30, ema_decay=0.99, checkpoint_every=100, log_every=10)),
-    # state + range scan (no images): width 256, 8 heads, 2 denoiser blocks with MLP x4 (3.7 M
-    # parameters), batch 256, ~1,000-1,100 samples/s on 2 quiet cores; 8,000 steps = 2.0 M samples,
-    # ~11 epochs of the 600 cpu demos (~1,300 steps a mode), 36-55 min measured. Grown twice for the skills (results/skills): the
-    # one-block model chosen for decision latency learned the six modes mixed too poorly; width 128
-    # (0.94 M, 16,000 steps) against this width at half the steps, 20 held-out starts a mode:
-    # open_drawer 8 -> 13, pick_from_drawer 12 -> 15, the other modes within one episode (88 -> 95
-    # of 120). The price is the K = 16 decision: 25.7 -> 40.5 ms median on 2 threads (policy_latency).
-    "cpu": (dict(d_model=256, num_heads=8, denoiser_layers=2, ffn_mult=4),
-            dict(steps=8000, batch_size=256, warmup_steps=500, checkpoint_every=1000, log_every=50)),
-    # GPU
-    "paper": (dict(d_model=256, num_heads=8, condition_layers=2, denoiser_layers=6, ffn_mult=4,
-                   cnn_channels=(32, 64, 128, 128)),
-              dict(steps=200_000, batch_size=256, warmup_steps=2000, ema_decay=0.9995, checkpoint_every=5000,
-                   log_every=100)),
-}
-#: scale -> the observation inputs its policies read by default (workbench.obs_spec.INPUT_SETS).
-SCALE_INPUTS = {"smoke": "state+scan+depth", "cpu": "state+scan", "paper": "state+scan+depth"}
 
 
 @dataclass
@@ -90,7 +69,7 @@ class PolicyOverrides:
     """The goals' yaw sines get the same log map (default on)."""
     base_action_log: Optional[float] = None
     """The base commands (v, omega) are log-scaled beyond this many action units before normalisation
-    (default 0: off; 0.02 measured neutral)."""
+    (default 0: off; docs/findings.md, "Base commands not log-scaled")."""
     state_fourier: Optional[tuple[float, ...]] = None
     """Wavelengths of the windowed sinusoids of the state's position and yaw dimensions (default:
     the preset's; see FlowPolicyConfig.state_fourier)."""
@@ -106,8 +85,8 @@ class PolicyOverrides:
 
 
 def _check_scale(scale: str) -> None:
-    if scale not in SCALES:
-        raise ValueError(f"scale must be one of {tuple(SCALES)}, got {scale!r}")
+    if scale not in POLICY_PRESETS:
+        raise ValueError(f"scale must be one of {tuple(POLICY_PRESETS)}, got {scale!r}")
 
 
 def input_keys(scale: str, inputs: str | None = None) -> tuple[tuple[str, ...], tuple[str, ...]]:
@@ -115,7 +94,7 @@ def input_keys(scale: str, inputs: str | None = None) -> tuple[tuple[str, ...], 
     from workbench.obs_spec import INPUT_SETS
 
     _check_scale(scale)
-    name = inputs or SCALE_INPUTS[scale]
+    name = inputs or POLICY_INPUT_PRESETS[scale]
     if name not in INPUT_SETS:
         raise ValueError(f"inputs must be one of {tuple(INPUT_SETS)}, got {name!r}")
     return INPUT_SETS[name]
@@ -130,7 +109,7 @@ def build_configs(scale: str, depth_shape: tuple[int, int], depth_keys: tuple[st
     from workbench.models.train_policy import PolicyTrainConfig
 
     _check_scale(scale)
-    policy_values, train_values = (dict(v) for v in SCALES[scale])
+    policy_values, train_values = (dict(v) for v in POLICY_PRESETS[scale])
     policy_over, train_over = (overrides or PolicyOverrides()).split()
     policy_values["state_keys"] = tuple(state_keys or STATE_KEYS)
     policy_values.update(policy_over)
@@ -214,12 +193,12 @@ def bc_steps_for_epochs(run_dir: Path, epochs: float, scale: str) -> int:
     meta = json.loads(find_trajectory(run_dir).with_suffix(".json").read_text())
     from workbench.models.policy import FlowPolicyConfig
 
-    horizon = int(SCALES[scale][0].get("horizon", FlowPolicyConfig().horizon))
-    full = SCALES[scale][1].get("full_chunks", PolicyTrainConfig().full_chunks)
+    horizon = int(POLICY_PRESETS[scale][0].get("horizon", FlowPolicyConfig().horizon))
+    full = POLICY_PRESETS[scale][1].get("full_chunks", PolicyTrainConfig().full_chunks)
     samples = sum(max(int(e["elapsed_steps"]) - horizon + 1, 1) if full else int(e["elapsed_steps"])
                   for e in meta["episodes"])
     train = {**{"batch_size": PolicyTrainConfig().batch_size, "val_fraction": PolicyTrainConfig().val_fraction},
-             **SCALES[scale][1]}
+             **POLICY_PRESETS[scale][1]}
     return max(1, math.ceil(epochs * samples * (1 - train["val_fraction"]) / train["batch_size"]))
 
 
@@ -229,13 +208,12 @@ def normalizer_state_of(source_run: Path, policy_config) -> dict:
 
     Why the BC skills take the main policy's: fitted on one mode's demos alone, a key that mode
     holds nearly constant gets a tiny scale, and a hand-over that moves it a little blows the
-    input up. Measured on the nav_to_place skill (100 demos, all starting from the sub-task's
-    exact snap of the object to the hand): the held object's offset from the hand had scale
-    ~1e-5 m and the object's robot-frame position 2e-4 - 1e-3 m, so after a real grasp (offset
-    1-3 cm) those inputs read 10^3 - 10^4 and every chunk drove the same way; the oracle-BC plan
-    failed nav_to_place on 50 of 50 nav-pick-nav-place episodes while making 48/50 nav-place
-    episodes, which start from the snap. The statistics use no labels (the main policy's are
-    fitted on every demo)."""
+    input up: the nav_to_place skill's demos all start from the sub-task's exact snap of the object
+    to the hand, so after a real grasp the held object's offset read thousands of its stds, every
+    chunk drove the same way, and the oracle-BC plan lost nav_to_place after every pick while
+    passing the nav-place episodes, which start from the snap (evidence: docs/findings.md,
+    "The BC skills read the main policy's scale"). The statistics use no labels (the main
+    policy's are fitted on every demo)."""
     from workbench.models.checkpoint import latest_checkpoint, load_checkpoint
     from workbench.models.normalization import config_options
     from workbench.models.policy.config import FlowPolicyConfig
@@ -311,5 +289,5 @@ def train_run_policy(run_dir: Path, scale: str = "cpu", device: str = "cpu", res
     return result
 
 
-__all__ = ["PolicyOverrides", "SCALES", "SCALE_INPUTS", "bc_steps_for_epochs", "build_configs", "input_keys",
+__all__ = ["PolicyOverrides", "bc_steps_for_epochs", "build_configs", "input_keys",
            "load_demos", "normalizer_state_of", "policy_checkpoint_meta", "policy_epochs", "resumed_configs", "train_run_policy"]

@@ -39,7 +39,7 @@ import torch
 from torch.nn import functional as F
 from tqdm.auto import tqdm
 
-from workbench.atomic import atomic_write_json
+from workbench.system.atomic import atomic_path, atomic_write_json
 from workbench.data.episodes import ACTION_DIM, Episode
 from workbench.data.samples import SampleIndex, build_sample_index
 from workbench.models.critic.config import CriticConfig
@@ -110,10 +110,8 @@ def write_returns(path: Path, episodes: Sequence[Episode], index: SampleIndex, r
     arrays.update(episode_ids=np.asarray(ids, np.int64), iteration=np.int64(iteration),
                   aggregation=np.str_(config.aggregation), gamma=np.float64(config.step_gamma),
                   horizon=np.int64(config.horizon), context=np.int64(config.context), stride=np.int64(config.stride))
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez(f, **arrays)
-    os.replace(tmp, path)
     return path
 
 
@@ -235,13 +233,11 @@ def adopt_candidates(source_dir: Path, out_dir: Path, config: CriticConfig, epis
         return False
     (out_dir / "candidates").mkdir(parents=True, exist_ok=True)
     for name in ("iter_1.npy", "iter_1.json"):  # the data first: the json marks the cache as filled
-        dst, tmp = out_dir / "candidates" / name, out_dir / "candidates" / f".{name}.tmp"
-        tmp.unlink(missing_ok=True)
-        try:
-            os.link(cache / name, tmp)
-        except OSError:
-            shutil.copyfile(cache / name, tmp)
-        os.replace(tmp, dst)
+        with atomic_path(out_dir / "candidates" / name) as tmp:
+            try:
+                os.link(cache / name, tmp)  # a hard link where the cache shares the file system
+            except OSError:
+                shutil.copyfile(cache / name, tmp)
     return True
 
 
@@ -342,7 +338,7 @@ def train_critic(episodes: Sequence[Episode], sampler: CandidateSampler | None, 
                  progress: bool = True) -> Critic:
     """Train a critic with in-sample planning and write the folder described in the module
     docstring. ``sampler`` may be None only for aggregation ``none``."""
-    from workbench import numeric
+    from workbench.system import numeric
 
     numeric.configure_torch("training")  # a fixed thread count in record mode (workbench/numeric.py)
     out_dir = Path(out_dir)

@@ -179,7 +179,7 @@ def train_policy(episodes: list[Episode], out_dir: Path | str, policy_config: Fl
     training continues from its step up to ``train_config.steps``. ``extra`` (JSON) is stored
     in every checkpoint.
     """
-    from workbench import numeric
+    from workbench.system import numeric
 
     numeric.configure_torch("training")  # a fixed thread count in record mode (workbench/numeric.py)
     out_dir = Path(out_dir)

@@ -7,7 +7,7 @@
 * :mod:`~workbench.panels.depth`       the two depth images the policy saw;
 * :mod:`~workbench.panels.returns`     return targets over planning iterations, the return map in the house;
 * :mod:`~workbench.panels.episodes`    evaluated episodes opened in the scene and replayed;
-* :mod:`~workbench.panels.jobs`        the Jobs tab over :mod:`workbench.jobs` (background ``workbench <verb>``
+* :mod:`~workbench.panels.jobs`        the Jobs tab over :mod:`workbench.system.jobs` (background ``workbench <verb>``
   processes, persisted under <run>/jobs) and their curves (:mod:`~workbench.panels.curves`);
 * :mod:`~workbench.panels.export`      PNG / SVG / PDF figures and the standalone scene HTML under <run>/exports.
 

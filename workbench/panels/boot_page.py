@@ -1,11 +1,11 @@
 """The page's status before viser's client has booted.
 
 viser serves one ``index.html`` that carries its whole client (~0.8 MB, zstd-packed in an
-attribute and unpacked by WebAssembly); on this 2-core machine a browser takes ~2.4 s from the
-page's answer to the first GUI element (measured: HTTP 0.80 s after ``workbench serve`` starts,
-viser's status line 3.27 s, the scene 17.6 s; starting the simulator 6 s later did not change
-it, 2.93 s). So the server serves a copy of that file with a small status banner in front of the
-client's root: plain HTML the browser paints as soon as it has parsed the body, updated from a
+attribute and unpacked by WebAssembly); on a 2-core machine a browser takes seconds from the
+page's answer to the first GUI element, and the scene much longer (docs/benchmarks.md,
+"Timings behind the presets and defaults"). So the server serves a copy of that file with a
+small status banner in front of the client's root: plain HTML the browser paints as soon as it
+has parsed the body, updated from a
 ``workbench-status.json`` the server rewrites beside it, and removed once viser's own status
 line (which names the run folder) is on the page.
 
@@ -20,12 +20,12 @@ import contextlib
 import html
 import inspect
 import json
-import os
 import re
 import tempfile
 import threading
 import time
 from pathlib import Path
+from workbench.system.atomic import atomic_write_text
 
 STATUS_FILE = "workbench-status.json"
 BANNER_ID = "workbench-boot"
@@ -51,9 +51,9 @@ font:14px/1.4 system-ui,sans-serif;background:#eef2f8;color:#1d2b44;border-botto
 
 #: Page script, called with a timeout in ms: [performance.timeOrigin, the banner's render time] in
 #: ms (the Element Timing API: when the browser painted it, which a check run on the busy main
-#: thread sees ~1-1.5 s later); after the timeout with no paint, [timeOrigin, -1] (a page that
-#: never painted the banner, e.g. a client that replaced it first on an overloaded machine,
-#: answers instead of hanging the caller).
+#: thread sees over a second later: docs/benchmarks.md, "Timings behind the presets and defaults");
+#: after the timeout with no paint, [timeOrigin, -1] (a page that never painted the banner, e.g.
+#: a client that replaced it first on an overloaded machine, answers instead of hanging the caller).
 BANNER_PAINT_JS = f"""timeoutMs => new Promise(done => {{
   const obs = new PerformanceObserver(list => {{
     const e = list.getEntries().find(x => x.identifier === "{BANNER_ID}");
@@ -118,9 +118,7 @@ class BootPage:
     def _write_pending(self) -> None:  # with the lock held
         if self._pending is None or (self._pending, self.run) == self._written:
             return
-        tmp = self.root / f".{STATUS_FILE}.tmp"
-        tmp.write_text(json.dumps({"status": self._pending, "run": self.run}), encoding="utf-8")
-        os.replace(tmp, self.root / STATUS_FILE)
+        atomic_write_text(self.root / STATUS_FILE, json.dumps({"status": self._pending, "run": self.run}))
         self._last_write, self._written = time.monotonic(), (self._pending, self.run)
 
     def read(self) -> dict:

@@ -7,7 +7,7 @@ mean - p std of Q over the MC-dropout masks (p: ``ChunkAgent``'s ``pessimism``, 
 critic's best replaces candidate 0, the policy's own sample, only where that bound clears
 candidate 0's mean + p std); the chosen chunk is drawn thicker in magenta.
 All K paths of a kind are one ``add_line_segments`` node whose ``points``/``colors`` are replaced
-at each decision (about a millisecond for K=16, see benchmarks/ui_latency.py).
+at each decision (cheap at K=16: docs/benchmarks.md, "Timings behind the presets and defaults").
 
 The selector toggle re-runs the choice on the same candidates (``ChunkAgent.rescore``); before
 any action of the chunk has run, the new choice is also what gets executed.

@@ -30,7 +30,7 @@ def find_results(run_dir: Path | str) -> list[Path]:
 def load_episode_records(path: Path | str) -> list[dict]:
     """The per-episode records of a results file, failed ones first (then by seed and index).
     One-line ValueError for a file that is not a results file."""
-    from workbench.evaluation import load_results
+    from workbench.runners.evaluation import load_results
 
     try:
         res = load_results(path)

@@ -1,13 +1,13 @@
 """Export panel: the candidates view and the return figure as PNG, SVG and PDF (matplotlib, see
-:mod:`workbench.figures`), the 3D scene as a standalone HTML page (``server.scene.as_html()``),
+:mod:`workbench.reporting.figures`), the 3D scene as a standalone HTML page (``server.scene.as_html()``),
 all under ``<run>/exports/`` with sanitised file names. ``workbench export`` writes the same files
 headless (:mod:`workbench.commands.export`)."""
 from __future__ import annotations
 
-import os
 import re
 import time
 from pathlib import Path
+from workbench.system.atomic import atomic_write_text
 
 MAX_NAME = 80
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
@@ -28,13 +28,13 @@ def exports_dir(run_dir: Path | str) -> Path:
 
 
 def export_candidates(view, run_dir: Path | str, name: str = "candidates") -> list[Path]:
-    from workbench.figures import candidates_figure, save_figure
+    from workbench.reporting.figures import candidates_figure, save_figure
 
     return save_figure(candidates_figure(view), exports_dir(run_dir), sanitize_name(name, "candidates"))
 
 
 def export_returns_figure(fig, run_dir: Path | str, name: str = "returns") -> list[Path]:
-    from workbench.figures import save_figure
+    from workbench.reporting.figures import save_figure
 
     return save_figure(fig, exports_dir(run_dir), sanitize_name(name, "returns"))
 
@@ -42,15 +42,13 @@ def export_returns_figure(fig, run_dir: Path | str, name: str = "returns") -> li
 def export_return_map(rmap, iteration: int, run_dir: Path | str, name: str = "return_map",
                       end_effector: bool = True) -> list[Path]:
     """The return map at ``iteration`` as PNG, SVG and PDF, and every iteration in one HTML page
-    with a slider (:func:`workbench.figures.return_map_html`)."""
-    from workbench.figures import return_map_figure, return_map_html, save_figure
+    with a slider (:func:`workbench.reporting.figures.return_map_html`)."""
+    from workbench.reporting.figures import return_map_figure, return_map_html, save_figure
 
     stem = sanitize_name(name, "return_map")
     paths = save_figure(return_map_figure(rmap, iteration, end_effector), exports_dir(run_dir), stem)
     out = exports_dir(run_dir) / f"{stem}.html"
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(return_map_html(rmap, end_effector))
-    os.replace(tmp, out)
+    atomic_write_text(out, return_map_html(rmap, end_effector))
     return paths + [out]
 
 
@@ -58,9 +56,7 @@ def export_scene_html(server, run_dir: Path | str, name: str = "scene") -> Path:
     """The current 3D scene (meshes, ghosts, markers) as one HTML file (the viser client inlined)."""
     html = server.scene.as_html()
     out = exports_dir(run_dir) / f"{sanitize_name(name, 'scene')}.html"
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(html)
-    os.replace(tmp, out)
+    atomic_write_text(out, html)
     return out
 
 

@@ -1,14 +1,14 @@
-"""Jobs tab: start ``workbench <verb>`` jobs in the run (:mod:`workbench.jobs` runs and persists
+"""Jobs tab: start ``workbench <verb>`` jobs in the run (:mod:`workbench.system.jobs` runs and persists
 them), follow their progress and log, their TensorBoard curves, and a finished job's results as
-tables (:mod:`workbench.result_markdown`)."""
+tables (:mod:`workbench.reporting.markdown`)."""
 from __future__ import annotations
 
 import threading
 import time
 from pathlib import Path
 
-from workbench.jobs import JOB_VERBS, JobManager, build_argv, verb_fields
-from workbench.result_markdown import results_markdown
+from workbench.system.jobs import JOB_VERBS, JobManager, build_argv, verb_fields
+from workbench.reporting.markdown import results_markdown
 from workbench.vocabulary import AGGREGATIONS, SCALES
 
 
@@ -31,7 +31,7 @@ class JobsPanel:
                 self.scale = gui.add_dropdown("Scale", SCALES, initial_value="smoke")
                 self.aggregation = gui.add_dropdown("Aggregation", AGGREGATIONS, initial_value="uncertainty",
                                                     hint="train-critic and eval")
-                from workbench.evaluation import METHODS, TASKS
+                from workbench.runners.evaluation import METHODS, TASKS
 
                 self.eval_task = gui.add_dropdown("Eval task", TASKS, initial_value="nav-pick-nav-place", hint="eval only")
                 self.eval_method = gui.add_dropdown("Eval method", METHODS, initial_value="ours", hint="eval only")

@@ -1,6 +1,6 @@
 """Returns panel: one demonstration's per-step return targets before and after in-sample planning,
 and the return map: every demo's path in the 3D house coloured by its target at the slider's
-planning iteration (:mod:`workbench.return_map`), on one colour scale for every iteration.
+planning iteration (:mod:`workbench.reporting.return_map`), on one colour scale for every iteration.
 
 Reads ``<run>/critic-<aggregation>/returns/iter_<i>.npz`` (written by train-critic; iteration 0
 is the plain discounted return, i.e. "no planning") and the trajectory JSON of ``<run>/demos``
@@ -21,7 +21,7 @@ from workbench.vocabulary import RunPaths
 
 ALL = "(all)"
 MAP_SCOPES = ["this layout", "all layouts"]
-MAP_COLOR_SCALES = ("log", "linear")  # = workbench.return_map.SCALES (kept here light; tested)
+MAP_COLOR_SCALES = ("log", "linear")  # = workbench.reporting.return_map.COLOR_SCALES (kept here light; tested)
 
 
 @dataclass
@@ -107,8 +107,8 @@ class ReturnsPanel:
         gui = app.server.gui
         self._lock = threading.RLock()
         # setting a dropdown's options or value fires its callbacks: a reload that set them one by
-        # one redrew the figure four times (4.5 s of the page's start, measured); inside a reload
-        # the callbacks wait and the reload draws once
+        # one redrew the figure four times (seconds of the page's start: docs/benchmarks.md); inside
+        # a reload the callbacks wait and the reload draws once
         self._quiet = 0
         self.data = ReturnsData(app.run_dir)
         with container:
@@ -226,9 +226,9 @@ class ReturnsPanel:
         return None
 
     def current_return_map(self):
-        """The :class:`~workbench.return_map.ReturnMap` of the current filters (cached per filter
+        """The :class:`~workbench.reporting.return_map.ReturnMap` of the current filters (cached per filter
         set), or None with the reason in the map caption."""
-        from workbench.return_map import build_return_map
+        from workbench.reporting.return_map import build_return_map
 
         agg = str(self.aggregation.value)
         scope_layout = None
@@ -248,7 +248,7 @@ class ReturnsPanel:
 
     def current_figure(self):
         """The figure on screen (also what the Export panel writes), or None."""
-        from workbench.figures import return_map_figure, returns_figure
+        from workbench.reporting.figures import return_map_figure, returns_figure
 
         if self._mode == "map":
             rmap = self.current_return_map()
@@ -274,7 +274,7 @@ class ReturnsPanel:
 
     def _draw_map(self) -> None:
         """The map's line segments in the 3D scene (one node for the base paths, one for the arm)."""
-        from workbench.return_map import manipulation_steps, segments
+        from workbench.reporting.return_map import manipulation_steps, segments
 
         scene = self.app.server.scene
         rmap = self.current_return_map() if self.map_show.value else None
@@ -320,7 +320,7 @@ class ReturnsPanel:
         return None if h is None else np.asarray(h.colors)
 
     def redraw(self) -> None:
-        from workbench.figures import figure_to_rgb
+        from workbench.reporting.figures import figure_to_rgb
 
         with self._lock:
             try:

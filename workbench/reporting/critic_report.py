@@ -32,7 +32,6 @@ prints the table. Why these figures and what they measured: docs/findings.md, "C
 """
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -40,7 +39,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from workbench.atomic import atomic_write_json, atomic_write_text
+from workbench.system.atomic import atomic_write_json, atomic_write_text
 
 #: Episode seeds of the held-out demos start here (a development block).
 HELDOUT_SEED_OFFSET = 200_000_000

@@ -6,12 +6,12 @@ TrueType in PDF and kept as text in SVG so the figures stay editable.
 """
 from __future__ import annotations
 
-import os
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Mapping
 
 import numpy as np
+from workbench.system.atomic import atomic_path
 
 CHOSEN_COLOR = "#de2dbe"  # the UI's highlight colour (candidates.CHOSEN_RGB)
 PLAIN_COLOR = "0.45"
@@ -148,13 +148,13 @@ def returns_figure(iterations: Mapping[int, object], episode_id: int, mode: str 
 
 # ------------------------------------------------------------------------------------ return map
 def return_map_figure(rmap, iteration: int, end_effector: bool = True, title: str | None = None):
-    """Top-down return map (:mod:`workbench.return_map`): the base path of every demo (thick) and
+    """Top-down return map (:mod:`workbench.reporting.return_map`): the base path of every demo (thick) and
     its end-effector path where the base stands still (thin), coloured by the return target at ``iteration`` on the map's fixed
     colour scale, over the layout when the map holds one layout."""
     from matplotlib import colormaps
     from matplotlib.collections import LineCollection
 
-    from workbench.return_map import CMAP
+    from workbench.reporting.return_map import CMAP
 
     if iteration not in rmap.values:
         raise ValueError(f"return_map_figure: iteration {iteration} not in {rmap.iterations}")
@@ -167,7 +167,7 @@ def return_map_figure(rmap, iteration: int, end_effector: bool = True, title: st
             from workbench.scenes.render import draw_layout
 
             draw_layout(ax, generate_layout(int(rmap.layout_seed)), show_free=True)
-        from workbench.return_map import manipulation_steps
+        from workbench.reporting.return_map import manipulation_steps
 
         lines: dict[str, tuple[list, list]] = {"base": ([], []), "ee": ([], [])}
         for path in rmap.paths:
@@ -267,9 +267,8 @@ def save_figure(fig, out_dir: Path | str, stem: str, formats=FORMATS, dpi: int =
         with plt.rc_context(STYLE):
             for fmt in formats:
                 final = out_dir / f"{stem}.{fmt}"
-                tmp = out_dir / f".{stem}.{fmt}.tmp"
-                fig.savefig(tmp, format=fmt, dpi=dpi)
-                os.replace(tmp, final)
+                with atomic_path(final) as tmp:
+                    fig.savefig(tmp, format=fmt, dpi=dpi)
                 paths.append(final)
     finally:
         plt.close(fig)

@@ -7,7 +7,7 @@ import io
 import json
 from pathlib import Path
 
-from workbench.evaluation import format_rate
+from workbench.runners.evaluation import format_rate
 
 def _md_table(head: list[str], rows: list[list[str]]) -> str:
     cell = lambda x: str(x).replace("|", "/").replace("\n", " ")  # noqa: E731
@@ -24,7 +24,7 @@ def _pct(mean, std=None) -> str:
 
 
 def eval_results_markdown(d: dict, name: str = "results.json", max_episodes: int = 12) -> str:
-    """A ``workbench eval`` results dict (schema in :mod:`workbench.evaluation`) as the tables a
+    """A ``workbench eval`` results dict (schema in :mod:`workbench.runners.evaluation`) as the tables a
     researcher reads: the headline success rate over seeds, success up to each chained target,
     one row per seed, the failure reasons and the first episodes."""
     n = int(d.get("num_targets") or 1)

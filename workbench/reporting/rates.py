@@ -2,7 +2,7 @@
 comparison of two cells run on the same episodes (difference in points, exact McNemar test).
 
 Every method of a table runs the same held-out episodes (episode ``j`` has the same layout
-and start state for every method, :meth:`workbench.evaluation.EvalSpec.episode`), so two
+and start state for every method, :meth:`workbench.runners.evaluation.EvalSpec.episode`), so two
 methods are compared on the episodes where they disagree: ``b`` episodes the first solves
 and the second does not, ``c`` the other way round. Under "no difference" each disagreement
 goes either way with probability 1/2, and the exact two-sided McNemar p-value is the

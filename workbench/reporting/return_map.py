@@ -26,7 +26,7 @@ from workbench.vocabulary import RunPaths
 CMAP = "viridis"
 #: colour scales: discounted returns of a long task are small far from the reward (a navigation demo's
 #: targets are ~0.01-0.05 where a place demo's reach 1), so the default is logarithmic
-SCALES = ("log", "linear")
+COLOR_SCALES = ("log", "linear")
 #: the log scale's floor as a fraction of the largest target (smaller targets take the floor's colour)
 LOG_FLOOR = 1e-3
 
@@ -41,14 +41,14 @@ class ReturnMap:
     vmax: float = 1.0
     layout_seed: int | None = None  # the one layout drawn, or None: every layout in its own frame
     label: str | None = None  # the hidden-label filter (diagnostic), None: every demo
-    scale: str = "log"  # one of SCALES
+    scale: str = "log"  # one of COLOR_SCALES
 
     def norm(self):
         """The matplotlib normalisation of the colour scale (the same for every iteration)."""
         from matplotlib.colors import LogNorm, Normalize
 
-        if self.scale not in SCALES:
-            raise ValueError(f"colour scale must be one of {SCALES}, got {self.scale!r}")
+        if self.scale not in COLOR_SCALES:
+            raise ValueError(f"colour scale must be one of {COLOR_SCALES}, got {self.scale!r}")
         if self.scale == "log" and self.vmax > 0:
             return LogNorm(max(self.vmax * LOG_FLOOR, 1e-12), self.vmax, clip=True)
         return Normalize(self.vmin, self.vmax, clip=True)
@@ -101,8 +101,8 @@ def build_return_map(run_dir: Path | str, aggregation: str, layout_seed: int | N
                 else "no demo of the run matches the filter")
         where = f"layout {layout_seed}" if layout_seed is not None else "any layout"
         raise FileNotFoundError(f"{run_dir}: no demo paths for {where} ({hint})")
-    if scale not in SCALES:
-        raise ValueError(f"colour scale must be one of {SCALES}, got {scale!r}")
+    if scale not in COLOR_SCALES:
+        raise ValueError(f"colour scale must be one of {COLOR_SCALES}, got {scale!r}")
     rmap = ReturnMap(aggregation, its, paths, layout_seed=layout_seed, label=label, scale=scale)
     lo, hi = np.inf, -np.inf
     for it in its:
@@ -137,4 +137,4 @@ def segments(points: np.ndarray, colors: np.ndarray) -> tuple[np.ndarray, np.nda
     return np.stack([pts[:-1], pts[1:]], 1), np.stack([colors[:-1], colors[1:]], 1)
 
 
-__all__ = ["CMAP", "LOG_FLOOR", "SCALES", "STILL_BASE_M", "ReturnMap", "build_return_map", "manipulation_steps", "segments", "step_values"]
+__all__ = ["CMAP", "LOG_FLOOR", "COLOR_SCALES", "STILL_BASE_M", "ReturnMap", "build_return_map", "manipulation_steps", "segments", "step_values"]

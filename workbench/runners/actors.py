@@ -110,7 +110,7 @@ def set_torch_threads(device: str) -> None:
     """torch threads for episodes: the numeric mode's fixed count (workbench/numeric.py: one
     thread, whatever ``--workers`` is, so a record does not depend on how it was run), or in
     native mode the thread policy's share (workbench/threads.py)."""
-    from workbench import numeric, threads
+    from workbench.system import numeric, threads
 
     if str(device).startswith("cpu"):
         numeric.configure_torch("episode", threads.torch_threads(max(1, min(2, torch.get_num_threads()))))

@@ -32,8 +32,10 @@ from workbench.obs_spec import obs_to_numpy
 
 #: How far below its MC-dropout mean a candidate's value is taken when the critic ranks the K
 #: candidates, in standard deviations (see :func:`workbench.models.planning.select_candidate`;
-#: 0: the paper's argmax of the deterministic Q). 3: the best rule measured with the critic refit
-#: on the agent's own rollouts, on a development block (results/cpu/critic/README.md).
+#: 0: the paper's argmax of the deterministic Q). 3: the best rule with the critic refit on the
+#: agent's own rollouts, on a development block
+#: (evidence: docs/findings.md, "The critic overrides the policy only behind a gate";
+#: results/cpu/critic/README.md).
 DEFAULT_PESSIMISM = 3.0
 
 

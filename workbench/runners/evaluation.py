@@ -42,8 +42,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from workbench.atomic import atomic_write_json
-from workbench.runners.rollout import DEFAULT_MAX_STEPS, EpisodeRecord, run_episode
+from workbench.system.atomic import atomic_write_json
+from workbench.runners.rollout import DEFAULT_MAX_STEPS, run_episode
 from workbench.vocabulary import EVAL_EPISODE_SEED_START, METHODS, MODES, TASKS, RunPaths
 
 SCHEMA = "workbench.eval/1"
@@ -51,10 +51,6 @@ SCHEMA = "workbench.eval/1"
 DEFAULT_NUM_LAYOUTS = 4
 # The tasks, the behaviour modes (evaluated in their sub-task envs from that sub-task's start
 # distribution), the methods and the first eval episode seed: workbench.vocabulary.
-#: Step limit of a behaviour-mode episode: the sub-task envs' registered limit.
-MODE_MAX_STEPS = 1200
-#: ``workbench eval`` presets: scale -> (episodes per seed, step limit). The paper: 100 episodes, 5,000 steps.
-EVAL_SCALES = {"smoke": (2, 400), "cpu": (10, 2500), "paper": (100, 5000)}
 RESULT_KEYS = ("schema", "task", "method", "scale", "seeds", "episodes_per_seed", "success_rate_mean",
                "success_rate_std", "per_seed", "episodes")
 
@@ -291,7 +287,7 @@ def _with_fingerprint(actor_info: dict, actor, eval_dir: Path) -> dict:
     """``actor_info`` with the numeric fingerprint of the process that ran the episodes
     (workbench/numeric.py): this one's when it built the actor, else the one the cell's
     ``spec.json`` kept from the invocation (or worker) that did."""
-    from workbench import numeric
+    from workbench.system import numeric
 
     if actor is not None:
         return {**actor_info, "numeric": numeric.fingerprint(actor)}
@@ -308,7 +304,7 @@ def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = 
                     only: list[tuple[int, int]] | None = None, pessimism: float | None = None,
                     critic_step: int | None = None) -> dict | None:
     """Build the actor of ``spec.method`` from ``policy_run_dir`` (default ``run_dir``) and run
-    :func:`workbench.evaluation.evaluate` with records under ``run_dir/eval/<name>``; with
+    :func:`workbench.runners.evaluation.evaluate` with records under ``run_dir/eval/<name>``; with
     ``workers`` > 1 the missing episodes first run in that many processes (see :func:`_parallel`)."""
     from workbench.runners.actors import ActorOptions, actor_depth_resolution, build_actor, set_torch_threads
     from workbench.runners.agent import DEFAULT_PESSIMISM
@@ -336,7 +332,7 @@ def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = 
         return make_env(spec.task, layout_seed=spec.episode(0)[0], obs_mode="depth" if depth else "state_dict",
                         num_targets=spec.num_targets, depth_resolution=res or 64, grasp_mode=grasp_mode)
 
-    from workbench import threads
+    from workbench.system import threads
 
     info = {"policy_run_dir": str(src), "num_candidates": num_candidates, "execute_horizon": execute_horizon,
             "pessimism": pessimism, **({"critic_step": critic_step} if critic_step is not None else {}),
@@ -349,7 +345,7 @@ def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = 
 
 def _eval_share(job) -> int:
     """A worker process's share: the (seed, episode) pairs of one episode index."""
-    from workbench import numeric
+    from workbench.system import numeric
 
     spec, run_dir, pairs, kwargs = job
     numeric.configure_torch("episode", 1)  # the workers share the cores; one intra-op thread each
@@ -360,13 +356,13 @@ def _eval_share(job) -> int:
 def _parallel(spec, run_dir: Path, workers: int, progress: bool, kwargs: dict) -> None:
     """Run the missing episodes of ``spec`` in ``workers`` spawned processes, grouped by episode
     index. Records land where the serial loop looks for them, so the caller's own
-    :func:`~workbench.evaluation.evaluate` call afterwards only aggregates (and a kill loses
+    :func:`~workbench.runners.evaluation.evaluate` call afterwards only aggregates (and a kill loses
     nothing but the episodes in flight)."""
     import multiprocessing as mp
 
     from tqdm.auto import tqdm
 
-    from workbench import threads
+    from workbench.system import threads
 
     eval_dir = RunPaths(run_dir).eval_cell(spec.name)
     groups = {}

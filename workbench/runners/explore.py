@@ -38,9 +38,7 @@ development (200,000,000) blocks.
 from __future__ import annotations
 
 import hashlib
-import io
 import json
-import os
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -49,20 +47,16 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from workbench.presets import MODE_MAX_STEPS, ROLLOUT_ENVS, ROLLOUT_PRESETS, STEP_LIMITS
 from workbench.runners.agent import ChunkAgent
 from workbench.runners.rollout import AgentActor, run_episode
 from workbench.vocabulary import MODES, SEED_BLOCK, TASKS
+from workbench.system.atomic import atomic_path
 
 #: Where the rollouts' episode seeds start (disjoint from demos, evaluation and development blocks).
 ROLLOUT_EPISODE_SEED_START = 300_000_000
-#: The envs rollouts run in: the six sub-task envs, then the three tasks.
-ROLLOUT_ENVS: tuple[str, ...] = MODES + TASKS
 #: The sub-task whose success is the task reward (the others bootstrap at their end).
 REWARDED_MODES = ("place",)
-#: Episodes per env and the envs of each scale (``cpu``: measured in results/cpu/critic/README.md).
-ROLLOUT_SCALES = {"smoke": dict(episodes=1, envs=("place", "nav-place"), max_steps=120),
-                  "cpu": dict(episodes=24, envs=ROLLOUT_ENVS, max_steps=None),
-                  "paper": dict(episodes=100, envs=ROLLOUT_ENVS, max_steps=None)}
 
 
 @dataclass
@@ -96,9 +90,6 @@ class RolloutConfig:
             raise ValueError(f"--num-candidates must be >= 2 (the critic picks among them), got {self.num_candidates}")
 
     def steps_for(self, env: str) -> int:
-        from workbench.evaluation import MODE_MAX_STEPS
-        from workbench.experiments import STEP_LIMITS
-
         if self.max_steps is not None:
             return int(self.max_steps)
         return MODE_MAX_STEPS if env in MODES else STEP_LIMITS[env]
@@ -109,11 +100,11 @@ class RolloutConfig:
 
 
 def preset_config(run_dir: Path | str, scale: str, **overrides) -> RolloutConfig:
-    """``scale``'s preset (:data:`ROLLOUT_SCALES`) in the run's training layouts, with ``overrides``
+    """``scale``'s preset (:data:`ROLLOUT_PRESETS`) in the run's training layouts, with ``overrides``
     (RolloutConfig fields; None keeps the preset's value)."""
-    from workbench.evaluation import layouts_of_run
+    from workbench.runners.evaluation import layouts_of_run
 
-    values = {**ROLLOUT_SCALES[scale], "num_layouts": layouts_of_run(run_dir) or 1}
+    values = {**ROLLOUT_PRESETS[scale], "num_layouts": layouts_of_run(run_dir) or 1}
     values.update({k: v for k, v in overrides.items() if v is not None})
     return RolloutConfig(**values)
 
@@ -236,16 +227,8 @@ def _pack(actor: ExploringActor, record: dict, terminal: tuple | None) -> dict[s
 
 def write_episode(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """One episode file, written to a temporary name and renamed."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    buf = io.BytesIO()
-    np.savez(buf, **arrays)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    try:
-        tmp.write_bytes(buf.getvalue())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, **arrays)
 
 
 def read_episode(path: Path, keys: Sequence[str] | None = None) -> dict | None:
@@ -272,7 +255,7 @@ def release_error(env) -> float | None:
 
 def _run_share(job) -> int:
     """Episodes ``js`` of one env, in this process (a pool worker or the caller)."""
-    from workbench import numeric
+    from workbench.system import numeric
     from workbench.runners.actors import load_critic, load_policy
     from workbench.scenes.make import make_env
 
@@ -312,8 +295,8 @@ def collect_rollouts(run_dir: Path | str, config: RolloutConfig, out_dir: Path |
 
     from tqdm.auto import tqdm
 
-    from workbench import threads
-    from workbench.atomic import atomic_write_json
+    from workbench.system import threads
+    from workbench.system.atomic import atomic_write_json
 
     run_dir = Path(run_dir)
     out_dir = Path(out_dir) if out_dir is not None else rollouts_dir(run_dir)
@@ -396,7 +379,7 @@ def summarize(out_dir: Path | str) -> dict:
             "episodes_wall_s": round(sum(s["wall_s"] for s in per_env.values()), 1)}
 
 
-__all__ = ["ExploringActor", "REWARDED_MODES", "ROLLOUT_ENVS", "ROLLOUT_EPISODE_SEED_START", "ROLLOUT_SCALES",
+__all__ = ["ExploringActor", "REWARDED_MODES", "ROLLOUT_EPISODE_SEED_START",
            "RolloutConfig", "RolloutEpisode", "check_same_policy", "collect_rollouts", "episode_file",
            "model_identity", "preset_config", "read_episode", "read_rollouts", "rollouts_dir", "summarize",
            "write_episode"]

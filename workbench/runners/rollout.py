@@ -8,7 +8,8 @@ Skill-Transformer baseline (:mod:`workbench.models.baselines.skill_transformer`)
 Step limit: ``max_steps`` (default :data:`DEFAULT_MAX_STEPS` = 5,000 control steps, the paper's
 episode limit) ends an episode unsuccessfully; success ends it at once (the env terminates).
 
-Rendering: the depth cameras cost ~60-140 ms a step on the CPU, physics alone ~2.5-6 ms. An
+Rendering: on the CPU the depth cameras cost many times what physics does (docs/benchmarks.md,
+"Timings behind the presets and defaults"). An
 actor that reads depth only at some steps says so through ``needs_observation()``; the rollout
 then turns the env's depth rendering off for the other steps (the state keys still come every
 step). The chunk agent reads the C observations before each decision, so with C=2 and H=8 it
@@ -20,7 +21,7 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -81,7 +82,7 @@ class AgentActor:
 
 @dataclass
 class EpisodeRecord:
-    """What one episode produced (written as JSON per episode; schema in :mod:`workbench.evaluation`)."""
+    """What one episode produced (written as JSON per episode; schema in :mod:`workbench.runners.evaluation`)."""
 
     task: str
     method: str

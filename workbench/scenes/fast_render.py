@@ -2,8 +2,8 @@
 
 Why: on Mesa lavapipe (SAPIEN's ``sapien_cpu`` render backend) a depth frame costs in
 proportion to the triangles it draws, not its pixels. Fetch's stock visual meshes have ~128k
-triangles, the whole home scene ~1k, so Fetch is ~95% of a frame (measured: both 64x64 cameras
-~50 ms with Fetch visible, ~2.4 ms with Fetch hidden). ``robot_uids="fetch_lowpoly"`` loads the
+triangles, the whole home scene ~1k, so Fetch is nearly all of a frame's cost (docs/benchmarks.md,
+"Timings behind the presets and defaults"). ``robot_uids="fetch_lowpoly"`` loads the
 same robot -- identical links, joints, collision meshes, controllers and cameras, so physics and
 actions are bit-identical -- whose *visual* meshes are quadric-decimated copies of the stock ones.
 Depth images stay within 1 cm of the stock robot's (``benchmarks/depth_accuracy.py``).

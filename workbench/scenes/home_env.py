@@ -39,7 +39,7 @@ from gymnasium import spaces
 
 from workbench.action_spec import (ACTION_DIM, ARM_JOINTS, BASE_JOINTS, CONTROL_HZ, GRIPPER_JOINTS,  # noqa: F401
                                    wrap_angle)
-from workbench.atomic import check_positive
+from workbench.system.checks import check_positive
 from workbench.scenes.builder import (BuiltHome, build_home, build_object, build_target_marker, sample_object_spec,
                                       yaw_to_quat)
 from workbench.scenes.layout import HomeLayout, Receptacle, generate_layout
@@ -276,8 +276,8 @@ class HomeEnv(BaseEnv):
         return ((a.finger1_link.pose.p + a.finger2_link.pose.p) / 2)[0].cpu().numpy().astype(np.float64)
 
     def handle_world(self) -> np.ndarray:
-        # SAPIEN's (C++) pose product: ManiSkill's batched Pose product cost 1.1 ms a call here,
-        # 11 % of an oracle-expert step (cProfile, 382 steps of nav-place)
+        # SAPIEN's (C++) pose product: ManiSkill's batched Pose product was a tenth of an
+        # oracle-expert step (docs/benchmarks.md, "Timings behind the presets and defaults")
         link = self.home.drawer_link.pose
         pose = sapien.Pose(link.p[0].cpu().numpy(), link.q[0].cpu().numpy())
         return (pose * sapien.Pose(np.asarray(self.home.handle_local, np.float32))).p.astype(np.float64)
@@ -409,7 +409,7 @@ class HomeEnv(BaseEnv):
         if self._obs_mode == "none":
             return dict()
         # one SAPIEN (C++) pose inverse, then plain matrix products: ManiSkill's batched Pose
-        # products cost ~1 ms each here and were most of a physics step
+        # products were most of a physics step (docs/benchmarks.md)
         bl = self.agent.base_link.pose
         world_to_base = sapien.Pose(bl.p[0].cpu().numpy(), bl.q[0].cpu().numpy()).inv().to_transformation_matrix()
 
@@ -471,7 +471,8 @@ class HomeEnv(BaseEnv):
         if self.exact_resets and seed is not None:
             # PhysX keeps solver/contact caches across plain resets, so episode k after other
             # episodes drifts ~1e-5 m from the same episode in a fresh env; rebuilding the scene
-            # (~0.2-0.7 s) makes a seeded reset bit-identical, which exact replay relies on.
+            # (a fraction of a second: docs/benchmarks.md) makes a seeded reset bit-identical, which
+            # exact replay relies on.
             options["reconfigure"] = True
         if options.get("reconfigure"):
             self._release_magic()

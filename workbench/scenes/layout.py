@@ -215,7 +215,8 @@ class _PlacementError(RuntimeError):
 def generate_layout(seed: int, n_rooms: int | None = None) -> HomeLayout:
     """The home layout of ``seed`` (deterministic). A draw whose furniture does not fit is
     redrawn from the same generator, so every seed gives a layout. Cached: every seeded reset
-    rebuilds the scene, and drawing a layout took ~0.35 s of each; callers treat it as read-only."""
+    rebuilds the scene, and drawing a layout was a large share of each
+    (docs/benchmarks.md, "Timings behind the presets and defaults"); callers treat it as read-only."""
     if seed < 0:
         raise ValueError(f"layout seed must be >= 0, got {seed}")
     rng = np.random.default_rng(seed)

@@ -1,6 +1,7 @@
 """The sensors of the home env beyond its state: the base's range scan and the two depth cameras.
 
-The range scan is Fetch's real base laser, taken from PhysX raycasts (no rendering, ~0.1 ms);
+The range scan is Fetch's real base laser, taken from PhysX raycasts (no rendering, well under a
+millisecond: docs/benchmarks.md);
 the depth cameras render through SAPIEN (on the CPU through lavapipe, the costly part of a step).
 """
 from __future__ import annotations

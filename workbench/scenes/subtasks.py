@@ -100,9 +100,9 @@ def mode_success(env: RearrangeEnv, start: ModeStart) -> bool:
 class SubTaskEnv(RearrangeEnv):
     mode: str = ""
     # twice the experts' collection limit (600): a learned skill may be slower than its expert
-    # (the perturbed open_drawer demos take 490-570 steps; a learned open_drawer that succeeded
-    # took 495-586, and 7 of 20 were cut off at 600 mid-pull or mid-tuck), and the sub-task eval
-    # asks whether the skill succeeds. The full tasks keep the paper's 5000 for the whole chain.
+    # (learned open_drawer episodes were cut off at 600 mid-pull or mid-tuck: docs/findings.md,
+    # "The sub-task step limit of 1,200"), and the sub-task eval asks whether the skill succeeds.
+    # The full tasks keep the paper's 5000 for the whole chain.
     MAX_STEPS = 1200
     start: ModeStart  # set by each env's _sample_episode
     # (each _sample_episode names its mode as a literal: AnyEpisodeEnv runs them on itself)

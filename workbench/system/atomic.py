@@ -1,11 +1,15 @@
 """Writes that a kill cannot tear: a temporary file beside the target, then ``os.replace``.
 
-Dependency-free so the job runner (``workbench/jobs.py``), the trainers and the evaluation share it
-without importing one another."""
+Every file the workbench writes goes through here: :func:`atomic_write_text` /
+:func:`atomic_write_json` for text, :func:`atomic_path` for writers that want a path of their own
+(h5py, safetensors, numpy, matplotlib, ffmpeg). Dependency-free, so the job runner, the trainers
+and the evaluation share it without importing one another."""
 from __future__ import annotations
 
 import json
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 
@@ -15,7 +19,7 @@ def atomic_write_text(path: Path | str, text: str) -> None:
     do not share one."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    tmp = temp_path(path)
     try:
         tmp.write_text(text)
         os.replace(tmp, path)
@@ -28,35 +32,47 @@ def atomic_write_json(path: Path | str, obj) -> None:
     atomic_write_text(path, json.dumps(obj, indent=1))
 
 
-def check_output_file(path: Path | str, flag: str) -> Path:
-    """Validate an output file path before any work starts: one-line errors for a folder, a
-    parent that is a file, or a parent that cannot be written."""
+def temp_path(path: Path | str, suffix: str = "") -> Path:
+    """The temporary name a write to ``path`` goes through (beside it, carrying the pid, so
+    concurrent writers do not share one; ``suffix`` keeps an extension a writer insists on)."""
     path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{flag} {path}: is a folder, expected a file path")
-    probe = path.parent  # the nearest existing folder above the file decides
-    while not probe.exists() and probe != probe.parent:
-        probe = probe.parent
-    if probe.exists() and not probe.is_dir():
-        raise ValueError(f"{flag} {path}: {probe} is a file, expected a folder")
-    if probe.exists() and not os.access(probe, os.W_OK):
-        raise ValueError(f"{flag} {path}: {probe} is not writable")
-    return path
+    return path.with_name(f"{path.name}.tmp{os.getpid()}{suffix}")
 
 
-def check_run_dir(path: Path | str, flag: str = "--run-dir", must_exist: bool = True) -> Path:
-    """A run folder flag: one-line errors for a file in its place, or a missing folder."""
+@contextmanager
+def atomic_path(path: Path | str, suffix: str = "") -> Iterator[Path]:
+    """``with atomic_path(out) as tmp: writer(tmp)``: ``tmp`` replaces ``out`` when the block ends
+    cleanly and is removed when it raises (or a kill ends it first, then it is a stray temp file
+    that no reader opens). Nest two to land a pair in order: the inner one lands first."""
     path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise ValueError(f"{flag} {path}: is a file, expected a run folder")
-    if must_exist and not path.exists():
-        raise FileNotFoundError(f"{flag} {path}: no such folder")
-    return path
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temp_path(path, suffix)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
-def check_positive(flag: str, value, minimum: int = 1, allow_none: bool = True):
-    """A count flag where 0 (or less) is meaningless: a one-line error instead of a default. None
-    (a flag not given) passes unless ``allow_none`` is False (a value that must be there)."""
-    if (value is None and not allow_none) or (value is not None and value < minimum):
-        raise ValueError(f"{flag} must be >= {minimum}, got {value}")
-    return value
+@contextmanager
+def atomic_trajectory(path: Path | str) -> Iterator[Path]:
+    """A ManiSkill trajectory pair (``x.h5`` and ``x.json``): the block writes ``tmp`` and
+    ``tmp.with_suffix(".json")`` (as ``merge_trajectories`` does); the json lands first, then the
+    h5, so an h5 in place means the pair is complete. A failed block leaves neither."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # "<stem>.tmp<pid>.h5": no ".h5" inside the name, since merge_trajectories derives the json
+    # name by replacing ".h5" in it
+    tmp = path.with_name(f"{path.stem}.tmp{os.getpid()}.h5")
+    try:
+        yield tmp
+        os.replace(tmp.with_suffix(".json"), path.with_suffix(".json"))
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        tmp.with_suffix(".json").unlink(missing_ok=True)
+        raise
+
+
+__all__ = ["atomic_path", "atomic_trajectory", "atomic_write_json", "atomic_write_text", "temp_path"]

@@ -3,7 +3,7 @@ Jobs tab in :mod:`workbench.panels.jobs` drives it).
 
 Each job is a record ``<run>/jobs/<id>.json`` plus its log ``<id>.log`` and, once it ends, its
 exit status ``<id>.rc``. The process is started through this module's own small runner
-(``python -m workbench.jobs run <record>``) in a new session, so it survives a browser
+(``python -m workbench.system.jobs run <record>``) in a new session, so it survives a browser
 reload *and* a server restart; the runner writes the exit status file, which is how a restarted
 server learns how a job it did not start ended. Progress is the last tqdm percentage in the log.
 
@@ -24,7 +24,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from workbench.atomic import atomic_write_json, atomic_write_text
+from workbench.system.atomic import atomic_write_json, atomic_write_text
 from workbench.vocabulary import AGGREGATIONS, SCALES
 
 JOB_VERBS = ("pipeline", "train-policy", "train-critic", "eval", "data")
@@ -86,7 +86,7 @@ def build_argv(verb: str, run_dir: Path, scale: str = "smoke", aggregation: str 
     if verb in ("train-critic", "eval") and "aggregation" in fields:
         argv += ["--aggregation", aggregation]
     if verb == "eval":
-        from workbench.evaluation import METHODS, TASKS
+        from workbench.runners.evaluation import METHODS, TASKS
 
         if task is not None and "task" in fields:
             if task not in TASKS:
@@ -124,7 +124,7 @@ def _pid_is_runner(pid: int | None, started: float | None = None) -> bool:
             return False  # zombie: finished, waiting to be reaped
         if started is not None and time.time() - started < EXEC_GRACE_S:
             return True
-        return b"workbench.jobs" in cmd
+        return b"workbench.system.jobs" in cmd
     except OSError:
         return True
 
@@ -171,7 +171,7 @@ class JobManager:
             log = open(self._path(job_id, ".log"), "ab")
             env = dict(os.environ, PYTHONUNBUFFERED="1")
             proc = subprocess.Popen(
-                [sys.executable, "-m", "workbench.jobs", "run", str(self._path(job_id, ".json")),
+                [sys.executable, "-m", "workbench.system.jobs", "run", str(self._path(job_id, ".json")),
                  "--", *self.exe, *argv],
                 stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True, env=env)
             log.close()
@@ -294,6 +294,6 @@ def _run(record: Path, argv: list[str]) -> int:
 
 if __name__ == "__main__":
     if len(sys.argv) < 5 or sys.argv[1] != "run" or sys.argv[3] != "--":
-        print("usage: python -m workbench.jobs run <record.json> -- <command ...>", file=sys.stderr)
+        print("usage: python -m workbench.system.jobs run <record.json> -- <command ...>", file=sys.stderr)
         sys.exit(2)
     sys.exit(_run(Path(sys.argv[2]), sys.argv[4:]))

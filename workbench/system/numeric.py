@@ -14,7 +14,7 @@ Each of these changes the bits on its own, and the thread count does too (docs/f
 The ``record`` mode (the default; ``WORKBENCH_NUMERIC=native`` turns it off):
 
 * pins the three libraries, and numpy's SIMD loops and OpenBLAS, to their AVX2 path (any x86-64
-  CPU of the last decade has it), set in the environment at ``import workbench``, before the
+  CPU of the last decade has it), set in the environment by :func:`workbench.system.environment.prepare`, before the
   libraries read it; a value the user already set wins (this is how a test stands in for another
   machine);
 * runs the policy's and the critic's math in an episode on :data:`EPISODE_THREADS` torch thread,
@@ -24,7 +24,7 @@ The ``record`` mode (the default; ``WORKBENCH_NUMERIC=native`` turns it off):
 
 :func:`fingerprint` hashes the outputs of a fixed reference computation (and, given an actor,
 of its models on a fixed input) together with the mode. Two processes with one fingerprint
-compute the same bits; :mod:`workbench.run_archive` replays a cell bitwise then, and judges its
+compute the same bits; :mod:`workbench.experiments.archive` replays a cell bitwise then, and judges its
 outcomes statistically otherwise. :func:`weights_digest` is the machine-independent hash of the
 weights, which tells "another machine" from "other weights".
 """
@@ -42,7 +42,7 @@ MODES = ("record", "native")
 RECORD_PATHS = {"MKL_CBWR": "AVX2", "ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2",
                 # numpy's own SIMD loops and its OpenBLAS (the experts' IK, the observation maps):
                 # the expert demos re-collected on an AVX-512 machine differed from another's in 3
-                # of 600 episodes (docs/findings.md)
+                # of 600 episodes (docs/findings.md, "Numeric mode")
                 "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR", "OPENBLAS_CORETYPE": "Haswell",
                 # cuBLAS needs a fixed workspace for deterministic matrix products on a GPU
                 "CUBLAS_WORKSPACE_CONFIG": ":4096:8"}
@@ -65,7 +65,7 @@ def mode() -> str:
 
 def prepare_environment() -> None:
     """Set the record mode's code paths in the environment (before torch's libraries start);
-    values the user set are kept. Called once, at ``import workbench``."""
+    values the user set are kept. Called by :func:`workbench.system.environment.prepare`."""
     for key in RECORD_PATHS:
         if os.environ.get(key):
             _GIVEN[key] = os.environ[key]

@@ -2,11 +2,11 @@
 removes only the temporary files of processes that are gone.
 
 ``kill -9`` of a parent skips every cleanup of ``multiprocessing.Pool``, so without this the
-spawned workers run on (measured: ~2 minutes, 2 more shards written) and a ``--resume`` started
-meanwhile would delete temporary files they still write. Two mechanisms, since either alone has a
-gap: Linux's parent-death signal (``prctl(PR_SET_PDEATHSIG)``; it fires when the *thread* that
-forked the worker ends) and a watchdog thread in the worker that exits when its parent pid
-changes (re-parenting to init or a subreaper). Dependency-free, for the pool initialisers.
+spawned workers run on for minutes (docs/findings.md, "Workers die with their parent") and a
+``--resume`` started meanwhile would delete temporary files they still write. Two mechanisms,
+since either alone has a gap: Linux's parent-death signal (``prctl(PR_SET_PDEATHSIG)``; it fires
+when the *thread* that forked the worker ends) and a watchdog thread in the worker that exits
+when its parent pid changes (re-parenting to init or a subreaper). Dependency-free, for the pool initialisers.
 """
 from __future__ import annotations
 

@@ -1,19 +1,19 @@
 """One thread policy for every verb and every worker, applied before torch, OpenMP or lavapipe start.
 
 Why: on a 2-core machine, torch's default (one OpenMP thread per core, spin-waiting between
-parallel regions) beside one other busy process kept ~1/4 of its quiet training throughput,
-where a fair share is ~2/3: the spinning threads take the cores the others need. The policy:
+parallel regions) beside one other busy process kept far less of its quiet training throughput
+than a fair share (docs/benchmarks.md, "Timings behind the presets and defaults"): the spinning
+threads take the cores the others need. The policy:
 
 - ``OMP_WAIT_POLICY=PASSIVE``: OpenMP threads sleep instead of spinning between regions;
 - torch intra-op threads = the cores this process may use (``os.sched_getaffinity``) divided
   among the live workbench processes (the page's simulator, page jobs, eval workers register
   here), and no more than the cores left idle by everything else (``/proc/stat`` sampled for
   0.1 s at start);
-- ``LP_NUM_THREADS`` (lavapipe's threads) = the same share: a rendered 64x64 step costs the
-  same with 1 or 2 (14-18 ms against 15-16 ms, quiet), but the first picture of a process, where
-  lavapipe builds its pipelines, takes 12.7-12.8 s with 1 thread against 7.0-7.8 s with 2 (the
-  page's first scene waits for it); collection and eval workers, each one process of several,
-  get 1;
+- ``LP_NUM_THREADS`` (lavapipe's threads) = the same share: a rendered 64x64 step costs about the
+  same with 1 or 2, but the first picture of a process, where lavapipe builds its pipelines, is
+  much faster with 2 (the page's first scene waits for it; docs/benchmarks.md, "Rendering threads");
+  collection and eval workers, each one process of several, get 1;
 - pool workers: at most the usable cores.
 
 Overrides, in this order of precedence: a verb's own flag (``train-policy --threads``), then
@@ -31,7 +31,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from workbench.procs import pid_alive
+from workbench.system.procs import pid_alive
 
 #: how long the CPU load is sampled at start (s)
 LOAD_SAMPLE_S = 0.1
@@ -50,7 +50,7 @@ class ThreadPolicy:
 
     def line(self) -> str:
         over = f"; from the environment: {', '.join(self.overrides)}" if self.overrides else ""
-        from workbench import numeric
+        from workbench.system import numeric
 
         return (f"threads: torch {self.torch_threads}, OMP_WAIT_POLICY {self.omp_wait_policy}, "
                 f"LP_NUM_THREADS {self.lavapipe_threads}, workers <= {self.max_workers} "
@@ -135,10 +135,10 @@ def _env_int(name: str, minimum: int = 1) -> int | None:
 
 
 def _given() -> frozenset:
-    """The thread variables the user set (not the package's import-time defaults)."""
-    import workbench
+    """The thread variables the user set (not :func:`workbench.system.environment.prepare`'s defaults)."""
+    from workbench.system import environment
 
-    return workbench.ENV_GIVEN
+    return environment.given()
 
 
 def choose(sample_s: float = LOAD_SAMPLE_S) -> ThreadPolicy:
@@ -179,7 +179,7 @@ def apply(role: str = "main", announce: bool = True, sample_s: float = LOAD_SAMP
     page jobs), configure torch if it is already loaded, and register this process (as ``role``:
     the verb) as a peer of the processes that start after it."""
     global _current
-    from workbench import numeric
+    from workbench.system import numeric
 
     numeric.mode()  # a bad WORKBENCH_NUMERIC is a one-line error before anything starts
     policy = choose(sample_s)
@@ -199,7 +199,7 @@ def apply(role: str = "main", announce: bool = True, sample_s: float = LOAD_SAMP
 def apply_in_worker() -> None:
     """Pool-worker initialiser: one torch thread (the pool is the parallelism), passive OpenMP,
     and the worker dies with its parent."""
-    from workbench.procs import die_with_parent
+    from workbench.system.procs import die_with_parent
 
     die_with_parent()
     os.environ["OMP_WAIT_POLICY"] = os.environ.get("OMP_WAIT_POLICY") or "PASSIVE"
@@ -224,7 +224,7 @@ def torch_threads(default: int | None = None) -> int:
 
 
 def as_dict() -> dict | None:
-    from workbench import numeric
+    from workbench.system import numeric
 
     return None if _current is None else {**asdict(_current), "numeric": numeric.mode()}
 

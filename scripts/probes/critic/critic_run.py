@@ -1,6 +1,21 @@
-"""What the critic probes here load: a run's critic (``<run>/critic-uncertainty`` or a given folder),
-its demos with their hidden behaviour labels (diagnostics only), the sample index of the critic's
-config, the distinct next contexts, and the cached policy candidates at them (``iter_1.npy``)."""
+"""What the critic probes beside this file load, and a summary of it: a run's uncertainty critic
+(``<run>/critic-uncertainty`` or a given folder), its demos with their hidden behaviour labels
+(diagnostics only), the sample index of the critic's config, the distinct next contexts, and the
+cached policy candidates at them (``candidates/iter_1.npy``).
+
+    .venv/bin/python scripts/probes/critic/critic_run.py --run-dir RUN [--critic-dir DIR]
+
+Needs a run folder with its demos (``workbench collect``) and an uncertainty critic whose K
+candidates are still cached (``workbench train-critic --aggregation uncertainty`` writes them; the
+archive of ``workbench archive`` does not hold them, so after ``workbench restore`` the critic is
+trained again). Prints the critic's discount and iterations, and the next contexts of each mode.
+Used by critic_signal.py, hop_values.py, hop_cross.py and end_context.py (results/skills/README.md,
+eleventh run).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,6 +26,7 @@ from workbench.data.demos import find_trajectory, load_behavior_labels, load_epi
 from workbench.data.samples import build_sample_index
 from workbench.models.critic.model import Critic
 from workbench.models.planning import NextContexts, gather_contexts, to_device, unique_next_contexts
+from workbench.vocabulary import MODES, RunPaths
 
 
 @dataclass
@@ -45,17 +61,47 @@ class CriticRun:
 
 
 def load_critic_run(run: str | Path, critic_dir: str | Path | None = None, threads: int = 1) -> CriticRun:
+    """The critic run of ``run``; exits with a one-line message when a part is missing."""
     torch.set_num_threads(threads)
     torch.manual_seed(0)  # the MC-dropout masks: same numbers every run
     run = Path(run)
-    cdir = Path(critic_dir) if critic_dir else run / "critic-uncertainty"
+    cdir = Path(critic_dir) if critic_dir else RunPaths(run).critic("uncertainty")
+    cache = cdir / "candidates" / "iter_1.npy"
+    if not (cdir / "checkpoints").is_dir():
+        sys.exit(f"{cdir}: no critic checkpoints (train one: `workbench train-critic --run-dir {run} --scale cpu "
+                 f"--aggregation uncertainty`)")
+    if not cache.is_file():
+        sys.exit(f"{cache}: no cached candidates (the probes read the K candidates the critic was trained with; "
+                 f"train the critic in this folder)")
+    try:
+        traj = find_trajectory(run)
+    except FileNotFoundError as exc:
+        sys.exit(str(exc))
     critic = Critic.from_checkpoint(cdir / "checkpoints", "cpu").eval()
     cfg = critic.config
-    traj = find_trajectory(run)
     episodes = load_episodes(traj)
     index = build_sample_index(episodes, context=cfg.context, horizon=cfg.horizon, stride=cfg.stride, gamma=cfg.gamma)
     contexts = unique_next_contexts(index)
-    cands = np.load(cdir / "candidates" / "iter_1.npy", mmap_mode="r")
+    cands = np.load(cache, mmap_mode="r")
     if len(cands) != len(contexts):
-        raise SystemExit(f"{cdir}/candidates/iter_1.npy: {len(cands)} rows, the demos have {len(contexts)} next contexts")
+        sys.exit(f"{cache}: {len(cands)} rows, the demos have {len(contexts)} next contexts")
     return CriticRun(critic, cdir, episodes, load_behavior_labels(traj), contexts, cands)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--run-dir", type=Path, required=True, help="run folder with demos and an uncertainty critic")
+    ap.add_argument("--critic-dir", type=Path, default=None, help="critic folder (default: RUN/critic-uncertainty)")
+    a = ap.parse_args()
+    r = load_critic_run(a.run_dir, a.critic_dir)
+    cfg = r.critic.config
+    print(f"critic {r.critic_dir} (gamma {cfg.gamma}, iterations {cfg.iterations}, context {cfg.context}, "
+          f"horizon {cfg.horizon}, stride {cfg.stride}); {len(r.episodes)} demos, {len(r.contexts.episode)} next "
+          f"contexts, candidates {tuple(r.candidates.shape)}")
+    mode_of = r.mode_of_context()
+    for mode in MODES:
+        print(f"  {mode:17s} {int((mode_of == mode).sum()):7d} next contexts")
+
+
+if __name__ == "__main__":
+    main()

@@ -16,12 +16,16 @@ per step and a summary table at the end.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from workbench.reporting.rates import mcnemar_exact
+from workbench.stages import critic_done as stage_critic_done
 
 WB = str(Path(sys.executable).with_name("workbench"))
 TASK, MAX_STEPS, LAYOUTS, SEED_START = "nav-open-pick-nav-place", 2700, 47, 200_000_000
@@ -54,9 +58,7 @@ def adopt_candidates(src: Path, dst: Path) -> None:
 
 
 def critic_done(run: Path) -> bool:
-    from workbench.stages import critic_done as done
-
-    return done(run, "uncertainty")
+    return stage_critic_done(run, "uncertainty")
 
 
 def main() -> None:
@@ -97,10 +99,6 @@ def main() -> None:
 
 def summary(cells) -> None:
     """Each cell's successes and its paired comparison with ``single`` (exact McNemar)."""
-    import json
-
-    from workbench.rates import mcnemar_exact
-
     def outcomes(run: Path, label: str) -> list[bool]:
         (path,) = (run / "eval").glob(f"{TASK}_{label}_t1_seen_max{MAX_STEPS}_s{SEED_START}/results.json")
         return [bool(r["success"]) for r in json.loads(path.read_text())["episodes"]]

@@ -25,6 +25,8 @@ import sys
 import time
 from pathlib import Path
 
+from workbench.models.critic import Critic
+
 sys.path.insert(0, str(Path(__file__).parent))
 from dev_block import LAYOUTS, MAX_STEPS, SEED_START, TASK, WB, agent_folder, sh, summary  # noqa: E402
 
@@ -43,8 +45,6 @@ def refit_folder(src: Path, dst: Path) -> None:
 
 
 def refit_done(run: Path) -> bool:
-    from workbench.models.critic import Critic
-
     return bool(Critic.from_checkpoint(run / "critic-uncertainty").config.extra.get("refit"))
 
 

@@ -6,8 +6,13 @@ frame) in the first observation after the grasp closes; ``place`` and ``nav_to_p
 (which snap the object into the hand) read it at reset. A place policy trained on the snapped
 starts meets whatever offset the grasp left.
 
-    .venv/bin/python results/cpu/probes-tables/hold_offset.py --n 10
+    .venv/bin/python scripts/probes/tables/hold_offset.py --n 10
+
+Needs no run folder (the scripted experts only), so it runs from a fresh checkout. Quoted in
+results/cpu/probes-tables/README.md.
 """
+from __future__ import annotations
+
 import argparse
 
 import numpy as np
@@ -35,12 +40,16 @@ def offsets(mode: str, n: int) -> np.ndarray:
     return np.array(out)
 
 
-if __name__ == "__main__":
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--n", type=int, default=10)
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", type=int, default=10, help="seeded sub-task starts per mode")
     n = ap.parse_args().n
     for mode in ("place", "pick", "pick_from_drawer"):
         o = offsets(mode, n)
         norm = np.linalg.norm(o, axis=1) * 100
         print(f"{mode:17s} held {len(o)}/{n}  |offset| cm: mean {norm.mean():.1f} min {norm.min():.1f} max {norm.max():.1f}"
               f"  mean offset (x, y, z) cm {np.round(o.mean(0) * 100, 1)}")
+
+
+if __name__ == "__main__":
+    main()

@@ -6,8 +6,16 @@ the start (< 0.35 m) the pick (or pick_from_drawer) let it go again; near the ta
 horizontal) the place missed; on the floor elsewhere (z < 0.1 m) it fell while driving; anything
 else on a surface elsewhere. No episode is re-run: only resets.
 
-    .venv/bin/python results/cpu/probes-tables/release_sites.py runs/tables-cpu3/eval/<cell>
+    .venv/bin/python scripts/probes/tables/release_sites.py results/cpu/tables-cpu3-so-far/eval/<cell>
+
+Needs an eval cell folder: a live one (``<run>/eval/<cell>/episodes/*.json``) or an archived one
+(``<cell>/results.json`` with its episode records), so the committed cells of
+results/cpu/tables-cpu3-so-far/eval/ run from a fresh checkout. Made
+results/cpu/probes-tables/release_sites_unseen.txt (one run per unseen cell).
 """
+from __future__ import annotations
+
+import argparse
 import collections
 import json
 import sys
@@ -15,13 +23,29 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.runners.evaluation import load_results
 from workbench.scenes.make import make_env
 
 
-def main(cell: Path) -> None:
-    recs = [json.loads(p.read_text()) for p in sorted((cell / "episodes").glob("*.json"))]
+def records(cell: Path) -> list[dict]:
+    """The cell's episode records: its per-episode files, else the ones its results.json holds."""
+    files = sorted((cell / "episodes").glob("*.json"))
+    if files:
+        return [json.loads(p.read_text()) for p in files]
+    if (cell / "results.json").is_file():
+        try:
+            return load_results(cell / "results.json")["episodes"]
+        except ValueError as exc:
+            sys.exit(str(exc))
+    sys.exit(f"{cell}: no episodes/*.json and no results.json (give an eval cell folder)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("cell", type=Path, help="an eval cell folder")
+    cell = ap.parse_args().cell
     env, kinds = None, collections.Counter()
-    for r in recs:
+    for r in records(cell):
         if r["success"]:
             continue
         if env is None:
@@ -50,4 +74,4 @@ def main(cell: Path) -> None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]))
+    main()

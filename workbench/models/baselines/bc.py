@@ -5,7 +5,8 @@ by ``train-policy`` on one mode's demonstrations only. The behaviour labels are 
 only here, to split the demos. Each skill reads its inputs on the main policy's scale
 (``train-policy --normalization-from <run>``): statistics fitted on one mode alone made a key
 that mode holds nearly constant explode at a hand-over
-(:func:`workbench.models.policy_run.normalizer_state_of` has the measurement). The oracle plan
+(:func:`workbench.models.policy_run.normalizer_state_of`; evidence: docs/findings.md,
+"The BC skills read the main policy's scale"). The oracle plan
 that runs the skills is :class:`workbench.runners.oracle.OracleBCActor`.
 
 Layout: ``<run>/baselines/oracle-bc/<mode>/`` is a run folder (``demos/``, ``policy/``).

@@ -9,7 +9,8 @@ It is trained per task on skill-labeled complete-task demonstrations from the or
 system (``collect --full-task``), with the same observations (state + two depth cameras) and
 the same action space as the method: the experiments give it the main policy's state keys,
 position scaling and depth keys (the cpu preset: state, range scan and the map's path keys, no
-depth; the paper's list of four keys alone cannot find a doorway, measured for the policy: 0/20).
+depth; with the paper's list of four keys alone the policy cannot find a doorway: docs/findings.md,
+"Observation keys beyond the paper's list").
 It acts every control step (no chunking), so it reads (and renders, with depth) every observation.
 
 Architecture: the shared :class:`~workbench.models.encoders.ObservationEncoder` turns the C
@@ -189,7 +190,7 @@ def train_skill_transformer(episodes: list[Episode], skill_labels: dict[int, np.
     finished checkpoint is kept (skip), an unfinished one resumed (same batches, same result)."""
     from tqdm.auto import tqdm
 
-    from workbench import numeric
+    from workbench.system import numeric
 
     numeric.configure_torch("training")  # a fixed thread count in record mode (workbench/numeric.py)
 

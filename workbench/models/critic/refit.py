@@ -128,7 +128,7 @@ def refit_critic(run_dir: Path | str, rollouts: Path | str, aggregation: str = "
                  config: RefitConfig | None = None, device: str = "cpu", progress: bool = True):
     """Refit ``<run>/critic-<aggregation>`` on its demos and the rollouts in ``rollouts`` (module
     docstring); returns the refit critic (saved as the folder's newest checkpoint)."""
-    from workbench import numeric
+    from workbench.system import numeric
     from workbench.data.demos import find_trajectory, load_episodes
     from workbench.data.samples import build_sample_index
     from workbench.models.critic.model import Critic

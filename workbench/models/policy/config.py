@@ -10,19 +10,17 @@ Choices the paper leaves to its (missing) appendix, made here and documented:
   joint attention over [cached condition keys/values ; the chunk's own tokens] + MLP,
   modulated by the flow time (adaLN-zero). See :mod:`workbench.models.policy.model`. One
   narrow block because the denoiser runs ``steps`` times per decision over all K chunks and
-  the issue's target is a K=16, 10-step decision in <= 15 ms on 2 CPU cores. Measured with
-  ``benchmarks/policy_latency.py --threads 2 --reps 100`` on a quiet machine (median / min):
-  this size 13.4 / 10.0 ms (0.85 M parameters); 1 block with MLP x4 15.5 / 14.2 ms; 2 blocks
-  with MLP x4 (the earlier default) 28.4 / 25.0 ms. The ``paper`` preset of train-policy
-  (GPU) uses 6 blocks of width 256.
+  the issue's target is a K=16, 10-step decision in <= 15 ms on 2 CPU cores, which a wider MLP
+  or a second block missed (docs/benchmarks.md, "Timings behind the presets and defaults"). The
+  presets override these defaults (:mod:`workbench.presets`); the ``paper`` preset of
+  train-policy (GPU) uses 6 blocks of width 256.
 * 10 Euler steps at inference (``integrator = "midpoint"`` doubles the network calls).
 * the position dimensions of the state are log-scaled beyond ``position_log_m = 0.1`` m before the
   standardisation (:func:`workbench.models.normalization.signed_log`). One standardisation over six
   modes is dominated by the navigation modes, where the object and the drawer handle are metres
-  away: it left the last centimetres of a grasp or of a stand pose 1/4-1/10 of the resolution a
-  one-mode model sees. Measured on the DART demos (600, the width-128 cpu model, 16k steps of 256, 20 held-out
-  starts a mode, ``single``): nav_to_pick 7 -> 18 of 20, nav_to_place 8 -> 19, pick 11 -> 15,
-  pick_from_drawer 9 -> 12, place 16 -> 16, open_drawer 12 -> 8.
+  away: it left the last centimetres of a grasp or of a stand pose a small fraction of the
+  resolution a one-mode model sees. The log map lifted the navigation modes most (evidence:
+  docs/findings.md, "Positions and yaw sines on a log scale").
 """
 from __future__ import annotations
 
@@ -84,31 +82,27 @@ class FlowPolicyConfig:
     """Action units: the base commands (v, omega) are log-scaled beyond this before their min-max
     normalisation (``normalization.signed_log``; 0: plain min-max). The navigation modes' full-speed
     turns set omega's range, where the manipulation experts' squaring-up turns are a few percent of
-    it and the learned turn came out ~25 % short on the open-drawer demos' own states. Measured with
-    0.02 (results/skills, fifth run): the turn's error there fell by a fifth (0.026 -> 0.021 action
-    units), the held-out success did not move (110 against 108 of 120 in training layouts, 105
-    against 110 in unseen ones), so the presets keep it off."""
+    it and the learned turn came out short on the open-drawer demos' own states. The log map made
+    that turn's error smaller but did not move the held-out success, so the presets keep it off
+    (evidence: docs/findings.md, "Base commands not log-scaled")."""
     state_fourier: tuple[float, ...] = ()
     """Wavelengths (metres; radians for the yaw sines): the position and yaw dimensions of the
     state also enter as windowed sinusoids of these wavelengths
     (``normalization.Normalizer.fourier_features``), so the centimetres one mode varies in are not
     lost in a standardisation set by the navigation modes' metres. Empty: off, in every preset:
-    measured with (0.04, 0.08, 0.16, 0.32) on the ninth run's demos (cpu preset otherwise, 50
-    held-out starts, ``single``), open_drawer 19/50 against 34, place 42 against 41, validation
-    loss 0.0721 against 0.0625 (train 0.0477 against 0.0503): the fine waves fit the demos
-    closer and generalise worse (results/skills, tenth run)."""
+    the fine waves fit the demos closer and generalise worse (evidence: docs/findings.md,
+    "No Fourier features of the state")."""
     fourier_window_m: float = 1.5
     """The sinusoids of a dimension fade as ``exp(-(x / this)^2)``."""
     base_deadband: float = 0.004
     """Sampled base commands (v, omega, action units) smaller than this become 0. Through every arm
     stage of the manipulation demos the base labels are exactly 0, which a sampled chunk meets only
-    up to ~0.001-0.007; at 3.14 rad/s an action unit that bias turned the base 0.025 rad over an
-    open-drawer pregrasp (traced), and the hand reached the handle 5 cm across it. The experts'
-    smallest commands of any weight are above it (the squaring-up P-controls stop at 0.0057 for
-    omega and 0.008 for v; the labels below 0.004 are their last few steps). Measured on one policy
-    and the same 50 held-out open-drawer starts: the drift of the traced start went (yaw held at
-    0.032 rad through the pregrasp instead of drifting to 0.056), the successes did not move (37
-    with it, 38 without): what the turn leaves before the arm moves is the larger error. 0: off."""
+    up to a few thousandths; at 3.14 rad/s an action unit that bias turned the base through an
+    open-drawer pregrasp, and the hand reached the handle beside it. The experts' smallest
+    commands of any weight are above it (the squaring-up P-controls stop at 0.0057 for omega and
+    0.008 for v; the labels below 0.004 are their last few steps). The deadband removed the drift
+    but did not move the successes: what the turn leaves before the arm moves is the larger error
+    (evidence: docs/findings.md, "Base deadband and one gripper switch a chunk"). 0: off."""
     gripper_per_chunk: bool = True
     """Sampled chunks switch the gripper at most once, at the step the sampled signs place it
     (``model.one_gripper_command``): a lone sampled flip would open the hand mid-carry and drop the

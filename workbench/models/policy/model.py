@@ -92,12 +92,11 @@ def one_gripper_command(chunks: torch.Tensor, min_run: int = GRIPPER_SWITCH_MIN_
     (the env opens at >= 0) that disagrees with the fewest of the sampled values' signs; ties go to
     the later switch (no switch before any), then to the sign of the values' sum. A demo switches
     the gripper at most once in a chunk, at the step where the hand arrives, and this keeps that
-    step, where a chunk-wide majority moved it by up to H/2 steps. An isolated sampled flip
-    (measured in ~1.4 % of the chunks whose demo never switches) costs one disagreement either way
-    and loses the tie, so it does not open a carrying hand and drop the object. Measured against
-    the majority on one policy and the same 50 held-out starts (results/skills, eighth run):
-    open_drawer 38 against 37; with the base deadband as well, place 42 against 42 and
-    nav_to_place 49 against 48: the timing the majority moved was not what the misses were."""
+    step, where a chunk-wide majority moved it by up to H/2 steps. An isolated sampled flip (a
+    rare event in the chunks whose demo never switches) costs one disagreement either way and loses
+    the tie, so it does not open a carrying hand and drop the object. Against the majority rule it
+    was neutral in success: the timing the majority moved was not what the misses were (evidence:
+    docs/findings.md, "Base deadband and one gripper switch a chunk")."""
     g = chunks[..., GRIPPER_INDEX]
     horizon = g.shape[-1]
     patterns, switch_at = _gripper_patterns(horizon, max(1, min(min_run, horizon)), g.device)

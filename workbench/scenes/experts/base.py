@@ -12,15 +12,15 @@ draws a per-episode speed factor; the gripper channel is never noised (a flipped
 drop the object). Noise is seeded (``reset(env, seed)``), so a collection is reproducible.
 
 Perturbation (DART, Laskey et al. 2017): imitation learned from clean demonstrations never sees
-the states its own small errors lead to, so it cannot correct them (measured on pick: the
-learned arm folded back into the tuck with the wrist roll drifting 0.5-0.9 rad off, 10 of 20
-failures). With ``perturb_std`` > 0 the *executed* action gets short bursts of a constant random offset on
+the states its own small errors lead to, so it cannot correct them: on pick, the learned arm folded
+back into the tuck with its wrist roll drifting off (docs/findings.md, "DART bursts on the demonstrations").
+With ``perturb_std`` > 0 the *executed* action gets short bursts of a constant random offset on
 the channels the expert is driving (a burst starts with probability ``perturb_rate`` a step and
 lasts ``perturb_steps``), which push the robot off the expert's path, while
 :attr:`ExpertBase.label` keeps the expert's clean command for that state: the closed-loop expert
 then demonstrates the correction. Bursts rather than a continuous offset, since the experts'
-fine stages (a 1.5 cm descent tolerance) must still converge between them: a continuous
-Ornstein-Uhlenbeck offset of std 0.3 failed every pick ("descend: over 120 steps"). The dataset records both
+fine phases (a 1.5 cm descent tolerance) must still converge between them, which a continuous
+offset of the same size kept the pick's descent from doing. The dataset records both
 (``actions`` as executed, so a replay reproduces the run; ``expert_actions`` as labels).
 """
 from __future__ import annotations
@@ -64,18 +64,17 @@ class NoiseConfig:
 
     hold_turn_scale: float = 0.0
     """Fraction of a burst's base offsets applied while the base holds its pose through an arm
-    stage (:class:`~workbench.scenes.experts.stages.HoldBase`): the base's own bursts
+    phase (:class:`~workbench.scenes.experts.phases.HoldBase`): the base's own bursts
     (``perturb_std`` 0.3, ~0.28 rad in 6 steps) would swing a reaching hand 20 cm."""
 
     carry_arm_scale: float = 0.0
     """Fraction of a burst's arm offsets applied while the arm only holds the tuck (the
     navigation experts, ``hold_arm``). Why: the navigation experts hold the tuck exactly, so the
     policy never saw the arm corrected while driving; on Nav-Place its arm sagged under the held
-    object (0.01-0.03 rad off the tuck by step 300, the hand 1.12 -> 0.98 m by step 900) and no
-    place chunk was sampled on the stand pose. With the bursts the hold-tucked P-controller's
-    labels show the correction. Measured (`single`, 20 held-out Nav-Place episodes): 16/20 against
-    12/20 without (p = 0.22); most of the sag was the held object's creep, fixed in the magic grasp
-    (:class:`~workbench.scenes.home_env.HomeEnv`), after which the same probe made 19/20."""
+    object and no place chunk was sampled on the stand pose. With the bursts the hold-tucked
+    P-controller's labels show the correction. Most of the sag turned out to be the held object's
+    creep, fixed in the magic grasp (:class:`~workbench.scenes.home_env.HomeEnv`); the presets
+    keep the bursts (evidence: docs/findings.md, "DART bursts on the arm while driving")."""
 
     @classmethod
     def diverse(cls) -> "NoiseConfig":
@@ -163,13 +162,12 @@ class ExpertBase:
     def pre_pose_offset(self, axis: np.ndarray) -> np.ndarray:
         """This episode's pre-pose offset (m, world frame) across the approach ``axis``.
 
-        Why: the six-mode policy's pre-poses land 5-12 cm across the approach axis of the
-        expert's (traced on the failed open-drawer, pick-from-drawer and pick episodes of the
-        width-256 policy: hand stuck against the drawer front 6-7 cm beside the handle, then
-        closing), and the final approach it learned from on-axis demos runs along the axis
+        Why: the six-mode policy's pre-poses land centimetres across the approach axis of the
+        expert's, and the final approach it learned from on-axis demos runs along the axis
         instead of to the grasp point. Demos whose pre-pose starts off-axis show the approach
         closing the gap (a DART-like widening of the states, with correct labels: the expert
-        really goes there). Measured: no gain (the presets keep it off; see data/collect.py)."""
+        really goes there). It brought no gain, so the presets keep it off (evidence:
+        docs/findings.md, "Approach offsets off by default")."""
         a = np.asarray(axis, float) / max(float(np.linalg.norm(axis)), 1e-9)
         d = self._pre_direction - (self._pre_direction @ a) * a
         n = float(np.linalg.norm(d))

@@ -1,7 +1,7 @@
 """The drawer experts: open the cabinet drawer by its handle, and pick the object from the open drawer.
 
 Both square the base up to the cabinet's axis (:func:`drawer_axis_yaw`) before the arm closes
-on the handle or the object; they are built from the stages of :mod:`.stages` and the builders
+on the handle or the object; they are built from the phases of :mod:`.phases` and the builders
 of :mod:`.manipulation`.
 """
 from __future__ import annotations
@@ -13,9 +13,9 @@ from workbench.scenes.experts.base import GRIPPER_CLOSE, GRIPPER_OPEN
 from workbench.scenes.experts.ik import forward_rotation
 from workbench.scenes.experts.manipulation import (ABOVE_DRAWER, GraspPlanner, ManipulationExpert, PickExpert,
                                                    above_pregrasp, along_approach, approach_distance, offset_pre,
-                                                   reachable, retreat_and_tuck, tuck_stages, untuck_stages)
-from workbench.scenes.experts.stages import (PREGRASP, Approach, ArmTo, BackOut, Gripper, HoldBase, full_qpos,
-                                              planning_stage)
+                                                   reachable, retreat_and_tuck, tuck_phases, untuck_phases)
+from workbench.scenes.experts.phases import (PREGRASP, Approach, ArmTo, BackOut, Gripper, HoldBase, full_qpos,
+                                              planning_phase)
 
 
 def drawer_axis_yaw(env) -> float:
@@ -31,18 +31,18 @@ class PickFromDrawerExpert(PickExpert):
 
     Squared up to the axis, not facing the object, because open_drawer starts in front of the same
     cabinet and squares up to the axis: where the base faced the object here, a six-mode policy ran
-    this mode's approach with the drawer still shut (measured on the ninth run's open-drawer misses,
-    7 traced: at the first close the hand is laterally nearer the object behind the drawer front
-    than the handle in all 7, the base faces the object in 3 of them; results/skills, tenth run)."""
+    this mode's approach in front of the shut drawer, its hand closing nearer the object behind
+    the drawer front than the handle (evidence: docs/findings.md, "The drawer experts square up
+    to the cabinet axis")."""
 
     mode = "pick_from_drawer"
 
-    def build_stages(self, env):
+    def build_phases(self, env):
         obj = self.object_point
         axis_yaw = drawer_axis_yaw(env)
         return [
             Approach("approach", yaw_fn=lambda env: axis_yaw, distance_fn=approach_distance(obj, self.reach, 0.45),
-                     arm_stages=untuck_stages()),
+                     arm_phases=untuck_phases()),
             GraspPlanner("plan grasp", obj),
             # the joint line from PRE_TUCK straight to the pregrasp sweeps the fingers through the
             # drawer's walls and pushes it shut (contacts drawer/r_gripper_finger_link, 0.28 ->
@@ -56,7 +56,8 @@ class PickFromDrawerExpert(PickExpert):
 
 
 HANDLE_REACH = 0.65  # handle this far ahead of the base centre when grasping it (handles >= 0.5 m);
-#: 0.70 left the arm fully stretched and 1.5 cm short of some handles (2 of 11 starts failed)
+#: 0.70 left the arm fully stretched and short of some handles
+#: (docs/findings.md, "The open-drawer expert's pull and tuck")
 
 
 def handle_reach(height: float) -> float:
@@ -65,15 +66,15 @@ def handle_reach(height: float) -> float:
     return float(np.clip(HANDLE_REACH - 0.8 * (0.5 - height), 0.6, HANDLE_REACH))
 
 # pull until the drawer is this far open (OPEN_MIN = 0.28, travel 0.35): the learned policy lets go
-# 3-10 cm before the demos do (misses released at 0.21-0.28 m against the demos' 0.31), so the demos
-# pull to 1 cm short of the stop. Measured (results/skills, eighth run, 50 held-out starts): early
-# releases 4 with the pull to 0.31, 2 and 0 in the two trainings on demos pulled to 0.34
+# a few cm before the demos do, so the demos pull to 1 cm short of the stop, which made the early
+# releases rarer (evidence: docs/findings.md, "The open-drawer expert's pull and tuck")
 PULL_OPENING = 0.34
 #: The wrist roll the open-drawer tuck passes its waypoints with. Without it the tuck that ends
 #: open_drawer and the unfold that starts pick_from_drawer run the same joint path in front of
 #: the same open drawer in opposite directions, and a policy reading positions cannot tell them
-#: apart: 4 of 15 learned open-drawer misses (50 starts) released the handle at 0.29-0.30 m,
-#: then drove in and reached into the drawer like pick_from_drawer, pushing it back shut.
+#: apart: learned open-drawer episodes released the handle, then drove in and reached into the
+#: drawer like pick_from_drawer, pushing it back shut
+#: (evidence: docs/findings.md, "The open-drawer expert's pull and tuck").
 #: Rolled by a quarter turn the two paths differ in one joint until the arm is within the tuck
 #: tolerance, where open_drawer has succeeded.
 OPEN_DRAWER_TUCK_ROLL = np.pi / 2
@@ -86,7 +87,7 @@ class OpenDrawerExpert(ManipulationExpert):
 
     mode = "open_drawer"
 
-    def build_stages(self, env):
+    def build_phases(self, env):
         axis_yaw = drawer_axis_yaw(env)
 
         def handle(env):
@@ -137,9 +138,9 @@ class OpenDrawerExpert(ManipulationExpert):
                         return True
             return False
 
-        chooser = planning_stage("choose stand-off", choose_reach)
+        chooser = planning_phase("choose stand-off", choose_reach)
 
-        planner = planning_stage("plan handle grasp", plan)
+        planner = planning_phase("plan handle grasp", plan)
 
         def released_point(env, ex):  # back the hand off the handle along the approach axis
             rot = ex.grasp_rotation
@@ -153,7 +154,7 @@ class OpenDrawerExpert(ManipulationExpert):
 
         return [
             chooser,
-            Approach("square up, set distance", yaw_fn=lambda env: axis_yaw, distance_fn=dist, arm_stages=untuck_stages(),
+            Approach("square up, set distance", yaw_fn=lambda env: axis_yaw, distance_fn=dist, arm_phases=untuck_phases(),
                      yaw_tol=0.006),
             planner,
             # the handle grasp flexes the wrist the other way (~3.3 rad of wrist travel, ~110 steps)
@@ -168,5 +169,5 @@ class OpenDrawerExpert(ManipulationExpert):
             # after a low handle the lifted pose can lie on another IK branch (wrist flex ~1.9 rad
             # away, measured): room for that swing, not the 120 steps of a short lift
             ArmTo("raise", target_fn=raise_point, max_speed=0.8, tol=0.05, cartesian=True, max_steps=240),
-            *tuck_stages(wrist_roll=OPEN_DRAWER_TUCK_ROLL),
+            *tuck_phases(wrist_roll=OPEN_DRAWER_TUCK_ROLL),
         ]

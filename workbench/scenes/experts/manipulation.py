@@ -1,17 +1,17 @@
-"""Manipulation experts: the stage-list expert, the stage builders they share, pick and place.
+"""Manipulation experts: the phase-list expert, the phase builders they share, pick and place.
 
-The drawer experts (open the drawer, pick from the open drawer) are in :mod:`.drawer`; the stages
-themselves in :mod:`.stages`.
+The drawer experts (open the drawer, pick from the open drawer) are in :mod:`.drawer`; the phases
+themselves in :mod:`.phases`.
 
-Each is a short sequence of stages run one after another (a stage starts when the previous one
+Each is a short sequence of phases run one after another (a phase starts when the previous one
 finished, so it reads the state it actually finds):
 
-* the approach stage turns and drives at once (the base cannot move sideways) to put the object
+* the approach phase turns and drives at once (the base cannot move sideways) to put the object
   in the arm's comfortable reach (0.5-0.6 m ahead; top-down grasps reach 0.45-0.70 m), each a
   P-control of what is left to turn / to drive, while the arm unfolds;
-* arm stages solve IK once at their start (damped least squares, :mod:`.ik`) and then run a
+* arm phases solve IK once at their start (damped least squares, :mod:`.ik`) and then run a
   joint-space P-controller ``clip((q_goal - q) / 0.1, -1, 1)`` to the solution;
-* gripper stages hold the arm and set the gripper for a few steps.
+* gripper phases hold the arm and set the gripper for a few steps.
 
 Grasp geometry: the finger centre (what the magic grasp measures) is the ``gripper_link``
 origin; the fingertip pads reach ``FINGERTIP_OFFSET`` further along the gripper's x axis, so
@@ -32,14 +32,14 @@ import numpy as np
 from workbench.action_spec import wrap_angle
 from workbench.scenes.experts.base import GRIPPER_CLOSE, GRIPPER_OPEN, ExpertBase, compose_action
 from workbench.scenes.experts.ik import ArmIK, forward_rotation
-from workbench.scenes.experts.stages import (GRASP_BACKOFF, LIFT_HEIGHT, PITCHES, PRE_TUCK, PREGRASP, REACH, TUCK_VIA,
-                                              Approach, ArmTo, Gripper, HoldBase, Stage, full_qpos, planning_stage,
+from workbench.scenes.experts.phases import (GRASP_BACKOFF, LIFT_HEIGHT, PITCHES, PRE_TUCK, PREGRASP, REACH, TUCK_VIA,
+                                              Approach, ArmTo, Gripper, HoldBase, Phase, full_qpos, planning_phase,
                                               solve_ik)
 from workbench.scenes.home_env import ARM_TUCKED
 
 
 class ManipulationExpert(ExpertBase):
-    """Runs its stage list; ``done`` after the last stage, ``failed`` if a stage cannot start
+    """Runs its phase list; ``done`` after the last phase, ``failed`` if a phase cannot start
     (no IK solution) or runs past its step budget."""
 
     def __init__(self, **kw):
@@ -47,7 +47,7 @@ class ManipulationExpert(ExpertBase):
         self.ik: ArmIK | None = None
         self._ik_robot = None
 
-    def build_stages(self, env) -> list[Stage]:
+    def build_phases(self, env) -> list[Phase]:
         raise NotImplementedError
 
     def reset(self, env, seed: int | None = None) -> None:
@@ -58,19 +58,19 @@ class ManipulationExpert(ExpertBase):
             self._ik_robot = robot
         self.gripper = GRIPPER_CLOSE if env.unwrapped.is_holding() or env.unwrapped.holding_handle() else GRIPPER_OPEN
         self.last_solution = None
-        self.stages = self.build_stages(env)
+        self.phases = self.build_phases(env)
         self.index = -1
-        self.stage_log: list[str] = []
+        self.phase_log: list[str] = []
         self._advance(env)
 
     def _advance(self, env) -> None:
         self.index += 1
-        while self.index < len(self.stages):
-            st = self.stages[self.index]
+        while self.index < len(self.phases):
+            st = self.phases[self.index]
             st.steps = 0
             if not st.start(env, self):
                 self._failed = True
-                self.stage_log.append(f"{st.name}: cannot start")
+                self.phase_log.append(f"{st.name}: cannot start")
                 return
             return
         self._done = True
@@ -79,9 +79,9 @@ class ManipulationExpert(ExpertBase):
         self.steps += 1
         q = env.unwrapped.arm_qpos()
         hold = np.zeros(7)
-        if self._done or self._failed or self.index >= len(self.stages):
+        if self._done or self._failed or self.index >= len(self.phases):
             return compose_action(0.0, 0.0, hold, self.gripper)
-        st = self.stages[self.index]
+        st = self.phases[self.index]
         st.steps += 1
         out, finished = st.step(env, self)
         if "gripper" in out:
@@ -94,11 +94,11 @@ class ManipulationExpert(ExpertBase):
             self._advance(env)
         elif st.steps >= st.max_steps:
             self._failed = True
-            self.stage_log.append(f"{st.name}: over {st.max_steps} steps")
+            self.phase_log.append(f"{st.name}: over {st.max_steps} steps")
         return action
 
 
-# ---------------------------------------------------------------------------------- shared stage builders
+# ---------------------------------------------------------------------------------- shared phase builders
 def face(point_fn):
     def yaw(env):
         b = env.unwrapped.base_pose()
@@ -185,7 +185,7 @@ def above_pregrasp(height: float):
     return fn
 
 
-def lift_stage(height: float):
+def lift_phase(height: float):
     def fn(env, ex):
         return ex.grasp_point + np.array([0, 0, height]), [ex.grasp_rotation]
     return fn
@@ -197,11 +197,12 @@ def with_wrist_roll(q: np.ndarray, roll: float) -> np.ndarray:
     return out
 
 
-def tuck_stages(wrist_roll: float = 0.0) -> list[Stage]:
+def tuck_phases(wrist_roll: float = 0.0) -> list[Phase]:
     """From a raised arm into ARM_TUCKED along the collision-free waypoints (see TUCK_VIA).
     The swing to PRE_TUCK is kept even after the drawer handle, where the wrist is flexed the
     other way (~3.3 rad of wrist travel, hence the larger step budget): going from the handle
-    straight to TUCK_VIA jammed the hand on the open drawer (0/6 starts). ``wrist_roll``: the
+    straight to TUCK_VIA jammed the hand on the open drawer
+    (docs/findings.md, "The open-drawer expert's pull and tuck"). ``wrist_roll``: the
     wrist roll the two waypoints are passed with (see OPEN_DRAWER_TUCK_ROLL); the last leg rolls
     it back to the tuck's."""
     return [
@@ -211,7 +212,7 @@ def tuck_stages(wrist_roll: float = 0.0) -> list[Stage]:
     ]
 
 
-def untuck_stages() -> list[Stage]:
+def untuck_phases() -> list[Phase]:
     """Out of ARM_TUCKED to the raised pre-pose PRE_TUCK: the tuck path reversed."""
     return [
         ArmTo("unfold", joints=TUCK_VIA, max_speed=1.0, tol=0.1),
@@ -219,8 +220,8 @@ def untuck_stages() -> list[Stage]:
     ]
 
 
-def retreat_and_tuck(lift: float = LIFT_HEIGHT) -> list[Stage]:
-    return [ArmTo("lift", target_fn=lift_stage(lift), max_speed=0.5, tol=0.03, cartesian=True), *tuck_stages()]
+def retreat_and_tuck(lift: float = LIFT_HEIGHT) -> list[Phase]:
+    return [ArmTo("lift", target_fn=lift_phase(lift), max_speed=0.5, tol=0.03, cartesian=True), *tuck_phases()]
 
 
 def reachable(ex, env, pre, grasp, rot, q_full=None, strict: float | None = None) -> bool:
@@ -233,7 +234,7 @@ def reachable(ex, env, pre, grasp, rot, q_full=None, strict: float | None = None
     return b is not None and (strict is None or b.position_error < strict)
 
 
-class GraspPlanner(Stage):
+class GraspPlanner(Phase):
     """Choose the grasp: the approach rotation IK can reach and the grasp point."""
 
     def __init__(self, name, point_fn, backoff=GRASP_BACKOFF, closing=True):
@@ -267,11 +268,11 @@ class PickExpert(ManipulationExpert):
     def object_point(self, env):
         return env.unwrapped.object_world()
 
-    def build_stages(self, env):
+    def build_phases(self, env):
         obj = self.object_point
         return [
             Approach("approach", yaw_fn=face(obj), distance_fn=approach_distance(obj, self.reach, 0.12),
-                     arm_stages=untuck_stages()),
+                     arm_phases=untuck_phases()),
             GraspPlanner("plan grasp", obj),
             ArmTo("pregrasp", target_fn=offset_pre(along_approach(-PREGRASP)), max_speed=1.0, tol=0.02),
             ArmTo("descend", target_fn=along_approach(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
@@ -288,7 +289,7 @@ class PlaceExpert(ManipulationExpert):
     reach = REACH
     drop = 0.012  # release with the object this far above its resting height
 
-    def build_stages(self, env):
+    def build_phases(self, env):
         tgt = lambda env: env.unwrapped.target_world()  # noqa: E731
 
         def plan(env, ex):
@@ -310,17 +311,17 @@ class PlaceExpert(ManipulationExpert):
                     return True
             return False
 
-        planner = planning_stage("plan place", plan)
+        planner = planning_phase("plan place", plan)
 
         return [
             Approach("approach", yaw_fn=face(tgt), distance_fn=approach_distance(tgt, self.reach, 0.12),
-                     arm_stages=untuck_stages()),
+                     arm_phases=untuck_phases()),
             planner,
             # lowered straight down: the offset lies in the horizontal plane
             HoldBase("above target", inner=ArmTo("above target", max_speed=0.6, tol=0.02,
-                                                 target_fn=offset_pre(lift_stage(0.10), lambda ex: np.array([0.0, 0.0, 1.0]))),
+                                                 target_fn=offset_pre(lift_phase(0.10), lambda ex: np.array([0.0, 0.0, 1.0]))),
                      yaw_fn=face(tgt), distance_fn=approach_distance(tgt, self.reach, 0.12), perturbed=True),
-            ArmTo("lower", target_fn=lift_stage(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
+            ArmTo("lower", target_fn=lift_phase(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
             Gripper("release", command=GRIPPER_OPEN, hold=8),
             *retreat_and_tuck(lift=0.12),
         ]

@@ -1,6 +1,8 @@
-"""The stages the manipulation experts are made of, and the arm poses and reach they share.
+"""The phases the manipulation experts are made of, and the arm poses and reach they share.
 
-A stage is one controller run until it finishes (:class:`Stage`): :class:`Approach` (turn and
+("Stage" in this project means a pipeline stage of a run folder, :mod:`workbench.stages`.)
+
+A phase is one controller run until it finishes (:class:`Phase`): :class:`Approach` (turn and
 drive at once to bring a point into reach while the arm unfolds), :class:`BackOut`,
 :class:`Gripper` (hold the arm, set the gripper), :class:`ArmTo` (IK once at its start, then a
 joint-space P-controller to the solution) and :class:`HoldBase` (keep the base on its mark while
@@ -75,8 +77,8 @@ def base_to_world(env, p_base: np.ndarray) -> np.ndarray:
 
 
 @dataclass
-class Stage:
-    """One step of a manipulation script. ``start`` runs when the stage begins; ``step``
+class Phase:
+    """One phase of a manipulation script. ``start`` runs when the phase begins; ``step``
     returns (action in physical units, finished)."""
 
     name: str
@@ -90,46 +92,45 @@ class Stage:
         raise NotImplementedError
 
 
-def planning_stage(name: str, plan: Callable) -> Stage:
-    """A stage that only decides (``plan(env, ex) -> bool``, False fails the expert) and finishes
-    at once: where the grasp or stand-off is chosen from the state the previous stage left."""
-    stage = Stage(name, max_steps=2)
-    stage.start = lambda env, ex: plan(env, ex)
-    stage.step = lambda env, ex: (dict(), True)
-    return stage
+def planning_phase(name: str, plan: Callable) -> Phase:
+    """A phase that only decides (``plan(env, ex) -> bool``, False fails the expert) and finishes
+    at once: where the grasp or stand-off is chosen from the state the previous phase left."""
+    phase = Phase(name, max_steps=2)
+    phase.start = lambda env, ex: plan(env, ex)
+    phase.step = lambda env, ex: (dict(), True)
+    return phase
 
 
 @dataclass
-class Approach(Stage):
+class Approach(Phase):
     """Turn to ``yaw_fn(env)`` and drive ``distance_fn(env)`` metres along that heading at the
-    same time, while the arm runs ``arm_stages`` (the untuck, whose joint targets do not depend
+    same time, while the arm runs ``arm_phases`` (the untuck, whose joint targets do not depend
     on where the base stands).
 
-    Why one stage and not turn, drive, turn again: every base label is then a P-control of an
+    Why one phase and not turn, drive, turn again: every base label is then a P-control of an
     error the policy observes (the yaw still to turn, the distance still to drive), and the arm's
-    labels do not wait for the base. With the stages in sequence the label switched from a turn
+    labels do not wait for the base. With the phases in sequence the label switched from a turn
     to a drive when the yaw error crossed the turn's tolerance (6-10 mrad): the learned policy
-    drove where the demo turned (0.1 action units of v where the label was 0, measured on the
-    demos' own states) and carried 0.1-0.16 rad of yaw error into the handle grasp. Measured with
-    the same policy preset (results/skills, fifth run): open_drawer 11 -> 15 and pick_from_drawer
-    16 -> 20 of 20 held-out starts, 95 -> 108 of 120 over the six modes (unseen layouts 97 -> 110).
+    drove where the demo turned and carried the yaw error into the handle grasp. One phase lifted
+    both drawer modes and the six modes' total
+    (evidence: docs/findings.md, "One approach phase: turn and drive at once").
     ``yaw_fn`` is re-read every step (facing a point changes as the base moves toward it)."""
 
     yaw_fn: Callable = None
     distance_fn: Callable = None
-    arm_stages: list = field(default_factory=list)
+    arm_phases: list = field(default_factory=list)
     yaw_tol: float = 0.01
     dist_tol: float = 0.004
     max_speed: float = 0.3
     max_steps: int = 300
 
     def start(self, env, ex):
-        if any(getattr(st, "joints", None) is None for st in self.arm_stages):
-            raise ValueError(f"{self.name}: arm stages must move to fixed joints (an IK target moves with the base)")
+        if any(getattr(st, "joints", None) is None for st in self.arm_phases):
+            raise ValueError(f"{self.name}: arm phases must move to fixed joints (an IK target moves with the base)")
         b = env.unwrapped.base_pose()
         yaw = float(self.yaw_fn(env))
         self.goal = b[:2] + float(self.distance_fn(env)) * np.array([np.cos(yaw), np.sin(yaw)])
-        self._arm = list(self.arm_stages)
+        self._arm = list(self.arm_phases)
         self._start_arm(env, ex)
         return True
 
@@ -148,9 +149,9 @@ class Approach(Stage):
             out["v"] = float(np.clip(2.0 * rem, -self.max_speed * ex.speed, self.max_speed * ex.speed))
             out["omega"] = float(np.clip(3.0 * err, -1.2 * ex.speed, 1.2 * ex.speed))
         if self._arm:
-            arm_stage = self._arm[0]
-            arm_stage.steps += 1
-            arm_out, finished = arm_stage.step(env, ex)
+            arm_phase = self._arm[0]
+            arm_phase.steps += 1
+            arm_out, finished = arm_phase.step(env, ex)
             out.update(arm=arm_out["arm"], arm_moving=arm_out["arm_moving"])  # ArmTo always returns both
             if finished:
                 self._arm.pop(0)
@@ -159,7 +160,7 @@ class Approach(Stage):
 
 
 @dataclass
-class BackOut(Stage):
+class BackOut(Phase):
     """Drive backwards at ``speed`` until ``until_fn(env)`` holds (pulling the drawer)."""
 
     until_fn: Callable = None
@@ -173,7 +174,7 @@ class BackOut(Stage):
 
 
 @dataclass
-class Gripper(Stage):
+class Gripper(Phase):
     """Hold the arm still and command the gripper for ``hold`` steps."""
 
     command: float = GRIPPER_CLOSE
@@ -188,7 +189,7 @@ class Gripper(Stage):
 
 
 @dataclass
-class ArmTo(Stage):
+class ArmTo(Phase):
     """Move the arm to the IK solution for the gripper pose from ``target_fn(env, ex)`` ->
     (position, [rotation candidates]); or to fixed joints ``joints``."""
 
@@ -258,8 +259,8 @@ class ArmTo(Stage):
 
 
 @dataclass
-class HoldBase(Stage):
-    """Run ``inner`` (an arm stage) while the base keeps closing its own errors: the yaw to
+class HoldBase(Phase):
+    """Run ``inner`` (an arm phase) while the base keeps closing its own errors: the yaw to
     ``yaw_fn(env)`` and, with ``distance_fn``, the distance still to drive along the heading,
     each the P-control of :class:`Approach`; finished once ``inner`` has and the base is within
     ``yaw_tol`` / ``dist_tol``. ``perturbed``: the held base channels get the DART bursts (scaled
@@ -268,12 +269,11 @@ class HoldBase(Stage):
 
     Why: after the approach the base stood still (labels exactly 0) and the arm ran a joint path
     planned from a base on its mark. The learned approach ends off it, and the learned arm runs
-    the demos' path relative to the base: open_drawer's hand stops 5-11 cm beside the handle at
-    0.03-0.14 rad of yaw off the drawer axis; place releases the object where the demos' base
-    would have put it, offset by -0.6 m x the yaw off the target's heading across and by 0.56 m
-    minus the distance to the target along (50 held-out starts, results/skills, eighth run)."""
+    the demos' path relative to the base: open_drawer's hand stops beside the handle, and place
+    releases the object where the demos' base would have put it, offset by the base's own error
+    (evidence: docs/findings.md, "The base holds its mark under the arm")."""
 
-    inner: Stage = None
+    inner: Phase = None
     yaw_fn: Callable = None
     distance_fn: Callable = None
     yaw_tol: float = 0.006
