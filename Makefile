@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 RUN ?= runs/demo
 
-.PHONY: setup run test
+.PHONY: setup run test lint
 setup:
 	bash scripts/setup.sh
 
@@ -15,5 +15,12 @@ run: setup
 	$(VENV)/bin/workbench pipeline --run-dir $(RUN) --scale smoke
 	$(VENV)/bin/workbench serve --run-dir $(RUN) --port $(PORT)
 
+# The suite in one process per core (pytest-xdist; a test file stays on one worker, so its
+# module fixtures are built once), the 15 slowest tests listed at the end.
 test: setup
-	$(PY) -m pytest -q -x tests
+	$(PY) -m pytest -q -x -n auto --dist loadfile --durations=15 tests
+
+# Style: ruff's lint and its format check (configured in pyproject.toml); .ci/run runs it first.
+lint: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .

@@ -1,7 +1,8 @@
 """Collection throughput: demos/s and rendered steps/s with 1 and 2 workers (nav modes, smoke size).
 
-    python benchmarks/collect_speed.py --per-mode 2
+python benchmarks/collect_speed.py --per-mode 2
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,13 +25,19 @@ def main():
     for w in a.workers:
         run = Path(tempfile.mkdtemp(prefix="collect_speed_"))
         t0 = time.time()
-        path = collect(CollectConfig(run_dir=run, modes=tuple(a.modes), per_mode=a.per_mode, num_layouts=4,
-                                     shard_size=1, workers=w), progress=False)
+        path = collect(
+            CollectConfig(
+                run_dir=run, modes=tuple(a.modes), per_mode=a.per_mode, num_layouts=4, shard_size=1, workers=w
+            ),
+            progress=False,
+        )
         secs = time.time() - t0
         eps = load_episodes(path)
         steps = sum(e.length for e in eps)
-        print(f"workers={w}: {len(eps)} demos, {steps} rendered steps in {secs:.1f} s -> "
-              f"{len(eps) / secs:.3f} demos/s, {steps / secs:.1f} rendered steps/s (incl. env creation)")
+        print(
+            f"workers={w}: {len(eps)} demos, {steps} rendered steps in {secs:.1f} s -> "
+            f"{len(eps) / secs:.3f} demos/s, {steps / secs:.1f} rendered steps/s (incl. env creation)"
+        )
         shutil.rmtree(run)
 
 

@@ -10,6 +10,7 @@ and the worst single image.
 
     .venv/bin/python benchmarks/depth_accuracy.py --poses 300 --layouts 0 1 2
 """
+
 from __future__ import annotations
 
 import argparse
@@ -17,6 +18,7 @@ import json
 import time
 
 import numpy as np
+
 from workbench.system import environment
 
 
@@ -42,12 +44,21 @@ def main() -> None:
     from workbench.scenes import fast_render
     from workbench.scenes.make import make_env
 
-    fast_render.FetchLowPoly.decimation = fast_render.decimation_config(args.face_fraction, args.aggressiveness, args.keep_whole)
+    fast_render.FetchLowPoly.decimation = fast_render.decimation_config(
+        args.face_fraction, args.aggressiveness, args.keep_whole
+    )
     print(f"low-poly decimation: {fast_render.FetchLowPoly.decimation}")
     t0 = time.time()
-    ref = make_env(args.task, layout_seed=args.layouts[0], obs_mode="depth", depth_resolution=args.resolution, robot_uids="fetch")
-    fast = make_env(args.task, layout_seed=args.layouts[0], obs_mode="depth", depth_resolution=args.resolution,
-                    robot_uids=fast_render.LOWPOLY_UID)
+    ref = make_env(
+        args.task, layout_seed=args.layouts[0], obs_mode="depth", depth_resolution=args.resolution, robot_uids="fetch"
+    )
+    fast = make_env(
+        args.task,
+        layout_seed=args.layouts[0],
+        obs_mode="depth",
+        depth_resolution=args.resolution,
+        robot_uids=fast_render.LOWPOLY_UID,
+    )
     print(f"envs built in {time.time() - t0:.1f} s")
     rng = np.random.default_rng(args.seed)
     within = {k: 0 for k in fast_render.DEPTH_KEYS}
@@ -82,7 +93,12 @@ def main() -> None:
         env.close()
     all_err = np.concatenate(errors) if errors else np.zeros(0)
     fig = dict(
-        decimation=str(fast_render.FetchLowPoly.decimation), poses=done, layouts=args.layouts, task=args.task, resolution=args.resolution, tol_m=args.tol,
+        decimation=str(fast_render.FetchLowPoly.decimation),
+        poses=done,
+        layouts=args.layouts,
+        task=args.task,
+        resolution=args.resolution,
+        tol_m=args.tol,
         frac_within_all=sum(within.values()) / sum(total.values()),
         frac_within_head=within["head_depth"] / total["head_depth"],
         frac_within_hand=within["hand_depth"] / total["hand_depth"],

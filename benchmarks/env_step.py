@@ -14,6 +14,7 @@ printed, because this 2-core machine is shared and absolute timings drift:
     .venv/bin/python benchmarks/env_step.py                   # all of it, ~5-10 min here
     .venv/bin/python benchmarks/env_step.py --lp-threads --workers   # in-process figures only
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,6 +25,7 @@ import sys
 import time
 
 import numpy as np
+
 from workbench.system import environment
 
 
@@ -34,7 +36,9 @@ def actions(n: int, seed: int) -> np.ndarray:
     return np.clip(a, -1, 1).astype(np.float32)
 
 
-def timed_steps(env, acts: np.ndarray, render_every: tuple[int, ...] | None = None, horizon: int = 8) -> tuple[float, float]:
+def timed_steps(
+    env, acts: np.ndarray, render_every: tuple[int, ...] | None = None, horizon: int = 8
+) -> tuple[float, float]:
     """(wall ms, CPU ms) per ``env.step``; with ``render_every`` (phases mod ``horizon``) also
     render depth at those steps. CPU time is this process's, lavapipe's rasteriser threads
     included: the work a step costs, less disturbed than wall time by other jobs on the cores."""
@@ -77,11 +81,15 @@ def in_process(args, robots: list[str]) -> dict:
     from workbench.scenes import fast_render
     from workbench.scenes.make import make_env
 
-    fast_render.FetchLowPoly.decimation = fast_render.decimation_config(args.face_fraction, args.aggressiveness, args.keep_whole)
+    fast_render.FetchLowPoly.decimation = fast_render.decimation_config(
+        args.face_fraction, args.aggressiveness, args.keep_whole
+    )
     envs = {}
     for r in robots:
-        envs[r] = dict(physics=make_env(args.task, layout_seed=args.layout, obs_mode="state_dict", robot_uids=r),
-                       rendered=make_env(args.task, layout_seed=args.layout, obs_mode="depth", robot_uids=r))
+        envs[r] = dict(
+            physics=make_env(args.task, layout_seed=args.layout, obs_mode="state_dict", robot_uids=r),
+            rendered=make_env(args.task, layout_seed=args.layout, obs_mode="depth", robot_uids=r),
+        )
     acts = actions(args.steps, args.seed)
     samples: dict[str, list[float]] = {}
 
@@ -152,8 +160,13 @@ def workers_throughput(args, robot: str, n_workers: int) -> float:
 
     decimation = fast_render.decimation_config(args.face_fraction, args.aggressiveness, args.keep_whole)
     barrier, queue = ctx.Barrier(n_workers), ctx.Queue()
-    procs = [ctx.Process(target=_worker, args=(args.task, args.layout, robot, args.worker_steps, args.seed + i, decimation, barrier, queue))
-             for i in range(n_workers)]
+    procs = [
+        ctx.Process(
+            target=_worker,
+            args=(args.task, args.layout, robot, args.worker_steps, args.seed + i, decimation, barrier, queue),
+        )
+        for i in range(n_workers)
+    ]
     for p in procs:
         p.start()
     times = [queue.get() for _ in procs]
@@ -172,8 +185,13 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=5, help="interleaved repeats (medians are printed)")
     p.add_argument("--horizon", type=int, default=8, help="H: decision every H steps, frames t-1 and t rendered")
     p.add_argument("--no-floor", dest="floor", action="store_false", help="skip the robot-hidden/all-hidden renders")
-    p.add_argument("--lp-threads", type=int, nargs="*", default=[0, 1, 2],
-                   help="LP_NUM_THREADS settings to measure, each in a fresh process (none: skip)")
+    p.add_argument(
+        "--lp-threads",
+        type=int,
+        nargs="*",
+        default=[0, 1, 2],
+        help="LP_NUM_THREADS settings to measure, each in a fresh process (none: skip)",
+    )
     p.add_argument("--workers", type=int, nargs="*", default=[1, 2], help="worker counts for steps/s (none: skip)")
     p.add_argument("--worker-steps", type=int, default=200)
     p.add_argument("--worker-robots", nargs="+", default=None, help="robots for the worker runs (default --robots)")
@@ -193,31 +211,62 @@ def main() -> None:
         return
 
     report: dict = {}
-    print(f"task {args.task}, layout {args.layout}, {args.steps} steps x {args.repeats} repeats, medians; "
-          f"LP_NUM_THREADS={os.environ.get('LP_NUM_THREADS', 'default')}")
+    print(
+        f"task {args.task}, layout {args.layout}, {args.steps} steps x {args.repeats} repeats, medians; "
+        f"LP_NUM_THREADS={os.environ.get('LP_NUM_THREADS', 'default')}"
+    )
     t0 = time.time()
     fig = in_process(args, args.robots)
     report["in_process"] = fig
-    cols = ("physics_ms", "rendered_ms", "ratio", "render_only_ms", "decision_render_ms", "decision_ratio",
-            "render_robot_hidden_ms", "render_all_hidden_ms")
+    cols = (
+        "physics_ms",
+        "rendered_ms",
+        "ratio",
+        "render_only_ms",
+        "decision_render_ms",
+        "decision_ratio",
+        "render_robot_hidden_ms",
+        "render_all_hidden_ms",
+    )
     heads = ("phys ms", "rend ms", "ratio", "render ms", "dec. ms", "dec. ratio", "no-robot", "nothing")
     print(f"{'robot':15s} {'clock':5s} {'tris':>7s} " + " ".join(f"{h:>10s}" for h in heads))
     for r in args.robots:
         for clock, suffix in (("wall", ""), ("cpu", "_cpu")):
             vals = [fig.get(f"{r}/{c}{suffix}", float("nan")) for c in cols]
             print(f"{r:15s} {clock:5s} {fig[f'{r}/robot_triangles']:7d} " + " ".join(f"{v:10.2f}" for v in vals))
-    print(f"(scene triangles {fig[f'{args.robots[0]}/scene_triangles']}; 'dec.' = depth only at frames t-1, t of "
-          f"every H={args.horizon} steps; render columns = both cameras, no physics; cpu = process CPU time incl. "
-          f"lavapipe threads; {time.time() - t0:.0f} s)")
+    print(
+        f"(scene triangles {fig[f'{args.robots[0]}/scene_triangles']}; 'dec.' = depth only at frames t-1, t of "
+        f"every H={args.horizon} steps; render columns = both cameras, no physics; cpu = process CPU time incl. "
+        f"lavapipe threads; {time.time() - t0:.0f} s)"
+    )
 
     if args.lp_threads:
         report["lp_threads"] = {}
         print(f"\nLP_NUM_THREADS (fresh process each, robot {args.robots[-1]}):")
         for n in args.lp_threads:
             env = dict(os.environ, LP_NUM_THREADS=str(n))
-            cmd = [sys.executable, __file__, "--child", "--robots", args.robots[-1], "--task", args.task,
-                   "--layout", str(args.layout), "--steps", str(args.steps), "--renders", str(args.renders),
-                   "--repeats", str(args.repeats), "--horizon", str(args.horizon), "--no-floor", "--seed", str(args.seed)]
+            cmd = [
+                sys.executable,
+                __file__,
+                "--child",
+                "--robots",
+                args.robots[-1],
+                "--task",
+                args.task,
+                "--layout",
+                str(args.layout),
+                "--steps",
+                str(args.steps),
+                "--renders",
+                str(args.renders),
+                "--repeats",
+                str(args.repeats),
+                "--horizon",
+                str(args.horizon),
+                "--no-floor",
+                "--seed",
+                str(args.seed),
+            ]
             for flag, value in (("--face-fraction", args.face_fraction), ("--aggressiveness", args.aggressiveness)):
                 if value is not None:
                     cmd += [flag, str(value)]
@@ -229,9 +278,11 @@ def main() -> None:
             child = json.loads(res.stdout.strip().splitlines()[-1])
             report["lp_threads"][n] = child
             r = args.robots[-1]
-            print(f"  LP_NUM_THREADS={n}: phys {child[f'{r}/physics_ms']:.2f} ms, rendered {child[f'{r}/rendered_ms']:.2f} ms, "
-                  f"ratio {child[f'{r}/ratio']:.2f} (cpu {child[f'{r}/ratio_cpu']:.2f}), render alone "
-                  f"{child[f'{r}/render_only_ms']:.2f} ms (cpu {child[f'{r}/render_only_ms_cpu']:.2f})")
+            print(
+                f"  LP_NUM_THREADS={n}: phys {child[f'{r}/physics_ms']:.2f} ms, rendered {child[f'{r}/rendered_ms']:.2f} ms, "
+                f"ratio {child[f'{r}/ratio']:.2f} (cpu {child[f'{r}/ratio_cpu']:.2f}), render alone "
+                f"{child[f'{r}/render_only_ms']:.2f} ms (cpu {child[f'{r}/render_only_ms_cpu']:.2f})"
+            )
 
     if args.workers:
         report["workers"] = {}

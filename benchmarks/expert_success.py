@@ -3,6 +3,7 @@ oracle composition per task (state mode). Prints a table.
 
     python benchmarks/expert_success.py --n 100 --grasp magic --workers 2
 """
+
 from __future__ import annotations
 
 import argparse
@@ -10,6 +11,7 @@ import multiprocessing as mp
 import time
 
 import numpy as np
+
 from workbench.system import environment
 
 MODES = ("nav_to_pick", "pick", "open_drawer", "pick_from_drawer", "nav_to_place", "place")
@@ -21,9 +23,16 @@ def _run(job):
     kind, seeds, grasp, noise, perturb, hold_turn_scale, carry_arm_scale = job
     from workbench.data.collect import _make, run_expert
 
-    cfg = dict(grasp_mode=grasp, depth_resolution=64, noise=noise, perturb=perturb, hold_turn_scale=hold_turn_scale,
-               carry_arm_scale=carry_arm_scale, seed=0,
-               step_limit=600)
+    cfg = dict(
+        grasp_mode=grasp,
+        depth_resolution=64,
+        noise=noise,
+        perturb=perturb,
+        hold_turn_scale=hold_turn_scale,
+        carry_arm_scale=carry_arm_scale,
+        seed=0,
+        step_limit=600,
+    )
     env, _ = _make("state_dict", cfg)
     ok, lens, t0 = 0, [], time.time()
     for s in seeds:
@@ -44,22 +53,38 @@ def main():
     p.add_argument("--kinds", nargs="*", default=list(MODES + TASKS))
     p.add_argument("--no-noise", action="store_true")
     p.add_argument("--perturb", type=float, default=0.0, help="DART burst std (collect's cpu scale: 0.3)")
-    p.add_argument("--hold-turn-scale", type=float, default=0.0,
-                   help="fraction of the turn-rate burst while the base holds its yaw (collect's presets: 0.15)")
-    p.add_argument("--carry-arm-scale", type=float, default=0.0,
-                   help="fraction of the arm burst while a navigation expert holds the tuck (collect's presets: 0.5)")
+    p.add_argument(
+        "--hold-turn-scale",
+        type=float,
+        default=0.0,
+        help="fraction of the turn-rate burst while the base holds its yaw (collect's presets: 0.15)",
+    )
+    p.add_argument(
+        "--carry-arm-scale",
+        type=float,
+        default=0.0,
+        help="fraction of the arm burst while a navigation expert holds the tuck (collect's presets: 0.5)",
+    )
     p.add_argument("--first", type=int, default=0, help="first start index (extend an earlier run with new seeds)")
     a = p.parse_args()
     jobs = []
     for k in a.kinds:  # split each kind in two halves so both workers stay busy
         seeds = list(range(a.first, a.first + a.n))
-        jobs += [(k, seeds[i::a.workers], a.grasp, not a.no_noise, a.perturb, a.hold_turn_scale, a.carry_arm_scale) for i in range(a.workers)]
+        jobs += [
+            (k, seeds[i :: a.workers], a.grasp, not a.no_noise, a.perturb, a.hold_turn_scale, a.carry_arm_scale)
+            for i in range(a.workers)
+        ]
     agg = {}
     with mp.get_context("spawn").Pool(a.workers) as pool:
         for kind, ok, n, mean_len, secs in pool.imap_unordered(_run, jobs):
             r = agg.setdefault(kind, [0, 0, 0.0, 0.0])
-            r[0] += ok; r[1] += n; r[2] += mean_len * n; r[3] += secs
-    print(f"grasp={a.grasp}  noise={not a.no_noise}  perturb={a.perturb}  hold_turn_scale={a.hold_turn_scale}  carry_arm_scale={a.carry_arm_scale}  N={a.n}  starts {a.first}..{a.first + a.n - 1}")
+            r[0] += ok
+            r[1] += n
+            r[2] += mean_len * n
+            r[3] += secs
+    print(
+        f"grasp={a.grasp}  noise={not a.no_noise}  perturb={a.perturb}  hold_turn_scale={a.hold_turn_scale}  carry_arm_scale={a.carry_arm_scale}  N={a.n}  starts {a.first}..{a.first + a.n - 1}"
+    )
     print(f"{'kind':26s} {'success':>10s} {'rate':>7s} {'mean steps':>11s} {'s/episode':>10s}")
     for k in a.kinds:
         ok, n, sl, secs = agg[k]

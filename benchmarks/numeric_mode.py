@@ -16,6 +16,7 @@ Training is the policy's loss, backward and AdamW step on a fixed batch of ``--b
 contexts. Also printed: the hash of the decision's chunks, so the bits of the settings can be
 compared. Ratios are to ``native, 2 threads`` of the same run.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,11 +27,14 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
 from workbench.system import environment
 
-SETTINGS = {"native, 2 threads": {"WORKBENCH_NUMERIC": "native", "WORKBENCH_TORCH_THREADS": "2"},
-            "native, 1 thread": {"WORKBENCH_NUMERIC": "native", "WORKBENCH_TORCH_THREADS": "1"},
-            "record": {"WORKBENCH_NUMERIC": "record"}}
+SETTINGS = {
+    "native, 2 threads": {"WORKBENCH_NUMERIC": "native", "WORKBENCH_TORCH_THREADS": "2"},
+    "native, 1 thread": {"WORKBENCH_NUMERIC": "native", "WORKBENCH_TORCH_THREADS": "1"},
+    "record": {"WORKBENCH_NUMERIC": "record"},
+}
 
 
 def _timed(fn, reps: int) -> tuple[float, float]:
@@ -49,10 +53,10 @@ def child(run_dir: Path, reps: int, batch: int) -> dict:
     import numpy as np
     import torch
 
-    from workbench.system import numeric
     from workbench.models.train_policy import PolicyTrainConfig, make_optimizer
     from workbench.obs_spec import STATE_DIMS
     from workbench.runners.actors import ActorOptions, build_actor
+    from workbench.system import numeric
 
     numeric.configure_torch("episode", 2)
     actor = build_actor("ours", run_dir, "nav-pick-nav-place", ActorOptions())
@@ -60,8 +64,9 @@ def child(run_dir: Path, reps: int, batch: int) -> dict:
     cfg = policy.config
     rng = np.random.default_rng(0)
     context = {k: rng.normal(size=(cfg.context, STATE_DIMS[k])).astype(np.float32) * 0.5 for k in cfg.state_keys}
-    context.update({k: rng.uniform(0.3, 3.0, (cfg.context, *cfg.depth_shape)).astype(np.float32)
-                    for k in cfg.depth_keys})
+    context.update(
+        {k: rng.uniform(0.3, 3.0, (cfg.context, *cfg.depth_shape)).astype(np.float32) for k in cfg.depth_keys}
+    )
     agent.generator.manual_seed(0)
     chunks = agent.decide(context).candidates
     decision = _timed(lambda: agent.decide(context), reps)
@@ -80,9 +85,15 @@ def child(run_dir: Path, reps: int, batch: int) -> dict:
         opt.step()
 
     train = _timed(step, max(5, reps // 3))
-    return {"decision_ms": decision, "decision_threads": decision_threads, "train_ms": train,
-            "train_threads": torch.get_num_threads(), "samples_per_s": batch / train[0] * 1e3,
-            "bits": hashlib.sha256(chunks.tobytes()).hexdigest()[:12], "numeric": numeric.line()}
+    return {
+        "decision_ms": decision,
+        "decision_threads": decision_threads,
+        "train_ms": train,
+        "train_threads": torch.get_num_threads(),
+        "samples_per_s": batch / train[0] * 1e3,
+        "bits": hashlib.sha256(chunks.tobytes()).hexdigest()[:12],
+        "numeric": numeric.line(),
+    }
 
 
 def main() -> None:
@@ -100,21 +111,41 @@ def main() -> None:
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cpus; agent {args.run_dir}")
     rows = {}
     for name, env in SETTINGS.items():
-        out = subprocess.run([sys.executable, __file__, "--child", "--run-dir", str(args.run_dir), "--reps",
-                              str(args.reps), "--batch", str(args.batch)], env={**os.environ, **env},
-                             capture_output=True, text=True, check=True)
+        out = subprocess.run(
+            [
+                sys.executable,
+                __file__,
+                "--child",
+                "--run-dir",
+                str(args.run_dir),
+                "--reps",
+                str(args.reps),
+                "--batch",
+                str(args.batch),
+            ],
+            env={**os.environ, **env},
+            capture_output=True,
+            text=True,
+            check=True,
+        )
         rows[name] = json.loads(out.stdout.strip().splitlines()[-1])
     base = rows["native, 2 threads"]
-    print(f"{'setting':<18} | {'K=16 decision ms (median / min)':>31} | {'threads':>7} | {'train samples/s':>15} | "
-          f"{'threads':>7} | bits")
+    print(
+        f"{'setting':<18} | {'K=16 decision ms (median / min)':>31} | {'threads':>7} | {'train samples/s':>15} | "
+        f"{'threads':>7} | bits"
+    )
     for name, r in rows.items():
-        print(f"{name:<18} | {r['decision_ms'][0]:>14.1f} / {r['decision_ms'][1]:<14.1f} | {r['decision_threads']:>7} | "
-              f"{r['samples_per_s']:>15.0f} | {r['train_threads']:>7} | {r['bits']}")
+        print(
+            f"{name:<18} | {r['decision_ms'][0]:>14.1f} / {r['decision_ms'][1]:<14.1f} | {r['decision_threads']:>7} | "
+            f"{r['samples_per_s']:>15.0f} | {r['train_threads']:>7} | {r['bits']}"
+        )
     rec = rows["record"]
     one = rows["native, 1 thread"]
-    print(f"record / native-2: decision x{rec['decision_ms'][0] / base['decision_ms'][0]:.2f}, "
-          f"training throughput x{rec['samples_per_s'] / base['samples_per_s']:.2f}; record / native-1 (what an "
-          f"eval worker ran at): decision x{rec['decision_ms'][0] / one['decision_ms'][0]:.2f}")
+    print(
+        f"record / native-2: decision x{rec['decision_ms'][0] / base['decision_ms'][0]:.2f}, "
+        f"training throughput x{rec['samples_per_s'] / base['samples_per_s']:.2f}; record / native-1 (what an "
+        f"eval worker ran at): decision x{rec['decision_ms'][0] / one['decision_ms'][0]:.2f}"
+    )
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ is the other per-iteration cost.
 
     .venv/bin/python benchmarks/planning_speed.py [--samples 10000] [--threads 2] [--device cpu]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,9 +23,15 @@ import torch
 from workbench.data.episodes import Episode
 from workbench.data.samples import build_sample_index
 from workbench.models.critic import Critic, CriticConfig
+from workbench.models.planning import (
+    gather_contexts,
+    plan_returns,
+    planning_iteration,
+    planning_levels,
+    to_device,
+    unique_next_contexts,
+)
 from workbench.obs_spec import DEPTH_KEYS, STATE_DIMS, STATE_KEYS
-from workbench.models.planning import gather_contexts, plan_returns, planning_iteration, planning_levels, to_device, \
-    unique_next_contexts
 from workbench.system import environment
 
 OBS_KEYS = STATE_KEYS + DEPTH_KEYS
@@ -36,13 +43,22 @@ def synthetic_episodes(num_samples: int, length: int, depth: int, seed: int = 0)
     for i in range(-(-num_samples // length)):
         n = length
         obs = {k: rng.normal(size=(n + 1, dim)) for k, dim in STATE_DIMS.items()}  # every key of the spec
-        obs.update(is_grasped=rng.integers(0, 2, (n + 1, 1)), head_depth=rng.random((n + 1, depth, depth)) * 4,
-                   hand_depth=rng.random((n + 1, depth, depth)))
+        obs.update(
+            is_grasped=rng.integers(0, 2, (n + 1, 1)),
+            head_depth=rng.random((n + 1, depth, depth)) * 4,
+            hand_depth=rng.random((n + 1, depth, depth)),
+        )
         rewards = np.zeros(n)
         if i % 3 == 0:
             rewards[-1] = 1.0
-        eps.append(Episode({k: v.astype(np.float32) for k, v in obs.items()},
-                           rng.uniform(-1, 1, (n, 10)).astype(np.float32), rewards.astype(np.float32), i))
+        eps.append(
+            Episode(
+                {k: v.astype(np.float32) for k, v in obs.items()},
+                rng.uniform(-1, 1, (n, 10)).astype(np.float32),
+                rewards.astype(np.float32),
+                i,
+            )
+        )
     return eps
 
 
@@ -57,8 +73,12 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--repeats", type=int, default=2)
-    ap.add_argument("--policy-contexts", type=int, default=0,
-                    help="also time policy candidate sampling on this many contexts (0: skip)")
+    ap.add_argument(
+        "--policy-contexts",
+        type=int,
+        default=0,
+        help="also time policy candidate sampling on this many contexts (0: skip)",
+    )
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -67,9 +87,15 @@ def main() -> None:
     eps_n = len(eps)
     results = {}
     for aggregation in ("uncertainty", "softmax"):
-        cfg = CriticConfig(aggregation=aggregation, num_candidates=args.candidates, mc_passes=args.mc_passes,
-                           context=2, horizon=8, hidden_dim=args.hidden_dim,
-                           cnn_channels=tuple(int(c) for c in args.cnn_channels.split(",")))
+        cfg = CriticConfig(
+            aggregation=aggregation,
+            num_candidates=args.candidates,
+            mc_passes=args.mc_passes,
+            context=2,
+            horizon=8,
+            hidden_dim=args.hidden_dim,
+            cnn_channels=tuple(int(c) for c in args.cnn_channels.split(",")),
+        )
         index = build_sample_index(eps, cfg.context, cfg.horizon, cfg.stride, cfg.gamma)
         levels = planning_levels(index)
         contexts = unique_next_contexts(index)
@@ -91,11 +117,13 @@ def main() -> None:
         t_rec = time.perf_counter() - t_rec
         per10k = min(times) * 10_000 / len(index)
         results[aggregation] = per10k
-        print(f"{aggregation:11s}: {min(times):6.2f} s for {len(index)} samples ({len(contexts)} next contexts, "
-              f"{eps_n} episodes) -> {per10k:6.2f} s per planning iteration per 10k samples "
-              f"(K={cfg.num_candidates}, M={cfg.mc_passes if aggregation == 'uncertainty' else 0}, "
-              f"hidden {cfg.hidden_dim}, cnn {cfg.cnn_channels}); process CPU time "
-              f"{min(cpu_times) * 10_000 / len(index):.2f} s per 10k; return recursion {t_rec * 1000:.1f} ms")
+        print(
+            f"{aggregation:11s}: {min(times):6.2f} s for {len(index)} samples ({len(contexts)} next contexts, "
+            f"{eps_n} episodes) -> {per10k:6.2f} s per planning iteration per 10k samples "
+            f"(K={cfg.num_candidates}, M={cfg.mc_passes if aggregation == 'uncertainty' else 0}, "
+            f"hidden {cfg.hidden_dim}, cnn {cfg.cnn_channels}); process CPU time "
+            f"{min(cpu_times) * 10_000 / len(index):.2f} s per 10k; return recursion {t_rec * 1000:.1f} ms"
+        )
 
     if args.policy_contexts > 0:
         from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig
@@ -107,13 +135,17 @@ def main() -> None:
         g = torch.Generator(device=args.device).manual_seed(0)
         t0, c0 = time.perf_counter(), time.process_time()
         for s in range(0, n, 128):
-            policy.sample({k: v[s:s + 128] for k, v in obs.items()}, args.candidates, generator=g)
+            policy.sample({k: v[s : s + 128] for k, v in obs.items()}, args.candidates, generator=g)
         dt, dc = time.perf_counter() - t0, time.process_time() - c0
-        print(f"policy sampling: {dt:.2f} s for {n} contexts x K={args.candidates} "
-              f"-> {dt * 10_000 / n:.1f} s per 10k next contexts, process CPU time {dc * 10_000 / n:.1f} s "
-              f"(default FlowPolicyConfig, {policy.config.integration_steps} steps)")
-    print(f"threads={torch.get_num_threads()} device={args.device} load average={os.getloadavg()[0]:.1f} "
-          f"(wall times stretch when other processes share the cores; CPU time less so)")
+        print(
+            f"policy sampling: {dt:.2f} s for {n} contexts x K={args.candidates} "
+            f"-> {dt * 10_000 / n:.1f} s per 10k next contexts, process CPU time {dc * 10_000 / n:.1f} s "
+            f"(default FlowPolicyConfig, {policy.config.integration_steps} steps)"
+        )
+    print(
+        f"threads={torch.get_num_threads()} device={args.device} load average={os.getloadavg()[0]:.1f} "
+        f"(wall times stretch when other processes share the cores; CPU time less so)"
+    )
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ the CPU time is what the decision costs when the core is not shared. Weights are
 the cores the figures are inflated, with 2 threads badly so (OpenMP threads wait for each
 other), so compare runs only at a similar load.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -27,8 +28,8 @@ import torch
 from workbench.data.episodes import ACTION_DIM, Episode
 from workbench.data.samples import build_sample_index, gather
 from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig
-from workbench.obs_spec import STATE_DIMS
 from workbench.models.train_policy import PolicyTrainConfig, batch_to_torch, make_optimizer, update_ema
+from workbench.obs_spec import STATE_DIMS
 from workbench.system import environment
 
 
@@ -37,12 +38,19 @@ def random_episodes(n: int, length: int, depth_shape: tuple[int, int], seed: int
     eps = []
     for i in range(n):
         obs = {k: rng.normal(size=(length + 1, dim)) for k, dim in STATE_DIMS.items()}  # every key of the spec
-        obs.update(is_grasped=rng.integers(0, 2, (length + 1, 1)),
-                   head_depth=rng.uniform(0.2, 6, (length + 1, *depth_shape)),
-                   hand_depth=rng.uniform(0.05, 2, (length + 1, *depth_shape)))
-        eps.append(Episode({k: v.astype(np.float32) for k, v in obs.items()},
-                           rng.uniform(-1, 1, (length, ACTION_DIM)).astype(np.float32),
-                           np.zeros(length, np.float32), i))
+        obs.update(
+            is_grasped=rng.integers(0, 2, (length + 1, 1)),
+            head_depth=rng.uniform(0.2, 6, (length + 1, *depth_shape)),
+            hand_depth=rng.uniform(0.05, 2, (length + 1, *depth_shape)),
+        )
+        eps.append(
+            Episode(
+                {k: v.astype(np.float32) for k, v in obs.items()},
+                rng.uniform(-1, 1, (length, ACTION_DIM)).astype(np.float32),
+                np.zeros(length, np.float32),
+                i,
+            )
+        )
     return eps
 
 
@@ -81,8 +89,11 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     dev = torch.device(args.device)
     sync = (lambda: torch.cuda.synchronize()) if dev.type == "cuda" else (lambda: None)
-    overrides = {k: v for k, v in (("d_model", args.d_model), ("denoiser_layers", args.denoiser_layers),
-                                                  ("ffn_mult", args.ffn_mult)) if v}
+    overrides = {
+        k: v
+        for k, v in (("d_model", args.d_model), ("denoiser_layers", args.denoiser_layers), ("ffn_mult", args.ffn_mult))
+        if v
+    }
     cfg = FlowPolicyConfig(depth_shape=(args.depth, args.depth), **overrides)
     eps = random_episodes(8, 60, cfg.depth_shape)
     torch.manual_seed(0)
@@ -93,26 +104,32 @@ def main() -> None:
     index = build_sample_index(eps, cfg.context, cfg.horizon, cfg.stride)
     obs = batch_to_torch(gather(eps, index, np.array([10])), dev)["obs"]  # B = 1
 
-    print(f"device {dev}, torch {torch.__version__}, {torch.get_num_threads()} threads, "
-          f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cpus")
-    print(f"policy: d_model {cfg.d_model}, heads {cfg.num_heads}, condition layers {cfg.condition_layers}, "
-          f"denoiser layers {cfg.denoiser_layers}, ffn x{cfg.ffn_mult}, C={cfg.context} H={cfg.horizon}, depth {cfg.depth_shape}, "
-          f"{n_params / 1e6:.2f} M parameters")
+    print(
+        f"device {dev}, torch {torch.__version__}, {torch.get_num_threads()} threads, "
+        f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cpus"
+    )
+    print(
+        f"policy: d_model {cfg.d_model}, heads {cfg.num_heads}, condition layers {cfg.condition_layers}, "
+        f"denoiser layers {cfg.denoiser_layers}, ffn x{cfg.ffn_mult}, C={cfg.context} H={cfg.horizon}, depth {cfg.depth_shape}, "
+        f"{n_params / 1e6:.2f} M parameters"
+    )
     print()
     enc_med, enc_min = timed(lambda: _encode(policy, obs), args.reps, sync=sync)
     print(f"{'K':>4} | {'ms/decision (median)':>20} | {'min':>7} | {'per step (median)':>17} | {'process CPU ms':>14}")
     print("-" * 75)
     for k in args.ks:
         cpu: list[float] = []
-        med, mn = timed(lambda: policy.sample(obs, k, steps=args.steps), args.reps, sync=sync, cpu=cpu)
+        med, mn = timed(lambda k=k: policy.sample(obs, k, steps=args.steps), args.reps, sync=sync, cpu=cpu)
         print(f"{k:>4} | {med:>20.1f} | {mn:>7.1f} | {(med - enc_med) / args.steps:>17.2f} | {cpu[0]:>14.1f}")
-    print(f"encode once per decision: median {enc_med:.2f} ms, min {enc_min:.2f} ms  "
-          f"({args.steps} {cfg.integrator} steps; per step = (decision - encode) / steps)")
+    print(
+        f"encode once per decision: median {enc_med:.2f} ms, min {enc_min:.2f} ms  "
+        f"({args.steps} {cfg.integrator} steps; per step = (decision - encode) / steps)"
+    )
     print()
     print("K=16 variants:")
     for steps, integrator in ((5, "euler"), (10, "euler"), (5, "midpoint"), (10, "midpoint")):
         policy.config.integrator = integrator
-        med, mn = timed(lambda: policy.sample(obs, 16, steps=steps), args.reps, sync=sync)
+        med, mn = timed(lambda steps=steps: policy.sample(obs, 16, steps=steps), args.reps, sync=sync)
         print(f"  {integrator:>8} {steps:>2} steps: median {med:6.1f} ms, min {mn:6.1f} ms")
     policy.config.integrator = cfg.integrator
     print()
@@ -136,11 +153,15 @@ def main() -> None:
         model_step(batch_to_torch(gather(eps, index, rng.integers(0, len(index), args.train_batch)), dev))
 
     med, mn = timed(lambda: model_step(fixed), args.train_steps, sync=sync)
-    print(f"training, batch {args.train_batch}: model step median {med:.0f} ms = {args.train_batch / med * 1e3:.0f} "
-          f"samples/s (best {args.train_batch / mn * 1e3:.0f})")
+    print(
+        f"training, batch {args.train_batch}: model step median {med:.0f} ms = {args.train_batch / med * 1e3:.0f} "
+        f"samples/s (best {args.train_batch / mn * 1e3:.0f})"
+    )
     med, mn = timed(full_step, args.train_steps, sync=sync)
-    print(f"training, batch {args.train_batch}: with gather median {med:.0f} ms = {args.train_batch / med * 1e3:.0f} "
-          f"samples/s (best {args.train_batch / mn * 1e3:.0f})")
+    print(
+        f"training, batch {args.train_batch}: with gather median {med:.0f} ms = {args.train_batch / med * 1e3:.0f} "
+        f"samples/s (best {args.train_batch / mn * 1e3:.0f})"
+    )
 
 
 @torch.inference_mode()

@@ -13,6 +13,7 @@ figure and to the fair share: the quiet figure x C / (C + t) for C usable cores 
 competing runnable threads (2/3 beside one busy process on 2 cores; 1/2 for two equal jobs).
 The load average at the start and the thread policy each measured process chose are printed.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,6 +23,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
 from workbench.system import environment
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,11 +37,11 @@ def _cpu_policy(episodes: int, length: int):
     and their sample index."""
     import torch
 
-    from workbench.system import threads
-    from workbench.presets import POLICY_INPUT_PRESETS, POLICY_PRESETS
     from workbench.data.samples import build_sample_index
     from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig
     from workbench.obs_spec import INPUT_SETS
+    from workbench.presets import POLICY_INPUT_PRESETS, POLICY_PRESETS
+    from workbench.system import threads
 
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from policy_latency import random_episodes
@@ -57,9 +59,9 @@ def _cpu_policy(episodes: int, length: int):
 def work_train(seconds: float) -> dict:
     import numpy as np
 
-    from workbench.system import threads
     from workbench.data.samples import gather
     from workbench.models.train_policy import PolicyTrainConfig, batch_to_torch, make_optimizer
+    from workbench.system import threads
 
     policy, eps, index = _cpu_policy(8, 120)
     policy.train()
@@ -87,10 +89,10 @@ def work_decision(seconds: float) -> dict:
 
     import numpy as np
 
-    from workbench.system import threads
     from workbench.data.samples import gather
     from workbench.models.train_policy import batch_to_torch
     from workbench.runners.actors import set_torch_threads
+    from workbench.system import threads
 
     policy, eps, index = _cpu_policy(2, 40)
     set_torch_threads("cpu")
@@ -103,8 +105,9 @@ def work_decision(seconds: float) -> dict:
         s = time.perf_counter()
         policy.sample(obs, 16)
         times.append((time.perf_counter() - s) * 1e3)
-    return dict(value=statistics.median(times), unit="ms (K=16, median)", threads=threads.as_dict(),
-                lower_is_better=True)
+    return dict(
+        value=statistics.median(times), unit="ms (K=16, median)", threads=threads.as_dict(), lower_is_better=True
+    )
 
 
 def work_render(seconds: float) -> dict:
@@ -134,17 +137,24 @@ def work_eval(seconds: float) -> dict:
     from workbench.system import threads
 
     threads.apply("benchmark", announce=False)
-    from workbench.runners.evaluation import evaluate_method
-    from workbench.runners.evaluation import EvalSpec
+    from workbench.runners.evaluation import EvalSpec, evaluate_method
 
     with tempfile.TemporaryDirectory() as tmp:
         episodes = max(2, int(seconds // 5))
-        spec = EvalSpec(task="place", method="oracle-expert", seeds=[0], episodes=episodes, num_layouts=2,
-                        max_steps=600, scale="smoke")
+        spec = EvalSpec(
+            task="place",
+            method="oracle-expert",
+            seeds=[0],
+            episodes=episodes,
+            num_layouts=2,
+            max_steps=600,
+            scale="smoke",
+        )
         t0 = time.perf_counter()
         evaluate_method(spec, Path(tmp), progress=False, workers=2)
-        return dict(value=episodes / (time.perf_counter() - t0), unit="eval episodes/s (2 workers)",
-                    threads=threads.as_dict())
+        return dict(
+            value=episodes / (time.perf_counter() - t0), unit="eval episodes/s (2 workers)", threads=threads.as_dict()
+        )
 
 
 def work_sim(seconds: float) -> dict:
@@ -152,15 +162,19 @@ def work_sim(seconds: float) -> dict:
     return work_render(seconds)
 
 
-WORKLOADS = {"train": work_train, "decision": work_decision, "render": work_render, "eval": work_eval,
-             "sim": work_sim}
+WORKLOADS = {"train": work_train, "decision": work_decision, "render": work_render, "eval": work_eval, "sim": work_sim}
 
 
 # ------------------------------------------------------------------ orchestration
 def _child(name: str, seconds: float, env: dict | None = None) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, __file__, "--child", name, "--seconds", str(seconds)],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=ROOT,
-                            env={**os.environ, **(env or {})})
+    return subprocess.Popen(
+        [sys.executable, __file__, "--child", name, "--seconds", str(seconds)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ, **(env or {})},
+    )
 
 
 def measure(name: str, seconds: float, competitor: str | None, env: dict | None = None) -> dict:
@@ -183,8 +197,12 @@ def measure(name: str, seconds: float, competitor: str | None, env: dict | None 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=15.0, help="measuring time of each figure")
-    ap.add_argument("--only", nargs="+", choices=("train", "decision", "render", "eval"),
-                    default=["train", "decision", "render", "eval"])
+    ap.add_argument(
+        "--only",
+        nargs="+",
+        choices=("train", "decision", "render", "eval"),
+        default=["train", "decision", "render", "eval"],
+    )
     ap.add_argument("--child", choices=tuple(WORKLOADS), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -194,20 +212,23 @@ def main() -> None:
 
     cores = usable_cores()
     print(f"load average {os.getloadavg()[0]:.2f} at the start, {cores} usable cores, {args.seconds:.0f} s a figure")
-    competitors = {"train": ["busy", "train", "sim"], "decision": ["busy", "sim"], "render": ["busy"],
-                   "eval": ["busy"]}
+    competitors = {"train": ["busy", "train", "sim"], "decision": ["busy", "sim"], "render": ["busy"], "eval": ["busy"]}
     rival_threads = {"busy": 1, "sim": 1}
     for name in args.only:
         quiet = measure(name, args.seconds, None)
         lower = quiet.get("lower_is_better", False)
         t = quiet["threads"] or {}
-        print(f"\n{name}: quiet {quiet['value']:.1f} {quiet['unit']}  (torch {t.get('torch_threads')}, "
-              f"OMP_WAIT_POLICY {t.get('omp_wait_policy')})")
+        print(
+            f"\n{name}: quiet {quiet['value']:.1f} {quiet['unit']}  (torch {t.get('torch_threads')}, "
+            f"OMP_WAIT_POLICY {t.get('omp_wait_policy')})"
+        )
         if name in ("train", "decision"):  # the old default: OpenMP threads spin between regions
             spin = measure(name, args.seconds, None, {"OMP_WAIT_POLICY": "ACTIVE"})
             r = (spin["value"] / quiet["value"]) if lower else (quiet["value"] / spin["value"])
-            print(f"  quiet with OMP_WAIT_POLICY ACTIVE (torch's default): {spin['value']:.1f} {spin['unit']}; "
-                  f"the policy keeps {r:.2f} of it")
+            print(
+                f"  quiet with OMP_WAIT_POLICY ACTIVE (torch's default): {spin['value']:.1f} {spin['unit']}; "
+                f"the policy keeps {r:.2f} of it"
+            )
         for comp in competitors[name]:
             got = measure(name, args.seconds, comp)
             # a second job of the same kind takes as many cores as this one
@@ -215,8 +236,10 @@ def main() -> None:
             fair = cores / (cores + threads_against) if comp != name else 0.5
             ratio = (quiet["value"] / got["value"]) if lower else (got["value"] / quiet["value"])
             t = got["threads"] or {}
-            print(f"  beside {comp:>5}: {got['value']:8.1f} {got['unit']:<20} = {ratio:5.2f} of quiet, "
-                  f"{ratio / fair:5.2f} of the fair share ({fair:.2f})  [torch {t.get('torch_threads')}]")
+            print(
+                f"  beside {comp:>5}: {got['value']:8.1f} {got['unit']:<20} = {ratio:5.2f} of quiet, "
+                f"{ratio / fair:5.2f} of the fair share ({fair:.2f})  [torch {t.get('torch_threads')}]"
+            )
 
 
 if __name__ == "__main__":

@@ -42,6 +42,7 @@ Without ``--run-dir`` a tiny real run (synthetic demos, briefly trained policy a
 built in a temporary folder. Prints CPU time of this process next to wall time, since the
 machine is shared.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -57,9 +58,19 @@ import numpy as np
 from workbench.panels.boot_page import BANNER_ID, BANNER_PAINT_JS
 from workbench.system import environment
 
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--use-gl=angle",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+]
 TARGET_MS = 200.0
 WAIT_MS = 300_000  # page waits; a loaded machine renders WebGL in software
 
@@ -115,8 +126,13 @@ def first_paint(run: Path, browser: bool, dpr: float | None) -> None:
         page = b.new_page(viewport={"width": 1400, "height": 900})
         page.set_default_timeout(WAIT_MS)
     t0, t0_wall = time.perf_counter(), time.time()
-    proc = subprocess.Popen([str(exe), "serve", "--run-dir", str(run), "--port", str(port)], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    proc = subprocess.Popen(
+        [str(exe), "serve", "--run-dir", str(run), "--port", str(port)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
     scene_at: list[float] = []
     lines: list[str] = []
 
@@ -164,8 +180,10 @@ def first_paint(run: Path, browser: bool, dpr: float | None) -> None:
     print(f"first paint of `workbench serve --run-dir {run}` (load average {load:.2f} at the end)")
     print(f"  page answers (HTTP 200)      {http_s:6.2f} s   {'PASS' if http_s <= 2 else 'FAIL'} (target 2 s)")
     if status_s is not None:
-        print(f"  status in the browser        {status_s:6.2f} s   {'PASS' if status_s <= 2 else 'FAIL'} (target 2 s)"
-              "  (the banner before viser's client boots)")
+        print(
+            f"  status in the browser        {status_s:6.2f} s   {'PASS' if status_s <= 2 else 'FAIL'} (target 2 s)"
+            "  (the banner before viser's client boots)"
+        )
         print(f"  viser's GUI status line      {gui_s:6.2f} s")
     print(f"  scene ready                  {scene_s:6.2f} s   {'PASS' if scene_s <= 20 else 'FAIL'} (target 20 s)")
 
@@ -250,13 +268,16 @@ def main() -> None:
 
     def row(name, xs):
         xs = np.asarray(xs)
-        return (f"{name:<44} median {np.median(xs):7.1f} ms   p90 {np.percentile(xs, 90):7.1f} ms   "
-                f"max {xs.max():7.1f} ms")
+        return (
+            f"{name:<44} median {np.median(xs):7.1f} ms   p90 {np.percentile(xs, 90):7.1f} ms   max {xs.max():7.1f} ms"
+        )
 
     k = args.num_candidates
     print(f"run {run} · K = {k} · {args.decisions} decisions per phase · torch threads {torch.get_num_threads()}")
-    print(f"phase 1 (Step + flush): wall {wall1 - wall0:.1f} s, CPU of this process {cpu1 - cpu0:.1f} s "
-          f"(CPU/wall {(cpu1 - cpu0) / max(wall1 - wall0, 1e-9):.2f}: the machine's share we got)")
+    print(
+        f"phase 1 (Step + flush): wall {wall1 - wall0:.1f} s, CPU of this process {cpu1 - cpu0:.1f} s "
+        f"(CPU/wall {(cpu1 - cpu0) / max(wall1 - wall0, 1e-9):.2f}: the machine's share we got)"
+    )
     print(row("decide (policy + critic)", decide))
     print(row("result -> scene nodes + GUI set", nodes))
     print(row("result -> messages flushed to websocket", sent))
@@ -265,12 +286,16 @@ def main() -> None:
         print(row("phase 2: result -> scene nodes + GUI set", nodes2))
         print(row(f"phase 2: result -> in browser DOM ({dpr})", dom))
     worst_sent = max(sent)
-    print(f"{'PASS' if worst_sent <= TARGET_MS else 'FAIL'}: worst result -> sent {worst_sent:.1f} ms "
-          f"(target {TARGET_MS:.0f} ms)")
+    print(
+        f"{'PASS' if worst_sent <= TARGET_MS else 'FAIL'}: worst result -> sent {worst_sent:.1f} ms "
+        f"(target {TARGET_MS:.0f} ms)"
+    )
     if dom:
         med = float(np.median(dom))
-        print(f"{'PASS' if max(dom) <= TARGET_MS else ('MEDIAN PASS' if med <= TARGET_MS else 'FAIL')}: "
-              f"result -> browser DOM median {med:.1f} ms, worst {max(dom):.1f} ms (target {TARGET_MS:.0f} ms)")
+        print(
+            f"{'PASS' if max(dom) <= TARGET_MS else ('MEDIAN PASS' if med <= TARGET_MS else 'FAIL')}: "
+            f"result -> browser DOM median {med:.1f} ms, worst {max(dom):.1f} ms (target {TARGET_MS:.0f} ms)"
+        )
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ byte-identical.
 Prints ``kill -9 at N points: N resumed, 0 lost, 0 orphan processes`` and
 ``bad inputs: N tried, N one-line errors, 0 files changed`` when all holds.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,8 +38,8 @@ import time
 from contextlib import redirect_stderr
 from pathlib import Path
 
-from workbench.system.procs import child_pids, pid_running
 from workbench.system import environment
+from workbench.system.procs import child_pids, pid_running
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "workbench.cli"]
@@ -75,8 +76,20 @@ def _kill_at(argv: list[str], durable, k: int) -> tuple[dict[str, str], int]:
 
 # ------------------------------------------------------------------ the jobs
 def job_collect(work: Path):
-    argv = ["collect", "--scale", "smoke", "--modes", "place", "nav_to_place", "--per-mode", "3", "--depth", "False",
-            "--workers", "2"]
+    argv = [
+        "collect",
+        "--scale",
+        "smoke",
+        "--modes",
+        "place",
+        "nav_to_place",
+        "--per-mode",
+        "3",
+        "--depth",
+        "False",
+        "--workers",
+        "2",
+    ]
 
     def durable(run):
         return lambda: sorted(p for p in (run / "demos" / "shards").glob("*_0*.h5") if ".tmp" not in p.name)
@@ -91,8 +104,22 @@ def job_collect(work: Path):
 
 
 def job_train(work: Path, demos_from: Path):
-    argv = ["train-policy", "--scale", "smoke", "--inputs", "state", "--steps", "60", "--checkpoint-every", "10",
-            "--batch-size", "16", "--no-progress", "--threads", "1"]
+    argv = [
+        "train-policy",
+        "--scale",
+        "smoke",
+        "--inputs",
+        "state",
+        "--steps",
+        "60",
+        "--checkpoint-every",
+        "10",
+        "--batch-size",
+        "16",
+        "--no-progress",
+        "--threads",
+        "1",
+    ]
 
     def prepare(run):
         run.mkdir(parents=True, exist_ok=True)
@@ -109,28 +136,47 @@ def job_train(work: Path, demos_from: Path):
                 return []
             files = sorted((run / "policy" / name).glob("*.safetensors"))
             return files * (int(name.split("-")[-1]) // 10) if files else []
+
         return latest
 
     def result(run):
         from safetensors.torch import load_file
 
         last = (run / "policy" / "LATEST").read_text().strip()
-        return {f.name: {k: v.numpy().tobytes() for k, v in load_file(str(f)).items()}
-                for f in sorted((run / "policy" / last).glob("*.safetensors"))}
+        return {
+            f.name: {k: v.numpy().tobytes() for k, v in load_file(str(f)).items()}
+            for f in sorted((run / "policy" / last).glob("*.safetensors"))
+        }
 
     return argv, durable, result, ["--resume"], (3, 9), prepare
 
 
 def job_eval(work: Path):
-    argv = ["eval", "--task", "place", "--method", "oracle-expert", "--seeds", "1", "--episodes", "6",
-            "--num-layouts", "2", "--workers", "2", "--no-progress"]
+    argv = [
+        "eval",
+        "--task",
+        "place",
+        "--method",
+        "oracle-expert",
+        "--seeds",
+        "1",
+        "--episodes",
+        "6",
+        "--num-layouts",
+        "2",
+        "--workers",
+        "2",
+        "--no-progress",
+    ]
 
     def durable(run):
         return lambda: sorted((run / "eval").glob("*/episodes/*.json"))
 
     def result(run):
-        return {p.name: {k: v for k, v in json.loads(p.read_text()).items() if k != "wall_s"}
-                for p in sorted((run / "eval").glob("*/episodes/*.json"))}
+        return {
+            p.name: {k: v for k, v in json.loads(p.read_text()).items() if k != "wall_s"}
+            for p in sorted((run / "eval").glob("*/episodes/*.json"))
+        }
 
     return argv, durable, result, [], (1, 5)
 
@@ -167,8 +213,11 @@ def kill_points(seed: int, points: int, work: Path) -> tuple[int, int, int, int]
                 point_lost = sum(_snapshot([Path(p)]).get(p) != h for p, h in snap.items())
             lost += point_lost
             orphans += alive
-            print(f"  {name}: killed at point {k} (shards, 10-step checkpoints or records), resumed "
-                  f"{'= uninterrupted' if ok else 'DIFFERS'}, {point_lost} lost, {alive} orphan processes", flush=True)
+            print(
+                f"  {name}: killed at point {k} (shards, 10-step checkpoints or records), resumed "
+                f"{'= uninterrupted' if ok else 'DIFFERS'}, {point_lost} lost, {alive} orphan processes",
+                flush=True,
+            )
     return n, resumed, lost, orphans
 
 
@@ -190,8 +239,12 @@ def bad_inputs(work: Path) -> tuple[int, int, int]:
             rc = main(argv)
         lines = [ln for ln in err.getvalue().splitlines() if ln.strip() and not ln.startswith("threads:")]
         tried += 1
-        one_line += int(rc == 2 and len(lines) == 1 and lines[0].startswith("workbench: error: ")
-                        and fragment.replace(cases.E, str(world)) in lines[0])
+        one_line += int(
+            rc == 2
+            and len(lines) == 1
+            and lines[0].startswith("workbench: error: ")
+            and fragment.replace(cases.E, str(world)) in lines[0]
+        )
         after = cases._hashes(world)
         changed += sum(after.get(k) != v for k, v in before.items())
     return tried, one_line, changed

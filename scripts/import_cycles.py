@@ -1,8 +1,9 @@
 """Print every import circle among the workbench package's modules (exit 1 if there is one).
 
 Edges are all ``import`` statements, module-level and function-level alike (a lazy import still
-ties the layers together). Importing a package (``workbench.experiments``) counts as importing its
+ties the layers together), less those under ``if TYPE_CHECKING:``. Importing a package (``workbench.experiments``) counts as importing its
 ``__init__``. Run: ``python scripts/import_cycles.py``."""
+
 from __future__ import annotations
 
 import ast
@@ -17,24 +18,41 @@ def module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
+def runtime_nodes(tree: ast.AST):
+    """Every node, less the bodies of ``if TYPE_CHECKING:`` (annotations only, never imported)."""
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        yield node
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.If) and getattr(child.test, "id", None) == "TYPE_CHECKING":
+                stack.extend(child.orelse)
+                continue
+            stack.append(child)
+
+
 def import_graph() -> dict[str, set[str]]:
     modules = {module_name(p): p for p in ROOT.rglob("*.py")}
     graph: dict[str, set[str]] = {m: set() for m in modules}
     for mod, path in modules.items():
         package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
-        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        for node in runtime_nodes(ast.parse(path.read_text(), str(path))):
             targets = []
             if isinstance(node, ast.Import):
                 targets = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom):
                 base = node.module or ""
                 if node.level:
-                    base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1] + ([base] if base else []))
+                    base = ".".join(
+                        package.split(".")[: len(package.split(".")) - node.level + 1] + ([base] if base else [])
+                    )
                 targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base for a in node.names]
             for t in targets:
                 while t and t not in modules:
                     t = t.rpartition(".")[0]
-                if t and t != mod and not mod.startswith(t + "."):  # a submodule importing its own package's __init__ is not a layer edge
+                if (
+                    t and t != mod and not mod.startswith(t + ".")
+                ):  # a submodule importing its own package's __init__ is not a layer edge
                     graph[mod].add(t)
     return graph
 

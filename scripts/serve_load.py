@@ -10,6 +10,7 @@ until the page answers, then for ``--seconds`` keeps ``--sockets`` websocket cli
 errors, the server's resident memory (VmRSS) at the start and the end, and whether the page
 still answers within 5 s afterwards. Exit code 0 only with no error and a responsive server.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,6 +24,7 @@ import time
 import urllib.request
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+
 from workbench.system import environment
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -76,9 +78,12 @@ def main() -> None:
     port = _free_port()
     base = f"http://127.0.0.1:{port}/"
     with tempfile.TemporaryDirectory(prefix="workbench-load-") as tmp:
-        server = subprocess.Popen([sys.executable, "-m", "workbench.cli", "serve", "--run-dir", str(Path(tmp) / "run"),
-                                   "--port", str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                  cwd=ROOT)
+        server = subprocess.Popen(
+            [sys.executable, "-m", "workbench.cli", "serve", "--run-dir", str(Path(tmp) / "run"), "--port", str(port)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            cwd=ROOT,
+        )
         try:
             deadline = time.time() + 120
             while True:
@@ -87,15 +92,17 @@ def main() -> None:
                     break
                 except OSError:
                     if time.time() > deadline or server.poll() is not None:
-                        raise SystemExit("serve did not come up")
+                        raise SystemExit("serve did not come up") from None
                     time.sleep(0.5)
             time.sleep(5)  # the simulator's first build
             rss0 = _rss_mb(server.pid)
             errors: list[str] = []
             counts: list[int] = []
             until = time.time() + args.seconds
-            sockets = [threading.Thread(target=_socket_client, args=(f"ws://127.0.0.1:{port}/", until, counts, errors))
-                       for _ in range(args.sockets)]
+            sockets = [
+                threading.Thread(target=_socket_client, args=(f"ws://127.0.0.1:{port}/", until, counts, errors))
+                for _ in range(args.sockets)
+            ]
             for t in sockets:
                 t.start()
             times: list[float] = []
@@ -118,10 +125,14 @@ def main() -> None:
             server.wait(30)
     med = statistics.median(times) if times else float("nan")
     print(f"{args.loads} concurrent page loads: median {med:.2f} s, worst {max(times, default=float('nan')):.2f} s")
-    print(f"{args.sockets} websocket clients for {args.seconds:.0f} s: {sum(counts)} messages received "
-          f"({len(counts)} stayed connected)")
-    print(f"server RSS {rss0:.0f} MB at the start, {rss1:.0f} MB at the end; afterwards the page loads in "
-          f"{after:.2f} s ({'responsive' if responsive else 'NOT responsive'})")
+    print(
+        f"{args.sockets} websocket clients for {args.seconds:.0f} s: {sum(counts)} messages received "
+        f"({len(counts)} stayed connected)"
+    )
+    print(
+        f"server RSS {rss0:.0f} MB at the start, {rss1:.0f} MB at the end; afterwards the page loads in "
+        f"{after:.2f} s ({'responsive' if responsive else 'NOT responsive'})"
+    )
     print(f"errors: {len(errors)}" + (f" (first: {errors[0]})" if errors else ""))
     sys.exit(0 if not errors and responsive and len(counts) == args.sockets else 1)
 

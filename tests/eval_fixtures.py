@@ -1,14 +1,15 @@
 """Tiny trained models for the evaluation tests (seconds): a flow-matching policy and two critics
 fitted for a few steps on a synthetic dataset in the real on-disk format, at 16x16 depth."""
+
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
 import torch
+from spec_keys import with_spec_keys
 
 from workbench.data.episodes import Episode
-from spec_keys import with_spec_keys
 
 DEPTH = 16
 
@@ -42,8 +43,9 @@ def make_tiny_run(run_dir: Path, aggregations=("uncertainty", "softmax"), steps:
 
     torch.manual_seed(0)
     eps = synthetic_episodes()
-    cfg = FlowPolicyConfig(depth_shape=(DEPTH, DEPTH), cnn_channels=(8, 8), d_model=32, num_heads=2,
-                           denoiser_layers=1, integration_steps=2)
+    cfg = FlowPolicyConfig(
+        depth_shape=(DEPTH, DEPTH), cnn_channels=(8, 8), d_model=32, num_heads=2, denoiser_layers=1, integration_steps=2
+    )
     policy = FlowMatchingPolicy(cfg)
     policy.fit_normalization(eps)
     index = build_sample_index(eps, cfg.context, cfg.horizon)
@@ -57,8 +59,7 @@ def make_tiny_run(run_dir: Path, aggregations=("uncertainty", "softmax"), steps:
         opt.step()
     save_policy_checkpoint(Path(run_dir) / "policy", policy.eval(), step=steps)
     for agg in aggregations:
-        ccfg = CriticConfig(depth_shape=(DEPTH, DEPTH), cnn_channels=(8, 8), d_model=16, hidden_dim=32,
-                            aggregation=agg)
+        ccfg = CriticConfig(depth_shape=(DEPTH, DEPTH), cnn_channels=(8, 8), d_model=16, hidden_dim=32, aggregation=agg)
         critic = Critic(ccfg)
         critic.fit_normalization(eps)
         copt = torch.optim.Adam(critic.parameters(), 1e-3)
@@ -79,8 +80,11 @@ def make_tiny_baselines(run_dir: Path, steps: int = 5) -> Path:
     import shutil
 
     from workbench.models.baselines.bc import bc_skill_dir
-    from workbench.models.baselines.skill_transformer import (SkillTransformerConfig, skill_transformer_dir,
-                                                              train_skill_transformer)
+    from workbench.models.baselines.skill_transformer import (
+        SkillTransformerConfig,
+        skill_transformer_dir,
+        train_skill_transformer,
+    )
     from workbench.scenes.tasks import BEHAVIOR_MODES, TASK_MODES
 
     run_dir = Path(run_dir)
@@ -90,13 +94,33 @@ def make_tiny_baselines(run_dir: Path, steps: int = 5) -> Path:
             shutil.copytree(run_dir / "policy", dst)
     eps = synthetic_episodes()
     for task, modes in TASK_MODES.items():
-        labels = {ep.episode_id: np.array([modes[min(t * len(modes) // ep.length, len(modes) - 1)]
-                                           for t in range(ep.length)]) for ep in eps}
+        labels = {
+            ep.episode_id: np.array([modes[min(t * len(modes) // ep.length, len(modes) - 1)] for t in range(ep.length)])
+            for ep in eps
+        }
         # the method's inputs of the cpu preset (range scan, path keys, log-scaled positions) beside depth
-        cfg = SkillTransformerConfig(context=2, depth_shape=(DEPTH, DEPTH), cnn_channels=(8, 8), d_model=32,
-                                     num_heads=2, layers=1, steps=steps, batch_size=16,
-                                     state_keys=("object_pos", "target_pos", "arm_qpos", "is_grasped", "base_scan",
-                                                 "pick_goal", "pick_waypoint", "place_goal", "place_waypoint"),
-                                     position_log_m=0.1, log_angles=True)
+        cfg = SkillTransformerConfig(
+            context=2,
+            depth_shape=(DEPTH, DEPTH),
+            cnn_channels=(8, 8),
+            d_model=32,
+            num_heads=2,
+            layers=1,
+            steps=steps,
+            batch_size=16,
+            state_keys=(
+                "object_pos",
+                "target_pos",
+                "arm_qpos",
+                "is_grasped",
+                "base_scan",
+                "pick_goal",
+                "pick_waypoint",
+                "place_goal",
+                "place_waypoint",
+            ),
+            position_log_m=0.1,
+            log_angles=True,
+        )
         train_skill_transformer(eps, labels, cfg, skill_transformer_dir(run_dir, task), progress=False)
     return run_dir

@@ -1,5 +1,6 @@
 """Every verb turns bad files and bad flags into one line, `workbench: error: <file or flag>:
 <what was expected>`, exit code 2, and leaves every input file byte-identical."""
+
 from __future__ import annotations
 
 import hashlib
@@ -23,8 +24,9 @@ def _episode(i: int, t: int = 12) -> Episode:
     obs = {k: rng.normal(size=(t + 1, d)).astype(np.float32) for k, d in STATE_DIMS.items()}
     rewards = np.zeros(t, np.float32)
     rewards[-1] = 1.0
-    return Episode(obs=obs, actions=rng.uniform(-1, 1, (t, ACTION_DIM)).astype(np.float32), rewards=rewards,
-                   episode_id=i)
+    return Episode(
+        obs=obs, actions=rng.uniform(-1, 1, (t, ACTION_DIM)).astype(np.float32), rewards=rewards, episode_id=i
+    )
 
 
 def _policy_checkpoint(run: Path) -> Path:
@@ -33,8 +35,9 @@ def _policy_checkpoint(run: Path) -> Path:
     from workbench.models.policy.model import CHECKPOINT_KIND
 
     cfg = FlowPolicyConfig(d_model=32, num_heads=2, denoiser_layers=1, depth_keys=())
-    return save_checkpoint(run / "policy", kind=CHECKPOINT_KIND, step=1, config=cfg.to_dict(),
-                           tensors={"model": {"w": torch.zeros(2)}})
+    return save_checkpoint(
+        run / "policy", kind=CHECKPOINT_KIND, step=1, config=cfg.to_dict(), tensors={"model": {"w": torch.zeros(2)}}
+    )
 
 
 @pytest.fixture(scope="module")
@@ -81,8 +84,11 @@ def build_world(root: Path) -> Path:
 
 
 def _hashes(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
 
 
 E = "{root}"
@@ -97,22 +103,93 @@ CASES = [
     ("eval-k-0", ["eval", "--run-dir", f"{E}/good", "--num-candidates", "0"], "--num-candidates must be >= 1"),
     ("eval-horizon-0", ["eval", "--run-dir", f"{E}/good", "--execute-horizon", "0"], "--execute-horizon must be >= 1"),
     ("eval-layouts-0", ["eval", "--run-dir", f"{E}/good", "--num-layouts", "0"], "--num-layouts must be >= 1"),
-    ("eval-seed-start-neg", ["eval", "--run-dir", f"{E}/good", "--episode-seed-start", "-1"],
-     "--episode-seed-start must be >= 0"),
+    (
+        "eval-seed-start-neg",
+        ["eval", "--run-dir", f"{E}/good", "--episode-seed-start", "-1"],
+        "--episode-seed-start must be >= 0",
+    ),
     ("eval-out-is-dir", ["eval", "--run-dir", f"{E}/good", "--out", f"{E}/out_dir"], "is a folder, expected a file"),
-    ("eval-out-under-file", ["eval", "--run-dir", f"{E}/good", "--out", f"{E}/a_file/r.json"],
-     "is a file, expected a folder"),
-    ("eval-ckpt-truncated", ["eval", "--run-dir", f"{E}/ckpt_truncated", "--task", "pick", "--method", "single",
-                             "--episodes", "1", "--seeds", "1", "--out", f"{E}/out_dir/r1.json"],
-     "unreadable safetensors file"),
-    ("eval-ckpt-no-tensors", ["eval", "--run-dir", f"{E}/ckpt_no_tensors", "--task", "pick", "--method", "single",
-                              "--episodes", "1", "--seeds", "1", "--out", f"{E}/out_dir/r2.json"],
-     "checkpoint config lacks 'tensors'"),
-    ("eval-ckpt-not-json", ["eval", "--run-dir", f"{E}/ckpt_not_json", "--task", "pick", "--method", "single",
-                            "--episodes", "1", "--seeds", "1", "--out", f"{E}/out_dir/r3.json"], "not valid JSON"),
-    ("eval-ckpt-missing-tensor", ["eval", "--run-dir", f"{E}/ckpt_missing_tensor", "--task", "pick", "--method",
-                                  "single", "--episodes", "1", "--seeds", "1", "--out", f"{E}/out_dir/r4.json"],
-     "tensor file of the checkpoint missing"),
+    (
+        "eval-out-under-file",
+        ["eval", "--run-dir", f"{E}/good", "--out", f"{E}/a_file/r.json"],
+        "is a file, expected a folder",
+    ),
+    (
+        "eval-ckpt-truncated",
+        [
+            "eval",
+            "--run-dir",
+            f"{E}/ckpt_truncated",
+            "--task",
+            "pick",
+            "--method",
+            "single",
+            "--episodes",
+            "1",
+            "--seeds",
+            "1",
+            "--out",
+            f"{E}/out_dir/r1.json",
+        ],
+        "unreadable safetensors file",
+    ),
+    (
+        "eval-ckpt-no-tensors",
+        [
+            "eval",
+            "--run-dir",
+            f"{E}/ckpt_no_tensors",
+            "--task",
+            "pick",
+            "--method",
+            "single",
+            "--episodes",
+            "1",
+            "--seeds",
+            "1",
+            "--out",
+            f"{E}/out_dir/r2.json",
+        ],
+        "checkpoint config lacks 'tensors'",
+    ),
+    (
+        "eval-ckpt-not-json",
+        [
+            "eval",
+            "--run-dir",
+            f"{E}/ckpt_not_json",
+            "--task",
+            "pick",
+            "--method",
+            "single",
+            "--episodes",
+            "1",
+            "--seeds",
+            "1",
+            "--out",
+            f"{E}/out_dir/r3.json",
+        ],
+        "not valid JSON",
+    ),
+    (
+        "eval-ckpt-missing-tensor",
+        [
+            "eval",
+            "--run-dir",
+            f"{E}/ckpt_missing_tensor",
+            "--task",
+            "pick",
+            "--method",
+            "single",
+            "--episodes",
+            "1",
+            "--seeds",
+            "1",
+            "--out",
+            f"{E}/out_dir/r4.json",
+        ],
+        "tensor file of the checkpoint missing",
+    ),
     ("collect-run-is-file", ["collect", "--run-dir", f"{E}/a_file"], "is a file, expected a run folder"),
     ("collect-per-mode-0", ["collect", "--run-dir", f"{E}/new1", "--per-mode", "0"], "--per-mode must be >= 1"),
     ("collect-layouts-0", ["collect", "--run-dir", f"{E}/new2", "--num-layouts", "0"], "--num-layouts must be >= 1"),
@@ -123,20 +200,32 @@ CASES = [
     ("train-missing-run", ["train-policy", "--run-dir", f"{E}/nope"], "no such folder"),
     ("train-run-is-file", ["train-policy", "--run-dir", f"{E}/a_file"], "is a file, expected a run folder"),
     ("train-no-demos", ["train-policy", "--run-dir", f"{E}/out_dir"], "run `workbench collect"),
-    ("train-truncated-h5", ["train-policy", "--run-dir", f"{E}/truncated_h5", "--scale", "smoke"],
-     "not a readable HDF5 trajectory file"),
-    ("train-json-no-episodes", ["train-policy", "--run-dir", f"{E}/no_episodes", "--scale", "smoke"],
-     "with an 'episodes' list"),
+    (
+        "train-truncated-h5",
+        ["train-policy", "--run-dir", f"{E}/truncated_h5", "--scale", "smoke"],
+        "not a readable HDF5 trajectory file",
+    ),
+    (
+        "train-json-no-episodes",
+        ["train-policy", "--run-dir", f"{E}/no_episodes", "--scale", "smoke"],
+        "with an 'episodes' list",
+    ),
     ("train-json-broken", ["train-policy", "--run-dir", f"{E}/bad_json", "--scale", "smoke"], "not valid JSON"),
     ("train-threads-0", ["train-policy", "--run-dir", f"{E}/good", "--threads", "0"], "--threads must be >= 1"),
-    ("train-max-episodes-0", ["train-policy", "--run-dir", f"{E}/good", "--max-episodes", "0", "--scale", "smoke",
-                              "--inputs", "state"], "--max-episodes must be >= 1"),
+    (
+        "train-max-episodes-0",
+        ["train-policy", "--run-dir", f"{E}/good", "--max-episodes", "0", "--scale", "smoke", "--inputs", "state"],
+        "--max-episodes must be >= 1",
+    ),
     ("critic-run-is-file", ["train-critic", "--run-dir", f"{E}/a_file"], "is a file, expected a run folder"),
     ("critic-no-policy", ["train-critic", "--run-dir", f"{E}/good", "--scale", "smoke"], "policy"),
     ("stats-missing-run", ["data", "stats", "--run-dir", f"{E}/nope"], "no such folder"),
     ("stats-json-no-episodes", ["data", "stats", "--run-dir", f"{E}/no_episodes"], "with an 'episodes' list"),
-    ("stats-json-out-dir", ["data", "stats", "--run-dir", f"{E}/good", "--json-out", f"{E}/out_dir"],
-     "is a folder, expected a file"),
+    (
+        "stats-json-out-dir",
+        ["data", "stats", "--run-dir", f"{E}/good", "--json-out", f"{E}/out_dir"],
+        "is a folder, expected a file",
+    ),
     ("serve-port-0", ["serve", "--run-dir", f"{E}/good", "--port", "0"], "--port must be in 1..65535"),
     ("serve-public-host", ["serve", "--run-dir", f"{E}/good", "--host", "0.0.0.0"], "--allow-remote"),
     ("serve-k-0", ["serve", "--run-dir", f"{E}/good", "--num-candidates", "0"], "--num-candidates must be >= 1"),

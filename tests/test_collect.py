@@ -1,12 +1,12 @@
 """Collection round trip: write, read with the learner's loader (no labels), replay with
 ManiSkill's tool, resume after a killed collection, truncated files give a one-line error."""
+
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import h5py
 import numpy as np
@@ -23,8 +23,10 @@ CFG = dict(modes=("nav_to_place",), per_mode=2, num_layouts=2, shard_size=1, wor
 def killed_then_resumed(tmp_path_factory):
     """Start a 2-shard collection, kill it once the first shard is written, resume it."""
     run = tmp_path_factory.mktemp("run")
-    code = ("import sys; from pathlib import Path; from workbench.data.collect import CollectConfig, collect; "
-            f"collect(CollectConfig(run_dir=Path({str(run)!r}), **{CFG!r}), progress=False)")
+    code = (
+        "import sys; from pathlib import Path; from workbench.data.collect import CollectConfig, collect; "
+        f"collect(CollectConfig(run_dir=Path({str(run)!r}), **{CFG!r}), progress=False)"
+    )
     proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
     shard = run / "demos" / "shards" / "nav_to_place_00000.h5"
     deadline = time.time() + 150
@@ -66,8 +68,10 @@ def test_round_trip_loader_has_no_labels(killed_then_resumed):
 
 def test_replay_with_maniskill_tool(killed_then_resumed):
     _, path, _, _ = killed_then_resumed
-    code = ("import workbench.scenes.experts; from mani_skill.trajectory import replay_trajectory as r; "
-            f"r.main(r.parse_args(['--traj-path', {str(path)!r}, '--count', '1', '-o', 'state_dict']))")
+    code = (
+        "import workbench.scenes.experts; from mani_skill.trajectory import replay_trajectory as r; "
+        f"r.main(r.parse_args(['--traj-path', {str(path)!r}, '--count', '1', '-o', 'state_dict']))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert "1/1=100.00% demos saved" in out.stdout, out.stdout + out.stderr[-2000:]
 

@@ -1,5 +1,6 @@
 """kill -9 of `workbench eval --workers 2` at a seeded random point after the first durable write:
 no worker outlives the parent, the resumed run loses nothing and equals an uninterrupted one."""
+
 from __future__ import annotations
 
 import json
@@ -13,28 +14,45 @@ from pathlib import Path
 
 from workbench.system.procs import child_pids, pid_running
 
-EVAL = ["eval", "--task", "place", "--method", "oracle-expert", "--seeds", "1", "--episodes", "6", "--num-layouts", "2",
-        "--no-progress"]
+EVAL = [
+    "eval",
+    "--task",
+    "place",
+    "--method",
+    "oracle-expert",
+    "--seeds",
+    "1",
+    "--episodes",
+    "6",
+    "--num-layouts",
+    "2",
+    "--no-progress",
+]
 
 
 def _records(run: Path) -> dict[str, dict]:
     eps = sorted((run / "eval").glob("*/episodes/*.json"))
-    return {str(p.relative_to(run)): {k: v for k, v in json.loads(p.read_text()).items() if k != "wall_s"}
-            for p in eps}
+    return {str(p.relative_to(run)): {k: v for k, v in json.loads(p.read_text()).items() if k != "wall_s"} for p in eps}
 
 
 def test_eval_workers_killed_mid_run_resume_to_the_uninterrupted_result(tmp_path):
     cli = [sys.executable, "-m", "workbench.cli"]
     whole = tmp_path / "whole"
     whole.mkdir()
-    subprocess.run(cli + EVAL + ["--run-dir", str(whole), "--out", str(tmp_path / "whole.json")], check=True,
-                   capture_output=True, timeout=600)
+    subprocess.run(
+        cli + EVAL + ["--run-dir", str(whole), "--out", str(tmp_path / "whole.json")],
+        check=True,
+        capture_output=True,
+        timeout=600,
+    )
     killed = tmp_path / "killed"
     killed.mkdir()
     kill_after = random.Random(16).randint(1, 4)  # records on disk when the kill comes
-    proc = subprocess.Popen(cli + EVAL + ["--workers", "2", "--run-dir", str(killed), "--out",
-                                          str(tmp_path / "killed.json")], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        cli + EVAL + ["--workers", "2", "--run-dir", str(killed), "--out", str(tmp_path / "killed.json")],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.time() + 600
     workers: set[int] = set()
     while time.time() < deadline and proc.poll() is None:
@@ -51,8 +69,12 @@ def test_eval_workers_killed_mid_run_resume_to_the_uninterrupted_result(tmp_path
     time.sleep(5)
     assert [w for w in workers if pid_running(w)] == [], "pool workers outlived their parent"
     assert not (tmp_path / "killed.json").exists()
-    subprocess.run(cli + EVAL + ["--workers", "2", "--run-dir", str(killed), "--out", str(tmp_path / "killed.json")],
-                   check=True, capture_output=True, timeout=600)
+    subprocess.run(
+        cli + EVAL + ["--workers", "2", "--run-dir", str(killed), "--out", str(tmp_path / "killed.json")],
+        check=True,
+        capture_output=True,
+        timeout=600,
+    )
     after = _records(killed)
     assert all(after[k] == v for k, v in done_before.items())  # nothing finished before the kill was lost
     assert after == _records(whole)  # and the resumed run equals the uninterrupted one
@@ -60,13 +82,16 @@ def test_eval_workers_killed_mid_run_resume_to_the_uninterrupted_result(tmp_path
 
 def test_skills_experiment_killed_mid_table_resumes_to_the_uninterrupted_table(tmp_path):
     """The experiment machinery (stages + cells + table writer) at smoke scale, oracle column only."""
-    code = ("import sys; from pathlib import Path; from workbench.experiments.skills import run_skills; "
-            "run_skills(Path(sys.argv[1]), 'smoke', progress=False, methods=('oracle-expert',))")
+    code = (
+        "import sys; from pathlib import Path; from workbench.experiments.skills import run_skills; "
+        "run_skills(Path(sys.argv[1]), 'smoke', progress=False, methods=('oracle-expert',))"
+    )
     whole, killed = tmp_path / "whole", tmp_path / "killed"
     subprocess.run([sys.executable, "-c", code, str(whole)], check=True, capture_output=True, timeout=900)
     kill_after = random.Random(18).randint(1, 8)  # of the 12 cells' records
-    proc = subprocess.Popen([sys.executable, "-c", code, str(killed)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, str(killed)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     deadline = time.time() + 900
     while time.time() < deadline and proc.poll() is None and len(_records(killed)) < kill_after:
         time.sleep(0.1)
@@ -105,8 +130,11 @@ def test_rollouts_killed_mid_run_resume_without_losing_or_duplicating_a_decision
     killed = make_tiny_run(tmp_path / "killed", ("uncertainty",))
     subprocess.run(cli + ROLLOUTS + ["--run-dir", str(whole)], check=True, capture_output=True, timeout=600)
     kill_after = random.Random(40).randint(1, 2)
-    proc = subprocess.Popen(cli + ROLLOUTS + ["--workers", "2", "--run-dir", str(killed)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        cli + ROLLOUTS + ["--workers", "2", "--run-dir", str(killed)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline, workers = time.time() + 600, set()
     while time.time() < deadline and proc.poll() is None:
         workers |= child_pids(proc.pid)
@@ -119,8 +147,12 @@ def test_rollouts_killed_mid_run_resume_without_losing_or_duplicating_a_decision
     proc.wait()
     time.sleep(3)
     assert [w for w in workers if pid_running(w)] == [], "pool workers outlived their parent"
-    subprocess.run(cli + ROLLOUTS + ["--workers", "2", "--run-dir", str(killed), "--resume"], check=True,
-                   capture_output=True, timeout=600)
+    subprocess.run(
+        cli + ROLLOUTS + ["--workers", "2", "--run-dir", str(killed), "--resume"],
+        check=True,
+        capture_output=True,
+        timeout=600,
+    )
     after = _rollout_episodes(killed)
     assert all(after[k] == v for k, v in done_before.items())  # nothing recorded before the kill was lost
     assert after == _rollout_episodes(whole)  # and none duplicated or changed: the uninterrupted rollouts

@@ -1,5 +1,6 @@
 """The critic: shapes, MC dropout, target normalisation, checkpoints, resume after a kill,
 and the `train-critic` command end to end on a tiny synthetic run."""
+
 from __future__ import annotations
 
 import hashlib
@@ -9,14 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
+from spec_keys import with_spec_keys
 from test_planning import DatasetChunkSampler, stitching_episodes, tiny_config
+
 from workbench.data.samples import build_sample_index
 from workbench.models import train_critic as tc
 from workbench.models.critic import Critic
 from workbench.models.planning import gather_chunks, gather_contexts, to_device
 from workbench.models.train_critic import finished_iterations, read_returns, returns_path, train_critic
-from spec_keys import with_spec_keys
 
 torch.set_num_threads(1)
 DEPTH = (16, 16)
@@ -24,8 +25,12 @@ DEPTH = (16, 16)
 
 def _obs(b: int, depth: bool = True, seed: int = 0) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(seed)
-    obs = {"object_pos": torch.randn(b, 2, 3, generator=g), "target_pos": torch.randn(b, 2, 3, generator=g),
-           "arm_qpos": torch.randn(b, 2, 7, generator=g), "is_grasped": torch.ones(b, 2, 1)}
+    obs = {
+        "object_pos": torch.randn(b, 2, 3, generator=g),
+        "target_pos": torch.randn(b, 2, 3, generator=g),
+        "arm_qpos": torch.randn(b, 2, 7, generator=g),
+        "is_grasped": torch.ones(b, 2, 1),
+    }
     with_spec_keys(obs)
     if depth:
         for k in ("head_depth", "hand_depth"):
@@ -90,8 +95,7 @@ def test_training_fits_the_plain_returns(tmp_path):
     cfg = tiny_config(aggregation="none", iterations=0, epochs_per_iteration=60)
     critic = train_critic(eps, None, cfg, tmp_path, progress=False)
     index = build_sample_index(eps, cfg.context, cfg.horizon, gamma=cfg.gamma)
-    obs = to_device(gather_contexts(eps, index.episode, index.t, cfg.context,
-                                    cfg.state_keys), "cpu")
+    obs = to_device(gather_contexts(eps, index.episode, index.t, cfg.context, cfg.state_keys), "cpu")
     acts = torch.as_tensor(gather_chunks(eps, index.episode, index.t, cfg.horizon))[:, None]
     with torch.no_grad():
         q = critic(obs, acts)[:, 0].numpy()
@@ -126,8 +130,9 @@ def _digest(path: Path) -> str:
 
 def test_resume_after_kills_keeps_finished_iterations_and_matches_an_uninterrupted_run(tmp_path, monkeypatch):
     eps = stitching_episodes()
-    cfg = tiny_config(aggregation="uncertainty", iterations=2, epochs_per_iteration=10, value_batch_size=16,
-                      resample_candidates=True)  # fresh candidates each iteration: the cache of each is dropped
+    cfg = tiny_config(
+        aggregation="uncertainty", iterations=2, epochs_per_iteration=10, value_batch_size=16, resample_candidates=True
+    )  # fresh candidates each iteration: the cache of each is dropped
     ref_dir, run_dir = tmp_path / "ref", tmp_path / "run"
     ref = train_critic(eps, DatasetChunkSampler(eps, 2, 4), cfg, ref_dir, progress=False)
 
@@ -176,11 +181,29 @@ def test_resume_after_kills_keeps_finished_iterations_and_matches_an_uninterrupt
 
     # a resumed run must keep what the targets mean
     with pytest.raises(ValueError, match="'gamma' was 0.99"):
-        train_critic(eps, DatasetChunkSampler(eps, 2, 4), tiny_config(gamma=0.9, iterations=3), run_dir, resume=True,
-                     progress=False)
+        train_critic(
+            eps,
+            DatasetChunkSampler(eps, 2, 4),
+            tiny_config(gamma=0.9, iterations=3),
+            run_dir,
+            resume=True,
+            progress=False,
+        )
     # more iterations continue from the last one
-    train_critic(eps, DatasetChunkSampler(eps, 2, 4), tiny_config(aggregation="uncertainty", iterations=3,
-                 epochs_per_iteration=10, value_batch_size=16, resample_candidates=True), run_dir, resume=True, progress=False)
+    train_critic(
+        eps,
+        DatasetChunkSampler(eps, 2, 4),
+        tiny_config(
+            aggregation="uncertainty",
+            iterations=3,
+            epochs_per_iteration=10,
+            value_batch_size=16,
+            resample_candidates=True,
+        ),
+        run_dir,
+        resume=True,
+        progress=False,
+    )
     assert finished_iterations(run_dir) == [0, 1, 2, 3]
     assert _digest(returns_path(run_dir, 1)) == it1
 
@@ -197,18 +220,30 @@ def _write_synthetic_run(run_dir: Path) -> list:
         ramp = np.linspace(0.5, 2.5, DEPTH[1], dtype=np.float32)
         ep.obs["head_depth"] = (ramp[None, None, :] + 0.2 * p[:, None, None]).repeat(DEPTH[0], 1)
         ep.obs["hand_depth"] = (1.0 + 0.1 * p[:, None, None] + 0 * ramp[None, None, :]).repeat(DEPTH[0], 1)
-    write_episodes(run_dir / "demos" / "trajectory.depth.pd_joint_delta_pos.physx_cpu.h5", eps,
-                   labels=["nav_a", "nav_b", "place"] * 3)
+    write_episodes(
+        run_dir / "demos" / "trajectory.depth.pd_joint_delta_pos.physx_cpu.h5",
+        eps,
+        labels=["nav_a", "nav_b", "place"] * 3,
+    )
     return eps
 
 
 def _save_untrained_policy(run_dir: Path, eps) -> None:
-    from workbench.models.normalization import fit_normalization
     from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig, save_policy_checkpoint
 
     torch.manual_seed(0)
-    policy = FlowMatchingPolicy(FlowPolicyConfig(context=2, horizon=4, depth_shape=DEPTH, cnn_channels=(8, 16),
-                                                 d_model=32, num_heads=2, denoiser_layers=1, integration_steps=2))
+    policy = FlowMatchingPolicy(
+        FlowPolicyConfig(
+            context=2,
+            horizon=4,
+            depth_shape=DEPTH,
+            cnn_channels=(8, 16),
+            d_model=32,
+            num_heads=2,
+            denoiser_layers=1,
+            integration_steps=2,
+        )
+    )
     policy.fit_normalization(eps)
     save_policy_checkpoint(run_dir / "policy", policy)
 
@@ -217,8 +252,13 @@ def _cli_checks(run_dir: Path) -> None:
     from workbench.commands.train_critic import TrainCriticArgs, run
     from workbench.models.critic_run import CriticOverrides
 
-    args = TrainCriticArgs(run_dir=run_dir, aggregation="uncertainty", scale="smoke", progress=False,
-                           overrides=CriticOverrides(iterations=1, epochs_per_iteration=1, num_candidates=4))
+    args = TrainCriticArgs(
+        run_dir=run_dir,
+        aggregation="uncertainty",
+        scale="smoke",
+        progress=False,
+        overrides=CriticOverrides(iterations=1, epochs_per_iteration=1, num_candidates=4),
+    )
     run(args)
     out = run_dir / "critic-uncertainty"
     assert finished_iterations(out) == [0, 1]
@@ -267,8 +307,15 @@ def test_a_second_critic_adopts_the_first_ones_candidates_and_they_equal_its_own
     shutil.copytree(tmp_path / "a", tmp_path / "b")  # the same run, without the first critic
 
     def critic(run_dir, aggregation, **kw):
-        run(TrainCriticArgs(run_dir=run_dir, aggregation=aggregation, scale="smoke", progress=False,
-                            overrides=CriticOverrides(iterations=1, epochs_per_iteration=1, **kw)))
+        run(
+            TrainCriticArgs(
+                run_dir=run_dir,
+                aggregation=aggregation,
+                scale="smoke",
+                progress=False,
+                overrides=CriticOverrides(iterations=1, epochs_per_iteration=1, **kw),
+            )
+        )
         return run_dir / f"critic-{aggregation}" / "candidates" / "iter_1.npy"
 
     first = critic(tmp_path / "a", "uncertainty", num_candidates=4)
@@ -288,13 +335,31 @@ def test_cli_parses_with_tyro():
 
     from workbench.commands.train_critic import TrainCriticArgs
 
-    args = tyro.cli(TrainCriticArgs, args=["--run-dir", "runs/x", "--aggregation", "softmax", "--scale", "cpu",
-                                           "--iterations", "4", "--device", "cpu", "--resume", "--seed", "3"])
+    args = tyro.cli(
+        TrainCriticArgs,
+        args=[
+            "--run-dir",
+            "runs/x",
+            "--aggregation",
+            "softmax",
+            "--scale",
+            "cpu",
+            "--iterations",
+            "4",
+            "--device",
+            "cpu",
+            "--resume",
+            "--seed",
+            "3",
+        ],
+    )
     assert args.aggregation == "softmax" and args.overrides.iterations == 4 and args.resume and args.overrides.seed == 3
 
 
-@pytest.mark.skipif(importlib.util.find_spec("workbench.commands.train_policy") is None,
-                    reason="workbench.commands.train_policy (the policy's train command) does not exist yet")
+@pytest.mark.skipif(
+    importlib.util.find_spec("workbench.commands.train_policy") is None,
+    reason="workbench.commands.train_policy (the policy's train command) does not exist yet",
+)
 def test_cli_end_to_end_after_train_policy(tmp_path):
     """`train-policy` then `train-critic` on the same run folder, as a user runs them."""
     from workbench.commands.train_policy import TrainPolicyArgs
@@ -302,6 +367,7 @@ def test_cli_end_to_end_after_train_policy(tmp_path):
     from workbench.models.policy_run import PolicyOverrides
 
     _write_synthetic_run(tmp_path)
-    train_policy_run(TrainPolicyArgs(run_dir=tmp_path, scale="smoke", progress=False,
-                                     overrides=PolicyOverrides(steps=20, horizon=4)))
+    train_policy_run(
+        TrainPolicyArgs(run_dir=tmp_path, scale="smoke", progress=False, overrides=PolicyOverrides(steps=20, horizon=4))
+    )
     _cli_checks(tmp_path)

@@ -1,5 +1,6 @@
 """`workbench critic-report` on a tiny run: every labelled mode gets its first-chunk target (the
 critic's own return file), its MC-dropout std and the held-out spread of Q over K samples (seconds)."""
+
 from __future__ import annotations
 
 import json
@@ -8,8 +9,8 @@ import sys
 
 import numpy as np
 import pytest
-
 from eval_fixtures import make_tiny_run, synthetic_episodes
+
 from workbench.data.demos import write_episodes
 from workbench.models.critic import Critic
 from workbench.models.train_critic import read_returns, return_iterations
@@ -28,15 +29,40 @@ def run(tmp_path_factory):
     from workbench.models.policy import FlowMatchingPolicy
     from workbench.models.train_critic import train_critic
 
-    cfg = CriticConfig(depth_shape=(16, 16), cnn_channels=(8, 8), d_model=16, hidden_dim=32, num_candidates=4,
-                       mc_passes=4, iterations=1, epochs_per_iteration=1, batch_size=32, value_batch_size=32, stride=4)
+    cfg = CriticConfig(
+        depth_shape=(16, 16),
+        cnn_channels=(8, 8),
+        d_model=16,
+        hidden_dim=32,
+        num_candidates=4,
+        mc_passes=4,
+        iterations=1,
+        epochs_per_iteration=1,
+        batch_size=32,
+        value_batch_size=32,
+        stride=4,
+    )
     train_critic(eps, FlowMatchingPolicy.from_checkpoint(run), cfg, run / "critic-uncertainty", progress=False)
     return run
 
 
 def test_the_report_gives_every_mode_its_targets_noise_and_spread(run):
-    out = subprocess.run([sys.executable, "-m", "workbench.cli", "critic-report", "--run-dir", str(run), "--heldout",
-                          str(run / "heldout"), "--no-progress"], capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "workbench.cli",
+            "critic-report",
+            "--run-dir",
+            str(run),
+            "--heldout",
+            str(run / "heldout"),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     report = json.loads((run / "critic-report" / "critic-uncertainty" / "critic_report.json").read_text())
     modes = {m["mode"]: m for m in report["modes"]}
@@ -54,7 +80,20 @@ def test_the_report_gives_every_mode_its_targets_noise_and_spread(run):
 
 
 def test_a_missing_critic_folder_is_a_one_line_error(run, tmp_path):
-    out = subprocess.run([sys.executable, "-m", "workbench.cli", "critic-report", "--run-dir", str(run), "--critic",
-                          str(tmp_path / "nope")], capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "workbench.cli",
+            "critic-report",
+            "--run-dir",
+            str(run),
+            "--critic",
+            str(tmp_path / "nope"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     errors = [line for line in out.stderr.splitlines() if not line.startswith("threads:")]
     assert out.returncode == 2 and len(errors) == 1 and errors[0].startswith("workbench: error: --critic")

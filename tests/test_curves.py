@@ -1,4 +1,5 @@
 """Live training curves: TensorBoard scalars read with tensorboard's reader, charted in the page."""
+
 from __future__ import annotations
 
 import numpy as np

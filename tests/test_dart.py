@@ -1,4 +1,5 @@
 """DART-perturbed collection: executed actions and the expert's labels are recorded apart."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -39,20 +40,38 @@ def test_perturbed_collection_trains_on_labels_and_replays_what_ran(tmp_path):
     from workbench.data.collect import CollectConfig, collect
     from workbench.data.demos import load_episodes, write_episodes
 
-    path = collect(CollectConfig(run_dir=tmp_path, modes=("place",), per_mode=1, num_layouts=1, shard_size=1,
-                                 workers=1, depth=False, perturb=0.3), progress=False)
+    path = collect(
+        CollectConfig(
+            run_dir=tmp_path,
+            modes=("place",),
+            per_mode=1,
+            num_layouts=1,
+            shard_size=1,
+            workers=1,
+            depth=False,
+            perturb=0.3,
+        ),
+        progress=False,
+    )
     ep = load_episodes(path)[0]
     assert ep.executed_actions is not None and not np.array_equal(ep.executed_actions, ep.actions)
     assert np.array_equal(ep.executed_actions[:, 9], ep.actions[:, 9])  # the gripper command is never perturbed
     # the executed actions reproduce the recorded run (what ManiSkill's replay does with `actions`)
-    import gymnasium as gym
     import json
+
+    import gymnasium as gym
 
     from workbench.scenes.experts import ANY_EPISODE_ENV_ID  # noqa: F401 - registers the env
 
     meta = json.loads(path.with_suffix(".json").read_text())
-    env = gym.make(meta["env_info"]["env_id"], **{k: v for k, v in meta["env_info"]["env_kwargs"].items()
-                                                  if k in ("obs_mode", "grasp_mode", "robot_uids", "depth_resolution")})
+    env = gym.make(
+        meta["env_info"]["env_id"],
+        **{
+            k: v
+            for k, v in meta["env_info"]["env_kwargs"].items()
+            if k in ("obs_mode", "grasp_mode", "robot_uids", "depth_resolution")
+        },
+    )
     rk = meta["episodes"][0]["reset_kwargs"]
     env.reset(seed=rk["seed"], options=rk["options"])
     info = {}

@@ -1,17 +1,17 @@
 """`workbench data stats`: counts, lengths, expert success and the stitching diagnostic."""
+
 from __future__ import annotations
 
 import json
 
 import numpy as np
 import pytest
+from eval_fixtures import synthetic_episodes
 
 from workbench.cli import main
 from workbench.data.demos import write_episodes
 from workbench.data.stats import dataset_stats, mode_pairs
 from workbench.obs_spec import PAPER_STATE_KEYS
-
-from eval_fixtures import synthetic_episodes
 
 TRAJ = "trajectory.depth.pd_joint_delta_pos.physx_cpu.h5"
 

@@ -1,5 +1,6 @@
 """The workbench envs: make/reset/step, observation contract, action bounds, seeding, success,
 drawer, chained targets, layout splits and bad input."""
+
 from __future__ import annotations
 
 import subprocess
@@ -10,10 +11,10 @@ import pytest
 import torch
 
 import workbench.scenes  # noqa: F401  (registers the envs)
+from workbench.obs_spec import STATE_DIMS, STATE_SPEC
 from workbench.scenes.layout import TRAIN_LAYOUTS, UNSEEN_LAYOUTS, generate_layout
 from workbench.scenes.make import make_env
 from workbench.scenes.tasks import SUBTASK_ENV_IDS, TASK_ENV_IDS
-from workbench.obs_spec import STATE_DIMS, STATE_SPEC
 
 ZERO = np.zeros(10, np.float32)
 RELEASE = np.r_[np.zeros(9), 1.0].astype(np.float32)
@@ -313,10 +314,14 @@ def test_every_layout_has_reachable_stand_poses():
         assert 0 not in ids and len(ids) == 1, f"layout {seed}: stand poses not in one free component"
 
 
-@pytest.mark.parametrize("kwargs, name", [
-    (dict(layout_seed=-1), "layout_seed"), (dict(depth_resolution=0), "depth_resolution"),
-    (dict(num_targets=0), "num_targets"),
-])
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        (dict(layout_seed=-1), "layout_seed"),
+        (dict(depth_resolution=0), "depth_resolution"),
+        (dict(num_targets=0), "num_targets"),
+    ],
+)
 def test_bad_arguments_name_the_argument(kwargs, name):
     with pytest.raises(ValueError, match=name):
         make_env("place", obs_mode="state_dict", **kwargs)
@@ -328,8 +333,12 @@ def test_unknown_task_is_a_one_line_error():
 
 
 def test_scene_cli_rejects_bad_input_with_one_line_error():
-    proc = subprocess.run([sys.executable, "-m", "workbench.cli", "scene", "--layout-seed", "-3"],
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-m", "workbench.cli", "scene", "--layout-seed", "-3"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode != 0
-    lines = [l for l in proc.stderr.strip().splitlines() if l.strip()]
+    lines = [line for line in proc.stderr.strip().splitlines() if line.strip()]
     assert lines[-1].startswith("workbench: error:") and "--layout-seed" in lines[-1]

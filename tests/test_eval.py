@@ -1,4 +1,5 @@
 """`workbench eval`: every method end-to-end on 2 episodes, the results schema, resume, aggregation."""
+
 from __future__ import annotations
 
 import json
@@ -8,10 +9,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
 from eval_fixtures import DEPTH, make_tiny_baselines, make_tiny_run, synthetic_episodes
-from workbench.runners.evaluation import evaluate_method
-from workbench.runners.evaluation import EvalSpec, aggregate, episode_path, load_results, validate_results
+
+from workbench.runners.evaluation import (
+    EvalSpec,
+    aggregate,
+    episode_path,
+    evaluate_method,
+    load_results,
+    validate_results,
+)
 
 torch.set_num_threads(1)
 TASK = "nav-place"
@@ -33,8 +40,16 @@ def depth_env():
 
 
 def spec(method, **kw):
-    return EvalSpec(task=TASK, method=method, seeds=kw.pop("seeds", [0, 1]), episodes=2,
-                    max_steps=kw.pop("max_steps", 12), num_layouts=1, scale="smoke", **kw)
+    return EvalSpec(
+        task=TASK,
+        method=method,
+        seeds=kw.pop("seeds", [0, 1]),
+        episodes=2,
+        max_steps=kw.pop("max_steps", 12),
+        num_layouts=1,
+        scale="smoke",
+        **kw,
+    )
 
 
 @pytest.mark.parametrize("method", ["ours", "single", "random", "softmax", "oracle-bc", "skill-transformer"])
@@ -53,8 +68,9 @@ def test_learned_methods_end_to_end(run_dir, depth_env, method, tmp_path):
 
 
 def test_oracle_expert_succeeds_on_easy_episodes(run_dir, tmp_path):
-    res = evaluate_method(spec("oracle-expert", seeds=[0], max_steps=1500), run_dir, out=tmp_path / "r.json",
-                          progress=False)
+    res = evaluate_method(
+        spec("oracle-expert", seeds=[0], max_steps=1500), run_dir, out=tmp_path / "r.json", progress=False
+    )
     assert res["success_rate_mean"] == 100.0, res["failure_reasons"]
     assert all(r["steps"] < 1500 for r in res["episodes"])
 
@@ -81,8 +97,16 @@ def test_aggregation_and_schema():
     done = {0: [3, 1, 0, 2], 1: [3, 3, 0, 1], 2: [1, 0, 0, 0]}
     for seed, ds in done.items():
         for j, d in enumerate(ds):
-            recs.append({"seed": seed, "episode_index": j, "steps": 10, "success": d == 3, "targets_done": d,
-                         "failure_reason": None if d == 3 else "step limit 9: object never grasped"})
+            recs.append(
+                {
+                    "seed": seed,
+                    "episode_index": j,
+                    "steps": 10,
+                    "success": d == 3,
+                    "targets_done": d,
+                    "failure_reason": None if d == 3 else "step limit 9: object never grasped",
+                }
+            )
     agg = aggregate(s, recs)
     rates = [25.0, 50.0, 0.0]
     assert [p["success_rate"] for p in agg["per_seed"]] == rates
@@ -91,30 +115,69 @@ def test_aggregation_and_schema():
     assert agg["targets_rate_mean"] == pytest.approx([np.mean([75, 75, 25]), np.mean([50, 50, 0]), 25.0])
     assert agg["failure_reasons"] == {"object never grasped": 9}
     with pytest.raises(ValueError, match="success_rate_std"):
-        validate_results({"schema": "workbench.eval/1", "task": "x", "method": "ours", "scale": "cpu", "seeds": [0],
-                          "episodes_per_seed": 1, "success_rate_mean": 1.0, "per_seed": [], "episodes": []})
+        validate_results(
+            {
+                "schema": "workbench.eval/1",
+                "task": "x",
+                "method": "ours",
+                "scale": "cpu",
+                "seeds": [0],
+                "episodes_per_seed": 1,
+                "success_rate_mean": 1.0,
+                "per_seed": [],
+                "episodes": [],
+            }
+        )
     with pytest.raises(ValueError, match=r"EvalSpec\.num_targets must be in 1\.\.5"):  # the library names its field
         EvalSpec(task="nav-place", method="ours", num_targets=6)
     from workbench.commands.flags import field_to_flag
 
-    assert field_to_flag("EvalSpec.num_targets must be in 1..5, got 6", "EvalSpec") == "--num-targets must be in 1..5, got 6"
+    assert (
+        field_to_flag("EvalSpec.num_targets must be in 1..5, got 6", "EvalSpec")
+        == "--num-targets must be in 1..5, got 6"
+    )
 
 
 def test_cli_exit_zero(run_dir, tmp_path):
     from workbench.cli import main
 
     out = tmp_path / "cli.json"
-    rc = main(["eval", "--run-dir", str(run_dir), "--task", TASK, "--method", "oracle-expert", "--seeds", "1",
-               "--episodes", "1", "--max-steps", "5", "--out", str(out), "--no-progress"])
+    rc = main(
+        [
+            "eval",
+            "--run-dir",
+            str(run_dir),
+            "--task",
+            TASK,
+            "--method",
+            "oracle-expert",
+            "--seeds",
+            "1",
+            "--episodes",
+            "1",
+            "--max-steps",
+            "5",
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
     assert rc == 0 and load_results(out)["success_rate_mean"] == 0.0
     assert main(["eval", "--run-dir", str(tmp_path / "nope"), "--task", TASK, "--out", str(out)]) == 2
 
 
 def test_parallel_workers_give_the_serial_records(run_dir, depth_env, tmp_path):
-    serial = evaluate_method(spec("random", label="serial"), run_dir, out=tmp_path / "s.json", progress=False,
-                             num_candidates=4, env=depth_env)
-    par = evaluate_method(spec("random", label="parallel"), run_dir, out=tmp_path / "p.json", progress=False,
-                          num_candidates=4, workers=2)
+    serial = evaluate_method(
+        spec("random", label="serial"),
+        run_dir,
+        out=tmp_path / "s.json",
+        progress=False,
+        num_candidates=4,
+        env=depth_env,
+    )
+    par = evaluate_method(
+        spec("random", label="parallel"), run_dir, out=tmp_path / "p.json", progress=False, num_candidates=4, workers=2
+    )
     strip = lambda rs: [{k: v for k, v in r.items() if k != "wall_s"} for r in rs]  # noqa: E731
     assert strip(par["episodes"]) == strip(serial["episodes"])
     # the workers ran the episodes: the invocation's wall time covers them (it was 0 when only the parent was timed)
@@ -123,8 +186,13 @@ def test_parallel_workers_give_the_serial_records(run_dir, depth_env, tmp_path):
 
 
 def test_video_writes_one_mp4_per_episode(run_dir, tmp_path):
-    res = evaluate_method(spec("single", seeds=[0], max_steps=6, label="video"), run_dir, out=tmp_path / "v.json",
-                          progress=False, video=True)
+    res = evaluate_method(
+        spec("single", seeds=[0], max_steps=6, label="video"),
+        run_dir,
+        out=tmp_path / "v.json",
+        progress=False,
+        video=True,
+    )
     videos = [Path(r["video"]) for r in res["episodes"]]
     assert len(videos) == 2 and all(v.suffix == ".mp4" and v.stat().st_size > 1000 for v in videos)
 
@@ -149,11 +217,24 @@ def test_the_page_session_makes_the_decisions_eval_makes(run_dir, depth_env):
         return a
 
     actor.act = recording_act
-    run_episode(depth_env, actor, task=TASK, method="ours", seed=agent_seed, episode_index=0, layout_seed=layout,
-                episode_seed=episode_seed, max_steps=decisions * horizon)
+    run_episode(
+        depth_env,
+        actor,
+        task=TASK,
+        method="ours",
+        seed=agent_seed,
+        episode_index=0,
+        layout_seed=layout,
+        episode_seed=episode_seed,
+        max_steps=decisions * horizon,
+    )
 
-    session = SceneSession(run_dir, num_candidates=4, selector="uncertainty",
-                           settings=EpisodeSettings(TASK, layout, episode_seed, agent_seed=agent_seed))
+    session = SceneSession(
+        run_dir,
+        num_candidates=4,
+        selector="uncertainty",
+        settings=EpisodeSettings(TASK, layout, episode_seed, agent_seed=agent_seed),
+    )
     shown = []
     session.add_listener(type("Rec", (), {"on_decision": lambda self, s, view: shown.append(view.raw)})())
     session.start()
@@ -177,8 +258,14 @@ def test_an_episode_opened_from_its_record_replays_to_the_recorded_end(run_dir, 
     end; steps, success and the end state (base pose, object position) are the recorded ones."""
     from workbench.panels.session import SceneSession
 
-    res = evaluate_method(spec(method, seeds=[1], max_steps=20), run_dir, out=tmp_path / "r.json", progress=False,
-                          num_candidates=4, env=depth_env)
+    res = evaluate_method(
+        spec(method, seeds=[1], max_steps=20),
+        run_dir,
+        out=tmp_path / "r.json",
+        progress=False,
+        num_candidates=4,
+        env=depth_env,
+    )
     record = res["episodes"][0]
     assert record["end_state"]["base_pose"] and record["end_state"]["object"]
     session = SceneSession(run_dir, num_candidates=16, selector="random").start()
@@ -203,8 +290,16 @@ def test_skill_transformer_resumes_after_a_kill_to_the_same_weights(tmp_path, mo
 
     eps = synthetic_episodes(2, length=10)
     labels = {ep.episode_id: np.array(["nav_to_place"] * 5 + ["place"] * 5) for ep in eps}
-    cfg = st.SkillTransformerConfig(context=2, depth_keys=(), d_model=16, num_heads=2, layers=1, steps=4,
-                                    batch_size=8, state_keys=("object_pos", "base_scan", "place_waypoint"))
+    cfg = st.SkillTransformerConfig(
+        context=2,
+        depth_keys=(),
+        d_model=16,
+        num_heads=2,
+        layers=1,
+        steps=4,
+        batch_size=8,
+        state_keys=("object_pos", "base_scan", "place_waypoint"),
+    )
     monkeypatch.setattr(st, "CHECKPOINT_EVERY", 2)
     st.train_skill_transformer(eps, labels, cfg, tmp_path / "ref", progress=False)
     original = st.save_checkpoint

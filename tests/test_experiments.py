@@ -1,4 +1,5 @@
 """Table writers (paper layout, mean ± std, CSV) and the pipeline's stage skipping."""
+
 from __future__ import annotations
 
 import csv
@@ -7,32 +8,55 @@ import json
 
 import pytest
 
+from workbench.experiments.tables import table_markdown, task_cell, write_table
 from workbench.presets import EXPERIMENT_PRESETS
-from workbench.vocabulary import TASKS
 from workbench.reporting.rates import mcnemar_exact, paired_comparison
-from workbench.experiments.tables import table_csv, table_markdown, task_cell, write_table
+from workbench.vocabulary import TASKS
 
 
 def results(successes, seeds=(0,), task="nav-place", targets=None, **kw):
     """A results.json of one cell: episode j of seed s succeeds where successes[s][j]."""
-    eps = [{"seed": s, "episode_index": j, "success": bool(ok), "targets_done": (targets or {}).get(j, int(ok)),
-            "failure_reason": None if ok else "step limit 900: base 0.31 m from the goal", "steps": 10}
-           for s, row in zip(seeds, successes) for j, ok in enumerate(row)]
+    eps = [
+        {
+            "seed": s,
+            "episode_index": j,
+            "success": bool(ok),
+            "targets_done": (targets or {}).get(j, int(ok)),
+            "failure_reason": None if ok else "step limit 900: base 0.31 m from the goal",
+            "steps": 10,
+        }
+        for s, row in zip(seeds, successes)
+        for j, ok in enumerate(row)
+    ]
     rates = [100.0 * sum(r) / len(r) for r in successes]
     import numpy as np
 
     n_t = 5 if targets else 1
-    tr = [[100.0 * np.mean([e["targets_done"] >= k + 1 for e in eps if e["seed"] == s]) for k in range(n_t)]
-          for s in seeds]
-    return {"task": task, "num_targets": n_t, "episode_seed_start": 100_000_000, "unseen_layouts": False,
-            "num_layouts": 12, "max_steps": 900, "seeds": list(seeds), "episodes_per_seed": len(successes[0]),
-            "success_rate_mean": float(np.mean(rates)), "success_rate_std": float(np.std(rates, ddof=1)) if len(rates) > 1 else 0.0,
-            "targets_rate_mean": list(np.mean(tr, 0)), "targets_rate_std": [0.0] * n_t, "episodes": eps, **kw}
+    tr = [
+        [100.0 * np.mean([e["targets_done"] >= k + 1 for e in eps if e["seed"] == s]) for k in range(n_t)]
+        for s in seeds
+    ]
+    return {
+        "task": task,
+        "num_targets": n_t,
+        "episode_seed_start": 100_000_000,
+        "unseen_layouts": False,
+        "num_layouts": 12,
+        "max_steps": 900,
+        "seeds": list(seeds),
+        "episodes_per_seed": len(successes[0]),
+        "success_rate_mean": float(np.mean(rates)),
+        "success_rate_std": float(np.std(rates, ddof=1)) if len(rates) > 1 else 0.0,
+        "targets_rate_mean": list(np.mean(tr, 0)),
+        "targets_rate_std": [0.0] * n_t,
+        "episodes": eps,
+        **kw,
+    }
 
 
 def test_mcnemar_exact_matches_the_binomial_tail():
     assert mcnemar_exact(0, 0) == 1.0
-    assert abs(mcnemar_exact(10, 2) - 2 * (1 + 12 + 66) / 2 ** 12) < 1e-12
+    assert abs(mcnemar_exact(10, 2) - 2 * (1 + 12 + 66) / 2**12) < 1e-12
     assert mcnemar_exact(2, 10) == mcnemar_exact(10, 2)
     assert mcnemar_exact(5, 5) == 1.0  # capped at 1
 
@@ -59,13 +83,21 @@ def test_cells_print_the_wilson_interval_and_seed_spread():
 
 def test_table1_has_a_block_per_split_and_the_paper_beside_it():
     cell = task_cell(results([[1] * 10]))
-    cells = {("seen", "oracle-expert", "nav-place"): cell, ("seen", "skill-transformer", "nav-pick-nav-place"): cell,
-             ("unseen", "ours", "nav-open-pick-nav-place"): cell}
+    cells = {
+        ("seen", "oracle-expert", "nav-place"): cell,
+        ("seen", "skill-transformer", "nav-pick-nav-place"): cell,
+        ("unseen", "ours", "nav-open-pick-nav-place"): cell,
+    }
     lines = table_markdown("table1", cells, "cpu").splitlines()
     assert lines[0].startswith("### training layouts") and any(x.startswith("### unseen layouts") for x in lines)
-    assert "| Oracle Planner + Expert Skills | Oracle plan + scripted expert skills | 100 [72, 100] (10/10) | -- | -- |" in lines
+    assert (
+        "| Oracle Planner + Expert Skills | Oracle plan + scripted expert skills | 100 [72, 100] (10/10) | -- | -- |"
+        in lines
+    )
     # one ST row per task, filled on its own task only (the paper's diagonal)
-    assert "| ST<sub>Nav-Pick-Nav-Place</sub> | Skill-labeled full-task demos | -- | 100 [72, 100] (10/10) | -- |" in lines
+    assert (
+        "| ST<sub>Nav-Pick-Nav-Place</sub> | Skill-labeled full-task demos | -- | 100 [72, 100] (10/10) | -- |" in lines
+    )
     assert "| Ours | Unlabeled sub-task demos | -- | -- | 100 [72, 100] (10/10) |" in lines
     assert "| Ours | 89.3 ± 2.0 | 75.3 ± 2.5 | 68.5 ± 2.4 |" in lines  # the paper's row
 
@@ -97,11 +129,11 @@ def test_scales_are_documented_as_the_presets_in_force():
 
 
 def test_pipeline_skips_finished_stages(tmp_path):
-    from workbench.stages import critic_done, demos_done, policy_done
+    from eval_fixtures import synthetic_episodes
+
     from workbench.data.demos import write_episodes
     from workbench.models.checkpoint import save_checkpoint
-
-    from eval_fixtures import synthetic_episodes
+    from workbench.stages import critic_done, demos_done, policy_done
 
     assert not demos_done(tmp_path) and not policy_done(tmp_path) and not critic_done(tmp_path, "uncertainty")
     write_episodes(tmp_path / "demos" / "trajectory.depth.pd_joint_delta_pos.physx_cpu.h5", synthetic_episodes(1))
@@ -109,18 +141,20 @@ def test_pipeline_skips_finished_stages(tmp_path):
     import torch
 
     t = {"model": {"w": torch.zeros(1)}}
-    save_checkpoint(tmp_path / "policy", kind="flow_policy", step=5, config={}, tensors=t,
-                    extra={"train_config": {"steps": 10}})
+    save_checkpoint(
+        tmp_path / "policy", kind="flow_policy", step=5, config={}, tensors=t, extra={"train_config": {"steps": 10}}
+    )
     assert not policy_done(tmp_path)  # interrupted at step 5 of 10: resume, not skip
-    save_checkpoint(tmp_path / "policy", kind="flow_policy", step=10, config={}, tensors=t,
-                    extra={"train_config": {"steps": 10}})
+    save_checkpoint(
+        tmp_path / "policy", kind="flow_policy", step=10, config={}, tensors=t, extra={"train_config": {"steps": 10}}
+    )
     assert policy_done(tmp_path)
 
 
 def test_experiment_video_flag_reaches_every_evaluation(tmp_path, monkeypatch):
     """`workbench experiment ... --video` asks each evaluation for its per-episode mp4s."""
-    from workbench.runners import evaluation
     from workbench.experiments.work import TableWork
+    from workbench.runners import evaluation
 
     seen = []
     monkeypatch.setattr(evaluation, "evaluate_method", lambda spec, run_dir, **kw: seen.append((spec, kw)) or {})
@@ -129,7 +163,10 @@ def test_experiment_video_flag_reaches_every_evaluation(tmp_path, monkeypatch):
     (spec_v, kw_v), (spec_c, kw_c) = seen
     assert kw_v["video"] is True and kw_c["video"] is False
     assert spec_v.max_steps == EXPERIMENT_PRESETS["smoke"].max_steps["nav-place"]
-    assert spec_c.max_steps == EXPERIMENT_PRESETS["cpu"].chained_max_steps and kw_c["workers"] == EXPERIMENT_PRESETS["cpu"].eval_workers
+    assert (
+        spec_c.max_steps == EXPERIMENT_PRESETS["cpu"].chained_max_steps
+        and kw_c["workers"] == EXPERIMENT_PRESETS["cpu"].eval_workers
+    )
 
 
 def test_returns_figure_draws_every_kind_even_when_one_kind_has_many_demos():
@@ -141,12 +178,15 @@ def test_returns_figure_draws_every_kind_even_when_one_kind_has_many_demos():
 
 
 def test_experiment_all_runs_every_table_and_the_figure_in_one_folder(tmp_path, monkeypatch):
-    from workbench.experiments import run as experiments
     from workbench.commands.experiment import ALL_TABLES, ExperimentArgs, run
+    from workbench.experiments import run as experiments
 
     seen = []
-    monkeypatch.setattr(experiments, "run_experiment", lambda name, run_dir, *a, **kw: seen.append((name, run_dir)) or
-                        tmp_path / f"{name}.md")
+    monkeypatch.setattr(
+        experiments,
+        "run_experiment",
+        lambda name, run_dir, *a, **kw: seen.append((name, run_dir)) or tmp_path / f"{name}.md",
+    )
     run(ExperimentArgs(name="all", run_dir=tmp_path, progress=False))
     assert [n for n, _ in seen] == list(ALL_TABLES) and {d for _, d in seen} == {tmp_path}
     assert set(ALL_TABLES) == set(experiments.TABLES) - {"skills"}

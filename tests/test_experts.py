@@ -1,10 +1,11 @@
 """Scripted experts: IK accuracy, navigation success on seeded start states, oracle plans."""
+
 import dataclasses
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
-import gymnasium as gym
 import workbench.scenes.experts as E
 from workbench.scenes.experts.ik import ArmIK, top_down_rotation
 from workbench.scenes.experts.plans import TASK_PLANS
@@ -192,13 +193,16 @@ def test_open_drawer_expert_squares_up_while_the_arm_unfolds(env):
         assert not ex.failed and len(arm_moves) < 300, ex.phase_log
     assert len(turns) > 3, "the start should need a turn"
     for err, omega in turns:  # the label is the turn's P-control at every step that needs one
-        assert np.sign(omega) == np.sign(err) and abs(omega * OMEGA_SCALE) > 0.9 * min(3 * abs(err), 1.2 * ex.speed) - 1e-3
+        assert (
+            np.sign(omega) == np.sign(err) and abs(omega * OMEGA_SCALE) > 0.9 * min(3 * abs(err), 1.2 * ex.speed) - 1e-3
+        )
     assert max(arm_moves[:5]) > 0.1, "the arm unfolds while the base still turns"
     assert abs(wrap_angle(axis_yaw - u.base_pose()[2])) < 0.01
 
 
-@pytest.mark.parametrize("mode,phase,next_phase", [("open_drawer", "pregrasp", "reach handle"),
-                                                   ("place", "above target", "lower")])
+@pytest.mark.parametrize(
+    "mode,phase,next_phase", [("open_drawer", "pregrasp", "reach handle"), ("place", "above target", "lower")]
+)
 def test_base_comes_back_to_its_mark_under_the_moving_arm(env, mode, phase, next_phase):
     """Through the arm phase the base holds its mark (the cabinet axis; facing the place target
     at the reach distance): bursts push it off while the arm moves, every label brings it back
@@ -215,8 +219,7 @@ def test_base_comes_back_to_its_mark_under_the_moving_arm(env, mode, phase, next
         if mode == "open_drawer":
             return wrap_angle(u.layout.cabinet.yaw + np.pi - b[2]), 0.0
         t = u.target_world()
-        return (wrap_angle(np.arctan2(t[1] - b[1], t[0] - b[0]) - b[2]),
-                float(np.linalg.norm(t[:2] - b[:2])) - REACH)
+        return (wrap_angle(np.arctan2(t[1] - b[1], t[0] - b[0]) - b[2]), float(np.linalg.norm(t[:2] - b[:2])) - REACH)
 
     noise = E.NoiseConfig(perturb_std=0.3, perturb_rate=0.1, hold_turn_scale=0.5)
     ex = E.make_expert(mode, noise, seed=3)
@@ -235,7 +238,9 @@ def test_base_comes_back_to_its_mark_under_the_moving_arm(env, mode, phase, next
     assert pushed > 0, "the turn rate is perturbed while the arm moves"
     assert len(held) > 3, "the bursts should turn the base off its mark"
     for err, omega, rem, v in held:
-        assert np.sign(omega) == np.sign(err) and abs(omega * OMEGA_SCALE) > 0.9 * min(3 * abs(err), 1.2 * ex.speed) - 1e-3
+        assert (
+            np.sign(omega) == np.sign(err) and abs(omega * OMEGA_SCALE) > 0.9 * min(3 * abs(err), 1.2 * ex.speed) - 1e-3
+        )
         if mode == "place" and abs(rem) > 0.004:
             assert np.sign(v) == np.sign(rem) and abs(v * V_SCALE) > 0.9 * min(2 * abs(rem), 0.3 * ex.speed) - 1e-3
     err, rem = errors()

@@ -1,9 +1,9 @@
 """The low-poly Fetch: a deterministic cache, identical physics, depth within 1 cm of the stock robot."""
+
 from __future__ import annotations
 
 import time
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -1,5 +1,6 @@
 """The flow-matching core: one time convention (t=0 noise, t=1 data), interpolation, target,
 integrators; normalisation and generic checkpoints the policy builds on."""
+
 from __future__ import annotations
 
 import json
@@ -7,12 +8,12 @@ import json
 import numpy as np
 import pytest
 import torch
+from spec_keys import with_spec_keys
 
 from workbench.data.episodes import ACTION_DIM, Episode
 from workbench.models import flow_matching as fm
 from workbench.models.checkpoint import latest_checkpoint, load_checkpoint, resolve_checkpoint, save_checkpoint
 from workbench.models.normalization import STATE_DIM, Normalizer, affine_stats, concat_state, fit_normalization
-from spec_keys import with_spec_keys
 
 torch.set_num_threads(1)  # tiny models; one thread also keeps a shared 2-core machine from thrashing
 
@@ -85,14 +86,19 @@ def test_gaussian_flow_with_the_exact_marginal_velocity():
 
 def _episode(seed: int, length: int = 6, depth=(4, 5)) -> Episode:
     rng = np.random.default_rng(seed)
-    obs = {"object_pos": rng.normal(size=(length + 1, 3)), "target_pos": rng.normal(size=(length + 1, 3)) + 5,
-           "arm_qpos": rng.normal(size=(length + 1, 7)), "is_grasped": np.zeros((length + 1, 1)),
-           "head_depth": rng.uniform(0, 20, size=(length + 1, *depth)),
-           "hand_depth": rng.uniform(0, 2, size=(length + 1, *depth))}
+    obs = {
+        "object_pos": rng.normal(size=(length + 1, 3)),
+        "target_pos": rng.normal(size=(length + 1, 3)) + 5,
+        "arm_qpos": rng.normal(size=(length + 1, 7)),
+        "is_grasped": np.zeros((length + 1, 1)),
+        "head_depth": rng.uniform(0, 20, size=(length + 1, *depth)),
+        "hand_depth": rng.uniform(0, 2, size=(length + 1, *depth)),
+    }
     with_spec_keys(obs)
     obs = {k: v.astype(np.float32) for k, v in obs.items()}
-    return Episode(obs, rng.uniform(-0.5, 0.8, size=(length, ACTION_DIM)).astype(np.float32),
-                   np.zeros(length, np.float32), seed)
+    return Episode(
+        obs, rng.uniform(-0.5, 0.8, size=(length, ACTION_DIM)).astype(np.float32), np.zeros(length, np.float32), seed
+    )
 
 
 def test_normalisation_fit_and_round_trip():
@@ -129,11 +135,22 @@ def test_checkpoint_atomic_layout_and_optimizer_round_trip(tmp_path):
     model(torch.randn(4, 3)).sum().backward()
     opt.step()
     for step in (1, 2, 3):
-        path = save_checkpoint(tmp_path, kind="demo", step=step, config={"width": 2},
-                               tensors={"model": model.state_dict()}, optimizer=opt, extra={"note": step}, keep_last=2)
+        path = save_checkpoint(
+            tmp_path,
+            kind="demo",
+            step=step,
+            config={"width": 2},
+            tensors={"model": model.state_dict()},
+            optimizer=opt,
+            extra={"note": step},
+            keep_last=2,
+        )
     assert path.name == "step-00000003" and latest_checkpoint(tmp_path) == path
-    assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(".")) == \
-        ["LATEST", "step-00000002", "step-00000003"]
+    assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(".")) == [
+        "LATEST",
+        "step-00000002",
+        "step-00000003",
+    ]
     assert not list(tmp_path.glob(".tmp-*"))
     ck = load_checkpoint(tmp_path, kind="demo")
     assert ck.step == 3 and ck.config == {"width": 2} and ck.extra == {"note": 3}

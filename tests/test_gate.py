@@ -1,4 +1,5 @@
 """Remote access: a non-loopback page needs an opt-in and a token; loopback stays token-free."""
+
 from __future__ import annotations
 
 import socket
@@ -48,8 +49,13 @@ def test_the_page_and_its_websocket_need_the_token(gated):
     ws = f"ws://127.0.0.1:{gate.port}/"
     with pytest.raises(InvalidStatus):
         connect(ws, subprotocols=["viser-v1.1.1"], open_timeout=10).close()
-    with connect(ws, subprotocols=["viser-v1.1.1"], additional_headers={"Cookie": f"{COOKIE}={token}"},
-                 open_timeout=10, max_size=None) as conn:
+    with connect(
+        ws,
+        subprotocols=["viser-v1.1.1"],
+        additional_headers={"Cookie": f"{COOKIE}={token}"},
+        open_timeout=10,
+        max_size=None,
+    ) as conn:
         assert conn.subprotocol == "viser-v1.1.1"
         assert conn.recv(timeout=10)  # viser's scene state arrives through the gate
 
@@ -60,8 +66,9 @@ def test_loopback_addresses():
 
 
 def _serve(*flags, timeout=60):
-    return subprocess.run([sys.executable, "-m", "workbench.cli", "serve", *flags], capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "workbench.cli", "serve", *flags], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_serve_refuses_a_public_host_without_opt_in_and_a_busy_port(tmp_path):

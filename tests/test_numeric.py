@@ -2,6 +2,7 @@
 ``--workers`` is, a fingerprint in every cell and checkpoint, and a restore that tells another
 numeric path (``MKL_CBWR=COMPATIBLE`` standing in for another machine) from other weights
 (tiny models, 16-step cells: about a minute)."""
+
 from __future__ import annotations
 
 import json
@@ -12,12 +13,12 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from eval_fixtures import make_tiny_run
-from workbench.system import numeric
-from workbench.runners.evaluation import EvalSpec, episode_path, evaluate_method, read_record
-from workbench.reporting.rates import replay_consistent
+
 from workbench.experiments.archive import archive_run, restore_run
+from workbench.reporting.rates import replay_consistent
+from workbench.runners.evaluation import EvalSpec, episode_path, evaluate_method, read_record
+from workbench.system import numeric
 
 SPEC = EvalSpec(task="nav-place", method="ours", seeds=[0], episodes=2, max_steps=16, num_layouts=1, scale="smoke")
 TESTS = Path(__file__).parent
@@ -30,10 +31,13 @@ def _records(res: dict) -> list[dict]:
 
 def _eval_elsewhere(run: Path, env: dict) -> dict:
     """Evaluate SPEC in ``run`` in a fresh process with ``env`` (another numeric path)."""
-    code = ("import sys; sys.path.insert(0, sys.argv[2]); from pathlib import Path; from test_numeric import SPEC; "
-            "from workbench.runners.evaluation import evaluate_method; evaluate_method(SPEC, Path(sys.argv[1]), progress=False)")
-    subprocess.run([sys.executable, "-c", code, str(run), str(TESTS)], check=True, env={**os.environ, **env},
-                   timeout=300)
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[2]); from pathlib import Path; from test_numeric import SPEC; "
+        "from workbench.runners.evaluation import evaluate_method; evaluate_method(SPEC, Path(sys.argv[1]), progress=False)"
+    )
+    subprocess.run(
+        [sys.executable, "-c", code, str(run), str(TESTS)], check=True, env={**os.environ, **env}, timeout=300
+    )
     return json.loads((run / "eval" / SPEC.name / "results.json").read_text())
 
 
@@ -61,8 +65,16 @@ def test_checkpoints_keep_the_fingerprint_of_the_process_that_trained_them(tiny)
 
 def test_two_mkl_code_paths_give_other_bits_and_another_fingerprint():
     code = "from workbench.system import numeric; print(numeric.reference_digest())"
-    digests = {subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
-                              env={**os.environ, "MKL_CBWR": cbwr}).stdout.strip() for cbwr in ("AVX2", "COMPATIBLE")}
+    digests = {
+        subprocess.run(
+            [sys.executable, "-c", code],
+            check=True,
+            capture_output=True,
+            text=True,
+            env={**os.environ, "MKL_CBWR": cbwr},
+        ).stdout.strip()
+        for cbwr in ("AVX2", "COMPATIBLE")
+    }
     assert len(digests) == 2
 
 
@@ -100,10 +112,26 @@ def test_the_statistical_check_accepts_a_fresh_draw_and_refuses_a_contradicting_
 
 
 def test_a_bad_numeric_mode_is_a_one_line_error(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "workbench.cli", "eval", "--help"], capture_output=True, text=True,
-                         env={**os.environ, "WORKBENCH_NUMERIC": "fast"})
+    out = subprocess.run(
+        [sys.executable, "-m", "workbench.cli", "eval", "--help"],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "WORKBENCH_NUMERIC": "fast"},
+    )
     assert out.returncode == 0  # --help runs nothing
-    out = subprocess.run([sys.executable, "-m", "workbench.cli", "restore", "--archive", str(tmp_path / "a"),
-                          "--run-dir", str(tmp_path / "r")],
-                         capture_output=True, text=True, env={**os.environ, "WORKBENCH_NUMERIC": "fast"})
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "workbench.cli",
+            "restore",
+            "--archive",
+            str(tmp_path / "a"),
+            "--run-dir",
+            str(tmp_path / "r"),
+        ],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "WORKBENCH_NUMERIC": "fast"},
+    )
     assert out.returncode == 2 and "WORKBENCH_NUMERIC" in out.stderr and len(out.stderr.strip().splitlines()) == 1

@@ -1,6 +1,7 @@
 """Fast tests of the UI's pieces that need no browser and no simulator: name sanitising, the
 run-folder rule, job persistence across a "server restart", result tables, figure builders,
 ghost colouring and the base-path integration."""
+
 from __future__ import annotations
 
 import json
@@ -12,22 +13,25 @@ import numpy as np
 import pytest
 
 from workbench.panels.export import sanitize_name
-from workbench.system.jobs import JobManager, JobRecord, build_argv
-from workbench.reporting.markdown import results_markdown
 from workbench.panels.server import check_run_dir
+from workbench.reporting.markdown import results_markdown
+from workbench.system.jobs import JobManager, JobRecord, build_argv
 
 
 # ------------------------------------------------------------------------------------ sanitising
-@pytest.mark.parametrize("raw, expected", [
-    ("fig_candidates", "fig_candidates"),
-    ("../../etc/passwd", "etc_passwd"),
-    ("my figure (final).pdf", "my_figure_final_.pdf"),
-    (".hidden", "hidden"),
-    ("a/b\\c:d*e?f", "a_b_c_d_e_f"),
-    ("", "export"),
-    ("....", "export"),
-    ("$(rm -rf ~)", "rm_-rf"),
-])
+@pytest.mark.parametrize(
+    "raw, expected",
+    [
+        ("fig_candidates", "fig_candidates"),
+        ("../../etc/passwd", "etc_passwd"),
+        ("my figure (final).pdf", "my_figure_final_.pdf"),
+        (".hidden", "hidden"),
+        ("a/b\\c:d*e?f", "a_b_c_d_e_f"),
+        ("", "export"),
+        ("....", "export"),
+        ("$(rm -rf ~)", "rm_-rf"),
+    ],
+)
 def test_sanitize_name(raw, expected):
     out = sanitize_name(raw)
     assert out == expected
@@ -97,11 +101,13 @@ def _wait_status(manager, job_id, statuses, timeout=120):  # generous: a loaded 
 def test_job_survives_restart_and_reports_progress_and_results(tmp_path):
     run = tmp_path / "run"
     run.mkdir()
-    code = ("import sys, time, json, pathlib\n"
-            "for i in range(0, 101, 25):\n"
-            "    sys.stderr.write(f'\\rtrain: {i:3d}%|##| {i}/100'); sys.stderr.flush(); time.sleep(0.15)\n"
-            "print('\\nfinished')\n"
-            f"pathlib.Path({str(run)!r}, 'eval_results.json').write_text(json.dumps([{{'task': 'nav-place', 'success': 0.5}}]))\n")
+    code = (
+        "import sys, time, json, pathlib\n"
+        "for i in range(0, 101, 25):\n"
+        "    sys.stderr.write(f'\\rtrain: {i:3d}%|##| {i}/100'); sys.stderr.flush(); time.sleep(0.15)\n"
+        "print('\\nfinished')\n"
+        f"pathlib.Path({str(run)!r}, 'eval_results.json').write_text(json.dumps([{{'task': 'nav-place', 'success': 0.5}}]))\n"
+    )
     rec = _python_job(JobManager(run), code)
     assert (run / "jobs" / f"{rec.id}.json").exists()
     # a "restarted server": a fresh manager that never saw the process
@@ -122,7 +128,9 @@ def test_job_progress_from_tqdm_and_cancel(tmp_path):
     run = tmp_path / "run"
     run.mkdir()
     manager = JobManager(run)
-    rec = _python_job(manager, "import sys, time\nsys.stderr.write('\\r 42%|####| 42/100'); sys.stderr.flush()\ntime.sleep(60)")
+    rec = _python_job(
+        manager, "import sys, time\nsys.stderr.write('\\r 42%|####| 42/100'); sys.stderr.flush()\ntime.sleep(60)"
+    )
     deadline = time.time() + 20
     while manager.progress(manager.load(rec.id)) is None and time.time() < deadline:
         time.sleep(0.1)
@@ -140,8 +148,15 @@ def test_failed_job_and_lost_job(tmp_path):
     rec = _wait_status(manager, rec.id, {"failed"})
     assert rec.returncode == 3
     # a record whose process vanished without an exit status (machine rebooted) reads as lost
-    lost = JobRecord(id="old-eval", verb="eval", argv=["eval"], run_dir=str(run), started=time.time(), pid=2 ** 22 + 7,
-                     status="running")
+    lost = JobRecord(
+        id="old-eval",
+        verb="eval",
+        argv=["eval"],
+        run_dir=str(run),
+        started=time.time(),
+        pid=2**22 + 7,
+        status="running",
+    )
     manager.save(lost)
     assert manager.refresh(manager.load("old-eval")).status == "lost"
 
@@ -154,7 +169,16 @@ def test_job_ids_cannot_escape(tmp_path):
 def test_build_argv_uses_only_existing_flags(tmp_path):
     fields = {"run_dir", "scale", "aggregation", "num_targets"}
     assert build_argv("eval", tmp_path, "cpu", "softmax", 3, fields=fields) == [
-        "eval", "--run-dir", str(tmp_path), "--scale", "cpu", "--aggregation", "softmax", "--num-targets", "3"]
+        "eval",
+        "--run-dir",
+        str(tmp_path),
+        "--scale",
+        "cpu",
+        "--aggregation",
+        "softmax",
+        "--num-targets",
+        "3",
+    ]
     assert build_argv("train-policy", tmp_path, fields={"run_dir"}) == ["train-policy", "--run-dir", str(tmp_path)]
     with pytest.raises(ValueError):
         build_argv("rm", tmp_path, fields=fields)
@@ -163,10 +187,30 @@ def test_build_argv_uses_only_existing_flags(tmp_path):
 
 
 def test_build_argv_eval_task_method_and_out_inside_run(tmp_path):
-    argv = build_argv("eval", tmp_path, "smoke", num_targets=2, task="nav-place", method="random",
-                      fields={"run_dir", "scale", "task", "method", "num_targets", "out"})
-    assert argv == ["eval", "--run-dir", str(tmp_path), "--scale", "smoke", "--task", "nav-place", "--method", "random",
-                    "--num-targets", "2", "--out", str(tmp_path / "eval" / "results_nav-place_random_t2.json")]
+    argv = build_argv(
+        "eval",
+        tmp_path,
+        "smoke",
+        num_targets=2,
+        task="nav-place",
+        method="random",
+        fields={"run_dir", "scale", "task", "method", "num_targets", "out"},
+    )
+    assert argv == [
+        "eval",
+        "--run-dir",
+        str(tmp_path),
+        "--scale",
+        "smoke",
+        "--task",
+        "nav-place",
+        "--method",
+        "random",
+        "--num-targets",
+        "2",
+        "--out",
+        str(tmp_path / "eval" / "results_nav-place_random_t2.json"),
+    ]
     with pytest.raises(ValueError):
         build_argv("eval", tmp_path, task="nav-fly", fields={"task"})
 
@@ -176,23 +220,59 @@ def _eval_results(tmp_path, num_targets=2):
     aggregation code), from hand-made episode records."""
     from workbench.runners.evaluation import SCHEMA, EvalSpec, aggregate, atomic_write_json, validate_results
 
-    spec = EvalSpec(task="nav-pick-nav-place", method="ours", seeds=[0, 1], episodes=3, num_targets=num_targets,
-                    scale="smoke", max_steps=400)
+    spec = EvalSpec(
+        task="nav-pick-nav-place",
+        method="ours",
+        seeds=[0, 1],
+        episodes=3,
+        num_targets=num_targets,
+        scale="smoke",
+        max_steps=400,
+    )
     records = []
     for s in spec.seeds:
         for j in range(spec.episodes):
             done = (j + s) % (num_targets + 1)
-            records.append({"task": spec.task, "method": spec.method, "seed": s, "episode_index": j,
-                            "layout_seed": spec.episode(j)[0], "episode_seed": spec.episode(j)[1],
-                            "num_targets": num_targets, "max_steps": 400, "steps": 100 + 10 * j,
-                            "success": done == num_targets, "targets_done": done,
-                            "failure_reason": None if done == num_targets else "step limit 400: in skill pick",
-                            "wall_s": 1.0, "rendered_steps": 0, "actor": {}, "video": None})
-    results = {"schema": SCHEMA, "task": spec.task, "method": spec.method, "label": spec.method, "scale": spec.scale,
-               "run_dir": str(tmp_path), "eval_dir": str(tmp_path / "eval" / spec.name), "num_targets": num_targets,
-               "unseen_layouts": False, "max_steps": 400, "episode_seed_start": spec.episode_seed_start,
-               "num_layouts": spec.num_layouts, "seeds": spec.seeds, "episodes_per_seed": spec.episodes,
-               **aggregate(spec, records), "wall_s": 12.3, "actor": {}, "episodes": records}
+            records.append(
+                {
+                    "task": spec.task,
+                    "method": spec.method,
+                    "seed": s,
+                    "episode_index": j,
+                    "layout_seed": spec.episode(j)[0],
+                    "episode_seed": spec.episode(j)[1],
+                    "num_targets": num_targets,
+                    "max_steps": 400,
+                    "steps": 100 + 10 * j,
+                    "success": done == num_targets,
+                    "targets_done": done,
+                    "failure_reason": None if done == num_targets else "step limit 400: in skill pick",
+                    "wall_s": 1.0,
+                    "rendered_steps": 0,
+                    "actor": {},
+                    "video": None,
+                }
+            )
+    results = {
+        "schema": SCHEMA,
+        "task": spec.task,
+        "method": spec.method,
+        "label": spec.method,
+        "scale": spec.scale,
+        "run_dir": str(tmp_path),
+        "eval_dir": str(tmp_path / "eval" / spec.name),
+        "num_targets": num_targets,
+        "unseen_layouts": False,
+        "max_steps": 400,
+        "episode_seed_start": spec.episode_seed_start,
+        "num_layouts": spec.num_layouts,
+        "seeds": spec.seeds,
+        "episodes_per_seed": spec.episodes,
+        **aggregate(spec, records),
+        "wall_s": 12.3,
+        "actor": {},
+        "episodes": records,
+    }
     validate_results(results)
     path = tmp_path / "eval" / spec.name / "results.json"
     atomic_write_json(path, results)
@@ -240,10 +320,24 @@ def _view(k=6, h=8, scores=True):
     base = integrate_base(np.array([1.0, 2.0, 0.3]), cands)
     base_xyz = np.concatenate([base[..., :2], np.zeros((k, h + 1, 1))], -1)
     ee = base_xyz + np.array([0.3, 0.0, 0.9])
-    return DecisionView(number=1, t=0, candidates=cands, scores=rng.normal(size=k).astype(np.float32) if scores else None,
-                        chosen=2, selector="uncertainty", context={}, base_pose=np.array([1.0, 2.0, 0.3]),
-                        arm_qpos=np.zeros(7), base_paths=base_xyz, ee_paths=ee, object_world=np.array([1.5, 2.2, 0.7]),
-                        target_world=np.array([0.5, 1.0, 0.7]), layout=None, settings=EpisodeSettings(), decide_ms=1.0)
+    return DecisionView(
+        number=1,
+        t=0,
+        candidates=cands,
+        scores=rng.normal(size=k).astype(np.float32) if scores else None,
+        chosen=2,
+        selector="uncertainty",
+        context={},
+        base_pose=np.array([1.0, 2.0, 0.3]),
+        arm_qpos=np.zeros(7),
+        base_paths=base_xyz,
+        ee_paths=ee,
+        object_world=np.array([1.5, 2.2, 0.7]),
+        target_world=np.array([0.5, 1.0, 0.7]),
+        layout=None,
+        settings=EpisodeSettings(),
+        decide_ms=1.0,
+    )
 
 
 @pytest.mark.parametrize("scores", [True, False])
@@ -259,8 +353,8 @@ def test_candidates_figure_writes_three_formats(tmp_path, scores):
 
 
 def test_returns_figure_line_and_heatmap(tmp_path):
-    from workbench.reporting.figures import figure_to_rgb, returns_figure
     from workbench.models.train_critic import EpisodeReturns
+    from workbench.reporting.figures import figure_to_rgb, returns_figure
 
     t = np.arange(0, 30)
     its = {i: EpisodeReturns(t, (0.99 ** (29 - t)) * (0.2 * i + (i == 0)), np.full(30, np.nan)) for i in range(3)}
@@ -281,18 +375,33 @@ def test_returns_panel_data_reads_return_files(tmp_path):
 
     run = tmp_path / "run"
     (run / "demos").mkdir(parents=True)
-    meta = {"episodes": [{"episode_id": 0, "elapsed_steps": 30, "behavior": "pick"},
-                         {"episode_id": 1, "elapsed_steps": 80, "behavior": "nav_to_place"}]}
+    meta = {
+        "episodes": [
+            {"episode_id": 0, "elapsed_steps": 30, "behavior": "pick"},
+            {"episode_id": 1, "elapsed_steps": 80, "behavior": "nav_to_place"},
+        ]
+    }
     (run / "demos" / "trajectory.depth.pd_joint_delta_pos.physx_cpu.h5").write_bytes(b"")
     (run / "demos" / "trajectory.depth.pd_joint_delta_pos.physx_cpu.json").write_text(json.dumps(meta))
     rd = run / "critic-uncertainty" / "returns"
     rd.mkdir(parents=True)
     for it in (0, 1):
-        np.savez(rd / f"iter_{it}.npz", episode_ids=np.array([0, 1]), iteration=np.int64(it),
-                 aggregation=np.str_("uncertainty"), gamma=np.float64(0.99), horizon=np.int64(8), context=np.int64(2),
-                 stride=np.int64(1), return_0=np.full(30, it, np.float16), t_0=np.arange(30, dtype=np.int32),
-                 next_value_0=np.zeros(30, np.float16), return_1=np.zeros(80, np.float16),
-                 t_1=np.arange(80, dtype=np.int32), next_value_1=np.zeros(80, np.float16))
+        np.savez(
+            rd / f"iter_{it}.npz",
+            episode_ids=np.array([0, 1]),
+            iteration=np.int64(it),
+            aggregation=np.str_("uncertainty"),
+            gamma=np.float64(0.99),
+            horizon=np.int64(8),
+            context=np.int64(2),
+            stride=np.int64(1),
+            return_0=np.full(30, it, np.float16),
+            t_0=np.arange(30, dtype=np.int32),
+            next_value_0=np.zeros(30, np.float16),
+            return_1=np.zeros(80, np.float16),
+            t_1=np.arange(80, dtype=np.int32),
+            next_value_1=np.zeros(80, np.float16),
+        )
     data = load_returns_data(run)
     assert data.aggregations == ["uncertainty"] and data.iterations["uncertainty"] == [0, 1]
     assert [d.episode_id for d in data.filtered("pick")] == [0]
@@ -350,15 +459,36 @@ def test_episode_list_reads_results_files_failed_first(tmp_path):
 
     cell = tmp_path / "eval" / "pick_single_t1_seen_max20_s100000000"
     cell.mkdir(parents=True)
-    recs = [dict(task="pick", method="single", seed=0, episode_index=i, layout_seed=i, episode_seed=100_000_000 + i,
-                 num_targets=1, max_steps=20, steps=20 if i else 7, success=i == 0, targets_done=0,
-                 failure_reason=None if i == 0 else "step limit 20: object never grasped (hand 0.09 m from it)",
-                 actor={"num_candidates": 1, "selector": "single", "execute_horizon": 8}) for i in range(3)]
+    recs = [
+        dict(
+            task="pick",
+            method="single",
+            seed=0,
+            episode_index=i,
+            layout_seed=i,
+            episode_seed=100_000_000 + i,
+            num_targets=1,
+            max_steps=20,
+            steps=20 if i else 7,
+            success=i == 0,
+            targets_done=0,
+            failure_reason=None if i == 0 else "step limit 20: object never grasped (hand 0.09 m from it)",
+            actor={"num_candidates": 1, "selector": "single", "execute_horizon": 8},
+        )
+        for i in range(3)
+    ]
     from workbench.runners.evaluation import SCHEMA, EvalSpec, aggregate
 
-    res = {"schema": SCHEMA, "task": "pick", "method": "single", "scale": "cpu", "seeds": [0], "episodes_per_seed": 3,
-           **aggregate(EvalSpec(task="pick", method="single", seeds=[0], episodes=3, max_steps=20), recs),
-           "episodes": recs}
+    res = {
+        "schema": SCHEMA,
+        "task": "pick",
+        "method": "single",
+        "scale": "cpu",
+        "seeds": [0],
+        "episodes_per_seed": 3,
+        **aggregate(EvalSpec(task="pick", method="single", seeds=[0], episodes=3, max_steps=20), recs),
+        "episodes": recs,
+    }
     (cell / "results.json").write_text(json.dumps(res))
     (tmp_path / "notes.json").write_text("{}")
     assert find_results(tmp_path) == [cell / "results.json"]
@@ -367,8 +497,16 @@ def test_episode_list_reads_results_files_failed_first(tmp_path):
     assert "✗" in episode_label(listed[0]) and "object never grasped" in episode_label(listed[0])
     with pytest.raises(ValueError, match="not a readable results file"):
         load_episode_records(tmp_path / "notes.json")
-    md = report_markdown({"steps": (20, 20), "success": (False, False), "targets_done": (0, 0), "finished": True,
-                          "base_pose_diff_m": 0.0, "matches": True})
+    md = report_markdown(
+        {
+            "steps": (20, 20),
+            "success": (False, False),
+            "targets_done": (0, 0),
+            "finished": True,
+            "base_pose_diff_m": 0.0,
+            "matches": True,
+        }
+    )
     assert "matches the record" in md and "0.00 mm" in md
 
 

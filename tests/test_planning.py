@@ -1,10 +1,12 @@
 """In-sample planning: which reward a sample gets, the return recursion, candidate weights,
 batched gathering, candidate selection, and return stitching across demonstrations."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import torch
+from spec_keys import with_spec_keys
 
 from workbench.data.episodes import Episode
 from workbench.data.samples import build_sample_index, chunk_reward_and_done, gather
@@ -19,7 +21,6 @@ from workbench.models.planning import (
     unique_next_contexts,
 )
 from workbench.models.train_critic import read_returns, returns_path, train_critic
-from spec_keys import with_spec_keys
 
 torch.set_num_threads(1)  # tiny models: threads only add overhead on the 2 shared cores
 
@@ -37,10 +38,12 @@ def stitching_episodes(replicas: int = 3, length: int = 12) -> list[Episode]:
         y = -0.3 + 0.3 * j
         for stage in range(3):
             p = stage + np.arange(length + 1) / length
-            obs = {"object_pos": np.stack([p, np.full_like(p, y), np.zeros_like(p)], 1).astype(np.float32),
-                   "target_pos": np.stack([3 - p, np.full_like(p, -y), np.zeros_like(p)], 1).astype(np.float32),
-                   "arm_qpos": np.zeros((length + 1, 7), np.float32),
-                   "is_grasped": np.ones((length + 1, 1), np.float32)}
+            obs = {
+                "object_pos": np.stack([p, np.full_like(p, y), np.zeros_like(p)], 1).astype(np.float32),
+                "target_pos": np.stack([3 - p, np.full_like(p, -y), np.zeros_like(p)], 1).astype(np.float32),
+                "arm_qpos": np.zeros((length + 1, 7), np.float32),
+                "is_grasped": np.ones((length + 1, 1), np.float32),
+            }
             with_spec_keys(obs)
             actions = np.zeros((length, 10), np.float32)
             rewards = np.zeros(length, np.float32)
@@ -83,8 +86,21 @@ class DatasetChunkSampler:
 
 
 def tiny_config(**kw) -> CriticConfig:
-    base = dict(context=2, horizon=4, depth_keys=(), d_model=32, hidden_dim=64, num_candidates=8, mc_passes=8,
-                iterations=2, epochs_per_iteration=40, batch_size=36, value_batch_size=32, lr=1e-3, gamma=0.99)
+    base = dict(
+        context=2,
+        horizon=4,
+        depth_keys=(),
+        d_model=32,
+        hidden_dim=64,
+        num_candidates=8,
+        mc_passes=8,
+        iterations=2,
+        epochs_per_iteration=40,
+        batch_size=36,
+        value_batch_size=32,
+        lr=1e-3,
+        gamma=0.99,
+    )
     base.update(kw)
     return CriticConfig(**base)
 
@@ -97,14 +113,14 @@ def test_chunk_reward_and_done_credits_the_steps_the_chunk_executes():
     rewards = np.array([0, 0, 0, 1, 0], np.float32)  # reward received after action 3
     assert chunk_reward_and_done(rewards, 0, 3, g) == (0.0, False)  # actions 0..2: before the reward
     r, done = chunk_reward_and_done(rewards, 1, 3, g)  # actions 1..3: reward at chunk step k=2
-    assert done and r == pytest.approx(g ** 2)
+    assert done and r == pytest.approx(g**2)
     r, done = chunk_reward_and_done(rewards, 3, 3, g)  # actions 3..4 (truncated chunk): k=0
     assert done and r == pytest.approx(1.0)
     assert chunk_reward_and_done(rewards, 4, 3, g) == (0.0, False)  # after the reward
     # the index applies the same function to every sample
     ep = Episode({"x": np.zeros((6, 1), np.float32)}, np.zeros((5, 10), np.float32), rewards)
     idx = build_sample_index([ep], context=2, horizon=3, gamma=g)
-    np.testing.assert_allclose(idx.reward, [0, g ** 2, g, 1, 0], rtol=1e-6)
+    np.testing.assert_allclose(idx.reward, [0, g**2, g, 1, 0], rtol=1e-6)
     np.testing.assert_array_equal(idx.done, [False, True, True, True, False])
 
 
@@ -140,8 +156,9 @@ def test_plain_returns_are_the_per_step_discounted_returns(stride, horizon):
     eps = [_episode(13, 12), _episode(9, None), _episode(7, 6), _episode(3, None)]
     index = build_sample_index(eps, context=2, horizon=horizon, stride=stride, gamma=gamma)
     R = plan_returns(index, gamma)
-    expected = [sum(gamma ** k * eps[e].rewards[t + k] for k in range(eps[e].length - t))
-                for e, t in zip(index.episode, index.t)]
+    expected = [
+        sum(gamma**k * eps[e].rewards[t + k] for k in range(eps[e].length - t)) for e, t in zip(index.episode, index.t)
+    ]
     np.testing.assert_allclose(R, expected, rtol=1e-5, atol=1e-7)
     np.testing.assert_allclose(bootstrap_discounts(index, gamma), gamma ** (index.next_t - index.t), rtol=1e-6)
 
@@ -161,14 +178,14 @@ def test_recursion_by_hand_on_two_chunks():
     index = build_sample_index([_episode(8, None)], context=1, horizon=4, stride=4, gamma=g)
     assert list(index.next_sample) == [1, -1] and list(index.next_t) == [4, 8]
     v = np.array([0.2, 0.5], np.float32)  # V at s_{0+} (t=4) and at s_{1+} (the final obs, t=8)
-    R1 = g ** 4 * 0.5  # no n+: the value of the final context is the only bootstrap
-    R0 = g ** 4 * max(R1, 0.2)
+    R1 = g**4 * 0.5  # no n+: the value of the final context is the only bootstrap
+    R0 = g**4 * max(R1, 0.2)
     np.testing.assert_allclose(plan_returns(index, g, v), [R0, R1], rtol=1e-6)
     v = np.array([0.9, 0.5], np.float32)  # a better continuation from s_{0+} than the demo's own
-    np.testing.assert_allclose(plan_returns(index, g, v)[0], g ** 4 * 0.9, rtol=1e-6)
+    np.testing.assert_allclose(plan_returns(index, g, v)[0], g**4 * 0.9, rtol=1e-6)
     # a done sample ignores V entirely
     solved = build_sample_index([_episode(8, 7)], context=1, horizon=4, stride=4, gamma=g)
-    assert plan_returns(solved, g, np.array([5.0, 5.0], np.float32))[1] == pytest.approx(g ** 3)
+    assert plan_returns(solved, g, np.array([5.0, 5.0], np.float32))[1] == pytest.approx(g**3)
 
 
 def test_next_contexts_are_deduplicated_and_end_where_the_chunk_ends():
@@ -185,8 +202,10 @@ def test_batched_gather_matches_the_sample_convention():
     rng = np.random.default_rng(1)
     eps = []
     for i, n in enumerate([5, 9, 3]):
-        obs = {"object_pos": rng.normal(size=(n + 1, 3)).astype(np.float32),
-               "head_depth": rng.random((n + 1, 4, 5)).astype(np.float32)}
+        obs = {
+            "object_pos": rng.normal(size=(n + 1, 3)).astype(np.float32),
+            "head_depth": rng.random((n + 1, 4, 5)).astype(np.float32),
+        }
         eps.append(Episode(obs, rng.normal(size=(n, 10)).astype(np.float32), np.zeros(n, np.float32), i))
     index = build_sample_index(eps, context=3, horizon=4)
     rows = rng.permutation(len(index))
@@ -234,8 +253,14 @@ def test_high_value_high_variance_candidate_weighs_less_under_uncertainty_than_s
 # --------------------------------------------------------------------------------------------
 def _obs(b: int) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(3)
-    return with_spec_keys({"object_pos": torch.randn(b, 2, 3, generator=g), "target_pos": torch.randn(b, 2, 3, generator=g),
-                           "arm_qpos": torch.randn(b, 2, 7, generator=g), "is_grasped": torch.ones(b, 2, 1)})
+    return with_spec_keys(
+        {
+            "object_pos": torch.randn(b, 2, 3, generator=g),
+            "target_pos": torch.randn(b, 2, 3, generator=g),
+            "arm_qpos": torch.randn(b, 2, 7, generator=g),
+            "is_grasped": torch.ones(b, 2, 1),
+        }
+    )
 
 
 def test_select_candidate_executes_the_argmax_of_q():
@@ -288,8 +313,7 @@ def test_a_pessimistic_critic_overrides_the_policys_sample_only_where_it_is_sure
     critic = _GivenQ(torch.tensor([[1.0, 0.8, 3.0]]), q_mc)
     assert select_candidate(critic, obs, cand, "max", generator=gen(), pessimism=1.0)[0].tolist() == [2]
     # ... by the margin the page shows: the best lower bound over candidate 0's upper bound
-    idx, scores, bar = select_candidate(critic, obs, cand, "max", generator=gen(), pessimism=1.0,
-                                        return_threshold=True)
+    idx, scores, bar = select_candidate(critic, obs, cand, "max", generator=gen(), pessimism=1.0, return_threshold=True)
     torch.testing.assert_close(bar, torch.tensor([1.0 + std0]))
     from workbench.panels.candidates import override_line
     from workbench.runners.agent import Decision
@@ -316,7 +340,9 @@ def test_pessimistic_picks_are_seeded_by_the_agent_not_the_global_rng():
     b = select_candidate(critic, obs, cand, "uncertainty", torch.Generator().manual_seed(11), pessimism=1.0)
     torch.testing.assert_close(a[1], b[1])
     torch.testing.assert_close(a[0], b[0])
-    assert all(i in (0, j) for i, j in zip(a[0].tolist(), a[1].argmax(-1).tolist()))  # the policy's sample or the best bound
+    assert all(
+        i in (0, j) for i, j in zip(a[0].tolist(), a[1].argmax(-1).tolist())
+    )  # the policy's sample or the best bound
     assert not torch.allclose(a[1], critic(obs, cand))  # a bound below the MC mean, not Q
 
 
@@ -343,7 +369,7 @@ def test_the_discount_is_applied_once_a_chunk_or_every_step(tmp_path, discount, 
     cfg = tiny_config(aggregation="none", iterations=0, epochs_per_iteration=0, discount=discount, gamma=0.9)
     train_critic(stitching_episodes(), None, cfg, tmp_path, progress=False)
     meta, _ = read_returns(returns_path(tmp_path, 0))
-    np.testing.assert_allclose(_stage_returns(tmp_path, 0, 2)[:, 0], 0.9 ** exponent, rtol=2e-3)  # float16 file
+    np.testing.assert_allclose(_stage_returns(tmp_path, 0, 2)[:, 0], 0.9**exponent, rtol=2e-3)  # float16 file
     assert meta["gamma"] == pytest.approx(cfg.step_gamma)
 
 
@@ -385,10 +411,25 @@ def stitching_policy(tmp_path_factory):
     from workbench.models.train_policy import PolicyTrainConfig, train_policy
 
     out = tmp_path_factory.mktemp("policy")
-    cfg = FlowPolicyConfig(context=2, horizon=4, depth_keys=(), depth_shape=(1, 1), d_model=32, num_heads=2,
-                           denoiser_layers=1, integration_steps=4)
-    train_policy(stitching_episodes(), out, cfg, PolicyTrainConfig(steps=600, batch_size=32, warmup_steps=20,
-                 ema_decay=0.9, checkpoint_every=600, val_fraction=0.0), progress=False)
+    cfg = FlowPolicyConfig(
+        context=2,
+        horizon=4,
+        depth_keys=(),
+        depth_shape=(1, 1),
+        d_model=32,
+        num_heads=2,
+        denoiser_layers=1,
+        integration_steps=4,
+    )
+    train_policy(
+        stitching_episodes(),
+        out,
+        cfg,
+        PolicyTrainConfig(
+            steps=600, batch_size=32, warmup_steps=20, ema_decay=0.9, checkpoint_every=600, val_fraction=0.0
+        ),
+        progress=False,
+    )
     return FlowMatchingPolicy.from_checkpoint(out)
 
 

@@ -1,4 +1,5 @@
 """The flow-matching policy: multi-modality, training, checkpoints, resume, input checks, CLI."""
+
 from __future__ import annotations
 
 import inspect
@@ -8,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from spec_keys import with_spec_keys
 from torch import nn
 
 from workbench.data.demos import write_episodes
@@ -17,7 +19,6 @@ from workbench.models.encoders import ObservationEncoder
 from workbench.models.normalization import Normalizer, config_options, fit_normalization
 from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig, obs_to_torch, save_policy_checkpoint
 from workbench.models.train_policy import PolicyTrainConfig, train_policy
-from spec_keys import with_spec_keys
 
 torch.set_num_threads(1)  # tiny models; one thread also keeps a shared 2-core machine from thrashing
 DEPTH = (16, 16)
@@ -25,8 +26,9 @@ TRAJ = "trajectory.depth.pd_joint_delta_pos.physx_cpu.h5"
 
 
 def tiny_config(**kw) -> FlowPolicyConfig:
-    values = dict(depth_shape=DEPTH, cnn_channels=(8, 16), d_model=32, num_heads=2, denoiser_layers=2,
-                  integration_steps=4)
+    values = dict(
+        depth_shape=DEPTH, cnn_channels=(8, 16), d_model=32, num_heads=2, denoiser_layers=2, integration_steps=4
+    )
     values.update(kw)
     return FlowPolicyConfig(**values)
 
@@ -48,21 +50,34 @@ def synthetic_episodes(n: int = 6, length: int = 12, depth_shape=DEPTH, seed: in
             ps.append(p)
         ps = np.stack(ps)
         ramp = np.linspace(0.5, 2.5, depth_shape[1], dtype=np.float32)
-        obs = {"object_pos": ps, "target_pos": np.tile(np.float32([1.0, 0.5, 0.7]), (length + 1, 1)),
-               "arm_qpos": np.tile(ps[:, :1], (1, 7)) * 0.5, "is_grasped": (ps[:, 2:3] > 0).astype(np.float32),
-               "head_depth": (ramp[None, None, :] + 0.3 * ps[:, 0, None, None]).repeat(depth_shape[0], 1),
-               "hand_depth": np.ones((length + 1, *depth_shape), np.float32) * (1.0 + 0.2 * ps[:, 1, None, None])}
+        obs = {
+            "object_pos": ps,
+            "target_pos": np.tile(np.float32([1.0, 0.5, 0.7]), (length + 1, 1)),
+            "arm_qpos": np.tile(ps[:, :1], (1, 7)) * 0.5,
+            "is_grasped": (ps[:, 2:3] > 0).astype(np.float32),
+            "head_depth": (ramp[None, None, :] + 0.3 * ps[:, 0, None, None]).repeat(depth_shape[0], 1),
+            "hand_depth": np.ones((length + 1, *depth_shape), np.float32) * (1.0 + 0.2 * ps[:, 1, None, None]),
+        }
         rewards = np.zeros(length, np.float32)
         if i % 2 == 0:
             rewards[-1] = 1.0
-        eps.append(Episode(with_spec_keys({k: v.astype(np.float32) for k, v in obs.items()}), np.stack(acts).astype(np.float32),
-                           rewards, episode_id=i))
+        eps.append(
+            Episode(
+                with_spec_keys({k: v.astype(np.float32) for k, v in obs.items()}),
+                np.stack(acts).astype(np.float32),
+                rewards,
+                episode_id=i,
+            )
+        )
     return eps
 
 
 def write_run(run_dir: Path, episodes: list[Episode]) -> Path:
-    return write_episodes(run_dir / "demos" / TRAJ, episodes, labels=["mode_a", "mode_b"] * (len(episodes) // 2)
-                          + ["mode_a"] * (len(episodes) % 2))
+    return write_episodes(
+        run_dir / "demos" / TRAJ,
+        episodes,
+        labels=["mode_a", "mode_b"] * (len(episodes) // 2) + ["mode_a"] * (len(episodes) % 2),
+    )
 
 
 def fixed_batch(eps, cfg, rows) -> dict:
@@ -80,10 +95,15 @@ class ChunkRegressor(nn.Module):
     def __init__(self, cfg: FlowPolicyConfig):
         super().__init__()
         self.normalizer = Normalizer(**config_options(cfg))
-        self.encoder = ObservationEncoder(cfg.d_model, cfg.context, cfg.depth_shape, cfg.depth_keys,
-                                          cnn_channels=cfg.cnn_channels)
-        self.head = nn.Sequential(nn.Flatten(), nn.Linear(self.encoder.num_tokens * cfg.d_model, 128), nn.SiLU(),
-                                  nn.Linear(128, cfg.horizon * ACTION_DIM))
+        self.encoder = ObservationEncoder(
+            cfg.d_model, cfg.context, cfg.depth_shape, cfg.depth_keys, cnn_channels=cfg.cnn_channels
+        )
+        self.head = nn.Sequential(
+            nn.Flatten(),
+            nn.Linear(self.encoder.num_tokens * cfg.d_model, 128),
+            nn.SiLU(),
+            nn.Linear(128, cfg.horizon * ACTION_DIM),
+        )
         self.horizon = cfg.horizon
 
     def forward(self, obs):
@@ -103,8 +123,11 @@ def test_samples_cover_every_mode_where_a_regressor_collapses_to_the_mean():
     modes = rng.integers(0, 4, 100)  # the normalisation statistics see chunks of every mode
     actions = (centres[modes] + rng.normal(0, 0.02, (100, cfg.horizon, ACTION_DIM))).reshape(-1, ACTION_DIM)
     obs_row = {k: v[:1] for k, v in synthetic_episodes(1, 2, (8, 8))[0].obs.items()}
-    ep = Episode({k: np.repeat(v, len(actions) + 1, 0) for k, v in obs_row.items()}, actions.astype(np.float32),
-                 np.zeros(len(actions), np.float32))
+    ep = Episode(
+        {k: np.repeat(v, len(actions) + 1, 0) for k, v in obs_row.items()},
+        actions.astype(np.float32),
+        np.zeros(len(actions), np.float32),
+    )
     stats = fit_normalization([ep], **config_options(cfg))
     obs1 = {k: torch.as_tensor(np.repeat(v[None], cfg.context, 1)) for k, v in obs_row.items()}  # (1, C, ...)
 
@@ -166,7 +189,7 @@ def test_k_candidates_share_the_memory_exactly_and_run_in_one_forward_per_step()
         x = torch.randn(3, 5, policy.config.horizon, ACTION_DIM)
         t = torch.rand(3, 5)
         together = policy.velocity(x, t, cache)
-        alone = torch.cat([policy.velocity(x[:, k:k + 1], t[:, k:k + 1], cache) for k in range(5)], 1)
+        alone = torch.cat([policy.velocity(x[:, k : k + 1], t[:, k : k + 1], cache) for k in range(5)], 1)
     torch.testing.assert_close(together, alone, atol=1e-5, rtol=1e-5)  # chunks never see each other
 
     calls = {"encoder": 0, "denoiser": []}
@@ -186,11 +209,13 @@ def test_wrong_observation_keys_or_shapes_give_one_line_errors():
     eps = synthetic_episodes(2)
     policy = FlowMatchingPolicy(tiny_config())
     obs = fixed_batch(eps, policy.config, [0, 1])["obs"]
-    cases = [({k: v for k, v in obs.items() if k != "hand_depth"}, "'hand_depth' missing"),
-             (dict(obs, arm_qpos=obs["arm_qpos"][..., :6]), "'arm_qpos' has shape"),
-             (dict(obs, head_depth=obs["head_depth"][:, :, :8]), "'head_depth' has shape"),
-             (dict(obs, is_grasped=obs["is_grasped"][:1]), "'is_grasped' has batch size"),
-             ({k: v[:, :1] for k, v in obs.items()}, "'object_pos' has shape")]  # context of 1, not C=2
+    cases = [
+        ({k: v for k, v in obs.items() if k != "hand_depth"}, "'hand_depth' missing"),
+        (dict(obs, arm_qpos=obs["arm_qpos"][..., :6]), "'arm_qpos' has shape"),
+        (dict(obs, head_depth=obs["head_depth"][:, :, :8]), "'head_depth' has shape"),
+        (dict(obs, is_grasped=obs["is_grasped"][:1]), "'is_grasped' has batch size"),
+        ({k: v[:, :1] for k, v in obs.items()}, "'object_pos' has shape"),
+    ]  # context of 1, not C=2
     for bad, message in cases:
         with pytest.raises(ValueError, match=message) as info:
             policy.sample(bad, 2)
@@ -213,8 +238,17 @@ def test_the_policy_code_never_reads_behaviour_labels():
 # Training, checkpoints, resume
 # --------------------------------------------------------------------------------------------
 def small_train(**kw) -> PolicyTrainConfig:
-    values = dict(steps=6, batch_size=16, lr=2e-3, warmup_steps=2, checkpoint_every=3, log_every=1,
-                  val_fraction=0.2, val_batches=2, ema_decay=0.9)
+    values = dict(
+        steps=6,
+        batch_size=16,
+        lr=2e-3,
+        warmup_steps=2,
+        checkpoint_every=3,
+        log_every=1,
+        val_fraction=0.2,
+        val_batches=2,
+        ema_decay=0.9,
+    )
     values.update(kw)
     return PolicyTrainConfig(**values)
 
@@ -225,8 +259,13 @@ def test_loss_falls_on_a_dataset_in_the_real_format(tmp_path):
     path = write_run(tmp_path / "run", synthetic_episodes(8, 16))
     eps = load_episodes(path, depth_shape=DEPTH)
     cfg = tiny_config()
-    result = train_policy(eps, tmp_path / "run" / "policy", cfg,
-                          small_train(steps=150, batch_size=32, log_every=25, checkpoint_every=150), progress=False)
+    result = train_policy(
+        eps,
+        tmp_path / "run" / "policy",
+        cfg,
+        small_train(steps=150, batch_size=32, log_every=25, checkpoint_every=150),
+        progress=False,
+    )
     first, last = result.losses[0][1], result.losses[-1][1]
     assert last < 0.5 * first, result.losses
     assert result.val_loss is not None and result.val_loss < first
@@ -262,8 +301,10 @@ def test_save_then_load_gives_identical_samples(tmp_path):
     # without an EMA entry the training weights are loaded
     save_policy_checkpoint(tmp_path / "plain", policy, step=1)
     plain = FlowMatchingPolicy.from_checkpoint(tmp_path / "plain")
-    assert torch.equal(plain.sample(obs, 4, generator=torch.Generator().manual_seed(0)),
-                       policy.sample(obs, 4, generator=torch.Generator().manual_seed(0)))
+    assert torch.equal(
+        plain.sample(obs, 4, generator=torch.Generator().manual_seed(0)),
+        policy.sample(obs, 4, generator=torch.Generator().manual_seed(0)),
+    )
 
 
 def _all_state(root: Path) -> dict[str, torch.Tensor]:
@@ -351,8 +392,13 @@ def test_cli_run_end_to_end(tmp_path, capsys):
 
     run_dir = tmp_path / "run"
     write_run(run_dir, synthetic_episodes(4, 10))
-    args = TrainPolicyArgs(run_dir=run_dir, scale="smoke", progress=False, threads=1,
-                           overrides=PolicyOverrides(steps=4, checkpoint_every=2, log_every=2))
+    args = TrainPolicyArgs(
+        run_dir=run_dir,
+        scale="smoke",
+        progress=False,
+        threads=1,
+        overrides=PolicyOverrides(steps=4, checkpoint_every=2, log_every=2),
+    )
     run(args)
     assert "policy at step 4" in capsys.readouterr().out
     policy = FlowMatchingPolicy.from_checkpoint(run_dir, "cpu")
@@ -394,8 +440,11 @@ def test_cli_rejects_datasets_with_wrong_keys_or_shapes(tmp_path):
         edit(bad[1])
         write_run(tmp_path / name, bad)
         with pytest.raises(ValueError, match=message) as info:
-            run(TrainPolicyArgs(run_dir=tmp_path / name, scale="smoke", progress=False,
-                                overrides=PolicyOverrides(steps=1)))
+            run(
+                TrainPolicyArgs(
+                    run_dir=tmp_path / name, scale="smoke", progress=False, overrides=PolicyOverrides(steps=1)
+                )
+            )
         assert "\n" not in str(info.value) and "traj_1" in str(info.value)
     with pytest.raises(FileNotFoundError, match="collect"):
         (tmp_path / "empty").mkdir()
@@ -403,7 +452,11 @@ def test_cli_rejects_datasets_with_wrong_keys_or_shapes(tmp_path):
     assert eps  # the helper itself is deterministic and valid
     write_run(tmp_path / "ok", eps)
     with pytest.raises(ValueError, match="--horizon must be"):
-        run(TrainPolicyArgs(run_dir=tmp_path / "ok", scale="smoke", progress=False, overrides=PolicyOverrides(horizon=0)))
+        run(
+            TrainPolicyArgs(
+                run_dir=tmp_path / "ok", scale="smoke", progress=False, overrides=PolicyOverrides(horizon=0)
+            )
+        )
 
 
 def test_cli_parses_with_tyro():
@@ -411,8 +464,24 @@ def test_cli_parses_with_tyro():
 
     from workbench.commands.train_policy import TrainPolicyArgs
 
-    args = tyro.cli(TrainPolicyArgs, args=["--run-dir", "runs/x", "--scale", "smoke", "--device", "cpu", "--resume",
-                                           "--seed", "3", "--steps", "10", "--integrator", "midpoint"])
+    args = tyro.cli(
+        TrainPolicyArgs,
+        args=[
+            "--run-dir",
+            "runs/x",
+            "--scale",
+            "smoke",
+            "--device",
+            "cpu",
+            "--resume",
+            "--seed",
+            "3",
+            "--steps",
+            "10",
+            "--integrator",
+            "midpoint",
+        ],
+    )
     assert args.scale == "smoke" and args.resume and args.seed == 3 and args.overrides.steps == 10
     assert args.overrides.integrator == "midpoint" and args.overrides.horizon is None
 
@@ -431,12 +500,16 @@ def test_positions_are_log_scaled_before_standardising_and_old_configs_keep_the_
     assert not mask[start["pick_goal"] + 2] and not mask[start["arm_qpos"]] and not mask[start["base_scan"]]
     eps = synthetic_episodes(4)
     for ep in eps:  # the object metres away in some steps, centimetres in others
-        ep.obs["object_rel_tcp"] = ep.obs["object_rel_tcp"] + np.float32([[3.0, 0, 0]]) * (np.arange(len(ep.actions) + 1)[:, None] % 2)
+        ep.obs["object_rel_tcp"] = ep.obs["object_rel_tcp"] + np.float32([[3.0, 0, 0]]) * (
+            np.arange(len(ep.actions) + 1)[:, None] % 2
+        )
     stats = fit_normalization(eps, depth_keys=(), position_log_m=0.1)
     norm = Normalizer((), position_log_m=0.1)
     norm.load_stats(stats)
     states = np.concatenate([np.concatenate([ep.obs[k] for k in STATE_KEYS], -1) for ep in eps])
-    out = norm.normalize_obs({k: torch.as_tensor(np.concatenate([ep.obs[k] for ep in eps])) for k in STATE_KEYS})["state"]
+    out = norm.normalize_obs({k: torch.as_tensor(np.concatenate([ep.obs[k] for ep in eps])) for k in STATE_KEYS})[
+        "state"
+    ]
     expected = (log_scale_positions(states, STATE_KEYS, 0.1) - stats.state_shift) / stats.state_scale
     torch.testing.assert_close(out, torch.as_tensor(expected), atol=1e-4, rtol=1e-4)
     col = start["object_rel_tcp"]
@@ -539,14 +612,20 @@ def test_a_policy_can_read_its_inputs_on_another_policys_scale(tmp_path):
     eps = synthetic_episodes(6)
     cfg = tiny_config()
     train_policy(eps, tmp_path / "main" / "policy", cfg, small_train(steps=2), progress=False)
-    narrow = [Episode({**e.obs, "target_pos": e.obs["target_pos"] * 0 + 0.7}, e.actions, e.rewards, episode_id=e.episode_id)
-              for e in eps[:3]]  # one "mode" whose target never moves: its own scale would be EPS-floored
+    narrow = [
+        Episode({**e.obs, "target_pos": e.obs["target_pos"] * 0 + 0.7}, e.actions, e.rewards, episode_id=e.episode_id)
+        for e in eps[:3]
+    ]  # one "mode" whose target never moves: its own scale would be EPS-floored
     state = normalizer_state_of(tmp_path / "main", cfg)
     assert set(state) >= {"normalizer.state_shift", "normalizer.state_scale", "normalizer.action_scale"}
-    train_policy(narrow, tmp_path / "skill" / "policy", cfg, small_train(steps=2), progress=False, normalizer_state=state)
+    train_policy(
+        narrow, tmp_path / "skill" / "policy", cfg, small_train(steps=2), progress=False, normalizer_state=state
+    )
     own = FlowMatchingPolicy(cfg)
     own.fit_normalization(narrow)
-    skill = load_checkpoint(latest_checkpoint(tmp_path / "skill" / "policy"), "cpu", kind="flow_policy").tensors["model"]
+    skill = load_checkpoint(latest_checkpoint(tmp_path / "skill" / "policy"), "cpu", kind="flow_policy").tensors[
+        "model"
+    ]
     for k, v in state.items():
         assert torch.equal(skill[k], v), k  # the main policy's, kept through training
     assert not torch.equal(skill["normalizer.state_scale"], own.normalizer.state_scale)

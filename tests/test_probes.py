@@ -1,6 +1,7 @@
 """Every probe script under scripts/probes/ imports without running (a ``main`` to call, nothing done
 at import) and answers ``--help`` without a run folder. The probes themselves need run folders or
 minutes of the two cores; each says in its docstring what it needs."""
+
 from __future__ import annotations
 
 import importlib.util
@@ -35,7 +36,8 @@ def test_a_probe_imports_without_running_and_has_a_main(path: Path, monkeypatch)
 @pytest.mark.parametrize("path", PROBES, ids=IDS)
 def test_a_probe_answers_help_without_a_run_folder(path: Path, tmp_path: Path):
     # from an empty folder: --help must not read runs/ or results/
-    proc = subprocess.run([sys.executable, str(path), "--help"], cwd=tmp_path, capture_output=True, text=True,
-                          timeout=60)
+    proc = subprocess.run(
+        [sys.executable, str(path), "--help"], cwd=tmp_path, capture_output=True, text=True, timeout=60
+    )
     assert proc.returncode == 0, f"{path} --help: exit {proc.returncode}\n{proc.stderr[-2000:]}"
     assert "usage" in proc.stdout.lower(), f"{path} --help printed no usage:\n{proc.stdout[-2000:]}"

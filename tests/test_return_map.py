@@ -1,10 +1,10 @@
 """The return map: per-step targets from the critic's decision-time returns, one colour scale over
 every planning iteration, one-line errors naming the missing step, headless export of every format."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from test_ui_browser import make_tiny_run
 
 

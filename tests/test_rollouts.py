@@ -1,5 +1,6 @@
 """The agent's own rollouts and the critic's refit on them (workbench/runners/explore.py,
 workbench/models/critic/refit.py), on a tiny run in the real envs (short episodes, seconds)."""
+
 from __future__ import annotations
 
 import json
@@ -8,8 +9,8 @@ import sys
 
 import numpy as np
 import pytest
-
 from eval_fixtures import make_tiny_run, synthetic_episodes
+
 from workbench.data.demos import write_episodes
 from workbench.models.critic.refit import mc_returns
 from workbench.runners.explore import read_episode, read_rollouts
@@ -19,8 +20,9 @@ ROLLOUTS = ["rollouts", "--envs", "place", "nav-place", "--episodes", "2", "--ma
 
 
 def cli(*args: str, timeout: int = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "workbench.cli", *args], capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "workbench.cli", *args], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def errors(out: subprocess.CompletedProcess) -> list[str]:
@@ -37,8 +39,19 @@ def run(tmp_path_factory):
     run = make_tiny_run(tmp_path_factory.mktemp("run"), aggregations=())
     eps = synthetic_episodes(n=4, length=24)
     write_episodes(run / TRAJ, eps)
-    cfg = CriticConfig(depth_shape=(16, 16), cnn_channels=(8, 8), d_model=16, hidden_dim=32, num_candidates=4,
-                       mc_passes=4, iterations=1, epochs_per_iteration=1, batch_size=32, value_batch_size=32, stride=4)
+    cfg = CriticConfig(
+        depth_shape=(16, 16),
+        cnn_channels=(8, 8),
+        d_model=16,
+        hidden_dim=32,
+        num_candidates=4,
+        mc_passes=4,
+        iterations=1,
+        epochs_per_iteration=1,
+        batch_size=32,
+        value_batch_size=32,
+        stride=4,
+    )
     train_critic(eps, FlowMatchingPolicy.from_checkpoint(run), cfg, run / "critic-uncertainty", progress=False)
     out = cli(*ROLLOUTS, "--run-dir", str(run))
     assert out.returncode == 0, out.stderr[-2000:]
@@ -97,11 +110,26 @@ def test_the_refit_adds_a_checkpoint_and_keeps_the_offline_critic(run, tmp_path)
     assert "refit" not in offline.config.extra
     again = cli("train-critic", "--run-dir", str(work), "--refit", "--no-progress")
     assert again.returncode == 2 and "already a refit" in errors(again)[0]
-    episode = ["eval", "--run-dir", str(work), "--task", "place", "--method", "ours", "--seeds", "1", "--episodes", "1",
-               "--max-steps", "8", "--no-progress"]
+    episode = [
+        "eval",
+        "--run-dir",
+        str(work),
+        "--task",
+        "place",
+        "--method",
+        "ours",
+        "--seeds",
+        "1",
+        "--episodes",
+        "1",
+        "--max-steps",
+        "8",
+        "--no-progress",
+    ]
     missing = cli(*episode, "--critic-step", "7")
     assert missing.returncode == 2 and errors(missing) == [
-        f"workbench: error: --critic-step 7: {work / 'critic-uncertainty' / 'checkpoints'} has steps [0, 1, 2]"]
+        f"workbench: error: --critic-step 7: {work / 'critic-uncertainty' / 'checkpoints'} has steps [0, 1, 2]"
+    ]
     offline_cell = cli(*episode, "--critic-step", "1", "--name", "ours-offline")
     assert offline_cell.returncode == 0, offline_cell.stderr[-2000:]
     (spec,) = (work / "eval").glob("place_ours-offline_*/spec.json")
@@ -132,16 +160,17 @@ def test_rollouts_of_another_policy_are_refused_naming_both(run, tmp_path):
 def test_an_episode_file_is_whole_or_absent(run, tmp_path):
     path = next((run / "rollouts" / "episodes").glob("*.npz"))
     torn = tmp_path / path.name
-    torn.write_bytes(path.read_bytes()[: 200])
+    torn.write_bytes(path.read_bytes()[:200])
     assert read_episode(torn) is None and read_episode(path) is not None
 
 
 def test_the_report_scores_the_rollouts_per_env(run):
-    from workbench.reporting.critic_report import _auc, rollout_figures
     from workbench.models.critic import Critic
+    from workbench.reporting.critic_report import _auc, rollout_figures
 
-    figs = {f.env: f for f in rollout_figures(Critic.from_checkpoint(run / "critic-uncertainty"), run / "rollouts",
-                                              "cpu")}
+    figs = {
+        f.env: f for f in rollout_figures(Critic.from_checkpoint(run / "critic-uncertainty"), run / "rollouts", "cpu")
+    }
     assert list(figs) == ["place", "nav-place", "all"]
     assert figs["all"].decisions == 12 and figs["place"].episodes == 2
     for f in figs.values():

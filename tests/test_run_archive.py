@@ -1,5 +1,6 @@
 """`workbench archive` / `restore`: what an archive keeps, and that a restored cell is replayed before
 its records are seeded (tiny models, a 12-step cell: seconds)."""
+
 from __future__ import annotations
 
 import json
@@ -7,10 +8,10 @@ import shutil
 
 import pytest
 import torch
-
 from eval_fixtures import make_tiny_baselines, make_tiny_run
-from workbench.runners.evaluation import EvalSpec, episode_path, evaluate_method, read_record
+
 from workbench.experiments.archive import archive_run, restore_run
+from workbench.runners.evaluation import EvalSpec, episode_path, evaluate_method, read_record
 
 torch.set_num_threads(1)
 SPEC = EvalSpec(task="nav-place", method="single", seeds=[0], episodes=2, max_steps=12, num_layouts=1, scale="smoke")
@@ -98,7 +99,12 @@ def test_an_experiment_with_an_archive_archives_each_cell_and_a_fresh_run_takes_
     assert cell.is_file()
     made = cell.read_bytes()
     # the same run again carries every record: the archive keeps the seconds that made the cell
-    assert TableWork(tmp_path / "a", "smoke", progress=False, archive=archive).evaluate("nav-place", "oracle-expert")["wall_s"] < 1
+    assert (
+        TableWork(tmp_path / "a", "smoke", progress=False, archive=archive).evaluate("nav-place", "oracle-expert")[
+            "wall_s"
+        ]
+        < 1
+    )
     assert cell.read_bytes() == made
     again = TableWork(tmp_path / "b", "smoke", progress=False, archive=archive).evaluate("nav-place", "oracle-expert")
     assert [r["end_state"] for r in again["episodes"]] == [r["end_state"] for r in first["episodes"]]

@@ -1,14 +1,15 @@
 """ChunkAgent (context padding, one batched sample per decision, every chunk action executed in
 order) and run_episode on a real env."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import torch
-
 from eval_fixtures import DEPTH, make_tiny_run
-from workbench.runners.agent import ChunkAgent
 from spec_keys import with_spec_keys
+
+from workbench.runners.agent import ChunkAgent
 
 torch.set_num_threads(1)
 
@@ -29,10 +30,16 @@ def models(tiny_run):
 def fake_obs(step: int) -> dict:
     """An env-like obs (batch dim 1, torch) whose values encode the step number."""
     v = float(step)
-    return with_spec_keys({"object_pos": torch.full((1, 3), v), "target_pos": torch.full((1, 3), -v),
-                           "arm_qpos": torch.full((1, 7), v / 10), "is_grasped": torch.zeros(1, 1),
-                           "head_depth": torch.full((1, DEPTH, DEPTH), 1 + v / 100),
-                           "hand_depth": torch.full((1, DEPTH, DEPTH), 2.0)})
+    return with_spec_keys(
+        {
+            "object_pos": torch.full((1, 3), v),
+            "target_pos": torch.full((1, 3), -v),
+            "arm_qpos": torch.full((1, 7), v / 10),
+            "is_grasped": torch.zeros(1, 1),
+            "head_depth": torch.full((1, DEPTH, DEPTH), 1 + v / 100),
+            "hand_depth": torch.full((1, DEPTH, DEPTH), 2.0),
+        }
+    )
 
 
 class CountingPolicy:
@@ -65,7 +72,7 @@ def test_every_chunk_action_runs_in_order(models, execute_horizon):
         assert dec.candidates.shape == (5, policy.config.horizon, 10)
         # the best lower bound is executed where it clears the policy's own sample, else candidate 0
         assert dec.chosen in (0, int(np.argmax(dec.scores)))
-        np.testing.assert_array_equal(np.stack(executed[i * h:(i + 1) * h]), dec.chunk[:h])
+        np.testing.assert_array_equal(np.stack(executed[i * h : (i + 1) * h]), dec.chunk[:h])
     # context padding: at t=0 both frames are the reset obs; later the last C observations
     c = policy.config.context
     np.testing.assert_array_equal(decisions[0].context["object_pos"][:, 0], [0.0] * c)
@@ -112,9 +119,18 @@ def test_run_episode_renders_only_needed_steps(models):
     env = make_env("nav-place", layout_seed=0, obs_mode="depth", depth_resolution=DEPTH)
     try:
         actor = AgentActor(ChunkAgent(policy, critic, selector="uncertainty", num_candidates=4))
-        rec = run_episode(env, actor, task="nav-place", method="ours", seed=0, episode_index=0, layout_seed=0,
-                          episode_seed=5, max_steps=16)
-        h, c = policy.config.horizon, policy.config.context
+        rec = run_episode(
+            env,
+            actor,
+            task="nav-place",
+            method="ours",
+            seed=0,
+            episode_index=0,
+            layout_seed=0,
+            episode_seed=5,
+            max_steps=16,
+        )
+        c = policy.config.context
         assert rec.steps == 16 and not rec.success and rec.failure_reason.startswith("step limit 16")
         assert rec.actor["decisions"] == 2
         assert rec.rendered_steps == 1 + 2 * c  # the reset obs + C before each later decision (incl. step 16)

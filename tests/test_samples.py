@@ -1,22 +1,26 @@
 """The context-chunk sample convention of workbench/data/samples.py (see its docstring)."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from spec_keys import with_spec_keys
 
 from workbench.data.episodes import ACTION_DIM, GRIPPER_INDEX, Episode
 from workbench.data.samples import build_sample_index, gather
-from spec_keys import with_spec_keys
 
 
 def _episode(length: int, episode_id: int = 0, reward_at: int | None = None) -> Episode:
     """Observations and actions that encode their own time index, so every gathered row says
     where it came from: obs 'object_pos'[t] = (t, id, 0); action[t] = 0.01 * (t + 1) in every
     delta slot and a gripper that is +1 then -1 from the middle on."""
-    obs = {"object_pos": np.stack([np.arange(length + 1), np.full(length + 1, episode_id), np.zeros(length + 1)], 1),
-           "target_pos": np.zeros((length + 1, 3)), "arm_qpos": np.zeros((length + 1, 7)),
-           "is_grasped": np.zeros((length + 1, 1)),
-           "head_depth": np.arange(length + 1)[:, None, None] * np.ones((1, 2, 2))}
+    obs = {
+        "object_pos": np.stack([np.arange(length + 1), np.full(length + 1, episode_id), np.zeros(length + 1)], 1),
+        "target_pos": np.zeros((length + 1, 3)),
+        "arm_qpos": np.zeros((length + 1, 7)),
+        "is_grasped": np.zeros((length + 1, 1)),
+        "head_depth": np.arange(length + 1)[:, None, None] * np.ones((1, 2, 2)),
+    }
     obs = with_spec_keys({k: v.astype(np.float32) for k, v in obs.items()})
     actions = np.tile(0.01 * (np.arange(length, dtype=np.float32)[:, None] + 1), (1, ACTION_DIM))
     actions[:, GRIPPER_INDEX] = np.where(np.arange(length) < length // 2, 1.0, -1.0)
@@ -58,7 +62,7 @@ def test_full_chunks_leave_out_the_end_padded_decision_times():
     assert index.t.tolist() == [0, 1, 2, 0] and index.episode.tolist() == [0, 0, 0, 1]
     chunks = gather([ep, short], index, np.arange(3))["actions"]
     for t in range(3):
-        np.testing.assert_array_equal(chunks[t], ep.actions[t:t + 4])
+        np.testing.assert_array_equal(chunks[t], ep.actions[t : t + 4])
     assert build_sample_index([ep], context=1, horizon=4).t.tolist() == [0, 1, 2, 3, 4, 5]  # the critic's: all
 
 

@@ -1,4 +1,5 @@
 """Per-mode evaluation, the observation spec, one gripper command per chunk, and the skills table."""
+
 from __future__ import annotations
 
 import json
@@ -6,15 +7,14 @@ import json
 import numpy as np
 import pytest
 import torch
-
 from eval_fixtures import make_tiny_baselines, make_tiny_run
-from workbench.runners.evaluation import evaluate_method
-from workbench.presets import MODE_MAX_STEPS
-from workbench.runners.evaluation import MODES, EvalSpec
+
+from workbench.experiments.skills import SKILL_METHODS, cell_summary, run_skills, skills_markdown
 from workbench.models.policy.model import one_gripper_command
 from workbench.obs_spec import SCAN_BEAMS, SCAN_RANGE_M, STATE_DIMS, STATE_KEYS
+from workbench.presets import MODE_MAX_STEPS
 from workbench.reporting.rates import wilson_interval
-from workbench.experiments.skills import SKILL_METHODS, cell_summary, run_skills, skills_markdown
+from workbench.runners.evaluation import MODES, EvalSpec, evaluate_method
 
 torch.set_num_threads(1)
 
@@ -52,6 +52,7 @@ def test_base_deadband_zeroes_only_small_base_commands():
     torch.testing.assert_close(out[..., 2:], chunks[..., 2:])
     with pytest.raises(ValueError, match="base_deadband"):
         from workbench.models.policy import FlowPolicyConfig
+
         FlowPolicyConfig(base_deadband=-0.1)
 
 
@@ -96,8 +97,12 @@ def test_old_dataset_and_checkpoint_name_the_missing_key(tmp_path):
     from workbench.data.episodes import validate_obs_keys
     from workbench.models.policy import FlowPolicyConfig
 
-    obs = {"object_pos": np.zeros((3, 3)), "target_pos": np.zeros((3, 3)), "arm_qpos": np.zeros((3, 7)),
-           "is_grasped": np.zeros((3, 1))}
+    obs = {
+        "object_pos": np.zeros((3, 3)),
+        "target_pos": np.zeros((3, 3)),
+        "arm_qpos": np.zeros((3, 7)),
+        "is_grasped": np.zeros((3, 1)),
+    }
     first_missing = next(k for k in STATE_KEYS if k not in obs)  # in the default inputs' order: tcp_pos
     with pytest.raises(ValueError, match=f"old.h5:traj_0: observation key '{first_missing}' missing"):
         validate_obs_keys(obs, None, "old.h5:traj_0")
@@ -113,8 +118,9 @@ def test_old_dataset_and_checkpoint_name_the_missing_key(tmp_path):
 def test_a_solved_sub_task_counts_as_success(mode, tmp_path):
     """The oracle expert solves the sub-task; ManiSkill terminates on info['success'] while
     task_success stays false in a Sub* env: the record must still say success."""
-    spec = EvalSpec(task=mode, method="oracle-expert", seeds=[0], episodes=1, max_steps=MODE_MAX_STEPS,
-                    num_layouts=1, scale="smoke")
+    spec = EvalSpec(
+        task=mode, method="oracle-expert", seeds=[0], episodes=1, max_steps=MODE_MAX_STEPS, num_layouts=1, scale="smoke"
+    )
     res = evaluate_method(spec, tmp_path, progress=False)
     rec = res["episodes"][0]
     assert rec["success"] and rec["failure_reason"] is None, rec
@@ -134,10 +140,14 @@ def test_wilson_interval_and_cell_summary():
     lo, hi = wilson_interval(45, 50)
     assert lo == pytest.approx(78.6, abs=0.2) and hi == pytest.approx(95.7, abs=0.2)
     assert wilson_interval(0, 50)[0] == 0.0 and wilson_interval(50, 50)[1] == 100.0
-    res = {"episodes": [{"success": True, "failure_reason": None},
-                        {"success": False, "failure_reason": "object released 0.21 m from the target (tolerance 0.1 m)"},
-                        {"success": False, "failure_reason": "object released 0.35 m from the target (tolerance 0.1 m)"}],
-           "mean_steps": 100}
+    res = {
+        "episodes": [
+            {"success": True, "failure_reason": None},
+            {"success": False, "failure_reason": "object released 0.21 m from the target (tolerance 0.1 m)"},
+            {"success": False, "failure_reason": "object released 0.35 m from the target (tolerance 0.1 m)"},
+        ],
+        "mean_steps": 100,
+    }
     c = cell_summary(res)
     assert (c["successes"], c["episodes"]) == (1, 3)
     assert c["failure_reasons"] == {"object released # m from the target (tolerance # m)": 2}
@@ -159,8 +169,12 @@ def test_state_only_collection_records_every_spec_key(tmp_path):
     from workbench.data.collect import CollectConfig, collect
     from workbench.data.demos import find_trajectory, load_episodes
 
-    path = collect(CollectConfig(run_dir=tmp_path, modes=("place",), per_mode=1, num_layouts=1, shard_size=1,
-                                 workers=1, depth=False), progress=False)
+    path = collect(
+        CollectConfig(
+            run_dir=tmp_path, modes=("place",), per_mode=1, num_layouts=1, shard_size=1, workers=1, depth=False
+        ),
+        progress=False,
+    )
     assert path.name.startswith("trajectory.state_dict.") and find_trajectory(tmp_path) == path
     ep = load_episodes(path)[0]
     assert set(ep.obs) == set(STATE_DIMS) and ep.rewards.sum() == 1.0  # the place demo earns the task reward once

@@ -1,4 +1,5 @@
 """The thread policy and the worker hygiene of workbench/threads.py and workbench/procs.py."""
+
 from __future__ import annotations
 
 import os
@@ -50,8 +51,12 @@ def test_busy_cores_cap_the_threads_and_the_environment_overrides(registry, monk
 
 
 def test_a_verb_prints_its_thread_line(registry):
-    out = subprocess.run([sys.executable, "-m", "workbench.cli", "eval", "--run-dir", "/nonexistent-run"],
-                         capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-m", "workbench.cli", "eval", "--run-dir", "/nonexistent-run"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 2 and "threads: torch" in out.stderr and "OMP_WAIT_POLICY PASSIVE" in out.stderr
     assert "numeric record (MKL_CBWR=AVX2" in out.stderr  # the numeric mode of runs of record (numeric.py)
 
@@ -93,4 +98,3 @@ def test_pool_workers_die_within_seconds_of_a_kill_9_of_their_parent(tmp_path):
     time.sleep(5)
     alive = [p for p in workers if procs.pid_running(p)]
     assert alive == [], f"workers {alive} outlived their parent"
-

@@ -14,8 +14,9 @@ frame of the scene took 1-5 s on 2 shared cores (load 8-10), which made every Pl
 viser's ``?fixedDpr=0.25`` (a quarter-resolution WebGL drawing buffer; the page, its layout and
 its CSS sizes are unchanged; measured: clicks 0.6 s), and every wait is a generous explicit wait
 for the condition itself (``WAIT_S``), never a sleep. The screenshots are taken by a second page
-at native resolution.
+at native size, its 3D view at half resolution (``?fixedDpr=0.5``), one page load for every tab.
 """
+
 from __future__ import annotations
 
 import json
@@ -29,13 +30,26 @@ import pytest
 from spec_keys import with_spec_keys
 
 CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                  "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+CHROMIUM_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--use-gl=angle",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+]
 ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
 RES = 32  # depth resolution of the tiny run (the env renders what the policy was trained on)
 WAIT_S = 240  # every wait for the page; generous: a loaded 2-core machine renders WebGL in software
 INTERACTIVE_QUERY = "?fixedDpr=0.25"  # see the module docstring
+#: screenshots: the page at its native size, the 3D drawing buffer at half resolution (a quarter of
+#: the software-WebGL work of a native frame; text and panels are the browser's own, at full size)
+SCREENSHOT_QUERY = "?fixedDpr=0.5"
 
 
 def make_tiny_run(run_dir: Path, seed: int = 0, num_episodes: int = 6, length: int = 20, res: int = RES) -> Path:
@@ -47,7 +61,6 @@ def make_tiny_run(run_dir: Path, seed: int = 0, num_episodes: int = 6, length: i
     from workbench.data.episodes import Episode
     from workbench.data.samples import build_sample_index, gather
     from workbench.models.critic import CriticConfig
-    from workbench.models.normalization import fit_normalization
     from workbench.models.policy import FlowMatchingPolicy, FlowPolicyConfig, save_policy_checkpoint
     from workbench.models.train_critic import train_critic
 
@@ -57,20 +70,30 @@ def make_tiny_run(run_dir: Path, seed: int = 0, num_episodes: int = 6, length: i
     eps, labels = [], []
     for e in range(num_episodes):
         t = length + int(rng.integers(0, 12))
-        obs = {"object_pos": rng.normal(size=(t + 1, 3)), "target_pos": rng.normal(size=(t + 1, 3)),
-               "arm_qpos": rng.normal(scale=0.3, size=(t + 1, 7)), "is_grasped": (rng.random((t + 1, 1)) > 0.5) * 1.0,
-               "head_depth": rng.uniform(0.3, 4.0, (t + 1, res, res)), "hand_depth": rng.uniform(0.1, 2.0, (t + 1, res, res))}
+        obs = {
+            "object_pos": rng.normal(size=(t + 1, 3)),
+            "target_pos": rng.normal(size=(t + 1, 3)),
+            "arm_qpos": rng.normal(scale=0.3, size=(t + 1, 7)),
+            "is_grasped": (rng.random((t + 1, 1)) > 0.5) * 1.0,
+            "head_depth": rng.uniform(0.3, 4.0, (t + 1, res, res)),
+            "hand_depth": rng.uniform(0.1, 2.0, (t + 1, res, res)),
+        }
         obs = with_spec_keys({k: v.astype(np.float32) for k, v in obs.items()})
         rewards = np.zeros(t, np.float32)
         rewards[-1] = float(e % 2 == 0)
         eps.append(Episode(obs, np.clip(rng.normal(scale=0.5, size=(t, 10)), -1, 1).astype(np.float32), rewards, e))
         labels.append(behaviours[e % len(behaviours)])
-    path = write_episodes(Path(run_dir) / "demos" / "trajectory.depth.pd_joint_delta_pos.physx_cpu.h5", eps, labels,
-                          episode_meta=[{"layout_seed": 0}] * len(eps))
+    path = write_episodes(
+        Path(run_dir) / "demos" / "trajectory.depth.pd_joint_delta_pos.physx_cpu.h5",
+        eps,
+        labels,
+        episode_meta=[{"layout_seed": 0}] * len(eps),
+    )
     write_world_poses(path, eps, rng)
     eps = load_episodes(path)
-    cfg = FlowPolicyConfig(d_model=32, num_heads=2, cnn_channels=(8, 16), denoiser_layers=1, integration_steps=4,
-                           depth_shape=(res, res))
+    cfg = FlowPolicyConfig(
+        d_model=32, num_heads=2, cnn_channels=(8, 16), denoiser_layers=1, integration_steps=4, depth_shape=(res, res)
+    )
     torch.manual_seed(seed)
     policy = FlowMatchingPolicy(cfg)
     policy.fit_normalization(eps)
@@ -78,14 +101,25 @@ def make_tiny_run(run_dir: Path, seed: int = 0, num_episodes: int = 6, length: i
     opt = torch.optim.AdamW(policy.parameters(), lr=1e-3)
     for _ in range(5):
         b = gather(eps, index, rng.choice(len(index), 8))
-        loss = policy.loss({"obs": {k: torch.as_tensor(v) for k, v in b["obs"].items()},
-                            "actions": torch.as_tensor(b["actions"])})
+        loss = policy.loss(
+            {"obs": {k: torch.as_tensor(v) for k, v in b["obs"].items()}, "actions": torch.as_tensor(b["actions"])}
+        )
         opt.zero_grad()
         loss.backward()
         opt.step()
     save_policy_checkpoint(Path(run_dir) / "policy", policy.eval(), step=5)
-    ccfg = CriticConfig(d_model=16, hidden_dim=32, cnn_channels=(8, 16), iterations=2, epochs_per_iteration=1,
-                        num_candidates=4, mc_passes=2, batch_size=64, value_batch_size=64, depth_shape=(res, res))
+    ccfg = CriticConfig(
+        d_model=16,
+        hidden_dim=32,
+        cnn_channels=(8, 16),
+        iterations=2,
+        epochs_per_iteration=1,
+        num_candidates=4,
+        mc_passes=2,
+        batch_size=64,
+        value_batch_size=64,
+        depth_shape=(res, res),
+    )
     train_critic(eps, policy, ccfg, Path(run_dir) / "critic-uncertainty", progress=False)
     return Path(run_dir)
 
@@ -152,19 +186,21 @@ def page(app, browser):
     page.close()
 
 
-def native_screenshot(browser, app, path: Path, tab: str = "Candidates") -> None:
-    """A screenshot of the page as a user sees it (native resolution), from a second tab (which
-    is also a second client of the same run)."""
+def native_screenshots(browser, app, paths: dict[str, Path]) -> None:
+    """Screenshots of the page as a user sees it (native size, see :data:`SCREENSHOT_QUERY`), one per tab in ``paths``
+    (tab -> file), from a second tab (which is also a second client of the same run). One page
+    load serves every tab: loading the client and its scene is what costs in software WebGL."""
     shot = browser.new_page(viewport={"width": 1400, "height": 900})
     shot.set_default_timeout(WAIT_S * 1000)
     try:
-        shot.goto(app.url())
+        shot.goto(app.url() + SCREENSHOT_QUERY)
         shot.get_by_text("Implicit-behaviour workbench").wait_for()
         _wait_canvas(shot)
-        _tab(shot, tab)
-        shot.wait_for_timeout(1000)  # the first scene messages land ...
-        shot.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")  # ... and paint
-        shot.screenshot(path=str(path))
+        shot.wait_for_timeout(1000)  # the first scene messages land
+        for tab, path in paths.items():
+            _tab(shot, tab)
+            shot.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")  # paint
+            shot.screenshot(path=str(path))
     finally:
         shot.close()
 
@@ -174,8 +210,11 @@ def _wait_canvas(page, min_width: int = 300) -> None:
     (R3F sizes it from a ResizeObserver; viser also keeps a 0x0 helper canvas)."""
     page.wait_for_function(
         """(w) => [...document.querySelectorAll('canvas')].some(
-               c => c.width > 0 && c.getBoundingClientRect().width > w)""", arg=min_width, polling=250,
-        timeout=WAIT_S * 1000)
+               c => c.width > 0 && c.getBoundingClientRect().width > w)""",
+        arg=min_width,
+        polling=250,
+        timeout=WAIT_S * 1000,
+    )
 
 
 def _wait(cond, timeout=WAIT_S, what="condition"):
@@ -190,8 +229,7 @@ def _wait(cond, timeout=WAIT_S, what="condition"):
 def _tab(page, name):
     tab = page.get_by_role("tab", name=name)
     tab.click()
-    page.wait_for_function("(el) => el.getAttribute('aria-selected') === 'true'", arg=tab.element_handle(),
-                           polling=250)
+    page.wait_for_function("(el) => el.getAttribute('aria-selected') === 'true'", arg=tab.element_handle(), polling=250)
 
 
 def test_page_loads_with_scene(app, page):
@@ -200,8 +238,10 @@ def test_page_loads_with_scene(app, page):
     assert len(app.scene_panel.mirror._nodes) > 20  # Fetch links + walls, furniture, object, target
     page.get_by_text("policy ✓").first.wait_for()
     _wait_canvas(page)
-    widths = page.evaluate("() => [...document.querySelectorAll('canvas')].filter(c => c.width > 0)"
-                           ".map(c => c.getBoundingClientRect().width)")
+    widths = page.evaluate(
+        "() => [...document.querySelectorAll('canvas')].filter(c => c.width > 0)"
+        ".map(c => c.getBoundingClientRect().width)"
+    )
     assert max(widths) > 300
 
 
@@ -248,14 +288,15 @@ def test_selector_toggle_moves_highlight(app, page):
     # "single" executes candidate 0; "random" a uniform pick: at least one differs from the critic's argmax
     for selector in ("single", "random", "uncertainty"):
         page.get_by_role("button", name=selector, exact=True).click()
-        _wait(lambda: app.session.decision.selector == selector, what=f"selector {selector}")
+        _wait(lambda selector=selector: app.session.decision.selector == selector, what=f"selector {selector}")
         d = app.session.decision
         page.get_by_text(f"chosen #{d.chosen} by {selector}").first.wait_for()
         assert d.number == start.number and np.array_equal(d.candidates, start.candidates)  # same candidates
         if d.chosen != start.chosen:
             moved = np.asarray(app.candidates_panel._handles["chosen_base"].points)
-            assert not np.allclose(moved, chosen_pts) or np.allclose(d.candidates[d.chosen, :, :2],
-                                                                       start.candidates[start.chosen, :, :2])
+            assert not np.allclose(moved, chosen_pts) or np.allclose(
+                d.candidates[d.chosen, :, :2], start.candidates[start.chosen, :, :2]
+            )
             break
     else:
         pytest.fail("no selector changed the chosen candidate")
@@ -265,7 +306,9 @@ def test_export_writes_files(app, page):
     _tab(page, "Export")
     exports = app.run_dir / "exports"
     page.get_by_role("button", name="Candidates → PNG / SVG / PDF").click()
-    _wait(lambda: all((exports / f"fig_candidates.{x}").exists() for x in ("png", "svg", "pdf")), what="candidate figures")
+    _wait(
+        lambda: all((exports / f"fig_candidates.{x}").exists() for x in ("png", "svg", "pdf")), what="candidate figures"
+    )
     page.get_by_role("button", name="Returns → PNG / SVG / PDF").click()
     _wait(lambda: all((exports / f"fig_returns.{x}").exists() for x in ("png", "svg", "pdf")), what="return figures")
     page.get_by_role("button", name="Scene → HTML").click()
@@ -301,13 +344,15 @@ def test_return_map_colours_follow_the_iteration_slider(app, page, browser):
     page.get_by_text("6 demos (layout 0) at planning iteration 2; one linear colour scale").first.wait_for()
     _wait(lambda: np.array_equal(panel.map_colors(), at_top), what="the map's colours back at the last iteration")
     assert (panel.rmap.vmin, panel.rmap.vmax) == (lo, hi)  # one colour scale for every iteration
-    native_screenshot(browser, app, ARTIFACTS / "ui_return_map.png", tab="Returns")
+    native_screenshots(browser, app, {"Returns": ARTIFACTS / "ui_return_map.png"})
     # the same view exported for papers
     _tab(page, "Export")
     page.get_by_role("button", name="Return map → PNG / SVG / PDF / HTML").click()
     exports = app.run_dir / "exports"
-    _wait(lambda: all((exports / f"fig_return_map.{x}").exists() for x in ("png", "svg", "pdf", "html")),
-          what="return map files")
+    _wait(
+        lambda: all((exports / f"fig_return_map.{x}").exists() for x in ("png", "svg", "pdf", "html")),
+        what="return map files",
+    )
     assert (exports / "fig_return_map.pdf").read_bytes()[:4] == b"%PDF"
     assert (exports / "fig_return_map.png").read_bytes()[:4] == b"\x89PNG"
     html = (exports / "fig_return_map.html").read_text()
@@ -317,8 +362,7 @@ def test_return_map_colours_follow_the_iteration_slider(app, page, browser):
 def test_an_episode_opened_from_a_results_file_replays_to_its_outcome(app, page, browser):
     """Episodes tab: a results.json of the run, one of its episodes opened in the scene, stepped
     through (candidates per decision) and replayed to the end: the recorded outcome and end state."""
-    from workbench.runners.evaluation import evaluate_method
-    from workbench.runners.evaluation import EvalSpec
+    from workbench.runners.evaluation import EvalSpec, evaluate_method
 
     spec = EvalSpec(task="nav-place", method="ours", seeds=[1], episodes=1, max_steps=24, num_layouts=1, scale="smoke")
     res = evaluate_method(spec, app.run_dir, progress=False, num_candidates=4)
@@ -342,21 +386,25 @@ def test_an_episode_opened_from_a_results_file_replays_to_its_outcome(app, page,
     assert panel.report["matches"], panel.report
     assert panel.report["steps"] == (record["steps"], record["steps"])
     page.get_by_text("matches the record").first.wait_for()
-    native_screenshot(browser, app, ARTIFACTS / "ui_episodes.png", tab="Episodes")
+    native_screenshots(browser, app, {"Episodes": ARTIFACTS / "ui_episodes.png"})
 
 
 def test_screenshot_and_untrained_run(app, page, browser):
     ARTIFACTS.mkdir(exist_ok=True)
-    native_screenshot(browser, app, ARTIFACTS / "ui_candidates.png")
-    for tab in ("Scene", "Depth", "Returns", "Jobs", "Export"):  # every tab as a user sees it
-        native_screenshot(browser, app, ARTIFACTS / f"ui_{tab.lower()}.png", tab=tab)
+    tabs = ("Candidates", "Scene", "Depth", "Returns", "Jobs", "Export")  # every tab as a user sees it
+    for tab in tabs:
+        (ARTIFACTS / f"ui_{tab.lower()}.png").unlink(missing_ok=True)
+    native_screenshots(browser, app, {tab: ARTIFACTS / f"ui_{tab.lower()}.png" for tab in tabs})
+    assert all((ARTIFACTS / f"ui_{tab.lower()}.png").stat().st_size > 0 for tab in tabs)
     # a folder outside runs/ is refused; an untrained one inside opens with the pipeline button
     page.get_by_text("Run folder").first.click()
     app.open_run("/etc")
     assert "outside" in app.run_msg.content
     app.open_run(str(app.runs_root / "empty"))
-    _wait(lambda: not app.session.agent_ready and app.session.state.t == 0 and app.session.env is not None,
-          what="the untrained run")
+    _wait(
+        lambda: not app.session.agent_ready and app.session.state.t == 0 and app.session.env is not None,
+        what="the untrained run",
+    )
     _tab(page, "Candidates")
     page.get_by_text("No trained policy in this run").first.wait_for()
     _tab(page, "Jobs")
@@ -369,4 +417,4 @@ def test_screenshot_and_untrained_run(app, page, browser):
     _wait(lambda: app.session.state.t == 8, what="an oracle-driven Step")
     assert np.abs(app.session.state.base_pose - before).max() > 1e-3, "the oracle expert did not move the robot"
     assert app.session.decision is None  # no policy: no candidates
-    native_screenshot(browser, app, ARTIFACTS / "ui_untrained.png")
+    native_screenshots(browser, app, {"Candidates": ARTIFACTS / "ui_untrained.png"})

@@ -7,6 +7,7 @@ the CLI read it without loading the simulator.
 x :data:`ARM_SCALE` rad per 20 Hz step (the torso held up); the gripper is binary after
 thresholding (>= 0 opens).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -21,8 +22,15 @@ OMEGA_SCALE = 3.14  # rad/s per unit angular action
 ARM_SCALE = 0.1  # rad per unit arm action (pd_joint_delta_pos)
 CONTROL_HZ = 20  # control steps per second (the sim runs at 100 Hz)
 
-ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "upperarm_roll_joint", "elbow_flex_joint",
-              "forearm_roll_joint", "wrist_flex_joint", "wrist_roll_joint")
+ARM_JOINTS = (
+    "shoulder_pan_joint",
+    "shoulder_lift_joint",
+    "upperarm_roll_joint",
+    "elbow_flex_joint",
+    "forearm_roll_joint",
+    "wrist_flex_joint",
+    "wrist_roll_joint",
+)
 #: The planar base's virtual joints (x, y, yaw) in Fetch's articulation.
 BASE_JOINTS = ("root_x_axis_joint", "root_y_axis_joint", "root_z_rotation_joint")
 GRIPPER_JOINTS = ("l_gripper_finger_joint", "r_gripper_finger_joint")
@@ -33,5 +41,16 @@ def wrap_angle(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi if np.ndim(a) else float((a + np.pi) % (2 * np.pi) - np.pi)
 
 
-__all__ = ["ACTION_DIM", "ARM_JOINTS", "BASE_ACTION_DIMS", "ARM_SCALE", "BASE_JOINTS", "CONTROL_HZ", "GRIPPER_INDEX", "GRIPPER_JOINTS",
-           "OMEGA_SCALE", "V_SCALE", "wrap_angle"]
+__all__ = [
+    "ACTION_DIM",
+    "ARM_JOINTS",
+    "BASE_ACTION_DIMS",
+    "ARM_SCALE",
+    "BASE_JOINTS",
+    "CONTROL_HZ",
+    "GRIPPER_INDEX",
+    "GRIPPER_JOINTS",
+    "OMEGA_SCALE",
+    "V_SCALE",
+    "wrap_angle",
+]

@@ -3,6 +3,7 @@
 Each verb lives in ``workbench/commands/<verb>.py`` as a dataclass of its flags plus a
 ``run(args)`` function; heavy imports happen inside ``run`` so ``--help`` stays fast.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -65,8 +66,7 @@ def _one_line(exc: BaseException) -> str:
 def main(argv: list[str] | None = None) -> int:
     environment.prepare()  # before any verb imports torch, OpenMP or SAPIEN
     verbs = _available()
-    args = tyro.extras.subcommand_cli_from_dict({v: cls for v, (_, cls) in verbs.items()}, args=argv,
-                                                prog="workbench")
+    args = tyro.extras.subcommand_cli_from_dict({v: cls for v, (_, cls) in verbs.items()}, args=argv, prog="workbench")
     for verb, (mod, cls) in verbs.items():
         if isinstance(args, cls):
             try:

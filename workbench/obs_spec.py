@@ -31,6 +31,7 @@ read off the current motion and a hand at rest stays at rest.
 
 Evidence for the key sets: docs/findings.md, "Observation keys beyond the paper's list".
 """
+
 from __future__ import annotations
 
 #: Beams of the base range scan, evenly spaced over 360 degrees starting straight ahead,
@@ -63,17 +64,31 @@ STATE_SPEC: dict[str, tuple[int, str]] = {
     "drawer_opening": (1, "drawer joint position in metres (0 closed)"),
     "base_scan": (SCAN_BEAMS, f"range scan at {SCAN_HEIGHT_M} m, metres clipped at {SCAN_RANGE_M}"),
     "pick_goal": (4, "where to stand to pick the object: x, y, sin and cos of the yaw to turn"),
-    "pick_waypoint": (3, f"point {NAV_LOOKAHEAD_M} m ahead on the free-space path to pick_goal: x, y; path length left"),
+    "pick_waypoint": (
+        3,
+        f"point {NAV_LOOKAHEAD_M} m ahead on the free-space path to pick_goal: x, y; path length left",
+    ),
     "place_goal": (4, "where to stand to place at the target: x, y, sin and cos of the yaw to turn"),
-    "place_waypoint": (3, f"point {NAV_LOOKAHEAD_M} m ahead on the free-space path to place_goal: x, y; path length left"),
+    "place_waypoint": (
+        3,
+        f"point {NAV_LOOKAHEAD_M} m ahead on the free-space path to place_goal: x, y; path length left",
+    ),
 }
 STATE_DIMS: dict[str, int] = {k: v[0] for k, v in STATE_SPEC.items()}
 #: The dimensions of each key that are positions in metres relative to the robot, where the
 #: models need centimetres near zero and only a direction far away (see :func:`log_scaled_mask`).
 POSITION_DIMS: dict[str, tuple[int, ...]] = {
-    "object_pos": (0, 1, 2), "target_pos": (0, 1, 2), "object_rel_tcp": (0, 1, 2), "target_rel_object": (0, 1, 2),
-    "target_rel_tcp": (0, 1, 2), "handle_pos": (0, 1, 2), "handle_rel_tcp": (0, 1, 2),
-    "pick_goal": (0, 1), "pick_waypoint": (0, 1, 2), "place_goal": (0, 1), "place_waypoint": (0, 1, 2),
+    "object_pos": (0, 1, 2),
+    "target_pos": (0, 1, 2),
+    "object_rel_tcp": (0, 1, 2),
+    "target_rel_object": (0, 1, 2),
+    "target_rel_tcp": (0, 1, 2),
+    "handle_pos": (0, 1, 2),
+    "handle_rel_tcp": (0, 1, 2),
+    "pick_goal": (0, 1),
+    "pick_waypoint": (0, 1, 2),
+    "place_goal": (0, 1),
+    "place_waypoint": (0, 1, 2),
 }
 #: The dimensions that are the sine of a yaw still to turn (the goals' ``sin(dyaw)``): a stand
 #: pose needs ~0.01 rad near zero (the drawer expert squares up to 0.006 rad) where the
@@ -120,8 +135,11 @@ def log_scaled_mask(keys, angles: bool = False) -> list[bool]:
     policy's failed open-drawer episodes from its successes was a fraction of one std of the
     goals' yaw sines over all modes (evidence: docs/findings.md, "Positions and yaw sines on a log scale")."""
     state_dim(keys)
-    return [i in POSITION_DIMS.get(k, ()) or (angles and i in ANGLE_DIMS.get(k, ()))
-            for k in keys for i in range(STATE_DIMS[k])]
+    return [
+        i in POSITION_DIMS.get(k, ()) or (angles and i in ANGLE_DIMS.get(k, ()))
+        for k in keys
+        for i in range(STATE_DIMS[k])
+    ]
 
 
 def obs_to_numpy(obs: dict) -> dict:
@@ -150,8 +168,10 @@ def saved_config(cls, d: dict, what: str, retrain: str):
     from dataclasses import fields
 
     if "state_keys" not in d:
-        raise ValueError(f"{what} config has no 'state_keys': the checkpoint predates the observation spec "
-                         f"(workbench.obs_spec); {retrain}")
+        raise ValueError(
+            f"{what} config has no 'state_keys': the checkpoint predates the observation spec "
+            f"(workbench.obs_spec); {retrain}"
+        )
     d = {**PRE_LOG_MAP_DEFAULTS, **d}
     unknown = sorted(set(d) - {f.name for f in fields(cls)})
     if unknown:
@@ -159,6 +179,23 @@ def saved_config(cls, d: dict, what: str, retrain: str):
     return cls(**d)
 
 
-__all__ = ["ANGLE_DIMS", "DEPTH_KEYS", "INPUT_SETS", "NAV_LOOKAHEAD_M", "PAPER_STATE_KEYS", "PATH_KEYS", "POSITION_DIMS",
-           "PRE_LOG_MAP_DEFAULTS", "SCAN_BEAMS", "SCAN_RANGE_M", "STATE_DIMS", "STATE_KEYS", "STATE_SPEC", "VELOCITY_KEYS",
-           "log_scaled_mask", "obs_to_numpy", "saved_config", "state_dim"]
+__all__ = [
+    "ANGLE_DIMS",
+    "DEPTH_KEYS",
+    "INPUT_SETS",
+    "NAV_LOOKAHEAD_M",
+    "PAPER_STATE_KEYS",
+    "PATH_KEYS",
+    "POSITION_DIMS",
+    "PRE_LOG_MAP_DEFAULTS",
+    "SCAN_BEAMS",
+    "SCAN_RANGE_M",
+    "STATE_DIMS",
+    "STATE_KEYS",
+    "STATE_SPEC",
+    "VELOCITY_KEYS",
+    "log_scaled_mask",
+    "obs_to_numpy",
+    "saved_config",
+    "state_dim",
+]

@@ -5,6 +5,7 @@ library layer that ``workbench pipeline``, ``workbench experiment`` (:mod:`workb
 and the page's jobs share. A stage whose output is complete is skipped; an interrupted one resumes from what
 the run folder holds (collection shards, policy checkpoints, finished planning iterations).
 """
+
 from __future__ import annotations
 
 import json
@@ -85,9 +86,14 @@ def record_rollouts(run_dir: Path, scale: str, device: str = "cpu", progress: bo
     """Record (or resume) the agent's rollouts at ``scale``'s preset, on the cores left free."""
     from workbench.runners.explore import collect_rollouts, preset_config, rollouts_dir
 
-    collect_rollouts(run_dir, preset_config(run_dir, scale), device=device, workers=2,
-                     resume=rollouts_dir(run_dir).exists(),
-                     progress=progress)
+    collect_rollouts(
+        run_dir,
+        preset_config(run_dir, scale),
+        device=device,
+        workers=2,
+        resume=rollouts_dir(run_dir).exists(),
+        progress=progress,
+    )
 
 
 def collect_demos(run_dir: Path, scale: str, progress: bool = True, **overrides) -> Path:
@@ -97,26 +103,47 @@ def collect_demos(run_dir: Path, scale: str, progress: bool = True, **overrides)
     return collect(preset_config(run_dir, scale, resume=True, **overrides), progress=progress)
 
 
-def train_policy(run_dir: Path, scale: str, device: str = "cpu", progress: bool = True,
-                 normalization_from: Path | None = None, **overrides) -> None:
+def train_policy(
+    run_dir: Path,
+    scale: str,
+    device: str = "cpu",
+    progress: bool = True,
+    normalization_from: Path | None = None,
+    **overrides,
+) -> None:
     """Train (or resume) the run's policy at ``scale`` (``overrides``: fields of
     :class:`~workbench.models.policy_run.PolicyOverrides`; ``normalization_from``: a run whose
     policy's normalisation statistics it takes instead of fitting its own)."""
     from workbench.models.policy_run import PolicyOverrides, train_run_policy
 
-    train_run_policy(Path(run_dir), scale, device, resume=True, progress=progress,
-                     overrides=PolicyOverrides(**overrides), normalization_from=normalization_from)
+    train_run_policy(
+        Path(run_dir),
+        scale,
+        device,
+        resume=True,
+        progress=progress,
+        overrides=PolicyOverrides(**overrides),
+        normalization_from=normalization_from,
+    )
 
 
-def train_critic(run_dir: Path, scale: str, aggregation: str = "uncertainty", device: str = "cpu",
-                 progress: bool = True, **overrides) -> None:
+def train_critic(
+    run_dir: Path, scale: str, aggregation: str = "uncertainty", device: str = "cpu", progress: bool = True, **overrides
+) -> None:
     """Train (or resume) the run's ``aggregation`` critic at ``scale`` (``overrides``: fields of
     :class:`~workbench.models.critic_run.CriticOverrides`)."""
     from workbench.models.critic_run import CriticOverrides, train_run_critic
     from workbench.vocabulary import RunPaths
 
-    train_run_critic(Path(run_dir), scale, aggregation, device, resume=RunPaths(run_dir).critic(aggregation).exists(),
-                     progress=progress, overrides=CriticOverrides(**overrides))
+    train_run_critic(
+        Path(run_dir),
+        scale,
+        aggregation,
+        device,
+        resume=RunPaths(run_dir).critic(aggregation).exists(),
+        progress=progress,
+        overrides=CriticOverrides(**overrides),
+    )
 
 
 def refit_critic(run_dir: Path, aggregation: str = "uncertainty", device: str = "cpu", progress: bool = True) -> None:
@@ -127,8 +154,15 @@ def refit_critic(run_dir: Path, aggregation: str = "uncertainty", device: str = 
     refit(run_dir, rollouts_dir(run_dir), aggregation, device=device, progress=progress)
 
 
-def run_stages(run_dir: Path, scale: str, device: str = "cpu", aggregation: str = "uncertainty",
-               stages: Sequence[str] = STAGES, progress: bool = True, collect_extra: dict | None = None) -> list[str]:
+def run_stages(
+    run_dir: Path,
+    scale: str,
+    device: str = "cpu",
+    aggregation: str = "uncertainty",
+    stages: Sequence[str] = STAGES,
+    progress: bool = True,
+    collect_extra: dict | None = None,
+) -> list[str]:
     """Run the ``stages`` that are not finished; returns the names of those that ran."""
     from workbench.vocabulary import RunPaths
 
@@ -137,16 +171,31 @@ def run_stages(run_dir: Path, scale: str, device: str = "cpu", aggregation: str 
     critic_dir = RunPaths(run_dir).critic(aggregation)
     # stage -> (is it done, the folder it writes, how to run it)
     table = {
-        "collect": (lambda: demos_done(run_dir), run_dir / "demos",
-                    lambda: collect_demos(run_dir, scale, progress, **(collect_extra or {}))),
-        "train-policy": (lambda: policy_done(run_dir), run_dir / "policy",
-                         lambda: train_policy(run_dir, scale, device, progress)),
-        "train-critic": (lambda: critic_done(run_dir, aggregation), critic_dir,
-                         lambda: train_critic(run_dir, scale, aggregation, device, progress)),
-        "rollouts": (lambda: rollouts_done(run_dir) or refit_done(run_dir, aggregation), run_dir / "rollouts",
-                     lambda: record_rollouts(run_dir, scale, device, progress)),
-        "refit-critic": (lambda: refit_done(run_dir, aggregation), critic_dir,
-                         lambda: refit_critic(run_dir, aggregation, device, progress)),
+        "collect": (
+            lambda: demos_done(run_dir),
+            run_dir / "demos",
+            lambda: collect_demos(run_dir, scale, progress, **(collect_extra or {})),
+        ),
+        "train-policy": (
+            lambda: policy_done(run_dir),
+            run_dir / "policy",
+            lambda: train_policy(run_dir, scale, device, progress),
+        ),
+        "train-critic": (
+            lambda: critic_done(run_dir, aggregation),
+            critic_dir,
+            lambda: train_critic(run_dir, scale, aggregation, device, progress),
+        ),
+        "rollouts": (
+            lambda: rollouts_done(run_dir) or refit_done(run_dir, aggregation),
+            run_dir / "rollouts",
+            lambda: record_rollouts(run_dir, scale, device, progress),
+        ),
+        "refit-critic": (
+            lambda: refit_done(run_dir, aggregation),
+            critic_dir,
+            lambda: refit_critic(run_dir, aggregation, device, progress),
+        ),
     }
     ran = []
     for stage in stages:
@@ -164,5 +213,17 @@ def run_stages(run_dir: Path, scale: str, device: str = "cpu", aggregation: str 
     return ran
 
 
-__all__ = ["STAGES", "collect_demos", "critic_done", "demos_done", "policy_done", "record_rollouts", "refit_done",
-           "refit_critic", "rollouts_done", "run_stages", "train_critic", "train_policy"]
+__all__ = [
+    "STAGES",
+    "collect_demos",
+    "critic_done",
+    "demos_done",
+    "policy_done",
+    "record_rollouts",
+    "refit_done",
+    "refit_critic",
+    "rollouts_done",
+    "run_stages",
+    "train_critic",
+    "train_policy",
+]

@@ -6,6 +6,7 @@ No imports beyond the standard library, so every layer (scenes, data, models, ru
 ``--help``) can read it without loading the simulator or torch. ``Literal[...]`` aliases of the
 tuples serve the tyro CLIs.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -49,14 +50,14 @@ DEFAULT_RUN_DIR = "runs/demo"
 class RunPaths:
     """Where a run folder keeps each thing (paths only: nothing is created or read)::
 
-        <run>/demos/                      collected demonstrations (full_task/ for the baselines' set)
-        <run>/policy/                     flow-matching policy checkpoints (step-*/, LATEST, tb/)
-        <run>/critic-<aggregation>/       critic checkpoints, return targets per planning iteration
-        <run>/baselines/oracle-bc/<mode>/ one BC skill per behaviour mode
-        <run>/baselines/skill-transformer/<task>/
-        <run>/eval/<cell>/                per-episode records and results.json of one eval cell
-        <run>/tables/                     experiment tables
-        <run>/exports/                    figures and pages for papers
+    <run>/demos/                      collected demonstrations (full_task/ for the baselines' set)
+    <run>/policy/                     flow-matching policy checkpoints (step-*/, LATEST, tb/)
+    <run>/critic-<aggregation>/       critic checkpoints, return targets per planning iteration
+    <run>/baselines/oracle-bc/<mode>/ one BC skill per behaviour mode
+    <run>/baselines/skill-transformer/<task>/
+    <run>/eval/<cell>/                per-episode records and results.json of one eval cell
+    <run>/tables/                     experiment tables
+    <run>/exports/                    figures and pages for papers
     """
 
     def __init__(self, run_dir):
@@ -102,5 +103,23 @@ class RunPaths:
         return self.root / "exports"
 
 
-__all__ = ["AGGREGATIONS", "DEFAULT_RUN_DIR", "EVAL_EPISODE_SEED_START", "METHODS", "MODES", "PAGE_SELECTORS", "SCALES", "SEED_BLOCK",
-           "SELECTORS", "TASKS", "Aggregation", "Method", "Mode", "PageSelector", "RunPaths", "Scale", "Task", "TaskOrMode"]
+__all__ = [
+    "AGGREGATIONS",
+    "DEFAULT_RUN_DIR",
+    "EVAL_EPISODE_SEED_START",
+    "METHODS",
+    "MODES",
+    "PAGE_SELECTORS",
+    "SCALES",
+    "SEED_BLOCK",
+    "SELECTORS",
+    "TASKS",
+    "Aggregation",
+    "Method",
+    "Mode",
+    "PageSelector",
+    "RunPaths",
+    "Scale",
+    "Task",
+    "TaskOrMode",
+]

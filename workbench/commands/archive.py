@@ -1,4 +1,5 @@
 """`workbench archive`: a run folder's finished work, small enough to commit (workbench.experiments.archive)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -1,4 +1,5 @@
 """`workbench collect`: scripted-expert demonstrations in ManiSkill's trajectory format."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -60,18 +61,31 @@ class CollectArgs:
 
 
 def run(args: CollectArgs) -> None:
-    from workbench.system.checks import check_run_dir
     from workbench.commands.flags import FlagErrors
     from workbench.data.collect import collect, preset_config
+    from workbench.system.checks import check_run_dir
 
     check_run_dir(args.run_dir, must_exist=False)
     with FlagErrors(CollectArgs, "CollectConfig"):
-        cfg = preset_config(args.run_dir, args.scale, modes=tuple(args.modes) if args.modes else None,
-                            per_mode=args.per_mode, num_layouts=args.num_layouts, workers=args.workers,
-                            resume=args.resume, full_task=args.full_task, grasp_mode=args.grasp_mode,
-                            depth_resolution=args.depth_resolution, depth=args.depth, noise=args.noise,
-                            perturb=args.perturb, approach_offset=args.approach_offset,
-                            hold_turn_scale=args.hold_turn_scale, carry_arm_scale=args.carry_arm_scale,
-                            seed=args.seed, episode_seed_offset=args.episode_seed_offset)
+        cfg = preset_config(
+            args.run_dir,
+            args.scale,
+            modes=tuple(args.modes) if args.modes else None,
+            per_mode=args.per_mode,
+            num_layouts=args.num_layouts,
+            workers=args.workers,
+            resume=args.resume,
+            full_task=args.full_task,
+            grasp_mode=args.grasp_mode,
+            depth_resolution=args.depth_resolution,
+            depth=args.depth,
+            noise=args.noise,
+            perturb=args.perturb,
+            approach_offset=args.approach_offset,
+            hold_turn_scale=args.hold_turn_scale,
+            carry_arm_scale=args.carry_arm_scale,
+            seed=args.seed,
+            episode_seed_offset=args.episode_seed_offset,
+        )
     path = collect(cfg)
     print(f"wrote {path}")

@@ -1,5 +1,6 @@
 """`workbench critic-report`: does the critic's score stand clear of its own noise where it must rank?
 (workbench.reporting.critic_report)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -35,8 +36,8 @@ class CriticReportArgs:
 
 
 def run(args: CriticReportArgs) -> None:
-    from workbench.system.checks import check_positive, check_run_dir
     from workbench.reporting.critic_report import critic_report
+    from workbench.system.checks import check_positive, check_run_dir
 
     check_run_dir(args.run_dir)
     check_positive("--per-mode", args.per_mode)
@@ -44,6 +45,15 @@ def run(args: CriticReportArgs) -> None:
         raise FileNotFoundError(f"--critic {args.critic}: no critic folder")
     if args.rollouts is not None and not (args.rollouts / "episodes").is_dir():
         raise FileNotFoundError(f"--rollouts {args.rollouts}: no rollout folder (no episodes/)")
-    report = critic_report(args.run_dir, args.critic, args.heldout, args.per_mode, args.scale, args.device, args.out,
-                           args.progress, args.rollouts)
+    report = critic_report(
+        args.run_dir,
+        args.critic,
+        args.heldout,
+        args.per_mode,
+        args.scale,
+        args.device,
+        args.out,
+        args.progress,
+        args.rollouts,
+    )
     print(report.markdown())

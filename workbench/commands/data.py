@@ -1,6 +1,7 @@
 """`workbench data stats`: per-mode counts, lengths, expert success and the stitching diagnostic
 of a run's demos (see :mod:`workbench.data.stats`). `workbench data world-poses`: replay the
 demos to store where each went in its house (the return map's paths, :mod:`workbench.data.world_poses`)."""
+
 from __future__ import annotations
 
 import json
@@ -32,7 +33,6 @@ def run(args: DataArgs) -> None:
     from workbench.data.demos import find_full_task_trajectory, find_trajectory
     from workbench.data.stats import dataset_stats, format_stats
     from workbench.system.atomic import atomic_write_json
-
     from workbench.system.checks import check_output_file, check_run_dir
 
     check_run_dir(args.run_dir)
@@ -55,6 +55,11 @@ def run(args: DataArgs) -> None:
     print(f"{path}")
     print(format_stats(modes, overlaps))
     if args.json_out is not None:
-        atomic_write_json(args.json_out, {"file": str(path), "modes": [asdict(m) for m in modes],
-                                          "overlap": [dict(asdict(o), ratio=o.ratio) for o in overlaps]})
-
+        atomic_write_json(
+            args.json_out,
+            {
+                "file": str(path),
+                "modes": [asdict(m) for m in modes],
+                "overlap": [dict(asdict(o), ratio=o.ratio) for o in overlaps],
+            },
+        )

@@ -4,6 +4,7 @@ Exit status 0 whenever the evaluation ran, whatever the success rate. Finished e
 kept under ``<run>/eval/<name>/episodes/`` and are not re-run after a kill; see
 :mod:`workbench.runners.evaluation` for the episode split and the results schema.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -79,12 +80,17 @@ class EvalArgs:
 def run(args: EvalArgs) -> None:
     from workbench.presets import EXPERIMENT_PRESETS
     from workbench.runners.evaluation import EvalSpec, evaluate_method, layouts_of_run
-
     from workbench.system.checks import check_output_file, check_positive, check_run_dir
 
-    for flag, value in (("--seeds", args.seeds), ("--workers", args.workers), ("--episodes", args.episodes),
-                        ("--max-steps", args.max_steps), ("--num-layouts", args.num_layouts),
-                        ("--num-candidates", args.num_candidates), ("--execute-horizon", args.execute_horizon)):
+    for flag, value in (
+        ("--seeds", args.seeds),
+        ("--workers", args.workers),
+        ("--episodes", args.episodes),
+        ("--max-steps", args.max_steps),
+        ("--num-layouts", args.num_layouts),
+        ("--num-candidates", args.num_candidates),
+        ("--execute-horizon", args.execute_horizon),
+    ):
         check_positive(flag, value)
     check_positive("--episode-seed-start", args.episode_seed_start, 0)
     check_positive("--critic-step", args.critic_step, 0)
@@ -97,18 +103,37 @@ def run(args: EvalArgs) -> None:
     max_steps = preset.step_limit(args.task, args.num_targets)
     episodes, seeds = preset.episodes, preset.seeds if args.seeds is None else args.seeds
     try:
-        spec = EvalSpec(task=args.task, method=args.method, seeds=list(range(seeds)),
-                        episodes=episodes if args.episodes is None else args.episodes, num_targets=args.num_targets,
-                        episode_seed_start=args.episode_seed_start, unseen_layouts=args.unseen_layouts,
-                        num_layouts=args.num_layouts or layouts_of_run(args.run_dir) or 4,
-                        max_steps=max_steps if args.max_steps is None else args.max_steps, scale=args.scale,
-                        label=args.name)
+        spec = EvalSpec(
+            task=args.task,
+            method=args.method,
+            seeds=list(range(seeds)),
+            episodes=episodes if args.episodes is None else args.episodes,
+            num_targets=args.num_targets,
+            episode_seed_start=args.episode_seed_start,
+            unseen_layouts=args.unseen_layouts,
+            num_layouts=args.num_layouts or layouts_of_run(args.run_dir) or 4,
+            max_steps=max_steps if args.max_steps is None else args.max_steps,
+            scale=args.scale,
+            label=args.name,
+        )
     except ValueError as exc:  # the library names its fields; the user typed flags
         raise ValueError(field_to_flag(str(exc), "EvalSpec")) from None
-    results = evaluate_method(spec, args.run_dir, out=args.out, video=args.video, device=args.device,
-                              num_candidates=args.num_candidates, execute_horizon=args.execute_horizon,
-                              grasp_mode=args.grasp_mode, progress=args.progress, workers=args.workers,
-                              pessimism=args.pessimism, critic_step=args.critic_step)
-    print(f"{spec.name}: success {results['success_rate_mean']:.1f} ± {results['success_rate_std']:.1f} % "
-          f"over {len(spec.seeds)} seeds x {spec.episodes} episodes -> "
-          f"{args.out or RunPaths(args.run_dir).eval_cell(spec.name) / 'results.json'}")
+    results = evaluate_method(
+        spec,
+        args.run_dir,
+        out=args.out,
+        video=args.video,
+        device=args.device,
+        num_candidates=args.num_candidates,
+        execute_horizon=args.execute_horizon,
+        grasp_mode=args.grasp_mode,
+        progress=args.progress,
+        workers=args.workers,
+        pessimism=args.pessimism,
+        critic_step=args.critic_step,
+    )
+    print(
+        f"{spec.name}: success {results['success_rate_mean']:.1f} ± {results['success_rate_std']:.1f} % "
+        f"over {len(spec.seeds)} seeds x {spec.episodes} episodes -> "
+        f"{args.out or RunPaths(args.run_dir).eval_cell(spec.name) / 'results.json'}"
+    )

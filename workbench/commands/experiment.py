@@ -6,6 +6,7 @@ episodes, paired McNemar comparisons) with ``.csv`` and ``.json``; ``all`` runs 
 and the figure in one folder. See :mod:`workbench.experiments.run` for the stages, the scales and
 their cost.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -55,12 +56,22 @@ def run(args: ExperimentArgs) -> None:
     from workbench.experiments.run import run_experiment
 
     if args.episodes is not None and (args.name != "skills" or args.episodes < 1):
-        raise ValueError(f"--episodes applies to `experiment skills` and must be >= 1 (got {args.episodes} "
-                         f"for {args.name})")
+        raise ValueError(
+            f"--episodes applies to `experiment skills` and must be >= 1 (got {args.episodes} for {args.name})"
+        )
     names = ALL_TABLES if args.name == "all" else (args.name,)
     for name in names:  # --scale is a Literal: tyro rejects others before this
-        out = run_experiment(name, args.run_dir, args.scale, args.device, args.progress, video=args.video,
-                             episodes=args.episodes, archive=args.archive, from_archive=args.from_archive)
+        out = run_experiment(
+            name,
+            args.run_dir,
+            args.scale,
+            args.device,
+            args.progress,
+            video=args.video,
+            episodes=args.episodes,
+            archive=args.archive,
+            from_archive=args.from_archive,
+        )
         print(f"wrote {out}")
 
 

@@ -1,4 +1,5 @@
 """`workbench export`: the Export panel's files, headless (same builders, same <run>/exports/)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -51,9 +52,9 @@ class ExportArgs:
 
 
 def _export_returns(args: ExportArgs, stem: str) -> list[Path]:
-    from workbench.reporting.figures import returns_figure
     from workbench.panels.export import export_returns_figure
     from workbench.panels.returns import load_episode_iterations, load_returns_data
+    from workbench.reporting.figures import returns_figure
 
     data = load_returns_data(args.run_dir)
     if args.aggregation not in data.iterations:
@@ -76,12 +77,19 @@ def _export_return_map(args: ExportArgs, stem: str) -> list[Path]:
 
     if args.aggregation == "none":
         raise ValueError("--aggregation none: the return map needs a critic's return files (uncertainty or softmax)")
-    rmap = build_return_map(args.run_dir, args.aggregation, None if args.all_layouts else args.layout_seed, args.label,
-                            scale=args.color_scale)
+    rmap = build_return_map(
+        args.run_dir,
+        args.aggregation,
+        None if args.all_layouts else args.layout_seed,
+        args.label,
+        scale=args.color_scale,
+    )
     if args.iteration >= 0:
         its = [i for i in rmap.iterations if i <= args.iteration]
         if not its:
-            raise ValueError(f"--iteration {args.iteration}: critic-{args.aggregation} has iterations {rmap.iterations}")
+            raise ValueError(
+                f"--iteration {args.iteration}: critic-{args.aggregation} has iterations {rmap.iterations}"
+            )
         rmap.iterations = its
     return export_return_map(rmap, rmap.iterations[-1], args.run_dir, stem)
 
@@ -90,14 +98,20 @@ def _export_with_scene(args: ExportArgs, stem: str) -> list[Path]:
     import socket
 
     from workbench.panels.export import export_candidates, export_scene_html
-    from workbench.panels.session import EpisodeSettings
     from workbench.panels.server import WorkbenchApp
+    from workbench.panels.session import EpisodeSettings
 
     with socket.socket() as s:  # a private port for the throw-away server
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    app = WorkbenchApp(args.run_dir, port=port, device=args.device, num_candidates=args.num_candidates,
-                       selector=args.selector, settings=EpisodeSettings(args.task, args.layout_seed, args.episode_seed))
+    app = WorkbenchApp(
+        args.run_dir,
+        port=port,
+        device=args.device,
+        num_candidates=args.num_candidates,
+        selector=args.selector,
+        settings=EpisodeSettings(args.task, args.layout_seed, args.episode_seed),
+    )
     try:
         app.start()
         if not app.session.wait_ready(900):

@@ -4,6 +4,7 @@
 starts with a plain argument name (``max_episodes must be >= 1``) -> ``--max-episodes must ...``.
 Only names that are flags of the verb are rewritten; any other field keeps its library name.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -16,6 +17,7 @@ def _flag(name: str) -> str:
 
 def field_to_flag(message: str, owner: str, flags: set[str] | None = None) -> str:
     """``<owner>.<field>`` -> ``--<field>`` (every field, or only those in ``flags``)."""
+
     def sub(m: re.Match) -> str:
         return _flag(m.group(1)) if flags is None or m.group(1) in flags else m.group(0)
 
@@ -30,7 +32,7 @@ def as_flags(message: str, flag_classes: tuple = (), owners: tuple[str, ...] = (
         message = field_to_flag(message, owner, flags)
     m = re.match(r"([a-z_]+)(?=[ :])", message)
     if m and m.group(1) in flags:
-        message = _flag(m.group(1)) + message[m.end():]
+        message = _flag(m.group(1)) + message[m.end() :]
     return message
 
 

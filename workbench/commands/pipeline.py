@@ -5,6 +5,7 @@ The stages are :mod:`workbench.stages` (the library layer the verbs share), run 
 this verb's ``--scale`` (and ``--device``); a stage whose output is complete is skipped, an
 interrupted one is resumed. The UI's smoke button calls this.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

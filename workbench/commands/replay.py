@@ -1,4 +1,5 @@
 """`workbench replay`: ManiSkill's trajectory replay tool with the workbench envs registered."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -32,10 +33,17 @@ def run(args: ReplayArgs) -> None:
         raise FileNotFoundError(f"{args.traj_path}: no such trajectory file")
     if not args.traj_path.with_suffix(".json").exists():
         raise FileNotFoundError(f"{args.traj_path.with_suffix('.json')}: missing (the replay tool needs it)")
-    import workbench.scenes.experts  # noqa: F401  (registers workbench/AnyEpisode-v0 and the task envs)
     from mani_skill.trajectory import replay_trajectory as tool
 
-    tool_args = tool.Args(traj_path=str(args.traj_path), obs_mode=args.obs_mode, save_traj=args.save_traj,
-                          save_video=args.save_video, count=args.count, use_env_states=args.use_env_states,
-                          num_envs=args.num_envs)
+    import workbench.scenes.experts  # noqa: F401  (registers workbench/AnyEpisode-v0 and the task envs)
+
+    tool_args = tool.Args(
+        traj_path=str(args.traj_path),
+        obs_mode=args.obs_mode,
+        save_traj=args.save_traj,
+        save_video=args.save_video,
+        count=args.count,
+        use_env_states=args.use_env_states,
+        num_envs=args.num_envs,
+    )
     tool.main(tool_args)

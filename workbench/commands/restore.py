@@ -1,4 +1,5 @@
 """`workbench restore`: put an archive (`workbench archive`) back into a run folder (workbench.experiments.archive)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -31,5 +32,7 @@ def run(args: RestoreArgs) -> None:
         print(f"restore: {r.name}: {r.outcome}{' (' + r.detail + ')' if r.detail else ''}")
     bad = [r.name for r in results if r.outcome == "mismatch"]
     if bad:
-        raise ValueError(f"{args.archive}: {len(bad)} cell(s) did not replay the same episodes with the checkpoints "
-                         f"of {args.run_dir} ({', '.join(bad)}); their records were not seeded")
+        raise ValueError(
+            f"{args.archive}: {len(bad)} cell(s) did not replay the same episodes with the checkpoints "
+            f"of {args.run_dir} ({', '.join(bad)}); their records were not seeded"
+        )

@@ -5,6 +5,7 @@ for every decision its K candidates, the critic's scores, the chunk executed and
 outcome, for ``workbench train-critic --refit`` to fit the critic on real outcomes. Never
 evaluation seeds (workbench/runners/explore.py says which). Resumable: finished episodes are kept.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -44,20 +45,37 @@ class RolloutsArgs:
 
 
 def run(args: RolloutsArgs) -> None:
-    from workbench.system.checks import check_positive, check_run_dir
     from workbench.runners.explore import collect_rollouts, preset_config
+    from workbench.system.checks import check_positive, check_run_dir
 
     check_run_dir(args.run_dir)
     check_positive("--episodes", args.episodes)
     check_positive("--workers", args.workers)
     check_positive("--max-steps", args.max_steps)
-    config = preset_config(args.run_dir, args.scale, envs=args.envs or None, episodes=args.episodes,
-                           explore=args.explore, max_steps=args.max_steps,
-                           episode_seed_start=args.episode_seed_start)
-    summary = collect_rollouts(args.run_dir, config, out_dir=args.out, device=args.device, workers=args.workers,
-                               resume=args.resume, progress=args.progress)
-    print(f"rollouts: {summary['episodes']} episodes, {summary['decisions']} decisions, "
-          f"{summary['episodes_wall_s']:.0f} s of episodes ({summary['wall_s_this_call']:.0f} s this call)")
+    config = preset_config(
+        args.run_dir,
+        args.scale,
+        envs=args.envs or None,
+        episodes=args.episodes,
+        explore=args.explore,
+        max_steps=args.max_steps,
+        episode_seed_start=args.episode_seed_start,
+    )
+    summary = collect_rollouts(
+        args.run_dir,
+        config,
+        out_dir=args.out,
+        device=args.device,
+        workers=args.workers,
+        resume=args.resume,
+        progress=args.progress,
+    )
+    print(
+        f"rollouts: {summary['episodes']} episodes, {summary['decisions']} decisions, "
+        f"{summary['episodes_wall_s']:.0f} s of episodes ({summary['wall_s_this_call']:.0f} s this call)"
+    )
     for env, s in summary["per_env"].items():
-        print(f"  {env}: {s['successes']}/{s['episodes']} succeeded, {s['overrides']} of {s['decisions']} decisions "
-              f"executed the critic's pick over the policy's sample")
+        print(
+            f"  {env}: {s['successes']}/{s['episodes']} succeeded, {s['overrides']} of {s['decisions']} decisions "
+            f"executed the critic's pick over the policy's sample"
+        )

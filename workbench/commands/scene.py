@@ -1,4 +1,5 @@
 """`workbench scene`: render a layout top-down and the two depth views to PNGs."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -1,4 +1,5 @@
 """`workbench serve`: the viser workbench page for one run folder."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -35,9 +36,11 @@ class ServeArgs:
     """Initial episode seed."""
 
 
-REMOTE_WARNING = ("WARNING: the page is reachable beyond this machine. A visitor with the token can drive the "
-                  "simulator, start collect/train/eval jobs that use this machine's CPU and write into {run}, "
-                  "and create exports there. Share the URL only with people you would give a shell.")
+REMOTE_WARNING = (
+    "WARNING: the page is reachable beyond this machine. A visitor with the token can drive the "
+    "simulator, start collect/train/eval jobs that use this machine's CPU and write into {run}, "
+    "and create exports there. Share the URL only with people you would give a shell."
+)
 
 
 def _interrupt(signum, frame) -> None:
@@ -57,8 +60,9 @@ def check_port_free(host: str, port: int) -> None:
         try:
             sock.bind((host, port))
         except OSError as exc:
-            raise OSError(f"--port {port}: cannot listen on {host} ({exc.strerror or exc}); "
-                          "is another server running there?") from None
+            raise OSError(
+                f"--port {port}: cannot listen on {host} ({exc.strerror or exc}); is another server running there?"
+            ) from None
 
 
 def run(args: ServeArgs) -> None:
@@ -70,24 +74,31 @@ def run(args: ServeArgs) -> None:
         raise ValueError(f"--port must be in 1..65535, got {args.port}")
     remote = not is_loopback(args.host)
     if remote and not args.allow_remote:
-        raise ValueError(f"--host {args.host}: not a loopback address; the page would be open to anyone who reaches "
-                         "it. Pass --allow-remote to expose it behind a token, or use ssh -L 8080:localhost:8080")
+        raise ValueError(
+            f"--host {args.host}: not a loopback address; the page would be open to anyone who reaches "
+            "it. Pass --allow-remote to expose it behind a token, or use ssh -L 8080:localhost:8080"
+        )
     if args.num_candidates < 1:
         raise ValueError(f"--num-candidates must be >= 1, got {args.num_candidates}")
     if args.layout_seed < 0 or args.episode_seed < 0:
         raise ValueError("--layout-seed and --episode-seed must be >= 0")
-    from workbench.panels.session import EpisodeSettings
     from workbench.panels.server import WorkbenchApp
-
+    from workbench.panels.session import EpisodeSettings
     from workbench.system.checks import check_run_dir
 
     check_run_dir(args.run_dir, must_exist=False)
     check_port_free(args.host, args.port)
     args.run_dir.mkdir(parents=True, exist_ok=True)
     # remote: viser listens on loopback only (a free port) and the token gate on the public address
-    app = WorkbenchApp(args.run_dir, host="127.0.0.1" if remote else args.host, port=0 if remote else args.port,
-                       device=args.device, num_candidates=args.num_candidates, selector=args.selector,
-                       settings=EpisodeSettings(args.task, args.layout_seed, args.episode_seed))
+    app = WorkbenchApp(
+        args.run_dir,
+        host="127.0.0.1" if remote else args.host,
+        port=0 if remote else args.port,
+        device=args.device,
+        num_candidates=args.num_candidates,
+        selector=args.selector,
+        settings=EpisodeSettings(args.task, args.layout_seed, args.episode_seed),
+    )
     if not remote and app.server.get_port() != args.port:
         app.stop()
         raise OSError(f"--port {args.port}: taken while starting (viser moved to {app.server.get_port()})")

@@ -7,6 +7,7 @@ of every sample per iteration in ``returns/iter_<i>.npz``, TensorBoard logs). Se
 :mod:`workbench.models.train_critic` for the folder layout and :mod:`workbench.models.planning`
 for the target equation.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -55,20 +56,34 @@ class TrainCriticArgs:
 
 
 def run(args: TrainCriticArgs) -> None:
-    from workbench.system.checks import check_run_dir
     from workbench.commands.flags import FlagErrors
     from workbench.models.critic_run import train_run_critic
+    from workbench.system.checks import check_run_dir
 
     check_run_dir(args.run_dir)
     if args.refit:
         from workbench.models.critic.refit import RefitConfig, refit_critic
         from workbench.runners.explore import rollouts_dir
 
-        config = RefitConfig(epochs=args.refit_epochs, rollout_fraction=args.rollout_fraction,
-                             pushdown_weight=args.pushdown_weight)
-        refit_critic(args.run_dir, args.rollouts or rollouts_dir(args.run_dir), args.aggregation, config, args.device,
-                     args.progress)
+        config = RefitConfig(
+            epochs=args.refit_epochs, rollout_fraction=args.rollout_fraction, pushdown_weight=args.pushdown_weight
+        )
+        refit_critic(
+            args.run_dir,
+            args.rollouts or rollouts_dir(args.run_dir),
+            args.aggregation,
+            config,
+            args.device,
+            args.progress,
+        )
         return
     with FlagErrors(TrainCriticArgs, CriticOverrides, "CriticConfig"):
-        train_run_critic(Path(args.run_dir), args.scale, args.aggregation, args.device, resume=args.resume,
-                         progress=args.progress, overrides=args.overrides)
+        train_run_critic(
+            Path(args.run_dir),
+            args.scale,
+            args.aggregation,
+            args.device,
+            resume=args.resume,
+            progress=args.progress,
+            overrides=args.overrides,
+        )

@@ -7,6 +7,7 @@ an existing checkpoint is an error. Architecture and optimisation defaults come 
 ``--scale``; every flag given explicitly overrides its preset. See
 :mod:`workbench.models.train_policy` and :mod:`workbench.models.policy.model`.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -33,8 +34,11 @@ class TrainPolicyArgs:
     """Continue from the last checkpoint in <run>/policy (same optimizer state and step)."""
     seed: int = 0
     """Seed of initialisation, batches, noise and the train/validation split."""
-    inputs: Optional[Literal["state", "state+scan-nopath", "state+scan", "state+scan+vel", "state+depth",
-                             "state+scan+depth", "paper"]] = None
+    inputs: Optional[
+        Literal[
+            "state", "state+scan-nopath", "state+scan", "state+scan+vel", "state+depth", "state+scan+depth", "paper"
+        ]
+    ] = None
     """Observation keys the policy reads (workbench.obs_spec.INPUT_SETS; default: the preset's).
     state: every low-dim key but the range scan; +scan: the base range scan; -nopath: without the
     map-derived goal and waypoint keys; +depth: both depth cameras; paper: the paper's four state
@@ -56,9 +60,9 @@ class TrainPolicyArgs:
 
 
 def run(args: TrainPolicyArgs) -> None:
-    from workbench.system.checks import check_positive, check_run_dir
     from workbench.commands.flags import FlagErrors
     from workbench.models.policy_run import train_run_policy
+    from workbench.system.checks import check_positive, check_run_dir
 
     check_run_dir(args.run_dir)
     check_positive("--max-episodes", args.max_episodes)
@@ -68,6 +72,15 @@ def run(args: TrainPolicyArgs) -> None:
 
         os.environ["WORKBENCH_TORCH_THREADS"] = str(args.threads)  # over the numeric mode's count
     with FlagErrors(TrainPolicyArgs, PolicyOverrides, "FlowPolicyConfig", "PolicyTrainConfig"):
-        train_run_policy(Path(args.run_dir), args.scale, args.device, resume=args.resume, seed=args.seed,
-                         inputs=args.inputs, max_episodes=args.max_episodes, progress=args.progress,
-                         overrides=args.overrides, normalization_from=args.normalization_from)
+        train_run_policy(
+            Path(args.run_dir),
+            args.scale,
+            args.device,
+            resume=args.resume,
+            seed=args.seed,
+            inputs=args.inputs,
+            max_episodes=args.max_episodes,
+            progress=args.progress,
+            overrides=args.overrides,
+            normalization_from=args.normalization_from,
+        )

@@ -21,6 +21,7 @@ temporary name and renames it when complete, so after a kill ``resume`` keeps ev
 shard and redoes only unfinished ones. The merged trajectory is also written to a temporary name
 and renamed; nothing finished is rewritten in place.
 """
+
 from __future__ import annotations
 
 import json
@@ -47,7 +48,6 @@ SEED_RECORD = "episode_seeds.json"
 #: per-kind episode seed blocks of SEED_BLOCK (training seeds); eval uses seeds >= EVAL_EPISODE_SEED_START
 KIND_ORDER = MODES + TASKS
 ATTEMPTS_PER_DEMO = 4  # seed budget per kept demo in a shard (experts that fail use up a seed)
-
 
 
 @dataclass
@@ -90,15 +90,21 @@ def preset_config(run_dir: Path, scale: str = "smoke", **overrides) -> CollectCo
     values["modes"] = tuple(values.get("modes") or valid)
     for m in values["modes"]:
         if m not in valid:
-            raise ValueError(f"CollectConfig.modes: unknown {'task' if values.get('full_task') else 'mode'} {m!r}; "
-                             f"expected some of {list(valid)}")
+            raise ValueError(
+                f"CollectConfig.modes: unknown {'task' if values.get('full_task') else 'mode'} {m!r}; "
+                f"expected some of {list(valid)}"
+            )
     if values.get("episode_seed_offset", 0) < 0:
         raise ValueError(f"CollectConfig.episode_seed_offset must be >= 0, got {values['episode_seed_offset']}")
     for name in ("per_mode", "num_layouts", "workers"):
         if name in values and values[name] < 1:
             raise ValueError(f"CollectConfig.{name} must be >= 1, got {values[name]}")
-    for name, hi, unit in (("perturb", 1.0, ""), ("approach_offset", 0.2, " m"), ("hold_turn_scale", 1.0, ""),
-                           ("carry_arm_scale", 1.0, "")):
+    for name, hi, unit in (
+        ("perturb", 1.0, ""),
+        ("approach_offset", 0.2, " m"),
+        ("hold_turn_scale", 1.0, ""),
+        ("carry_arm_scale", 1.0, ""),
+    ):
         if not 0.0 <= values[name] <= hi:
             raise ValueError(f"CollectConfig.{name} must be in [0, {hi:g}]{unit}, got {values[name]}")
     return CollectConfig(run_dir=Path(run_dir), **values)
@@ -140,8 +146,12 @@ def _make(obs_mode: str, cfg: dict):
 
     # the low-poly Fetch (same physics, a rendered step a few times cheaper: docs/benchmarks.md) is
     # what make_env gives the evaluation too, so demos and rollouts see the same meshes
-    kw = dict(obs_mode=obs_mode, grasp_mode=cfg["grasp_mode"], depth_resolution=cfg["depth_resolution"],
-              robot_uids=LOWPOLY_UID)
+    kw = dict(
+        obs_mode=obs_mode,
+        grasp_mode=cfg["grasp_mode"],
+        depth_resolution=cfg["depth_resolution"],
+        robot_uids=LOWPOLY_UID,
+    )
     return gym.make(ANY_EPISODE_ENV_ID, **kw), kw
 
 
@@ -151,10 +161,13 @@ def _policy(kind: str, cfg: dict, seed: int):
     from workbench.scenes.experts import TASK_PLANS, NoiseConfig, OracleComposition, make_expert
 
     noise = NoiseConfig.diverse() if cfg["noise"] else NoiseConfig()
-    noise = replace(noise, perturb_std=float(cfg.get("perturb", 0.0)),
-                    approach_offset=float(cfg.get("approach_offset", 0.0)),
-                    hold_turn_scale=float(cfg.get("hold_turn_scale", 0.0)),
-                    carry_arm_scale=float(cfg.get("carry_arm_scale", 0.0)))
+    noise = replace(
+        noise,
+        perturb_std=float(cfg.get("perturb", 0.0)),
+        approach_offset=float(cfg.get("approach_offset", 0.0)),
+        hold_turn_scale=float(cfg.get("hold_turn_scale", 0.0)),
+        carry_arm_scale=float(cfg.get("carry_arm_scale", 0.0)),
+    )
     if kind in TASK_PLANS:
         return OracleComposition(TASK_PLANS[kind], noise=noise, seed=seed)
     return make_expert(kind, noise, seed)
@@ -185,8 +198,13 @@ def run_expert(env, kind: str, layout_seed: int, episode_seed: int, cfg: dict, r
             break
     success = bool(info.get("success", [False])[0]) and not pol.failed
     skills = list(getattr(pol, "skills", []))
-    out = dict(actions=np.array(actions, np.float32), expert_actions=np.array(labels, np.float32), skills=skills,
-               success=success, reset_kwargs=reset_kwargs)
+    out = dict(
+        actions=np.array(actions, np.float32),
+        expert_actions=np.array(labels, np.float32),
+        skills=skills,
+        success=success,
+        reset_kwargs=reset_kwargs,
+    )
     if record:
         out.update(obs={k: np.stack([f[k] for f in frames]) for k in frames[0]}, rewards=np.array(rewards, np.float32))
     return out
@@ -239,11 +257,20 @@ def _write_shard(path: Path, episodes: list[dict], env_info: dict, attempts: int
                 if ep.get("skills"):
                     from workbench.scenes.tasks import BEHAVIOR_MODES
 
-                    g.create_dataset("skill", data=np.array([BEHAVIOR_MODES.index(s) for s in ep["skills"][:t]], np.int8))
-                meta["episodes"].append(dict(
-                    episode_id=i, episode_seed=ep["reset_kwargs"]["seed"], reset_kwargs=ep["reset_kwargs"],
-                    control_mode="pd_joint_delta_pos", elapsed_steps=t, layout_seed=ep["reset_kwargs"]["options"]["layout_seed"],
-                    **{LABEL_KEY: ep["kind"]}))
+                    g.create_dataset(
+                        "skill", data=np.array([BEHAVIOR_MODES.index(s) for s in ep["skills"][:t]], np.int8)
+                    )
+                meta["episodes"].append(
+                    dict(
+                        episode_id=i,
+                        episode_seed=ep["reset_kwargs"]["seed"],
+                        reset_kwargs=ep["reset_kwargs"],
+                        control_mode="pd_joint_delta_pos",
+                        elapsed_steps=t,
+                        layout_seed=ep["reset_kwargs"]["options"]["layout_seed"],
+                        **{LABEL_KEY: ep["kind"]},
+                    )
+                )
         tmp.with_suffix(".json").write_text(json.dumps(meta, indent=1))
 
 
@@ -287,9 +314,17 @@ def collect_shard(shard: Shard) -> dict:
             demo.update(rendered)
         steps += len(demo["actions"])
         kept.append(dict(demo, kind=shard.kind))
-    env_info = dict(env_id=ANY_EPISODE_ENV_ID, max_episode_steps=5000,
-                    env_kwargs=dict(kw, control_mode="pd_joint_delta_pos", sim_backend="physx_cpu",
-                                    render_backend="sapien_cpu", reward_mode="sparse"))
+    env_info = dict(
+        env_id=ANY_EPISODE_ENV_ID,
+        max_episode_steps=5000,
+        env_kwargs=dict(
+            kw,
+            control_mode="pd_joint_delta_pos",
+            sim_backend="physx_cpu",
+            render_backend="sapien_cpu",
+            reward_mode="sparse",
+        ),
+    )
     _write_shard(Path(shard.path), kept, env_info, attempts)
     return dict(kind=shard.kind, kept=len(kept), attempts=attempts, steps=steps)
 
@@ -347,8 +382,13 @@ def collect(cfg: CollectConfig, progress: bool = True) -> Path:
             stats[s.kind][1] += int(meta.get("expert_attempts", len(meta["episodes"])))
     t0 = time.time()
     resumed = sum(v[0] for v in stats.values())
-    bar = tqdm(total=sum(s.demos for s in shards), initial=sum(s.demos for s in shards if s not in todo),
-               desc="collect", unit="demo", disable=not progress)
+    bar = tqdm(
+        total=sum(s.demos for s in shards),
+        initial=sum(s.demos for s in shards if s not in todo),
+        desc="collect",
+        unit="demo",
+        disable=not progress,
+    )
 
     def update(res):
         stats[res["kind"]][0] += res["kept"]
@@ -375,7 +415,16 @@ def collect(cfg: CollectConfig, progress: bool = True) -> Path:
         for e in meta["episodes"]:
             seeds.setdefault(s.kind, []).append(int(e["episode_seed"]))
             layouts.add(int(e["layout_seed"]))
-    atomic_write_text(record, json.dumps(dict(train_episode_seeds=seeds, train_layouts=sorted(layouts),
-                                              eval_episode_seed_start=EVAL_EPISODE_SEED_START, expert_stats=stats),
-                                         indent=1))
+    atomic_write_text(
+        record,
+        json.dumps(
+            dict(
+                train_episode_seeds=seeds,
+                train_layouts=sorted(layouts),
+                eval_episode_seed_start=EVAL_EPISODE_SEED_START,
+                expert_stats=stats,
+            ),
+            indent=1,
+        ),
+    )
     return merge([Path(s.path) for s in shards], final)

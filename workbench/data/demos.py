@@ -10,6 +10,7 @@ what was executed, so ManiSkill's replay reproduces the run, and the learners tr
 :func:`load_episodes` is what the method's learning code calls: it never returns the
 behaviour label. :func:`load_behavior_labels` is for baselines and diagnostics only.
 """
+
 from __future__ import annotations
 
 import json
@@ -37,8 +38,10 @@ def find_trajectory(run_dir: Path | str, obs_mode: str | None = None) -> Path:
         hits = sorted(demos.glob(f"trajectory.{mode}.*.h5"))
         if hits:
             return hits[0]
-    raise FileNotFoundError(f"{demos}: no trajectory.{obs_mode or '{depth,state_dict}'}.*.h5 "
-                            f"(run `workbench collect --run-dir {run_dir}` first)")
+    raise FileNotFoundError(
+        f"{demos}: no trajectory.{obs_mode or '{depth,state_dict}'}.*.h5 "
+        f"(run `workbench collect --run-dir {run_dir}` first)"
+    )
 
 
 def find_full_task_trajectory(run_dir: Path | str, obs_mode: str | None = None) -> Path:
@@ -49,8 +52,10 @@ def find_full_task_trajectory(run_dir: Path | str, obs_mode: str | None = None) 
         hits = [h for h in sorted(folder.glob(f"trajectory.{mode}.*.h5")) if h.with_suffix(".json").exists()]
         if hits:
             return hits[0]
-    raise FileNotFoundError(f"{folder}: no trajectory.{obs_mode or '{depth,state_dict}'}.*.h5 with its json "
-                            f"(run `workbench collect --run-dir {run_dir} --full-task` first)")
+    raise FileNotFoundError(
+        f"{folder}: no trajectory.{obs_mode or '{depth,state_dict}'}.*.h5 with its json "
+        f"(run `workbench collect --run-dir {run_dir} --full-task` first)"
+    )
 
 
 def _open(path: Path) -> h5py.File:
@@ -80,8 +85,12 @@ def read_trajectory_meta(path: Path | str, required: bool = True) -> dict | None
     return meta
 
 
-def load_episodes(path: Path | str, depth_shape: tuple[int, int] | None = None,
-                  episode_ids: list[int] | None = None, state_keys=STATE_KEYS) -> list[Episode]:
+def load_episodes(
+    path: Path | str,
+    depth_shape: tuple[int, int] | None = None,
+    episode_ids: list[int] | None = None,
+    state_keys=STATE_KEYS,
+) -> list[Episode]:
     """Episodes of one trajectory file, without behaviour labels.
 
     ``state_keys`` must exist (default: the whole observation spec), and with ``depth_shape``
@@ -93,8 +102,11 @@ def load_episodes(path: Path | str, depth_shape: tuple[int, int] | None = None,
     with _open(path) as f:
         ids = episode_ids
         if ids is None:
-            ids = [e["episode_id"] for e in meta["episodes"]] if meta else sorted(
-                int(k.split("_")[1]) for k in f.keys() if k.startswith("traj_"))
+            ids = (
+                [e["episode_id"] for e in meta["episodes"]]
+                if meta
+                else sorted(int(k.split("_")[1]) for k in f.keys() if k.startswith("traj_"))
+            )
         for i in ids:
             key = f"traj_{i}"
             if key not in f:
@@ -117,8 +129,11 @@ def load_episodes(path: Path | str, depth_shape: tuple[int, int] | None = None,
             except (KeyError, OSError) as exc:
                 raise ValueError(f"{path}: '{key}' unreadable ({exc})") from None
             validate_obs_keys(obs, depth_shape, f"{path}:{key}", state_keys=state_keys)
-            eps.append(Episode(obs=obs, actions=actions, rewards=rewards.reshape(-1), episode_id=int(i),
-                               executed_actions=executed))
+            eps.append(
+                Episode(
+                    obs=obs, actions=actions, rewards=rewards.reshape(-1), episode_id=int(i), executed_actions=executed
+                )
+            )
     return eps
 
 
@@ -128,8 +143,13 @@ def load_behavior_labels(path: Path | str) -> dict[int, str]:
     return {int(e["episode_id"]): e[LABEL_KEY] for e in meta["episodes"] if LABEL_KEY in e}
 
 
-def write_episodes(path: Path | str, episodes: list[Episode], labels: list[str] | None = None,
-                   env_info: dict | None = None, episode_meta: list[dict] | None = None) -> Path:
+def write_episodes(
+    path: Path | str,
+    episodes: list[Episode],
+    labels: list[str] | None = None,
+    env_info: dict | None = None,
+    episode_meta: list[dict] | None = None,
+) -> Path:
     """Write episodes in the trajectory layout above (used for synthetic datasets and tests);
     ``episode_meta``: extra fields of each episode's json record (e.g. ``layout_seed``).
     Written to a temporary name and renamed: an existing file is never overwritten in place."""

@@ -6,6 +6,7 @@ trajectory JSON (``episodes[i]["behavior"]``, see :data:`LABEL_KEY`) and is
 read by :func:`workbench.data.demos.load_behavior_labels`, which only
 baselines and diagnostics call.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -16,9 +17,9 @@ import numpy as np
 LABEL_KEY = "behavior"
 
 # The observation keys and their widths are defined once, in workbench.obs_spec.
-from workbench.obs_spec import DEPTH_KEYS, STATE_DIMS, STATE_KEYS  # noqa: E402,F401
 # ... and the action's in workbench.action_spec.
 from workbench.action_spec import ACTION_DIM, GRIPPER_INDEX  # noqa: E402,F401
+from workbench.obs_spec import DEPTH_KEYS, STATE_DIMS, STATE_KEYS  # noqa: E402,F401
 
 
 @dataclass
@@ -37,34 +38,51 @@ class Episode:
     def __post_init__(self) -> None:
         t = len(self.actions)
         if self.executed_actions is not None and self.executed_actions.shape != self.actions.shape:
-            raise ValueError(f"episode {self.episode_id}: executed_actions must have shape {self.actions.shape}, "
-                             f"got {self.executed_actions.shape}")
+            raise ValueError(
+                f"episode {self.episode_id}: executed_actions must have shape {self.actions.shape}, "
+                f"got {self.executed_actions.shape}"
+            )
         if self.actions.ndim != 2 or self.actions.shape[1] != ACTION_DIM:
-            raise ValueError(f"episode {self.episode_id}: actions must have shape (T, {ACTION_DIM}), got {self.actions.shape}")
+            raise ValueError(
+                f"episode {self.episode_id}: actions must have shape (T, {ACTION_DIM}), got {self.actions.shape}"
+            )
         if self.rewards.shape != (t,):
             raise ValueError(f"episode {self.episode_id}: rewards must have shape ({t},), got {self.rewards.shape}")
         for key, value in self.obs.items():
             if len(value) != t + 1:
-                raise ValueError(f"episode {self.episode_id}: obs key '{key}' has {len(value)} rows, expected T+1={t + 1}")
+                raise ValueError(
+                    f"episode {self.episode_id}: obs key '{key}' has {len(value)} rows, expected T+1={t + 1}"
+                )
 
     @property
     def length(self) -> int:
         return len(self.actions)
 
 
-def validate_obs_keys(obs: dict[str, np.ndarray], depth_shape: tuple[int, int] | None, where: str,
-                      state_keys=STATE_KEYS, depth_keys=DEPTH_KEYS) -> None:
+def validate_obs_keys(
+    obs: dict[str, np.ndarray],
+    depth_shape: tuple[int, int] | None,
+    where: str,
+    state_keys=STATE_KEYS,
+    depth_keys=DEPTH_KEYS,
+) -> None:
     """Raise a one-line ValueError naming the first missing or mis-shaped key (a dataset
     recorded before a key joined the observation spec fails here: collect it again)."""
     for key in state_keys:
         if key not in obs:
-            raise ValueError(f"{where}: observation key '{key}' missing (the dataset predates the observation "
-                             f"spec's '{key}', or is not a workbench dataset: collect it again)")
+            raise ValueError(
+                f"{where}: observation key '{key}' missing (the dataset predates the observation "
+                f"spec's '{key}', or is not a workbench dataset: collect it again)"
+            )
         if obs[key].shape[1:] != (STATE_DIMS[key],):
-            raise ValueError(f"{where}: observation key '{key}' has shape {obs[key].shape[1:]}, expected ({STATE_DIMS[key]},)")
+            raise ValueError(
+                f"{where}: observation key '{key}' has shape {obs[key].shape[1:]}, expected ({STATE_DIMS[key]},)"
+            )
     if depth_shape is not None:
         for key in depth_keys:
             if key not in obs:
                 raise ValueError(f"{where}: observation key '{key}' missing (expected depth keys {tuple(depth_keys)})")
             if obs[key].shape[1:] != tuple(depth_shape):
-                raise ValueError(f"{where}: observation key '{key}' has shape {obs[key].shape[1:]}, expected {tuple(depth_shape)}")
+                raise ValueError(
+                    f"{where}: observation key '{key}' has shape {obs[key].shape[1:]}, expected {tuple(depth_shape)}"
+                )

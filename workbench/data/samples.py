@@ -18,6 +18,7 @@ Convention (documented once, tested in tests/test_samples.py):
   chunk of an episode ``s_{n+}`` still exists (it ends at the final observation), which
   is what lets the critic bootstrap across demonstrations that end where others begin.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -49,8 +50,14 @@ def chunk_reward_and_done(rewards: np.ndarray, t: int, horizon: int, gamma: floa
     return float(np.sum(r * gamma ** np.arange(len(r)))), bool(np.any(r > 0))
 
 
-def build_sample_index(episodes: list[Episode], context: int = 2, horizon: int = 8, stride: int = 1,
-                       gamma: float = 0.99, full_chunks: bool = False) -> SampleIndex:
+def build_sample_index(
+    episodes: list[Episode],
+    context: int = 2,
+    horizon: int = 8,
+    stride: int = 1,
+    gamma: float = 0.99,
+    full_chunks: bool = False,
+) -> SampleIndex:
     """The samples of ``episodes`` (convention above); ``full_chunks``: only decision times whose
     H actions all happened (``t <= T - H``; an episode shorter than H keeps ``t = 0``), so no
     chunk is end-padded (what the policy trains on, see ``PolicyTrainConfig.full_chunks``)."""
@@ -73,8 +80,16 @@ def build_sample_index(episodes: list[Episode], context: int = 2, horizon: int =
         ns_l.append(ns)
         offset += len(ts)
     cat = lambda xs, dt: np.concatenate(xs).astype(dt) if xs else np.zeros(0, dt)  # noqa: E731
-    return SampleIndex(cat(ep_l, np.int64), cat(t_l, np.int64), cat(nt_l, np.int64), cat(ns_l, np.int64),
-                       np.asarray(r_l, np.float32), np.asarray(d_l, bool), context, horizon)
+    return SampleIndex(
+        cat(ep_l, np.int64),
+        cat(t_l, np.int64),
+        cat(nt_l, np.int64),
+        cat(ns_l, np.int64),
+        np.asarray(r_l, np.float32),
+        np.asarray(d_l, bool),
+        context,
+        horizon,
+    )
 
 
 def context_window(ep: Episode, t_end: int, context: int) -> dict[str, np.ndarray]:
@@ -88,12 +103,13 @@ def action_chunk(ep: Episode, t: int, horizon: int) -> np.ndarray:
     chunk = np.zeros((horizon, ACTION_DIM), np.float32)
     real = ep.actions[t : t + horizon]
     chunk[: len(real)] = real
-    chunk[len(real):, GRIPPER_INDEX] = ep.actions[-1, GRIPPER_INDEX]
+    chunk[len(real) :, GRIPPER_INDEX] = ep.actions[-1, GRIPPER_INDEX]
     return chunk
 
 
-def gather(episodes: list[Episode], index: SampleIndex, rows: np.ndarray, next_context: bool = False
-           ) -> dict[str, np.ndarray]:
+def gather(
+    episodes: list[Episode], index: SampleIndex, rows: np.ndarray, next_context: bool = False
+) -> dict[str, np.ndarray]:
     """Batch of samples ``rows``: ``obs`` dict of (B, C, ...) arrays and ``actions`` (B, H, 10).
     With ``next_context`` the contexts end at ``next_t`` (the s_{n+} of each row) and no actions
     are returned."""

@@ -23,6 +23,7 @@ although the robot stands in the same place: the stale pick path at the end of n
 such a cue (pick_waypoint; the learned policy never placed there: docs/findings.md, "Learned skills").
 Where B starts anywhere (a navigation), large separations are its broader start set, not a cue.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -86,14 +87,15 @@ def _read_states(path: Path) -> tuple[dict[int, str], dict[int, tuple[np.ndarray
             for k in STATE_KEYS:
                 if k not in obs:
                     raise ValueError(f"{path}:{key}: observation key '{k}' missing (expected {STATE_KEYS})")
-            states = np.concatenate([np.asarray(obs[k][()], np.float64).reshape(len(obs[k]), -1)
-                                     for k in STATE_KEYS], axis=1)
-            total, total_sq, rows = total + states.sum(0), total_sq + (states ** 2).sum(0), rows + len(states)
+            states = np.concatenate(
+                [np.asarray(obs[k][()], np.float64).reshape(len(obs[k]), -1) for k in STATE_KEYS], axis=1
+            )
+            total, total_sq, rows = total + states.sum(0), total_sq + (states**2).sum(0), rows + len(states)
             out[i] = (states[0], states[-1], int(f[key]["actions"].shape[0]))
     if not out:
         raise ValueError(f"{path}: no episodes")
     mean = total / rows
-    return labels, out, np.sqrt(np.maximum(total_sq / rows - mean ** 2, 0.0))
+    return labels, out, np.sqrt(np.maximum(total_sq / rows - mean**2, 0.0))
 
 
 def _key_ends(path: Path) -> tuple[dict[str, dict[int, tuple[np.ndarray, np.ndarray]]], dict[str, np.ndarray]]:
@@ -112,7 +114,7 @@ def _key_ends(path: Path) -> tuple[dict[str, dict[int, tuple[np.ndarray, np.ndar
                 x = np.asarray(obs[k][()], np.float64).reshape(len(obs[k]), -1)
                 ends.setdefault(k, {})[int(name[5:])] = (x[0], x[-1])
                 m = moments.setdefault(k, [0.0, 0.0, 0])
-                m[0], m[1], m[2] = m[0] + x.sum(0), m[1] + (x ** 2).sum(0), m[2] + len(x)
+                m[0], m[1], m[2] = m[0] + x.sum(0), m[1] + (x**2).sum(0), m[2] + len(x)
     std = {k: np.sqrt(np.maximum(s2 / n - (s1 / n) ** 2, 0.0)) for k, (s1, s2, n) in moments.items()}
     return ends, std
 
@@ -168,25 +170,43 @@ def dataset_stats(path: Path | str, expert_stats: dict | None = None) -> tuple[l
             continue
         ends = np.stack([states[i][1] for i in by_mode[a]]) / scale
         starts = np.stack([states[i][0] for i in by_mode[b]]) / scale
-        overlaps.append(Overlap(a, b, len(ends), float(np.median(_nearest(ends, starts))),
-                                float(np.median(_nearest(starts, starts, exclude_self=True))),
-                                key_separation(key_ends, key_std, by_mode[a], by_mode[b])))
+        overlaps.append(
+            Overlap(
+                a,
+                b,
+                len(ends),
+                float(np.median(_nearest(ends, starts))),
+                float(np.median(_nearest(starts, starts, exclude_self=True))),
+                key_separation(key_ends, key_std, by_mode[a], by_mode[b]),
+            )
+        )
     return modes, overlaps
 
 
 def format_stats(modes: list[ModeStats], overlaps: list[Overlap]) -> str:
     lines = [f"{'mode':18s} {'demos':>6s} {'mean len':>9s} {'min':>5s} {'max':>5s} {'expert success':>16s}"]
     for s in modes:
-        rate = "--" if s.expert_success_rate is None else \
-            f"{s.expert_successes}/{s.expert_attempts} ({s.expert_success_rate:.0f}%)"
+        rate = (
+            "--"
+            if s.expert_success_rate is None
+            else f"{s.expert_successes}/{s.expert_attempts} ({s.expert_success_rate:.0f}%)"
+        )
         lines.append(f"{s.mode:18s} {s.demos:6d} {s.mean_length:9.1f} {s.min_length:5d} {s.max_length:5d} {rate:>16s}")
-    lines += ["", "overlap: end states of A vs start states of B (standardised low-dim state, median NN distance)",
-              f"{'A -> B':34s} {'ends':>5s} {'end->start':>11s} {'start->start':>13s} {'ratio':>6s}"]
+    lines += [
+        "",
+        "overlap: end states of A vs start states of B (standardised low-dim state, median NN distance)",
+        f"{'A -> B':34s} {'ends':>5s} {'end->start':>11s} {'start->start':>13s} {'ratio':>6s}",
+    ]
     for o in overlaps:
-        lines.append(f"{o.before + ' -> ' + o.after:34s} {o.pairs:5d} {o.median_end_to_start:11.3f} "
-                     f"{o.median_start_to_start:13.3f} {o.ratio:6.2f}")
-    lines += ["", "per key: |mean of A's ends - mean of B's starts| / std, the three largest (a cue of the mode "
-              "where B starts in a narrow set)"]
+        lines.append(
+            f"{o.before + ' -> ' + o.after:34s} {o.pairs:5d} {o.median_end_to_start:11.3f} "
+            f"{o.median_start_to_start:13.3f} {o.ratio:6.2f}"
+        )
+    lines += [
+        "",
+        "per key: |mean of A's ends - mean of B's starts| / std, the three largest (a cue of the mode "
+        "where B starts in a narrow set)",
+    ]
     for o in overlaps:
         top = list((o.key_separation or {}).items())[:3]
         lines.append(f"{o.before + ' -> ' + o.after:34s} " + "  ".join(f"{k} {v:.2f}" for k, v in top))

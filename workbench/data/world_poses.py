@@ -13,6 +13,7 @@ measures it against the recorded object - end-effector vector at the last step) 
 written to a temporary name and renamed, so a killed job resumes with the layouts it has not
 written. These are display data: no learner reads them.
 """
+
 from __future__ import annotations
 
 import json
@@ -21,6 +22,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+
 from workbench.system.atomic import atomic_path
 
 POSES_DIR = "world_poses"
@@ -50,8 +52,10 @@ def _episodes_by_layout(meta: dict, replayable: bool = False) -> dict[int, list[
         if "reset_kwargs" in rec:
             layout = rec["reset_kwargs"]["options"]["layout_seed"]
         elif replayable or "layout_seed" not in rec:
-            raise ValueError(f"episode {rec.get('episode_id')} has no reset_kwargs in the trajectory json: "
-                             "it cannot be replayed (collected by `workbench collect`?)")
+            raise ValueError(
+                f"episode {rec.get('episode_id')} has no reset_kwargs in the trajectory json: "
+                "it cannot be replayed (collected by `workbench collect`?)"
+            )
         else:
             layout = rec["layout_seed"]
         out.setdefault(int(layout), []).append(rec)
@@ -101,7 +105,7 @@ def compute_world_poses(trajectory: Path | str, progress: bool = True) -> Path:
     trajectory = Path(trajectory)
     meta = read_trajectory_meta(trajectory)
     by_layout = _episodes_by_layout(meta, replayable=True)
-    todo = [l for l in sorted(by_layout) if not layout_file(trajectory, l).exists()]
+    todo = [lay for lay in sorted(by_layout) if not layout_file(trajectory, lay).exists()]
     out_dir = poses_dir(trajectory)
     out_dir.mkdir(parents=True, exist_ok=True)
     if not todo:
@@ -111,7 +115,7 @@ def compute_world_poses(trajectory: Path | str, progress: bool = True) -> Path:
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=sum(len(by_layout[l]) for l in todo), desc="world poses", unit="demo")
+        bar = tqdm(total=sum(len(by_layout[lay]) for lay in todo), desc="world poses", unit="demo")
     try:
         with h5py.File(trajectory, "r") as h5:
             for layout in todo:
@@ -145,15 +149,25 @@ def load_demo_paths(trajectory: Path | str, layout_seed: int | None = None) -> l
             for rec in by_layout[layout]:
                 eid = int(rec["episode_id"])
                 if f"base_{eid}" in z.files:
-                    paths.append(DemoPath(eid, layout, rec.get(LABEL_KEY), z[f"base_{eid}"], z[f"tcp_{eid}"],
-                                          float(z[f"error_{eid}"])))
+                    paths.append(
+                        DemoPath(
+                            eid, layout, rec.get(LABEL_KEY), z[f"base_{eid}"], z[f"tcp_{eid}"], float(z[f"error_{eid}"])
+                        )
+                    )
     return paths
 
 
 def missing_layouts(trajectory: Path | str) -> list[int]:
     meta = json.loads(Path(trajectory).with_suffix(".json").read_text())
-    return [l for l in sorted(_episodes_by_layout(meta)) if not layout_file(trajectory, l).exists()]
+    return [lay for lay in sorted(_episodes_by_layout(meta)) if not layout_file(trajectory, lay).exists()]
 
 
-__all__ = ["DemoPath", "compute_world_poses", "layout_file", "load_demo_paths", "missing_layouts", "poses_dir",
-           "replay_layout"]
+__all__ = [
+    "DemoPath",
+    "compute_world_poses",
+    "layout_file",
+    "load_demo_paths",
+    "missing_layouts",
+    "poses_dir",
+    "replay_layout",
+]

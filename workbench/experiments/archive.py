@@ -36,6 +36,7 @@ the cell is carried when the replayed successes agree with its rate within its 9
 A cell whose weights digest differs from the run folder's is never carried. A cell whose
 checkpoints are not in the run folder yet is left for a later restore (after that training).
 """
+
 from __future__ import annotations
 
 import filecmp
@@ -45,9 +46,9 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from workbench.models.checkpoint import LATEST, latest_checkpoint, step_folders
 from workbench.presets import EXPERIMENT_PRESETS
 from workbench.system.atomic import atomic_path, atomic_write_json
-from workbench.models.checkpoint import LATEST, latest_checkpoint, step_folders
 
 #: Files of a checkpoint folder that stay behind (resume-only state).
 _OPTIMIZER_FILES = ("optimizer.safetensors", "optimizer.json")
@@ -61,8 +62,11 @@ _RECORD_KEYS = ("steps", "success", "targets_done", "failure_reason", "end_state
 
 def _checkpoint_roots(run_dir: Path) -> list[Path]:
     """Every checkpoint root but the oracle-BC skills' (see the module docstring)."""
-    return sorted(p.parent for p in run_dir.rglob(LATEST)
-                  if not (_SKIPPED_DIRS | _UNARCHIVED_WEIGHTS) & set(p.relative_to(run_dir).parts))
+    return sorted(
+        p.parent
+        for p in run_dir.rglob(LATEST)
+        if not (_SKIPPED_DIRS | _UNARCHIVED_WEIGHTS) & set(p.relative_to(run_dir).parts)
+    )
 
 
 def _copy_file(src: Path, dst: Path) -> None:
@@ -99,7 +103,9 @@ def archive_files(run_dir: Path | str) -> list[Path]:
         keep += [f for f in sorted(step.iterdir()) if f.is_file() and f.name not in _OPTIMIZER_FILES]
     for critic in sorted(run_dir.rglob("critic-*")):
         if critic.is_dir() and not _SKIPPED_DIRS & set(critic.relative_to(run_dir).parts):
-            keep += [p for p in [critic / "state.json", *sorted((critic / "returns").glob("iter_*.npz"))] if p.is_file()]
+            keep += [
+                p for p in [critic / "state.json", *sorted((critic / "returns").glob("iter_*.npz"))] if p.is_file()
+            ]
     for cell in sorted((run_dir / "eval").glob("*/results.json")):
         keep += [cell, *([cell.parent / "spec.json"] if (cell.parent / "spec.json").is_file() else [])]
     keep += sorted(p for p in (run_dir / "tables").glob("*") if p.is_file())
@@ -161,11 +167,19 @@ def _spec_of(results: dict, episodes: int):
     from workbench.runners.evaluation import EvalSpec
 
     label = results.get("label")
-    return EvalSpec(task=results["task"], method=results["method"], seeds=list(results["seeds"]), episodes=episodes,
-                    num_targets=int(results["num_targets"]), episode_seed_start=int(results["episode_seed_start"]),
-                    unseen_layouts=bool(results["unseen_layouts"]), num_layouts=int(results["num_layouts"]),
-                    max_steps=int(results["max_steps"]), scale=results.get("scale", "cpu"),
-                    label=None if label == results["method"] else label)
+    return EvalSpec(
+        task=results["task"],
+        method=results["method"],
+        seeds=list(results["seeds"]),
+        episodes=episodes,
+        num_targets=int(results["num_targets"]),
+        episode_seed_start=int(results["episode_seed_start"]),
+        unseen_layouts=bool(results["unseen_layouts"]),
+        num_layouts=int(results["num_layouts"]),
+        max_steps=int(results["max_steps"]),
+        scale=results.get("scale", "cpu"),
+        label=None if label == results["method"] else label,
+    )
 
 
 def _eval_workers(results: dict) -> int:
@@ -176,8 +190,9 @@ def _eval_workers(results: dict) -> int:
     return scale.eval_workers if scale is not None else 1
 
 
-def _replay_verdict(results: dict, replayed: list[dict], here: dict | None, by_key: dict, seed: int
-                    ) -> tuple[str, str, dict]:
+def _replay_verdict(
+    results: dict, replayed: list[dict], here: dict | None, by_key: dict, seed: int
+) -> tuple[str, str, dict]:
     """``(outcome, detail, carried)`` of a cell whose first episodes were replayed here.
 
     * Other weights (their digests differ): refused, whatever the outcomes.
@@ -190,10 +205,21 @@ def _replay_verdict(results: dict, replayed: list[dict], here: dict | None, by_k
     made = results.get("actor", {}).get("numeric") or {}
     here = here or {}
     if made.get("weights") and here.get("weights") and made["weights"] != here["weights"]:
-        differ = [k for k in sorted(set(made["weights"]) | set(here["weights"]))
-                  if made["weights"].get(k) != here["weights"].get(k)]
-        return "mismatch", ("made with other weights: " + ", ".join(
-            f"{k} {made['weights'].get(k)} (archive) vs {here['weights'].get(k)} (here)" for k in differ)), {}
+        differ = [
+            k
+            for k in sorted(set(made["weights"]) | set(here["weights"]))
+            if made["weights"].get(k) != here["weights"].get(k)
+        ]
+        return (
+            "mismatch",
+            (
+                "made with other weights: "
+                + ", ".join(
+                    f"{k} {made['weights'].get(k)} (archive) vs {here['weights'].get(k)} (here)" for k in differ
+                )
+            ),
+            {},
+        )
     diffs = [(j, _same_record(rec, by_key[(seed, j)])) for j, rec in enumerate(replayed)]
     diffs = [(j, d) for j, d in diffs if d]
     n = len(replayed)
@@ -202,8 +228,11 @@ def _replay_verdict(results: dict, replayed: list[dict], here: dict | None, by_k
             j, d = diffs[0]
             return "mismatch", f"same fingerprint {here.get('id')} but episode {j}: {d} (stale weights or code)", {}
         return "seeded", f"{n} replayed bitwise", {"replay": "bitwise", "fingerprint": here.get("id")}
-    where = (f"another numeric path: fingerprint {made.get('id')} (archive) vs {here.get('id')} (here)"
-             if made.get("id") else f"made before fingerprints, {here.get('id')} here")
+    where = (
+        f"another numeric path: fingerprint {made.get('id')} (archive) vs {here.get('id')} (here)"
+        if made.get("id")
+        else f"made before fingerprints, {here.get('id')} here"
+    )
     carried = {"across_machines": True, "fingerprint_made": made.get("id"), "fingerprint_here": here.get("id")}
     if not diffs:
         return "seeded", f"{where}; {n} replayed alike", {**carried, "replay": "alike"}
@@ -214,8 +243,11 @@ def _replay_verdict(results: dict, replayed: list[dict], here: dict | None, by_k
     stats = f"{k}/{n} replayed successes against the cell's {wins}/{total}, {alike}/{n} ended alike"
     if not replay_consistent(k, n, wins, total):
         return "mismatch", f"{where}: {stats}: outside the cell's 95 % interval", {}
-    return "seeded", f"carried statistically ({where}; {stats})", {
-        **carried, "replay": "statistical", "replayed_successes": k, "replayed_alike": alike}
+    return (
+        "seeded",
+        f"carried statistically ({where}; {stats})",
+        {**carried, "replay": "statistical", "replayed_successes": k, "replayed_alike": alike},
+    )
 
 
 def restore_cell(results_json: Path, run_dir: Path, verify: int = 1, device: str = "cpu") -> CellRestore:
@@ -227,8 +259,7 @@ def restore_cell(results_json: Path, run_dir: Path, verify: int = 1, device: str
     records = results.get("episodes") or []
     spec = _spec_of(results, int(results["episodes_per_seed"]))
     if len(records) != len(spec.seeds) * spec.episodes:
-        raise ValueError(f"{results_json}: {len(records)} episode records, expected "
-                         f"{len(spec.seeds) * spec.episodes}")
+        raise ValueError(f"{results_json}: {len(records)} episode records, expected {len(spec.seeds) * spec.episodes}")
     cell = RunPaths(run_dir).eval_cell(spec.name)
     by_key = {(int(r["seed"]), int(r["episode_index"])): r for r in records}
     if all(read_record(episode_path(cell, s, j)) is not None for s, j in by_key):
@@ -240,22 +271,32 @@ def restore_cell(results_json: Path, run_dir: Path, verify: int = 1, device: str
         check.seeds = check.seeds[:1]
         with tempfile.TemporaryDirectory(prefix="restore-") as scratch:
             try:  # in as many worker processes as the cell's scale runs (one torch thread each, as there)
-                replay = evaluate_method(check, Path(scratch), device=device, progress=False, policy_run_dir=src,
-                                         num_candidates=int(results.get("actor", {}).get("num_candidates", 16)),
-                                         workers=_eval_workers(results) if device == "cpu" else 1)
+                replay = evaluate_method(
+                    check,
+                    Path(scratch),
+                    device=device,
+                    progress=False,
+                    policy_run_dir=src,
+                    num_candidates=int(results.get("actor", {}).get("num_candidates", 16)),
+                    workers=_eval_workers(results) if device == "cpu" else 1,
+                )
             except FileNotFoundError as exc:
                 return CellRestore(spec.name, "deferred", str(exc).split(":")[0])
-            replayed = [read_record(episode_path(RunPaths(scratch).eval_cell(check.name), check.seeds[0], j)) or {}
-                        for j in range(check.episodes)]
-        outcome, detail, carried = _replay_verdict(results, replayed, replay.get("actor", {}).get("numeric"), by_key,
-                                                   check.seeds[0])
+            replayed = [
+                read_record(episode_path(RunPaths(scratch).eval_cell(check.name), check.seeds[0], j)) or {}
+                for j in range(check.episodes)
+            ]
+        outcome, detail, carried = _replay_verdict(
+            results, replayed, replay.get("actor", {}).get("numeric"), by_key, check.seeds[0]
+        )
         if outcome != "seeded":
             return CellRestore(spec.name, outcome, detail)
     for (s, j), rec in sorted(by_key.items()):
         path = episode_path(cell, s, j)
         if read_record(path) is None:
-            atomic_write_json(path, {**rec, "carried": {"from": str(results_json), "verified_episodes": verify,
-                                                         **carried}})
+            atomic_write_json(
+                path, {**rec, "carried": {"from": str(results_json), "verified_episodes": verify, **carried}}
+            )
     return CellRestore(spec.name, "seeded", f"{len(by_key)} records, {detail}")
 
 

@@ -36,39 +36,56 @@ A cpu cell is a binomial rate of 50 episodes with a 95 % Wilson interval of abou
 "Statistics at cpu scale"). What each table costs on 2 cores, and why the set spans sessions
 (``--archive``, :mod:`workbench.experiments.archive`): docs/benchmarks.md, "What each table costs on 2 cores".
 """
+
 from __future__ import annotations
 
 import csv
 import io
 from pathlib import Path
 
+from workbench.experiments.tables import TABLE1_METHODS, TABLE2_ROWS
 from workbench.experiments.work import ArchivedTableWork, TableWork
 from workbench.presets import check_scale
 from workbench.system.atomic import atomic_write_text
-from workbench.experiments.tables import TABLE1_METHODS, TABLE2_ROWS
 from workbench.vocabulary import TASKS
 
 TABLES = ("table1", "table2", "table3", "table4", "returns-figure", "skills")
 
 
-
 # ------------------------------------------------------------------------------------ tables
 #: The pairs each table compares episode by episode (table 1: ours against each baseline, per task
 #: and split; table 2: every pair of variants; table 3: the two agents per task).
-TABLE2_PAIRS = [("ours", "single"), ("ours", "random"), ("ours", "softmax"), ("softmax", "single"),
-                ("random", "single"), ("softmax", "random")]
+TABLE2_PAIRS = [
+    ("ours", "single"),
+    ("ours", "random"),
+    ("ours", "softmax"),
+    ("softmax", "single"),
+    ("random", "single"),
+    ("softmax", "random"),
+]
 
 
-def run_table(name: str, run_dir: Path, scale: str, device: str = "cpu", progress: bool = True,
-              video: bool = False, episodes: int | None = None, archive: Path | None = None,
-              from_archive: bool = False) -> Path:
-    from workbench.reporting.rates import PairedComparison
+def run_table(
+    name: str,
+    run_dir: Path,
+    scale: str,
+    device: str = "cpu",
+    progress: bool = True,
+    video: bool = False,
+    episodes: int | None = None,
+    archive: Path | None = None,
+    from_archive: bool = False,
+) -> Path:
     from workbench.experiments.tables import comparisons, task_cell, write_table
+    from workbench.reporting.rates import PairedComparison
 
     if from_archive and archive is None:
         raise ValueError("--from-archive needs --archive: the folder whose cells the tables are written from")
-    st = ArchivedTableWork(run_dir, scale, archive) if from_archive else TableWork(run_dir, scale, device, progress, video,
-                                                                             archive)
+    st = (
+        ArchivedTableWork(run_dir, scale, archive)
+        if from_archive
+        else TableWork(run_dir, scale, device, progress, video, archive)
+    )
     cells: dict = {}
     pairs: list[PairedComparison] = []
     if name == "table1":
@@ -80,8 +97,10 @@ def run_table(name: str, run_dir: Path, scale: str, device: str = "cpu", progres
             for t in TASKS:
                 res = {m: st.evaluate(t, m, unseen=split == "unseen") for m in TABLE1_METHODS}
                 cells.update({(split, m, t): task_cell(r) for m, r in res.items()})
-                pairs += [_labelled(c, f"{t} {split}") for c in
-                          comparisons([("ours", m) for m in TABLE1_METHODS if m != "ours"], res)]
+                pairs += [
+                    _labelled(c, f"{t} {split}")
+                    for c in comparisons([("ours", m) for m in TABLE1_METHODS if m != "ours"], res)
+                ]
     elif name == "table2":
         t = "nav-open-pick-nav-place"
         st.softmax_critic()
@@ -91,8 +110,10 @@ def run_table(name: str, run_dir: Path, scale: str, device: str = "cpu", progres
     elif name == "table3":
         for t in TASKS:
             sub = st.task_specific_agent(t)
-            res = {"task-specific": st.evaluate(t, "ours", label="task-specific", policy_run_dir=sub),
-                   "full": st.evaluate(t, "ours")}
+            res = {
+                "task-specific": st.evaluate(t, "ours", label="task-specific", policy_run_dir=sub),
+                "full": st.evaluate(t, "ours"),
+            }
             cells.update({(a, t): task_cell(r) for a, r in res.items()})
             pairs += [_labelled(c, t) for c in comparisons([("task-specific", "full")], res)]
     elif name == "table4":
@@ -102,8 +123,9 @@ def run_table(name: str, run_dir: Path, scale: str, device: str = "cpu", progres
         st.skill_transformer(t)
         res = {m: st.evaluate(t, m, num_targets=5) for m in TABLE1_METHODS}
         cells = {(m, k): task_cell(r, k) for m, r in res.items() for k in range(5)}
-        pairs = comparisons([("ours", m) for m in TABLE1_METHODS if m != "ours"],
-                            {m: _at_target(r, 4) for m, r in res.items()})
+        pairs = comparisons(
+            [("ours", m) for m in TABLE1_METHODS if m != "ours"], {m: _at_target(r, 4) for m, r in res.items()}
+        )
     elif name == "returns-figure":
         return returns_figure(run_dir)
     elif name == "skills":
@@ -113,8 +135,13 @@ def run_table(name: str, run_dir: Path, scale: str, device: str = "cpu", progres
     else:
         raise ValueError(f"unknown experiment {name!r}; expected one of {TABLES}")
     s = st.scale
-    meta = {"seeds": s.seeds, "episodes": s.episodes, "num_candidates": s.num_candidates,
-            "max_steps": dict(s.max_steps), "chained_max_steps": s.chained_max_steps}
+    meta = {
+        "seeds": s.seeds,
+        "episodes": s.episodes,
+        "num_candidates": s.num_candidates,
+        "max_steps": dict(s.max_steps),
+        "chained_max_steps": s.chained_max_steps,
+    }
     return write_table(run_dir, name, cells, scale, pairs, meta)
 
 
@@ -146,8 +173,8 @@ def returns_figure(run_dir: Path, max_demos: int = 3) -> Path:
     import matplotlib.pyplot as plt
 
     from workbench.data.demos import find_trajectory, load_behavior_labels
-    from workbench.reporting.figures import save_figure
     from workbench.models.train_critic import finished_iterations, output_dir, read_returns, returns_path
+    from workbench.reporting.figures import save_figure
 
     run_dir = Path(run_dir)
     out = output_dir(run_dir, "uncertainty")
@@ -167,7 +194,9 @@ def returns_figure(run_dir: Path, max_demos: int = 3) -> Path:
         for e in chosen[k]:
             ax.plot(first[e].t, first[e].returns, "--", color="0.6")
             ax.plot(last[e].t, last[e].returns, "-")
-            rows += [[e, k, int(t), float(a), float(b)] for t, a, b in zip(last[e].t, first[e].returns, last[e].returns)]
+            rows += [
+                [e, k, int(t), float(a), float(b)] for t, a, b in zip(last[e].t, first[e].returns, last[e].returns)
+            ]
         ax.set_title(f"{k} demos")
         ax.set_xlabel("decision step t")
     axes[0].set_ylabel("return target")
@@ -179,18 +208,36 @@ def returns_figure(run_dir: Path, max_demos: int = 3) -> Path:
     return png
 
 
-def run_experiment(name: str, run_dir: Path | str, scale: str = "cpu", device: str = "cpu",
-                   progress: bool = True, video: bool = False, episodes: int | None = None,
-                   archive: Path | str | None = None, from_archive: bool = False) -> Path:
+def run_experiment(
+    name: str,
+    run_dir: Path | str,
+    scale: str = "cpu",
+    device: str = "cpu",
+    progress: bool = True,
+    video: bool = False,
+    episodes: int | None = None,
+    archive: Path | str | None = None,
+    from_archive: bool = False,
+) -> Path:
     if name not in TABLES:
         raise ValueError(f"unknown experiment {name!r}; expected one of {TABLES}")
     check_scale(scale)
     Path(run_dir).mkdir(parents=True, exist_ok=True)
     if from_archive and name == "skills":
-        raise ValueError("--from-archive writes tables 1-4 (and the figure, from the run folder); `skills` has no "
-                         "archived cells")
-    out = run_table(name, Path(run_dir), scale, device, progress, video, episodes,
-                    None if archive is None else Path(archive), from_archive)
+        raise ValueError(
+            "--from-archive writes tables 1-4 (and the figure, from the run folder); `skills` has no archived cells"
+        )
+    out = run_table(
+        name,
+        Path(run_dir),
+        scale,
+        device,
+        progress,
+        video,
+        episodes,
+        None if archive is None else Path(archive),
+        from_archive,
+    )
     if archive is not None:  # the table itself (and the figure) travel too
         from workbench.experiments.archive import archive_run
 

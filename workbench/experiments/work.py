@@ -2,6 +2,7 @@
 Skill Transformers, the task-specific agents and each evaluation cell, every step skipped when the
 run folder already holds it; :class:`ArchivedTableWork` writes tables from an archive's finished
 cells alone. :mod:`workbench.experiments.run` and :mod:`workbench.experiments.skills` use it."""
+
 from __future__ import annotations
 
 import json
@@ -15,8 +16,15 @@ from workbench.runners.evaluation import EvalSpec, layouts_of_run
 class TableWork:
     """Everything a table needs, each step skipped when the run folder already holds it."""
 
-    def __init__(self, run_dir: Path, scale: str, device: str = "cpu", progress: bool = True, video: bool = False,
-                 archive: Path | None = None):
+    def __init__(
+        self,
+        run_dir: Path,
+        scale: str,
+        device: str = "cpu",
+        progress: bool = True,
+        video: bool = False,
+        archive: Path | None = None,
+    ):
         self.run_dir, self.scale_name, self.device, self.progress = Path(run_dir), scale, device, progress
         self.video = video
         self.scale = EXPERIMENT_PRESETS[scale]
@@ -47,10 +55,16 @@ class TableWork:
 
         self.main_agent()
         modes = sorted(set(TASK_PLANS[task].sequence(2)))
-        for mode, mode_dir in split_demos_by_mode(self.run_dir, modes).items():
+        for mode_dir in split_demos_by_mode(self.run_dir, modes).values():
             if not policy_done(mode_dir):  # on the main policy's input scale (normalizer_state_of says why)
-                train_policy(mode_dir, self.scale_name, self.device, self.progress, normalization_from=self.run_dir,
-                             **self._bc_steps(mode_dir))
+                train_policy(
+                    mode_dir,
+                    self.scale_name,
+                    self.device,
+                    self.progress,
+                    normalization_from=self.run_dir,
+                    **self._bc_steps(mode_dir),
+                )
 
     def _bc_steps(self, mode_dir: Path) -> dict:
         """The ``steps`` override of one BC skill (see :attr:`~workbench.presets.ExperimentPreset.bc_epochs`)."""
@@ -86,9 +100,13 @@ class TableWork:
 
     def skill_transformer(self, task: str) -> None:
         from workbench.data.demos import load_behavior_labels, load_episodes
-        from workbench.models.baselines.skill_transformer import (SkillTransformerConfig, load_skill_labels,
-                                                                  skill_transformer_dir, skill_transformer_done,
-                                                                  train_skill_transformer)
+        from workbench.models.baselines.skill_transformer import (
+            SkillTransformerConfig,
+            load_skill_labels,
+            skill_transformer_dir,
+            skill_transformer_done,
+            train_skill_transformer,
+        )
 
         out = skill_transformer_dir(self.run_dir, task)
         if skill_transformer_done(out):
@@ -99,7 +117,9 @@ class TableWork:
             raise ValueError(f"{path}: no full-task demos of {task}")
         episodes = load_episodes(path, episode_ids=ids)
         first = episodes[0].obs
-        depth = {"depth_keys": ()} if "head_depth" not in first else {"depth_shape": tuple(first["head_depth"].shape[1:])}
+        depth = (
+            {"depth_keys": ()} if "head_depth" not in first else {"depth_shape": tuple(first["head_depth"].shape[1:])}
+        )
         small = self.scale_name == "smoke"
         steps = self.scale.st_steps
         if self.scale.st_epochs is not None:  # every learned baseline trains the main policy's epochs
@@ -108,9 +128,12 @@ class TableWork:
             epochs = policy_epochs(self.run_dir) if self.scale.st_epochs == "main" else float(self.scale.st_epochs)
             batch = SkillTransformerConfig().batch_size
             steps = max(1, math.ceil(epochs * sum(ep.length for ep in episodes) / batch))
-        cfg = SkillTransformerConfig(**depth, **self._method_inputs(first), steps=steps,
-                                     **(dict(d_model=32, num_heads=2, layers=1, cnn_channels=(8, 16), batch_size=16)
-                                        if small else {}))
+        cfg = SkillTransformerConfig(
+            **depth,
+            **self._method_inputs(first),
+            steps=steps,
+            **(dict(d_model=32, num_heads=2, layers=1, cnn_channels=(8, 16), batch_size=16) if small else {}),
+        )
         train_skill_transformer(episodes, load_skill_labels(path, episodes), cfg, out, self.device, self.progress)
 
     def _method_inputs(self, obs: dict) -> dict:
@@ -122,8 +145,11 @@ class TableWork:
         if meta is None:
             return {}
         c = meta["config"]
-        return {"state_keys": tuple(k for k in c["state_keys"] if k in obs),
-                "position_log_m": float(c.get("position_log_m", 0.0)), "log_angles": bool(c.get("log_angles", False))}
+        return {
+            "state_keys": tuple(k for k in c["state_keys"] if k in obs),
+            "position_log_m": float(c.get("position_log_m", 0.0)),
+            "log_angles": bool(c.get("log_angles", False)),
+        }
 
     def task_specific_agent(self, task: str) -> Path:
         from workbench.data.demos import find_trajectory, load_behavior_labels, load_episodes, write_episodes
@@ -137,25 +163,47 @@ class TableWork:
         if not dst.exists():
             labels = load_behavior_labels(src)  # selects the data set only; training never sees labels
             ids = [i for i, m in labels.items() if m in TASK_MODES[task]]
-            write_episodes(dst, load_episodes(src, episode_ids=ids), [labels[i] for i in ids],
-                           env_info={"source": str(src), "modes": list(TASK_MODES[task])})
+            write_episodes(
+                dst,
+                load_episodes(src, episode_ids=ids),
+                [labels[i] for i in ids],
+                env_info={"source": str(src), "modes": list(TASK_MODES[task])},
+            )
             seeds = self.run_dir / "demos" / "episode_seeds.json"
             if seeds.exists():
                 (sub / "demos" / seeds.name).write_text(seeds.read_text())
         if self.scale.task_specific_epochs is None:
-            run_stages(sub, self.scale_name, self.device, "uncertainty", stages=("train-policy", "train-critic"),
-                       progress=self.progress)
+            run_stages(
+                sub,
+                self.scale_name,
+                self.device,
+                "uncertainty",
+                stages=("train-policy", "train-critic"),
+                progress=self.progress,
+            )
             return sub
         if not policy_done(sub):  # the main policy's epochs of its own demos, as the BC skills
-            train_policy(sub, self.scale_name, self.device, self.progress,
-                         **self._steps_for_epochs(sub, self.scale.task_specific_epochs))
+            train_policy(
+                sub,
+                self.scale_name,
+                self.device,
+                self.progress,
+                **self._steps_for_epochs(sub, self.scale.task_specific_epochs),
+            )
         if not critic_done(sub, "uncertainty"):
             train_critic(sub, self.scale_name, "uncertainty", self.device, self.progress)
         return sub
 
     # -------------------------------------------------------------------------------- evals
-    def evaluate(self, task: str, method: str, num_targets: int = 1, label: str | None = None,
-                 policy_run_dir: Path | None = None, unseen: bool = False) -> dict:
+    def evaluate(
+        self,
+        task: str,
+        method: str,
+        num_targets: int = 1,
+        label: str | None = None,
+        policy_run_dir: Path | None = None,
+        unseen: bool = False,
+    ) -> dict:
         """One cell: every method of a table gets the same episodes (episode j: the same layout and
         start state), so cells pair episode by episode."""
         from workbench.runners.evaluation import evaluate_method
@@ -168,11 +216,20 @@ class TableWork:
 
             r = restore_cell(carried, self.run_dir, verify=1, device=self.device)
             if r.outcome == "mismatch":
-                raise ValueError(f"{carried}: the archived cell does not replay with this run's weights "
-                                 f"({r.detail}); move it aside to evaluate the cell afresh")
-        res = evaluate_method(spec, self.run_dir, device=self.device, num_candidates=s.num_candidates,
-                              progress=self.progress, policy_run_dir=policy_run_dir, video=self.video,
-                              workers=s.eval_workers if self.device == "cpu" else 1)
+                raise ValueError(
+                    f"{carried}: the archived cell does not replay with this run's weights "
+                    f"({r.detail}); move it aside to evaluate the cell afresh"
+                )
+        res = evaluate_method(
+            spec,
+            self.run_dir,
+            device=self.device,
+            num_candidates=s.num_candidates,
+            progress=self.progress,
+            policy_run_dir=policy_run_dir,
+            video=self.video,
+            workers=s.eval_workers if self.device == "cpu" else 1,
+        )
         if self.archive is not None:
             from workbench.experiments.archive import archive_run
 
@@ -182,9 +239,18 @@ class TableWork:
     def _spec(self, task: str, method: str, num_targets: int, label: str | None, unseen: bool) -> EvalSpec:
         s = self.scale
         max_steps = s.chained_max_steps if num_targets > 1 else s.max_steps[task]
-        return EvalSpec(task=task, method=method, seeds=list(range(s.seeds)), episodes=s.episodes,
-                        num_targets=num_targets, num_layouts=layouts_of_run(self.run_dir) or 4,
-                        unseen_layouts=unseen, max_steps=max_steps, scale=self.scale_name, label=label)
+        return EvalSpec(
+            task=task,
+            method=method,
+            seeds=list(range(s.seeds)),
+            episodes=s.episodes,
+            num_targets=num_targets,
+            num_layouts=layouts_of_run(self.run_dir) or 4,
+            unseen_layouts=unseen,
+            max_steps=max_steps,
+            scale=self.scale_name,
+            label=label,
+        )
 
 
 class ArchivedTableWork(TableWork):
@@ -215,8 +281,15 @@ class ArchivedTableWork(TableWork):
     def task_specific_agent(self, task: str) -> Path:
         return self.run_dir / "task-specific" / task
 
-    def evaluate(self, task: str, method: str, num_targets: int = 1, label: str | None = None,
-                 policy_run_dir: Path | None = None, unseen: bool = False) -> dict:
+    def evaluate(
+        self,
+        task: str,
+        method: str,
+        num_targets: int = 1,
+        label: str | None = None,
+        policy_run_dir: Path | None = None,
+        unseen: bool = False,
+    ) -> dict:
 
         spec = self._spec(task, method, num_targets, label, unseen)
         path = self.archive / "eval" / spec.name / "results.json"

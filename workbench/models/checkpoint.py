@@ -16,6 +16,7 @@ after ``LATEST`` points at the new folder are the oldest beyond ``keep_last`` de
 Normalisation statistics travel as buffers inside a module's ``state_dict`` (see
 :class:`workbench.models.normalization.Normalizer`), i.e. inside ``model.safetensors``.
 """
+
 from __future__ import annotations
 
 import json
@@ -83,9 +84,17 @@ def optimizer_state_from_files(tensors: dict[str, torch.Tensor], meta: dict) -> 
     return {"state": state, "param_groups": meta["param_groups"]}
 
 
-def save_checkpoint(root: Path | str, *, kind: str, step: int, config: dict,
-                    tensors: dict[str, dict[str, torch.Tensor]], optimizer: torch.optim.Optimizer | None = None,
-                    extra: dict | None = None, keep_last: int = 2) -> Path:
+def save_checkpoint(
+    root: Path | str,
+    *,
+    kind: str,
+    step: int,
+    config: dict,
+    tensors: dict[str, dict[str, torch.Tensor]],
+    optimizer: torch.optim.Optimizer | None = None,
+    extra: dict | None = None,
+    keep_last: int = 2,
+) -> Path:
     """Write ``<root>/step-<step>`` atomically and point ``LATEST`` at it; returns its path.
 
     ``tensors`` maps a set name (``model``, ``ema``, ...) to a flat ``state_dict``. ``config``
@@ -109,9 +118,18 @@ def save_checkpoint(root: Path | str, *, kind: str, step: int, config: dict,
             _write_json(tmp / "optimizer.json", opt_meta)
         # "numeric": the mode and reference digest of the process that trained these weights
         # (workbench/numeric.py): a checkpoint re-trained elsewhere with other bits says where
-        _write_json(tmp / CONFIG_FILE, {"format": FORMAT_VERSION, "kind": kind, "step": int(step), "config": config,
-                                        "extra": extra or {}, "tensors": sorted(tensors),
-                                        "numeric": numeric.fingerprint()})
+        _write_json(
+            tmp / CONFIG_FILE,
+            {
+                "format": FORMAT_VERSION,
+                "kind": kind,
+                "step": int(step),
+                "config": config,
+                "extra": extra or {},
+                "tensors": sorted(tensors),
+                "numeric": numeric.fingerprint(),
+            },
+        )
         for f in tmp.iterdir():
             _fsync_file(f)
         final = root / name
@@ -162,12 +180,14 @@ def resolve_checkpoint(path: Path | str, subdir: str | None = None) -> Path:
         found = latest_checkpoint(root)
         if found is not None:
             return found
-    raise FileNotFoundError(f"{path}: no checkpoint (no {CONFIG_FILE}, no {LATEST}"
-                            + (f", no {subdir}/{LATEST}" if subdir else "") + ")")
+    raise FileNotFoundError(
+        f"{path}: no checkpoint (no {CONFIG_FILE}, no {LATEST}" + (f", no {subdir}/{LATEST}" if subdir else "") + ")"
+    )
 
 
-def load_checkpoint(path: Path | str, device: torch.device | str = "cpu", kind: str | None = None,
-                    subdir: str | None = None) -> Checkpoint:
+def load_checkpoint(
+    path: Path | str, device: torch.device | str = "cpu", kind: str | None = None, subdir: str | None = None
+) -> Checkpoint:
     """Read a checkpoint (see :func:`resolve_checkpoint` for what ``path`` may be): tensor sets
     on ``device``, optimizer state on the CPU. ``kind`` set: a checkpoint of another kind is a
     one-line error."""
@@ -194,8 +214,16 @@ def load_checkpoint(path: Path | str, device: torch.device | str = "cpu", kind: 
         except json.JSONDecodeError as exc:
             raise ValueError(f"{folder / 'optimizer.json'}: not valid JSON ({exc})") from None
         opt = optimizer_state_from_files(_load_tensors(folder / "optimizer.safetensors", "cpu"), opt_meta)
-    return Checkpoint(folder, meta["kind"], int(meta["step"]), meta["config"], tensors, opt, meta.get("extra", {}),
-                      meta.get("numeric"))
+    return Checkpoint(
+        folder,
+        meta["kind"],
+        int(meta["step"]),
+        meta["config"],
+        tensors,
+        opt,
+        meta.get("extra", {}),
+        meta.get("numeric"),
+    )
 
 
 def _load_tensors(path: Path, device: str) -> dict[str, torch.Tensor]:

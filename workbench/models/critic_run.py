@@ -6,15 +6,18 @@ Reads ``<run>/demos`` (observations, actions and the sparse task reward; never t
 labels) and the policy in ``<run>/policy`` (its candidates, its context and chunk shapes);
 writes ``<run>/critic-<aggregation>/``.
 """
+
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from workbench.presets import CRITIC_PRESETS
 
+if TYPE_CHECKING:
+    from workbench.models.critic import CriticConfig
 
 
 @dataclass
@@ -61,8 +64,9 @@ class CriticOverrides:
         return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
 
 
-def build_config(scale: str, policy_config, aggregation: str = "uncertainty",
-                 overrides: CriticOverrides | None = None) -> "CriticConfig":
+def build_config(
+    scale: str, policy_config, aggregation: str = "uncertainty", overrides: CriticOverrides | None = None
+) -> "CriticConfig":
     """The critic config of ``scale``'s preset with ``overrides``, and the policy's shapes."""
     from workbench.models.critic import CriticConfig
 
@@ -72,25 +76,45 @@ def build_config(scale: str, policy_config, aggregation: str = "uncertainty",
     values = {**CRITIC_PRESETS[scale], **overrides.values(), "aggregation": aggregation}
     if overrides.stride is None:  # a preset's stride never breaks the policy's horizon
         values["stride"] = math.gcd(values["stride"], policy_config.horizon)
-    return CriticConfig(context=policy_config.context, horizon=policy_config.horizon,
-                        depth_keys=tuple(policy_config.depth_keys), depth_shape=tuple(policy_config.depth_shape),
-                        state_keys=tuple(policy_config.state_keys),
-                        depth_max_m=policy_config.depth_max_m, position_log_m=policy_config.position_log_m,
-                        log_angles=policy_config.log_angles, base_action_log=policy_config.base_action_log,
-                        extra={"scale": scale}, **values)
+    return CriticConfig(
+        context=policy_config.context,
+        horizon=policy_config.horizon,
+        depth_keys=tuple(policy_config.depth_keys),
+        depth_shape=tuple(policy_config.depth_shape),
+        state_keys=tuple(policy_config.state_keys),
+        depth_max_m=policy_config.depth_max_m,
+        position_log_m=policy_config.position_log_m,
+        log_angles=policy_config.log_angles,
+        base_action_log=policy_config.base_action_log,
+        extra={"scale": scale},
+        **values,
+    )
 
 
-def train_run_critic(run_dir: Path, scale: str = "smoke", aggregation: str = "uncertainty", device: str = "cpu",
-                     resume: bool = False, progress: bool = True, overrides: CriticOverrides | None = None):
+def train_run_critic(
+    run_dir: Path,
+    scale: str = "smoke",
+    aggregation: str = "uncertainty",
+    device: str = "cpu",
+    resume: bool = False,
+    progress: bool = True,
+    overrides: CriticOverrides | None = None,
+):
     """Train the ``aggregation`` critic of ``run_dir`` on its demos and policy; returns the critic."""
     import numpy as np
     import torch
 
     from workbench.data.demos import find_trajectory, load_episodes
     from workbench.models.policy import FlowMatchingPolicy
+    from workbench.models.train_critic import (
+        adopt_candidates,
+        finished_iterations,
+        output_dir,
+        read_returns,
+        returns_path,
+        train_critic,
+    )
     from workbench.vocabulary import AGGREGATIONS
-    from workbench.models.train_critic import (adopt_candidates, finished_iterations, output_dir, read_returns,
-                                              returns_path, train_critic)
 
     run_dir = Path(run_dir)
     if device == "cuda" and not torch.cuda.is_available():
@@ -99,11 +123,14 @@ def train_run_critic(run_dir: Path, scale: str = "smoke", aggregation: str = "un
     try:
         policy = FlowMatchingPolicy.from_checkpoint(policy_dir, device)
     except FileNotFoundError:
-        raise FileNotFoundError(f"{policy_dir}: no policy checkpoint (run `workbench train-policy --run-dir {run_dir}` "
-                                "first)") from None
+        raise FileNotFoundError(
+            f"{policy_dir}: no policy checkpoint (run `workbench train-policy --run-dir {run_dir}` first)"
+        ) from None
     config = build_config(scale, policy.config, aggregation, overrides)
-    config = replace(config, extra={**config.extra, "policy": str(policy_dir),
-                                    "policy_step": int(getattr(policy, "checkpoint_step", -1))})
+    config = replace(
+        config,
+        extra={**config.extra, "policy": str(policy_dir), "policy_step": int(getattr(policy, "checkpoint_step", -1))},
+    )
     trajectory = find_trajectory(run_dir)
     episodes = load_episodes(trajectory, depth_shape=config.depth_shape if config.depth_keys else None)
     if not any(float(ep.rewards.sum()) > 0 for ep in episodes):
@@ -111,10 +138,15 @@ def train_run_critic(run_dir: Path, scale: str = "smoke", aggregation: str = "un
     out = output_dir(run_dir, aggregation)
     sampler = None if aggregation == "none" else policy
     for other in AGGREGATIONS:
-        if sampler is not None and other != aggregation and adopt_candidates(output_dir(run_dir, other), out, config,
-                                                                            episodes):
-            print(f"critic ({aggregation}): the K candidates of {output_dir(run_dir, other)} (same policy step, demos "
-                  "and sampling settings) are reused")
+        if (
+            sampler is not None
+            and other != aggregation
+            and adopt_candidates(output_dir(run_dir, other), out, config, episodes)
+        ):
+            print(
+                f"critic ({aggregation}): the K candidates of {output_dir(run_dir, other)} (same policy step, demos "
+                "and sampling settings) are reused"
+            )
             break
     critic = train_critic(episodes, sampler, config, out, device=device, resume=resume, progress=progress)
 
@@ -122,8 +154,10 @@ def train_run_critic(run_dir: Path, scale: str = "smoke", aggregation: str = "un
     _, last = read_returns(returns_path(out, done[-1]))
     all_returns = np.concatenate([r.returns for r in last.values()])
     print(f"critic ({aggregation}) after iteration {done[-1]}: {out}")
-    print(f"  return targets: mean {all_returns.mean():.4f}, non-zero {np.mean(all_returns > 0):.1%} of "
-          f"{len(all_returns)} samples")
+    print(
+        f"  return targets: mean {all_returns.mean():.4f}, non-zero {np.mean(all_returns > 0):.1%} of "
+        f"{len(all_returns)} samples"
+    )
     return critic
 
 

@@ -17,6 +17,7 @@ each block oldest frame first: ``(B, C * (num_cameras + 1), d_model)``.
 ``dropout`` (applied to every token) is off for the policy; the critic turns it on for
 Monte-Carlo dropout.
 """
+
 from __future__ import annotations
 
 from typing import Sequence
@@ -60,9 +61,16 @@ class ObservationEncoder(nn.Module):
     """Normalised context ``{"state": (B, C, S), depth key: (B, C, H, W)}`` -> condition tokens
     ``(B, C * (len(depth_keys) + 1), d_model)`` (order in the module docstring)."""
 
-    def __init__(self, d_model: int, context: int, depth_shape: tuple[int, int],
-                 depth_keys: Sequence[str] = DEPTH_KEYS, state_dim: int = STATE_DIM,
-                 cnn_channels: Sequence[int] = (16, 32, 64, 64), dropout: float = 0.0):
+    def __init__(
+        self,
+        d_model: int,
+        context: int,
+        depth_shape: tuple[int, int],
+        depth_keys: Sequence[str] = DEPTH_KEYS,
+        state_dim: int = STATE_DIM,
+        cnn_channels: Sequence[int] = (16, 32, 64, 64),
+        dropout: float = 0.0,
+    ):
         super().__init__()
         self.depth_keys = tuple(depth_keys)
         self.context = context

@@ -10,6 +10,7 @@ Time convention (the one used everywhere in the workbench):
 
 The ``flow-matching`` package is not a dependency: what the method needs is this file.
 """
+
 from __future__ import annotations
 
 from typing import Callable, Literal
@@ -37,8 +38,9 @@ def sample_time(n: int, device: torch.device | str = "cpu", generator: torch.Gen
     return torch.rand(n, device=device, generator=generator)
 
 
-def training_pair(data: torch.Tensor, generator: torch.Generator | None = None
-                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def training_pair(
+    data: torch.Tensor, generator: torch.Generator | None = None
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """One flow-matching training example per row of ``data`` (N, ...): returns
     ``(x_t, t, v*)`` with fresh noise and time."""
     x0 = torch.randn(data.shape, device=data.device, dtype=data.dtype, generator=generator)

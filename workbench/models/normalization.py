@@ -29,10 +29,10 @@ then standardised with one scalar mean/std per camera.
 The statistics live as buffers of :class:`Normalizer`, so a module that owns one stores them
 in its ``state_dict`` and therefore inside its checkpoint.
 """
+
 from __future__ import annotations
 
 import math
-
 from dataclasses import asdict, dataclass
 from typing import Literal, Sequence
 
@@ -134,11 +134,19 @@ class NormalizationStats:
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in asdict(self).items()}
 
 
-def fit_normalization(episodes: list[Episode], state_mode: NormMode = "mean_std", action_mode: NormMode = "min_max",
-                      depth_max_m: float = 10.0, depth_keys: Sequence[str] = DEPTH_KEYS,
-                      max_depth_frames: int = 2000, seed: int = 0,
-                      state_keys: Sequence[str] = STATE_KEYS, position_log_m: float = 0.0,
-                      log_angles: bool = False, base_action_log: float = 0.0) -> NormalizationStats:
+def fit_normalization(
+    episodes: list[Episode],
+    state_mode: NormMode = "mean_std",
+    action_mode: NormMode = "min_max",
+    depth_max_m: float = 10.0,
+    depth_keys: Sequence[str] = DEPTH_KEYS,
+    max_depth_frames: int = 2000,
+    seed: int = 0,
+    state_keys: Sequence[str] = STATE_KEYS,
+    position_log_m: float = 0.0,
+    log_angles: bool = False,
+    base_action_log: float = 0.0,
+) -> NormalizationStats:
     """Fit the statistics on ``episodes`` (the training split only). Depth statistics use at
     most ``max_depth_frames`` randomly chosen frames per camera (they are scalars)."""
     if not episodes:
@@ -160,17 +168,33 @@ def fit_normalization(episodes: list[Episode], state_mode: NormMode = "mean_std"
         m, s = affine_stats(clipped, "mean_std")
         d_shift.append(m[0])
         d_scale.append(s[0])
-    return NormalizationStats(s_shift, s_scale, a_shift, a_scale, np.asarray(d_shift, np.float32),
-                              np.asarray(d_scale, np.float32), float(depth_max_m), state_mode, action_mode,
-                              float(position_log_m), bool(log_angles), float(base_action_log))
+    return NormalizationStats(
+        s_shift,
+        s_scale,
+        a_shift,
+        a_scale,
+        np.asarray(d_shift, np.float32),
+        np.asarray(d_scale, np.float32),
+        float(depth_max_m),
+        state_mode,
+        action_mode,
+        float(position_log_m),
+        bool(log_angles),
+        float(base_action_log),
+    )
 
 
 def config_options(config) -> dict:
     """The normalisation a model config fixes (the policy's and the critic's name these fields
     alike): keyword arguments of both :class:`Normalizer` and :func:`fit_normalization`."""
-    return dict(depth_keys=tuple(config.depth_keys), state_keys=tuple(config.state_keys),
-                depth_max_m=config.depth_max_m, position_log_m=config.position_log_m, log_angles=config.log_angles,
-                base_action_log=config.base_action_log)
+    return dict(
+        depth_keys=tuple(config.depth_keys),
+        state_keys=tuple(config.state_keys),
+        depth_max_m=config.depth_max_m,
+        position_log_m=config.position_log_m,
+        log_angles=config.log_angles,
+        base_action_log=config.base_action_log,
+    )
 
 
 class Normalizer(nn.Module):
@@ -178,10 +202,18 @@ class Normalizer(nn.Module):
     (depth clipped to ``depth_max_m``); :meth:`load_stats` sets the fitted values. The
     statistics are buffers: they follow ``.to(device)`` and are saved in ``state_dict``."""
 
-    def __init__(self, depth_keys: Sequence[str] = DEPTH_KEYS, state_keys: Sequence[str] = STATE_KEYS,
-                 action_dim: int = ACTION_DIM, depth_max_m: float = 10.0, position_log_m: float = 0.0,
-                 log_angles: bool = False, base_action_log: float = 0.0,
-                 state_fourier: Sequence[float] = (), fourier_window_m: float = 1.5):
+    def __init__(
+        self,
+        depth_keys: Sequence[str] = DEPTH_KEYS,
+        state_keys: Sequence[str] = STATE_KEYS,
+        action_dim: int = ACTION_DIM,
+        depth_max_m: float = 10.0,
+        position_log_m: float = 0.0,
+        log_angles: bool = False,
+        base_action_log: float = 0.0,
+        state_fourier: Sequence[float] = (),
+        fourier_window_m: float = 1.5,
+    ):
         super().__init__()
         self.depth_keys = tuple(depth_keys)
         self.state_keys = tuple(state_keys)
@@ -191,18 +223,21 @@ class Normalizer(nn.Module):
         self.log_angles = bool(log_angles)
         self.base_action_log = float(base_action_log)
         # log-space image of +-1 action unit: sampled base commands are clamped to it before the exponential
-        self._base_action_bound = (float(signed_log(np.float64(1.0), self.base_action_log))
-                                   if self.base_action_log > 0 else 0.0)
+        self._base_action_bound = (
+            float(signed_log(np.float64(1.0), self.base_action_log)) if self.base_action_log > 0 else 0.0
+        )
         self.register_buffer("base_action_mask", torch.as_tensor(_base_action_mask(action_dim)), persistent=False)
         # derived from the keys, so not saved: checkpoints from before the log scaling load unchanged
-        self.register_buffer("position_mask", torch.as_tensor(log_scaled_mask(self.state_keys, self.log_angles)),
-                             persistent=False)
+        self.register_buffer(
+            "position_mask", torch.as_tensor(log_scaled_mask(self.state_keys, self.log_angles)), persistent=False
+        )
         self.state_fourier = tuple(float(w) for w in state_fourier)
         self.fourier_window_m = float(fourier_window_m)
         fourier_mask = torch.as_tensor(log_scaled_mask(self.state_keys, angles=True))
         self.register_buffer("fourier_dims", torch.nonzero(fourier_mask).flatten(), persistent=False)
-        self.register_buffer("fourier_freqs", 2 * math.pi / torch.as_tensor(self.state_fourier or (1.0,)),
-                             persistent=False)
+        self.register_buffer(
+            "fourier_freqs", 2 * math.pi / torch.as_tensor(self.state_fourier or (1.0,)), persistent=False
+        )
         self.state_width = state_width + 2 * len(self.state_fourier) * int(fourier_mask.sum())
         self.register_buffer("state_shift", torch.zeros(state_width))
         self.register_buffer("state_scale", torch.ones(state_width))
@@ -214,23 +249,31 @@ class Normalizer(nn.Module):
     @torch.no_grad()
     def load_stats(self, stats: NormalizationStats) -> None:
         if abs(stats.depth_max_m - self.depth_max_m) > 1e-9:
-            raise ValueError(f"normalisation stats were fitted with depth_max_m={stats.depth_max_m}, "
-                             f"the model uses {self.depth_max_m}")
+            raise ValueError(
+                f"normalisation stats were fitted with depth_max_m={stats.depth_max_m}, "
+                f"the model uses {self.depth_max_m}"
+            )
         if abs(stats.position_log_m - self.position_log_m) > 1e-9:
-            raise ValueError(f"normalisation stats were fitted with position_log_m={stats.position_log_m}, "
-                             f"the model uses {self.position_log_m}")
+            raise ValueError(
+                f"normalisation stats were fitted with position_log_m={stats.position_log_m}, "
+                f"the model uses {self.position_log_m}"
+            )
         if abs(stats.base_action_log - self.base_action_log) > 1e-12:
-            raise ValueError(f"normalisation stats were fitted with base_action_log={stats.base_action_log}, "
-                             f"the model uses {self.base_action_log}")
+            raise ValueError(
+                f"normalisation stats were fitted with base_action_log={stats.base_action_log}, "
+                f"the model uses {self.base_action_log}"
+            )
         if bool(stats.log_angles) != self.log_angles:
-            raise ValueError(f"normalisation stats were fitted with log_angles={stats.log_angles}, "
-                             f"the model uses {self.log_angles}")
+            raise ValueError(
+                f"normalisation stats were fitted with log_angles={stats.log_angles}, the model uses {self.log_angles}"
+            )
         for name in ("state_shift", "state_scale", "action_shift", "action_scale", "depth_shift", "depth_scale"):
             buf = getattr(self, name)
             value = torch.as_tensor(getattr(stats, name), dtype=buf.dtype)
             if value.shape != buf.shape:
-                raise ValueError(f"normalisation stat '{name}' has shape {tuple(value.shape)}, "
-                                 f"expected {tuple(buf.shape)}")
+                raise ValueError(
+                    f"normalisation stat '{name}' has shape {tuple(value.shape)}, expected {tuple(buf.shape)}"
+                )
             buf.copy_(value)
 
     def normalize_obs(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -259,7 +302,7 @@ class Normalizer(nn.Module):
         than without, so off in every preset (``FlowPolicyConfig.state_fourier``; evidence:
         docs/findings.md, "No Fourier features of the state")."""
         x = state[..., self.fourier_dims]
-        window = torch.exp(-(x / self.fourier_window_m) ** 2).unsqueeze(-1)
+        window = torch.exp(-((x / self.fourier_window_m) ** 2)).unsqueeze(-1)
         phase = x.unsqueeze(-1) * self.fourier_freqs
         return torch.cat([torch.sin(phase) * window, torch.cos(phase) * window], dim=-1).flatten(-2)
 

@@ -42,6 +42,7 @@ Decision time (:func:`select_candidate`): the method executes the candidate with
 deterministic Q, "the chunk with the highest predicted value is selected". The scoring used by
 planning and by selection is the same call, :meth:`Critic.scores`.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -64,8 +65,9 @@ class CandidateSampler(Protocol):
     """Anything that proposes K action chunks per observation context (the flow-matching policy
     does): obs ``{key: (B, C, ...)}`` raw -> ``(B, K, H, 10)`` raw actions."""
 
-    def sample(self, obs: dict[str, torch.Tensor], num_samples: int,
-               generator: torch.Generator | None = None) -> torch.Tensor: ...
+    def sample(
+        self, obs: dict[str, torch.Tensor], num_samples: int, generator: torch.Generator | None = None
+    ) -> torch.Tensor: ...
 
 
 # --------------------------------------------------------------------------------------------
@@ -92,8 +94,9 @@ def planning_levels(index: SampleIndex) -> list[np.ndarray]:
     return [lvl for lvl in np.split(order, np.cumsum(counts)[:-1])] if len(depth) else []
 
 
-def plan_returns(index: SampleIndex, gamma: float, next_value: np.ndarray | None = None,
-                 levels: Sequence[np.ndarray] | None = None) -> np.ndarray:
+def plan_returns(
+    index: SampleIndex, gamma: float, next_value: np.ndarray | None = None, levels: Sequence[np.ndarray] | None = None
+) -> np.ndarray:
     """Return targets ``R`` (N,) float32 by the recursion in the module docstring.
     ``next_value`` (N,): V_{n+} per sample; ``None`` gives the plain discounted returns."""
     n = len(index)
@@ -119,9 +122,14 @@ def plan_returns(index: SampleIndex, gamma: float, next_value: np.ndarray | None
 # --------------------------------------------------------------------------------------------
 # Aggregation of candidate values
 # --------------------------------------------------------------------------------------------
-def candidate_weights(q: torch.Tensor, q_mc: torch.Tensor | None, aggregation: str,
-                      temperature: float = 1.0, return_std: float = 1.0, variance_eps: float = 1e-8
-                      ) -> torch.Tensor:
+def candidate_weights(
+    q: torch.Tensor,
+    q_mc: torch.Tensor | None,
+    aggregation: str,
+    temperature: float = 1.0,
+    return_std: float = 1.0,
+    variance_eps: float = 1e-8,
+) -> torch.Tensor:
     """Weights (B, K), summing to 1 over K, of the candidates' deterministic Q ``q`` (B, K).
 
     ``uncertainty``: ``w_i ∝ 1 / (var_m q_mc[m, :, i] + eps)`` (``q_mc`` (M, B, K), unbiased
@@ -137,8 +145,14 @@ def candidate_weights(q: torch.Tensor, q_mc: torch.Tensor | None, aggregation: s
     raise ValueError(f"no candidate weights for aggregation {aggregation!r} (expected 'uncertainty' or 'softmax')")
 
 
-def aggregate_value(q: torch.Tensor, q_mc: torch.Tensor | None, aggregation: str, temperature: float = 1.0,
-                    return_std: float = 1.0, variance_eps: float = 1e-8) -> torch.Tensor:
+def aggregate_value(
+    q: torch.Tensor,
+    q_mc: torch.Tensor | None,
+    aggregation: str,
+    temperature: float = 1.0,
+    return_std: float = 1.0,
+    variance_eps: float = 1e-8,
+) -> torch.Tensor:
     """``V = sum_i w_i q_i``: (B,) from (B, K) (weights: :func:`candidate_weights`)."""
     w = candidate_weights(q, q_mc, aggregation, temperature, return_std, variance_eps)
     return (w * q).sum(-1)
@@ -154,8 +168,9 @@ def _group_by_episode(episode_idx: np.ndarray):
         yield int(e), rows
 
 
-def gather_contexts(episodes: Sequence[Episode], episode_idx: np.ndarray, t_end: np.ndarray, context: int,
-                    keys: Sequence[str]) -> dict[str, np.ndarray]:
+def gather_contexts(
+    episodes: Sequence[Episode], episode_idx: np.ndarray, t_end: np.ndarray, context: int, keys: Sequence[str]
+) -> dict[str, np.ndarray]:
     """Contexts ending at ``t_end`` (same convention as :func:`workbench.data.samples.context_window`:
     start-padded by repeating observation 0): ``{key: (B, C, ...)}``."""
     episode_idx, t_end = np.asarray(episode_idx), np.asarray(t_end)
@@ -206,8 +221,9 @@ def unique_next_contexts(index: SampleIndex) -> NextContexts:
         return NextContexts(z, z, z)
     key = index.episode.astype(np.int64) * (int(index.next_t.max()) + 1) + index.next_t
     uniq, first, inverse = np.unique(key, return_index=True, return_inverse=True)
-    return NextContexts(index.episode[first].astype(np.int64), index.next_t[first].astype(np.int64),
-                        inverse.astype(np.int64))
+    return NextContexts(
+        index.episode[first].astype(np.int64), index.next_t[first].astype(np.int64), inverse.astype(np.int64)
+    )
 
 
 def to_device(obs: dict[str, np.ndarray], device: torch.device | str) -> dict[str, torch.Tensor]:
@@ -218,9 +234,15 @@ def to_device(obs: dict[str, np.ndarray], device: torch.device | str) -> dict[st
 # V_{n+} and one planning iteration
 # --------------------------------------------------------------------------------------------
 @torch.no_grad()
-def next_context_values(critic: "Critic", episodes: Sequence[Episode], contexts: NextContexts,
-                        candidates: np.ndarray, obs_keys: Sequence[str], device: torch.device | str = "cpu",
-                        batch_size: int | None = None) -> np.ndarray:
+def next_context_values(
+    critic: "Critic",
+    episodes: Sequence[Episode],
+    contexts: NextContexts,
+    candidates: np.ndarray,
+    obs_keys: Sequence[str],
+    device: torch.device | str = "cpu",
+    batch_size: int | None = None,
+) -> np.ndarray:
     """V (U,) float32 of every distinct next context from its cached candidates (U, K, H, 10)
     with the critic's aggregation (``critic.config``)."""
     cfg = critic.config
@@ -234,19 +256,28 @@ def next_context_values(critic: "Critic", episodes: Sequence[Episode], contexts:
     std = float(critic.return_std)
     for s in range(0, len(contexts), bs):
         sl = slice(s, s + bs)
-        obs = to_device(gather_contexts(episodes, contexts.episode[sl], contexts.t_end[sl], cfg.context, obs_keys),
-                        device)
+        obs = to_device(
+            gather_contexts(episodes, contexts.episode[sl], contexts.t_end[sl], cfg.context, obs_keys), device
+        )
         cand = torch.as_tensor(np.asarray(candidates[sl], np.float32), device=device)
         q, q_mc = critic.scores(obs, cand, passes)
-        v = aggregate_value(q, q_mc if passes else None, cfg.aggregation, cfg.softmax_temperature, std,
-                            cfg.variance_eps)
+        v = aggregate_value(
+            q, q_mc if passes else None, cfg.aggregation, cfg.softmax_temperature, std, cfg.variance_eps
+        )
         values[sl] = v.float().cpu().numpy()
     return values
 
 
-def planning_iteration(critic: "Critic", episodes: Sequence[Episode], index: SampleIndex, contexts: NextContexts,
-                       candidates: np.ndarray, obs_keys: Sequence[str], device: torch.device | str = "cpu",
-                       levels: Sequence[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+def planning_iteration(
+    critic: "Critic",
+    episodes: Sequence[Episode],
+    index: SampleIndex,
+    contexts: NextContexts,
+    candidates: np.ndarray,
+    obs_keys: Sequence[str],
+    device: torch.device | str = "cpu",
+    levels: Sequence[np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """One in-sample planning update: ``(R (N,), V_{n+} per sample (N,))`` from the critic of the
     previous iteration and this iteration's candidates."""
     v_ctx = next_context_values(critic, episodes, contexts, candidates, obs_keys, device)
@@ -257,15 +288,21 @@ def planning_iteration(critic: "Critic", episodes: Sequence[Episode], index: Sam
 # --------------------------------------------------------------------------------------------
 # Decision time
 # --------------------------------------------------------------------------------------------
-def pessimistic_q(critic: "Critic", obs: dict[str, torch.Tensor], candidates: torch.Tensor, pessimism: float,
-                  generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+def pessimistic_q(
+    critic: "Critic",
+    obs: dict[str, torch.Tensor],
+    candidates: torch.Tensor,
+    pessimism: float,
+    generator: torch.Generator | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """(B, K) each: the lower and upper confidence bounds mean -/+ ``pessimism`` x std of the
     critic's Q over its ``mc_passes`` MC-dropout masks. The masks are drawn under a seed taken
     from ``generator`` (the global RNG is left as it was), so a seeded agent decides the same way
     every run."""
     device = candidates.device
-    seed = int(torch.randint(2**62, (1,), generator=generator, device=generator.device if generator is not None
-                             else "cpu"))
+    seed = int(
+        torch.randint(2**62, (1,), generator=generator, device=generator.device if generator is not None else "cpu")
+    )
     with torch.random.fork_rng(devices=[device.index or 0] if device.type == "cuda" else []):
         torch.manual_seed(seed)
         _, q_mc = critic.scores(obs, candidates, passes=critic.config.mc_passes)
@@ -274,9 +311,15 @@ def pessimistic_q(critic: "Critic", obs: dict[str, torch.Tensor], candidates: to
 
 
 @torch.no_grad()
-def select_candidate(critic: "Critic | None", obs: dict[str, torch.Tensor], candidates: torch.Tensor,
-                     selector: Selector = "max", generator: torch.Generator | None = None, pessimism: float = 0.0,
-                     return_threshold: bool = False):
+def select_candidate(
+    critic: "Critic | None",
+    obs: dict[str, torch.Tensor],
+    candidates: torch.Tensor,
+    selector: Selector = "max",
+    generator: torch.Generator | None = None,
+    pessimism: float = 0.0,
+    return_threshold: bool = False,
+):
     """Pick one of K candidate chunks per context: ``(index (B,) long, scores (B, K))``, and with
     ``return_threshold`` a third tensor (B,): the score a candidate had to exceed to override the
     policy's own sample (candidate 0's upper bound when gated, its score otherwise; NaN for
@@ -311,8 +354,9 @@ def select_candidate(critic: "Critic | None", obs: dict[str, torch.Tensor], cand
         scores = torch.zeros(b, k, device=candidates.device)
     else:
         if selector in ("uncertainty", "softmax") and critic.config.aggregation != selector:
-            raise ValueError(f"selector {selector!r} given a critic trained with aggregation "
-                             f"{critic.config.aggregation!r}")
+            raise ValueError(
+                f"selector {selector!r} given a critic trained with aggregation {critic.config.aggregation!r}"
+            )
         gated = pessimism > 0 and selector not in ("random", "single") and critic.config.dropout > 0
         if gated:
             scores, upper = pessimistic_q(critic, obs, candidates, pessimism, generator)

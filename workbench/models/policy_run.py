@@ -6,6 +6,7 @@ Reads ``<run>/demos`` (observations and actions only: the behaviour labels are n
 writes ``<run>/policy/``. Errors name the fields of the configs (``FlowPolicyConfig.horizon``,
 ``max_episodes``); the command maps them to its flags.
 """
+
 from __future__ import annotations
 
 import json
@@ -16,7 +17,6 @@ from typing import Literal, Optional
 
 from workbench.obs_spec import VELOCITY_KEYS
 from workbench.presets import POLICY_INPUT_PRESETS, POLICY_PRESETS
-
 
 
 @dataclass
@@ -80,8 +80,10 @@ class PolicyOverrides:
 
         policy_names = {f.name for f in fields(FlowPolicyConfig)}
         given = {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
-        return ({k: v for k, v in given.items() if k in policy_names},
-                {k: v for k, v in given.items() if k not in policy_names})
+        return (
+            {k: v for k, v in given.items() if k in policy_names},
+            {k: v for k, v in given.items() if k not in policy_names},
+        )
 
 
 def _check_scale(scale: str) -> None:
@@ -100,9 +102,14 @@ def input_keys(scale: str, inputs: str | None = None) -> tuple[tuple[str, ...], 
     return INPUT_SETS[name]
 
 
-def build_configs(scale: str, depth_shape: tuple[int, int], depth_keys: tuple[str, ...],
-                  state_keys: tuple[str, ...] | None = None, seed: int = 0,
-                  overrides: PolicyOverrides | None = None):
+def build_configs(
+    scale: str,
+    depth_shape: tuple[int, int],
+    depth_keys: tuple[str, ...],
+    state_keys: tuple[str, ...] | None = None,
+    seed: int = 0,
+    overrides: PolicyOverrides | None = None,
+):
     """(FlowPolicyConfig, PolicyTrainConfig) of a fresh run: the preset, then ``overrides``."""
     from workbench.data.episodes import STATE_KEYS
     from workbench.models.policy import FlowPolicyConfig
@@ -114,8 +121,10 @@ def build_configs(scale: str, depth_shape: tuple[int, int], depth_keys: tuple[st
     policy_values["state_keys"] = tuple(state_keys or STATE_KEYS)
     policy_values.update(policy_over)
     train_values.update(train_over)
-    return (FlowPolicyConfig(depth_shape=depth_shape, depth_keys=depth_keys, **policy_values),
-            PolicyTrainConfig(seed=seed, **train_values))
+    return (
+        FlowPolicyConfig(depth_shape=depth_shape, depth_keys=depth_keys, **policy_values),
+        PolicyTrainConfig(seed=seed, **train_values),
+    )
 
 
 def resumed_configs(checkpoint: Path, seed: int = 0, overrides: PolicyOverrides | None = None):
@@ -132,8 +141,13 @@ def resumed_configs(checkpoint: Path, seed: int = 0, overrides: PolicyOverrides 
     return FlowPolicyConfig.from_dict(policy_values), PolicyTrainConfig.from_dict(train_values)
 
 
-def load_demos(run_dir: Path, depth_keys: tuple[str, ...], depth_shape: tuple[int, int] | None,
-               max_episodes: int | None, state_keys: tuple[str, ...] | None = None):
+def load_demos(
+    run_dir: Path,
+    depth_keys: tuple[str, ...],
+    depth_shape: tuple[int, int] | None,
+    max_episodes: int | None,
+    state_keys: tuple[str, ...] | None = None,
+):
     """The run's episodes (never labels) with every observation key checked; the depth shape is
     the dataset's unless given. Returns (trajectory path, episodes, depth shape)."""
     from workbench.data.demos import find_trajectory, load_episodes
@@ -157,8 +171,13 @@ def load_demos(run_dir: Path, depth_keys: tuple[str, ...], depth_shape: tuple[in
         shape_key = depth_keys[0] if depth_keys else next((k for k in DEPTH_KEYS if k in first.obs), None)
         depth_shape = tuple(int(s) for s in first.obs[shape_key].shape[1:]) if shape_key else (64, 64)
     for ep in episodes:
-        validate_obs_keys(ep.obs, depth_shape if depth_keys else None, f"{path}:traj_{ep.episode_id}",
-                          state_keys=state_keys, depth_keys=depth_keys)
+        validate_obs_keys(
+            ep.obs,
+            depth_shape if depth_keys else None,
+            f"{path}:traj_{ep.episode_id}",
+            state_keys=state_keys,
+            depth_keys=depth_keys,
+        )
     return path, episodes, tuple(depth_shape)
 
 
@@ -195,10 +214,13 @@ def bc_steps_for_epochs(run_dir: Path, epochs: float, scale: str) -> int:
 
     horizon = int(POLICY_PRESETS[scale][0].get("horizon", FlowPolicyConfig().horizon))
     full = POLICY_PRESETS[scale][1].get("full_chunks", PolicyTrainConfig().full_chunks)
-    samples = sum(max(int(e["elapsed_steps"]) - horizon + 1, 1) if full else int(e["elapsed_steps"])
-                  for e in meta["episodes"])
-    train = {**{"batch_size": PolicyTrainConfig().batch_size, "val_fraction": PolicyTrainConfig().val_fraction},
-             **POLICY_PRESETS[scale][1]}
+    samples = sum(
+        max(int(e["elapsed_steps"]) - horizon + 1, 1) if full else int(e["elapsed_steps"]) for e in meta["episodes"]
+    )
+    train = {
+        **{"batch_size": PolicyTrainConfig().batch_size, "val_fraction": PolicyTrainConfig().val_fraction},
+        **POLICY_PRESETS[scale][1],
+    }
     return max(1, math.ceil(epochs * samples * (1 - train["val_fraction"]) / train["batch_size"]))
 
 
@@ -225,20 +247,32 @@ def normalizer_state_of(source_run: Path, policy_config) -> dict:
         raise FileNotFoundError(f"{root}: no policy checkpoint to take the normalisation statistics from")
     ckpt = load_checkpoint(ckpt_dir, "cpu", kind=CHECKPOINT_KIND)
     source = FlowPolicyConfig.from_dict(ckpt.config)
+
     def inputs(c) -> dict:  # what the policy's Normalizer is built from
         return {**config_options(c), "state_fourier": tuple(c.state_fourier), "fourier_window_m": c.fourier_window_m}
 
     mine, theirs = inputs(policy_config), inputs(source)
     diff = [k for k in mine if mine[k] != theirs[k]]
     if diff:
-        raise ValueError(f"{ckpt_dir}: its policy reads its inputs differently ({', '.join(diff)}); "
-                         "normalisation statistics can only be shared between policies with the same inputs")
+        raise ValueError(
+            f"{ckpt_dir}: its policy reads its inputs differently ({', '.join(diff)}); "
+            "normalisation statistics can only be shared between policies with the same inputs"
+        )
     return {k: v for k, v in ckpt.tensors["model"].items() if k.startswith("normalizer.")}
 
 
-def train_run_policy(run_dir: Path, scale: str = "cpu", device: str = "cpu", resume: bool = False, seed: int = 0,
-                     inputs: str | None = None, max_episodes: int | None = None, progress: bool = True,
-                     overrides: PolicyOverrides | None = None, normalization_from: Path | None = None):
+def train_run_policy(
+    run_dir: Path,
+    scale: str = "cpu",
+    device: str = "cpu",
+    resume: bool = False,
+    seed: int = 0,
+    inputs: str | None = None,
+    max_episodes: int | None = None,
+    progress: bool = True,
+    overrides: PolicyOverrides | None = None,
+    normalization_from: Path | None = None,
+):
     """Train (or, with ``resume``, continue) the policy of ``run_dir`` at the ``scale`` preset with
     ``overrides``; returns the training loop's result. A checkpoint without ``resume`` is an error.
     ``normalization_from``: a run folder whose policy's normalisation statistics a new policy takes
@@ -255,25 +289,33 @@ def train_run_policy(run_dir: Path, scale: str = "cpu", device: str = "cpu", res
     out = run_dir / RUN_SUBDIR
     existing = latest_checkpoint(out) if out.is_dir() else None
     if existing is not None and not resume:
-        raise FileExistsError(f"{out}: already holds a policy checkpoint ({existing.name}); pass --resume to "
-                              "continue it or choose another --run-dir")
+        raise FileExistsError(
+            f"{out}: already holds a policy checkpoint ({existing.name}); pass --resume to "
+            "continue it or choose another --run-dir"
+        )
     if existing is not None:
         print(f"--resume: continuing from {existing} (step {int(existing.name.split('-')[-1])})")
         policy_config, train_config = resumed_configs(existing, seed, overrides)
-        path, episodes, _ = load_demos(run_dir, policy_config.depth_keys, policy_config.depth_shape, max_episodes,
-                                       policy_config.state_keys)
+        path, episodes, _ = load_demos(
+            run_dir, policy_config.depth_keys, policy_config.depth_shape, max_episodes, policy_config.state_keys
+        )
     else:
         if resume:
             print(f"--resume: {out} has no checkpoint yet; starting a new policy")
         state_keys, depth_keys = input_keys(scale, inputs)
         path, episodes, depth_shape = load_demos(run_dir, depth_keys, None, max_episodes, state_keys)
         policy_config, train_config = build_configs(scale, depth_shape, depth_keys, state_keys, seed, overrides)
-    used = "+".join(["state"] + (["scan"] if "base_scan" in policy_config.state_keys else [])
-                    + (["vel"] if set(VELOCITY_KEYS) & set(policy_config.state_keys) else [])
-                    + (["depth"] if policy_config.depth_keys else []))
-    print(f"train-policy: {len(episodes)} episodes from {path}; inputs {used}; "
-          f"C={policy_config.context} H={policy_config.horizon} stride={policy_config.stride}; "
-          f"{train_config.steps} steps of {train_config.batch_size} on {device}")
+    used = "+".join(
+        ["state"]
+        + (["scan"] if "base_scan" in policy_config.state_keys else [])
+        + (["vel"] if set(VELOCITY_KEYS) & set(policy_config.state_keys) else [])
+        + (["depth"] if policy_config.depth_keys else [])
+    )
+    print(
+        f"train-policy: {len(episodes)} episodes from {path}; inputs {used}; "
+        f"C={policy_config.context} H={policy_config.horizon} stride={policy_config.stride}; "
+        f"{train_config.steps} steps of {train_config.batch_size} on {device}"
+    )
     extra = {"scale": scale, "trajectory": str(path)}
     norm = None
     if normalization_from is not None and existing is None:
@@ -281,13 +323,32 @@ def train_run_policy(run_dir: Path, scale: str = "cpu", device: str = "cpu", res
         print(f"train-policy: normalisation statistics of {Path(normalization_from) / RUN_SUBDIR}")
     if normalization_from is not None:
         extra["normalization_from"] = str(normalization_from)
-    result = train_policy(episodes, out, policy_config, train_config, device=device, resume=resume,
-                          progress=progress, extra=extra, normalizer_state=norm)
+    result = train_policy(
+        episodes,
+        out,
+        policy_config,
+        train_config,
+        device=device,
+        resume=resume,
+        progress=progress,
+        extra=extra,
+        normalizer_state=norm,
+    )
     last = f"train loss {result.losses[-1][1]:.4f}" if result.losses else "nothing left to train"
     val = f", val loss {result.val_loss:.4f}" if result.val_loss is not None else ""
     print(f"policy at step {result.step}: {last}{val} -> {result.checkpoint}")
     return result
 
 
-__all__ = ["PolicyOverrides", "bc_steps_for_epochs", "build_configs", "input_keys",
-           "load_demos", "normalizer_state_of", "policy_checkpoint_meta", "policy_epochs", "resumed_configs", "train_run_policy"]
+__all__ = [
+    "PolicyOverrides",
+    "bc_steps_for_epochs",
+    "build_configs",
+    "input_keys",
+    "load_demos",
+    "normalizer_state_of",
+    "policy_checkpoint_meta",
+    "policy_epochs",
+    "resumed_configs",
+    "train_run_policy",
+]

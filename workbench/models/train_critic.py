@@ -25,6 +25,7 @@ Resume (``resume=True``) keeps every finished iteration untouched and restarts t
 one from the last checkpoint. Every random draw is seeded by (seed, iteration[, batch]), so a
 resumed run produces the same targets and weights as an uninterrupted one (on the same device).
 """
+
 from __future__ import annotations
 
 import json
@@ -39,11 +40,10 @@ import torch
 from torch.nn import functional as F
 from tqdm.auto import tqdm
 
-from workbench.system.atomic import atomic_path, atomic_write_json
 from workbench.data.episodes import ACTION_DIM, Episode
 from workbench.data.samples import SampleIndex, build_sample_index
-from workbench.models.critic.config import CriticConfig
 from workbench.models.checkpoint import latest_checkpoint
+from workbench.models.critic.config import CriticConfig
 from workbench.models.critic.model import CHECKPOINT_SUBDIR, Critic
 from workbench.models.planning import (
     CandidateSampler,
@@ -56,6 +56,7 @@ from workbench.models.planning import (
     to_device,
     unique_next_contexts,
 )
+from workbench.system.atomic import atomic_path, atomic_write_json
 
 STATE_NAME = "state.json"
 
@@ -88,8 +89,15 @@ def checkpoint_root(out_dir: Path | str) -> Path:
 # --------------------------------------------------------------------------------------------
 # Return files (read by the UI and the return figure)
 # --------------------------------------------------------------------------------------------
-def write_returns(path: Path, episodes: Sequence[Episode], index: SampleIndex, returns: np.ndarray,
-                  next_value: np.ndarray | None, iteration: int, config: CriticConfig) -> Path:
+def write_returns(
+    path: Path,
+    episodes: Sequence[Episode],
+    index: SampleIndex,
+    returns: np.ndarray,
+    next_value: np.ndarray | None,
+    iteration: int,
+    config: CriticConfig,
+) -> Path:
     """``returns/iter_<i>.npz``: for every episode id ``E``: ``return_E`` (float16, the target of
     each of its samples), ``t_E`` (int32, the samples' decision times) and ``next_value_E``
     (float16 V_{n+}, NaN where none was computed); plus ``episode_ids``, ``iteration``,
@@ -107,9 +115,15 @@ def write_returns(path: Path, episodes: Sequence[Episode], index: SampleIndex, r
         arrays[f"return_{eid}"] = r.astype(np.float16)
         arrays[f"t_{eid}"] = t.astype(np.int32)
         arrays[f"next_value_{eid}"] = nv.astype(np.float16)
-    arrays.update(episode_ids=np.asarray(ids, np.int64), iteration=np.int64(iteration),
-                  aggregation=np.str_(config.aggregation), gamma=np.float64(config.step_gamma),
-                  horizon=np.int64(config.horizon), context=np.int64(config.context), stride=np.int64(config.stride))
+    arrays.update(
+        episode_ids=np.asarray(ids, np.int64),
+        iteration=np.int64(iteration),
+        aggregation=np.str_(config.aggregation),
+        gamma=np.float64(config.step_gamma),
+        horizon=np.int64(config.horizon),
+        context=np.int64(config.context),
+        stride=np.int64(config.stride),
+    )
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez(f, **arrays)
     return path
@@ -131,8 +145,14 @@ def read_returns(path: Path | str) -> tuple[dict, dict[int, EpisodeReturns]]:
         raise ValueError(f"{path}: not a readable returns file ({exc})") from None
     with z:
         meta = {k: z[k].item() for k in ("iteration", "aggregation", "gamma", "horizon", "context", "stride")}
-        eps = {int(e): EpisodeReturns(z[f"t_{e}"].astype(np.int64), z[f"return_{e}"].astype(np.float32),
-                                      z[f"next_value_{e}"].astype(np.float32)) for e in z["episode_ids"]}
+        eps = {
+            int(e): EpisodeReturns(
+                z[f"t_{e}"].astype(np.int64),
+                z[f"return_{e}"].astype(np.float32),
+                z[f"next_value_{e}"].astype(np.float32),
+            )
+            for e in z["episode_ids"]
+        }
     return meta, eps
 
 
@@ -157,9 +177,17 @@ def _seed(*parts: int) -> int:
 
 
 @torch.no_grad()
-def cached_candidates(sampler: CandidateSampler, episodes: Sequence[Episode], contexts: NextContexts,
-                      config: CriticConfig, obs_keys: Sequence[str], cache_dir: Path, cache_id: int,
-                      device: torch.device | str, progress: bool = True) -> np.ndarray:
+def cached_candidates(
+    sampler: CandidateSampler,
+    episodes: Sequence[Episode],
+    contexts: NextContexts,
+    config: CriticConfig,
+    obs_keys: Sequence[str],
+    cache_dir: Path,
+    cache_id: int,
+    device: torch.device | str,
+    progress: bool = True,
+) -> np.ndarray:
     """(U, K, H, 10) float16 candidates at every distinct next context, read from / written to
     ``cache_dir/iter_<cache_id>.npy``; batch b is drawn with a generator seeded by
     (seed, cache_id, b), so a cache continued after a kill equals one made in one go."""
@@ -180,20 +208,28 @@ def cached_candidates(sampler: CandidateSampler, episodes: Sequence[Episode], co
     bs = config.value_batch_size
     starts = list(range(0, len(contexts), bs))
     gen_device = torch.device(device)
-    with tqdm(total=len(contexts), initial=min(filled, len(contexts)), desc=f"candidates iter {cache_id}",
-              disable=not progress, unit="ctx") as bar:
+    with tqdm(
+        total=len(contexts),
+        initial=min(filled, len(contexts)),
+        desc=f"candidates iter {cache_id}",
+        disable=not progress,
+        unit="ctx",
+    ) as bar:
         for b, s in enumerate(starts):
             if min(s + bs, len(contexts)) <= filled:
                 continue
             sl = slice(s, s + bs)
-            obs = to_device(gather_contexts(episodes, contexts.episode[sl], contexts.t_end[sl], config.context,
-                                            obs_keys), device)
+            obs = to_device(
+                gather_contexts(episodes, contexts.episode[sl], contexts.t_end[sl], config.context, obs_keys), device
+            )
             gen = torch.Generator(device=gen_device).manual_seed(_seed(config.seed, cache_id, b))
             kwargs = {} if config.flow_steps is None else {"steps": config.flow_steps}
             cand = sampler.sample(obs, config.num_candidates, generator=gen, **kwargs)
             if tuple(cand.shape) != (len(obs[obs_keys[0]]),) + shape[1:]:
-                raise ValueError(f"candidate sampler returned {tuple(cand.shape)}, expected "
-                                 f"(B, {config.num_candidates}, {config.horizon}, {ACTION_DIM})")
+                raise ValueError(
+                    f"candidate sampler returned {tuple(cand.shape)}, expected "
+                    f"(B, {config.num_candidates}, {config.horizon}, {ACTION_DIM})"
+                )
             data[sl] = cand.float().cpu().numpy().astype(np.float16)
             data.flush()
             filled = min(s + bs, len(contexts))
@@ -204,8 +240,20 @@ def cached_candidates(sampler: CandidateSampler, episodes: Sequence[Episode], co
 
 #: The config fields that decide iteration 1's candidates (with the policy, its step and the
 #: demos): two critics that agree on them sample the same candidates, bit for bit.
-CANDIDATE_FIELDS = ("context", "horizon", "stride", "gamma", "state_keys", "depth_keys", "depth_shape",
-                    "num_candidates", "flow_steps", "value_batch_size", "seed", "resample_candidates")
+CANDIDATE_FIELDS = (
+    "context",
+    "horizon",
+    "stride",
+    "gamma",
+    "state_keys",
+    "depth_keys",
+    "depth_shape",
+    "num_candidates",
+    "flow_steps",
+    "value_batch_size",
+    "seed",
+    "resample_candidates",
+)
 
 
 def adopt_candidates(source_dir: Path, out_dir: Path, config: CriticConfig, episodes: Sequence[Episode]) -> bool:
@@ -244,9 +292,18 @@ def adopt_candidates(source_dir: Path, out_dir: Path, config: CriticConfig, epis
 # --------------------------------------------------------------------------------------------
 # The loop
 # --------------------------------------------------------------------------------------------
-def _train_epochs(critic: Critic, episodes: Sequence[Episode], index: SampleIndex, returns: np.ndarray,
-                  config: CriticConfig, obs_keys: Sequence[str], device: torch.device | str, iteration: int,
-                  writer=None, progress: bool = True) -> float:
+def _train_epochs(
+    critic: Critic,
+    episodes: Sequence[Episode],
+    index: SampleIndex,
+    returns: np.ndarray,
+    config: CriticConfig,
+    obs_keys: Sequence[str],
+    device: torch.device | str,
+    iteration: int,
+    writer=None,
+    progress: bool = True,
+) -> float:
     """MSE of the normalised Q onto the normalised targets; returns the last epoch's mean loss."""
     rng = np.random.default_rng(_seed(config.seed, iteration, 1))
     torch.manual_seed(_seed(config.seed, iteration, 2))
@@ -262,12 +319,17 @@ def _train_epochs(critic: Critic, episodes: Sequence[Episode], index: SampleInde
     for epoch in range(config.epochs_per_iteration):
         perm = rng.permutation(n)
         total = 0.0
-        bar = tqdm(range(0, n, config.batch_size), desc=f"critic iter {iteration} epoch {epoch + 1}"
-                   f"/{config.epochs_per_iteration}", disable=not progress, leave=False)
+        bar = tqdm(
+            range(0, n, config.batch_size),
+            desc=f"critic iter {iteration} epoch {epoch + 1}/{config.epochs_per_iteration}",
+            disable=not progress,
+            leave=False,
+        )
         for step, s in enumerate(bar):
-            rows = perm[s:s + config.batch_size]
-            loss = demo_loss(critic, episodes, index, rows, raw_targets[rows], targets[rows], config, obs_keys,
-                             device, negatives)
+            rows = perm[s : s + config.batch_size]
+            loss = demo_loss(
+                critic, episodes, index, rows, raw_targets[rows], targets[rows], config, obs_keys, device, negatives
+            )
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(critic.parameters(), 1.0)
@@ -275,31 +337,60 @@ def _train_epochs(critic: Critic, episodes: Sequence[Episode], index: SampleInde
             loss_value = loss.item()
             total += loss_value * len(rows)
             if writer is not None and step % 10 == 0:
-                writer.add_scalar("critic/loss", loss_value,
-                                  (iteration * config.epochs_per_iteration + epoch) * steps_per_epoch + step)
+                writer.add_scalar(
+                    "critic/loss",
+                    loss_value,
+                    (iteration * config.epochs_per_iteration + epoch) * steps_per_epoch + step,
+                )
         last = total / max(n, 1)
     critic.eval()
     return last
 
 
-def demo_loss(critic: Critic, episodes: Sequence[Episode], index: SampleIndex, rows: np.ndarray,
-              returns: torch.Tensor, normalised: torch.Tensor, config: CriticConfig, obs_keys: Sequence[str],
-              device: torch.device | str, generator: torch.Generator) -> torch.Tensor:
+def demo_loss(
+    critic: Critic,
+    episodes: Sequence[Episode],
+    index: SampleIndex,
+    rows: np.ndarray,
+    returns: torch.Tensor,
+    normalised: torch.Tensor,
+    config: CriticConfig,
+    obs_keys: Sequence[str],
+    device: torch.device | str,
+    generator: torch.Generator,
+) -> torch.Tensor:
     """The critic's loss on the demo samples ``rows`` with their targets ``returns`` (and the same
     ``normalised``): the MSE of Q(s, a_demo), or with ``config.negatives`` that plus a graded
     negative and the pairwise hinge (:func:`_loss_with_negatives`). Planning's epochs and the
     refit on rollouts (workbench/models/critic/refit.py) both train on it."""
     obs = to_device(gather_contexts(episodes, index.episode[rows], index.t[rows], config.context, obs_keys), device)
-    acts = torch.as_tensor(gather_chunks(episodes, index.episode[rows], index.t[rows], config.horizon),
-                           device=device)[:, None]
+    acts = torch.as_tensor(gather_chunks(episodes, index.episode[rows], index.t[rows], config.horizon), device=device)[
+        :, None
+    ]
     if config.negatives:
-        return _loss_with_negatives(critic, obs, acts[:, 0], returns.to(device), float(critic.return_mean),
-                                    float(critic.return_std), config, generator)
+        return _loss_with_negatives(
+            critic,
+            obs,
+            acts[:, 0],
+            returns.to(device),
+            float(critic.return_mean),
+            float(critic.return_std),
+            config,
+            generator,
+        )
     return F.mse_loss(critic.forward_normalised(obs, acts)[:, 0], normalised.to(device))
 
 
-def _loss_with_negatives(critic: Critic, obs: dict[str, torch.Tensor], demo: torch.Tensor, returns: torch.Tensor,
-                         mean: float, std: float, config: CriticConfig, generator: torch.Generator) -> torch.Tensor:
+def _loss_with_negatives(
+    critic: Critic,
+    obs: dict[str, torch.Tensor],
+    demo: torch.Tensor,
+    returns: torch.Tensor,
+    mean: float,
+    std: float,
+    config: CriticConfig,
+    generator: torch.Generator,
+) -> torch.Tensor:
     """MSE of the demo chunk and of one graded negative onto their targets, plus the pairwise
     hinge that keeps the demo's Q above the negative's by their targets' gap (normalised units;
     workbench/models/critic/negatives.py). One encoding of the context scores both chunks."""
@@ -315,27 +406,40 @@ def _loss_with_negatives(critic: Critic, obs: dict[str, torch.Tensor], demo: tor
     return loss
 
 
-def _check_resume(state: dict, config: CriticConfig, index: SampleIndex, episodes: Sequence[Episode],
-                  state_path: Path) -> None:
+def _check_resume(
+    state: dict, config: CriticConfig, index: SampleIndex, episodes: Sequence[Episode], state_path: Path
+) -> None:
     old = state["config"]
     new = config.to_json()
     for key in CriticConfig.TARGET_FIELDS:
         if old.get(key) != new.get(key):
-            raise ValueError(f"{state_path}: cannot resume, '{key}' was {old.get(key)!r} and is now "
-                             f"{new.get(key)!r} (use a new run folder or the old value)")
+            raise ValueError(
+                f"{state_path}: cannot resume, '{key}' was {old.get(key)!r} and is now "
+                f"{new.get(key)!r} (use a new run folder or the old value)"
+            )
     old_policy, new_policy = old.get("extra", {}).get("policy_step"), new.get("extra", {}).get("policy_step")
     if old_policy != new_policy:
-        raise ValueError(f"{state_path}: cannot resume, the critic was trained on candidates of the policy at step "
-                         f"{old_policy} and the policy is now at step {new_policy}")
+        raise ValueError(
+            f"{state_path}: cannot resume, the critic was trained on candidates of the policy at step "
+            f"{old_policy} and the policy is now at step {new_policy}"
+        )
     ids = [ep.episode_id for ep in episodes]
     if state["num_samples"] != len(index) or state["episode_ids"] != ids:
-        raise ValueError(f"{state_path}: cannot resume, the demonstrations changed "
-                         f"({state['num_samples']} samples before, {len(index)} now)")
+        raise ValueError(
+            f"{state_path}: cannot resume, the demonstrations changed "
+            f"({state['num_samples']} samples before, {len(index)} now)"
+        )
 
 
-def train_critic(episodes: Sequence[Episode], sampler: CandidateSampler | None, config: CriticConfig,
-                 out_dir: Path | str, device: torch.device | str = "cpu", resume: bool = False,
-                 progress: bool = True) -> Critic:
+def train_critic(
+    episodes: Sequence[Episode],
+    sampler: CandidateSampler | None,
+    config: CriticConfig,
+    out_dir: Path | str,
+    device: torch.device | str = "cpu",
+    resume: bool = False,
+    progress: bool = True,
+) -> Critic:
     """Train a critic with in-sample planning and write the folder described in the module
     docstring. ``sampler`` may be None only for aggregation ``none``."""
     from workbench.system import numeric
@@ -348,8 +452,9 @@ def train_critic(episodes: Sequence[Episode], sampler: CandidateSampler | None, 
     if sampler is None and config.aggregation != "none" and config.iterations > 0:
         raise ValueError(f"aggregation {config.aggregation!r} needs a candidate sampler (the policy)")
     obs_keys = tuple(config.state_keys) + tuple(config.depth_keys)
-    index = build_sample_index(episodes, context=config.context, horizon=config.horizon, stride=config.stride,
-                               gamma=config.step_gamma)
+    index = build_sample_index(
+        episodes, context=config.context, horizon=config.horizon, stride=config.stride, gamma=config.step_gamma
+    )
     levels = planning_levels(index)
     state_path = out_dir / STATE_NAME
 
@@ -363,8 +468,10 @@ def train_critic(episodes: Sequence[Episode], sampler: CandidateSampler | None, 
             completed = critic.checkpoint_step  # the checkpoint is written last: it marks a finished iteration
     else:
         out_dir.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(state_path, {"config": config.to_json(), "num_samples": len(index),
-                                  "episode_ids": [ep.episode_id for ep in episodes]})
+        atomic_write_json(
+            state_path,
+            {"config": config.to_json(), "num_samples": len(index), "episode_ids": [ep.episode_id for ep in episodes]},
+        )
     if completed < 0:
         torch.manual_seed(_seed(config.seed, 0, 0))
         critic = Critic(config)
@@ -373,6 +480,7 @@ def train_critic(episodes: Sequence[Episode], sampler: CandidateSampler | None, 
     critic.config = config  # the (possibly longer) iteration count of this call
 
     from torch.utils.tensorboard import SummaryWriter
+
     writer = SummaryWriter(str(out_dir / "tb"))
     contexts = unique_next_contexts(index) if config.aggregation != "none" else None
     plain = plan_returns(index, config.step_gamma, None, levels)
@@ -382,12 +490,14 @@ def train_critic(episodes: Sequence[Episode], sampler: CandidateSampler | None, 
                 returns, next_value = plain, None
             else:
                 cache_id = it if config.resample_candidates else 1
-                cands = cached_candidates(sampler, episodes, contexts, config, obs_keys, out_dir / "candidates",
-                                          cache_id, device, progress)
+                cands = cached_candidates(
+                    sampler, episodes, contexts, config, obs_keys, out_dir / "candidates", cache_id, device, progress
+                )
                 critic.eval()
                 torch.manual_seed(_seed(config.seed, it, 3))  # the MC-dropout masks
-                returns, next_value = planning_iteration(critic, episodes, index, contexts, cands, obs_keys, device,
-                                                         levels)
+                returns, next_value = planning_iteration(
+                    critic, episodes, index, contexts, cands, obs_keys, device, levels
+                )
             write_returns(returns_path(out_dir, it), episodes, index, returns, next_value, it, config)
             critic.set_return_stats(float(returns.mean()), max(float(returns.std()), config.return_std_floor))
             loss = _train_epochs(critic, episodes, index, returns, config, obs_keys, device, it, writer, progress)

@@ -15,6 +15,7 @@ Train/validation split: a seeded ``val_fraction`` of the episodes (at least one 
 are two or more) is held out for ``val/loss``; normalisation statistics are fitted on the
 training episodes only.
 """
+
 from __future__ import annotations
 
 import copy
@@ -136,13 +137,20 @@ def training_batch(episodes: list[Episode], index: SampleIndex, rows: np.ndarray
     from workbench.models.planning import gather_chunks, gather_contexts
 
     ep, t = index.episode[rows], index.t[rows]
-    return {"obs": gather_contexts(episodes, ep, t, index.context, keys),
-            "actions": gather_chunks(episodes, ep, t, index.horizon)}
+    return {
+        "obs": gather_contexts(episodes, ep, t, index.context, keys),
+        "actions": gather_chunks(episodes, ep, t, index.horizon),
+    }
 
 
 @torch.no_grad()
-def validation_loss(policy: FlowMatchingPolicy, episodes: list[Episode], index: SampleIndex, cfg: PolicyTrainConfig,
-                    device: torch.device | str) -> float | None:
+def validation_loss(
+    policy: FlowMatchingPolicy,
+    episodes: list[Episode],
+    index: SampleIndex,
+    cfg: PolicyTrainConfig,
+    device: torch.device | str,
+) -> float | None:
     """Mean loss over ``val_batches`` seeded batches (the same batches and noise every time)."""
     if not len(index):
         return None
@@ -164,10 +172,17 @@ def _config_diff(a: dict, b: dict) -> list[str]:
     return [f"'{k}' was {a.get(k)!r}, now {b.get(k)!r}" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
 
 
-def train_policy(episodes: list[Episode], out_dir: Path | str, policy_config: FlowPolicyConfig,
-                 train_config: PolicyTrainConfig, device: torch.device | str = "cpu", resume: bool = False,
-                 progress: bool = True, extra: dict | None = None,
-                 normalizer_state: dict[str, torch.Tensor] | None = None) -> TrainResult:
+def train_policy(
+    episodes: list[Episode],
+    out_dir: Path | str,
+    policy_config: FlowPolicyConfig,
+    train_config: PolicyTrainConfig,
+    device: torch.device | str = "cpu",
+    resume: bool = False,
+    progress: bool = True,
+    extra: dict | None = None,
+    normalizer_state: dict[str, torch.Tensor] | None = None,
+) -> TrainResult:
     """Train (or with ``resume`` continue) a policy on ``episodes``; checkpoints in ``out_dir``.
 
     ``normalizer_state`` (the ``normalizer.*`` tensors of another policy with the same inputs) is
@@ -185,8 +200,10 @@ def train_policy(episodes: list[Episode], out_dir: Path | str, policy_config: Fl
     out_dir = Path(out_dir)
     existing = latest_checkpoint(out_dir) if out_dir.exists() else None
     if existing is not None and not resume:
-        raise FileExistsError(f"{out_dir}: already holds a policy checkpoint ({existing.name}); pass --resume to "
-                              "continue it or choose another run folder")
+        raise FileExistsError(
+            f"{out_dir}: already holds a policy checkpoint ({existing.name}); pass --resume to "
+            "continue it or choose another run folder"
+        )
     cfg = train_config
     train_eps, val_eps = split_episodes(episodes, cfg.val_fraction, cfg.seed)
     c = policy_config
@@ -203,16 +220,22 @@ def train_policy(episodes: list[Episode], out_dir: Path | str, policy_config: Fl
         ckpt = load_checkpoint(existing, device, kind=CHECKPOINT_KIND)
         diff = _config_diff(ckpt.config, policy_config.to_dict())
         if diff:
-            raise ValueError(f"{existing}: the checkpoint's policy config differs ({'; '.join(diff)}); "
-                             "resume with the same architecture")
+            raise ValueError(
+                f"{existing}: the checkpoint's policy config differs ({'; '.join(diff)}); "
+                "resume with the same architecture"
+            )
         saved_train = ckpt.extra.get("train_config", {})
         # steps may grow on resume; how often to log or save does not change the result
         free = {"steps", "checkpoint_every", "log_every", "keep_last", "val_batches"}
-        diff = _config_diff({k: v for k, v in saved_train.items() if k not in free},
-                            {k: v for k, v in asdict(cfg).items() if k not in free})
+        diff = _config_diff(
+            {k: v for k, v in saved_train.items() if k not in free},
+            {k: v for k, v in asdict(cfg).items() if k not in free},
+        )
         if saved_train and diff:
-            raise ValueError(f"{existing}: the checkpoint was trained with other settings ({'; '.join(diff)}); "
-                             "resume with the same ones")
+            raise ValueError(
+                f"{existing}: the checkpoint was trained with other settings ({'; '.join(diff)}); "
+                "resume with the same ones"
+            )
         policy.load_state_dict(ckpt.tensors["model"])
         start = ckpt.step
     elif normalizer_state is not None:
@@ -230,12 +253,19 @@ def train_policy(episodes: list[Episode], out_dir: Path | str, policy_config: Fl
     from torch.utils.tensorboard import SummaryWriter
 
     writer = SummaryWriter(str(out_dir / "tb"), purge_step=start if start else None)
-    info = dict(extra or {}, train_config=asdict(cfg), num_train_samples=len(train_index),
-                num_val_samples=len(val_index), num_train_episodes=len(train_eps), num_val_episodes=len(val_eps))
+    info = dict(
+        extra or {},
+        train_config=asdict(cfg),
+        num_train_samples=len(train_index),
+        num_val_samples=len(val_index),
+        num_train_episodes=len(train_eps),
+        num_val_episodes=len(val_eps),
+    )
 
     def save(step: int, val_loss: float | None) -> Path:
-        return save_policy_checkpoint(out_dir, policy, ema, optimizer, step=step, keep_last=cfg.keep_last,
-                                      extra=dict(info, val_loss=val_loss))
+        return save_policy_checkpoint(
+            out_dir, policy, ema, optimizer, step=step, keep_last=cfg.keep_last, extra=dict(info, val_loss=val_loss)
+        )
 
     result = TrainResult(step=start, checkpoint=existing or out_dir)
     if start >= cfg.steps:
@@ -243,8 +273,9 @@ def train_policy(episodes: list[Episode], out_dir: Path | str, policy_config: Fl
         result.val_loss = ckpt.extra.get("val_loss") if ckpt else None
         return result
 
-    bar = tqdm(total=cfg.steps, initial=start, desc="train-policy", unit="step", disable=not progress,
-               dynamic_ncols=True)
+    bar = tqdm(
+        total=cfg.steps, initial=start, desc="train-policy", unit="step", disable=not progress, dynamic_ncols=True
+    )
     window_loss, window_n, window_t0 = 0.0, 0, time.perf_counter()
     step = start
     with _DeferredInterrupt() as interrupt:

@@ -14,6 +14,7 @@ its HTTP root and no way to pass another, so :func:`serve_from` swaps that one a
 the server is constructed (and does nothing if viser's internals changed: the page then simply
 has no banner).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -25,6 +26,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+
 from workbench.system.atomic import atomic_write_text
 
 STATUS_FILE = "workbench-status.json"
@@ -89,7 +91,7 @@ class BootPage:
         page = client_index.read_text(encoding="utf-8")
         anchor = page.find('<div id="root"')
         if anchor < 0:
-            raise ValueError(f"{client_index}: no <div id=\"root\"> to put the status banner in front of")
+            raise ValueError(f'{client_index}: no <div id="root"> to put the status banner in front of')
         banner = _BANNER.format(id=BANNER_ID, file=STATUS_FILE, status=html.escape(plain_status(status)))
         (self.root / "index.html").write_text(page[:anchor] + banner + page[anchor:], encoding="utf-8")
         self.set_status(status, force=True)

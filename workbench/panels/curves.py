@@ -6,6 +6,7 @@ beside a running ``train-policy`` costs a stat() per poll. Charts: the policy's 
 validation loss and samples/s; the critic's loss per update and, per planning iteration, the
 mean return target, the fraction of non-zero targets and the planning gain over plain returns.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -78,8 +79,12 @@ class CurvesPanel:
         self._signature = None
         self._plots: dict[str, object] = {}
         with gui.add_folder("Training curves"):
-            self.source = gui.add_dropdown("Training", ["-"], initial_value="-",
-                                           hint="TensorBoard scalars of this run's train-policy / train-critic jobs")
+            self.source = gui.add_dropdown(
+                "Training",
+                ["-"],
+                initial_value="-",
+                hint="TensorBoard scalars of this run's train-policy / train-critic jobs",
+            )
             self.info = gui.add_markdown("*no training logs in this run yet*")
             self._container = gui.add_folder("Charts", expand_by_default=True)
         self.source.on_update(lambda _: self.refresh(force=True))
@@ -109,9 +114,9 @@ class CurvesPanel:
         scalars = read_scalars(tb)
         last = {t: v[1][-1] for t, v in scalars.items() if len(v[1])}
         step = max((int(v[0][-1]) for v in scalars.values() if len(v[0])), default=0)
-        self.info.content = (f"`{self.source.value}` · step {step} · "
-                             + " · ".join(f"{t} {last[t]:.4g}" for t in ("train/loss", "val/loss", "critic/loss",
-                                                                        "returns/mean") if t in last))
+        self.info.content = f"`{self.source.value}` · step {step} · " + " · ".join(
+            f"{t} {last[t]:.4g}" for t in ("train/loss", "val/loss", "critic/loss", "returns/mean") if t in last
+        )
         for title, tags in CHARTS.items():
             got = chart_data(scalars, tags)
             handle = self._plots.get(title)
@@ -122,7 +127,8 @@ class CurvesPanel:
             data, present = got
             series = (uplot.Series(label="step"),) + tuple(
                 uplot.Series(label=t, stroke=_COLORS[i % len(_COLORS)], width=2, spanGaps=True)
-                for i, t in enumerate(present))
+                for i, t in enumerate(present)
+            )
             if handle is None or len(handle.series) != len(series):
                 if handle is not None:
                     handle.remove()

@@ -1,5 +1,6 @@
 """Depth panel: the two depth images (``fetch_head``, ``fetch_hand``) the policy saw at the last
 decision (the newest frame of its context), or the current observation before any decision."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -34,11 +35,15 @@ class DepthPanel:
     def _legend(self) -> str:
         from matplotlib import colormaps
 
-        stops = ", ".join("rgb({},{},{})".format(*(np.array(colormaps["viridis"](u)[:3]) * 255).astype(int))
-                          for u in np.linspace(0, 1, 6))
-        return ("<div style='font-size:0.85em'><div style='height:10px;border-radius:3px;"
-                f"background:linear-gradient(90deg,{stops})'></div><div style='display:flex;"
-                f"justify-content:space-between'><span>0 m</span><span>depth</span><span>{self._max_depth:g} m</span></div></div>")
+        stops = ", ".join(
+            "rgb({},{},{})".format(*(np.array(colormaps["viridis"](u)[:3]) * 255).astype(int))
+            for u in np.linspace(0, 1, 6)
+        )
+        return (
+            "<div style='font-size:0.85em'><div style='height:10px;border-radius:3px;"
+            f"background:linear-gradient(90deg,{stops})'></div><div style='display:flex;"
+            f"justify-content:space-between'><span>0 m</span><span>depth</span><span>{self._max_depth:g} m</span></div></div>"
+        )
 
     def _show(self, frames: dict[str, np.ndarray], caption: str) -> None:
         for k, h in self.images.items():

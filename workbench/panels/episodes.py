@@ -8,6 +8,7 @@ start seed, chained targets, step limit, and the agent as eval ran it), so the S
 and Depth tabs then step through it decision by decision with every candidate and score.
 *Replay to the end* runs it out and compares the outcome and the end state with the record.
 """
+
 from __future__ import annotations
 
 import threading
@@ -43,8 +44,10 @@ def episode_label(rec: dict) -> str:
     """One line for the episode list: seed, index, outcome, steps, reason."""
     outcome = "✓" if rec["success"] else "✗"
     reason = "" if rec["success"] else f" · {rec.get('failure_reason') or 'failed'}"
-    return (f"seed {rec['seed']} ep {rec['episode_index']:04d} {outcome} {rec['steps']} steps "
-            f"(L{rec['layout_seed']}/E{rec['episode_seed']}){reason}")[:160]
+    return (
+        f"seed {rec['seed']} ep {rec['episode_index']:04d} {outcome} {rec['steps']} steps "
+        f"(L{rec['layout_seed']}/E{rec['episode_seed']}){reason}"
+    )[:160]
 
 
 def report_markdown(report: dict) -> str:
@@ -72,16 +75,18 @@ class EpisodesPanel:
             self.refresh_btn = gui.add_button("Refresh list", icon="refresh")
             self.episode = gui.add_dropdown("Episode", ("(none)",), hint="failed episodes first")
             self.detail = gui.add_markdown("")
-            self.open_btn = gui.add_button("Open in scene", icon="player-play",
-                                           hint="rebuild its layout and start; Step replays its decisions")
+            self.open_btn = gui.add_button(
+                "Open in scene", icon="player-play", hint="rebuild its layout and start; Step replays its decisions"
+            )
             self.replay_btn = gui.add_button("Replay to the end", icon="player-track-next")
             self.out = gui.add_markdown("")
         self.refresh_btn.on_click(lambda _: self.refresh())
         self.file.on_update(lambda _: self.load_file())
         self.episode.on_update(lambda _: self._show_detail())
         self.open_btn.on_click(lambda _: self.open_selected())
-        self.replay_btn.on_click(lambda _: threading.Thread(target=self.replay_selected, daemon=True,
-                                                            name="episode-replay").start())
+        self.replay_btn.on_click(
+            lambda _: threading.Thread(target=self.replay_selected, daemon=True, name="episode-replay").start()
+        )
         self.refresh()
 
     def on_run_changed(self, run_dir: Path) -> None:
@@ -137,11 +142,13 @@ class EpisodesPanel:
         if rec is None:
             return
         actor = rec.get("actor") or {}
-        self.detail.content = (f"`{rec['task']}` · method `{rec['method']}` · layout {rec['layout_seed']} · "
-                               f"episode seed {rec['episode_seed']} · agent seed {rec['seed']} · "
-                               f"K {actor.get('num_candidates', '?')} · step limit {rec['max_steps']}  \n"
-                               f"{'success' if rec['success'] else rec.get('failure_reason') or 'failed'} "
-                               f"after {rec['steps']} steps")
+        self.detail.content = (
+            f"`{rec['task']}` · method `{rec['method']}` · layout {rec['layout_seed']} · "
+            f"episode seed {rec['episode_seed']} · agent seed {rec['seed']} · "
+            f"K {actor.get('num_candidates', '?')} · step limit {rec['max_steps']}  \n"
+            f"{'success' if rec['success'] else rec.get('failure_reason') or 'failed'} "
+            f"after {rec['steps']} steps"
+        )
 
     # ------------------------------------------------------------------ actions
     def open_selected(self) -> bool:
@@ -155,8 +162,10 @@ class EpisodesPanel:
             self.out.content = f"⚠️ {exc}"
             return False
         self.report = None
-        self.out.content = (f"opened: seed {rec['seed']} episode {rec['episode_index']} at t = 0; "
-                            "Step (Scene tab) replays its decisions")
+        self.out.content = (
+            f"opened: seed {rec['seed']} episode {rec['episode_index']} at t = 0; "
+            "Step (Scene tab) replays its decisions"
+        )
         return True
 
     def replay_selected(self) -> dict | None:

@@ -2,11 +2,13 @@
 :mod:`workbench.reporting.figures`), the 3D scene as a standalone HTML page (``server.scene.as_html()``),
 all under ``<run>/exports/`` with sanitised file names. ``workbench export`` writes the same files
 headless (:mod:`workbench.commands.export`)."""
+
 from __future__ import annotations
 
 import re
 import time
 from pathlib import Path
+
 from workbench.system.atomic import atomic_write_text
 
 MAX_NAME = 80
@@ -39,8 +41,9 @@ def export_returns_figure(fig, run_dir: Path | str, name: str = "returns") -> li
     return save_figure(fig, exports_dir(run_dir), sanitize_name(name, "returns"))
 
 
-def export_return_map(rmap, iteration: int, run_dir: Path | str, name: str = "return_map",
-                      end_effector: bool = True) -> list[Path]:
+def export_return_map(
+    rmap, iteration: int, run_dir: Path | str, name: str = "return_map", end_effector: bool = True
+) -> list[Path]:
     """The return map at ``iteration`` as PNG, SVG and PDF, and every iteration in one HTML page
     with a slider (:func:`workbench.reporting.figures.return_map_html`)."""
     from workbench.reporting.figures import return_map_figure, return_map_html, save_figure
@@ -69,8 +72,9 @@ class ExportPanel:
             self.name = gui.add_text("Name prefix", "fig", hint="becomes <prefix>_candidates.pdf etc.")
             self.cand_btn = gui.add_button("Candidates → PNG / SVG / PDF", icon="chart-dots")
             self.ret_btn = gui.add_button("Returns → PNG / SVG / PDF", icon="chart-line")
-            self.map_btn = gui.add_button("Return map → PNG / SVG / PDF / HTML", icon="map",
-                                          hint="the Returns tab's map filters and iteration")
+            self.map_btn = gui.add_button(
+                "Return map → PNG / SVG / PDF / HTML", icon="map", hint="the Returns tab's map filters and iteration"
+            )
             self.scene_btn = gui.add_button("Scene → HTML", icon="cube")
             self.out = gui.add_markdown("")
         self.cand_btn.on_click(lambda _: self._guard(self.do_candidates))
@@ -111,8 +115,9 @@ class ExportPanel:
         rmap = panel.current_return_map()
         if rmap is None:
             raise ValueError(f"no return map: {panel.map_caption.content.lstrip('⚠️ ') or 'no return files'}")
-        return export_return_map(rmap, panel.map_iteration(), self.app.run_dir, self._stem("return_map"),
-                                 bool(panel.map_ee.value))
+        return export_return_map(
+            rmap, panel.map_iteration(), self.app.run_dir, self._stem("return_map"), bool(panel.map_ee.value)
+        )
 
     def do_scene(self) -> list[Path]:
         return [export_scene_html(self.app.server, self.app.run_dir, self._stem("scene"))]

@@ -6,6 +6,7 @@ on the public address, checks the token (``?token=`` in the URL, then an HttpOnl
 sets) before it serves a page file or accepts the websocket, and forwards both to the viser
 server bound to 127.0.0.1. Loopback use (SSH port-forwarding, the intended way) has no gate.
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -17,7 +18,16 @@ from http import HTTPStatus
 from urllib.parse import parse_qs, urlsplit
 
 COOKIE = "workbench_token"
-_HOP_HEADERS = {"connection", "keep-alive", "transfer-encoding", "upgrade", "content-length", "set-cookie", "server", "date"}
+_HOP_HEADERS = {
+    "connection",
+    "keep-alive",
+    "transfer-encoding",
+    "upgrade",
+    "content-length",
+    "set-cookie",
+    "server",
+    "date",
+}
 MAX_MESSAGE = 50 * 1024 * 1024  # as viser allows
 
 
@@ -68,8 +78,12 @@ class TokenGate:
         allowed, from_url = self.authorised(request.path, request.headers.get("Cookie"))
         if not allowed:
             body = b"workbench: this page needs its token: open the URL that `workbench serve` printed\n"
-            return Response(HTTPStatus.FORBIDDEN.value, "Forbidden",
-                            Headers({"Content-Type": "text/plain", "Content-Length": str(len(body))}), body)
+            return Response(
+                HTTPStatus.FORBIDDEN.value,
+                "Forbidden",
+                Headers({"Content-Type": "text/plain", "Content-Length": str(len(body))}),
+                body,
+            )
         if request.headers.get("Upgrade", "").lower() == "websocket":
             return None  # the handshake goes on; _forward_socket pipes it to viser
         status, reason, headers, body = await asyncio.to_thread(self._fetch, request.path)
@@ -96,8 +110,11 @@ class TokenGate:
 
         sub = [client.subprotocol] if client.subprotocol else None
         async with websockets.asyncio.client.connect(
-                f"ws://127.0.0.1:{self.upstream_port}{urlsplit(client.request.path).path}", subprotocols=sub,
-                max_size=MAX_MESSAGE, compression=None) as upstream:
+            f"ws://127.0.0.1:{self.upstream_port}{urlsplit(client.request.path).path}",
+            subprotocols=sub,
+            max_size=MAX_MESSAGE,
+            compression=None,
+        ) as upstream:
 
             async def pipe(src, dst):
                 async for message in src:
@@ -116,10 +133,16 @@ class TokenGate:
             self._stop = asyncio.Event()
             try:
                 async with websockets.asyncio.server.serve(
-                        self._forward_socket, self.host, self.port, process_request=self._process_request,
-                        max_size=MAX_MESSAGE, compression=None,
-                        select_subprotocol=lambda _, offered: next(
-                            (Subprotocol(p) for p in offered if p.startswith("viser-v")), None)) as server:
+                    self._forward_socket,
+                    self.host,
+                    self.port,
+                    process_request=self._process_request,
+                    max_size=MAX_MESSAGE,
+                    compression=None,
+                    select_subprotocol=lambda _, offered: next(
+                        (Subprotocol(p) for p in offered if p.startswith("viser-v")), None
+                    ),
+                ) as server:
                     self.port = server.sockets[0].getsockname()[1] if server.sockets else self.port
                     ready.set()
                     await self._stop.wait()

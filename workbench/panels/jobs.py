@@ -1,14 +1,15 @@
 """Jobs tab: start ``workbench <verb>`` jobs in the run (:mod:`workbench.system.jobs` runs and persists
 them), follow their progress and log, their TensorBoard curves, and a finished job's results as
 tables (:mod:`workbench.reporting.markdown`)."""
+
 from __future__ import annotations
 
 import threading
 import time
 from pathlib import Path
 
-from workbench.system.jobs import JOB_VERBS, JobManager, build_argv, verb_fields
 from workbench.reporting.markdown import results_markdown
+from workbench.system.jobs import JOB_VERBS, JobManager, build_argv, verb_fields
 from workbench.vocabulary import AGGREGATIONS, SCALES
 
 
@@ -20,20 +21,29 @@ class JobsPanel:
         self._selected: str | None = None
         self._stop = threading.Event()
         with container:
-            gui.add_markdown("Jobs run as background processes (`workbench <verb>`); they keep running "
-                             "when the page or the server closes.")
-            self.smoke_btn = gui.add_button("Run smoke pipeline", icon="rocket", color="blue",
-                                            hint="collect -> train-policy -> train-critic at --scale smoke")
+            gui.add_markdown(
+                "Jobs run as background processes (`workbench <verb>`); they keep running "
+                "when the page or the server closes."
+            )
+            self.smoke_btn = gui.add_button(
+                "Run smoke pipeline",
+                icon="rocket",
+                color="blue",
+                hint="collect -> train-policy -> train-critic at --scale smoke",
+            )
             self.smoke_progress = gui.add_progress_bar(0.0)
             self.smoke_info = gui.add_markdown("<small>smoke pipeline: not started</small>")
             with gui.add_folder("New job", expand_by_default=False):
                 self.verb = gui.add_dropdown("Verb", JOB_VERBS, initial_value="train-policy")
                 self.scale = gui.add_dropdown("Scale", SCALES, initial_value="smoke")
-                self.aggregation = gui.add_dropdown("Aggregation", AGGREGATIONS, initial_value="uncertainty",
-                                                    hint="train-critic and eval")
+                self.aggregation = gui.add_dropdown(
+                    "Aggregation", AGGREGATIONS, initial_value="uncertainty", hint="train-critic and eval"
+                )
                 from workbench.runners.evaluation import METHODS, TASKS
 
-                self.eval_task = gui.add_dropdown("Eval task", TASKS, initial_value="nav-pick-nav-place", hint="eval only")
+                self.eval_task = gui.add_dropdown(
+                    "Eval task", TASKS, initial_value="nav-pick-nav-place", hint="eval only"
+                )
                 self.eval_method = gui.add_dropdown("Eval method", METHODS, initial_value="ours", hint="eval only")
                 self.targets = gui.add_slider("Eval targets", 1, 5, 1, 1, hint="1 = single target, >1 = chained")
                 self.start_btn = gui.add_button("Start job", icon="player-play")
@@ -48,7 +58,9 @@ class JobsPanel:
             from workbench.panels.curves import CurvesPanel
 
             self.curves = CurvesPanel(gui, app.run_dir)
-        self.smoke_btn.on_click(lambda _: self.start_job(["pipeline", "--run-dir", str(self.manager.run_dir), "--scale", "smoke"]))
+        self.smoke_btn.on_click(
+            lambda _: self.start_job(["pipeline", "--run-dir", str(self.manager.run_dir), "--scale", "smoke"])
+        )
         self.start_btn.on_click(lambda _: self._start_from_form())
         self.cancel_btn.on_click(lambda _: self._cancel())
         self.job.on_update(lambda _: self._select(str(self.job.value)))
@@ -66,9 +78,15 @@ class JobsPanel:
 
     def _start_from_form(self) -> None:
         try:
-            argv = build_argv(str(self.verb.value), self.manager.run_dir, str(self.scale.value),
-                              str(self.aggregation.value), int(self.targets.value),
-                              task=str(self.eval_task.value), method=str(self.eval_method.value))
+            argv = build_argv(
+                str(self.verb.value),
+                self.manager.run_dir,
+                str(self.scale.value),
+                str(self.aggregation.value),
+                int(self.targets.value),
+                task=str(self.eval_task.value),
+                method=str(self.eval_method.value),
+            )
         except ValueError as exc:
             self.job_info.content = f"⚠️ {exc}"
             return
@@ -122,13 +140,18 @@ class JobsPanel:
         self.progress.color = {"done": "green", "failed": "red", "cancelled": "gray", "lost": "orange"}.get(rec.status)
         took = (rec.ended or time.time()) - rec.started
         rc = "" if rec.returncode is None else f" · exit {rec.returncode}"
-        self.job_info.content = (f"**{rec.verb}** · {rec.status}{rc} · {took:.0f} s · "
-                                 f"{'' if pct is None else f'{pct:.0f}% · '}`workbench {' '.join(rec.argv)}`")
+        self.job_info.content = (
+            f"**{rec.verb}** · {rec.status}{rc} · {took:.0f} s · "
+            f"{'' if pct is None else f'{pct:.0f}% · '}`workbench {' '.join(rec.argv)}`"
+        )
         self.cancel_btn.disabled = rec.status != "running"
         tail = self.manager.log_tail(rec, 25)
         self.log.content = f"```\n{tail}\n```" if tail else "*empty log*"
-        self.results.content = ("\n\n".join(results_markdown(p) for p in rec.results) if rec.results
-                                else ("*no result files*" if rec.status in ("done", "failed") else "*running*"))
+        self.results.content = (
+            "\n\n".join(results_markdown(p) for p in rec.results)
+            if rec.results
+            else ("*no result files*" if rec.status in ("done", "failed") else "*running*")
+        )
         pipes = [r for r in jobs if r.verb == "pipeline"]
         if pipes:
             p = pipes[0]

@@ -1,5 +1,6 @@
 """The SAPIEN scene mirrored into viser: every render body's meshes once, then only the nodes
 whose pose changed."""
+
 from __future__ import annotations
 
 from typing import Any
@@ -64,8 +65,15 @@ class SceneMirror:
                     rgb = ROBOT_GREY
                 if "ground" in entity.name:
                     rgb = FLOOR_COLOR
-                scene.add_mesh_simple(f"{self.root}/{i:03d}_{name}/m{j}", verts, faces, color=rgb,
-                                      flat_shading=False, cast_shadow=False, receive_shadow="ground" in entity.name)
+                scene.add_mesh_simple(
+                    f"{self.root}/{i:03d}_{name}/m{j}",
+                    verts,
+                    faces,
+                    color=rgb,
+                    flat_shading=False,
+                    cast_shadow=False,
+                    receive_shadow="ground" in entity.name,
+                )
             self._nodes.append((entity, frame, np.array(pose.p, np.float64), np.array(pose.q, np.float64)))
 
     def update(self) -> int:

@@ -7,6 +7,7 @@ is the plain discounted return, i.e. "no planning") and the trajectory JSON of `
 for episode lengths. The hidden behaviour label is read (``load_behavior_labels``) only to filter
 and caption the list: a diagnostic, never an input of the method.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -45,10 +46,14 @@ class ReturnsData:
     iterations: dict[str, list[int]] = field(default_factory=dict)
     message: str = ""
 
-    def filtered(self, label: str = ALL, min_len: int = 0, max_len: int | None = None, aggregation: str | None = None
-                 ) -> list[DemoInfo]:
-        return [d for d in self.demos
-                if (label == ALL or d.label == label) and d.length >= min_len and (max_len is None or d.length <= max_len)]
+    def filtered(
+        self, label: str = ALL, min_len: int = 0, max_len: int | None = None, aggregation: str | None = None
+    ) -> list[DemoInfo]:
+        return [
+            d
+            for d in self.demos
+            if (label == ALL or d.label == label) and d.length >= min_len and (max_len is None or d.length <= max_len)
+        ]
 
     def labels(self) -> list[str]:
         return sorted({d.label for d in self.demos if d.label})
@@ -85,7 +90,9 @@ def load_returns_data(run_dir: Path | str) -> ReturnsData:
         lengths = {e: int(er.t.max()) + 1 for e, er in eps.items()}
     data.demos = [DemoInfo(e, n, labels.get(e)) for e, n in sorted(lengths.items())]
     if not data.aggregations:
-        data.message = (data.message + "; " if data.message else "") + f"no return files under {run_dir}/critic-*/returns (run train-critic)"
+        data.message = (
+            data.message + "; " if data.message else ""
+        ) + f"no return files under {run_dir}/critic-*/returns (run train-critic)"
     return data
 
 
@@ -115,8 +122,9 @@ class ReturnsPanel:
             self.message = gui.add_markdown("")
             self.aggregation = gui.add_dropdown("Critic", ["-"], initial_value="-")
             with gui.add_folder("Filter demos"):
-                self.label = gui.add_dropdown("Hidden label", [ALL], initial_value=ALL,
-                                              hint="behaviour label, shown as a diagnostic only")
+                self.label = gui.add_dropdown(
+                    "Hidden label", [ALL], initial_value=ALL, hint="behaviour label, shown as a diagnostic only"
+                )
                 self.min_len = gui.add_number("Min length", 0, min=0, step=1)
                 self.max_len = gui.add_number("Max length", 100000, min=0, step=1)
             self.demo = gui.add_dropdown("Demonstration", ["-"], initial_value="-")
@@ -124,17 +132,31 @@ class ReturnsPanel:
             self.iteration = gui.add_slider("Planning iteration", 0, 1, 1, 0, hint="show iterations 0 .. this one")
             self.refresh = gui.add_button("Refresh", icon="refresh", hint="re-read the return files")
             with gui.add_folder("Return map in the house"):
-                self.map_show = gui.add_checkbox("Show in the scene", False,
-                                                 hint="every demo's base path (and the arm's, where the base stands) "
-                                                      "coloured by its return target at the slider's iteration")
-                self.map_scope = gui.add_dropdown("Demos of", MAP_SCOPES, initial_value=MAP_SCOPES[0],
-                                                  hint="this layout: the demos of the scene's house; all layouts: "
-                                                       "every demo in its own house's frame")
+                self.map_show = gui.add_checkbox(
+                    "Show in the scene",
+                    False,
+                    hint="every demo's base path (and the arm's, where the base stands) "
+                    "coloured by its return target at the slider's iteration",
+                )
+                self.map_scope = gui.add_dropdown(
+                    "Demos of",
+                    MAP_SCOPES,
+                    initial_value=MAP_SCOPES[0],
+                    hint="this layout: the demos of the scene's house; all layouts: "
+                    "every demo in its own house's frame",
+                )
                 self.map_ee = gui.add_checkbox("End-effector paths", True)
-                self.map_scale = gui.add_dropdown("Colour scale", list(MAP_COLOR_SCALES), initial_value="log",
-                                                  hint="log: the small targets far from the reward stay visible")
-                self.map_poses = gui.add_button("Compute world poses", icon="route",
-                                                hint="replay the demos once (a job: `workbench data world-poses`)")
+                self.map_scale = gui.add_dropdown(
+                    "Colour scale",
+                    list(MAP_COLOR_SCALES),
+                    initial_value="log",
+                    hint="log: the small targets far from the reward stay visible",
+                )
+                self.map_poses = gui.add_button(
+                    "Compute world poses",
+                    icon="route",
+                    hint="replay the demos once (a job: `workbench data world-poses`)",
+                )
                 self.map_caption = gui.add_markdown("")
             self.image = gui.add_image(np.full((8, 8, 3), 255, np.uint8), label="returns", format="png")
             self.caption = gui.add_markdown("")
@@ -151,8 +173,11 @@ class ReturnsPanel:
         self.mode.on_click(lambda ev: self._set_mode(str(ev.target.value)))
         for h in (self.map_show, self.map_scope, self.map_ee, self.map_scale):
             h.on_update(self._unless_quiet(self.redraw))
-        self.map_poses.on_click(lambda _: self.app.jobs_panel.start_job(
-            ["data", "world-poses", "--run-dir", str(self.app.run_dir), "--no-progress"]))
+        self.map_poses.on_click(
+            lambda _: self.app.jobs_panel.start_job(
+                ["data", "world-poses", "--run-dir", str(self.app.run_dir), "--no-progress"]
+            )
+        )
         # the first figure is drawn beside the page's start, not before the simulator starts (the
         # tab is not the one a page opens on)
         self.message.content = "*reading the return files ...*"
@@ -162,6 +187,7 @@ class ReturnsPanel:
         def callback(_event) -> None:
             if not self._quiet:
                 fn()
+
         return callback
 
     @contextlib.contextmanager
@@ -307,12 +333,15 @@ class ReturnsPanel:
             else:
                 if h is not None:
                     h.remove()
-                h = scene.add_line_segments(f"/return_map/{name}", seg, col, thickness=4 if name == "base" else 2,
-                                            thickness_units="screen")
+                h = scene.add_line_segments(
+                    f"/return_map/{name}", seg, col, thickness=4 if name == "base" else 2, thickness_units="screen"
+                )
             self._map_nodes[name] = h
-        where = (f"layout {rmap.layout_seed}" if rmap.layout_seed is not None else "every layout in its own frame")
-        self.map_caption.content = (f"{len(rmap.paths)} demos ({where}) at planning iteration {it}; one {rmap.scale} "
-                                    f"colour scale up to {rmap.vmax:.3g} for every iteration")
+        where = f"layout {rmap.layout_seed}" if rmap.layout_seed is not None else "every layout in its own frame"
+        self.map_caption.content = (
+            f"{len(rmap.paths)} demos ({where}) at planning iteration {it}; one {rmap.scale} "
+            f"colour scale up to {rmap.vmax:.3g} for every iteration"
+        )
 
     def map_colors(self) -> np.ndarray | None:
         """The colours of the map's base-path node in the scene (for tests and checks)."""
@@ -337,9 +366,12 @@ class ReturnsPanel:
                 return
             self.image.image = figure_to_rgb(fig, dpi=120)
             if self._mode == "map":
-                self.caption.content = (f"return map at planning iteration {self.map_iteration()}; "
-                                        "iteration 0 = plain returns, no planning")
+                self.caption.content = (
+                    f"return map at planning iteration {self.map_iteration()}; iteration 0 = plain returns, no planning"
+                )
                 return
             demo = self.selected_demo()
-            self.caption.content = (f"demo {demo.episode_id}: return targets up to planning iteration "
-                                    f"{int(self.iteration.value)} ({self._mode}); iteration 0 = plain returns, no planning")
+            self.caption.content = (
+                f"demo {demo.episode_id}: return targets up to planning iteration "
+                f"{int(self.iteration.value)} ({self._mode}); iteration 0 = plain returns, no planning"
+            )

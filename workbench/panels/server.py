@@ -5,6 +5,7 @@ all clients); each tab keeps its own camera. The server binds 127.0.0.1 unless t
 (reach it with ``ssh -L 8080:localhost:8080``). Run folders typed into the page must lie inside
 ``runs/``; a folder given on the command line is trusted as is.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -20,8 +21,9 @@ from workbench.panels.session import EpisodeSettings, SceneSession, SceneState
 RUNS_ROOT = Path("runs")
 
 
-def check_run_dir(requested: Path | str, cli_run_dir: Path | str | None = None, runs_root: Path | str = RUNS_ROOT
-                  ) -> Path:
+def check_run_dir(
+    requested: Path | str, cli_run_dir: Path | str | None = None, runs_root: Path | str = RUNS_ROOT
+) -> Path:
     """The run folder to open: the one given on the command line, or one inside ``runs_root``
     (symlinks resolved, so ``runs/x -> /etc`` does not get out). The *resolved* path is returned:
     a symlink re-pointed after the check cannot send later writes elsewhere. The folder must
@@ -32,16 +34,21 @@ def check_run_dir(requested: Path | str, cli_run_dir: Path | str | None = None, 
         return target
     root = Path(runs_root).resolve()
     if target == root or root not in target.parents:
-        raise ValueError(f"run folder {str(requested)!r} is outside {runs_root}/ (only folders given on the "
-                         "command line may be elsewhere)")
+        raise ValueError(
+            f"run folder {str(requested)!r} is outside {runs_root}/ (only folders given on the "
+            "command line may be elsewhere)"
+        )
     if not target.is_dir():
-        raise ValueError(f"run folder {str(requested)!r}: no such folder under {runs_root}/ "
-                         "(create runs with `workbench collect` or `workbench serve --run-dir`)")
+        raise ValueError(
+            f"run folder {str(requested)!r}: no such folder under {runs_root}/ "
+            "(create runs with `workbench collect` or `workbench serve --run-dir`)"
+        )
     return target
 
 
-def candidates_camera(base_pose: np.ndarray, points: np.ndarray | None, fov_deg: float = 50.0
-                      ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+def candidates_camera(
+    base_pose: np.ndarray, points: np.ndarray | None, fov_deg: float = 50.0
+) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
     """(position, look_at) framing the robot and ``points`` (the ghost paths, world xyz) from
     behind the robot, ~40 degrees above the floor, at the distance where their bounding sphere
     fills the view (at least 1.4 m, so an arm-sized chunk is not seen from a few centimetres)."""
@@ -55,8 +62,11 @@ def candidates_camera(base_pose: np.ndarray, points: np.ndarray | None, fov_deg:
     dist = max(radius / np.tan(np.radians(fov_deg) / 2) * 1.15, 1.4)
     elev = np.radians(40.0)
     back = np.array([-np.cos(yaw), -np.sin(yaw)])
-    pos = (centre[0] + dist * np.cos(elev) * back[0], centre[1] + dist * np.cos(elev) * back[1],
-           centre[2] + dist * np.sin(elev))
+    pos = (
+        centre[0] + dist * np.cos(elev) * back[0],
+        centre[1] + dist * np.cos(elev) * back[1],
+        centre[2] + dist * np.sin(elev),
+    )
     return tuple(float(v) for v in pos), tuple(float(v) for v in centre)
 
 
@@ -64,9 +74,19 @@ class WorkbenchApp:
     """Build the page around a run folder. ``start()`` returns once the server listens; the
     simulator starts in the background (the page shows its progress)."""
 
-    def __init__(self, run_dir: Path | str, host: str = "127.0.0.1", port: int = 8080, device: str = "cpu",
-                 num_candidates: int = 16, selector: str = "uncertainty", runs_root: Path | str = RUNS_ROOT,
-                 settings: EpisodeSettings | None = None, workbench_exe: str | None = None, verbose: bool = False):
+    def __init__(
+        self,
+        run_dir: Path | str,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        device: str = "cpu",
+        num_candidates: int = 16,
+        selector: str = "uncertainty",
+        runs_root: Path | str = RUNS_ROOT,
+        settings: EpisodeSettings | None = None,
+        workbench_exe: str | None = None,
+        verbose: bool = False,
+    ):
         import viser
 
         self.cli_run_dir = Path(run_dir)
@@ -82,11 +102,17 @@ class WorkbenchApp:
             self.server = viser.ViserServer(host=host, port=port, label="workbench", verbose=verbose)
         # "fixed" docks the panel at the right edge (viser 1.1 deprecates the word, not the layout);
         # with the floating panel Playwright's clicks on the tabs never complete
-        self.server.gui.configure_theme(control_layout="fixed", control_width="large", show_logo=False,
-                                        show_share_button=False, brand_color=(60, 110, 190))
+        self.server.gui.configure_theme(
+            control_layout="fixed",
+            control_width="large",
+            show_logo=False,
+            show_share_button=False,
+            brand_color=(60, 110, 190),
+        )
         self.server.scene.set_up_direction("+z")
-        self.session = SceneSession(self.run_dir, device=device, num_candidates=num_candidates, selector=selector,
-                                    settings=settings)
+        self.session = SceneSession(
+            self.run_dir, device=device, num_candidates=num_candidates, selector=selector, settings=settings
+        )
         self._status_lock = threading.Lock()
         self._last_state: SceneState | None = None
         self._build_page(workbench_exe)
@@ -106,7 +132,9 @@ class WorkbenchApp:
         gui.add_markdown("### Implicit-behaviour workbench")
         self.status = gui.add_markdown(self._status_text(None))
         with gui.add_folder("Run folder", expand_by_default=False):
-            self.run_text = gui.add_text("Run folder", str(self.run_dir), hint="inside runs/ (or the one given with --run-dir)")
+            self.run_text = gui.add_text(
+                "Run folder", str(self.run_dir), hint="inside runs/ (or the one given with --run-dir)"
+            )
             self.run_open = gui.add_button("Open run", icon="folder-open")
             self.run_msg = gui.add_markdown("")
         self.run_open.on_click(lambda _: self.open_run(self.run_text.value))
@@ -130,8 +158,10 @@ class WorkbenchApp:
         dec = f" · decision {d.number} ({d.selector}, #{d.chosen})" if d is not None else ""
         s = state.settings
         drv = f" · **driven by the {state.driver}**" if state.driver else ""
-        line = (f"{run} · {pol} · {cri}{drv} · {s.task} L{s.layout_seed}/E{s.episode_seed} · t {state.t}"
-                f" · targets {state.targets_done}/{s.num_targets}{dec}")
+        line = (
+            f"{run} · {pol} · {cri}{drv} · {s.task} L{s.layout_seed}/E{s.episode_seed} · t {state.t}"
+            f" · targets {state.targets_done}/{s.num_targets}{dec}"
+        )
         if state.message:
             line += f"  \n<small>{state.message}</small>"
         return line
@@ -171,8 +201,10 @@ class WorkbenchApp:
         bx, by, yaw = (float(v) for v in self.session.state.base_pose[:3])
         if view == "candidates":
             d = self.candidates_panel.view
-            return candidates_camera(np.array([bx, by, yaw]), None if d is None else
-                                     np.concatenate([d.base_paths.reshape(-1, 3), d.ee_paths.reshape(-1, 3)]))
+            return candidates_camera(
+                np.array([bx, by, yaw]),
+                None if d is None else np.concatenate([d.base_paths.reshape(-1, 3), d.ee_paths.reshape(-1, 3)]),
+            )
         if view == "house" and self.session.env is not None:
             ex, ey = (float(v) for v in self.session.env.unwrapped.layout.extent[:2])
             size = max(ex, ey)

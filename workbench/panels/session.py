@@ -15,6 +15,7 @@ what will be executed. Without a policy checkpoint the robot is driven by the pr
 expert (the task plan's scripted experts, the ``oracle-expert`` baseline), so a newcomer sees the
 robot act before anything is trained: no candidates then, and *Step* runs one chunk length of it.
 """
+
 from __future__ import annotations
 
 import queue
@@ -28,10 +29,17 @@ from typing import Any, Callable
 import numpy as np
 
 from workbench.obs_spec import obs_to_numpy
-from workbench.panels.session_state import (DecisionView, EpisodeSettings, LoadedModels, OracleDriver,  # noqa: F401
-                                            SceneState, critic_for_selector, load_models, replay_comparison)
+from workbench.panels.session_state import (  # noqa: F401
+    DecisionView,
+    EpisodeSettings,
+    LoadedModels,
+    OracleDriver,
+    SceneState,
+    critic_for_selector,
+    load_models,
+    replay_comparison,
+)
 from workbench.vocabulary import PAGE_SELECTORS as SELECTORS
-
 
 # ------------------------------------------------------------------------------------ session
 #: the most candidate chunks a decision of the page samples (the K field's bound, enforced here)
@@ -41,9 +49,17 @@ MAX_CANDIDATES = 64
 class SceneSession:
     """One env + agent shared by every browser tab, driven by a worker thread."""
 
-    def __init__(self, run_dir: Path, device: str = "cpu", num_candidates: int = 16, selector: str = "uncertainty",
-                 depth_resolution: int = 64, seed: int = 0, settings: EpisodeSettings | None = None,
-                 max_rate_hz: float = 20.0):
+    def __init__(
+        self,
+        run_dir: Path,
+        device: str = "cpu",
+        num_candidates: int = 16,
+        selector: str = "uncertainty",
+        depth_resolution: int = 64,
+        seed: int = 0,
+        settings: EpisodeSettings | None = None,
+        max_rate_hz: float = 20.0,
+    ):
         self.run_dir = Path(run_dir)
         self.device = device
         self.num_candidates = int(num_candidates)
@@ -116,8 +132,18 @@ class SceneSession:
         return self.models.policy is not None
 
     # -- worker ---------------------------------------------------------------------------------
-    _COMMANDS = ("reset", "play", "pause", "step", "step_action", "set_selector", "set_num_candidates",
-                 "reload_models", "open_episode", "_call")
+    _COMMANDS = (
+        "reset",
+        "play",
+        "pause",
+        "step",
+        "step_action",
+        "set_selector",
+        "set_num_candidates",
+        "reload_models",
+        "open_episode",
+        "_call",
+    )
 
     def _loop(self) -> None:
         from workbench.runners.actors import set_torch_threads
@@ -256,25 +282,35 @@ class SceneSession:
 
         method = str(record.get("method"))
         if method not in AGENT_METHODS:
-            raise ValueError(f"episode of method {method!r}: the page replays the agent methods "
-                             f"({', '.join(AGENT_METHODS)}), not the oracle or baseline actors")
+            raise ValueError(
+                f"episode of method {method!r}: the page replays the agent methods "
+                f"({', '.join(AGENT_METHODS)}), not the oracle or baseline actors"
+            )
         if self.models.policy is None:
             raise ValueError(f"no policy in {self.run_dir}: open the run the episode was evaluated with")
         actor = record.get("actor") or {}
         self.selector = str(actor.get("selector", AGENT_METHODS[method][0]))
         self.num_candidates = int(actor.get("num_candidates", self.num_candidates))
         if not self._selector_available():
-            raise ValueError(f"episode of method {method!r} needs the selector {self.selector!r}, whose critic "
-                             f"is not in {self.run_dir}")
+            raise ValueError(
+                f"episode of method {method!r} needs the selector {self.selector!r}, whose critic "
+                f"is not in {self.run_dir}"
+            )
         self.agent.set_selector(self.selector, critic_for_selector(self.models, self.selector))
         self.agent.set_num_candidates(self.num_candidates)
         self.agent.set_execute_horizon(actor.get("execute_horizon"))
         self.state.playing = False
         self.replaying = None
-        self._reset(EpisodeSettings(task=str(record["task"]), layout_seed=int(record["layout_seed"]),
-                                    episode_seed=int(record["episode_seed"]),
-                                    num_targets=int(record.get("num_targets", 1)), agent_seed=int(record["seed"]),
-                                    max_steps=int(record["max_steps"])))
+        self._reset(
+            EpisodeSettings(
+                task=str(record["task"]),
+                layout_seed=int(record["layout_seed"]),
+                episode_seed=int(record["episode_seed"]),
+                num_targets=int(record.get("num_targets", 1)),
+                agent_seed=int(record["seed"]),
+                max_steps=int(record["max_steps"]),
+            )
+        )
         self.replaying = dict(record)  # set last: a reader that sees it sees the episode's first decision
 
     def replay_to_end(self) -> dict:
@@ -307,9 +343,14 @@ class SceneSession:
         # the selector's critic, or any for the display scores; a critic selector without its
         # critic stands the robot still until another is chosen (see _selector_available)
         selector = self.selector if self._selector_available() else "random"
-        self.agent = ChunkAgent(self.models.policy, critic=critic_for_selector(self.models, selector),
-                                selector=selector, num_candidates=self.num_candidates, seed=self.seed,
-                                device=self.device)
+        self.agent = ChunkAgent(
+            self.models.policy,
+            critic=critic_for_selector(self.models, selector),
+            selector=selector,
+            num_candidates=self.num_candidates,
+            seed=self.seed,
+            device=self.device,
+        )
 
     def available_selectors(self) -> list[str]:
         if self.models.policy is None:
@@ -340,8 +381,13 @@ class SceneSession:
                 self.env.close()
                 self.env = None
             self._set_message(f"building {settings.task} (layout {settings.layout_seed}) ...")
-            self.env = make_env(settings.task, layout_seed=settings.layout_seed, obs_mode="depth",
-                                num_targets=settings.num_targets, depth_resolution=res)
+            self.env = make_env(
+                settings.task,
+                layout_seed=settings.layout_seed,
+                obs_mode="depth",
+                num_targets=settings.num_targets,
+                depth_resolution=res,
+            )
             self._env_key = key
             rebuilt = True
         old_layout = self.env.unwrapped.layout_seed
@@ -358,8 +404,10 @@ class SceneSession:
         self._reset_oracle(settings)
         if rebuilt:  # new bodies: the mirror is rebuilt; otherwise on_state moves the old ones
             self._emit("on_scene_built")
-        self.state.message = (f"reset {settings.task} layout {settings.layout_seed} episode {settings.episode_seed} "
-                              f"in {time.perf_counter() - t0:.1f} s")
+        self.state.message = (
+            f"reset {settings.task} layout {settings.layout_seed} episode {settings.episode_seed} "
+            f"in {time.perf_counter() - t0:.1f} s"
+        )
         if self.models.message:
             self.state.message += " · " + self.models.message
         self._emit("on_state", self.state)
@@ -389,8 +437,10 @@ class SceneSession:
     def _decide(self) -> None:
         """The agent's next decision, when its chunk is used up (else nothing), shown."""
         if not self._selector_available():
-            self._set_message(f"selector {self.selector!r} unavailable (needs critic-{self.selector}); "
-                              f"available: {', '.join(self.available_selectors()) or 'none'}")
+            self._set_message(
+                f"selector {self.selector!r} unavailable (needs critic-{self.selector}); "
+                f"available: {', '.join(self.available_selectors()) or 'none'}"
+            )
             return
         t0 = time.perf_counter()
         decision = self.agent.decide_if_needed()
@@ -421,11 +471,25 @@ class SceneSession:
         base_paths, ee_paths = chunk_ghosts(base_pose, arm_qpos, cands, u)
         scores = None if decision.scores is None else np.asarray(decision.scores, np.float32)
         view = DecisionView(
-            number=self.agent.num_decisions, t=self.state.t, candidates=cands, scores=scores, chosen=int(decision.chosen),
-            selector=str(decision.selector), context={k: np.asarray(v) for k, v in decision.context.items()},
-            base_pose=base_pose, arm_qpos=arm_qpos, base_paths=base_paths, ee_paths=ee_paths,
-            object_world=u.object_world(), target_world=u.target_world(), layout=u.layout,
-            settings=replace(self.settings), decide_ms=decide_ms, result_time=result_time, raw=decision)
+            number=self.agent.num_decisions,
+            t=self.state.t,
+            candidates=cands,
+            scores=scores,
+            chosen=int(decision.chosen),
+            selector=str(decision.selector),
+            context={k: np.asarray(v) for k, v in decision.context.items()},
+            base_pose=base_pose,
+            arm_qpos=arm_qpos,
+            base_paths=base_paths,
+            ee_paths=ee_paths,
+            object_world=u.object_world(),
+            target_world=u.target_world(),
+            layout=u.layout,
+            settings=replace(self.settings),
+            decide_ms=decide_ms,
+            result_time=result_time,
+            raw=decision,
+        )
         self.decision = view
         self._emit("on_decision", view)
 
@@ -452,8 +516,12 @@ class SceneSession:
         # info["success"]: the task's check in a task env, the sub-task's in a sub-task env (as eval reads it)
         s.success = bool(np.asarray(info["success"]).reshape(-1)[0])
         limit = self.settings.max_steps
-        s.finished = bool(np.asarray(terminated).reshape(-1)[0] or np.asarray(truncated).reshape(-1)[0] or s.success
-                          or (limit is not None and s.t >= limit))
+        s.finished = bool(
+            np.asarray(terminated).reshape(-1)[0]
+            or np.asarray(truncated).reshape(-1)[0]
+            or s.success
+            or (limit is not None and s.t >= limit)
+        )
         if self.agent_ready:
             self.agent.observe(obs)
         s.obs = obs_to_numpy(obs)

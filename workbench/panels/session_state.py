@@ -2,6 +2,7 @@
 decision views the panels read, the models it loaded, and the oracle driver that moves the robot
 while there is no policy. Plain data and loaders, no thread: :mod:`workbench.panels.session`
 owns the worker."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -125,8 +126,9 @@ class OracleDriver:
     def __init__(self, env, settings: EpisodeSettings):
         from workbench.scenes.experts import TASK_PLANS, OracleComposition
 
-        self.oracle = OracleComposition(TASK_PLANS[settings.task], noise=None, seed=settings.episode_seed,
-                                        num_targets=int(settings.num_targets))
+        self.oracle = OracleComposition(
+            TASK_PLANS[settings.task], noise=None, seed=settings.episode_seed, num_targets=int(settings.num_targets)
+        )
         self.oracle.reset(env, seed=settings.episode_seed)
 
     def act(self, env) -> np.ndarray:
@@ -149,16 +151,32 @@ def replay_comparison(state: SceneState, end_state: dict, record: dict) -> dict:
     against its eval record: steps, success, targets and the end state (largest base / object
     position difference in metres)."""
     s = state
-    out = {"steps": (s.t, int(record["steps"])), "success": (s.success, bool(record["success"])),
-           "targets_done": (s.targets_done, int(record.get("targets_done", 0))), "finished": s.finished}
+    out = {
+        "steps": (s.t, int(record["steps"])),
+        "success": (s.success, bool(record["success"])),
+        "targets_done": (s.targets_done, int(record.get("targets_done", 0))),
+        "finished": s.finished,
+    }
     end = record.get("end_state") or {}
     for key, dims in (("base_pose", 2), ("object", 3)):  # positions only: x, y of the base; the object's x, y, z
         if key in end:
             out[f"{key}_diff_m"] = float(np.abs(np.subtract(end_state[key][:dims], end[key][:dims])).max())
-    out["matches"] = (s.finished and out["steps"][0] == out["steps"][1] and out["success"][0] == out["success"][1]
-                      and all(out.get(f"{k}_diff_m", 0.0) < 1e-3 for k in ("base_pose", "object")))
+    out["matches"] = (
+        s.finished
+        and out["steps"][0] == out["steps"][1]
+        and out["success"][0] == out["success"][1]
+        and all(out.get(f"{k}_diff_m", 0.0) < 1e-3 for k in ("base_pose", "object"))
+    )
     return out
 
 
-__all__ = ["DecisionView", "EpisodeSettings", "LoadedModels", "OracleDriver", "SceneState", "critic_for_selector",
-           "load_models", "replay_comparison"]
+__all__ = [
+    "DecisionView",
+    "EpisodeSettings",
+    "LoadedModels",
+    "OracleDriver",
+    "SceneState",
+    "critic_for_selector",
+    "load_models",
+    "replay_comparison",
+]

@@ -30,6 +30,7 @@ workbench/runners/explore.py), per env (a sub-task env is one mode; the tasks ar
 The report is one JSON and one Markdown table (``<out>/critic_report.json|.md``); the command
 prints the table. Why these figures and what they measured: docs/findings.md, "Critic report".
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
@@ -92,26 +93,36 @@ class CriticReport:
         return asdict(self)
 
     def rollout_markdown(self) -> str:
-        rows = [f"Held-out rollouts `{self.rollouts_dir}`:", "",
-                "| env | episodes | successes | decisions | rollout AUC | gated override rate | MC return after "
-                "the critic's pick | after the policy's sample | releases | release Spearman |",
-                "|---|---|---|---|---|---|---|---|---|---|"]
+        rows = [
+            f"Held-out rollouts `{self.rollouts_dir}`:",
+            "",
+            "| env | episodes | successes | decisions | rollout AUC | gated override rate | MC return after "
+            "the critic's pick | after the policy's sample | releases | release Spearman |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
         for r in self.rollouts:
-            rows.append(f"| {r.env} | {r.episodes} | {r.successes} | {r.decisions} | {r.auc:.2f} | "
-                        f"{r.gated_override_rate:.1%} | {r.return_after_pick:.3f} | {r.return_after_sample:.3f} | "
-                        f"{r.releases} | {r.release_spearman:.2f} |")
+            rows.append(
+                f"| {r.env} | {r.episodes} | {r.successes} | {r.decisions} | {r.auc:.2f} | "
+                f"{r.gated_override_rate:.1%} | {r.return_after_pick:.3f} | {r.return_after_sample:.3f} | "
+                f"{r.releases} | {r.release_spearman:.2f} |"
+            )
         return "\n".join(rows) + "\n"
 
     def markdown(self) -> str:
-        rows = [f"Critic `{self.critic}` (iteration {self.iteration}, discount {self.discount}, gamma {self.gamma}); "
-                f"held-out contexts from `{self.heldout}`.", "",
-                "| mode | first-chunk target (plain) | MC-dropout std | target / std | held-out contexts | Q | "
-                "spread over K | MC std | spread / std | demo chunk above median sample |",
-                "|---|---|---|---|---|---|---|---|---|---|"]
+        rows = [
+            f"Critic `{self.critic}` (iteration {self.iteration}, discount {self.discount}, gamma {self.gamma}); "
+            f"held-out contexts from `{self.heldout}`.",
+            "",
+            "| mode | first-chunk target (plain) | MC-dropout std | target / std | held-out contexts | Q | "
+            "spread over K | MC std | spread / std | demo chunk above median sample |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
         for m in self.modes:
-            rows.append(f"| {m.mode} | {m.first_target:.4f} ({m.first_target_plain:.4f}) | {m.first_mc_std:.4f} | "
-                        f"{m.target_over_std:.2f} | {m.heldout_contexts} | {m.q_mean:.4f} | {m.spread:.4f} | "
-                        f"{m.mc_std:.4f} | {m.spread_over_std:.2f} | {m.demo_above_median:.0%} |")
+            rows.append(
+                f"| {m.mode} | {m.first_target:.4f} ({m.first_target_plain:.4f}) | {m.first_mc_std:.4f} | "
+                f"{m.target_over_std:.2f} | {m.heldout_contexts} | {m.q_mean:.4f} | {m.spread:.4f} | "
+                f"{m.mc_std:.4f} | {m.spread_over_std:.2f} | {m.demo_above_median:.0%} |"
+            )
         return "\n".join(rows) + "\n" + ("\n" + self.rollout_markdown() if self.rollouts else "")
 
 
@@ -129,8 +140,9 @@ def _batches(n: int, size: int):
         yield slice(s, min(n, s + size))
 
 
-def first_chunk_figures(critic, episodes, labels: dict[int, str], returns_dir: Path, obs_keys: Sequence[str],
-                        device: str, batch: int = 128) -> dict[str, dict]:
+def first_chunk_figures(
+    critic, episodes, labels: dict[int, str], returns_dir: Path, obs_keys: Sequence[str], device: str, batch: int = 128
+) -> dict[str, dict]:
     """Per mode: the mean target at t = 0 after the last and the first iteration, and the median
     MC-dropout std of Q(s_0, a_demo)."""
     from workbench.models.planning import gather_chunks, gather_contexts, to_device
@@ -160,8 +172,17 @@ def first_chunk_figures(critic, episodes, labels: dict[int, str], returns_dir: P
     return out
 
 
-def heldout_figures(critic, policy, episodes, labels: dict[int, str], obs_keys: Sequence[str], device: str,
-                    per_demo: int = 6, candidates: int = REPORT_CANDIDATES, seed: int = 0) -> dict[str, dict]:
+def heldout_figures(
+    critic,
+    policy,
+    episodes,
+    labels: dict[int, str],
+    obs_keys: Sequence[str],
+    device: str,
+    per_demo: int = 6,
+    candidates: int = REPORT_CANDIDATES,
+    seed: int = 0,
+) -> dict[str, dict]:
     """Per mode, at ``per_demo`` evenly spaced decision times of each held-out demo: Q of K policy
     samples (its mean, its spread, the MC-dropout std) and whether the demo's own chunk beats the
     median sample."""
@@ -203,8 +224,9 @@ def _auc(pos: np.ndarray, neg: np.ndarray) -> float:
     return float((ranks[: len(pos)].sum() - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg)))
 
 
-def rollout_figures(critic, rollouts_dir: Path, device: str, pessimism: float = 1.0,
-                    batch: int = 64) -> list[RolloutFigures]:
+def rollout_figures(
+    critic, rollouts_dir: Path, device: str, pessimism: float = 1.0, batch: int = 64
+) -> list[RolloutFigures]:
     """The rollout figures of the module docstring, per env in :data:`ROLLOUT_ENVS` order, then
     ``all`` (every decision pooled)."""
     from scipy.stats import spearmanr
@@ -234,8 +256,9 @@ def rollout_figures(critic, rollouts_dir: Path, device: str, pessimism: float = 
     for env in [e for e in ROLLOUT_ENVS if e in set(s.env)] + ["all"]:
         rows = np.ones(len(s), bool) if env == "all" else s.env == env
         eps = [ep for ep in episodes if env in ("all", ep.env)]
-        f = RolloutFigures(env=env, episodes=len(eps), successes=sum(ep.success for ep in eps),
-                           decisions=int(rows.sum()))
+        f = RolloutFigures(
+            env=env, episodes=len(eps), successes=sum(ep.success for ep in eps), decisions=int(rows.sum())
+        )
         f.auc = _auc(q_exec[rows & s.success], q_exec[rows & ~s.success])
         f.gated_override_rate = float(gated[rows].mean())
         pick, sample = rows & s.overrode, rows & ~s.overrode
@@ -258,8 +281,9 @@ def rollout_figures(critic, rollouts_dir: Path, device: str, pessimism: float = 
     return out
 
 
-def heldout_demos(run_dir: Path, heldout_dir: Path, per_mode: int, scale: str, depth: bool,
-                  progress: bool = True) -> Path:
+def heldout_demos(
+    run_dir: Path, heldout_dir: Path, per_mode: int, scale: str, depth: bool, progress: bool = True
+) -> Path:
     """The held-out demos' trajectory (collected into ``heldout_dir`` when missing, resumable)."""
     from workbench.data.demos import find_trajectory
     from workbench.stages import collect_demos
@@ -268,14 +292,29 @@ def heldout_demos(run_dir: Path, heldout_dir: Path, per_mode: int, scale: str, d
         return find_trajectory(heldout_dir)
     except FileNotFoundError:
         pass
-    collect_demos(heldout_dir, scale, progress=progress, per_mode=per_mode, depth=depth,
-                  episode_seed_offset=HELDOUT_SEED_OFFSET, resume=True)
+    collect_demos(
+        heldout_dir,
+        scale,
+        progress=progress,
+        per_mode=per_mode,
+        depth=depth,
+        episode_seed_offset=HELDOUT_SEED_OFFSET,
+        resume=True,
+    )
     return find_trajectory(heldout_dir)
 
 
-def critic_report(run_dir: Path, critic_dir: Path | None = None, heldout_dir: Path | None = None,
-                  per_mode: int = 10, scale: str = "cpu", device: str = "cpu", out: Path | None = None,
-                  progress: bool = True, rollouts_dir: Path | None = None) -> CriticReport:
+def critic_report(
+    run_dir: Path,
+    critic_dir: Path | None = None,
+    heldout_dir: Path | None = None,
+    per_mode: int = 10,
+    scale: str = "cpu",
+    device: str = "cpu",
+    out: Path | None = None,
+    progress: bool = True,
+    rollouts_dir: Path | None = None,
+) -> CriticReport:
     """Write and return the report of ``critic_dir`` (default ``<run>/critic-uncertainty``) with
     the policy of ``run_dir``; held-out demos from ``heldout_dir`` (default
     ``<run>/critic-report/heldout``, collected there when missing)."""
@@ -298,10 +337,21 @@ def critic_report(run_dir: Path, critic_dir: Path | None = None, heldout_dir: Pa
     train = load_episodes(train_path, depth_shape=depth_shape)
     first = first_chunk_figures(critic, train, load_behavior_labels(train_path), critic_dir, obs_keys, device)
     held_path = heldout_demos(run_dir, heldout_dir, per_mode, scale, depth=bool(cfg.depth_keys), progress=progress)
-    held = heldout_figures(critic, policy, load_episodes(held_path, depth_shape=depth_shape),
-                           load_behavior_labels(held_path), obs_keys, device)
-    report = CriticReport(critic=str(critic_dir), iteration=return_iterations(critic_dir)[-1], discount=cfg.discount,
-                          gamma=cfg.gamma, heldout=str(heldout_dir))
+    held = heldout_figures(
+        critic,
+        policy,
+        load_episodes(held_path, depth_shape=depth_shape),
+        load_behavior_labels(held_path),
+        obs_keys,
+        device,
+    )
+    report = CriticReport(
+        critic=str(critic_dir),
+        iteration=return_iterations(critic_dir)[-1],
+        discount=cfg.discount,
+        gamma=cfg.gamma,
+        heldout=str(heldout_dir),
+    )
     from workbench.vocabulary import MODES
 
     for mode in [m for m in MODES if m in first or m in held]:
@@ -325,6 +375,14 @@ def critic_report(run_dir: Path, critic_dir: Path | None = None, heldout_dir: Pa
     return report
 
 
-__all__ = ["HELDOUT_SEED_OFFSET", "CriticReport", "ModeFigures", "RolloutFigures", "rollout_figures", "critic_report",
-           "first_chunk_figures",
-           "heldout_demos", "heldout_figures"]
+__all__ = [
+    "HELDOUT_SEED_OFFSET",
+    "CriticReport",
+    "ModeFigures",
+    "RolloutFigures",
+    "rollout_figures",
+    "critic_report",
+    "first_chunk_figures",
+    "heldout_demos",
+    "heldout_figures",
+]

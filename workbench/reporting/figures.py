@@ -4,6 +4,7 @@ Shared by the UI (rendered to images for the page), its Export panel and ``workb
 Sizes are in inches for a two-column paper (full width 7 in), fonts 8 pt, fonts embedded as
 TrueType in PDF and kept as text in SVG so the figures stay editable.
 """
+
 from __future__ import annotations
 
 from contextlib import contextmanager
@@ -11,15 +12,28 @@ from pathlib import Path
 from typing import Mapping
 
 import numpy as np
+
 from workbench.system.atomic import atomic_path
 
 CHOSEN_COLOR = "#de2dbe"  # the UI's highlight colour (candidates.CHOSEN_RGB)
 PLAIN_COLOR = "0.45"
 STYLE = {
-    "font.size": 8, "axes.titlesize": 8.5, "axes.labelsize": 8, "legend.fontsize": 7, "xtick.labelsize": 7,
-    "ytick.labelsize": 7, "axes.linewidth": 0.6, "lines.linewidth": 1.2, "axes.spines.top": False,
-    "axes.spines.right": False, "pdf.fonttype": 42, "ps.fonttype": 42, "svg.fonttype": "none",
-    "savefig.bbox": "tight", "savefig.pad_inches": 0.03, "figure.dpi": 110,
+    "font.size": 8,
+    "axes.titlesize": 8.5,
+    "axes.labelsize": 8,
+    "legend.fontsize": 7,
+    "xtick.labelsize": 7,
+    "ytick.labelsize": 7,
+    "axes.linewidth": 0.6,
+    "lines.linewidth": 1.2,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+    "pdf.fonttype": 42,
+    "ps.fonttype": 42,
+    "svg.fonttype": "none",
+    "savefig.bbox": "tight",
+    "savefig.pad_inches": 0.03,
+    "figure.dpi": 110,
 }
 FORMATS = ("png", "svg", "pdf")
 
@@ -47,21 +61,40 @@ def candidates_figure(view, title: str | None = None, radius: float = 1.0):
     from workbench.scenes.render import draw_layout
 
     with paper_style() as plt:
-        fig, (ax, axb) = plt.subplots(1, 2, figsize=(7.0, 3.1), gridspec_kw={"width_ratios": [1.25, 1.0]},
-                                      layout="constrained")
+        fig, (ax, axb) = plt.subplots(
+            1, 2, figsize=(7.0, 3.1), gridspec_kw={"width_ratios": [1.25, 1.0]}, layout="constrained"
+        )
         k = len(view.candidates)
         scores = view.scores
         cmap = colormaps["viridis"]
-        norm = Normalize(float(np.min(scores)), float(np.max(scores)) if np.ptp(scores) > 0 else float(np.min(scores)) + 1e-6) \
-            if scores is not None else None
+        norm = (
+            Normalize(
+                float(np.min(scores)), float(np.max(scores)) if np.ptp(scores) > 0 else float(np.min(scores)) + 1e-6
+            )
+            if scores is not None
+            else None
+        )
         if view.layout is not None:
             draw_layout(ax, view.layout, view.base_pose, view.object_world[:2], view.target_world[:2], show_free=False)
         colors = [cmap(norm(s)) for s in scores] if scores is not None else ["#5a96dc"] * k
         others = [i for i in range(k) if i != view.chosen]
-        ax.add_collection(LineCollection([view.base_paths[i, :, :2] for i in others],
-                                         colors=[colors[i] for i in others], linewidths=1.0, zorder=3))
-        ax.add_collection(LineCollection([view.ee_paths[i, :, :2] for i in others],
-                                         colors=[colors[i] for i in others], linewidths=0.8, linestyles=":", zorder=3))
+        ax.add_collection(
+            LineCollection(
+                [view.base_paths[i, :, :2] for i in others],
+                colors=[colors[i] for i in others],
+                linewidths=1.0,
+                zorder=3,
+            )
+        )
+        ax.add_collection(
+            LineCollection(
+                [view.ee_paths[i, :, :2] for i in others],
+                colors=[colors[i] for i in others],
+                linewidths=0.8,
+                linestyles=":",
+                zorder=3,
+            )
+        )
         c = view.chosen
         ax.plot(*view.base_paths[c, :, :2].T, color=CHOSEN_COLOR, lw=2.2, zorder=4, label="chosen: base")
         ax.plot(*view.ee_paths[c, :, :2].T, color=CHOSEN_COLOR, lw=1.6, ls=":", zorder=4, label="chosen: end effector")
@@ -81,8 +114,15 @@ def candidates_figure(view, title: str | None = None, radius: float = 1.0):
             pos = int(np.where(order == c)[0][0])
             bars[pos].set_edgecolor(CHOSEN_COLOR)
             bars[pos].set_linewidth(1.8)
-            axb.annotate(f"chosen #{c}", (pos, scores[c]), xytext=(0, 6), textcoords="offset points",
-                         ha="center", color=CHOSEN_COLOR, fontsize=7)
+            axb.annotate(
+                f"chosen #{c}",
+                (pos, scores[c]),
+                xytext=(0, 6),
+                textcoords="offset points",
+                ha="center",
+                color=CHOSEN_COLOR,
+                fontsize=7,
+            )
             axb.set_xticks(np.arange(k), [str(i) for i in order], fontsize=6)
             pad = 0.1 * max(np.ptp(scores), 1e-3)
             axb.set_ylim(scores.min() - pad, scores.max() + 2 * pad)
@@ -95,14 +135,25 @@ def candidates_figure(view, title: str | None = None, radius: float = 1.0):
             axb.set_axis_off()
         axb.set_title(f"(b) scores, selector: {view.selector}")
         s = view.settings
-        fig.suptitle(title or f"{s.task} · layout {s.layout_seed} · episode {s.episode_seed} · decision {view.number} "
-                     f"at t = {view.t} · K = {k}", fontsize=8.5)
+        fig.suptitle(
+            title
+            or f"{s.task} · layout {s.layout_seed} · episode {s.episode_seed} · decision {view.number} "
+            f"at t = {view.t} · K = {k}",
+            fontsize=8.5,
+        )
         return fig
 
 
 # ------------------------------------------------------------------------------------ returns
-def returns_figure(iterations: Mapping[int, object], episode_id: int, mode: str = "line", upto: int | None = None,
-                   label: str | None = None, aggregation: str = "", title: str | None = None):
+def returns_figure(
+    iterations: Mapping[int, object],
+    episode_id: int,
+    mode: str = "line",
+    upto: int | None = None,
+    label: str | None = None,
+    aggregation: str = "",
+    title: str | None = None,
+):
     """Per-step return targets of one demonstration. ``iterations``: {iteration: EpisodeReturns}
     (``workbench.models.train_critic.read_returns``); iteration 0 is the plain discounted return
     ("before planning"). ``mode``: ``line`` (one curve per iteration up to ``upto``) or
@@ -115,16 +166,19 @@ def returns_figure(iterations: Mapping[int, object], episode_id: int, mode: str 
     if not its:
         raise ValueError("returns_figure: no iteration to draw")
     with paper_style() as plt:
-        fig, ax = plt.subplots(figsize=(3.4, 2.3) if mode == "line" else (3.4, 1.2 + 0.22 * len(its)),
-                               layout="constrained")
+        fig, ax = plt.subplots(
+            figsize=(3.4, 2.3) if mode == "line" else (3.4, 1.2 + 0.22 * len(its)), layout="constrained"
+        )
         if mode == "line":
             cmap = colormaps["plasma"]
-            for n, it in enumerate(its):
+            for it in its:
                 er = iterations[it]
                 if it == 0:
                     ax.plot(er.t, er.returns, color=PLAIN_COLOR, ls="--", lw=1.1, label="no planning (iter 0)")
                 else:
-                    ax.plot(er.t, er.returns, color=cmap(0.15 + 0.7 * (it / max(its))), lw=1.3, label=f"planning iter {it}")
+                    ax.plot(
+                        er.t, er.returns, color=cmap(0.15 + 0.7 * (it / max(its))), lw=1.3, label=f"planning iter {it}"
+                    )
             ax.set_xlabel("decision time t [steps]")
             ax.set_ylabel("return target $R_n$")
             ax.legend(frameon=False, loc="best")
@@ -135,8 +189,14 @@ def returns_figure(iterations: Mapping[int, object], episode_id: int, mode: str 
                 er = iterations[it]
                 m = min(len(er.returns), len(t))
                 grid[r, :m] = er.returns[:m]
-            im = ax.imshow(grid, aspect="auto", cmap="magma", origin="lower", interpolation="nearest",
-                           extent=(t[0] - 0.5, t[-1] + 0.5, -0.5, len(its) - 0.5))
+            im = ax.imshow(
+                grid,
+                aspect="auto",
+                cmap="magma",
+                origin="lower",
+                interpolation="nearest",
+                extent=(t[0] - 0.5, t[-1] + 0.5, -0.5, len(its) - 0.5),
+            )
             ax.set_yticks(np.arange(len(its)), [f"iter {i}" for i in its])
             ax.set_xlabel("decision time t [steps]")
             fig.colorbar(im, ax=ax, label="return target", fraction=0.05, pad=0.02)
@@ -174,15 +234,17 @@ def return_map_figure(rmap, iteration: int, end_effector: bool = True, title: st
             rgb = rmap.colors(iteration, path.episode_id)
             v = rmap.values[iteration][path.episode_id]
             still = manipulation_steps(path)
-            for kind, pts, keep in (("base", path.base[:, :2], np.ones(len(still), bool)),
-                                    ("ee", path.tcp[:, :2], still)):
+            for kind, pts, keep in (
+                ("base", path.base[:, :2], np.ones(len(still), bool)),
+                ("ee", path.tcp[:, :2], still),
+            ):
                 if kind == "ee" and not end_effector:
                     continue
                 # one polyline per run of equal target (a decision's stride), not one per step
                 cut = np.flatnonzero((np.diff(v[:-1]) != 0) | (np.diff(keep.astype(int)) != 0)) + 1
                 for a, b in zip(np.r_[0, cut], np.r_[cut, len(keep)]):
                     if keep[a]:
-                        lines[kind][0].append(pts[a:b + 1])
+                        lines[kind][0].append(pts[a : b + 1])
                         lines[kind][1].append(rgb[a])
         for kind, lw in (("base", 1.6), ("ee", 0.7)):
             polylines, colors = lines[kind]
@@ -220,9 +282,11 @@ def return_map_html(rmap, end_effector: bool = True) -> str:
             fig.savefig(buf, format="svg")
         plt.close(fig)
         svg = buf.getvalue()
-        svgs.append(svg[svg.find("<svg"):])
-    frames = "\n".join(f'<div class="frame" data-it="{it}"{"" if n == len(svgs) - 1 else " hidden"}>{svg}</div>'
-                        for n, (it, svg) in enumerate(zip(rmap.iterations, svgs)))
+        svgs.append(svg[svg.find("<svg") :])
+    frames = "\n".join(
+        f'<div class="frame" data-it="{it}"{"" if n == len(svgs) - 1 else " hidden"}>{svg}</div>'
+        for n, (it, svg) in enumerate(zip(rmap.iterations, svgs))
+    )
     title = html.escape(f"Return map · critic-{rmap.aggregation}")
     last = len(rmap.iterations) - 1
     return f"""<!doctype html>

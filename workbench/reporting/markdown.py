@@ -1,5 +1,6 @@
 """Result files as the markdown tables a researcher reads (the Jobs tab shows a finished job's
 results with them): a ``workbench eval`` results.json, or any CSV / JSON table."""
+
 from __future__ import annotations
 
 import csv
@@ -8,6 +9,7 @@ import json
 from pathlib import Path
 
 from workbench.runners.evaluation import format_rate
+
 
 def _md_table(head: list[str], rows: list[list[str]]) -> str:
     cell = lambda x: str(x).replace("|", "/").replace("\n", " ")  # noqa: E731
@@ -30,9 +32,11 @@ def eval_results_markdown(d: dict, name: str = "results.json", max_episodes: int
     n = int(d.get("num_targets") or 1)
     seeds = d.get("seeds") or []
     split = "unseen layouts" if d.get("unseen_layouts") else "training layouts"
-    title = (f"**{d.get('task', '?')} · {d.get('label') or d.get('method', '?')}** · `{name}` · scale {d.get('scale', '?')} · "
-             f"{len(seeds)} seed{'s' if len(seeds) != 1 else ''} × {d.get('episodes_per_seed', '?')} episodes · "
-             f"{n} target{'s' if n != 1 else ''} · {split} · max {d.get('max_steps', '?')} steps")
+    title = (
+        f"**{d.get('task', '?')} · {d.get('label') or d.get('method', '?')}** · `{name}` · scale {d.get('scale', '?')} · "
+        f"{len(seeds)} seed{'s' if len(seeds) != 1 else ''} × {d.get('episodes_per_seed', '?')} episodes · "
+        f"{n} target{'s' if n != 1 else ''} · {split} · max {d.get('max_steps', '?')} steps"
+    )
     tr_mean, tr_std = d.get("targets_rate_mean") or [], d.get("targets_rate_std") or []
     head = ["success (mean ± std over seeds)"]
     row = [_pct(d.get("success_rate_mean"), d.get("success_rate_std", 0.0))]
@@ -41,25 +45,42 @@ def eval_results_markdown(d: dict, name: str = "results.json", max_episodes: int
         row += [_pct(m, s) for m, s in zip(tr_mean, tr_std + [0.0] * len(tr_mean))]
     mean_steps = d.get("mean_steps")
     head += ["mean steps", "wall"]
-    row += ["--" if mean_steps is None or mean_steps != mean_steps else f"{mean_steps:.0f}",
-            f"{float(d.get('wall_s') or 0.0):.0f} s"]
+    row += [
+        "--" if mean_steps is None or mean_steps != mean_steps else f"{mean_steps:.0f}",
+        f"{float(d.get('wall_s') or 0.0):.0f} s",
+    ]
     parts = [title, _md_table(head, [row])]
     per_seed = d.get("per_seed") or []
     if per_seed:
         shead = ["seed", "episodes", "success"] + ([f"≥ {k}" for k in range(1, n + 1)] if n > 1 else [])
-        srows = [[str(p.get("seed")), str(p.get("episodes")), _pct(p.get("success_rate"))]
-                 + ([_pct(x) for x in p.get("targets_rate", [])] if n > 1 else []) for p in per_seed]
+        srows = [
+            [str(p.get("seed")), str(p.get("episodes")), _pct(p.get("success_rate"))]
+            + ([_pct(x) for x in p.get("targets_rate", [])] if n > 1 else [])
+            for p in per_seed
+        ]
         parts += ["**per seed**", _md_table(shead, srows)]
     reasons = d.get("failure_reasons") or {}
     if reasons:
         parts += ["**failures**", _md_table(["reason", "episodes"], [[_fmt(k), str(v)] for k, v in reasons.items()])]
     eps = d.get("episodes") or []
     if eps:
-        erows = [[str(e.get("seed")), str(e.get("episode_index")), str(e.get("layout_seed", "")),
-                  "✓" if e.get("success") else "✗", f"{e.get('targets_done', 0)}/{e.get('num_targets', n)}",
-                  str(e.get("steps")), _fmt(e.get("failure_reason") or "")] for e in eps[:max_episodes]]
+        erows = [
+            [
+                str(e.get("seed")),
+                str(e.get("episode_index")),
+                str(e.get("layout_seed", "")),
+                "✓" if e.get("success") else "✗",
+                f"{e.get('targets_done', 0)}/{e.get('num_targets', n)}",
+                str(e.get("steps")),
+                _fmt(e.get("failure_reason") or ""),
+            ]
+            for e in eps[:max_episodes]
+        ]
         more = f" (first {max_episodes} of {len(eps)})" if len(eps) > max_episodes else ""
-        parts += [f"**episodes{more}**", _md_table(["seed", "ep", "layout", "success", "targets", "steps", "failure"], erows)]
+        parts += [
+            f"**episodes{more}**",
+            _md_table(["seed", "ep", "layout", "success", "targets", "steps", "failure"], erows),
+        ]
     return "\n\n".join(parts)
 
 

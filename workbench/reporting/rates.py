@@ -8,6 +8,7 @@ and the second does not, ``c`` the other way round. Under "no difference" each d
 goes either way with probability 1/2, and the exact two-sided McNemar p-value is the
 binomial tail ``min(1, 2 P[X <= min(b, c)])``, ``X ~ Bin(b + c, 1/2)``.
 """
+
 from __future__ import annotations
 
 import math
@@ -54,7 +55,7 @@ def mcnemar_exact(b: int, c: int) -> float:
     n = b + c
     if n == 0:
         return 1.0
-    tail = sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2 ** n
+    tail = sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2**n
     return min(1.0, 2 * tail)
 
 
@@ -88,8 +89,9 @@ def paired_comparison(a: str, results_a: dict, b: str, results_b: dict) -> Paire
     when they share none (different episode seeds or layouts are not pairs)."""
     for key in ("task", "num_targets", "episode_seed_start", "unseen_layouts", "num_layouts", "max_steps"):
         if results_a.get(key) != results_b.get(key):
-            raise ValueError(f"{a} and {b} did not run the same episodes: {key} {results_a.get(key)!r} != "
-                             f"{results_b.get(key)!r}")
+            raise ValueError(
+                f"{a} and {b} did not run the same episodes: {key} {results_a.get(key)!r} != {results_b.get(key)!r}"
+            )
     oa, ob = episode_outcomes(results_a), episode_outcomes(results_b)
     shared = sorted(set(oa) & set(ob))
     if not shared:
@@ -97,8 +99,16 @@ def paired_comparison(a: str, results_a: dict, b: str, results_b: dict) -> Paire
     sa, sb = sum(oa[j] for j in shared), sum(ob[j] for j in shared)
     only_a = sum(oa[j] and not ob[j] for j in shared)
     only_b = sum(ob[j] and not oa[j] for j in shared)
-    return PairedComparison(a, b, len(shared), sa, sb, only_a, only_b, 100.0 * (sa - sb) / len(shared),
-                            mcnemar_exact(only_a, only_b))
+    return PairedComparison(
+        a, b, len(shared), sa, sb, only_a, only_b, 100.0 * (sa - sb) / len(shared), mcnemar_exact(only_a, only_b)
+    )
 
 
-__all__ = ["PairedComparison", "episode_outcomes", "mcnemar_exact", "paired_comparison", "reason_kind", "wilson_interval"]
+__all__ = [
+    "PairedComparison",
+    "episode_outcomes",
+    "mcnemar_exact",
+    "paired_comparison",
+    "reason_kind",
+    "wilson_interval",
+]

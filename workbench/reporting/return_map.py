@@ -13,6 +13,7 @@ Inputs: ``<run>/critic-<aggregation>/returns/iter_<i>.npz`` (train-critic) and t
 poses (:mod:`workbench.data.world_poses`). The behaviour label filters and captions only: a
 diagnostic, never an input of a learner.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -76,8 +77,14 @@ def step_values(t: np.ndarray, returns: np.ndarray, num_steps: int) -> np.ndarra
     return out
 
 
-def build_return_map(run_dir: Path | str, aggregation: str, layout_seed: int | None = None,
-                     label: str | None = None, iterations: list[int] | None = None, scale: str = "log") -> ReturnMap:
+def build_return_map(
+    run_dir: Path | str,
+    aggregation: str,
+    layout_seed: int | None = None,
+    label: str | None = None,
+    iterations: list[int] | None = None,
+    scale: str = "log",
+) -> ReturnMap:
     """The map of ``run_dir``'s demos (one layout or all; optionally one hidden label) over the
     critic's planning iterations. A one-line error when the return files or the world poses are
     missing, naming the command that makes them."""
@@ -91,14 +98,19 @@ def build_return_map(run_dir: Path | str, aggregation: str, layout_seed: int | N
     if iterations is not None:
         its = [i for i in its if i in set(iterations)]
     if not its:
-        raise FileNotFoundError(f"{critic_dir}/returns: no iter_*.npz (run `workbench train-critic --run-dir {run_dir}`)")
+        raise FileNotFoundError(
+            f"{critic_dir}/returns: no iter_*.npz (run `workbench train-critic --run-dir {run_dir}`)"
+        )
     traj = find_trajectory(run_dir)
     paths = [p for p in load_demo_paths(traj, layout_seed) if label is None or p.label == label]
     if not paths:
         missing = missing_layouts(traj)
-        needed = missing if layout_seed is None else [l for l in missing if l == int(layout_seed)]
-        hint = (f"run `workbench data world-poses --run-dir {run_dir}`" if needed
-                else "no demo of the run matches the filter")
+        needed = missing if layout_seed is None else [lay for lay in missing if lay == int(layout_seed)]
+        hint = (
+            f"run `workbench data world-poses --run-dir {run_dir}`"
+            if needed
+            else "no demo of the run matches the filter"
+        )
         where = f"layout {layout_seed}" if layout_seed is not None else "any layout"
         raise FileNotFoundError(f"{run_dir}: no demo paths for {where} ({hint})")
     if scale not in COLOR_SCALES:
@@ -110,8 +122,11 @@ def build_return_map(run_dir: Path | str, aggregation: str, layout_seed: int | N
         per_ep = {}
         for p in paths:
             er = eps.get(p.episode_id)
-            v = (step_values(er.t, er.returns, len(p.base)) if er is not None
-                 else np.full(len(p.base), np.nan, np.float32))
+            v = (
+                step_values(er.t, er.returns, len(p.base))
+                if er is not None
+                else np.full(len(p.base), np.nan, np.float32)
+            )
             per_ep[p.episode_id] = v
             if np.isfinite(v).any():
                 lo, hi = min(lo, float(np.nanmin(v))), max(hi, float(np.nanmax(v)))
@@ -137,4 +152,14 @@ def segments(points: np.ndarray, colors: np.ndarray) -> tuple[np.ndarray, np.nda
     return np.stack([pts[:-1], pts[1:]], 1), np.stack([colors[:-1], colors[1:]], 1)
 
 
-__all__ = ["CMAP", "LOG_FLOOR", "COLOR_SCALES", "STILL_BASE_M", "ReturnMap", "build_return_map", "manipulation_steps", "segments", "step_values"]
+__all__ = [
+    "CMAP",
+    "LOG_FLOOR",
+    "COLOR_SCALES",
+    "STILL_BASE_M",
+    "ReturnMap",
+    "build_return_map",
+    "manipulation_steps",
+    "segments",
+    "step_values",
+]

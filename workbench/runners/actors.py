@@ -12,6 +12,7 @@ oracle-bc           oracle task plan executing one BC policy per behaviour mode 
 skill-transformer   Skill-Transformer baseline trained for this task                 <run>/baselines/skill-transformer/<task>
 ==================  ===============================================================  ==========================
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -58,8 +59,9 @@ def load_critic(run_dir: Path, aggregation: str, device: str, step: int | None =
 
     path = RunPaths(run_dir).critic(aggregation)
     if not path.exists():
-        raise FileNotFoundError(f"{path}: no critic (run `workbench train-critic --run-dir {run_dir} "
-                                f"--aggregation {aggregation}` first)")
+        raise FileNotFoundError(
+            f"{path}: no critic (run `workbench train-critic --run-dir {run_dir} --aggregation {aggregation}` first)"
+        )
     if step is not None:
         steps = {int(p.name.split("-")[-1]): p for p in step_folders(path / CHECKPOINT_SUBDIR)}
         if step not in steps:
@@ -70,9 +72,16 @@ def load_critic(run_dir: Path, aggregation: str, device: str, step: int | None =
 
 def agent_actor(method: str, policy, critic, opts: ActorOptions) -> AgentActor:
     selector, _, k = AGENT_METHODS[method]
-    agent = ChunkAgent(policy, critic, selector=selector, num_candidates=k or opts.num_candidates,
-                       execute_horizon=opts.execute_horizon, device=opts.device,
-                       integration_steps=opts.integration_steps, pessimism=opts.pessimism)
+    agent = ChunkAgent(
+        policy,
+        critic,
+        selector=selector,
+        num_candidates=k or opts.num_candidates,
+        execute_horizon=opts.execute_horizon,
+        device=opts.device,
+        integration_steps=opts.integration_steps,
+        pessimism=opts.pessimism,
+    )
     return AgentActor(agent, name=method)
 
 
@@ -103,7 +112,8 @@ def build_actor(method: str, run_dir: Path, task: str, opts: ActorOptions | None
 def actor_depth_resolution(actor) -> int | None:
     """Depth resolution the actor's models were trained at (None: it reads no depth)."""
     return getattr(actor, "depth_resolution", None) or (
-        int(actor.agent.policy.config.depth_shape[0]) if hasattr(actor, "agent") else None)
+        int(actor.agent.policy.config.depth_shape[0]) if hasattr(actor, "agent") else None
+    )
 
 
 def set_torch_threads(device: str) -> None:

@@ -18,6 +18,7 @@ reset one first). Steps whose observation can never enter a decision context may
 ``None`` (the rollout then skips rendering the depth cameras for them);
 :meth:`ChunkAgent.needs_observation` says whether the *next* observation will be needed.
 """
+
 from __future__ import annotations
 
 from collections import deque
@@ -90,9 +91,18 @@ class ChunkAgent:
     :func:`workbench.models.planning.select_candidate`).
     """
 
-    def __init__(self, policy, critic=None, selector: str = "uncertainty", num_candidates: int = 16,
-                 execute_horizon: int | None = None, seed: int = 0, device: str | torch.device = "cpu",
-                 integration_steps: int | None = None, pessimism: float = DEFAULT_PESSIMISM):
+    def __init__(
+        self,
+        policy,
+        critic=None,
+        selector: str = "uncertainty",
+        num_candidates: int = 16,
+        execute_horizon: int | None = None,
+        seed: int = 0,
+        device: str | torch.device = "cpu",
+        integration_steps: int | None = None,
+        pessimism: float = DEFAULT_PESSIMISM,
+    ):
         self.set_selector(selector, critic)
         self.set_num_candidates(num_candidates)
         self.policy = policy
@@ -233,13 +243,24 @@ class ChunkAgent:
 
     def _select(self, context, obs, candidates: torch.Tensor, selector: str) -> Decision:
         critic = self.critic  # with random/single the scores are still Q, for display
-        index, scores, threshold = select_candidate(critic, obs, candidates, selector=selector,
-                                                    generator=self.generator, pessimism=self.pessimism,
-                                                    return_threshold=True)
+        index, scores, threshold = select_candidate(
+            critic,
+            obs,
+            candidates,
+            selector=selector,
+            generator=self.generator,
+            pessimism=self.pessimism,
+            return_threshold=True,
+        )
         threshold = float(threshold[0]) if critic is not None else float("nan")
-        return Decision(context=context, candidates=candidates[0].detach().cpu().numpy().astype(np.float32),
-                        scores=None if critic is None else scores[0].detach().cpu().numpy().astype(np.float32),
-                        chosen=int(index[0]), selector=selector, threshold=None if np.isnan(threshold) else threshold)
+        return Decision(
+            context=context,
+            candidates=candidates[0].detach().cpu().numpy().astype(np.float32),
+            scores=None if critic is None else scores[0].detach().cpu().numpy().astype(np.float32),
+            chosen=int(index[0]),
+            selector=selector,
+            threshold=None if np.isnan(threshold) else threshold,
+        )
 
 
 __all__ = ["DEFAULT_PESSIMISM", "ChunkAgent", "Decision", "obs_to_numpy"]

@@ -31,6 +31,7 @@ results.json (``SCHEMA``)::
                num_targets, max_steps, steps, success, targets_done, failure_reason, wall_s,
                rendered_steps, actor, video]
 """
+
 from __future__ import annotations
 
 import json
@@ -42,8 +43,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from workbench.system.atomic import atomic_write_json
 from workbench.runners.rollout import DEFAULT_MAX_STEPS, run_episode
+from workbench.system.atomic import atomic_write_json
 from workbench.vocabulary import EVAL_EPISODE_SEED_START, METHODS, MODES, TASKS, RunPaths
 
 SCHEMA = "workbench.eval/1"
@@ -51,8 +52,18 @@ SCHEMA = "workbench.eval/1"
 DEFAULT_NUM_LAYOUTS = 4
 # The tasks, the behaviour modes (evaluated in their sub-task envs from that sub-task's start
 # distribution), the methods and the first eval episode seed: workbench.vocabulary.
-RESULT_KEYS = ("schema", "task", "method", "scale", "seeds", "episodes_per_seed", "success_rate_mean",
-               "success_rate_std", "per_seed", "episodes")
+RESULT_KEYS = (
+    "schema",
+    "task",
+    "method",
+    "scale",
+    "seeds",
+    "episodes_per_seed",
+    "success_rate_mean",
+    "success_rate_std",
+    "per_seed",
+    "episodes",
+)
 
 
 @dataclass
@@ -94,8 +105,10 @@ class EvalSpec:
     @property
     def name(self) -> str:
         split = "unseen" if self.unseen_layouts else "seen"
-        return (f"{self.task}_{self.label or self.method}_t{self.num_targets}_{split}_max{self.max_steps}"
-                f"_s{self.episode_seed_start}")
+        return (
+            f"{self.task}_{self.label or self.method}_t{self.num_targets}_{split}_max{self.max_steps}"
+            f"_s{self.episode_seed_start}"
+        )
 
     def episode(self, j: int) -> tuple[int, int]:
         """(layout_seed, episode_seed) of episode ``j``."""
@@ -161,11 +174,14 @@ def aggregate(spec: EvalSpec, records: list[dict]) -> dict:
         if not rs:
             continue
         done = np.array([r["targets_done"] for r in rs])
-        per_seed.append({
-            "seed": s, "episodes": len(rs),
-            "success_rate": 100.0 * float(np.mean([bool(r["success"]) for r in rs])),
-            "targets_rate": [100.0 * float(np.mean(done >= k)) for k in range(1, spec.num_targets + 1)],
-        })
+        per_seed.append(
+            {
+                "seed": s,
+                "episodes": len(rs),
+                "success_rate": 100.0 * float(np.mean([bool(r["success"]) for r in rs])),
+                "targets_rate": [100.0 * float(np.mean(done >= k)) for k in range(1, spec.num_targets + 1)],
+            }
+        )
     rates = [p["success_rate"] for p in per_seed]
     tr = np.array([p["targets_rate"] for p in per_seed]) if per_seed else np.zeros((0, spec.num_targets))
     reasons: dict[str, int] = {}
@@ -201,10 +217,20 @@ def validate_results(d: dict) -> None:
 
 
 # ------------------------------------------------------------------------------------------ loop
-def evaluate(spec: EvalSpec, make_actor: Callable, make_env: Callable, eval_dir: Path, out: Path | None = None,
-             video: bool = False, progress: bool = True, run_dir: Path | str | None = None,
-             actor_info: dict | None = None, env=None, only: Sequence[tuple[int, int]] | None = None,
-             started: float | None = None) -> dict | None:
+def evaluate(
+    spec: EvalSpec,
+    make_actor: Callable,
+    make_env: Callable,
+    eval_dir: Path,
+    out: Path | None = None,
+    video: bool = False,
+    progress: bool = True,
+    run_dir: Path | str | None = None,
+    actor_info: dict | None = None,
+    env=None,
+    only: Sequence[tuple[int, int]] | None = None,
+    started: float | None = None,
+) -> dict | None:
     """Run (or resume) an evaluation and write results.json.
 
     ``make_actor()`` -> actor (created once, reset per episode); ``make_env(actor, video)`` -> env
@@ -217,7 +243,9 @@ def evaluate(spec: EvalSpec, make_actor: Callable, make_env: Callable, eval_dir:
 
     eval_dir = Path(eval_dir)
     t0 = time.time() if started is None else started
-    todo = [(s, j) for s in spec.seeds for j in range(spec.episodes) if read_record(episode_path(eval_dir, s, j)) is None]
+    todo = [
+        (s, j) for s in spec.seeds for j in range(spec.episodes) if read_record(episode_path(eval_dir, s, j)) is None
+    ]
     if only is not None:
         wanted = set(map(tuple, only))
         todo = [p for p in todo if p in wanted]
@@ -225,14 +253,31 @@ def evaluate(spec: EvalSpec, make_actor: Callable, make_env: Callable, eval_dir:
     # checkpoint) is a one-line error that leaves no eval folder behind
     actor, own_env = (make_actor() if todo else None), env is None
     actor_info = _with_fingerprint(actor_info or {}, actor, eval_dir)
-    atomic_write_json(eval_dir / "spec.json", {"name": spec.name, "task": spec.task, "method": spec.method,
-                                               "seeds": spec.seeds, "episodes": spec.episodes,
-                                               "num_targets": spec.num_targets, "max_steps": spec.max_steps,
-                                               "episode_seed_start": spec.episode_seed_start,
-                                               "unseen_layouts": spec.unseen_layouts, "num_layouts": spec.num_layouts,
-                                               "actor": actor_info or {}, **spec.extra})
-    bar = tqdm(total=len(spec.seeds) * spec.episodes, initial=len(spec.seeds) * spec.episodes - len(todo),
-               desc=spec.name, disable=not progress, unit="ep", dynamic_ncols=True)
+    atomic_write_json(
+        eval_dir / "spec.json",
+        {
+            "name": spec.name,
+            "task": spec.task,
+            "method": spec.method,
+            "seeds": spec.seeds,
+            "episodes": spec.episodes,
+            "num_targets": spec.num_targets,
+            "max_steps": spec.max_steps,
+            "episode_seed_start": spec.episode_seed_start,
+            "unseen_layouts": spec.unseen_layouts,
+            "num_layouts": spec.num_layouts,
+            "actor": actor_info or {},
+            **spec.extra,
+        },
+    )
+    bar = tqdm(
+        total=len(spec.seeds) * spec.episodes,
+        initial=len(spec.seeds) * spec.episodes - len(todo),
+        desc=spec.name,
+        disable=not progress,
+        unit="ep",
+        dynamic_ncols=True,
+    )
     wins = 0
     try:
         for s, j in todo:
@@ -249,10 +294,19 @@ def evaluate(spec: EvalSpec, make_actor: Callable, make_env: Callable, eval_dir:
             if env is None:
                 env = make_env(actor, video)
             layout_seed, episode_seed = spec.episode(j)
-            rec = run_episode(env, actor, task=spec.task, method=spec.method, seed=s, episode_index=j,
-                              layout_seed=layout_seed, episode_seed=episode_seed, num_targets=spec.num_targets,
-                              max_steps=spec.max_steps,
-                              video_path=eval_dir / "videos" / f"seed{s}_ep{j:04d}.mp4" if video else None)
+            rec = run_episode(
+                env,
+                actor,
+                task=spec.task,
+                method=spec.method,
+                seed=s,
+                episode_index=j,
+                layout_seed=layout_seed,
+                episode_seed=episode_seed,
+                num_targets=spec.num_targets,
+                max_steps=spec.max_steps,
+                video_path=eval_dir / "videos" / f"seed{s}_ep{j:04d}.mp4" if video else None,
+            )
             atomic_write_json(path, rec.to_json())
             wins += int(rec.success)
             bar.update(1)
@@ -264,18 +318,34 @@ def evaluate(spec: EvalSpec, make_actor: Callable, make_env: Callable, eval_dir:
     if only is not None:
         return None
     records = [read_record(episode_path(eval_dir, s, j)) for s in spec.seeds for j in range(spec.episodes)]
-    missing = [episode_path(eval_dir, s, j) for (s, j), r in
-               zip([(s, j) for s in spec.seeds for j in range(spec.episodes)], records) if r is None]
+    missing = [
+        episode_path(eval_dir, s, j)
+        for (s, j), r in zip([(s, j) for s in spec.seeds for j in range(spec.episodes)], records)
+        if r is None
+    ]
     if missing:
         raise RuntimeError(f"{missing[0]}: record missing after the evaluation loop")
     results = {
-        "schema": SCHEMA, "task": spec.task, "method": spec.method, "label": spec.label or spec.method,
-        "scale": spec.scale, "run_dir": str(run_dir) if run_dir is not None else None, "eval_dir": str(eval_dir),
-        "num_targets": spec.num_targets, "unseen_layouts": spec.unseen_layouts, "max_steps": spec.max_steps,
-        "episode_seed_start": spec.episode_seed_start, "num_layouts": spec.num_layouts, "seeds": spec.seeds,
-        "episodes_per_seed": spec.episodes, **aggregate(spec, records), "wall_s": round(time.time() - t0, 2),
+        "schema": SCHEMA,
+        "task": spec.task,
+        "method": spec.method,
+        "label": spec.label or spec.method,
+        "scale": spec.scale,
+        "run_dir": str(run_dir) if run_dir is not None else None,
+        "eval_dir": str(eval_dir),
+        "num_targets": spec.num_targets,
+        "unseen_layouts": spec.unseen_layouts,
+        "max_steps": spec.max_steps,
+        "episode_seed_start": spec.episode_seed_start,
+        "num_layouts": spec.num_layouts,
+        "seeds": spec.seeds,
+        "episodes_per_seed": spec.episodes,
+        **aggregate(spec, records),
+        "wall_s": round(time.time() - t0, 2),
         "episodes_wall_s": round(sum(float(r.get("wall_s") or 0.0) for r in records), 2),
-        "actor": actor_info or {}, "episodes": records, **spec.extra,
+        "actor": actor_info or {},
+        "episodes": records,
+        **spec.extra,
     }
     atomic_write_json(eval_dir / "results.json", results)
     if out is not None:
@@ -298,11 +368,23 @@ def _with_fingerprint(actor_info: dict, actor, eval_dir: Path) -> dict:
     return {**actor_info, **({"numeric": kept} if kept else {})}
 
 
-def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = False, device: str = "cpu",
-                    num_candidates: int = 16, execute_horizon: int | None = None, grasp_mode: str = "magic",
-                    progress: bool = True, policy_run_dir: Path | None = None, env=None, workers: int = 1,
-                    only: list[tuple[int, int]] | None = None, pessimism: float | None = None,
-                    critic_step: int | None = None) -> dict | None:
+def evaluate_method(
+    spec,
+    run_dir: Path,
+    out: Path | None = None,
+    video: bool = False,
+    device: str = "cpu",
+    num_candidates: int = 16,
+    execute_horizon: int | None = None,
+    grasp_mode: str = "magic",
+    progress: bool = True,
+    policy_run_dir: Path | None = None,
+    env=None,
+    workers: int = 1,
+    only: list[tuple[int, int]] | None = None,
+    pessimism: float | None = None,
+    critic_step: int | None = None,
+) -> dict | None:
     """Build the actor of ``spec.method`` from ``policy_run_dir`` (default ``run_dir``) and run
     :func:`workbench.runners.evaluation.evaluate` with records under ``run_dir/eval/<name>``; with
     ``workers`` > 1 the missing episodes first run in that many processes (see :func:`_parallel`)."""
@@ -314,13 +396,29 @@ def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = 
 
     started = time.time()
     if workers > 1 and only is None and env is None and not video:
-        _parallel(spec, run_dir, workers, progress, dict(device=device, num_candidates=num_candidates,
-                                                          execute_horizon=execute_horizon, grasp_mode=grasp_mode,
-                                                          policy_run_dir=policy_run_dir, pessimism=pessimism,
-                                                          critic_step=critic_step))
+        _parallel(
+            spec,
+            run_dir,
+            workers,
+            progress,
+            dict(
+                device=device,
+                num_candidates=num_candidates,
+                execute_horizon=execute_horizon,
+                grasp_mode=grasp_mode,
+                policy_run_dir=policy_run_dir,
+                pessimism=pessimism,
+                critic_step=critic_step,
+            ),
+        )
     set_torch_threads(device)
-    opts = ActorOptions(num_candidates=num_candidates, execute_horizon=execute_horizon, device=device,
-                        pessimism=pessimism, critic_step=critic_step)
+    opts = ActorOptions(
+        num_candidates=num_candidates,
+        execute_horizon=execute_horizon,
+        device=device,
+        pessimism=pessimism,
+        critic_step=critic_step,
+    )
     src = Path(policy_run_dir or run_dir)
 
     def make_actor():
@@ -329,18 +427,43 @@ def evaluate_method(spec, run_dir: Path, out: Path | None = None, video: bool = 
     def make_task_env(actor, with_video: bool):
         res = actor_depth_resolution(actor)
         depth = actor.needs_depth or with_video
-        return make_env(spec.task, layout_seed=spec.episode(0)[0], obs_mode="depth" if depth else "state_dict",
-                        num_targets=spec.num_targets, depth_resolution=res or 64, grasp_mode=grasp_mode)
+        return make_env(
+            spec.task,
+            layout_seed=spec.episode(0)[0],
+            obs_mode="depth" if depth else "state_dict",
+            num_targets=spec.num_targets,
+            depth_resolution=res or 64,
+            grasp_mode=grasp_mode,
+        )
 
     from workbench.system import threads
 
-    info = {"policy_run_dir": str(src), "num_candidates": num_candidates, "execute_horizon": execute_horizon,
-            "pessimism": pessimism, **({"critic_step": critic_step} if critic_step is not None else {}),
-            # the rule select_candidate applies with a critic (the bound argmax alone before the eleventh skills run)
-            "critic_rule": "bound argmax over candidate 0 when sure" if pessimism > 0 else "argmax Q",
-            "grasp_mode": grasp_mode, "device": device, "threads": threads.as_dict()}
-    return evaluate(spec, make_actor, make_task_env, RunPaths(run_dir).eval_cell(spec.name), out=out, video=video,
-                    progress=progress, run_dir=run_dir, actor_info=info, env=env, only=only, started=started)
+    info = {
+        "policy_run_dir": str(src),
+        "num_candidates": num_candidates,
+        "execute_horizon": execute_horizon,
+        "pessimism": pessimism,
+        **({"critic_step": critic_step} if critic_step is not None else {}),
+        # the rule select_candidate applies with a critic (the bound argmax alone before the eleventh skills run)
+        "critic_rule": "bound argmax over candidate 0 when sure" if pessimism > 0 else "argmax Q",
+        "grasp_mode": grasp_mode,
+        "device": device,
+        "threads": threads.as_dict(),
+    }
+    return evaluate(
+        spec,
+        make_actor,
+        make_task_env,
+        RunPaths(run_dir).eval_cell(spec.name),
+        out=out,
+        video=video,
+        progress=progress,
+        run_dir=run_dir,
+        actor_info=info,
+        env=env,
+        only=only,
+        started=started,
+    )
 
 
 def _eval_share(job) -> int:
@@ -374,9 +497,16 @@ def _parallel(spec, run_dir: Path, workers: int, progress: bool, kwargs: dict) -
         return  # nothing to share: the serial loop does it
     jobs = [(spec, Path(run_dir), pairs, kwargs) for pairs in groups.values()]
     workers = threads.workers(workers)
-    with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=threads.apply_in_worker) as pool, \
-            tqdm(total=sum(map(len, groups.values())), desc=f"{spec.name} ({workers} workers)", unit="ep",
-                 disable=not progress, dynamic_ncols=True) as bar:
+    with (
+        mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=threads.apply_in_worker) as pool,
+        tqdm(
+            total=sum(map(len, groups.values())),
+            desc=f"{spec.name} ({workers} workers)",
+            unit="ep",
+            disable=not progress,
+            dynamic_ncols=True,
+        ) as bar,
+    ):
         for n in pool.imap_unordered(_eval_share, jobs):
             bar.update(n)
 
@@ -398,6 +528,21 @@ def format_rate(mean: float, std: float) -> str:
     return f"{mean:.1f} ± {std:.1f}"
 
 
-__all__ = ["DEFAULT_NUM_LAYOUTS", "EVAL_EPISODE_SEED_START", "EvalSpec", "METHODS", "SCHEMA", "TASKS", "aggregate",
-           "atomic_write_json", "episode_path", "evaluate", "evaluate_method", "format_rate", "layouts_of_run", "load_results",
-           "read_record", "validate_results"]
+__all__ = [
+    "DEFAULT_NUM_LAYOUTS",
+    "EVAL_EPISODE_SEED_START",
+    "EvalSpec",
+    "METHODS",
+    "SCHEMA",
+    "TASKS",
+    "aggregate",
+    "atomic_write_json",
+    "episode_path",
+    "evaluate",
+    "evaluate_method",
+    "format_rate",
+    "layouts_of_run",
+    "load_results",
+    "read_record",
+    "validate_results",
+]

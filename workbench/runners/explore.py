@@ -35,6 +35,7 @@ Seeds: episode ``j`` of env number ``i`` (in :data:`ROLLOUT_ENVS` order) has epi
 training layouts); the block starts at 300,000,000, above the evaluation (100,000,000) and the
 development (200,000,000) blocks.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -50,8 +51,8 @@ import torch
 from workbench.presets import MODE_MAX_STEPS, ROLLOUT_ENVS, ROLLOUT_PRESETS, STEP_LIMITS
 from workbench.runners.agent import ChunkAgent
 from workbench.runners.rollout import AgentActor, run_episode
-from workbench.vocabulary import MODES, SEED_BLOCK, TASKS
 from workbench.system.atomic import atomic_path
+from workbench.vocabulary import MODES, SEED_BLOCK, TASKS
 
 #: Where the rollouts' episode seeds start (disjoint from demos, evaluation and development blocks).
 ROLLOUT_EPISODE_SEED_START = 300_000_000
@@ -149,17 +150,18 @@ def check_same_policy(out_dir: Path, run_dir: Path) -> dict:
     current = model_identity(Path(run_dir) / "policy")
     old = manifest.get("policy", {})
     if old.get("digest") != current["digest"]:
-        raise ValueError(f"{manifest_path}: the rollouts come from the policy {old.get('checkpoint')} (weights "
-                         f"{old.get('digest')}), the run's policy is now {current['checkpoint']} (weights "
-                         f"{current['digest']}); record them again in a new folder")
+        raise ValueError(
+            f"{manifest_path}: the rollouts come from the policy {old.get('checkpoint')} (weights "
+            f"{old.get('digest')}), the run's policy is now {current['checkpoint']} (weights "
+            f"{current['digest']}); record them again in a new folder"
+        )
     return manifest
 
 
 class ExploringActor(AgentActor):
     """The chunk agent with the exploration coin of the module docstring, recording every decision."""
 
-    def __init__(self, agent: ChunkAgent, explore: float, keys: Sequence[str], rewarded: bool,
-                 mc_passes: int = 8):
+    def __init__(self, agent: ChunkAgent, explore: float, keys: Sequence[str], rewarded: bool, mc_passes: int = 8):
         super().__init__(agent, name="rollout")
         self.explore, self.keys, self.rewarded, self.mc_passes = float(explore), tuple(keys), rewarded, mc_passes
         self.coin = np.random.default_rng(0)
@@ -180,9 +182,17 @@ class ExploringActor(AgentActor):
             if not explored:
                 decision = replace(decision, chosen=0)
             a.queue(decision)
-            self.decisions.append({"t": a.step, "chosen": decision.chosen, "critic_pick": pick, "explored": explored,
-                                   "scores": decision.scores, "candidates": decision.candidates,
-                                   "context": {k: decision.context[k] for k in self.keys}})
+            self.decisions.append(
+                {
+                    "t": a.step,
+                    "chosen": decision.chosen,
+                    "critic_pick": pick,
+                    "explored": explored,
+                    "scores": decision.scores,
+                    "candidates": decision.candidates,
+                    "context": {k: decision.context[k] for k in self.keys},
+                }
+            )
         return a.pop_action()
 
     @torch.no_grad()
@@ -208,12 +218,15 @@ class ExploringActor(AgentActor):
 
 def _pack(actor: ExploringActor, record: dict, terminal: tuple | None) -> dict[str, np.ndarray]:
     d = actor.decisions
-    arrays = {"t": np.array([x["t"] for x in d], np.int32), "chosen": np.array([x["chosen"] for x in d], np.int16),
-              "critic_pick": np.array([x["critic_pick"] for x in d], np.int16),
-              "explored": np.array([x["explored"] for x in d], bool),
-              "scores": np.stack([x["scores"] for x in d]).astype(np.float32),
-              "candidates": np.stack([x["candidates"] for x in d]).astype(np.float16),
-              "record": np.str_(json.dumps(record))}
+    arrays = {
+        "t": np.array([x["t"] for x in d], np.int32),
+        "chosen": np.array([x["chosen"] for x in d], np.int16),
+        "critic_pick": np.array([x["critic_pick"] for x in d], np.int16),
+        "explored": np.array([x["explored"] for x in d], bool),
+        "scores": np.stack([x["scores"] for x in d]).astype(np.float32),
+        "candidates": np.stack([x["candidates"] for x in d]).astype(np.float16),
+        "record": np.str_(json.dumps(record)),
+    }
     for k in actor.keys:
         v = np.stack([x["context"][k] for x in d])
         arrays[f"ctx__{k}"] = v.astype(np.float16 if v.ndim >= 4 else np.float32)
@@ -255,9 +268,9 @@ def release_error(env) -> float | None:
 
 def _run_share(job) -> int:
     """Episodes ``js`` of one env, in this process (a pool worker or the caller)."""
-    from workbench.system import numeric
     from workbench.runners.actors import load_critic, load_policy
     from workbench.scenes.make import make_env
+    from workbench.system import numeric
 
     run_dir, out_dir, config, env_name, js, device = job
     numeric.configure_torch("episode", 1)
@@ -265,30 +278,61 @@ def _run_share(job) -> int:
     if not todo:
         return 0
     policy, critic = load_policy(run_dir, device), load_critic(run_dir, "uncertainty", device)
-    agent = ChunkAgent(policy, critic, selector="uncertainty", num_candidates=config.num_candidates, device=device,
-                       pessimism=0.0, seed=config.seed)
+    agent = ChunkAgent(
+        policy,
+        critic,
+        selector="uncertainty",
+        num_candidates=config.num_candidates,
+        device=device,
+        pessimism=0.0,
+        seed=config.seed,
+    )
     keys = tuple(critic.config.state_keys) + tuple(critic.config.depth_keys)
-    actor = ExploringActor(agent, config.explore, keys, rewarded=env_name in TASKS + REWARDED_MODES,
-                           mc_passes=critic.config.mc_passes)
-    env = make_env(env_name, layout_seed=config.episode(env_name, todo[0])[0],
-                   obs_mode="depth" if critic.config.depth_keys or policy.config.depth_keys else "state_dict",
-                   depth_resolution=int(policy.config.depth_shape[0]))
+    actor = ExploringActor(
+        agent, config.explore, keys, rewarded=env_name in TASKS + REWARDED_MODES, mc_passes=critic.config.mc_passes
+    )
+    env = make_env(
+        env_name,
+        layout_seed=config.episode(env_name, todo[0])[0],
+        obs_mode="depth" if critic.config.depth_keys or policy.config.depth_keys else "state_dict",
+        depth_resolution=int(policy.config.depth_shape[0]),
+    )
     try:
         for j in todo:
             layout, episode_seed = config.episode(env_name, j)
-            rec = run_episode(env, actor, task=env_name, method="rollout", seed=config.seed, episode_index=j,
-                              layout_seed=layout, episode_seed=episode_seed, max_steps=config.steps_for(env_name))
+            rec = run_episode(
+                env,
+                actor,
+                task=env_name,
+                method="rollout",
+                seed=config.seed,
+                episode_index=j,
+                layout_seed=layout,
+                episode_seed=episode_seed,
+                max_steps=config.steps_for(env_name),
+            )
             terminal = actor.terminal(env) if rec.success and not actor.rewarded else None
-            record = {**rec.to_json(), "env": env_name, "rewarded": bool(rec.success and actor.rewarded),
-                      "release_error": release_error(env)}
+            record = {
+                **rec.to_json(),
+                "env": env_name,
+                "rewarded": bool(rec.success and actor.rewarded),
+                "release_error": release_error(env),
+            }
             write_episode(episode_file(out_dir, env_name, j), _pack(actor, record, terminal))
     finally:
         env.close()
     return len(todo)
 
 
-def collect_rollouts(run_dir: Path | str, config: RolloutConfig, out_dir: Path | str | None = None,
-                     device: str = "cpu", workers: int = 1, resume: bool = False, progress: bool = True) -> dict:
+def collect_rollouts(
+    run_dir: Path | str,
+    config: RolloutConfig,
+    out_dir: Path | str | None = None,
+    device: str = "cpu",
+    workers: int = 1,
+    resume: bool = False,
+    progress: bool = True,
+) -> dict:
     """Run (or resume) the rollouts of ``config`` with the run's current policy and critic into
     ``out_dir`` (default ``<run>/rollouts``); returns the summary written to ``summary.json``."""
     import multiprocessing as mp
@@ -301,15 +345,20 @@ def collect_rollouts(run_dir: Path | str, config: RolloutConfig, out_dir: Path |
     run_dir = Path(run_dir)
     out_dir = Path(out_dir) if out_dir is not None else rollouts_dir(run_dir)
     manifest_path = out_dir / "manifest.json"
-    manifest = {"config": asdict(config), "policy": model_identity(run_dir / "policy"),
-                "critic": model_identity(run_dir / "critic-uncertainty")}
+    manifest = {
+        "config": asdict(config),
+        "policy": model_identity(run_dir / "policy"),
+        "critic": model_identity(run_dir / "critic-uncertainty"),
+    }
     if manifest_path.exists():
         if not resume:
             raise FileExistsError(f"{out_dir}: rollouts exist; pass --resume to continue them or use another --out")
         old = check_same_policy(out_dir, run_dir)
         if old.get("config") != json.loads(json.dumps(manifest["config"])) or old.get("critic") != manifest["critic"]:
-            raise ValueError(f"{manifest_path}: cannot resume, the rollout settings or the critic changed "
-                             "(use a new --out or the old settings)")
+            raise ValueError(
+                f"{manifest_path}: cannot resume, the rollout settings or the critic changed "
+                "(use a new --out or the old settings)"
+            )
     else:
         atomic_write_json(manifest_path, manifest)
     for stale in (out_dir / "episodes").glob("*.tmp*"):  # an episode a kill caught mid-write
@@ -319,11 +368,18 @@ def collect_rollouts(run_dir: Path | str, config: RolloutConfig, out_dir: Path |
     for env in config.envs:
         todo[env] = [j for j in range(config.episodes) if read_episode(episode_file(out_dir, env, j)) is None]
     # a share is a few episodes of one env: an env is built once a share (its scene costs seconds)
-    shares = [(run_dir, out_dir, config, env, js[i:i + 4], device) for env, js in todo.items()
-              for i in range(0, len(js), 4)]
+    shares = [
+        (run_dir, out_dir, config, env, js[i : i + 4], device) for env, js in todo.items() for i in range(0, len(js), 4)
+    ]
     total = len(config.envs) * config.episodes
-    with tqdm(total=total, initial=total - sum(map(len, todo.values())), desc="rollouts", unit="ep",
-              disable=not progress, dynamic_ncols=True) as bar:
+    with tqdm(
+        total=total,
+        initial=total - sum(map(len, todo.values())),
+        desc="rollouts",
+        unit="ep",
+        disable=not progress,
+        dynamic_ncols=True,
+    ) as bar:
         n_workers = threads.workers(workers)
         if n_workers > 1 and len(shares) > 1:
             with mp.get_context("spawn").Pool(min(n_workers, len(shares)), initializer=threads.apply_in_worker) as pool:
@@ -357,8 +413,16 @@ def read_rollouts(out_dir: Path | str, keys: Sequence[str] | None = None) -> lis
         if d is None:
             continue
         r = d["record"]
-        eps.append(RolloutEpisode(env=r["env"], success=bool(r["success"]), rewarded=bool(r["rewarded"]),
-                                  steps=int(r["steps"]), wall_s=float(r["wall_s"]), arrays=d))
+        eps.append(
+            RolloutEpisode(
+                env=r["env"],
+                success=bool(r["success"]),
+                rewarded=bool(r["rewarded"]),
+                steps=int(r["steps"]),
+                wall_s=float(r["wall_s"]),
+                arrays=d,
+            )
+        )
     return eps
 
 
@@ -374,12 +438,28 @@ def summarize(out_dir: Path | str) -> dict:
         s["decisions"] += int(len(a["t"]))
         s["overrides"] += int(np.sum(a["chosen"] != 0))
         s["wall_s"] = round(s["wall_s"] + ep.wall_s, 1)
-    return {"per_env": per_env, "episodes": sum(s["episodes"] for s in per_env.values()),
-            "decisions": sum(s["decisions"] for s in per_env.values()),
-            "episodes_wall_s": round(sum(s["wall_s"] for s in per_env.values()), 1)}
+    return {
+        "per_env": per_env,
+        "episodes": sum(s["episodes"] for s in per_env.values()),
+        "decisions": sum(s["decisions"] for s in per_env.values()),
+        "episodes_wall_s": round(sum(s["wall_s"] for s in per_env.values()), 1),
+    }
 
 
-__all__ = ["ExploringActor", "REWARDED_MODES", "ROLLOUT_EPISODE_SEED_START",
-           "RolloutConfig", "RolloutEpisode", "check_same_policy", "collect_rollouts", "episode_file",
-           "model_identity", "preset_config", "read_episode", "read_rollouts", "rollouts_dir", "summarize",
-           "write_episode"]
+__all__ = [
+    "ExploringActor",
+    "REWARDED_MODES",
+    "ROLLOUT_EPISODE_SEED_START",
+    "RolloutConfig",
+    "RolloutEpisode",
+    "check_same_policy",
+    "collect_rollouts",
+    "episode_file",
+    "model_identity",
+    "preset_config",
+    "read_episode",
+    "read_rollouts",
+    "rollouts_dir",
+    "summarize",
+    "write_episode",
+]

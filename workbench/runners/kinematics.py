@@ -7,6 +7,7 @@ targets); the end-effector (``gripper_link``) position is the forward kinematics
 Pinocchio model of the Fetch articulation with the base's virtual joints set to the integrated
 pose, so it is already in world coordinates.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -41,14 +42,19 @@ def _kinematics(env_unwrapped):
     model = robot.create_pinocchio_model()
     links = [link.name for link in robot.get_links()]
     joints = [j.name for j in robot.get_active_joints()]
-    value = (model, links.index("gripper_link"), np.array([joints.index(n) for n in BASE_JOINTS]),
-             np.array([joints.index(n) for n in ARM_JOINTS]))
+    value = (
+        model,
+        links.index("gripper_link"),
+        np.array([joints.index(n) for n in BASE_JOINTS]),
+        np.array([joints.index(n) for n in ARM_JOINTS]),
+    )
     setattr(env_unwrapped, _CACHE_ATTR, (robot,) + value)
     return value
 
 
-def chunk_ghosts(base_pose: np.ndarray, arm_qpos: np.ndarray, candidates: np.ndarray, env_unwrapped
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def chunk_ghosts(
+    base_pose: np.ndarray, arm_qpos: np.ndarray, candidates: np.ndarray, env_unwrapped
+) -> tuple[np.ndarray, np.ndarray]:
     """``(base_paths (K, H+1, 3) world xyz at floor height, ee_paths (K, H+1, 3) world xyz)`` of
     the candidate chunks (K, H, 10) from the current ``base_pose`` (x, y, yaw) and ``arm_qpos`` (7,)."""
     cand = np.asarray(candidates, np.float64)
@@ -56,7 +62,8 @@ def chunk_ghosts(base_pose: np.ndarray, arm_qpos: np.ndarray, candidates: np.nda
         raise ValueError(f"candidates must be (K, H, 10), got {cand.shape}")
     base = integrate_base(np.asarray(base_pose, np.float64), cand)
     arm = np.asarray(arm_qpos, np.float64)[None, None] + np.concatenate(
-        [np.zeros((len(cand), 1, 7)), np.cumsum(cand[:, :, 2:9] * ARM_SCALE, axis=1)], axis=1)
+        [np.zeros((len(cand), 1, 7)), np.cumsum(cand[:, :, 2:9] * ARM_SCALE, axis=1)], axis=1
+    )
     model, ee, base_idx, arm_idx = _kinematics(env_unwrapped)
     q = env_unwrapped.agent.robot.get_qpos()
     q = (q.detach().cpu().numpy() if hasattr(q, "detach") else np.asarray(q)).reshape(-1).astype(np.float64)

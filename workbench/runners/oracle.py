@@ -47,8 +47,9 @@ class OracleExpertActor:
     def reset(self, env, obs, seed):
         from workbench.scenes.experts import OracleComposition, plan_for
 
-        self.oracle = OracleComposition(plan_for(self.task), noise=None, seed=0,
-                                        num_targets=int(env.unwrapped.num_targets))
+        self.oracle = OracleComposition(
+            plan_for(self.task), noise=None, seed=0, num_targets=int(env.unwrapped.num_targets)
+        )
         self.oracle.reset(env, seed=0)
 
     def act(self, env, obs):
@@ -78,8 +79,14 @@ class OracleBCActor:
     stochastic = True
     needs_depth = True
 
-    def __init__(self, task: str, policies: dict, device: str = "cpu", execute_horizon: int | None = None,
-                 mode_step_limit: int | None = None):
+    def __init__(
+        self,
+        task: str,
+        policies: dict,
+        device: str = "cpu",
+        execute_horizon: int | None = None,
+        mode_step_limit: int | None = None,
+    ):
         from workbench.scenes.experts import plan_for
 
         self.task = task
@@ -87,8 +94,10 @@ class OracleBCActor:
         missing = [m for m in set(self.plan.sequence(2)) if m not in policies]
         if missing:
             raise ValueError(f"oracle-bc for {task}: no BC skill for mode(s) {sorted(missing)}")
-        self.agents = {m: ChunkAgent(p, None, selector="single", num_candidates=1, execute_horizon=execute_horizon,
-                                     device=device) for m, p in policies.items()}
+        self.agents = {
+            m: ChunkAgent(p, None, selector="single", num_candidates=1, execute_horizon=execute_horizon, device=device)
+            for m, p in policies.items()
+        }
         first = next(iter(policies.values()))
         self.depth_resolution = int(first.config.depth_shape[0])
         self.needs_depth = any(bool(p.config.depth_keys) for p in policies.values())
@@ -142,8 +151,9 @@ class OracleBCActor:
         return {"skills_run": min(self.index + 1, len(self.sequence)), "failed_mode": self.failed_mode}
 
 
-def load_oracle_bc_actor(run_dir: Path | str, task: str, device: str = "cpu",
-                         execute_horizon: int | None = None) -> OracleBCActor:
+def load_oracle_bc_actor(
+    run_dir: Path | str, task: str, device: str = "cpu", execute_horizon: int | None = None
+) -> OracleBCActor:
     from workbench.models.baselines.bc import bc_skill_dir
     from workbench.models.policy import FlowMatchingPolicy
     from workbench.scenes.experts import plan_for
@@ -152,8 +162,10 @@ def load_oracle_bc_actor(run_dir: Path | str, task: str, device: str = "cpu",
     for mode in sorted(set(plan_for(task).sequence(2))):
         d = bc_skill_dir(run_dir, mode)
         if not (d / "policy").exists():
-            raise FileNotFoundError(f"{d}/policy: no BC skill for mode {mode!r} (run `workbench experiment table1` "
-                                    f"or `workbench experiment skills` first)")
+            raise FileNotFoundError(
+                f"{d}/policy: no BC skill for mode {mode!r} (run `workbench experiment table1` "
+                f"or `workbench experiment skills` first)"
+            )
         policies[mode] = FlowMatchingPolicy.from_checkpoint(d, device)
     return OracleBCActor(task, policies, device, execute_horizon)
 

@@ -16,6 +16,7 @@ step). The chunk agent reads the C observations before each decision, so with C=
 renders 2 of every 8 steps; what it sees at those steps is exactly what an always-rendering
 env would show (rendering does not touch the physics). With ``video`` every step is rendered.
 """
+
 from __future__ import annotations
 
 import time
@@ -76,8 +77,12 @@ class AgentActor:
         return None
 
     def summary(self) -> dict:
-        return {"decisions": self.agent.num_decisions, "num_candidates": self.agent.num_candidates,
-                "execute_horizon": self.agent.execute_horizon, "selector": self.agent.selector}
+        return {
+            "decisions": self.agent.num_decisions,
+            "num_candidates": self.agent.num_candidates,
+            "execute_horizon": self.agent.execute_horizon,
+            "selector": self.agent.selector,
+        }
 
 
 @dataclass
@@ -173,8 +178,9 @@ class VideoWriter:
         self.height = self.background.shape[0]
         plt.close(fig)
         self.tmp = self.path.with_name(self.path.stem + ".tmp.mp4")
-        self.writer = cv2.VideoWriter(str(self.tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps,
-                                      (self.background.shape[1] + self.height, self.height))
+        self.writer = cv2.VideoWriter(
+            str(self.tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (self.background.shape[1] + self.height, self.height)
+        )
 
     def _px(self, xy) -> tuple[int, int]:
         x, y = self.to_pixels(xy)
@@ -185,13 +191,16 @@ class VideoWriter:
         depth = obs["head_depth"]
         depth = depth.detach().cpu().numpy() if hasattr(depth, "detach") else np.asarray(depth)
         d8 = (np.clip(depth.reshape(depth.shape[-2:]) / self.max_depth, 0, 1) * 255).astype(np.uint8)
-        head = cv2.resize(cv2.applyColorMap(d8, cv2.COLORMAP_VIRIDIS), (self.height, self.height),
-                          interpolation=cv2.INTER_NEAREST)
+        head = cv2.resize(
+            cv2.applyColorMap(d8, cv2.COLORMAP_VIRIDIS), (self.height, self.height), interpolation=cv2.INTER_NEAREST
+        )
         top = self.background.copy()
         b = u.base_pose()
         scale = abs(self.to_pixels([1.0, 0.0])[0] - self.to_pixels([0.0, 0.0])[0])
         cv2.circle(top, self._px(b[:2]), max(2, int(0.288 * scale)), (180, 119, 31), 2)
-        cv2.line(top, self._px(b[:2]), self._px(b[:2] + 0.4 * np.array([np.cos(b[2]), np.sin(b[2])])), (180, 119, 31), 2)
+        cv2.line(
+            top, self._px(b[:2]), self._px(b[:2] + 0.4 * np.array([np.cos(b[2]), np.sin(b[2])])), (180, 119, 31), 2
+        )
         cv2.circle(top, self._px(u.object_world()[:2]), 4, (40, 39, 214), -1)
         cv2.drawMarker(top, self._px(u.target_world()[:2]), (44, 160, 44), cv2.MARKER_STAR, 12, 2)
         frame = np.concatenate([head, top], axis=1)
@@ -204,9 +213,20 @@ class VideoWriter:
         return self.path
 
 
-def run_episode(env, actor: Actor, *, task: str, method: str, seed: int, episode_index: int, layout_seed: int,
-                episode_seed: int, num_targets: int = 1, max_steps: int = DEFAULT_MAX_STEPS,
-                video_path: Path | None = None) -> EpisodeRecord:
+def run_episode(
+    env,
+    actor: Actor,
+    *,
+    task: str,
+    method: str,
+    seed: int,
+    episode_index: int,
+    layout_seed: int,
+    episode_seed: int,
+    num_targets: int = 1,
+    max_steps: int = DEFAULT_MAX_STEPS,
+    video_path: Path | None = None,
+) -> EpisodeRecord:
     """One episode: reset the env at (``layout_seed``, ``episode_seed``), run ``actor`` until
     success, env truncation or ``max_steps``; optionally write an mp4 to ``video_path``."""
     if max_steps < 1:
@@ -258,20 +278,44 @@ def run_episode(env, actor: Actor, *, task: str, method: str, seed: int, episode
             reason = f"step limit {max_steps}: {reason}"
     video_file = str(video.close()) if video is not None else None
     end_state = episode_end_state(env)
-    return EpisodeRecord(task=task, method=method, seed=int(seed), episode_index=int(episode_index),
-                         layout_seed=int(layout_seed), episode_seed=int(episode_seed), num_targets=int(num_targets),
-                         max_steps=int(max_steps), steps=steps, success=success, targets_done=targets_done,
-                         failure_reason=reason, wall_s=round(time.time() - t0, 3), rendered_steps=rendered,
-                         actor=actor.summary(), video=video_file, end_state=end_state)
+    return EpisodeRecord(
+        task=task,
+        method=method,
+        seed=int(seed),
+        episode_index=int(episode_index),
+        layout_seed=int(layout_seed),
+        episode_seed=int(episode_seed),
+        num_targets=int(num_targets),
+        max_steps=int(max_steps),
+        steps=steps,
+        success=success,
+        targets_done=targets_done,
+        failure_reason=reason,
+        wall_s=round(time.time() - t0, 3),
+        rendered_steps=rendered,
+        actor=actor.summary(),
+        video=video_file,
+        end_state=end_state,
+    )
 
 
 def episode_end_state(env) -> dict:
     """The world state an episode record keeps (see :attr:`EpisodeRecord.end_state`)."""
     u = env.unwrapped
-    return {"base_pose": [round(float(v), 5) for v in u.base_pose()],
-            "object": [round(float(v), 5) for v in u.object_world()]}
+    return {
+        "base_pose": [round(float(v), 5) for v in u.base_pose()],
+        "object": [round(float(v), 5) for v in u.object_world()],
+    }
 
 
-__all__ = ["Actor", "AgentActor", "DEFAULT_MAX_STEPS", "EpisodeRecord", "VideoWriter", "episode_end_state",
-           "generic_failure_reason",
-           "run_episode", "set_depth_rendering"]
+__all__ = [
+    "Actor",
+    "AgentActor",
+    "DEFAULT_MAX_STEPS",
+    "EpisodeRecord",
+    "VideoWriter",
+    "episode_end_state",
+    "generic_failure_reason",
+    "run_episode",
+    "set_depth_rendering",
+]

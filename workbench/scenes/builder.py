@@ -5,6 +5,7 @@ render on the CPU, where triangle count is the cost). The cabinet is an articula
 root (the carcass) and one prismatic drawer link (tray, low walls, front panel, vertical bar
 handle). Graspable objects are built per episode by the task from trimesh primitives.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -112,7 +113,10 @@ def _build_cabinet(scene, cab: Cabinet):
         ([0, w - PANEL / 2, h / 2], [d, PANEL / 2, h / 2]),  # sides
         ([0, -w + PANEL / 2, h / 2], [d, PANEL / 2, h / 2]),
         ([-d + PANEL / 2, 0, h / 2], [PANEL / 2, w, h / 2]),  # back
-        ([0, 0, (cab.tray_height - PANEL) / 2 - 0.01], [d, w, (cab.tray_height - PANEL) / 2 - 0.01]),  # plinth under the drawer
+        (
+            [0, 0, (cab.tray_height - PANEL) / 2 - 0.01],
+            [d, w, (cab.tray_height - PANEL) / 2 - 0.01],
+        ),  # plinth under the drawer
     ]
     for c, hs in boards:
         body.add_box_collision(pose=sapien.Pose(p=c), half_size=hs)
@@ -137,15 +141,23 @@ def _build_cabinet(scene, cab: Cabinet):
     handle_local = np.array([d + HANDLE_OFFSET, 0.0, tz + DRAWER_WALL_H])
     bar_pose = sapien.Pose(p=handle_local.tolist(), q=[0.7071068, 0, 0.7071068, 0])  # cylinder axis x -> z
     drawer.add_cylinder_collision(pose=bar_pose, radius=HANDLE_RADIUS, half_length=HANDLE_LENGTH / 2)
-    drawer.add_cylinder_visual(pose=bar_pose, radius=HANDLE_RADIUS, half_length=HANDLE_LENGTH / 2, material=HANDLE_COLOR)
+    drawer.add_cylinder_visual(
+        pose=bar_pose, radius=HANDLE_RADIUS, half_length=HANDLE_LENGTH / 2, material=HANDLE_COLOR
+    )
     for sz in (-1, 1):
         c = [d + HANDLE_OFFSET / 2, 0, handle_local[2] + sz * (HANDLE_LENGTH / 2 - 0.01)]
         drawer.add_box_collision(pose=sapien.Pose(p=c), half_size=[HANDLE_OFFSET / 2, 0.008, 0.008])
         drawer.add_box_visual(pose=sapien.Pose(p=c), half_size=[HANDLE_OFFSET / 2, 0.008, 0.008], material=HANDLE_COLOR)
-    drawer.set_joint_properties("prismatic", limits=[[0.0, DRAWER_TRAVEL]], pose_in_parent=sapien.Pose(),
-                                pose_in_child=sapien.Pose(), friction=3.0, damping=20.0)
+    drawer.set_joint_properties(
+        "prismatic",
+        limits=[[0.0, DRAWER_TRAVEL]],
+        pose_in_parent=sapien.Pose(),
+        pose_in_child=sapien.Pose(),
+        friction=3.0,
+        damping=20.0,
+    )
     cabinet = ab.build(name="cabinet", fix_root_link=True)
-    drawer_link = [l for l in cabinet.get_links() if l.name.endswith("drawer")][0]
+    drawer_link = [link for link in cabinet.get_links() if link.name.endswith("drawer")][0]
     return cabinet, drawer_link, handle_local
 
 
@@ -178,7 +190,8 @@ def build_object(scene, kind: str, size: np.ndarray, name: str, color=(0.9, 0.2,
 def build_target_marker(scene, name: str = "target_marker"):
     """A visual-only disc marking the current place target (hidden from the depth cameras)."""
     b = scene.create_actor_builder()
-    b.add_cylinder_visual(pose=sapien.Pose(q=[0.7071068, 0, 0.7071068, 0]), radius=0.05, half_length=0.002,
-                          material=(0.1, 0.8, 0.2))
+    b.add_cylinder_visual(
+        pose=sapien.Pose(q=[0.7071068, 0, 0.7071068, 0]), radius=0.05, half_length=0.002, material=(0.1, 0.8, 0.2)
+    )
     b.initial_pose = sapien.Pose(p=[0, 0, -1])
     return b.build_kinematic(name=name)

@@ -23,6 +23,7 @@ see a half-written cache. Colours are flat (textures are dropped): the variant i
 (``LP_NUM_THREADS``); they take effect only in a process that has not started Vulkan yet, so
 set them in worker processes before importing sapien.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -60,14 +61,18 @@ class DecimationConfig:
     keep_whole: tuple[str, ...] = ()
 
 
-def decimation_config(face_fraction: float | None = None, aggressiveness: float | None = None,
-                      keep_whole: tuple[str, ...] | None = None) -> DecimationConfig:
+def decimation_config(
+    face_fraction: float | None = None, aggressiveness: float | None = None, keep_whole: tuple[str, ...] | None = None
+) -> DecimationConfig:
     """The default :class:`DecimationConfig` with the given fields replaced (None keeps the default)."""
     base = DecimationConfig()
-    cfg = DecimationConfig(face_fraction=base.face_fraction if face_fraction is None else float(face_fraction),
-                           min_faces=base.min_faces, passes=base.passes,
-                           aggressiveness=base.aggressiveness if aggressiveness is None else float(aggressiveness),
-                           keep_whole=base.keep_whole if keep_whole is None else tuple(keep_whole))
+    cfg = DecimationConfig(
+        face_fraction=base.face_fraction if face_fraction is None else float(face_fraction),
+        min_faces=base.min_faces,
+        passes=base.passes,
+        aggressiveness=base.aggressiveness if aggressiveness is None else float(aggressiveness),
+        keep_whole=base.keep_whole if keep_whole is None else tuple(keep_whole),
+    )
     if not 0 < cfg.face_fraction <= 1:
         raise ValueError(f"face_fraction must be in (0, 1], got {cfg.face_fraction}")
     if cfg.aggressiveness < 0:
@@ -247,7 +252,9 @@ def robot_pixel_masks(env) -> dict[str, np.ndarray]:
     import sapien
 
     u = env.unwrapped
-    bodies = [link._objs[0].entity.find_component_by_type(sapien.render.RenderBodyComponent) for link in u.agent.robot.links]
+    bodies = [
+        link._objs[0].entity.find_component_by_type(sapien.render.RenderBodyComponent) for link in u.agent.robot.links
+    ]
     bodies = [b for b in bodies if b is not None]
     shown = depth_images(env)
     old = [b.visibility for b in bodies]

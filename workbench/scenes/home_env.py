@@ -25,24 +25,30 @@ Reward: sparse task reward, 1 on the step the object comes to rest released at t
 target. With ``num_targets > 1`` a new target is issued after each success without reset; the
 episode succeeds after the last one (``info["targets_done"]`` counts).
 """
+
 from __future__ import annotations
 
 import numpy as np
 import sapien
 import sapien.physx as physx
 import torch
+from gymnasium import spaces
 from mani_skill.agents.robots.fetch import FETCH_WHEELS_COLLISION_BIT
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.utils.building.ground import build_ground
 from mani_skill.utils.structs.pose import Pose
-from gymnasium import spaces
 
-from workbench.action_spec import (ACTION_DIM, ARM_JOINTS, BASE_JOINTS, CONTROL_HZ, GRIPPER_JOINTS,  # noqa: F401
-                                   wrap_angle)
-from workbench.system.checks import check_positive
-from workbench.scenes.builder import (BuiltHome, build_home, build_object, build_target_marker, sample_object_spec,
-                                      yaw_to_quat)
+from workbench.action_spec import ACTION_DIM, ARM_JOINTS, BASE_JOINTS, CONTROL_HZ, GRIPPER_JOINTS, wrap_angle  # noqa: F401
+from workbench.scenes.builder import (
+    BuiltHome,
+    build_home,
+    build_object,
+    build_target_marker,
+    sample_object_spec,
+    yaw_to_quat,
+)
 from workbench.scenes.layout import HomeLayout, Receptacle, generate_layout
+from workbench.system.checks import check_positive
 
 TORSO_JOINT = "torso_lift_joint"
 TORSO_UP = 0.386
@@ -80,9 +86,19 @@ class HomeEnv(BaseEnv):
     SUPPORTED_REWARD_MODES = ("sparse", "none")
     agent: object
 
-    def __init__(self, *args, robot_uids="fetch", layout_seed: int = 0, num_targets: int = 1,
-                 depth_resolution: int = 64, max_depth: float = 4.0, grasp_mode: str = "magic",
-                 num_distractors: int | None = None, exact_resets: bool = True, **kwargs):
+    def __init__(
+        self,
+        *args,
+        robot_uids="fetch",
+        layout_seed: int = 0,
+        num_targets: int = 1,
+        depth_resolution: int = 64,
+        max_depth: float = 4.0,
+        grasp_mode: str = "magic",
+        num_distractors: int | None = None,
+        exact_resets: bool = True,
+        **kwargs,
+    ):
         check_positive("layout_seed", layout_seed, 0, allow_none=False)
         check_positive("num_targets", num_targets, 1, allow_none=False)
         check_positive("depth_resolution", depth_resolution, 1, allow_none=False)
@@ -121,7 +137,9 @@ class HomeEnv(BaseEnv):
     def _default_sim_config(self):
         from mani_skill.utils.structs.types import SceneConfig, SimConfig
 
-        return SimConfig(sim_freq=100, control_freq=CONTROL_HZ, scene_config=SceneConfig(enable_enhanced_determinism=True))
+        return SimConfig(
+            sim_freq=100, control_freq=CONTROL_HZ, scene_config=SceneConfig(enable_enhanced_determinism=True)
+        )
 
     @property
     def _default_human_render_camera_configs(self):
@@ -136,8 +154,11 @@ class HomeEnv(BaseEnv):
 
     def _load_scene(self, options: dict):
         self.layout = generate_layout(self.layout_seed)
-        self.ground = build_ground(self.scene, floor_width=int(max(self.layout.extent) * 2 + 4),
-                                   xy_origin=tuple((self.layout.extent / 2).tolist()))
+        self.ground = build_ground(
+            self.scene,
+            floor_width=int(max(self.layout.extent) * 2 + 4),
+            xy_origin=tuple((self.layout.extent / 2).tolist()),
+        )
         self.ground.set_collision_group_bit(group=2, bit_idx=FETCH_WHEELS_COLLISION_BIT, bit=1)
         self.home: BuiltHome = build_home(self.scene, self.layout)
         rng = np.random.default_rng(self.layout_seed + 7919)  # object shapes belong to the layout
@@ -145,8 +166,10 @@ class HomeEnv(BaseEnv):
         self.obj, self.obj_mesh = build_object(self.scene, self.object_spec.kind, self.object_spec.size, "object")
         n_d = self.num_distractors if self.num_distractors is not None else int(rng.integers(0, 3))
         self.distractor_specs = [sample_object_spec(rng) for _ in range(n_d)]
-        self.distractors = [build_object(self.scene, s.kind, s.size, f"distractor_{i}", color=(0.2, 0.35, 0.9))[0]
-                            for i, s in enumerate(self.distractor_specs)]
+        self.distractors = [
+            build_object(self.scene, s.kind, s.size, f"distractor_{i}", color=(0.2, 0.35, 0.9))[0]
+            for i, s in enumerate(self.distractor_specs)
+        ]
         self.target_marker = build_target_marker(self.scene)
         self._hidden_objects.append(self.target_marker)
         joints = {j.name: i for i, j in enumerate(self.agent.robot.get_active_joints())}
@@ -171,7 +194,9 @@ class HomeEnv(BaseEnv):
     def _sample_episode(self, rng: np.random.Generator, options: dict) -> None:
         raise NotImplementedError
 
-    def set_robot(self, base_pose: np.ndarray, arm_qpos: np.ndarray = ARM_TUCKED, gripper: float = GRIPPER_OPEN) -> None:
+    def set_robot(
+        self, base_pose: np.ndarray, arm_qpos: np.ndarray = ARM_TUCKED, gripper: float = GRIPPER_OPEN
+    ) -> None:
         """Teleport the robot: base (x, y, yaw), arm joints, finger opening; zero velocities."""
         qpos = self.agent.robot.get_qpos().clone()
         qpos[:, self._base_idx] = torch.tensor(base_pose, dtype=qpos.dtype)
@@ -183,7 +208,9 @@ class HomeEnv(BaseEnv):
 
     def set_object_pose(self, xyz: np.ndarray, yaw: float = 0.0, actor=None) -> None:
         actor = actor or self.obj
-        actor.set_pose(Pose.create_from_pq(p=torch.tensor(xyz, dtype=torch.float32)[None], q=torch.tensor(yaw_to_quat(yaw))[None]))
+        actor.set_pose(
+            Pose.create_from_pq(p=torch.tensor(xyz, dtype=torch.float32)[None], q=torch.tensor(yaw_to_quat(yaw))[None])
+        )
         actor.set_linear_velocity(torch.zeros(1, 3))
         actor.set_angular_velocity(torch.zeros(1, 3))
 
@@ -232,7 +259,9 @@ class HomeEnv(BaseEnv):
             rec = self.layout.receptacles[rec_i]
             # keep 0.15 m from the object and the target, on the back half of the surface
             for _ in range(20):
-                p = rec.surface_point(rng.uniform(-(rec.length / 2 - 0.08), rec.length / 2 - 0.08), rng.uniform(0.32, rec.depth - 0.06))
+                p = rec.surface_point(
+                    rng.uniform(-(rec.length / 2 - 0.08), rec.length / 2 - 0.08), rng.uniform(0.32, rec.depth - 0.06)
+                )
                 p[2] += spec.rest_height + 0.002
                 far = [np.linalg.norm(p[:2] - q[:2]) > 0.15 for q in (self._target_xyz, self.object_world())]
                 if all(far):
@@ -355,7 +384,9 @@ class HomeEnv(BaseEnv):
             return super()._step_action(None)
         a = torch.as_tensor(action, dtype=torch.float32, device=self.device)
         if a.shape[-1] != ACTION_DIM:
-            raise ValueError(f"action must have {ACTION_DIM} numbers [v, omega, 7 arm deltas, gripper], got shape {tuple(a.shape)}")
+            raise ValueError(
+                f"action must have {ACTION_DIM} numbers [v, omega, 7 arm deltas, gripper], got shape {tuple(a.shape)}"
+            )
         a = a.reshape(-1, ACTION_DIM).clamp(-1, 1)
         grip = torch.where(a[:, 9:10] >= 0, 1.0, -1.0)
         full = torch.cat([a[:, 2:9], grip, torch.zeros(len(a), 3), a[:, 0:2]], dim=1)
@@ -381,8 +412,13 @@ class HomeEnv(BaseEnv):
         d_xy = np.linalg.norm(p[:2] - self._target_xyz[:2])
         d_z = abs(p[2] - self._target_xyz[2])
         slow = float(torch.linalg.norm(self.obj.linear_velocity[0])) < REST_SPEED
-        return bool(d_xy < PLACE_TOLERANCE_XY and d_z < PLACE_TOLERANCE_Z and slow and not self.is_holding()
-                    and self._magic_held is None)
+        return bool(
+            d_xy < PLACE_TOLERANCE_XY
+            and d_z < PLACE_TOLERANCE_Z
+            and slow
+            and not self.is_holding()
+            and self._magic_held is None
+        )
 
     def evaluate(self) -> dict:
         holding = self.is_holding()
@@ -417,8 +453,9 @@ class HomeEnv(BaseEnv):
             rel = world_to_base[:3, :3] @ np.asarray(xyz, np.float64) + world_to_base[:3, 3]
             return torch.as_tensor(rel, dtype=torch.float32)[None]
 
-        obj, tgt, tcp, handle = (in_base(x) for x in (self.object_world(), self._target_xyz, self.finger_center(),
-                                                      self.handle_world()))
+        obj, tgt, tcp, handle = (
+            in_base(x) for x in (self.object_world(), self._target_xyz, self.finger_center(), self.handle_world())
+        )
         qvel = self.agent.robot.get_qvel()
         # the base joints move in the world frame (x, y, yaw): the same rotation puts x, y in the base's
         vx, vy, yaw_rate = (float(v) for v in qvel[0, self._base_idx])

@@ -12,10 +12,10 @@ Layout seed splits (the paper evaluates on held-out episodes of the training sce
 keep unseen layouts): seeds ``[0, UNSEEN_LAYOUT_START)`` are training layouts; seeds
 ``>= UNSEEN_LAYOUT_START`` are reserved for unseen-layout evaluation.
 """
+
 from __future__ import annotations
 
 import functools
-
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -75,8 +75,11 @@ class _AgainstWall:
         return np.array([-np.sin(self.yaw), np.cos(self.yaw)])
 
     def box(self) -> Box:
-        return Box(np.array([*self.center_xy, self.height / 2]),
-                   np.array([self.depth / 2, self.width_along_wall / 2, self.height / 2]), self.yaw)
+        return Box(
+            np.array([*self.center_xy, self.height / 2]),
+            np.array([self.depth / 2, self.width_along_wall / 2, self.height / 2]),
+            self.yaw,
+        )
 
 
 @dataclass
@@ -235,19 +238,34 @@ def _generate(seed: int, rng: np.random.Generator, n_rooms: int | None) -> HomeL
     ys = np.concatenate([[0.0], np.cumsum(depths)])
     extent = np.array([xs[-1], ys[-1]])
     t = WALL_THICKNESS
-    rooms = [Box(np.array([(xs[c] + xs[c + 1]) / 2, (ys[r] + ys[r + 1]) / 2, 0]),
-                 np.array([(xs[c + 1] - xs[c]) / 2, (ys[r + 1] - ys[r]) / 2, 0])) for c, r in cells]
+    rooms = [
+        Box(
+            np.array([(xs[c] + xs[c + 1]) / 2, (ys[r] + ys[r + 1]) / 2, 0]),
+            np.array([(xs[c + 1] - xs[c]) / 2, (ys[r + 1] - ys[r]) / 2, 0]),
+        )
+        for c, r in cells
+    ]
 
     walls: list[Box] = []
     doors: list[np.ndarray] = []
 
     def wall_x(y: float, x0: float, x1: float) -> None:  # a wall along x at height y
         if x1 - x0 > 1e-6:
-            walls.append(Box(np.array([(x0 + x1) / 2, y, WALL_HEIGHT / 2]), np.array([(x1 - x0) / 2 + t / 2, t / 2, WALL_HEIGHT / 2])))
+            walls.append(
+                Box(
+                    np.array([(x0 + x1) / 2, y, WALL_HEIGHT / 2]),
+                    np.array([(x1 - x0) / 2 + t / 2, t / 2, WALL_HEIGHT / 2]),
+                )
+            )
 
     def wall_y(x: float, y0: float, y1: float) -> None:
         if y1 - y0 > 1e-6:
-            walls.append(Box(np.array([x, (y0 + y1) / 2, WALL_HEIGHT / 2]), np.array([t / 2, (y1 - y0) / 2 + t / 2, WALL_HEIGHT / 2])))
+            walls.append(
+                Box(
+                    np.array([x, (y0 + y1) / 2, WALL_HEIGHT / 2]),
+                    np.array([t / 2, (y1 - y0) / 2 + t / 2, WALL_HEIGHT / 2]),
+                )
+            )
 
     # outer walls
     wall_x(0.0, 0.0, extent[0])
@@ -325,8 +343,11 @@ def _generate(seed: int, rng: np.random.Generator, n_rooms: int | None) -> HomeL
         length, depth = float(rng.uniform(0.8, 1.2)), float(rng.uniform(0.5, 0.7))
         slot = try_place(room, length, depth, TABLE_STANDOFF + BASE_RADIUS + 0.5)
         if slot is not None:
-            receptacles.append(Receptacle(f"receptacle_{len(receptacles)}", slot[0], length, depth,
-                                          float(rng.uniform(0.5, 0.75)), slot[1]))
+            receptacles.append(
+                Receptacle(
+                    f"receptacle_{len(receptacles)}", slot[0], length, depth, float(rng.uniform(0.5, 0.75)), slot[1]
+                )
+            )
     if len(receptacles) < 2:
         raise _PlacementError("receptacles")
 

@@ -7,6 +7,7 @@ the base radius + margin), with an extra cost near obstacles so paths keep to th
 doorways. A start or goal cell inside the inflated zone (a base parked close to furniture) is
 moved to the nearest free cell; the path still starts at the real base position.
 """
+
 from __future__ import annotations
 
 import heapq
@@ -25,8 +26,13 @@ def _nearest_free(free: np.ndarray, cell: np.ndarray) -> np.ndarray:
     return cells[np.argmin(np.sum((cells - cell) ** 2, axis=1))]
 
 
-def plan_path(layout: HomeLayout, start_xy: np.ndarray, goal_xy: np.ndarray, clearance_weight: float = 2.0,
-              clearance_band: float = 0.25) -> np.ndarray:
+def plan_path(
+    layout: HomeLayout,
+    start_xy: np.ndarray,
+    goal_xy: np.ndarray,
+    clearance_weight: float = 2.0,
+    clearance_band: float = 0.25,
+) -> np.ndarray:
     """World xy waypoints (N, 2) from ``start_xy`` to ``goal_xy`` through free space; raises
     RuntimeError if the goal is unreachable."""
     occupied = layout.inflated()
@@ -36,8 +42,16 @@ def plan_path(layout: HomeLayout, start_xy: np.ndarray, goal_xy: np.ndarray, cle
     penalty = clearance_weight * np.clip(clearance_band - clearance, 0, None) / clearance_band
     start = tuple(_nearest_free(free, layout.to_cell(start_xy)))
     goal = tuple(_nearest_free(free, layout.to_cell(goal_xy)))
-    moves = [(1, 0, 1.0), (-1, 0, 1.0), (0, 1, 1.0), (0, -1, 1.0),
-             (1, 1, 2 ** 0.5), (1, -1, 2 ** 0.5), (-1, 1, 2 ** 0.5), (-1, -1, 2 ** 0.5)]
+    moves = [
+        (1, 0, 1.0),
+        (-1, 0, 1.0),
+        (0, 1, 1.0),
+        (0, -1, 1.0),
+        (1, 1, 2**0.5),
+        (1, -1, 2**0.5),
+        (-1, 1, 2**0.5),
+        (-1, -1, 2**0.5),
+    ]
     nx, ny = free.shape
     g = {start: 0.0}
     parent = {start: None}
@@ -74,12 +88,13 @@ def plan_path(layout: HomeLayout, start_xy: np.ndarray, goal_xy: np.ndarray, cle
     return pts
 
 
-def lookahead_on_path(path: np.ndarray, xy: np.ndarray, lookahead: float, nearest: bool = True
-                      ) -> tuple[np.ndarray, float]:
+def lookahead_on_path(
+    path: np.ndarray, xy: np.ndarray, lookahead: float, nearest: bool = True
+) -> tuple[np.ndarray, float]:
     """The point ``lookahead`` metres along ``path`` (N, 2) past where ``xy`` is, and the path
     length still to go from ``xy``. ``nearest``: start from the path point nearest ``xy`` (a
     stateless reading, for observations); otherwise from ``path[0]`` (the caller tracks progress)."""
-    rest = path[int(np.argmin(np.linalg.norm(path - xy, axis=1))):] if nearest else path
+    rest = path[int(np.argmin(np.linalg.norm(path - xy, axis=1))) :] if nearest else path
     seg = np.linalg.norm(np.diff(rest, axis=0), axis=1)
     remaining = float(np.linalg.norm(rest[0] - xy) + seg.sum())
     cum = np.concatenate([[0.0], np.cumsum(seg)])

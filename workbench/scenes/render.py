@@ -1,4 +1,5 @@
 """Pictures of a scene for people: a top-down map of the layout and the two depth views."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -12,20 +13,35 @@ def draw_layout(ax, layout, base_pose=None, object_xy=None, target_xy=None, show
 
     if show_free:
         inflated = layout.inflated()
-        ax.imshow(~inflated.T, origin="lower", extent=(0, inflated.shape[0] * 0.05, 0, inflated.shape[1] * 0.05),
-                  cmap="Greys_r", alpha=0.25, vmin=0, vmax=1)
+        ax.imshow(
+            ~inflated.T,
+            origin="lower",
+            extent=(0, inflated.shape[0] * 0.05, 0, inflated.shape[1] * 0.05),
+            cmap="Greys_r",
+            alpha=0.25,
+            vmin=0,
+            vmax=1,
+        )
     for w in layout.walls:
         ax.add_patch(mpatches.Polygon(w.footprint(), color="0.25"))
     for r in layout.receptacles:
         ax.add_patch(mpatches.Polygon(r.box().footprint(), color="#8c5a2b"))
-        ax.text(*r.center_xy, f"{r.name.split('_')[-1]}\n{r.height:.2f}m", ha="center", va="center", fontsize=6, color="w")
+        ax.text(
+            *r.center_xy, f"{r.name.split('_')[-1]}\n{r.height:.2f}m", ha="center", va="center", fontsize=6, color="w"
+        )
     cab = layout.cabinet
     ax.add_patch(mpatches.Polygon(cab.box().footprint(), color="#5a6a7a"))
     ax.text(*cab.center_xy, f"drawer\n{cab.tray_height:.2f}m", ha="center", va="center", fontsize=6, color="w")
     if base_pose is not None:
         ax.add_patch(mpatches.Circle(base_pose[:2], 0.288, fill=False, color="tab:blue", lw=1.5))
-        ax.arrow(base_pose[0], base_pose[1], 0.4 * np.cos(base_pose[2]), 0.4 * np.sin(base_pose[2]),
-                 head_width=0.1, color="tab:blue")
+        ax.arrow(
+            base_pose[0],
+            base_pose[1],
+            0.4 * np.cos(base_pose[2]),
+            0.4 * np.sin(base_pose[2]),
+            head_width=0.1,
+            color="tab:blue",
+        )
     if object_xy is not None:
         ax.plot(*object_xy, "o", color="tab:red", ms=6, label="object")
     if target_xy is not None:

@@ -4,6 +4,7 @@ The range scan is Fetch's real base laser, taken from PhysX raycasts (no renderi
 millisecond: docs/benchmarks.md);
 the depth cameras render through SAPIEN (on the CPU through lavapipe, the costly part of a step).
 """
+
 from __future__ import annotations
 
 import numpy as np

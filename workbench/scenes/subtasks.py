@@ -34,6 +34,7 @@ before a place) is fixed when the mode starts.
 env) samples for the same seeds, so a dataset that mixes all six modes names one env and is
 still replayable by ManiSkill's replay tool (one env per trajectory file).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -42,8 +43,19 @@ import numpy as np
 from mani_skill.utils.registration import register_env
 
 from workbench.scenes.home_env import ARM_TUCKED, PLACE_TOLERANCE_XY, wrap_angle
-from workbench.scenes.tasks import (ARM_TOL, LIFT, MAX_STEPS, NAV_TOL_XY, NAV_TOL_YAW, OPEN_MIN, NavOpenPickNavPlaceEnv,
-                                    NavPickNavPlaceEnv, NavPlaceEnv, RearrangeEnv, noisy)
+from workbench.scenes.tasks import (
+    ARM_TOL,
+    LIFT,
+    MAX_STEPS,
+    NAV_TOL_XY,
+    NAV_TOL_YAW,
+    OPEN_MIN,
+    NavOpenPickNavPlaceEnv,
+    NavPickNavPlaceEnv,
+    NavPlaceEnv,
+    RearrangeEnv,
+    noisy,
+)
 from workbench.vocabulary import MODES
 
 
@@ -116,14 +128,17 @@ class SubTaskEnv(RearrangeEnv):
 
     def _nav_reason(self, goal: np.ndarray) -> str:
         b = self.base_pose()
-        return (f"base {np.linalg.norm(b[:2] - goal[:2]):.2f} m / {abs(wrap_angle(b[2] - goal[2])):.2f} rad "
-                f"from the stand pose (tolerance {NAV_TOL_XY} m / {NAV_TOL_YAW} rad)")
+        return (
+            f"base {np.linalg.norm(b[:2] - goal[:2]):.2f} m / {abs(wrap_angle(b[2] - goal[2])):.2f} rad "
+            f"from the stand pose (tolerance {NAV_TOL_XY} m / {NAV_TOL_YAW} rad)"
+        )
 
     def _pick_reason(self, ever_grasped: bool, support_height: float) -> str:
         if not self.is_holding():
             gap = np.linalg.norm(self.finger_center() - self.object_world())
-            return ("object dropped after a grasp" if ever_grasped else "object never grasped") + \
-                f" (hand {gap:.2f} m from it)"
+            return (
+                "object dropped after a grasp" if ever_grasped else "object never grasped"
+            ) + f" (hand {gap:.2f} m from it)"
         lift = self.object_world()[2] - (support_height + self.object_spec.rest_height)
         if lift <= LIFT:
             return f"held, lifted {lift:.3f} m < {LIFT} m"
@@ -284,5 +299,12 @@ class AnyEpisodeEnv(RearrangeEnv):
         return _KIND_CLASSES[self.kind]._subtask_success(self, info)
 
 
-__all__ = ["ANY_EPISODE_ENV_ID", "AnyEpisodeEnv", "EPISODE_OPTION", "ModeStart", "SubTaskEnv", "mode_start",
-           "mode_success"]
+__all__ = [
+    "ANY_EPISODE_ENV_ID",
+    "AnyEpisodeEnv",
+    "EPISODE_OPTION",
+    "ModeStart",
+    "SubTaskEnv",
+    "mode_start",
+    "mode_success",
+]

@@ -10,6 +10,7 @@ The six sub-task envs, one per behaviour mode, and the success check of every mo
 :mod:`workbench.scenes.subtasks`; the mode tolerances (``NAV_TOL``, ``LIFT``, ``OPEN_MIN``, ...) are
 here because the tasks' start states and the experts share them.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -29,11 +30,22 @@ OPEN_MIN = 0.28
 MAX_STEPS = 5000  # the paper's full-task episode limit (control steps)
 
 BEHAVIOR_MODES = MODES  # (the name the scene side has always used)
-TASK_ENV_IDS = dict(zip(TASKS, ("workbench/NavPlace-v0", "workbench/NavPickNavPlace-v0",
-                                 "workbench/NavOpenPickNavPlace-v0")))
-SUBTASK_ENV_IDS = dict(zip(MODES, ("workbench/SubNavToPick-v0", "workbench/SubPick-v0", "workbench/SubOpenDrawer-v0",
-                                    "workbench/SubPickFromDrawer-v0", "workbench/SubNavToPlace-v0",
-                                    "workbench/SubPlace-v0")))
+TASK_ENV_IDS = dict(
+    zip(TASKS, ("workbench/NavPlace-v0", "workbench/NavPickNavPlace-v0", "workbench/NavOpenPickNavPlace-v0"))
+)
+SUBTASK_ENV_IDS = dict(
+    zip(
+        MODES,
+        (
+            "workbench/SubNavToPick-v0",
+            "workbench/SubPick-v0",
+            "workbench/SubOpenDrawer-v0",
+            "workbench/SubPickFromDrawer-v0",
+            "workbench/SubNavToPlace-v0",
+            "workbench/SubPlace-v0",
+        ),
+    )
+)
 #: Behaviour modes each task needs (the paper's task-specific repertoire, table 3).
 TASK_MODES = {
     "nav-place": ("nav_to_place", "place"),
@@ -60,8 +72,12 @@ INACTIVE_PATH_GOAL = np.array([0.0, 0.0, 0.0, 1.0])
 INACTIVE_PATH_WAYPOINT = np.zeros(3)
 
 
-def noisy(pose: np.ndarray, rng: np.random.Generator, xy: float = START_NOISE_XY, yaw: float = START_NOISE_YAW) -> np.ndarray:
-    return np.array([pose[0] + rng.uniform(-xy, xy), pose[1] + rng.uniform(-xy, xy), wrap_angle(pose[2] + rng.uniform(-yaw, yaw))])
+def noisy(
+    pose: np.ndarray, rng: np.random.Generator, xy: float = START_NOISE_XY, yaw: float = START_NOISE_YAW
+) -> np.ndarray:
+    return np.array(
+        [pose[0] + rng.uniform(-xy, xy), pose[1] + rng.uniform(-xy, xy), wrap_angle(pose[2] + rng.uniform(-yaw, yaw))]
+    )
 
 
 class RearrangeEnv(HomeEnv):
@@ -98,8 +114,12 @@ class RearrangeEnv(HomeEnv):
 
         base = self.base_pose()
         c, s_ = np.cos(base[2]), np.sin(base[2])
-        to_base = lambda xy: np.array([c * (xy[0] - base[0]) + s_ * (xy[1] - base[1]),  # noqa: E731
-                                       -s_ * (xy[0] - base[0]) + c * (xy[1] - base[1])])
+
+        def to_base(xy):
+            return np.array(
+                [c * (xy[0] - base[0]) + s_ * (xy[1] - base[1]), -s_ * (xy[0] - base[0]) + c * (xy[1] - base[1])]
+            )
+
         holding = self.is_holding()
         out = {}
         for which in ("pick", "place"):
@@ -109,8 +129,11 @@ class RearrangeEnv(HomeEnv):
                 continue
             cached = self._paths.get(which)
             goal = self.pick_stand_pose() if which == "pick" else self.place_stand_pose()
-            if cached is None or np.abs(cached[0][:2] - goal[:2]).max() > 0.02 or \
-                    abs(wrap_angle(cached[0][2] - goal[2])) > 0.05:
+            if (
+                cached is None
+                or np.abs(cached[0][:2] - goal[:2]).max() > 0.02
+                or abs(wrap_angle(cached[0][2] - goal[2])) > 0.05
+            ):
                 try:
                     path = plan_path(self.layout, base[:2], goal[:2])
                 except RuntimeError:  # unreachable goal: the straight line is all there is to say
@@ -192,5 +215,13 @@ class NavOpenPickNavPlaceEnv(RearrangeEnv):
         self.set_target(dst, rng)
 
 
-__all__ = ["BEHAVIOR_MODES", "DRAWER_STANDOFF", "RearrangeEnv", "SUBTASK_ENV_IDS", "TASK_ENV_IDS", "TASK_MODES",
-           "env_id_for", "noisy"]
+__all__ = [
+    "BEHAVIOR_MODES",
+    "DRAWER_STANDOFF",
+    "RearrangeEnv",
+    "SUBTASK_ENV_IDS",
+    "TASK_ENV_IDS",
+    "TASK_MODES",
+    "env_id_for",
+    "noisy",
+]

@@ -4,6 +4,7 @@ Every file the workbench writes goes through here: :func:`atomic_write_text` /
 :func:`atomic_write_json` for text, :func:`atomic_path` for writers that want a path of their own
 (h5py, safetensors, numpy, matplotlib, ffmpeg). Dependency-free, so the job runner, the trainers
 and the evaluation share it without importing one another."""
+
 from __future__ import annotations
 
 import json

@@ -1,5 +1,6 @@
 """Input checks every verb shares: one-line errors that name the flag and what was expected,
 raised before any work starts."""
+
 from __future__ import annotations
 
 import os

@@ -10,6 +10,7 @@ server learns how a job it did not start ended. Progress is the last tqdm percen
 Only the verbs in :data:`JOB_VERBS` can be started and every argument comes from a fixed choice
 (numbers, dropdowns, the validated run folder): nothing typed is executed.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -63,9 +64,16 @@ def verb_fields(verb: str) -> set[str] | None:
     return cli_verb_fields(verb)
 
 
-def build_argv(verb: str, run_dir: Path, scale: str = "smoke", aggregation: str = "uncertainty",
-               num_targets: int = 1, fields: set[str] | None = None, task: str | None = None,
-               method: str | None = None) -> list[str]:
+def build_argv(
+    verb: str,
+    run_dir: Path,
+    scale: str = "smoke",
+    aggregation: str = "uncertainty",
+    num_targets: int = 1,
+    fields: set[str] | None = None,
+    task: str | None = None,
+    method: str | None = None,
+) -> list[str]:
     """``[verb, --run-dir, RUN, ...]`` with only the flags that verb has (from its dataclass).
     An eval writes its results JSON inside the run folder (``--out <run>/eval/results_<task>_<method>_t<n>.json``),
     never into the server's working directory."""
@@ -171,9 +179,22 @@ class JobManager:
             log = open(self._path(job_id, ".log"), "ab")
             env = dict(os.environ, PYTHONUNBUFFERED="1")
             proc = subprocess.Popen(
-                [sys.executable, "-m", "workbench.system.jobs", "run", str(self._path(job_id, ".json")),
-                 "--", *self.exe, *argv],
-                stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True, env=env)
+                [
+                    sys.executable,
+                    "-m",
+                    "workbench.system.jobs",
+                    "run",
+                    str(self._path(job_id, ".json")),
+                    "--",
+                    *self.exe,
+                    *argv,
+                ],
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                start_new_session=True,
+                env=env,
+            )
             log.close()
             self._children[job_id] = proc
             rec.pid, rec.status = proc.pid, "running"

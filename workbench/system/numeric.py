@@ -28,6 +28,7 @@ compute the same bits; :mod:`workbench.experiments.archive` replays a cell bitwi
 outcomes statistically otherwise. :func:`weights_digest` is the machine-independent hash of the
 weights, which tells "another machine" from "other weights".
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -39,13 +40,18 @@ from typing import Any
 MODE_ENV = "WORKBENCH_NUMERIC"
 MODES = ("record", "native")
 #: The code paths the record mode pins (environment variable -> value).
-RECORD_PATHS = {"MKL_CBWR": "AVX2", "ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2",
-                # numpy's own SIMD loops and its OpenBLAS (the experts' IK, the observation maps):
-                # the expert demos re-collected on an AVX-512 machine differed from another's in 3
-                # of 600 episodes (docs/findings.md, "Numeric mode")
-                "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR", "OPENBLAS_CORETYPE": "Haswell",
-                # cuBLAS needs a fixed workspace for deterministic matrix products on a GPU
-                "CUBLAS_WORKSPACE_CONFIG": ":4096:8"}
+RECORD_PATHS = {
+    "MKL_CBWR": "AVX2",
+    "ATEN_CPU_CAPABILITY": "avx2",
+    "ONEDNN_MAX_CPU_ISA": "AVX2",
+    # numpy's own SIMD loops and its OpenBLAS (the experts' IK, the observation maps):
+    # the expert demos re-collected on an AVX-512 machine differed from another's in 3
+    # of 600 episodes (docs/findings.md, "Numeric mode")
+    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",
+    "OPENBLAS_CORETYPE": "Haswell",
+    # cuBLAS needs a fixed workspace for deterministic matrix products on a GPU
+    "CUBLAS_WORKSPACE_CONFIG": ":4096:8",
+}
 #: torch threads of the policy's and the critic's math in an episode (record mode).
 EPISODE_THREADS = 1
 #: torch threads of training (record mode): fixed, so that the load at start does not choose them.
@@ -109,8 +115,11 @@ def describe() -> dict:
     if "torch" in sys.modules:
         import torch
 
-        out.update(torch=torch.__version__, cpu_capability=torch.backends.cpu.get_cpu_capability(),
-                   threads=torch.get_num_threads())
+        out.update(
+            torch=torch.__version__,
+            cpu_capability=torch.backends.cpu.get_cpu_capability(),
+            threads=torch.get_num_threads(),
+        )
     return out
 
 
@@ -119,8 +128,10 @@ def line() -> str:
     if mode() != "record":
         return "numeric native (the CPU's own code paths; records may differ on another machine)"
     paths = ", ".join(f"{k}={os.environ.get(k)}" for k in ("MKL_CBWR", "ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA"))
-    return (f"numeric record ({paths}, numpy on AVX2; {EPISODE_THREADS} torch thread in episodes, "
-            f"{TRAINING_THREADS} in training)")
+    return (
+        f"numeric record ({paths}, numpy on AVX2; {EPISODE_THREADS} torch thread in episodes, "
+        f"{TRAINING_THREADS} in training)"
+    )
 
 
 def _digest(*arrays) -> str:
@@ -156,8 +167,9 @@ def _numpy_reference():
     rng = np.random.default_rng(12345)
     a = rng.normal(size=(64, 64))
     x = rng.normal(size=4096)
-    return np.concatenate([np.linalg.solve(a @ a.T + np.eye(64), a[:, 0]), np.exp(x), np.sin(x), np.arctan2(x, x[::-1]),
-                           [np.sum(x * x)]]).astype(np.float64)
+    return np.concatenate(
+        [np.linalg.solve(a @ a.T + np.eye(64), a[:, 0]), np.exp(x), np.sin(x), np.arctan2(x, x[::-1]), [np.sum(x * x)]]
+    ).astype(np.float64)
 
 
 def _models(actor) -> dict[str, Any]:
@@ -196,10 +208,16 @@ def _agent_outputs(agent) -> str:
     policy, critic = agent.policy, agent.critic
     cfg = policy.config
     gen = torch.Generator(device=policy.device).manual_seed(7)
-    obs = {k: torch.randn((1, cfg.context, STATE_DIMS[k]), generator=gen, device=policy.device) * 0.5
-           for k in cfg.state_keys}
-    obs.update({k: 0.3 + 3.0 * torch.rand((1, cfg.context, *cfg.depth_shape), generator=gen, device=policy.device)
-                for k in cfg.depth_keys})
+    obs = {
+        k: torch.randn((1, cfg.context, STATE_DIMS[k]), generator=gen, device=policy.device) * 0.5
+        for k in cfg.state_keys
+    }
+    obs.update(
+        {
+            k: 0.3 + 3.0 * torch.rand((1, cfg.context, *cfg.depth_shape), generator=gen, device=policy.device)
+            for k in cfg.depth_keys
+        }
+    )
     chunks = policy.sample(obs, 4, generator=gen)
     arrays = [chunks]
     if critic is not None:
@@ -225,5 +243,19 @@ def fingerprint(actor=None) -> dict:
     return {**parts, "paths": describe()["paths"]}
 
 
-__all__ = ["EPISODE_THREADS", "MODES", "MODE_ENV", "RECORD_PATHS", "TRAINING_THREADS", "configure_torch", "describe",
-           "fingerprint", "line", "mode", "prepare_environment", "reference_digest", "threads_for", "weights_digest"]
+__all__ = [
+    "EPISODE_THREADS",
+    "MODES",
+    "MODE_ENV",
+    "RECORD_PATHS",
+    "TRAINING_THREADS",
+    "configure_torch",
+    "describe",
+    "fingerprint",
+    "line",
+    "mode",
+    "prepare_environment",
+    "reference_digest",
+    "threads_for",
+    "weights_digest",
+]

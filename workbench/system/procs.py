@@ -8,6 +8,7 @@ since either alone has a gap: Linux's parent-death signal (``prctl(PR_SET_PDEATH
 when the *thread* that forked the worker ends) and a watchdog thread in the worker that exits
 when its parent pid changes (re-parenting to init or a subreaper). Dependency-free, for the pool initialisers.
 """
+
 from __future__ import annotations
 
 import ctypes

@@ -22,6 +22,7 @@ the environment. The chosen values are printed as one ``threads:`` line (so they
 job's log) and :func:`as_dict` gives them to the results files.
 Dependency-free; torch is configured only if something already imported it.
 """
+
 from __future__ import annotations
 
 import atexit
@@ -52,10 +53,12 @@ class ThreadPolicy:
         over = f"; from the environment: {', '.join(self.overrides)}" if self.overrides else ""
         from workbench.system import numeric
 
-        return (f"threads: torch {self.torch_threads}, OMP_WAIT_POLICY {self.omp_wait_policy}, "
-                f"LP_NUM_THREADS {self.lavapipe_threads}, workers <= {self.max_workers} "
-                f"({self.cores} cores, {self.busy_cores:.1f} busy, {self.peers} other workbench "
-                f"process{'es' if self.peers != 1 else ''}{over}); {numeric.line()}")
+        return (
+            f"threads: torch {self.torch_threads}, OMP_WAIT_POLICY {self.omp_wait_policy}, "
+            f"LP_NUM_THREADS {self.lavapipe_threads}, workers <= {self.max_workers} "
+            f"({self.cores} cores, {self.busy_cores:.1f} busy, {self.peers} other workbench "
+            f"process{'es' if self.peers != 1 else ''}{over}); {numeric.line()}"
+        )
 
 
 _current: ThreadPolicy | None = None
@@ -169,9 +172,16 @@ def choose(sample_s: float = LOAD_SAMPLE_S) -> ThreadPolicy:
         workers = cores
     else:
         overrides.append("WORKBENCH_WORKERS")
-    return ThreadPolicy(cores=cores, peers=peers, busy_cores=round(busy, 2), torch_threads=torch_threads,
-                        omp_wait_policy=(wait or "PASSIVE").upper(), lavapipe_threads=lp, max_workers=workers,
-                        overrides=tuple(overrides))
+    return ThreadPolicy(
+        cores=cores,
+        peers=peers,
+        busy_cores=round(busy, 2),
+        torch_threads=torch_threads,
+        omp_wait_policy=(wait or "PASSIVE").upper(),
+        lavapipe_threads=lp,
+        max_workers=workers,
+        overrides=tuple(overrides),
+    )
 
 
 def apply(role: str = "main", announce: bool = True, sample_s: float = LOAD_SAMPLE_S) -> ThreadPolicy:
@@ -229,5 +239,15 @@ def as_dict() -> dict | None:
     return None if _current is None else {**asdict(_current), "numeric": numeric.mode()}
 
 
-__all__ = ["LOAD_SAMPLE_S", "ThreadPolicy", "apply", "apply_in_worker", "as_dict", "busy_cores", "choose",
-           "torch_threads", "usable_cores", "workers"]
+__all__ = [
+    "LOAD_SAMPLE_S",
+    "ThreadPolicy",
+    "apply",
+    "apply_in_worker",
+    "as_dict",
+    "busy_cores",
+    "choose",
+    "torch_threads",
+    "usable_cores",
+    "workers",
+]

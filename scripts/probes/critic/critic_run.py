@@ -12,6 +12,7 @@ trained again). Prints the critic's discount and iterations, and the next contex
 Used by critic_signal.py, hop_values.py, hop_cross.py and end_context.py (results/skills/README.md,
 eleventh run).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -48,8 +49,10 @@ class CriticRun:
     def obs(self, rows: np.ndarray) -> dict:
         """The contexts ``rows`` as torch tensors, the critic's keys."""
         c = self.contexts
-        return to_device(gather_contexts(self.episodes, c.episode[rows], c.t_end[rows], self.critic.config.context,
-                                         self.obs_keys), "cpu")
+        return to_device(
+            gather_contexts(self.episodes, c.episode[rows], c.t_end[rows], self.critic.config.context, self.obs_keys),
+            "cpu",
+        )
 
     def cands(self, rows: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(np.asarray(self.candidates[rows], np.float32))
@@ -68,11 +71,15 @@ def load_critic_run(run: str | Path, critic_dir: str | Path | None = None, threa
     cdir = Path(critic_dir) if critic_dir else RunPaths(run).critic("uncertainty")
     cache = cdir / "candidates" / "iter_1.npy"
     if not (cdir / "checkpoints").is_dir():
-        sys.exit(f"{cdir}: no critic checkpoints (train one: `workbench train-critic --run-dir {run} --scale cpu "
-                 f"--aggregation uncertainty`)")
+        sys.exit(
+            f"{cdir}: no critic checkpoints (train one: `workbench train-critic --run-dir {run} --scale cpu "
+            f"--aggregation uncertainty`)"
+        )
     if not cache.is_file():
-        sys.exit(f"{cache}: no cached candidates (the probes read the K candidates the critic was trained with; "
-                 f"train the critic in this folder)")
+        sys.exit(
+            f"{cache}: no cached candidates (the probes read the K candidates the critic was trained with; "
+            f"train the critic in this folder)"
+        )
     try:
         traj = find_trajectory(run)
     except FileNotFoundError as exc:
@@ -95,9 +102,11 @@ def main() -> None:
     a = ap.parse_args()
     r = load_critic_run(a.run_dir, a.critic_dir)
     cfg = r.critic.config
-    print(f"critic {r.critic_dir} (gamma {cfg.gamma}, iterations {cfg.iterations}, context {cfg.context}, "
-          f"horizon {cfg.horizon}, stride {cfg.stride}); {len(r.episodes)} demos, {len(r.contexts.episode)} next "
-          f"contexts, candidates {tuple(r.candidates.shape)}")
+    print(
+        f"critic {r.critic_dir} (gamma {cfg.gamma}, iterations {cfg.iterations}, context {cfg.context}, "
+        f"horizon {cfg.horizon}, stride {cfg.stride}); {len(r.episodes)} demos, {len(r.contexts.episode)} next "
+        f"contexts, candidates {tuple(r.candidates.shape)}"
+    )
     mode_of = r.mode_of_context()
     for mode in MODES:
         print(f"  {mode:17s} {int((mode_of == mode).sum()):7d} next contexts")

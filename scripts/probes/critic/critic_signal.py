@@ -10,6 +10,7 @@ Needs what critic_run.py says (demos and an uncertainty critic with its candidat
 results/skills/superseded/eval-eleventh/probes/critic_signal_*.txt (results/skills/README.md,
 eleventh run: ``--run-dir runs/skills-pfdaxis``).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -36,23 +37,38 @@ def main() -> None:
     critic, cfg, cdir = r.critic, r.critic.config, r.critic_dir
     mode_of = r.mode_of_context()
     rng = np.random.default_rng(0)
-    print(f"critic {cdir} (gamma {cfg.gamma}, iterations {cfg.iterations}); return mean {float(critic.return_mean):.4f}, "
-          f"std {float(critic.return_std):.4f}")
-    print(f"{'mode':18s} {'ctx':>5s} {'mean Q':>9s} {'Q spread':>9s} {'MC std':>9s} {'spread/MC':>9s} {'pick=argmaxQ':>12s}")
+    print(
+        f"critic {cdir} (gamma {cfg.gamma}, iterations {cfg.iterations}); return mean {float(critic.return_mean):.4f}, "
+        f"std {float(critic.return_std):.4f}"
+    )
+    print(
+        f"{'mode':18s} {'ctx':>5s} {'mean Q':>9s} {'Q spread':>9s} {'MC std':>9s} {'spread/MC':>9s} {'pick=argmaxQ':>12s}"
+    )
     for mode in MODES:
         idx = np.flatnonzero(mode_of == mode)
         idx = np.sort(rng.choice(idx, size=min(a.per_mode, len(idx)), replace=False))
         rows = []
         for s in range(0, len(idx), 64):
-            u = idx[s:s + 64]
+            u = idx[s : s + 64]
             with torch.no_grad():
                 q, qm = critic.scores(r.obs(u), r.cands(u), cfg.mc_passes)
             bound = qm.mean(0) - a.pessimism * qm.std(0)
-            rows.append(np.stack([q.mean(1).numpy(), q.std(1).numpy(), qm.std(0).mean(1).numpy(),
-                                  (bound.argmax(1) == q.argmax(1)).float().numpy()], 1))
+            rows.append(
+                np.stack(
+                    [
+                        q.mean(1).numpy(),
+                        q.std(1).numpy(),
+                        qm.std(0).mean(1).numpy(),
+                        (bound.argmax(1) == q.argmax(1)).float().numpy(),
+                    ],
+                    1,
+                )
+            )
         x = np.concatenate(rows)
-        print(f"{mode:18s} {len(x):5d} {x[:, 0].mean():9.4f} {x[:, 1].mean():9.4f} {x[:, 2].mean():9.4f} "
-              f"{(x[:, 1] / np.maximum(x[:, 2], 1e-9)).mean():9.2f} {x[:, 3].mean():12.2f}")
+        print(
+            f"{mode:18s} {len(x):5d} {x[:, 0].mean():9.4f} {x[:, 1].mean():9.4f} {x[:, 2].mean():9.4f} "
+            f"{(x[:, 1] / np.maximum(x[:, 2], 1e-9)).mean():9.2f} {x[:, 3].mean():12.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ Needs RUN with its demos, policy and an uncertainty critic whose candidates are 
 candidate cache; then ``hop_values.py --run-dir OUT`` reads the new critic (results/skills/README.md,
 eleventh run: ``--run-dir runs/skills-pfdaxis --out runs/skills-critic-nopick``).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,8 +39,9 @@ def main() -> None:
     cache = output_dir(run, "uncertainty") / "candidates"
     for need in (run / "demos", run / "policy", cache):
         if not need.exists():
-            sys.exit(f"{need}: missing (needs a run with demos, a policy and an uncertainty critic's cached "
-                     f"candidates)")
+            sys.exit(
+                f"{need}: missing (needs a run with demos, a policy and an uncertainty critic's cached candidates)"
+            )
     out.mkdir(parents=True, exist_ok=True)
     for name in ("demos", "policy"):
         if not (out / name).exists():
@@ -48,14 +50,25 @@ def main() -> None:
     if not out_cache.exists():
         shutil.copytree(cache, out_cache)
     policy = FlowMatchingPolicy.from_checkpoint(run / "policy", "cpu")
-    config = build_config("cpu", policy.config, "uncertainty",
-                          CriticOverrides(gamma=a.gamma, iterations=a.iterations, resample_candidates=False))
+    config = build_config(
+        "cpu",
+        policy.config,
+        "uncertainty",
+        CriticOverrides(gamma=a.gamma, iterations=a.iterations, resample_candidates=False),
+    )
     missing = [k for k in a.drop if k not in config.state_keys]
     if missing:
         sys.exit(f"--drop: {missing} not among the critic's state keys {config.state_keys}")
-    config = replace(config, state_keys=tuple(k for k in config.state_keys if k not in a.drop),
-                     extra={**config.extra, "policy": str(run / "policy"), "policy_step": int(policy.checkpoint_step),
-                            "dropped_keys": list(a.drop)})
+    config = replace(
+        config,
+        state_keys=tuple(k for k in config.state_keys if k not in a.drop),
+        extra={
+            **config.extra,
+            "policy": str(run / "policy"),
+            "policy_step": int(policy.checkpoint_step),
+            "dropped_keys": list(a.drop),
+        },
+    )
     episodes = load_episodes(find_trajectory(out))
     train_critic(episodes, policy, config, output_dir(out, "uncertainty"), progress=False)
     print(f"critic without {a.drop}: {output_dir(out, 'uncertainty')}")

@@ -13,6 +13,7 @@ development block (episode seeds 200,000,000 + j, training layouts j % 47), neve
 episodes. Every step resumes (trained critics and finished episodes are kept). Prints one line
 per step and a summary table at the end.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -77,19 +78,61 @@ def main() -> None:
     agent_folder(base, neg)
     adopt_candidates(chunk, neg)
     if not critic_done(neg):
-        sh(WB, "train-critic", "--run-dir", str(neg), "--scale", "cpu", "--resume", "--no-progress", *STRIDE,
-           "--negatives", "noise", "gripper", "truncate")
+        sh(
+            WB,
+            "train-critic",
+            "--run-dir",
+            str(neg),
+            "--scale",
+            "cpu",
+            "--resume",
+            "--no-progress",
+            *STRIDE,
+            "--negatives",
+            "noise",
+            "gripper",
+            "truncate",
+        )
     print(f"[{(time.time() - t0) / 60:.1f} min] critics trained", flush=True)
     heldout = base / "critic-report" / "heldout"
     for run in (base, chunk, neg):
-        sh(WB, "critic-report", "--run-dir", str(run), "--heldout", str(heldout), "--no-progress",
-           "--out", f"results/cpu/critic/report-{run.name}")
+        sh(
+            WB,
+            "critic-report",
+            "--run-dir",
+            str(run),
+            "--heldout",
+            str(heldout),
+            "--no-progress",
+            "--out",
+            f"results/cpu/critic/report-{run.name}",
+        )
     print(f"[{(time.time() - t0) / 60:.1f} min] reports written", flush=True)
-    common = ["--task", TASK, "--seeds", "1", "--episodes", str(args.episodes), "--episode-seed-start",
-              str(SEED_START), "--max-steps", str(MAX_STEPS), "--num-layouts", str(LAYOUTS), "--workers", "2",
-              "--no-progress"]
-    cells = [(base, "single", None), (chunk, "ours", 1.0), (neg, "ours", 1.0), (base, "ours", 1.0), (neg, "ours", 0.0),
-             (chunk, "ours", 0.0)][: args.cells]
+    common = [
+        "--task",
+        TASK,
+        "--seeds",
+        "1",
+        "--episodes",
+        str(args.episodes),
+        "--episode-seed-start",
+        str(SEED_START),
+        "--max-steps",
+        str(MAX_STEPS),
+        "--num-layouts",
+        str(LAYOUTS),
+        "--workers",
+        "2",
+        "--no-progress",
+    ]
+    cells = [
+        (base, "single", None),
+        (chunk, "ours", 1.0),
+        (neg, "ours", 1.0),
+        (base, "ours", 1.0),
+        (neg, "ours", 0.0),
+        (chunk, "ours", 0.0),
+    ][: args.cells]
     for run, method, pessimism in cells:
         extra = [] if pessimism is None else ["--pessimism", str(pessimism), "--name", f"ours-p{pessimism:g}"]
         sh(WB, "eval", "--run-dir", str(run), "--method", method, *common, *extra)
@@ -99,12 +142,13 @@ def main() -> None:
 
 def summary(cells) -> None:
     """Each cell's successes and its paired comparison with ``single`` (exact McNemar)."""
+
     def outcomes(run: Path, label: str) -> list[bool]:
         (path,) = (run / "eval").glob(f"{TASK}_{label}_t1_seen_max{MAX_STEPS}_s{SEED_START}/results.json")
         return [bool(r["success"]) for r in json.loads(path.read_text())["episodes"]]
 
     single = outcomes(cells[0][0], "single")
-    print(f"| critic | rule | successes | - single (points) | discordant (b / c) | McNemar p |")
+    print("| critic | rule | successes | - single (points) | discordant (b / c) | McNemar p |")
     print("|---|---|---|---|---|---|")
     for run, method, pessimism in cells:
         label = method if pessimism is None else f"ours-p{pessimism:g}"
@@ -112,8 +156,10 @@ def summary(cells) -> None:
         b = sum(x and not y for x, y in zip(got, single))
         c = sum(y and not x for x, y in zip(got, single))
         rule = "policy alone" if pessimism is None else ("argmax Q" if pessimism == 0 else f"gate {pessimism:g} std")
-        print(f"| {run.name} | {rule} | {sum(got)}/{len(got)} | {100 * (sum(got) - sum(single)) / len(got):+.0f} | "
-              f"{b} / {c} | {mcnemar_exact(b, c):.3f} |")
+        print(
+            f"| {run.name} | {rule} | {sum(got)}/{len(got)} | {100 * (sum(got) - sum(single)) / len(got):+.0f} | "
+            f"{b} / {c} | {mcnemar_exact(b, c):.3f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ policy the critic's folder sits beside (``<critic dir>/../policy``). Made
 results/skills/superseded/eval-eleventh/probes/end_context_gamma999_iter5.txt (results/skills/README.md,
 eleventh run: ``--run-dir runs/skills-critic999``).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -43,8 +44,9 @@ def main() -> None:
         es = [e for e in eps if lab[e.episode_id] == mode][:40]
         res = {}
         for name, offs in (("moving [T-1, T]", (-1, 0)), ("static [T, T]", (0, 0))):
-            obs = {k: torch.as_tensor(np.stack([e.obs[k][[len(e.actions) + o for o in offs]] for e in es]))
-                   for k in keys}
+            obs = {
+                k: torch.as_tensor(np.stack([e.obs[k][[len(e.actions) + o for o in offs]] for e in es])) for k in keys
+            }
             with torch.no_grad():
                 c = policy.sample(obs, 16, generator=gen)
                 q, qm = critic.scores({k: obs[k] for k in cfg.state_keys}, c, cfg.mc_passes)

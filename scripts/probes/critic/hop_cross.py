@@ -10,6 +10,7 @@ Needs what critic_run.py says (demos and an uncertainty critic with its candidat
 results/skills/superseded/eval-eleventh/probes/hop_cross_gamma999_iter5.txt (results/skills/README.md,
 eleventh run: ``--run-dir runs/skills-critic999``).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -48,8 +49,11 @@ def main() -> None:
     print("t_end place first ctx", np.unique(ctx.t_end[b])[:5])
     # the candidates themselves: base v, omega and arm motion per chunk
     for name, c in (("nav-end", ca), ("place", cb)):
-        print(name, "cands |v| %.3f |omega| %.3f |arm| %.3f grip %.2f" % (
-            c[..., 0].abs().mean(), c[..., 1].abs().mean(), c[..., 2:9].abs().mean(), c[..., 9].mean()))
+        print(
+            name,
+            "cands |v| %.3f |omega| %.3f |arm| %.3f grip %.2f"
+            % (c[..., 0].abs().mean(), c[..., 1].abs().mean(), c[..., 2:9].abs().mean(), c[..., 9].mean()),
+        )
     for k in r.obs_keys:
         x = oa[k].reshape(n, -1).numpy()
         y = ob[k].reshape(n, -1).numpy()

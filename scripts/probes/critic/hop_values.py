@@ -9,6 +9,7 @@ Needs what critic_run.py says (demos and an uncertainty critic with its candidat
 results/skills/superseded/eval-eleventh/probes/hop_values_*.txt (results/skills/README.md, eleventh
 run).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,8 +35,10 @@ def main() -> None:
     critic, cfg, cdir, episodes, labels = r.critic, r.critic.config, r.critic_dir, r.episodes, r.labels
     last = r.final_contexts()
     print(f"critic {cdir}: at each mode's final context, over its demos (mean)")
-    print(f"{'mode':17s} {'V weighted':>10s} {'mean Q':>8s} {'max Q':>8s} {'MC std':>8s} {'corr(Q, std)':>12s} "
-          f"{'top-weight Q':>12s}")
+    print(
+        f"{'mode':17s} {'V weighted':>10s} {'mean Q':>8s} {'max Q':>8s} {'MC std':>8s} {'corr(Q, std)':>12s} "
+        f"{'top-weight Q':>12s}"
+    )
     for mode in MODES:
         us = np.array([u for e, u in last.items() if labels[episodes[e].episode_id] == mode])
         with torch.no_grad():
@@ -44,8 +47,10 @@ def main() -> None:
         v = (w * q).sum(1)
         corr = np.mean([np.corrcoef(q[i], qm.std(0)[i])[0, 1] for i in range(len(us))])
         top = q[torch.arange(len(us)), w.argmax(1)]
-        print(f"{mode:17s} {v.mean():10.3f} {q.mean():8.3f} {q.max(1).values.mean():8.3f} {qm.std(0).mean():8.4f} "
-              f"{corr:12.2f} {top.mean():12.3f}")
+        print(
+            f"{mode:17s} {v.mean():10.3f} {q.mean():8.3f} {q.max(1).values.mean():8.3f} {qm.std(0).mean():8.4f} "
+            f"{corr:12.2f} {top.mean():12.3f}"
+        )
 
 
 if __name__ == "__main__":

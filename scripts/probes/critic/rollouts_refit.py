@@ -16,6 +16,7 @@ development block.
 
 Every step resumes. Prints a line per step and the summary table of dev_block.py.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -59,8 +60,24 @@ def main() -> None:
     t0 = time.time()
     sh(WB, "rollouts", "--run-dir", str(agent), "--scale", "cpu", "--workers", "2", "--resume", "--no-progress")
     heldout = agent / "critic-report" / "rollouts-heldout"
-    sh(WB, "rollouts", "--run-dir", str(agent), "--scale", "cpu", "--episodes", "8", "--episode-seed-start",
-       str(SEED_START), "--out", str(heldout), "--workers", "2", "--resume", "--no-progress")
+    sh(
+        WB,
+        "rollouts",
+        "--run-dir",
+        str(agent),
+        "--scale",
+        "cpu",
+        "--episodes",
+        "8",
+        "--episode-seed-start",
+        str(SEED_START),
+        "--out",
+        str(heldout),
+        "--workers",
+        "2",
+        "--resume",
+        "--no-progress",
+    )
     print(f"[{(time.time() - t0) / 60:.1f} min] rollouts recorded", flush=True)
     variants = {Path("runs/ro"): ["--pushdown-weight", "0"], Path("runs/ro-push"): ["--pushdown-weight", "1"]}
     for run, flags in variants.items():
@@ -69,13 +86,42 @@ def main() -> None:
             sh(WB, "train-critic", "--run-dir", str(run), "--refit", "--no-progress", *flags)
     print(f"[{(time.time() - t0) / 60:.1f} min] critics refit", flush=True)
     for run in (agent, *variants):
-        sh(WB, "critic-report", "--run-dir", str(run), "--heldout", str(base / "critic-report" / "heldout"),
-           "--rollouts", str(heldout), "--no-progress", "--out", f"results/cpu/critic/report-{run.name}")
-    common = ["--task", TASK, "--seeds", "1", "--episodes", str(args.episodes), "--episode-seed-start",
-              str(SEED_START), "--max-steps", str(MAX_STEPS), "--num-layouts", str(LAYOUTS), "--workers", "2",
-              "--no-progress"]
-    cells = [(base, "single", None), (Path("runs/ro"), "ours", 1.0), (Path("runs/ro"), "ours", 0.0),
-             (Path("runs/ro-push"), "ours", 1.0)][: args.cells]
+        sh(
+            WB,
+            "critic-report",
+            "--run-dir",
+            str(run),
+            "--heldout",
+            str(base / "critic-report" / "heldout"),
+            "--rollouts",
+            str(heldout),
+            "--no-progress",
+            "--out",
+            f"results/cpu/critic/report-{run.name}",
+        )
+    common = [
+        "--task",
+        TASK,
+        "--seeds",
+        "1",
+        "--episodes",
+        str(args.episodes),
+        "--episode-seed-start",
+        str(SEED_START),
+        "--max-steps",
+        str(MAX_STEPS),
+        "--num-layouts",
+        str(LAYOUTS),
+        "--workers",
+        "2",
+        "--no-progress",
+    ]
+    cells = [
+        (base, "single", None),
+        (Path("runs/ro"), "ours", 1.0),
+        (Path("runs/ro"), "ours", 0.0),
+        (Path("runs/ro-push"), "ours", 1.0),
+    ][: args.cells]
     for run, method, pessimism in cells:
         extra = [] if pessimism is None else ["--pessimism", str(pessimism), "--name", f"ours-p{pessimism:g}"]
         sh(WB, "eval", "--run-dir", str(run), "--method", method, *common, *extra)

@@ -8,6 +8,7 @@ collection makes (the any-episode env, magic grasp, the low-poly Fetch). Before 
 hold (commit 617143d: gravity off and no finger contact while held), the held object crept the
 forearm roll 0.014 rad / 100 steps; since, both rows read the same (results/cpu/probes-handover/README.md).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -27,8 +28,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--layout", type=int, default=3)
     a = ap.parse_args()
-    env = gym.make(ANY_EPISODE_ENV_ID, obs_mode="state_dict", grasp_mode="magic", depth_resolution=64,
-                   robot_uids=LOWPOLY_UID)
+    env = gym.make(
+        ANY_EPISODE_ENV_ID, obs_mode="state_dict", grasp_mode="magic", depth_resolution=64, robot_uids=LOWPOLY_UID
+    )
     for ep in ("place", "nav_to_pick"):
         env.reset(seed=a.seed, options={"layout_seed": a.layout, "episode": ep})
         u = env.unwrapped
@@ -36,8 +38,10 @@ def main() -> None:
         print(ep, "holding", u.is_holding())
         for t in range(a.steps + 1):
             if t % 100 == 0:
-                print(f"  step {t:3d}  joint error from the tuck (rad) "
-                      f"{np.round(wrapped_error(ARM_TUCKED, u.arm_qpos()), 3).tolist()}")
+                print(
+                    f"  step {t:3d}  joint error from the tuck (rad) "
+                    f"{np.round(wrapped_error(ARM_TUCKED, u.arm_qpos()), 3).tolist()}"
+                )
             env.step(compose_action(0, 0, np.zeros(7), gripper))
     env.close()
 

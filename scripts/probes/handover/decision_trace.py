@@ -10,6 +10,7 @@ restore --archive results/cpu/tables-cpu3-so-far --run-dir runs/verify``. Episod
 episode j (layout j % --num-layouts, 12 in the hand-over runs; start seed 100,000,000 + j). Made
 results/cpu/probes-handover/carry-arm-dart/diag2_nav-place_ep4.txt.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,8 +40,9 @@ def main() -> None:
     ap.add_argument("--max-steps", type=int, default=900)
     a = ap.parse_args()
     torch.set_num_threads(1)
-    spec = EvalSpec(task=a.task, method="single", seeds=[0], episodes=50, num_layouts=a.num_layouts,
-                    max_steps=a.max_steps)
+    spec = EvalSpec(
+        task=a.task, method="single", seeds=[0], episodes=50, num_layouts=a.num_layouts, max_steps=a.max_steps
+    )
     try:
         actor = build_actor("single", a.run_dir, a.task, ActorOptions(num_candidates=1))
     except FileNotFoundError as exc:
@@ -60,11 +62,13 @@ def main() -> None:
                 c16 = ag.policy.sample(batch(d.context), num_samples=16).detach().numpy()[0]
                 arm16 = np.abs(c16[:, :, 2:9]).mean(axis=(1, 2))
                 b, g = u.base_pose(), u.place_stand_pose()
-                print(f"t{step:4d} dxy {np.linalg.norm(b[:2] - g[:2]):.2f} "
-                      f"dyaw {abs((b[2] - g[2] + np.pi) % (2 * np.pi) - np.pi):.2f} "
-                      f"hold {int(u.is_holding())} arm0 {np.abs(d.chunk[:, 2:9]).mean():.3f} arm16 max {arm16.max():.3f} "
-                      f"n>0.1 {(arm16 > 0.1).sum():2d} base0 {np.abs(d.chunk[:, :2]).mean():.3f} "
-                      f"obj z {u.object_world()[2]:.2f}")
+                print(
+                    f"t{step:4d} dxy {np.linalg.norm(b[:2] - g[:2]):.2f} "
+                    f"dyaw {abs((b[2] - g[2] + np.pi) % (2 * np.pi) - np.pi):.2f} "
+                    f"hold {int(u.is_holding())} arm0 {np.abs(d.chunk[:, 2:9]).mean():.3f} arm16 max {arm16.max():.3f} "
+                    f"n>0.1 {(arm16 > 0.1).sum():2d} base0 {np.abs(d.chunk[:, :2]).mean():.3f} "
+                    f"obj z {u.object_world()[2]:.2f}"
+                )
         obs, r, term, trunc, info = env.step(np.asarray(act, np.float32))
         if bool(info["success"]):
             print("success at", step)

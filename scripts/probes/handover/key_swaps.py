@@ -10,6 +10,7 @@ Needs a run folder with a policy (``<run>/policy``), e.g. the committed agent af
 restore --archive results/cpu/tables-cpu3-so-far --run-dir runs/verify``. Layout 0, start seed
 100,000,000 (results/cpu/probes-handover/README.md).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,8 +25,15 @@ from workbench.scenes.make import make_env
 from workbench.scenes.tasks import ARM_TUCKED
 
 #: The keys that follow the arm's pose.
-ARM_GROUP = ["arm_qpos", "tcp_pos", "object_pos", "object_rel_tcp", "target_rel_object", "target_rel_tcp",
-             "handle_rel_tcp"]
+ARM_GROUP = [
+    "arm_qpos",
+    "tcp_pos",
+    "object_pos",
+    "object_rel_tcp",
+    "target_rel_object",
+    "target_rel_tcp",
+    "handle_rel_tcp",
+]
 
 
 def batch(ctx: dict) -> dict:
@@ -62,18 +70,23 @@ def main() -> None:
     N = ag.current_context()
     print("place start", arm(P), "nav-place end", arm(N))
     for k in ag.policy.config.state_keys:
-        print(f"{k:18s} end<-start {arm({**N, k: P[k]}):.3f}  start<-end {arm({**P, k: N[k]}):.3f}",
-              np.round(N[k][-1], 2).tolist()[:7], np.round(P[k][-1], 2).tolist()[:7])
+        print(
+            f"{k:18s} end<-start {arm({**N, k: P[k]}):.3f}  start<-end {arm({**P, k: N[k]}):.3f}",
+            np.round(N[k][-1], 2).tolist()[:7],
+            np.round(P[k][-1], 2).tolist()[:7],
+        )
     still = {k: np.stack([v[-1], v[-1]]) for k, v in N.items()}
     print("end, still context", arm(still))
     print("end with the start's arm-derived keys", arm({**N, **{k: P[k] for k in ARM_GROUP}}))
-    print("end with the start's arm-derived keys + base_scan", arm({**N, **{k: P[k] for k in ARM_GROUP + ["base_scan"]}}))
+    print(
+        "end with the start's arm-derived keys + base_scan", arm({**N, **{k: P[k] for k in ARM_GROUP + ["base_scan"]}})
+    )
     print("start with the end's arm-derived keys", arm({**P, **{k: N[k] for k in ARM_GROUP}}))
     u = env2.unwrapped
     print("arm error at the end", np.round(u.arm_qpos() - ARM_TUCKED, 3))
     z = np.zeros(10, np.float32)
     z[9] = -1.0
-    for trial in range(2):
+    for _ in range(2):
         b = u.base_pose()
         u.set_robot(b, ARM_TUCKED, gripper=u.agent.robot.get_qpos()[0, -1].item())
         u.hold_object()

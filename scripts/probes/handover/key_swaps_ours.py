@@ -10,6 +10,7 @@ after ``workbench restore --archive results/cpu/tables-cpu3-so-far --run-dir run
 skills table's agent (``runs/skills-pfdaxis``, the old path keys) ``pick_waypoint`` alone moved it
 0.017 -> 0.219 (results/cpu/probes-handover/README.md). Layout 0, start seed 100,000,000.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -61,8 +62,11 @@ def main() -> None:
     keys = [k for k in P if k in ag.policy.config.state_keys]
     print("policy keys", keys)
     for k in keys:
-        print(f"nav-place with place's {k:18s}: {arm({**N, k: P[k]}):.3f}   place with nav-place's: {arm({**P, k: N[k]}):.3f}",
-              np.round(N[k][-1], 2).tolist()[:6], np.round(P[k][-1], 2).tolist()[:6])
+        print(
+            f"nav-place with place's {k:18s}: {arm({**N, k: P[k]}):.3f}   place with nav-place's: {arm({**P, k: N[k]}):.3f}",
+            np.round(N[k][-1], 2).tolist()[:6],
+            np.round(P[k][-1], 2).tolist()[:6],
+        )
 
 
 if __name__ == "__main__":

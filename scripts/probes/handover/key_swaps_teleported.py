@@ -9,6 +9,7 @@ Needs a run folder with a policy (``<run>/policy``), e.g. the committed agent af
 restore --archive results/cpu/tables-cpu3-so-far --run-dir runs/verify``. Pair s: layout s % 12,
 start seed 100,000,000 + s (results/cpu/probes-handover/README.md).
 """
+
 from __future__ import annotations
 
 import argparse

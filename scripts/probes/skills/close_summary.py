@@ -8,6 +8,7 @@ Needs only the rows file (default: the committed one of the ninth run's policy),
 fresh checkout. Made results/skills/superseded/eval-tenth/probes/close_summary_ninth_run.txt
 (results/skills/README.md, tenth run).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,9 +35,12 @@ def main() -> None:
         j = int(line.split()[0])
         nums = [float(x) for x in re.findall(r"-?\d+\.\d+", line)]
         h, o, t, yaw = np.array(nums[0:3]), np.array(nums[3:6]), np.array(nums[6:9]), nums[9]
-        print(j, "miss" if j in misses else "ok  ",
-              "tcp-handle y %+.3f  tcp-object y %+.3f  object bearing %+.3f  yaw off axis %+.3f"
-              % (t[1] - h[1], t[1] - o[1], np.arctan2(o[1], o[0]), yaw))
+        print(
+            j,
+            "miss" if j in misses else "ok  ",
+            "tcp-handle y %+.3f  tcp-object y %+.3f  object bearing %+.3f  yaw off axis %+.3f"
+            % (t[1] - h[1], t[1] - o[1], np.arctan2(o[1], o[0]), yaw),
+        )
 
 
 if __name__ == "__main__":

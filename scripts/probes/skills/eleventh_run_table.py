@@ -11,6 +11,7 @@ Needs only committed files (the defaults: results/skills/superseded/eval-elevent
 so it runs from a fresh checkout. Made results/skills/superseded/eval-eleventh/tables/skills.md
 (results/skills/README.md, eleventh run); superseded by results/skills/final/.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,10 +27,15 @@ SUPERSEDED = Path("results/skills/superseded")
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--records", type=Path, default=SUPERSEDED / "eval-eleventh",
-                    help="the eleventh run's *_<label>_<split>50.json records")
-    ap.add_argument("--tenth", type=Path, default=SUPERSEDED / "eval-tenth",
-                    help="the tenth run's records (their `single` cells)")
+    ap.add_argument(
+        "--records",
+        type=Path,
+        default=SUPERSEDED / "eval-eleventh",
+        help="the eleventh run's *_<label>_<split>50.json records",
+    )
+    ap.add_argument(
+        "--tenth", type=Path, default=SUPERSEDED / "eval-tenth", help="the tenth run's records (their `single` cells)"
+    )
     ap.add_argument("--out", type=Path, default=None, help="write OUT/tables/skills.* (default: --records)")
     a = ap.parse_args()
     for folder in (a.tenth, a.records):
@@ -39,16 +45,23 @@ def main() -> None:
     for folder in (a.tenth, a.records):  # the eleventh's own records win
         for f in sorted(folder.glob("*_*_*50.json")):
             d = json.loads(f.read_text())
-            label = f.name[len(d["task"]) + 1:].rsplit("_", 1)[0]
+            label = f.name[len(d["task"]) + 1 :].rsplit("_", 1)[0]
             label = {"ours-gated": "ours"}.get(label, label)
             if label not in ("ours", "single", "oracle-expert"):
                 continue
             cells[(d["task"], label, "unseen" if d["unseen_layouts"] else "seen")] = cell_summary(d)
     order = {m: i for i, m in enumerate(MODES)}
     cells = dict(sorted(cells.items(), key=lambda kv: (kv[0][2], order[kv[0][0]], kv[0][1])))
-    md = write_skills_table(a.out or a.records, cells, "cpu",
-                            {"episodes_per_cell": 50, "policy": "tenth run (runs/skills-pfdaxis)",
-                             "critic": "uncertainty, cpu preset; pick gated over candidate 0"})
+    md = write_skills_table(
+        a.out or a.records,
+        cells,
+        "cpu",
+        {
+            "episodes_per_cell": 50,
+            "policy": "tenth run (runs/skills-pfdaxis)",
+            "critic": "uncertainty, cpu preset; pick gated over candidate 0",
+        },
+    )
     print(md.read_text())
 
 

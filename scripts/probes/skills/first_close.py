@@ -11,6 +11,7 @@ starts: start seed 100,000,000 + j, layout j % --num-layouts (the skills runs' 4
 results/skills/superseded/eval-hold/first_close_ninth_run.txt, eval-hold/one-mode/first_close_base.txt
 and eval-tenth/probes/close_targets_ninth_run.txt.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -54,10 +55,15 @@ def main() -> None:
                 yerr = float(wrap_angle(drawer_axis_yaw(env) - u.base_pose()[2]))
                 if a.targets:
                     hp, op, tp = (obs[k][0].numpy() for k in ("handle_pos", "object_pos", "tcp_pos"))
-                    print(j, "CLOSE handle %s object %s tcp %s yaw %.4f" % (
-                        np.round(hp, 3).tolist(), np.round(op, 3).tolist(), np.round(tp, 3).tolist(), yerr))
+                    print(
+                        j,
+                        "CLOSE handle %s object %s tcp %s yaw %.4f"
+                        % (np.round(hp, 3).tolist(), np.round(op, 3).tolist(), np.round(tp, 3).tolist(), yerr),
+                    )
                 else:
-                    print(j, "yaw err %.4f rad, pick_goal %s" % (yerr, np.round(obs["pick_goal"][0].numpy(), 4).tolist()))
+                    print(
+                        j, "yaw err %.4f rad, pick_goal %s" % (yerr, np.round(obs["pick_goal"][0].numpy(), 4).tolist())
+                    )
                 out = (step, d, min(dists), np.round(obs["handle_rel_tcp"][0].numpy(), 3).tolist(), u.holding_handle())
             obs, r, term, trunc, info = env.step(np.asarray(act, np.float32))
             if out is not None and step > out[0] + 3:
@@ -67,8 +73,12 @@ def main() -> None:
             print(j, "no close in 400 steps, min dist %.3f" % min(dists))
             env.close()
             continue
-        print(j, "first close step %d at %.3f m (min so far %.3f) rel %s held-before %s held-after %s" % (
-            out[0], out[1], out[2], out[3], out[4], out[5] if len(out) > 5 else None), flush=True)
+        print(
+            j,
+            "first close step %d at %.3f m (min so far %.3f) rel %s held-before %s held-after %s"
+            % (out[0], out[1], out[2], out[3], out[4], out[5] if len(out) > 5 else None),
+            flush=True,
+        )
         env.close()
 
 

@@ -8,6 +8,7 @@ after ``workbench restore`` the demos are collected again with ``workbench colle
 Made results/skills/superseded/eval-tenth/probes/mode_spread_ninth_run.txt (results/skills/README.md,
 tenth run).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -18,9 +19,23 @@ from workbench.data.demos import find_trajectory, load_behavior_labels, load_epi
 from workbench.models.normalization import fit_normalization
 from workbench.obs_spec import INPUT_SETS, STATE_DIMS
 
-WATCH = ["pick_goal[2]", "handle_pos[0]", "handle_pos[1]", "handle_rel_tcp[0]", "handle_rel_tcp[1]",
-         "handle_rel_tcp[2]", "place_goal[2]", "place_goal[0]", "place_goal[1]", "target_rel_tcp[0]",
-         "target_rel_tcp[1]", "object_rel_tcp[0]", "object_rel_tcp[1]", "target_pos[0]", "target_pos[1]"]
+WATCH = [
+    "pick_goal[2]",
+    "handle_pos[0]",
+    "handle_pos[1]",
+    "handle_rel_tcp[0]",
+    "handle_rel_tcp[1]",
+    "handle_rel_tcp[2]",
+    "place_goal[2]",
+    "place_goal[0]",
+    "place_goal[1]",
+    "target_rel_tcp[0]",
+    "target_rel_tcp[1]",
+    "object_rel_tcp[0]",
+    "object_rel_tcp[1]",
+    "target_pos[0]",
+    "target_pos[1]",
+]
 
 
 def main() -> None:

@@ -8,6 +8,7 @@ Needs a run folder with the method's weights (``single``: ``<run>/policy``; ``ou
 uncertainty critic). Episode j: start seed 100,000,000 + j, layout j % --num-layouts (the skills
 runs' 46).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -45,8 +46,10 @@ def main() -> None:
         act = actor.act(env, obs)
         if step % 4 == 0:
             yerr = float(wrap_angle(drawer_axis_yaw(env) - u.base_pose()[2]))
-            print(f"{step} yaw_err {yerr:+.4f} v {act[0]:+.3f} om {act[1]:+.3f} arm|a| {np.abs(act[2:9]).sum():.2f} "
-                  f"d {np.linalg.norm(obs['handle_rel_tcp'][0].numpy()):.3f}")
+            print(
+                f"{step} yaw_err {yerr:+.4f} v {act[0]:+.3f} om {act[1]:+.3f} arm|a| {np.abs(act[2:9]).sum():.2f} "
+                f"d {np.linalg.norm(obs['handle_rel_tcp'][0].numpy()):.3f}"
+            )
         obs, r, term, trunc, info = env.step(np.asarray(act, np.float32))
     env.close()
 

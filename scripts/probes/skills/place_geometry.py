@@ -9,6 +9,7 @@ is re-run), so it runs on the committed records from a fresh checkout. Made
 results/skills/superseded/eval-hold/place_geometry_*.txt, eval-hold/long/place_geometry.txt and
 eval-tenth/place_geometry.txt.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -45,18 +46,34 @@ def main() -> None:
         face = wrap_angle(np.arctan2(tgt[1] - b[1], tgt[0] - b[0]) - b[2])
         dist = float(np.linalg.norm(tgt[:2] - b[:2]))
         rows.append((int(e["success"]), *off, o[2] - tgt[2], face, dist))
-        print(e["episode_index"], int(e["success"]), "obj-tgt base frame [%.3f %.3f] dz %.3f" % (*off, o[2] - tgt[2]),
-              "face err %.3f" % face, "tgt dist %.2f" % dist)
+        print(
+            e["episode_index"],
+            int(e["success"]),
+            "obj-tgt base frame [%.3f %.3f] dz %.3f" % (*off, o[2] - tgt[2]),
+            "face err %.3f" % face,
+            "tgt dist %.2f" % dist,
+        )
     env.close()
     a = np.array(rows)
     rel = np.abs(a[:, 3]) < 0.05
     x, y, face, dist = a[rel, 1], a[rel, 2], a[rel, 4], a[rel, 5]
     ok = a[:, 0] == 1
-    print("releases %d of %d: x = %.2f %+.2f x distance (r %.2f); y = %.2f x distance x yaw off (r %.2f)"
-          % (rel.sum(), len(a), np.polyfit(dist, x, 1)[1], np.polyfit(dist, x, 1)[0], np.corrcoef(dist, x)[0, 1],
-             np.polyfit(dist * face, y, 1)[0], np.corrcoef(dist * face, y)[0, 1]))
-    print("mean |yaw off|: all %.3f, successes %.3f, misses %.3f"
-          % (np.abs(a[:, 4]).mean(), np.abs(a[ok, 4]).mean(), np.abs(a[~ok, 4]).mean() if (~ok).any() else float("nan")))
+    print(
+        "releases %d of %d: x = %.2f %+.2f x distance (r %.2f); y = %.2f x distance x yaw off (r %.2f)"
+        % (
+            rel.sum(),
+            len(a),
+            np.polyfit(dist, x, 1)[1],
+            np.polyfit(dist, x, 1)[0],
+            np.corrcoef(dist, x)[0, 1],
+            np.polyfit(dist * face, y, 1)[0],
+            np.corrcoef(dist * face, y)[0, 1],
+        )
+    )
+    print(
+        "mean |yaw off|: all %.3f, successes %.3f, misses %.3f"
+        % (np.abs(a[:, 4]).mean(), np.abs(a[ok, 4]).mean(), np.abs(a[~ok, 4]).mean() if (~ok).any() else float("nan"))
+    )
 
 
 if __name__ == "__main__":

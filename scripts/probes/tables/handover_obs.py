@@ -10,6 +10,7 @@ trace_oracle_bc.py says how to train them). Episode j of the tables: training ho
 seed 100,000,000 + j. Made the second part of
 results/cpu/probes-tables/trace_oracle-bc_own-stats_nav-pick-nav-place_ep0.txt.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -43,7 +44,7 @@ def main() -> None:
     env = make_env("nav-pick-nav-place", layout_seed=layout, obs_mode="state_dict")
     obs, _ = env.reset(seed=seed, options={"layout_seed": layout})
     actor.reset(env, obs, 0)
-    for t in range(1800):
+    for t in range(1800):  # noqa: B007  (t is printed after the loop)
         act = actor.act(env, obs)
         if actor.sequence[min(actor.index, 3)] == "nav_to_place":
             break

@@ -11,6 +11,7 @@ starts meets whatever offset the grasp left.
 Needs no run folder (the scripted experts only), so it runs from a fresh checkout. Quoted in
 results/cpu/probes-tables/README.md.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -47,8 +48,10 @@ def main() -> None:
     for mode in ("place", "pick", "pick_from_drawer"):
         o = offsets(mode, n)
         norm = np.linalg.norm(o, axis=1) * 100
-        print(f"{mode:17s} held {len(o)}/{n}  |offset| cm: mean {norm.mean():.1f} min {norm.min():.1f} max {norm.max():.1f}"
-              f"  mean offset (x, y, z) cm {np.round(o.mean(0) * 100, 1)}")
+        print(
+            f"{mode:17s} held {len(o)}/{n}  |offset| cm: mean {norm.mean():.1f} min {norm.min():.1f} max {norm.max():.1f}"
+            f"  mean offset (x, y, z) cm {np.round(o.mean(0) * 100, 1)}"
+        )
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ results/cpu/tables-cpu3-so-far --run-dir runs/tables-cpu3`` gives the committed 
 the tables: training house j % --num-layouts (47), start seed 100,000,000 + j. Made
 results/cpu/probes-tables/place_choices_ours_nopnp_ep*_tail.txt.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -51,9 +52,11 @@ def main() -> None:
             if u.is_holding() and xy < 0.6:
                 opens = (d.candidates[:, :, 9] > 0).any(axis=1)
                 s = d.scores if d.scores is not None else np.full(len(opens), np.nan)
-                print(f"t={t:4d} obj-target xy {xy:.3f} m, z {obj[2] - tgt[2]:+.3f} m | {int(opens.sum()):2d}/16 open | "
-                      f"chosen {d.chosen:2d} opens={bool(opens[d.chosen])} score {s[d.chosen]:.3f} | "
-                      f"cand 0 opens={bool(opens[0])} score {s[0]:.3f}")
+                print(
+                    f"t={t:4d} obj-target xy {xy:.3f} m, z {obj[2] - tgt[2]:+.3f} m | {int(opens.sum()):2d}/16 open | "
+                    f"chosen {d.chosen:2d} opens={bool(opens[d.chosen])} score {s[d.chosen]:.3f} | "
+                    f"cand 0 opens={bool(opens[0])} score {s[0]:.3f}"
+                )
         obs, r, term, trunc, info = env.step(act)
         if bool(info["success"]):
             print("success at", t)

@@ -13,6 +13,7 @@ Needs an eval cell folder: a live one (``<run>/eval/<cell>/episodes/*.json``) or
 results/cpu/tables-cpu3-so-far/eval/ run from a fresh checkout. Made
 results/cpu/probes-tables/release_sites_unseen.txt (one run per unseen cell).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -66,8 +67,10 @@ def main() -> None:
         else:
             kind = "released on a surface elsewhere"
         kinds[kind] += 1
-        print(f"ep {r['episode_index']:3d} {kind:42s} end {np.round(end, 2)} start {np.round(start, 2)} "
-              f"target {np.round(target, 2)} d_start {d_start:.2f} d_target {d_target:.2f}")
+        print(
+            f"ep {r['episode_index']:3d} {kind:42s} end {np.round(end, 2)} start {np.round(start, 2)} "
+            f"target {np.round(target, 2)} d_start {d_start:.2f} d_target {d_target:.2f}"
+        )
     if env is not None:
         env.close()
     print(dict(kinds))

@@ -18,6 +18,7 @@ demos are collected again from their seeds. Then write the four tables from the 
 
 Needs only the committed archive (--archive). Hours of the two cores when cells are missing.
 """
+
 from __future__ import annotations
 
 import argparse

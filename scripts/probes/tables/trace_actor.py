@@ -10,6 +10,7 @@ Transformers; ``oracle-bc``'s skills are not archived: trace_oracle_bc.py says h
 Episode j of the tables: training house j % 47, start seed 100,000,000 + j. Made
 results/cpu/probes-tables/trace_skill-transformer_nav-place_ep0.txt.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -52,9 +53,11 @@ def main() -> None:
             d, yaw = np.linalg.norm(b[:2] - goal[:2]), abs(wrap_angle(b[2] - goal[2]))
             obj = u.object_world()
             tgt = np.asarray(u.target_world()) if hasattr(u, "target_world") else np.full(3, np.nan)
-            print(f"t={t:4d} d_stand={d:.2f} yaw={yaw:.2f} held={held} arm_err={u.arm_error(ARM_TUCKED):.3f} "
-                  f"obj_z={obj[2]:.2f} obj_to_target={np.linalg.norm(obj - tgt):.2f} base={np.round(act[:2], 2)} "
-                  f"arm={np.abs(act[2:9]).max():.3f} grip={act[9]:+.2f}")
+            print(
+                f"t={t:4d} d_stand={d:.2f} yaw={yaw:.2f} held={held} arm_err={u.arm_error(ARM_TUCKED):.3f} "
+                f"obj_z={obj[2]:.2f} obj_to_target={np.linalg.norm(obj - tgt):.2f} base={np.round(act[:2], 2)} "
+                f"arm={np.abs(act[2:9]).max():.3f} grip={act[9]:+.2f}"
+            )
         if bool(info["success"]):
             print("success at", t)
             break

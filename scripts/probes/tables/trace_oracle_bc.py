@@ -10,6 +10,7 @@ collect --run-dir runs/tables-cpu3 --scale cpu --resume``, ``workbench experimen
 --run-dir runs/tables-cpu3`` trains them. Episode j of the tables: training house j % 47, start seed
 100,000,000 + j. Made results/cpu/probes-tables/trace_oracle-bc_*.txt.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -52,9 +53,11 @@ def main() -> None:
             d = np.linalg.norm(b[:2] - goal[:2])
             yaw = abs(wrap_angle(b[2] - goal[2]))
             arm = u.arm_error(ARM_TUCKED)
-            print(f"t={t:4d} mode={mode:13s} idx={actor.index} d_goal={d:.2f} yaw={yaw:.2f} "
-                  f"holding={u.is_holding()} obj_z={u.object_world()[2]:.2f} arm_err={arm:.3f} "
-                  f"act_base={np.round(act[:2], 2)} act_arm={np.abs(act[2:9]).max():.3f}")
+            print(
+                f"t={t:4d} mode={mode:13s} idx={actor.index} d_goal={d:.2f} yaw={yaw:.2f} "
+                f"holding={u.is_holding()} obj_z={u.object_world()[2]:.2f} arm_err={arm:.3f} "
+                f"act_base={np.round(act[:2], 2)} act_arm={np.abs(act[2:9]).max():.3f}"
+            )
         if bool(info["success"]) or actor.gave_up():
             print("end", t, "success", bool(info["success"]), actor.failure_reason(env))
             break

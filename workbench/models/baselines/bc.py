@@ -11,6 +11,7 @@ that runs the skills is :class:`workbench.runners.oracle.OracleBCActor`.
 
 Layout: ``<run>/baselines/oracle-bc/<mode>/`` is a run folder (``demos/``, ``policy/``).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -40,8 +41,9 @@ def split_demos_by_mode(run_dir: Path | str, modes: list[str] | None = None) -> 
         ids = [i for i, m in labels.items() if m == mode]
         if not ids:
             raise ValueError(f"{src}: no demonstrations labelled {mode!r}")
-        write_episodes(dst, load_episodes(src, episode_ids=ids), [mode] * len(ids),
-                       env_info={"source": str(src), "behavior": mode})
+        write_episodes(
+            dst, load_episodes(src, episode_ids=ids), [mode] * len(ids), env_info={"source": str(src), "behavior": mode}
+        )
     return out
 
 

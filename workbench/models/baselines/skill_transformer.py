@@ -19,6 +19,7 @@ context frames into tokens; a learned skill token and action token join them thr
 embedding of the (true or predicted) skill gives the action. Checkpoint:
 ``<run>/baselines/skill-transformer/<task>/`` (:mod:`workbench.models.checkpoint`).
 """
+
 from __future__ import annotations
 
 import json
@@ -106,14 +107,24 @@ class SkillTransformer(nn.Module):
         super().__init__()
         self.config = c = config
         d = c.d_model
-        self.normalizer = Normalizer(c.depth_keys, c.state_keys, depth_max_m=c.depth_max_m,
-                                     position_log_m=c.position_log_m, log_angles=c.log_angles)
-        self.encoder = ObservationEncoder(d, c.context, c.depth_shape, c.depth_keys, state_dim=state_dim(c.state_keys),
-                                          cnn_channels=c.cnn_channels)
+        self.normalizer = Normalizer(
+            c.depth_keys,
+            c.state_keys,
+            depth_max_m=c.depth_max_m,
+            position_log_m=c.position_log_m,
+            log_angles=c.log_angles,
+        )
+        self.encoder = ObservationEncoder(
+            d, c.context, c.depth_shape, c.depth_keys, state_dim=state_dim(c.state_keys), cnn_channels=c.cnn_channels
+        )
         self.queries = nn.Parameter(torch.randn(2, d) * 0.02)  # skill token, action token
         self.transformer = nn.TransformerEncoder(
-            nn.TransformerEncoderLayer(d, c.num_heads, 4 * d, 0.0, activation="gelu", batch_first=True, norm_first=True),
-            c.layers, enable_nested_tensor=False)
+            nn.TransformerEncoderLayer(
+                d, c.num_heads, 4 * d, 0.0, activation="gelu", batch_first=True, norm_first=True
+            ),
+            c.layers,
+            enable_nested_tensor=False,
+        )
         self.norm = nn.LayerNorm(d)
         self.skill_head = nn.Linear(d, len(c.skills))
         self.skill_embed = nn.Embedding(len(c.skills), d)
@@ -138,8 +149,10 @@ class SkillTransformer(nn.Module):
         ce = F.cross_entropy(logits, skills)
         mse = F.mse_loss(pred, target)
         return mse + self.config.skill_loss_weight * ce, {
-            "ce": float(ce.detach()), "mse": float(mse.detach()),
-            "skill_acc": float((logits.argmax(-1) == skills).float().mean())}
+            "ce": float(ce.detach()),
+            "mse": float(mse.detach()),
+            "skill_acc": float((logits.argmax(-1) == skills).float().mean()),
+        }
 
     @torch.no_grad()
     def predict(self, obs: dict[str, torch.Tensor]) -> tuple[np.ndarray, int]:
@@ -168,12 +181,16 @@ def load_skill_labels(path: Path | str, episodes: Sequence[Episode]) -> dict[int
             if labels is None and f"traj_{ep.episode_id}/skill" in f:  # int8 indices into BEHAVIOR_MODES
                 labels = [BEHAVIOR_MODES[int(i)] for i in f[f"traj_{ep.episode_id}/skill"][()]]
             if labels is None:
-                raise ValueError(f"{path}: episode {ep.episode_id} has no per-step skill labels "
-                                 f"(collect it with `workbench collect --full-task`)")
+                raise ValueError(
+                    f"{path}: episode {ep.episode_id} has no per-step skill labels "
+                    f"(collect it with `workbench collect --full-task`)"
+                )
             if labels and isinstance(labels[0], (list, tuple)):
                 labels = [name for name, n in labels for _ in range(int(n))]
             if len(labels) != ep.length:
-                raise ValueError(f"{path}: episode {ep.episode_id} has {len(labels)} skill labels for {ep.length} steps")
+                raise ValueError(
+                    f"{path}: episode {ep.episode_id} has {len(labels)} skill labels for {ep.length} steps"
+                )
             out[ep.episode_id] = np.asarray(labels)
     return out
 
@@ -184,8 +201,14 @@ def _context_batch(episodes, rows_ep, rows_t, config: SkillTransformerConfig):
     return gather_contexts(episodes, rows_ep, rows_t, config.context, list(config.state_keys) + list(config.depth_keys))
 
 
-def train_skill_transformer(episodes: list[Episode], skill_labels: dict[int, np.ndarray], config: SkillTransformerConfig,
-                            out_dir: Path | str, device: str = "cpu", progress: bool = True) -> Path:
+def train_skill_transformer(
+    episodes: list[Episode],
+    skill_labels: dict[int, np.ndarray],
+    config: SkillTransformerConfig,
+    out_dir: Path | str,
+    device: str = "cpu",
+    progress: bool = True,
+) -> Path:
     """Train and checkpoint (atomically) under ``out_dir`` every :data:`CHECKPOINT_EVERY` steps; a
     finished checkpoint is kept (skip), an unfinished one resumed (same batches, same result)."""
     from tqdm.auto import tqdm
@@ -202,16 +225,24 @@ def train_skill_transformer(episodes: list[Episode], skill_labels: dict[int, np.
         if ckpt.step >= config.steps:
             return last
         if ckpt.config != config.to_dict():
-            raise ValueError(f"{last}: cannot resume, the checkpoint's config differs from this run's "
-                             "(use a new folder or the old settings)")
+            raise ValueError(
+                f"{last}: cannot resume, the checkpoint's config differs from this run's "
+                "(use a new folder or the old settings)"
+            )
         start = ckpt.step
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     model = SkillTransformer(config)
-    model.normalizer.load_stats(fit_normalization(episodes, depth_max_m=config.depth_max_m,
-                                                  depth_keys=config.depth_keys, state_keys=config.state_keys,
-                                                  position_log_m=config.position_log_m,
-                                                  log_angles=config.log_angles))
+    model.normalizer.load_stats(
+        fit_normalization(
+            episodes,
+            depth_max_m=config.depth_max_m,
+            depth_keys=config.depth_keys,
+            state_keys=config.state_keys,
+            position_log_m=config.position_log_m,
+            log_angles=config.log_angles,
+        )
+    )
     model.to(device).train()
     skill_id = {s: i for i, s in enumerate(config.skills)}
     ep_idx = np.concatenate([np.full(ep.length, e) for e, ep in enumerate(episodes)])
@@ -222,15 +253,19 @@ def train_skill_transformer(episodes: list[Episode], skill_labels: dict[int, np.
         model.load_state_dict(ckpt.tensors["model"])
         opt.load_state_dict(ckpt.optimizer_state)
         rng.bit_generator.state = ckpt.extra["rng_state"]
-    bar = tqdm(range(start, config.steps), desc="skill-transformer", disable=not progress, initial=start,
-               total=config.steps)
+    bar = tqdm(
+        range(start, config.steps), desc="skill-transformer", disable=not progress, initial=start, total=config.steps
+    )
     stats = {}
     for step in bar:
         rows = rng.integers(len(t_idx), size=config.batch_size)
-        obs = {k: torch.as_tensor(v, device=device) for k, v in _context_batch(episodes, ep_idx[rows], t_idx[rows],
-                                                                              config).items()}
-        acts = torch.as_tensor(np.stack([episodes[e].actions[t] for e, t in zip(ep_idx[rows], t_idx[rows])]),
-                               device=device)
+        obs = {
+            k: torch.as_tensor(v, device=device)
+            for k, v in _context_batch(episodes, ep_idx[rows], t_idx[rows], config).items()
+        }
+        acts = torch.as_tensor(
+            np.stack([episodes[e].actions[t] for e, t in zip(ep_idx[rows], t_idx[rows])]), device=device
+        )
         loss, stats = model.loss(obs, acts, torch.as_tensor(skills[rows], device=device))
         opt.zero_grad()
         loss.backward()
@@ -238,12 +273,24 @@ def train_skill_transformer(episodes: list[Episode], skill_labels: dict[int, np.
         bar.set_postfix(loss=f"{float(loss.detach()):.3f}", acc=f"{stats['skill_acc']:.2f}")
         done = step + 1
         if done % CHECKPOINT_EVERY == 0 and done < config.steps:
-            save_checkpoint(out_dir, kind=CHECKPOINT_KIND, step=done, config=config.to_dict(),
-                            tensors={"model": model.state_dict()}, optimizer=opt,
-                            extra={"rng_state": rng.bit_generator.state, "episodes": len(episodes)})
+            save_checkpoint(
+                out_dir,
+                kind=CHECKPOINT_KIND,
+                step=done,
+                config=config.to_dict(),
+                tensors={"model": model.state_dict()},
+                optimizer=opt,
+                extra={"rng_state": rng.bit_generator.state, "episodes": len(episodes)},
+            )
     model.eval()
-    return save_checkpoint(out_dir, kind=CHECKPOINT_KIND, step=config.steps, config=config.to_dict(),
-                           tensors={"model": model.state_dict()}, extra={"final": stats, "episodes": len(episodes)})
+    return save_checkpoint(
+        out_dir,
+        kind=CHECKPOINT_KIND,
+        step=config.steps,
+        config=config.to_dict(),
+        tensors={"model": model.state_dict()},
+        extra={"final": stats, "episodes": len(episodes)},
+    )
 
 
 def skill_transformer_done(out_dir: Path | str) -> bool:
@@ -297,8 +344,10 @@ class SkillTransformerActor:
             self.buffer.append(obs_to_numpy(obs))
         self.first = False
         frames = list(self.buffer)
-        ctx = {k: torch.as_tensor(np.stack([f[k] for f in frames]), device=self.device).unsqueeze(0)
-               for k in list(self.model.config.state_keys) + list(self.model.config.depth_keys)}
+        ctx = {
+            k: torch.as_tensor(np.stack([f[k] for f in frames]), device=self.device).unsqueeze(0)
+            for k in list(self.model.config.state_keys) + list(self.model.config.depth_keys)
+        }
         action, skill = self.model.predict(ctx)
         name = self.model.config.skills[skill]
         if not self.skills_seen or self.skills_seen[-1] != name:
@@ -322,5 +371,13 @@ def load_skill_transformer_actor(run_dir: Path | str, task: str, device: str = "
     return SkillTransformerActor(load_skill_transformer(d, device), device)
 
 
-__all__ = ["SkillTransformer", "SkillTransformerActor", "SkillTransformerConfig", "load_skill_labels",
-           "load_skill_transformer", "load_skill_transformer_actor", "skill_transformer_dir", "train_skill_transformer"]
+__all__ = [
+    "SkillTransformer",
+    "SkillTransformerActor",
+    "SkillTransformerConfig",
+    "load_skill_labels",
+    "load_skill_transformer",
+    "load_skill_transformer_actor",
+    "skill_transformer_dir",
+    "train_skill_transformer",
+]

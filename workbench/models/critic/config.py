@@ -5,6 +5,7 @@ One dataclass holds both, because the checkpoint must say how its return targets
 ``context``, ``horizon``, ``depth_keys`` and ``depth_shape`` are copied from the policy whose
 candidates the critic scores: the critic must see the same context and chunk shapes.
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
@@ -124,8 +125,10 @@ class CriticConfig:
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
         if self.aggregation == "uncertainty" and (self.dropout <= 0.0 or self.mc_passes < 2):
-            raise ValueError("aggregation 'uncertainty' needs dropout > 0 and mc_passes >= 2 "
-                             f"(got dropout={self.dropout}, mc_passes={self.mc_passes})")
+            raise ValueError(
+                "aggregation 'uncertainty' needs dropout > 0 and mc_passes >= 2 "
+                f"(got dropout={self.dropout}, mc_passes={self.mc_passes})"
+            )
         if self.discount not in ("per_chunk", "per_step"):
             raise ValueError(f"discount must be 'per_chunk' or 'per_step', got {self.discount!r}")
         if not 0.0 < self.gamma <= 1.0:
@@ -135,19 +138,23 @@ class CriticConfig:
         if self.softmax_temperature <= 0:
             raise ValueError(f"softmax_temperature must be > 0, got {self.softmax_temperature}")
         if self.stride < 1 or self.horizon % self.stride:
-            raise ValueError(f"stride ({self.stride}) must divide horizon ({self.horizon}) so that the "
-                             "next chunk n+ starts on a sample")
+            raise ValueError(
+                f"stride ({self.stride}) must divide horizon ({self.horizon}) so that the "
+                "next chunk n+ starts on a sample"
+            )
         self.negatives = tuple(self.negatives)
         from workbench.models.critic.negatives import NEGATIVE_KINDS
 
         if set(self.negatives) - set(NEGATIVE_KINDS):
             raise ValueError(f"negatives must be some of {NEGATIVE_KINDS}, got {self.negatives!r}")
         if self.negative_beta < 0 or self.ranking_weight < 0:
-            raise ValueError(f"negative_beta and ranking_weight must be >= 0, got {self.negative_beta}, "
-                             f"{self.ranking_weight}")
+            raise ValueError(
+                f"negative_beta and ranking_weight must be >= 0, got {self.negative_beta}, {self.ranking_weight}"
+            )
         if self.iterations < 0 or self.epochs_per_iteration < 0:
-            raise ValueError(f"iterations and epochs_per_iteration must be >= 0, got "
-                             f"{self.iterations}, {self.epochs_per_iteration}")
+            raise ValueError(
+                f"iterations and epochs_per_iteration must be >= 0, got {self.iterations}, {self.epochs_per_iteration}"
+            )
 
     @property
     def step_gamma(self) -> float:
@@ -168,10 +175,38 @@ class CriticConfig:
         return saved_config(cls, {"discount": "per_step", **d}, "critic", "train it again")
 
     #: Fields that change what the return targets mean; a resumed run must keep them.
-    TARGET_FIELDS = ("context", "horizon", "depth_keys", "depth_shape", "state_keys", "position_log_m", "log_angles",
-                     "base_action_log", "aggregation", "gamma", "discount",
-                     "num_candidates", "mc_passes", "softmax_temperature", "variance_eps",
-                     "resample_candidates", "flow_steps", "stride", "dropout", "d_model",
-                     "hidden_dim", "head_layers", "cnn_channels", "seed", "epochs_per_iteration",
-                     "batch_size", "lr", "weight_decay", "return_std_floor", "value_batch_size", "negatives",
-                     "negative_beta", "ranking_weight")
+    TARGET_FIELDS = (
+        "context",
+        "horizon",
+        "depth_keys",
+        "depth_shape",
+        "state_keys",
+        "position_log_m",
+        "log_angles",
+        "base_action_log",
+        "aggregation",
+        "gamma",
+        "discount",
+        "num_candidates",
+        "mc_passes",
+        "softmax_temperature",
+        "variance_eps",
+        "resample_candidates",
+        "flow_steps",
+        "stride",
+        "dropout",
+        "d_model",
+        "hidden_dim",
+        "head_layers",
+        "cnn_channels",
+        "seed",
+        "epochs_per_iteration",
+        "batch_size",
+        "lr",
+        "weight_decay",
+        "return_std_floor",
+        "value_batch_size",
+        "negatives",
+        "negative_beta",
+        "ranking_weight",
+    )

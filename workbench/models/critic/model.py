@@ -19,6 +19,7 @@ and :meth:`mc_dropout` return Q in return units. When the targets' statistics ch
 planning iterations, :meth:`set_return_stats` rescales the output layer so that the critic's
 predictions in return units stay the same (Pop-Art's "preserving outputs").
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -28,11 +29,11 @@ from torch import nn
 from torch.nn import functional as F
 
 from workbench.data.episodes import ACTION_DIM
-from workbench.obs_spec import state_dim
-from workbench.models.critic.config import CriticConfig
 from workbench.models.checkpoint import load_checkpoint, save_checkpoint
+from workbench.models.critic.config import CriticConfig
 from workbench.models.encoders import ObservationEncoder
 from workbench.models.normalization import NormalizationStats, Normalizer, config_options, fit_normalization
+from workbench.obs_spec import state_dim
 
 CHECKPOINT_KIND = "critic"
 #: Inside a critic folder, the checkpoint root (one ``step-<iteration>`` per planning iteration).
@@ -49,8 +50,15 @@ class Critic(nn.Module):
         self.normalizer = Normalizer(**config_options(c))
         if stats is not None:
             self.normalizer.load_stats(stats)
-        self.encoder = ObservationEncoder(c.d_model, c.context, c.depth_shape, depth_keys=c.depth_keys,
-                                          state_dim=state_dim(c.state_keys), cnn_channels=c.cnn_channels, dropout=0.0)
+        self.encoder = ObservationEncoder(
+            c.d_model,
+            c.context,
+            c.depth_shape,
+            depth_keys=c.depth_keys,
+            state_dim=state_dim(c.state_keys),
+            cnn_channels=c.cnn_channels,
+            dropout=0.0,
+        )
         self.obs_proj = nn.Linear(self.encoder.num_tokens * c.d_model, c.hidden_dim)
         self.action_proj = nn.Linear(c.horizon * ACTION_DIM, c.hidden_dim)
         self.first_norm = nn.LayerNorm(c.hidden_dim)
@@ -74,8 +82,10 @@ class Critic(nn.Module):
             if key not in obs:
                 raise ValueError(f"critic: observation key '{key}' missing (expects {expected})")
             if obs[key].shape[1] != self.config.context:
-                raise ValueError(f"critic: observation key '{key}' has {obs[key].shape[1]} frames, the critic's "
-                                 f"context is {self.config.context}")
+                raise ValueError(
+                    f"critic: observation key '{key}' has {obs[key].shape[1]} frames, the critic's "
+                    f"context is {self.config.context}"
+                )
         tokens = self.encoder(self.normalizer.normalize_obs(obs))
         return self.obs_proj(tokens.flatten(1))
 
@@ -83,8 +93,9 @@ class Critic(nn.Module):
         """(B, hidden) features and raw chunks (B, K, H, 10) -> (B, K, hidden) activations."""
         b, k = actions.shape[:2]
         if actions.shape[2:] != (self.config.horizon, ACTION_DIM):
-            raise ValueError(f"critic expects action chunks (B, K, {self.config.horizon}, {ACTION_DIM}), "
-                             f"got {tuple(actions.shape)}")
+            raise ValueError(
+                f"critic expects action chunks (B, K, {self.config.horizon}, {ACTION_DIM}), got {tuple(actions.shape)}"
+            )
         a = self.normalizer.normalize_actions(actions.to(obs_features.dtype)).reshape(b, k, -1)
         return F.silu(self.first_norm(obs_features[:, None, :] + self.action_proj(a)))
 
@@ -108,8 +119,9 @@ class Critic(nn.Module):
         Deterministic in eval mode (what candidate selection uses)."""
         return self.to_returns(self.forward_normalised(obs, actions))
 
-    def mc_dropout(self, obs: dict[str, torch.Tensor], actions: torch.Tensor, passes: int | None = None
-                   ) -> torch.Tensor:
+    def mc_dropout(
+        self, obs: dict[str, torch.Tensor], actions: torch.Tensor, passes: int | None = None
+    ) -> torch.Tensor:
         """Q with dropout on, ``passes`` (default ``config.mc_passes``) independent masks:
         (M, B, K) in return units, one batched forward whatever the module's mode."""
         m = passes or self.config.mc_passes
@@ -117,8 +129,9 @@ class Critic(nn.Module):
         hm = h.unsqueeze(0).expand(m, *h.shape)
         return self.to_returns(self.head(hm, dropout=True))
 
-    def scores(self, obs: dict[str, torch.Tensor], actions: torch.Tensor, passes: int
-               ) -> tuple[torch.Tensor, torch.Tensor]:
+    def scores(
+        self, obs: dict[str, torch.Tensor], actions: torch.Tensor, passes: int
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Deterministic Q (B, K) and, when ``passes`` > 0, MC-dropout Q (M, B, K) from one
         encoding of the observation (planning needs both)."""
         h = self.first_layer(self.encode_obs(obs), actions)
@@ -146,8 +159,15 @@ class Critic(nn.Module):
         """Atomic checkpoint ``<root>/step-<step>`` (:mod:`workbench.models.checkpoint`: weights,
         normalisation and return statistics in ``model.safetensors``, the config in JSON);
         ``keep_last=0`` keeps every earlier one (the critic of every planning iteration)."""
-        return save_checkpoint(root, kind=CHECKPOINT_KIND, step=step, config=self.config.to_json(),
-                               tensors={"model": self.state_dict()}, extra=extra, keep_last=keep_last)
+        return save_checkpoint(
+            root,
+            kind=CHECKPOINT_KIND,
+            step=step,
+            config=self.config.to_json(),
+            tensors={"model": self.state_dict()},
+            extra=extra,
+            keep_last=keep_last,
+        )
 
     @classmethod
     def from_checkpoint(cls, path: Path | str, device: torch.device | str = "cpu") -> "Critic":

@@ -16,6 +16,7 @@ The target of a negative is the demo chunk's target scaled down by its distance,
 ``R * max(0, 1 - beta * d)``, with ``d`` the root-mean-square difference of the two chunks in
 half action units (so ``d`` is in [0, 1]; the gripper counts as one of the 10 dimensions).
 """
+
 from __future__ import annotations
 
 import torch
@@ -28,8 +29,7 @@ NEGATIVE_KINDS = ("noise", "gripper", "truncate")
 NOISE_STD = 0.3
 
 
-def corrupt(chunks: torch.Tensor, kinds: tuple[str, ...], generator: torch.Generator | None = None
-            ) -> torch.Tensor:
+def corrupt(chunks: torch.Tensor, kinds: tuple[str, ...], generator: torch.Generator | None = None) -> torch.Tensor:
     """One corrupted copy of every chunk (B, H, 10), each of a kind drawn uniformly from ``kinds``."""
     unknown = set(kinds) - set(NEGATIVE_KINDS)
     if not kinds or unknown:
@@ -51,7 +51,7 @@ def corrupt(chunks: torch.Tensor, kinds: tuple[str, ...], generator: torch.Gener
             part[..., GRIPPER_INDEX] = -part[..., GRIPPER_INDEX]
         else:  # truncate: the second half of the motion does not happen
             keep = part[..., GRIPPER_INDEX].clone()
-            part[:, h // 2:] = 0.0
+            part[:, h // 2 :] = 0.0
             part[..., GRIPPER_INDEX] = keep
         out[rows] = part
     return out

@@ -18,6 +18,7 @@ is saved as one more checkpoint of the same critic folder (step = the last plann
 ``extra.refit`` says from which rollouts), so the offline critic stays loadable at its own step
 and every reader of the folder (eval, the page) takes the refit one as the newest.
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
@@ -102,7 +103,8 @@ def rollout_samples(episodes: Sequence, keys: Sequence[str], step_gamma: float) 
         episode=np.repeat(np.arange(len(eps)), n),
         success=np.repeat(np.array([ep.success for ep in eps]), n),
         scores=cat([ep.arrays["scores"] for ep in eps]),
-        overrode=cat([ep.arrays["chosen"] != 0 for ep in eps]))
+        overrode=cat([ep.arrays["chosen"] != 0 for ep in eps]),
+    )
 
 
 def _demo_targets(critic_dir: Path, episodes, index) -> np.ndarray:
@@ -118,22 +120,30 @@ def _demo_targets(critic_dir: Path, episodes, index) -> np.ndarray:
         r = per_episode.get(ep.episode_id)
         t = index.t[index.episode == e]
         if r is None or len(r.t) != len(t) or not np.array_equal(r.t, t):
-            raise ValueError(f"{returns_path(critic_dir, done[-1])}: its samples of demo {ep.episode_id} do not match "
-                             "the demos (collected again since the critic was trained?)")
+            raise ValueError(
+                f"{returns_path(critic_dir, done[-1])}: its samples of demo {ep.episode_id} do not match "
+                "the demos (collected again since the critic was trained?)"
+            )
         out.append(r.returns)
     return np.concatenate(out)
 
 
-def refit_critic(run_dir: Path | str, rollouts: Path | str, aggregation: str = "uncertainty",
-                 config: RefitConfig | None = None, device: str = "cpu", progress: bool = True):
+def refit_critic(
+    run_dir: Path | str,
+    rollouts: Path | str,
+    aggregation: str = "uncertainty",
+    config: RefitConfig | None = None,
+    device: str = "cpu",
+    progress: bool = True,
+):
     """Refit ``<run>/critic-<aggregation>`` on its demos and the rollouts in ``rollouts`` (module
     docstring); returns the refit critic (saved as the folder's newest checkpoint)."""
-    from workbench.system import numeric
     from workbench.data.demos import find_trajectory, load_episodes
     from workbench.data.samples import build_sample_index
     from workbench.models.critic.model import Critic
     from workbench.models.train_critic import _seed, checkpoint_root, demo_loss, output_dir
     from workbench.runners.explore import check_same_policy, read_rollouts
+    from workbench.system import numeric
 
     numeric.configure_torch("training")
     config = config or RefitConfig()
@@ -142,13 +152,16 @@ def refit_critic(run_dir: Path | str, rollouts: Path | str, aggregation: str = "
     critic_dir = output_dir(run_dir, aggregation)
     base = Critic.from_checkpoint(critic_dir, device)
     if base.config.extra.get("refit"):
-        raise ValueError(f"{critic_dir}: its newest checkpoint is already a refit (step {base.checkpoint_step}); "
-                         "refit from a folder whose newest checkpoint is the offline critic")
+        raise ValueError(
+            f"{critic_dir}: its newest checkpoint is already a refit (step {base.checkpoint_step}); "
+            "refit from a folder whose newest checkpoint is the offline critic"
+        )
     cfg = base.config
     keys = tuple(cfg.state_keys) + tuple(cfg.depth_keys)
     episodes = load_episodes(find_trajectory(run_dir), depth_shape=cfg.depth_shape if cfg.depth_keys else None)
-    index = build_sample_index(episodes, context=cfg.context, horizon=cfg.horizon, stride=cfg.stride,
-                               gamma=cfg.step_gamma)
+    index = build_sample_index(
+        episodes, context=cfg.context, horizon=cfg.horizon, stride=cfg.stride, gamma=cfg.step_gamma
+    )
     demo_returns = _demo_targets(critic_dir, episodes, index)
     roll = rollout_samples(read_rollouts(rollouts), keys, cfg.step_gamma)
 
@@ -164,11 +177,12 @@ def refit_critic(run_dir: Path | str, rollouts: Path | str, aggregation: str = "
     roll_targets = torch.as_tensor((roll.returns - mean) / std)
     critic.train()
     losses = []
-    for step in tqdm(range(steps), desc="critic refit", disable=not progress):
+    for _ in tqdm(range(steps), desc="critic refit", disable=not progress):
         rows = rng.integers(len(index), size=n_demo)
         demo_r = torch.as_tensor(demo_returns[rows], device=device)
-        loss_demo = demo_loss(critic, episodes, index, rows, demo_r, (demo_r - mean) / std, cfg, keys, device,
-                              negatives)
+        loss_demo = demo_loss(
+            critic, episodes, index, rows, demo_r, (demo_r - mean) / std, cfg, keys, device, negatives
+        )
         r_rows = rng.integers(len(roll), size=n_roll)
         r_obs = {k: torch.as_tensor(v[r_rows], dtype=torch.float32, device=device) for k, v in roll.context.items()}
         executed = torch.as_tensor(roll.candidates[r_rows, roll.chosen[r_rows]], dtype=torch.float32, device=device)
@@ -188,14 +202,22 @@ def refit_critic(run_dir: Path | str, rollouts: Path | str, aggregation: str = "
         opt.step()
         losses.append(loss.item())
     critic.eval()
-    refit = {"rollouts": str(rollouts), "rollout_critic": manifest.get("critic"), "decisions": len(roll),
-             "episodes": int(roll.episode.max()) + 1, "base_step": base.checkpoint_step, "config": asdict(config)}
+    refit = {
+        "rollouts": str(rollouts),
+        "rollout_critic": manifest.get("critic"),
+        "decisions": len(roll),
+        "episodes": int(roll.episode.max()) + 1,
+        "base_step": base.checkpoint_step,
+        "config": asdict(config),
+    }
     critic.config.extra = {**cfg.extra, "refit": refit}
     step = base.checkpoint_step + 1
     critic.save(checkpoint_root(critic_dir), step, {"refit": refit, "last_loss": float(np.mean(losses[-20:]))})
-    print(f"critic refit: {len(roll)} rollout decisions of {refit['episodes']} episodes "
-          f"(mean Monte-Carlo return {roll.returns.mean():.3f}) and {len(index)} demo samples, {steps} steps; "
-          f"saved as step {step} of {critic_dir} (the offline critic stays at step {base.checkpoint_step})")
+    print(
+        f"critic refit: {len(roll)} rollout decisions of {refit['episodes']} episodes "
+        f"(mean Monte-Carlo return {roll.returns.mean():.3f}) and {len(index)} demo samples, {steps} steps; "
+        f"saved as step {step} of {critic_dir} (the offline critic stays at step {base.checkpoint_step})"
+    )
     return critic
 
 

@@ -22,6 +22,7 @@ Choices the paper leaves to its (missing) appendix, made here and documented:
   resolution a one-mode model sees. The log map lifted the navigation modes most (evidence:
   docs/findings.md, "Positions and yaw sines on a log scale").
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
@@ -116,10 +117,21 @@ class FlowPolicyConfig:
         self.cnn_channels = tuple(self.cnn_channels)
         self.state_fourier = tuple(float(w) for w in self.state_fourier)
         if any(w <= 0 for w in self.state_fourier) or self.fourier_window_m <= 0:
-            raise ValueError(f"FlowPolicyConfig.state_fourier wavelengths and fourier_window_m must be > 0, "
-                             f"got {self.state_fourier} and {self.fourier_window_m}")
-        for name in ("context", "horizon", "stride", "d_model", "num_heads", "denoiser_layers",
-                     "integration_steps", "noise_samples_per_context", "ffn_mult"):
+            raise ValueError(
+                f"FlowPolicyConfig.state_fourier wavelengths and fourier_window_m must be > 0, "
+                f"got {self.state_fourier} and {self.fourier_window_m}"
+            )
+        for name in (
+            "context",
+            "horizon",
+            "stride",
+            "d_model",
+            "num_heads",
+            "denoiser_layers",
+            "integration_steps",
+            "noise_samples_per_context",
+            "ffn_mult",
+        ):
             if getattr(self, name) < 1:
                 raise ValueError(f"FlowPolicyConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.d_model % self.num_heads:

@@ -29,6 +29,7 @@ Flow time convention: :mod:`workbench.models.flow_matching` (t=0 noise, t=1 data
 lives in the normalised action space; :meth:`FlowMatchingPolicy.sample` returns raw env
 actions, clipped to [-1, 1].
 """
+
 from __future__ import annotations
 
 import math
@@ -55,8 +56,9 @@ RUN_SUBDIR = "policy"
 def obs_to_torch(obs: dict[str, np.ndarray], device: torch.device | str) -> dict[str, torch.Tensor]:
     """A batch from :func:`workbench.data.samples.gather` (``batch["obs"]``: numpy (B, C, ...))
     as float32 tensors on ``device``."""
-    return {k: torch.as_tensor(np.asarray(v), dtype=torch.float32).to(device, non_blocking=True)
-            for k, v in obs.items()}
+    return {
+        k: torch.as_tensor(np.asarray(v), dtype=torch.float32).to(device, non_blocking=True) for k, v in obs.items()
+    }
 
 
 def sinusoidal_embedding(t: torch.Tensor, dim: int, max_period: float = 10000.0) -> torch.Tensor:
@@ -163,8 +165,12 @@ class DenoiserBlock(nn.Module):
         self.memory_proj = nn.Linear(d_model, 2 * d_model)
         self.attn_out = nn.Linear(d_model, d_model)
         self.norm_mlp = nn.LayerNorm(d_model, elementwise_affine=False)
-        self.mlp = nn.Sequential(nn.Linear(d_model, ffn_mult * d_model), nn.GELU(),
-                                 nn.Dropout(dropout), nn.Linear(ffn_mult * d_model, d_model))
+        self.mlp = nn.Sequential(
+            nn.Linear(d_model, ffn_mult * d_model),
+            nn.GELU(),
+            nn.Dropout(dropout),
+            nn.Linear(ffn_mult * d_model, d_model),
+        )
         self.ada = nn.Sequential(nn.SiLU(), nn.Linear(d_model, 6 * d_model))
         nn.init.zeros_(self.ada[1].weight)
         nn.init.zeros_(self.ada[1].bias)
@@ -214,8 +220,12 @@ class ConditionBlock(nn.Module):
         self.qkv = nn.Linear(d_model, 3 * d_model)
         self.attn_out = nn.Linear(d_model, d_model)
         self.norm_mlp = nn.LayerNorm(d_model)
-        self.mlp = nn.Sequential(nn.Linear(d_model, ffn_mult * d_model), nn.GELU(), nn.Dropout(dropout),
-                                 nn.Linear(ffn_mult * d_model, d_model))
+        self.mlp = nn.Sequential(
+            nn.Linear(d_model, ffn_mult * d_model),
+            nn.GELU(),
+            nn.Dropout(dropout),
+            nn.Linear(ffn_mult * d_model, d_model),
+        )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         b, m, d = x.shape
@@ -238,8 +248,9 @@ class ConditionCache:
         """Every block's keys/values repeated for K chunks per context, (B*K, heads, M, dh):
         the copy is made once per K and reused by every integration step."""
         if k not in self._repeated:
-            self._repeated[k] = [(a.repeat_interleave(k, 0), b.repeat_interleave(k, 0)) if k > 1 else (a, b)
-                                 for a, b in self.kv]
+            self._repeated[k] = [
+                (a.repeat_interleave(k, 0), b.repeat_interleave(k, 0)) if k > 1 else (a, b) for a, b in self.kv
+            ]
         return self._repeated[k]
 
 
@@ -254,19 +265,28 @@ class FlowMatchingPolicy(nn.Module):
         super().__init__()
         self.config = config = config or FlowPolicyConfig()
         d = config.d_model
-        self.normalizer = Normalizer(**config_options(config), state_fourier=config.state_fourier,
-                                     fourier_window_m=config.fourier_window_m)
-        self.encoder = ObservationEncoder(d, config.context, config.depth_shape, config.depth_keys,
-                                          state_dim=self.normalizer.state_width, cnn_channels=config.cnn_channels,
-                                          dropout=config.dropout)
-        self.condition = nn.ModuleList(ConditionBlock(d, config.num_heads, config.ffn_mult, config.dropout)
-                                       for _ in range(config.condition_layers))
+        self.normalizer = Normalizer(
+            **config_options(config), state_fourier=config.state_fourier, fourier_window_m=config.fourier_window_m
+        )
+        self.encoder = ObservationEncoder(
+            d,
+            config.context,
+            config.depth_shape,
+            config.depth_keys,
+            state_dim=self.normalizer.state_width,
+            cnn_channels=config.cnn_channels,
+            dropout=config.dropout,
+        )
+        self.condition = nn.ModuleList(
+            ConditionBlock(d, config.num_heads, config.ffn_mult, config.dropout) for _ in range(config.condition_layers)
+        )
         self.memory_norm = nn.LayerNorm(d)
         self.action_in = nn.Linear(ACTION_DIM, d)
         self.action_pos = nn.Parameter(torch.randn(config.horizon, d) * 0.02)
         self.time_mlp = nn.Sequential(nn.Linear(d, d), nn.SiLU(), nn.Linear(d, d))
-        self.blocks = nn.ModuleList(DenoiserBlock(d, config.num_heads, config.ffn_mult, config.dropout)
-                                    for _ in range(config.denoiser_layers))
+        self.blocks = nn.ModuleList(
+            DenoiserBlock(d, config.num_heads, config.ffn_mult, config.dropout) for _ in range(config.denoiser_layers)
+        )
         self.out_norm = nn.LayerNorm(d, elementwise_affine=False)
         self.out_ada = nn.Sequential(nn.SiLU(), nn.Linear(d, 2 * d))
         self.action_out = nn.Linear(d, ACTION_DIM)
@@ -303,8 +323,9 @@ class FlowMatchingPolicy(nn.Module):
                 raise ValueError(f"observation key '{key}' missing (policy expects {tuple(expected)})")
             shape = tuple(obs[key].shape)
             if len(shape) != 2 + len(tail) or shape[1] != c or shape[2:] != tuple(tail):
-                raise ValueError(f"observation key '{key}' has shape {shape}, "
-                                 f"expected (B, {c}, {', '.join(map(str, tail))})")
+                raise ValueError(
+                    f"observation key '{key}' has shape {shape}, expected (B, {c}, {', '.join(map(str, tail))})"
+                )
             if batch is None:
                 batch = shape[0]
             elif shape[0] != batch:
@@ -328,8 +349,9 @@ class FlowMatchingPolicy(nn.Module):
         out = _with_unit_scale(self.out_ada(temb).unflatten(-1, (2, 1, temb.shape[-1])), (1,))
         return TimeConditioning([block.modulations(temb) for block in self.blocks], out)
 
-    def velocity(self, x: torch.Tensor, t: torch.Tensor | None, cache: ConditionCache,
-                 time_cond: TimeConditioning | None = None) -> torch.Tensor:
+    def velocity(
+        self, x: torch.Tensor, t: torch.Tensor | None, cache: ConditionCache, time_cond: TimeConditioning | None = None
+    ) -> torch.Tensor:
         """Predicted velocity for noisy normalised chunks ``x`` (B, K, H, 10) at times ``t`` (B, K),
         or at the time(s) of a precomputed ``time_cond`` (then ``t`` is ignored)."""
         if time_cond is None:
@@ -347,8 +369,9 @@ class FlowMatchingPolicy(nn.Module):
         noise/time draws per context share one encoding."""
         actions = batch["actions"]
         if actions.ndim != 3 or actions.shape[1:] != (self.config.horizon, ACTION_DIM):
-            raise ValueError(f"batch 'actions' has shape {tuple(actions.shape)}, "
-                             f"expected (B, {self.config.horizon}, {ACTION_DIM})")
+            raise ValueError(
+                f"batch 'actions' has shape {tuple(actions.shape)}, expected (B, {self.config.horizon}, {ACTION_DIM})"
+            )
         cache = self.encode(batch["obs"])
         b, n = actions.shape[0], self.config.noise_samples_per_context
         a = self.normalizer.normalize_actions(actions.to(self.device, torch.float32)).unsqueeze(1).expand(b, n, -1, -1)
@@ -358,8 +381,13 @@ class FlowMatchingPolicy(nn.Module):
         return F.mse_loss(self.velocity(x_t, t, cache), flow_matching.target_velocity(x0, a))
 
     # ----------------------------------------------------------------- sampling
-    def sample(self, obs: dict[str, torch.Tensor], num_samples: int, generator: torch.Generator | None = None,
-               steps: int | None = None) -> torch.Tensor:
+    def sample(
+        self,
+        obs: dict[str, torch.Tensor],
+        num_samples: int,
+        generator: torch.Generator | None = None,
+        steps: int | None = None,
+    ) -> torch.Tensor:
         """K = ``num_samples`` action chunks per context: (B, K, H, 10) raw actions in [-1, 1].
 
         The context is encoded once; each integration step is one batched forward over all
@@ -379,8 +407,9 @@ class FlowMatchingPolicy(nn.Module):
             # every time-dependent modulation of the decision in one batched call, used in call order
             time_cond = self.time_conditioning(torch.tensor(times, device=self.device))
             calls = iter(range(len(times)))
-            x1 = flow_matching.integrate(lambda x, t: self.velocity(x, None, cache, time_cond.at(next(calls))), x0,
-                                         steps, self.config.integrator)
+            x1 = flow_matching.integrate(
+                lambda x, t: self.velocity(x, None, cache, time_cond.at(next(calls))), x0, steps, self.config.integrator
+            )
             actions = self.normalizer.unnormalize_actions(x1).clamp(-1.0, 1.0)
             if self.config.gripper_per_chunk:
                 actions = one_gripper_command(actions)
@@ -403,13 +432,27 @@ class FlowMatchingPolicy(nn.Module):
         return policy.to(device).eval()
 
 
-def save_policy_checkpoint(root: Path | str, policy: FlowMatchingPolicy, ema: FlowMatchingPolicy | None = None,
-                           optimizer: torch.optim.Optimizer | None = None, step: int = 0, extra: dict | None = None,
-                           keep_last: int = 2) -> Path:
+def save_policy_checkpoint(
+    root: Path | str,
+    policy: FlowMatchingPolicy,
+    ema: FlowMatchingPolicy | None = None,
+    optimizer: torch.optim.Optimizer | None = None,
+    step: int = 0,
+    extra: dict | None = None,
+    keep_last: int = 2,
+) -> Path:
     """Atomically write a policy checkpoint under ``root`` (normally ``<run>/policy``):
     training weights, EMA weights, optimizer state, step, config and ``extra`` (JSON)."""
     tensors = {"model": policy.state_dict()}
     if ema is not None:
         tensors["ema"] = ema.state_dict()
-    return save_checkpoint(root, kind=CHECKPOINT_KIND, step=step, config=policy.config.to_dict(), tensors=tensors,
-                           optimizer=optimizer, extra=extra, keep_last=keep_last)
+    return save_checkpoint(
+        root,
+        kind=CHECKPOINT_KIND,
+        step=step,
+        config=policy.config.to_dict(),
+        tensors=tensors,
+        optimizer=optimizer,
+        extra=extra,
+        keep_last=keep_last,
+    )

@@ -5,6 +5,7 @@
 ``ANY_EPISODE_ENV_ID`` (the env the collected datasets name, so ManiSkill's replay tool can replay
 every mode from one file) is re-exported from :mod:`workbench.scenes.subtasks`.
 """
+
 from __future__ import annotations
 
 from workbench.scenes.experts.base import Expert, ExpertBase, NoiseConfig
@@ -31,6 +32,20 @@ def make_expert(mode: str, noise: NoiseConfig | None = None, seed: int = 0) -> E
 
 from workbench.scenes.experts.plans import ANY_EPISODE_ENV_ID, TASK_PLANS, OracleComposition, TaskPlan, plan_for  # noqa: E402,F401
 
-__all__ = ["Expert", "ExpertBase", "NoiseConfig", "make_expert", "EXPERTS", "TASK_PLANS", "TaskPlan",
-           "OracleComposition", "plan_for", "ANY_EPISODE_ENV_ID", "NavigationExpert", "PickExpert", "PickFromDrawerExpert",
-           "OpenDrawerExpert", "PlaceExpert"]
+__all__ = [
+    "Expert",
+    "ExpertBase",
+    "NoiseConfig",
+    "make_expert",
+    "EXPERTS",
+    "TASK_PLANS",
+    "TaskPlan",
+    "OracleComposition",
+    "plan_for",
+    "ANY_EPISODE_ENV_ID",
+    "NavigationExpert",
+    "PickExpert",
+    "PickFromDrawerExpert",
+    "OpenDrawerExpert",
+    "PlaceExpert",
+]

@@ -23,6 +23,7 @@ fine phases (a 1.5 cm descent tolerance) must still converge between them, which
 offset of the same size kept the pick's descent from doing. The dataset records both
 (``actions`` as executed, so a replay reproduces the run; ``expert_actions`` as labels).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -104,8 +105,9 @@ def wrapped_error(goal: np.ndarray, q: np.ndarray) -> np.ndarray:
     return np.where(CONTINUOUS_JOINTS, (d + np.pi) % (2 * np.pi) - np.pi, d)
 
 
-def compose_action(v: float = 0.0, omega: float = 0.0, arm: np.ndarray | None = None,
-                   gripper: float = GRIPPER_OPEN) -> np.ndarray:
+def compose_action(
+    v: float = 0.0, omega: float = 0.0, arm: np.ndarray | None = None, gripper: float = GRIPPER_OPEN
+) -> np.ndarray:
     """The 10-number action from physical units: v (m/s), omega (rad/s), arm deltas (rad)."""
     a = np.zeros(ACTION_DIM, np.float32)
     a[0] = v / V_SCALE
@@ -173,8 +175,15 @@ class ExpertBase:
         n = float(np.linalg.norm(d))
         return np.zeros(3) if n < 1e-9 or self._pre_radius == 0.0 else d / n * self._pre_radius
 
-    def noisy(self, action: np.ndarray, base_moving: bool, arm_moving: bool, turning: bool = False,
-              hold_channels: tuple[int, ...] = (), hold_arm: bool = False) -> np.ndarray:
+    def noisy(
+        self,
+        action: np.ndarray,
+        base_moving: bool,
+        arm_moving: bool,
+        turning: bool = False,
+        hold_channels: tuple[int, ...] = (),
+        hold_arm: bool = False,
+    ) -> np.ndarray:
         """The action to execute: ``action`` plus the diversity noise and the perturbation on the
         channels that move (``turning``: the base turns in place, so only its turn rate is
         perturbed; ``hold_channels``: base channels that hold the base's pose under a moving arm,

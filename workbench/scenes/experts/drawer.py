@@ -4,6 +4,7 @@ Both square the base up to the cabinet's axis (:func:`drawer_axis_yaw`) before t
 on the handle or the object; they are built from the phases of :mod:`.phases` and the builders
 of :mod:`.manipulation`.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -11,11 +12,30 @@ import numpy as np
 from workbench.action_spec import wrap_angle
 from workbench.scenes.experts.base import GRIPPER_CLOSE, GRIPPER_OPEN
 from workbench.scenes.experts.ik import forward_rotation
-from workbench.scenes.experts.manipulation import (ABOVE_DRAWER, GraspPlanner, ManipulationExpert, PickExpert,
-                                                   above_pregrasp, along_approach, approach_distance, offset_pre,
-                                                   reachable, retreat_and_tuck, tuck_phases, untuck_phases)
-from workbench.scenes.experts.phases import (PREGRASP, Approach, ArmTo, BackOut, Gripper, HoldBase, full_qpos,
-                                              planning_phase)
+from workbench.scenes.experts.manipulation import (
+    ABOVE_DRAWER,
+    GraspPlanner,
+    ManipulationExpert,
+    PickExpert,
+    above_pregrasp,
+    along_approach,
+    approach_distance,
+    offset_pre,
+    reachable,
+    retreat_and_tuck,
+    tuck_phases,
+    untuck_phases,
+)
+from workbench.scenes.experts.phases import (
+    PREGRASP,
+    Approach,
+    ArmTo,
+    BackOut,
+    Gripper,
+    HoldBase,
+    full_qpos,
+    planning_phase,
+)
 
 
 def drawer_axis_yaw(env) -> float:
@@ -41,8 +61,12 @@ class PickFromDrawerExpert(PickExpert):
         obj = self.object_point
         axis_yaw = drawer_axis_yaw(env)
         return [
-            Approach("approach", yaw_fn=lambda env: axis_yaw, distance_fn=approach_distance(obj, self.reach, 0.45),
-                     arm_phases=untuck_phases()),
+            Approach(
+                "approach",
+                yaw_fn=lambda env: axis_yaw,
+                distance_fn=approach_distance(obj, self.reach, 0.45),
+                arm_phases=untuck_phases(),
+            ),
             GraspPlanner("plan grasp", obj),
             # the joint line from PRE_TUCK straight to the pregrasp sweeps the fingers through the
             # drawer's walls and pushes it shut (contacts drawer/r_gripper_finger_link, 0.28 ->
@@ -64,6 +88,7 @@ def handle_reach(height: float) -> float:
     """How far ahead of the base centre to grasp a handle at ``height`` (world z): lower handles
     need the base closer (a 0.41 m handle 0.70 m ahead is 1.6 cm out of the arm's reach)."""
     return float(np.clip(HANDLE_REACH - 0.8 * (0.5 - height), 0.6, HANDLE_REACH))
+
 
 # pull until the drawer is this far open (OPEN_MIN = 0.28, travel 0.35): the learned policy lets go
 # a few cm before the demos do, so the demos pull to 1 cm short of the stop, which made the early
@@ -154,13 +179,23 @@ class OpenDrawerExpert(ManipulationExpert):
 
         return [
             chooser,
-            Approach("square up, set distance", yaw_fn=lambda env: axis_yaw, distance_fn=dist, arm_phases=untuck_phases(),
-                     yaw_tol=0.006),
+            Approach(
+                "square up, set distance",
+                yaw_fn=lambda env: axis_yaw,
+                distance_fn=dist,
+                arm_phases=untuck_phases(),
+                yaw_tol=0.006,
+            ),
             planner,
             # the handle grasp flexes the wrist the other way (~3.3 rad of wrist travel, ~110 steps)
-            HoldBase("pregrasp", inner=ArmTo("pregrasp", target_fn=offset_pre(along_approach(-PREGRASP)), max_speed=1.0,
-                                             tol=0.02, max_steps=170),
-                    yaw_fn=lambda env: axis_yaw, perturbed=True),
+            HoldBase(
+                "pregrasp",
+                inner=ArmTo(
+                    "pregrasp", target_fn=offset_pre(along_approach(-PREGRASP)), max_speed=1.0, tol=0.02, max_steps=170
+                ),
+                yaw_fn=lambda env: axis_yaw,
+                perturbed=True,
+            ),
             ArmTo("reach handle", target_fn=along_approach(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
             Gripper("close", command=GRIPPER_CLOSE, hold=6),
             BackOut("pull", until_fn=lambda env: env.unwrapped.drawer_opening() >= PULL_OPENING, max_steps=200),

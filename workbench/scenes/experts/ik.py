@@ -16,6 +16,7 @@ Gotchas handled here (each measured on Fetch in SAPIEN when the IK was written):
 * Pinocchio's local link Jacobian is expressed in the link frame: it is rotated to the world
   frame before use.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -91,10 +92,19 @@ class ArmIK:
         self.model.compute_forward_kinematics(np.asarray(full_qpos, np.float64))
         return self.model.get_link_pose(self.ee_index).to_transformation_matrix()
 
-    def solve(self, full_qpos: np.ndarray, position: np.ndarray, rotation: np.ndarray | None = None,
-              rotation_weight: float = 0.5, iterations: int = 150, position_tol: float = 0.003,
-              rotation_tol: float = 0.03, max_step: float = 0.3, rest: np.ndarray | None = None,
-              rest_gain: float = 0.1) -> IKResult:
+    def solve(
+        self,
+        full_qpos: np.ndarray,
+        position: np.ndarray,
+        rotation: np.ndarray | None = None,
+        rotation_weight: float = 0.5,
+        iterations: int = 150,
+        position_tol: float = 0.003,
+        rotation_tol: float = 0.03,
+        max_step: float = 0.3,
+        rest: np.ndarray | None = None,
+        rest_gain: float = 0.1,
+    ) -> IKResult:
         """Arm joints that bring the ``gripper_link`` origin to ``position`` (world) and its
         orientation to ``rotation`` (3x3 world, optional), starting from ``full_qpos``.
 
@@ -124,7 +134,7 @@ class ArmIK:
             else:
                 j = np.vstack([j[:3], rotation_weight * j[3:]])
                 e = np.concatenate([e_pos, rotation_weight * e_rot])
-            jjt = j @ j.T + (self.damping ** 2) * np.eye(len(j))
+            jjt = j @ j.T + (self.damping**2) * np.eye(len(j))
             j_pinv = j.T @ np.linalg.inv(jjt)
             dq = j_pinv @ e
             if rest is not None:

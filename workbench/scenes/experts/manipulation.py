@@ -25,6 +25,7 @@ ends back in ``ARM_TUCKED`` (the next mode's start pose): it lifts straight up, 
 arm to PRE_TUCK, then folds through TUCK_VIA. The direct PRE_TUCK -> ARM_TUCKED line jams the
 fingers (and a held object) on the torso lift link; see TUCK_VIA.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -32,9 +33,23 @@ import numpy as np
 from workbench.action_spec import wrap_angle
 from workbench.scenes.experts.base import GRIPPER_CLOSE, GRIPPER_OPEN, ExpertBase, compose_action
 from workbench.scenes.experts.ik import ArmIK, forward_rotation
-from workbench.scenes.experts.phases import (GRASP_BACKOFF, LIFT_HEIGHT, PITCHES, PRE_TUCK, PREGRASP, REACH, TUCK_VIA,
-                                              Approach, ArmTo, Gripper, HoldBase, Phase, full_qpos, planning_phase,
-                                              solve_ik)
+from workbench.scenes.experts.phases import (
+    GRASP_BACKOFF,
+    LIFT_HEIGHT,
+    PITCHES,
+    PRE_TUCK,
+    PREGRASP,
+    REACH,
+    TUCK_VIA,
+    Approach,
+    ArmTo,
+    Gripper,
+    HoldBase,
+    Phase,
+    full_qpos,
+    planning_phase,
+    solve_ik,
+)
 from workbench.scenes.home_env import ARM_TUCKED
 
 
@@ -77,7 +92,6 @@ class ManipulationExpert(ExpertBase):
 
     def act(self, env) -> np.ndarray:
         self.steps += 1
-        q = env.unwrapped.arm_qpos()
         hold = np.zeros(7)
         if self._done or self._failed or self.index >= len(self.phases):
             return compose_action(0.0, 0.0, hold, self.gripper)
@@ -88,8 +102,12 @@ class ManipulationExpert(ExpertBase):
             self.gripper = out["gripper"]
         arm = out.get("arm", hold)
         action = compose_action(out.get("v", 0.0), out.get("omega", 0.0), arm, self.gripper)
-        action = self.noisy(action, base_moving=out.get("base_moving", False), arm_moving=out.get("arm_moving", False),
-                            hold_channels=out.get("hold_channels", ()))
+        action = self.noisy(
+            action,
+            base_moving=out.get("base_moving", False),
+            arm_moving=out.get("arm_moving", False),
+            hold_channels=out.get("hold_channels", ()),
+        )
         if finished:
             self._advance(env)
         elif st.steps >= st.max_steps:
@@ -104,6 +122,7 @@ def face(point_fn):
         b = env.unwrapped.base_pose()
         p = point_fn(env)
         return np.arctan2(p[1] - b[1], p[0] - b[0])
+
     return yaw
 
 
@@ -112,6 +131,7 @@ def approach_distance(point_fn, reach: float, max_move: float):
         b = env.unwrapped.base_pose()
         d = float(np.linalg.norm(point_fn(env)[:2] - b[:2]))
         return float(np.clip(d - reach, -max_move, max_move))
+
     return dist
 
 
@@ -150,9 +170,11 @@ def box_closing_yaws(env) -> list[float]:
 
 def along_approach(offset: float):
     """Target fn: the grasp point moved ``offset`` along the chosen approach axis (negative = back)."""
+
     def fn(env, ex):
         rot = ex.grasp_rotation
         return ex.grasp_point + rot[:, 0] * offset, [rot]
+
     return fn
 
 
@@ -160,6 +182,7 @@ def offset_pre(target_fn, axis_fn=None):
     """Target fn: ``target_fn``'s pre-pose moved by the episode's offset across the approach axis
     (:meth:`ExpertBase.pre_pose_offset`; the gripper x axis, or ``axis_fn(ex)``), where IK reaches
     it; else the pre-pose itself (an offset must never cost a demo)."""
+
     def fn(env, ex):
         position, rotations = target_fn(env, ex)
         axis = ex.grasp_rotation[:, 0] if axis_fn is None else axis_fn(ex)
@@ -171,6 +194,7 @@ def offset_pre(target_fn, axis_fn=None):
             if solve_ik(ex, env, moved, rot, ex.last_solution) is not None:
                 return moved, rotations
         return position, rotations
+
     return fn
 
 
@@ -179,15 +203,18 @@ ABOVE_DRAWER = 0.15  # m above the pregrasp point: clear of the drawer walls dur
 
 def above_pregrasp(height: float):
     """Target fn: ``height`` above the pregrasp point, in the grasp orientation if reachable."""
+
     def fn(env, ex):
         rot = ex.grasp_rotation
         return ex.grasp_point - rot[:, 0] * PREGRASP + np.array([0, 0, height]), [rot, None]
+
     return fn
 
 
 def lift_phase(height: float):
     def fn(env, ex):
         return ex.grasp_point + np.array([0, 0, height]), [ex.grasp_rotation]
+
     return fn
 
 
@@ -271,8 +298,12 @@ class PickExpert(ManipulationExpert):
     def build_phases(self, env):
         obj = self.object_point
         return [
-            Approach("approach", yaw_fn=face(obj), distance_fn=approach_distance(obj, self.reach, 0.12),
-                     arm_phases=untuck_phases()),
+            Approach(
+                "approach",
+                yaw_fn=face(obj),
+                distance_fn=approach_distance(obj, self.reach, 0.12),
+                arm_phases=untuck_phases(),
+            ),
             GraspPlanner("plan grasp", obj),
             ArmTo("pregrasp", target_fn=offset_pre(along_approach(-PREGRASP)), max_speed=1.0, tol=0.02),
             ArmTo("descend", target_fn=along_approach(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
@@ -314,13 +345,26 @@ class PlaceExpert(ManipulationExpert):
         planner = planning_phase("plan place", plan)
 
         return [
-            Approach("approach", yaw_fn=face(tgt), distance_fn=approach_distance(tgt, self.reach, 0.12),
-                     arm_phases=untuck_phases()),
+            Approach(
+                "approach",
+                yaw_fn=face(tgt),
+                distance_fn=approach_distance(tgt, self.reach, 0.12),
+                arm_phases=untuck_phases(),
+            ),
             planner,
             # lowered straight down: the offset lies in the horizontal plane
-            HoldBase("above target", inner=ArmTo("above target", max_speed=0.6, tol=0.02,
-                                                 target_fn=offset_pre(lift_phase(0.10), lambda ex: np.array([0.0, 0.0, 1.0]))),
-                     yaw_fn=face(tgt), distance_fn=approach_distance(tgt, self.reach, 0.12), perturbed=True),
+            HoldBase(
+                "above target",
+                inner=ArmTo(
+                    "above target",
+                    max_speed=0.6,
+                    tol=0.02,
+                    target_fn=offset_pre(lift_phase(0.10), lambda ex: np.array([0.0, 0.0, 1.0])),
+                ),
+                yaw_fn=face(tgt),
+                distance_fn=approach_distance(tgt, self.reach, 0.12),
+                perturbed=True,
+            ),
             ArmTo("lower", target_fn=lift_phase(0.0), max_speed=0.4, tol=0.01, settle=2, cartesian=True),
             Gripper("release", command=GRIPPER_OPEN, hold=8),
             *retreat_and_tuck(lift=0.12),

@@ -11,15 +11,22 @@ heading error is large; within ``goal_radius`` of the goal the base stops and tu
 the goal yaw. ``done`` once the pose is within ``xy_tol`` / ``yaw_tol`` (tighter than the
 sub-task env's NAV_TOL, so noise never tips a finished demo out of success).
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 from workbench.action_spec import wrap_angle
-from workbench.scenes.experts.base import GRIPPER_CLOSE, GRIPPER_OPEN, ExpertBase, arm_error, compose_action, hold_tucked
+from workbench.scenes.experts.base import (
+    GRIPPER_CLOSE,
+    GRIPPER_OPEN,
+    ExpertBase,
+    arm_error,
+    compose_action,
+    hold_tucked,
+)
 from workbench.scenes.home_env import ARM_TUCKED
 from workbench.scenes.paths import lookahead_on_path, plan_path  # noqa: F401  (plan_path: re-exported)
-
 
 ARM_SETTLED = 0.01  # rad: the largest joint error from the tuck a finished drive may leave
 
@@ -29,9 +36,18 @@ class NavigationExpert(ExpertBase):
     ``env.pick_stand_pose()`` (mode ``nav_to_pick``) or ``env.place_stand_pose()``
     (``nav_to_place``), or given explicitly."""
 
-    def __init__(self, mode: str = "nav_to_pick", goal: np.ndarray | None = None, max_speed: float = 0.6,
-                 max_turn: float = 1.6, lookahead: float = 0.3, goal_radius: float = 0.02,
-                 xy_tol: float = 0.03, yaw_tol: float = 0.03, **kw):
+    def __init__(
+        self,
+        mode: str = "nav_to_pick",
+        goal: np.ndarray | None = None,
+        max_speed: float = 0.6,
+        max_turn: float = 1.6,
+        lookahead: float = 0.3,
+        goal_radius: float = 0.02,
+        xy_tol: float = 0.03,
+        yaw_tol: float = 0.03,
+        **kw,
+    ):
         super().__init__(**kw)
         if mode not in ("nav_to_pick", "nav_to_place"):
             raise ValueError(f"navigation mode must be nav_to_pick or nav_to_place, got {mode!r}")
@@ -60,9 +76,9 @@ class NavigationExpert(ExpertBase):
 
     def _lookahead_point(self, xy: np.ndarray) -> tuple[np.ndarray, float]:
         """Look-ahead point on the remaining path and the remaining path length."""
-        d = np.linalg.norm(self.path[self._progress:] - xy, axis=1)
-        self._progress += int(np.argmin(d[: 20]))  # only move forward along the path
-        return lookahead_on_path(self.path[self._progress:], xy, self.lookahead, nearest=False)
+        d = np.linalg.norm(self.path[self._progress :] - xy, axis=1)
+        self._progress += int(np.argmin(d[:20]))  # only move forward along the path
+        return lookahead_on_path(self.path[self._progress :], xy, self.lookahead, nearest=False)
 
     def act(self, env) -> np.ndarray:
         u = env.unwrapped

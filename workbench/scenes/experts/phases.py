@@ -8,15 +8,19 @@ drive at once to bring a point into reach while the arm unfolds), :class:`BackOu
 joint-space P-controller to the solution) and :class:`HoldBase` (keep the base on its mark while
 the arm moves). The experts (:mod:`.manipulation`, :mod:`.drawer`) chain them.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
 from workbench.action_spec import wrap_angle
 from workbench.scenes.experts.base import GRIPPER_CLOSE, wrapped_error
+
+if TYPE_CHECKING:  # manipulation.py imports this module
+    from workbench.scenes.experts.manipulation import ManipulationExpert
 
 GRASP_BACKOFF = 0.015  # origin this far short of the object centre along the approach axis
 CART_STEP = 0.03  # m between IK waypoints on straight gripper moves
@@ -47,7 +51,7 @@ def solve_ik(ex, env, position, rotation, seed_q=None, q_full=None):
         if not res.converged:
             continue
         motion = wrapped_error(res.arm_qpos, current)
-        cost = float(np.sum(motion ** 2) + 2.0 * np.sum(res.arm_qpos[ROLL] ** 2))
+        cost = float(np.sum(motion**2) + 2.0 * np.sum(res.arm_qpos[ROLL] ** 2))
         if cost < best_cost:
             best, best_cost = res, cost
         if seed_q is not None and s is seed_q:

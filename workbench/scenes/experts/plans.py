@@ -8,6 +8,7 @@ label (used by ``collect --full-task`` for the Skill-Transformer baseline and by
 ``oracle-expert`` eval method). With ``num_targets > 1`` (chained targets) the pick-and-place
 cycle repeats after each placement.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -15,8 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from workbench.scenes import tasks
-from workbench.scenes.subtasks import ANY_EPISODE_ENV_ID, SubTaskEnv  # noqa: F401  (re-exported)
 from workbench.scenes.experts.base import NoiseConfig, act_labelled, compose_action
+from workbench.scenes.subtasks import ANY_EPISODE_ENV_ID, SubTaskEnv  # noqa: F401  (re-exported)
 
 SUBTASK_STEP_LIMIT = SubTaskEnv.MAX_STEPS
 
@@ -43,8 +44,9 @@ def plan_for(name: str) -> TaskPlan:
         return TASK_PLANS[name]
     if name in tasks.BEHAVIOR_MODES:
         return TaskPlan(name, (name,), repeat=())
-    raise ValueError(f"unknown task or behaviour mode {name!r}; expected one of "
-                     f"{list(TASK_PLANS) + list(tasks.BEHAVIOR_MODES)}")
+    raise ValueError(
+        f"unknown task or behaviour mode {name!r}; expected one of {list(TASK_PLANS) + list(tasks.BEHAVIOR_MODES)}"
+    )
 
 
 @dataclass
