@@ -6,6 +6,7 @@ Each verb lives in ``workbench/commands/<verb>.py`` as a dataclass of its flags 
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import sys
 
@@ -48,7 +49,6 @@ def _available() -> dict[str, tuple[object, type]]:
 
 def verb_fields(verb: str) -> set[str] | None:
     """The dataclass field names of a verb's CLI (its flags), or None when the verb is not built yet."""
-    import dataclasses
 
     mod_name, cls_name = VERBS[verb]
     try:

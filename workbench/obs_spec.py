@@ -34,6 +34,10 @@ Evidence for the key sets: docs/findings.md, "Observation keys beyond the paper'
 
 from __future__ import annotations
 
+from dataclasses import fields
+
+import numpy as np
+
 #: Beams of the base range scan, evenly spaced over 360 degrees starting straight ahead,
 #: counter-clockwise.
 SCAN_BEAMS = 32
@@ -145,7 +149,6 @@ def log_scaled_mask(keys, angles: bool = False) -> list[bool]:
 def obs_to_numpy(obs: dict) -> dict:
     """The env's flat obs dict (torch tensors or arrays with batch dim 1) -> float32 numpy arrays
     without it (what the agent's contexts, the page and the collector store)."""
-    import numpy as np
 
     out = {}
     for k, v in obs.items():
@@ -165,7 +168,6 @@ def saved_config(cls, d: dict, what: str, retrain: str):
     """A model config dataclass ``cls`` from its saved dict: a one-line error for a checkpoint
     from before this observation spec (no ``state_keys``) or with unknown keys; configs from
     before the log maps get :data:`PRE_LOG_MAP_DEFAULTS`."""
-    from dataclasses import fields
 
     if "state_keys" not in d:
         raise ValueError(

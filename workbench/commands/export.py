@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import socket
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Optional
 
+from workbench.presets import NUM_CANDIDATES
 from workbench.vocabulary import DEFAULT_RUN_DIR, Aggregation, PageSelector, Task
 
 
@@ -35,7 +37,7 @@ class ExportArgs:
     """Episode seed (candidates, scene)."""
     selector: PageSelector = "uncertainty"
     """Candidate selector (candidates, scene)."""
-    num_candidates: int = 16
+    num_candidates: int = NUM_CANDIDATES
     """K candidates of the decision (candidates, scene)."""
     decisions: int = 1
     """Decisions to run before exporting (1 = the one at the episode's start)."""
@@ -95,7 +97,6 @@ def _export_return_map(args: ExportArgs, stem: str) -> list[Path]:
 
 
 def _export_with_scene(args: ExportArgs, stem: str) -> list[Path]:
-    import socket
 
     from workbench.panels.export import export_candidates, export_scene_html
     from workbench.panels.server import WorkbenchApp

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import signal
+import socket
 from dataclasses import dataclass
 from pathlib import Path
 
+from workbench.presets import NUM_CANDIDATES
 from workbench.vocabulary import DEFAULT_RUN_DIR, PageSelector, Task
 
 
@@ -24,7 +27,7 @@ class ServeArgs:
     """TCP port of the page."""
     device: str = "cpu"
     """Torch device of policy and critic (cpu or cuda)."""
-    num_candidates: int = 16
+    num_candidates: int = NUM_CANDIDATES
     """K: candidate chunks per decision."""
     selector: PageSelector = "uncertainty"
     """Initial candidate selector (the page can switch it)."""
@@ -44,7 +47,6 @@ REMOTE_WARNING = (
 
 
 def _interrupt(signum, frame) -> None:
-    import signal
 
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second SIGTERM must not cut the shutdown short
     raise KeyboardInterrupt
@@ -52,7 +54,6 @@ def _interrupt(signum, frame) -> None:
 
 def check_port_free(host: str, port: int) -> None:
     """One-line error if ``host:port`` is taken (viser would silently move to the next port)."""
-    import socket
 
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     with socket.socket(family, socket.SOCK_STREAM) as sock:
@@ -66,7 +67,6 @@ def check_port_free(host: str, port: int) -> None:
 
 
 def run(args: ServeArgs) -> None:
-    import signal
 
     from workbench.panels.gate import TokenGate, is_loopback, new_token
 

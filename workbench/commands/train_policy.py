@@ -10,6 +10,7 @@ an existing checkpoint is an error. Architecture and optimisation defaults come 
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Literal, Optional
@@ -68,7 +69,6 @@ def run(args: TrainPolicyArgs) -> None:
     check_positive("--max-episodes", args.max_episodes)
     if args.threads is not None:
         check_positive("--threads", args.threads)
-        import os
 
         os.environ["WORKBENCH_TORCH_THREADS"] = str(args.threads)  # over the numeric mode's count
     with FlagErrors(TrainPolicyArgs, PolicyOverrides, "FlowPolicyConfig", "PolicyTrainConfig"):

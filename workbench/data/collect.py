@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import h5py
@@ -36,7 +36,7 @@ import numpy as np
 from workbench.data.demos import DEPTH_SCALE
 from workbench.data.episodes import DEPTH_KEYS, LABEL_KEY
 from workbench.obs_spec import obs_to_numpy
-from workbench.presets import COLLECT_PRESETS
+from workbench.presets import COLLECT_PRESETS, PAPER_STEP_LIMIT
 from workbench.system.atomic import atomic_trajectory, atomic_write_text
 from workbench.vocabulary import EVAL_EPISODE_SEED_START, MODES, SEED_BLOCK, TASKS, RunPaths
 
@@ -156,7 +156,6 @@ def _make(obs_mode: str, cfg: dict):
 
 
 def _policy(kind: str, cfg: dict, seed: int):
-    from dataclasses import replace
 
     from workbench.scenes.experts import TASK_PLANS, NoiseConfig, OracleComposition, make_expert
 
@@ -185,7 +184,7 @@ def run_expert(env, kind: str, layout_seed: int, episode_seed: int, cfg: dict, r
     pol = _policy(kind, cfg, cfg["seed"])
     pol.reset(env, seed=episode_seed)
     actions, labels, rewards, info = [], [], [], {}
-    limit = cfg["step_limit"] if kind not in TASKS else 5000
+    limit = cfg["step_limit"] if kind not in TASKS else PAPER_STEP_LIMIT
     for _ in range(limit):
         a, label = act_labelled(pol, env)
         actions.append(a)
@@ -316,7 +315,7 @@ def collect_shard(shard: Shard) -> dict:
         kept.append(dict(demo, kind=shard.kind))
     env_info = dict(
         env_id=ANY_EPISODE_ENV_ID,
-        max_episode_steps=5000,
+        max_episode_steps=PAPER_STEP_LIMIT,
         env_kwargs=dict(
             kw,
             control_mode="pd_joint_delta_pos",

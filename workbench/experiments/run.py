@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import csv
 import io
+from dataclasses import replace
 from pathlib import Path
 
 from workbench.experiments.tables import TABLE1_METHODS, TABLE2_ROWS
@@ -147,7 +148,6 @@ def run_table(
 
 def _labelled(c, where: str):
     """A comparison whose method names say where it was made (task, split)."""
-    from dataclasses import replace
 
     return replace(c, a=f"{c.a} ({where})", b=f"{c.b} ({where})")
 

@@ -14,6 +14,8 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
+import numpy as np
+
 from workbench.presets import CRITIC_PRESETS
 
 if TYPE_CHECKING:
@@ -101,7 +103,6 @@ def train_run_critic(
     overrides: CriticOverrides | None = None,
 ):
     """Train the ``aggregation`` critic of ``run_dir`` on its demos and policy; returns the critic."""
-    import numpy as np
     import torch
 
     from workbench.data.demos import find_trajectory, load_episodes

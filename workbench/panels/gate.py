@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import hmac
 import http.client
+import ipaddress
 import secrets
 import threading
 from http import HTTPStatus
@@ -36,7 +37,6 @@ def new_token() -> str:
 
 
 def is_loopback(host: str) -> bool:
-    import ipaddress
 
     if host in ("localhost", "localhost."):
         return True

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import threading
 import time
+import traceback
 from pathlib import Path
 
 from workbench.reporting.markdown import results_markdown
@@ -117,8 +118,6 @@ class JobsPanel:
             try:
                 self.update()
             except Exception:  # noqa: BLE001 - polling must go on
-                import traceback
-
                 traceback.print_exc()
 
     def update(self) -> None:

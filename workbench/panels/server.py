@@ -17,6 +17,7 @@ import numpy as np
 
 from workbench.panels.boot_page import BootPage, client_index, serve_from
 from workbench.panels.session import EpisodeSettings, SceneSession, SceneState
+from workbench.presets import NUM_CANDIDATES
 
 RUNS_ROOT = Path("runs")
 
@@ -80,7 +81,7 @@ class WorkbenchApp:
         host: str = "127.0.0.1",
         port: int = 8080,
         device: str = "cpu",
-        num_candidates: int = 16,
+        num_candidates: int = NUM_CANDIDATES,
         selector: str = "uncertainty",
         runs_root: Path | str = RUNS_ROOT,
         settings: EpisodeSettings | None = None,

@@ -39,6 +39,7 @@ from workbench.panels.session_state import (  # noqa: F401
     load_models,
     replay_comparison,
 )
+from workbench.presets import NUM_CANDIDATES
 from workbench.vocabulary import PAGE_SELECTORS as SELECTORS
 
 # ------------------------------------------------------------------------------------ session
@@ -53,7 +54,7 @@ class SceneSession:
         self,
         run_dir: Path,
         device: str = "cpu",
-        num_candidates: int = 16,
+        num_candidates: int = NUM_CANDIDATES,
         selector: str = "uncertainty",
         depth_resolution: int = 64,
         seed: int = 0,

@@ -7,6 +7,8 @@ TrueType in PDF and kept as text in SVG so the figures stay editable.
 
 from __future__ import annotations
 
+import html
+import io
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Mapping
@@ -269,8 +271,6 @@ def return_map_figure(rmap, iteration: int, end_effector: bool = True, title: st
 def return_map_html(rmap, end_effector: bool = True) -> str:
     """One self-contained HTML page: the map's SVG at every planning iteration and a slider over
     them (no script beyond showing one of the inlined SVGs)."""
-    import html
-    import io
 
     import matplotlib.pyplot as plt
 

@@ -30,6 +30,7 @@ import torch
 
 from workbench.models.planning import SELECTORS, select_candidate
 from workbench.obs_spec import obs_to_numpy
+from workbench.presets import NUM_CANDIDATES
 
 #: How far below its MC-dropout mean a candidate's value is taken when the critic ranks the K
 #: candidates, in standard deviations (see :func:`workbench.models.planning.select_candidate`;
@@ -96,7 +97,7 @@ class ChunkAgent:
         policy,
         critic=None,
         selector: str = "uncertainty",
-        num_candidates: int = 16,
+        num_candidates: int = NUM_CANDIDATES,
         execute_horizon: int | None = None,
         seed: int = 0,
         device: str | torch.device = "cpu",

@@ -35,6 +35,7 @@ results.json (``SCHEMA``)::
 from __future__ import annotations
 
 import json
+import multiprocessing as mp
 import re
 import time
 from dataclasses import dataclass, field
@@ -43,6 +44,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from workbench.presets import NUM_CANDIDATES
 from workbench.runners.rollout import DEFAULT_MAX_STEPS, run_episode
 from workbench.system.atomic import atomic_write_json
 from workbench.vocabulary import EVAL_EPISODE_SEED_START, METHODS, MODES, TASKS, RunPaths
@@ -374,7 +376,7 @@ def evaluate_method(
     out: Path | None = None,
     video: bool = False,
     device: str = "cpu",
-    num_candidates: int = 16,
+    num_candidates: int = NUM_CANDIDATES,
     execute_horizon: int | None = None,
     grasp_mode: str = "magic",
     progress: bool = True,
@@ -481,7 +483,6 @@ def _parallel(spec, run_dir: Path, workers: int, progress: bool, kwargs: dict) -
     index. Records land where the serial loop looks for them, so the caller's own
     :func:`~workbench.runners.evaluation.evaluate` call afterwards only aggregates (and a kill loses
     nothing but the episodes in flight)."""
-    import multiprocessing as mp
 
     from tqdm.auto import tqdm
 

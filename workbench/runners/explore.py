@@ -40,7 +40,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import multiprocessing as mp
 import time
+import zipfile
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Sequence
@@ -48,7 +50,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from workbench.presets import MODE_MAX_STEPS, ROLLOUT_ENVS, ROLLOUT_PRESETS, STEP_LIMITS
+from workbench.presets import MODE_MAX_STEPS, NUM_CANDIDATES, ROLLOUT_ENVS, ROLLOUT_PRESETS, STEP_LIMITS
 from workbench.runners.agent import ChunkAgent
 from workbench.runners.rollout import AgentActor, run_episode
 from workbench.system.atomic import atomic_path
@@ -69,7 +71,7 @@ class RolloutConfig:
     """Episodes per env."""
     explore: float = 0.5
     """Probability that a decision executes the critic's argmax instead of the policy's own sample."""
-    num_candidates: int = 16
+    num_candidates: int = NUM_CANDIDATES
     episode_seed_start: int = ROLLOUT_EPISODE_SEED_START
     num_layouts: int = 47
     """Training layouts the episodes cycle through (the run's, when it says)."""
@@ -247,7 +249,6 @@ def write_episode(path: Path, arrays: dict[str, np.ndarray]) -> None:
 def read_episode(path: Path, keys: Sequence[str] | None = None) -> dict | None:
     """The arrays of a finished episode file (``keys`` of them and ``record``; all by default),
     ``record`` parsed; None when unreadable. An npz reads only the members asked for."""
-    import zipfile
 
     try:
         with np.load(path) as z:
@@ -335,7 +336,6 @@ def collect_rollouts(
 ) -> dict:
     """Run (or resume) the rollouts of ``config`` with the run's current policy and critic into
     ``out_dir`` (default ``<run>/rollouts``); returns the summary written to ``summary.json``."""
-    import multiprocessing as mp
 
     from tqdm.auto import tqdm
 

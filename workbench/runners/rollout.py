@@ -26,10 +26,11 @@ from typing import Protocol
 
 import numpy as np
 
+from workbench.presets import PAPER_STEP_LIMIT
 from workbench.runners.agent import ChunkAgent
 
 #: The paper's episode limit in control steps (20 Hz), also the envs' registered limit.
-DEFAULT_MAX_STEPS = 5000
+DEFAULT_MAX_STEPS = PAPER_STEP_LIMIT
 
 
 class Actor(Protocol):

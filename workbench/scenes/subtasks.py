@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 from mani_skill.utils.registration import register_env
 
+from workbench.presets import MODE_MAX_STEPS
 from workbench.scenes.home_env import ARM_TUCKED, PLACE_TOLERANCE_XY, wrap_angle
 from workbench.scenes.tasks import (
     ARM_TOL,
@@ -115,7 +116,7 @@ class SubTaskEnv(RearrangeEnv):
     # (learned open_drawer episodes were cut off at 600 mid-pull or mid-tuck: docs/findings.md,
     # "The sub-task step limit of 1,200"), and the sub-task eval asks whether the skill succeeds.
     # The full tasks keep the paper's 5000 for the whole chain.
-    MAX_STEPS = 1200
+    MAX_STEPS = MODE_MAX_STEPS
     start: ModeStart  # set by each env's _sample_episode
     # (each _sample_episode names its mode as a literal: AnyEpisodeEnv runs them on itself)
 

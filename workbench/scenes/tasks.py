@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 from mani_skill.utils.registration import register_env
 
+from workbench.presets import PAPER_STEP_LIMIT
 from workbench.scenes.home_env import ARM_TUCKED, HomeEnv, wrap_angle
 from workbench.scenes.layout import DRAWER_STANDOFF
 from workbench.vocabulary import MODES, TASKS
@@ -27,7 +28,7 @@ START_NOISE_YAW = 0.12
 LIFT = 0.05
 ARM_TOL = 0.25
 OPEN_MIN = 0.28
-MAX_STEPS = 5000  # the paper's full-task episode limit (control steps)
+MAX_STEPS = PAPER_STEP_LIMIT  # the paper's full-task episode limit (control steps)
 
 BEHAVIOR_MODES = MODES  # (the name the scene side has always used)
 TASK_ENV_IDS = dict(

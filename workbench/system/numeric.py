@@ -36,6 +36,8 @@ import os
 import sys
 from typing import Any
 
+import numpy as np
+
 #: The environment variable that selects the mode.
 MODE_ENV = "WORKBENCH_NUMERIC"
 MODES = ("record", "native")
@@ -162,7 +164,6 @@ def reference_digest() -> str:
 
 def _numpy_reference():
     """numpy's part of the reference: its SIMD loops and its LAPACK (the experts' IK solves)."""
-    import numpy as np
 
     rng = np.random.default_rng(12345)
     a = rng.normal(size=(64, 64))

@@ -17,6 +17,7 @@ import re
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 
 _PR_SET_PDEATHSIG = 1
@@ -36,7 +37,6 @@ def _set_parent_death_signal() -> None:
 
 
 def _watch_parent(parent: int) -> None:
-    import time
 
     while True:
         time.sleep(WATCHDOG_PERIOD_S)

@@ -6,7 +6,7 @@ holds every cell of the four tables now: a run replays and carries each).
 
 Why not `workbench experiment all --archive ...`: table 1 and table 4 would train the oracle-BC
 skills again (their 175 MB of weights are not archived) and replay each archived oracle-BC cell
-with them; re-trained in another session they give other episodes (README "Across sessions"), so
+with them; re-trained in another session they give other episodes (docs/findings.md "Across sessions"), so
 the replay refuses sound cells. This script makes only what is missing, each Skill Transformer's
 cells right after it trains (a cut-off session keeps whole rows), then table 3's task-specific
 agents; every finished cell and model is archived at once (commit the archive before a session

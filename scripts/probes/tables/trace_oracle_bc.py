@@ -4,7 +4,7 @@ yaw error to that mode's goal, the arm's distance from the tuck and the held obj
     .venv/bin/python scripts/probes/tables/trace_oracle_bc.py --run-dir runs/tables-cpu3 nav-pick-nav-place 0 [--max-steps 1800]
 
 Needs a run folder with the six BC skills (``<run>/baselines/oracle-bc/<mode>``). The archive
-results/cpu/tables-cpu3-so-far does not hold them (README "Across sessions"): after ``workbench
+results/cpu/tables-cpu3-so-far does not hold them (docs/findings.md "Across sessions"): after ``workbench
 restore --archive results/cpu/tables-cpu3-so-far --run-dir runs/tables-cpu3`` and ``workbench
 collect --run-dir runs/tables-cpu3 --scale cpu --resume``, ``workbench experiment table1 --scale cpu
 --run-dir runs/tables-cpu3`` trains them. Episode j of the tables: training house j % 47, start seed

@@ -23,6 +23,7 @@ embedding of the (true or predicted) skill gives the action. Checkpoint:
 from __future__ import annotations
 
 import json
+from collections import deque
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Sequence
@@ -321,7 +322,6 @@ class SkillTransformerActor:
     needs_depth = True
 
     def __init__(self, model: SkillTransformer, device: str = "cpu"):
-        from collections import deque
 
         self.model = model
         self.device = device

@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Literal
 
 from workbench.data.episodes import DEPTH_KEYS, STATE_KEYS
+from workbench.presets import NUM_CANDIDATES
 from workbench.vocabulary import AGGREGATIONS
 
 Aggregation = Literal["uncertainty", "softmax", "none"]
@@ -68,7 +69,7 @@ class CriticConfig:
     1 / (1 - gamma) = 100 chunks = 800 steps at H = 8); ``per_step``: ``gamma`` every control step,
     ``gamma ** H`` a chunk (the earlier setting: 0.99 ** 1,000 = 4e-5 a thousand steps before the
     reward, below the critic's MC-dropout noise; docs/findings.md, "Critic discount")."""
-    num_candidates: int = 16
+    num_candidates: int = NUM_CANDIDATES
     """K: policy samples at every next context."""
     mc_passes: int = 8
     """M: Monte-Carlo dropout passes per candidate for its variance."""
