@@ -35,3 +35,17 @@ def test_importing_the_package_changes_no_environment_variable():
     env = {k: v for k, v in __import__("os").environ.items() if k not in ("LP_NUM_THREADS", "OMP_WAIT_POLICY")}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env, timeout=120)
     assert json.loads(out.stdout.strip().splitlines()[-1]) == {}
+
+
+def test_every_preset_has_exactly_the_three_scales():
+    from workbench import presets
+    from workbench.vocabulary import SCALES
+
+    tables = {name: getattr(presets, name) for name in presets.__all__ if name.endswith("_PRESETS")}
+    assert len(tables) >= 6
+    for name, table in tables.items():
+        assert tuple(table) == SCALES, name
+    # a cpu eval cell is a cpu table cell: one meaning of "cpu" (1 seed x 50 episodes, the task limits)
+    cpu = presets.EXPERIMENT_PRESETS["cpu"]
+    assert (cpu.seeds, cpu.episodes) == (1, 50) and cpu.step_limit("nav-place") == presets.STEP_LIMITS["nav-place"]
+    assert cpu.step_limit("pick") == presets.MODE_MAX_STEPS and cpu.step_limit("nav-pick-nav-place", 5) == 5000
