@@ -81,14 +81,16 @@ def test_eval_workers_killed_mid_run_resume_to_the_uninterrupted_result(tmp_path
 
 
 def test_skills_experiment_killed_mid_table_resumes_to_the_uninterrupted_table(tmp_path):
-    """The experiment machinery (stages + cells + table writer) at smoke scale, oracle column only."""
+    """The experiment machinery (work + cells + table writer) at smoke scale, oracle column only, three
+    of the six modes (the machinery is the same for every row; each row costs its envs)."""
     code = (
         "import sys; from pathlib import Path; from workbench.experiments.skills import run_skills; "
-        "run_skills(Path(sys.argv[1]), 'smoke', progress=False, methods=('oracle-expert',))"
+        "run_skills(Path(sys.argv[1]), 'smoke', progress=False, methods=('oracle-expert',), "
+        "modes=('nav_to_pick', 'pick', 'place'))"
     )
     whole, killed = tmp_path / "whole", tmp_path / "killed"
     subprocess.run([sys.executable, "-c", code, str(whole)], check=True, capture_output=True, timeout=900)
-    kill_after = random.Random(18).randint(1, 8)  # of the 12 cells' records
+    kill_after = random.Random(18).randint(1, 4)  # of the 6 cells' records
     proc = subprocess.Popen(
         [sys.executable, "-c", code, str(killed)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )

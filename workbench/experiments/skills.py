@@ -147,9 +147,11 @@ def run_skills(
     progress: bool = True,
     methods: tuple[str, ...] = SKILL_METHODS,
     episodes: int | None = None,
+    modes: tuple[str, ...] = MODES,
 ) -> Path:
     """Train what the methods need (skipping what exists), evaluate every cell (resumable), write the
-    table. ``episodes``: start states per cell (default :data:`EPISODES_PER_CELL` of the scale)."""
+    table. ``episodes``: start states per cell (default :data:`EPISODES_PER_CELL` of the scale);
+    ``modes``: the rows (default all six; the others print "--")."""
     from workbench.runners.evaluation import evaluate_method
 
     st = TableWork(run_dir, scale, device, progress)
@@ -162,7 +164,7 @@ def run_skills(
     layouts = layouts_of_run(run_dir) or 4
     s = EXPERIMENT_PRESETS[scale]
     cells = {}
-    for mode in MODES:
+    for mode in modes:
         for method in methods:
             for split in SPLITS:
                 spec = skill_spec(mode, method, split, episodes, layouts, scale)
