@@ -99,20 +99,21 @@ def run(args: EvalArgs) -> None:
     check_run_dir(args.run_dir)
     if args.out is not None:
         check_output_file(args.out, "--out")
-    preset = EXPERIMENT_PRESETS[args.scale]
-    max_steps = preset.step_limit(args.task, args.num_targets)
-    episodes, seeds = preset.episodes, preset.seeds if args.seeds is None else args.seeds
+    preset = EXPERIMENT_PRESETS[args.scale]  # a flag given wins over its preset
+    seeds = preset.seeds if args.seeds is None else args.seeds
+    episodes = preset.episodes if args.episodes is None else args.episodes
+    max_steps = preset.step_limit(args.task, args.num_targets) if args.max_steps is None else args.max_steps
     try:
         spec = EvalSpec(
             task=args.task,
             method=args.method,
             seeds=list(range(seeds)),
-            episodes=episodes if args.episodes is None else args.episodes,
+            episodes=episodes,
             num_targets=args.num_targets,
             episode_seed_start=args.episode_seed_start,
             unseen_layouts=args.unseen_layouts,
             num_layouts=args.num_layouts or layouts_of_run(args.run_dir) or 4,
-            max_steps=max_steps if args.max_steps is None else args.max_steps,
+            max_steps=max_steps,
             scale=args.scale,
             label=args.name,
         )

@@ -36,7 +36,7 @@ import numpy as np
 from workbench.data.demos import DEPTH_SCALE
 from workbench.data.episodes import DEPTH_KEYS, LABEL_KEY
 from workbench.obs_spec import obs_to_numpy
-from workbench.presets import COLLECT_PRESETS, PAPER_STEP_LIMIT
+from workbench.presets import COLLECT_PRESETS, PAPER_STEP_LIMIT, check_scale
 from workbench.system.atomic import atomic_trajectory, atomic_write_text
 from workbench.vocabulary import EVAL_EPISODE_SEED_START, MODES, SEED_BLOCK, TASKS, RunPaths
 
@@ -80,8 +80,7 @@ def preset_config(run_dir: Path, scale: str = "smoke", **overrides) -> CollectCo
     fields; None keeps the preset's). Modes default to all six (tasks with ``full_task``)."""
     from workbench.scenes.tasks import BEHAVIOR_MODES, TASK_ENV_IDS
 
-    if scale not in COLLECT_PRESETS:
-        raise ValueError(f"scale must be one of {tuple(COLLECT_PRESETS)}, got {scale!r}")
+    check_scale(scale)
     values = {**COLLECT_PRESETS[scale], **{k: v for k, v in overrides.items() if v is not None}}
     unknown = set(values) - {f.name for f in fields(CollectConfig)}
     if unknown:

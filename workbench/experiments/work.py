@@ -238,7 +238,6 @@ class TableWork:
 
     def _spec(self, task: str, method: str, num_targets: int, label: str | None, unseen: bool) -> EvalSpec:
         s = self.scale
-        max_steps = s.chained_max_steps if num_targets > 1 else s.max_steps[task]
         return EvalSpec(
             task=task,
             method=method,
@@ -247,7 +246,7 @@ class TableWork:
             num_targets=num_targets,
             num_layouts=layouts_of_run(self.run_dir) or 4,
             unseen_layouts=unseen,
-            max_steps=max_steps,
+            max_steps=s.step_limit(task, num_targets),
             scale=self.scale_name,
             label=label,
         )

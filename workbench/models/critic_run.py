@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from workbench.presets import CRITIC_PRESETS
+from workbench.presets import CRITIC_PRESETS, check_scale
 
 if TYPE_CHECKING:
     from workbench.models.critic import CriticConfig
@@ -72,8 +72,7 @@ def build_config(
     """The critic config of ``scale``'s preset with ``overrides``, and the policy's shapes."""
     from workbench.models.critic import CriticConfig
 
-    if scale not in CRITIC_PRESETS:
-        raise ValueError(f"scale must be one of {tuple(CRITIC_PRESETS)}, got {scale!r}")
+    check_scale(scale)
     overrides = overrides or CriticOverrides()
     values = {**CRITIC_PRESETS[scale], **overrides.values(), "aggregation": aggregation}
     if overrides.stride is None:  # a preset's stride never breaks the policy's horizon

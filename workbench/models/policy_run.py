@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Literal, Optional
 
 from workbench.obs_spec import VELOCITY_KEYS
-from workbench.presets import POLICY_INPUT_PRESETS, POLICY_PRESETS
+from workbench.presets import POLICY_INPUT_PRESETS, POLICY_PRESETS, check_scale
 
 
 @dataclass
@@ -86,16 +86,11 @@ class PolicyOverrides:
         )
 
 
-def _check_scale(scale: str) -> None:
-    if scale not in POLICY_PRESETS:
-        raise ValueError(f"scale must be one of {tuple(POLICY_PRESETS)}, got {scale!r}")
-
-
 def input_keys(scale: str, inputs: str | None = None) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """(state keys, depth keys) of the input set ``inputs``, or of the scale's preset."""
     from workbench.obs_spec import INPUT_SETS
 
-    _check_scale(scale)
+    check_scale(scale)
     name = inputs or POLICY_INPUT_PRESETS[scale]
     if name not in INPUT_SETS:
         raise ValueError(f"inputs must be one of {tuple(INPUT_SETS)}, got {name!r}")
@@ -115,7 +110,7 @@ def build_configs(
     from workbench.models.policy import FlowPolicyConfig
     from workbench.models.train_policy import PolicyTrainConfig
 
-    _check_scale(scale)
+    check_scale(scale)
     policy_values, train_values = (dict(v) for v in POLICY_PRESETS[scale])
     policy_over, train_over = (overrides or PolicyOverrides()).split()
     policy_values["state_keys"] = tuple(state_keys or STATE_KEYS)
@@ -208,7 +203,7 @@ def bc_steps_for_epochs(run_dir: Path, epochs: float, scale: str) -> int:
     from workbench.data.demos import find_trajectory
     from workbench.models.train_policy import PolicyTrainConfig
 
-    _check_scale(scale)
+    check_scale(scale)
     meta = json.loads(find_trajectory(run_dir).with_suffix(".json").read_text())
     from workbench.models.policy import FlowPolicyConfig
 

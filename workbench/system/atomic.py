@@ -18,15 +18,8 @@ def atomic_write_text(path: Path | str, text: str) -> None:
     """Write ``text`` to ``path`` via a temporary file and a rename: a kill mid-write leaves the
     old file (or none), never a torn one. The temp name carries the pid, so concurrent writers
     do not share one."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_path(path)
-    try:
+    with atomic_path(path) as tmp:  # a failed write or rename leaves nothing behind
         tmp.write_text(text)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)  # a failed write or rename leaves nothing behind
-        raise
 
 
 def atomic_write_json(path: Path | str, obj) -> None:

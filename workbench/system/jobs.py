@@ -25,8 +25,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from workbench.presets import check_scale
 from workbench.system.atomic import atomic_write_json, atomic_write_text
-from workbench.vocabulary import AGGREGATIONS, SCALES
+from workbench.vocabulary import AGGREGATIONS
 
 JOB_VERBS = ("pipeline", "train-policy", "train-critic", "eval", "data")
 _PERCENT = re.compile(r"(\d{1,3})%\|")
@@ -79,8 +80,7 @@ def build_argv(
     never into the server's working directory."""
     if verb not in JOB_VERBS:
         raise ValueError(f"job verb must be one of {JOB_VERBS}, got {verb!r}")
-    if scale not in SCALES:
-        raise ValueError(f"scale must be one of {SCALES}, got {scale!r}")
+    check_scale(scale)
     if aggregation not in AGGREGATIONS:
         raise ValueError(f"aggregation must be one of {AGGREGATIONS}, got {aggregation!r}")
     fields = verb_fields(verb) if fields is None else fields

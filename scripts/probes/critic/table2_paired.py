@@ -18,7 +18,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from workbench.reporting.rates import mcnemar_exact, wilson_interval
+from workbench.reporting.rates import paired_comparison, wilson_interval
 from workbench.runners.evaluation import episode_path, read_record
 
 WB = str(Path(sys.executable).with_name("workbench"))
@@ -41,14 +41,12 @@ PAIRS = [
 ]
 
 
-def outcomes(run_dir: Path, label: str, episodes: int) -> dict[int, bool]:
-    cell = run_dir / "eval" / f"{TASK}_{label}_t1_seen_max{MAX_STEPS}_s100000000"
-    out = {}
-    for j in range(episodes):
-        rec = read_record(episode_path(cell, 0, j))
-        if rec is not None:
-            out[j] = bool(rec["success"])
-    return out
+def cell(run_dir: Path, label: str, episodes: int) -> dict:
+    """The finished episodes of one row's cell, as results.json holds them (a cell still running
+    has no results.json yet): what :func:`workbench.reporting.rates.paired_comparison` pairs."""
+    folder = run_dir / "eval" / f"{TASK}_{label}_t1_seen_max{MAX_STEPS}_s100000000"
+    records = [read_record(episode_path(folder, 0, j)) for j in range(episodes)]
+    return {"task": TASK, "max_steps": MAX_STEPS, "seeds": [0], "episodes": [r for r in records if r is not None]}
 
 
 def main() -> None:
@@ -66,24 +64,20 @@ def main() -> None:
                  str(args.episodes), "--max-steps", str(MAX_STEPS), "--workers", "2", "--no-progress", *flags],
                 check=True,
             )  # fmt: skip
-    got = {row: outcomes(args.run_dir, label, args.episodes) for row, (_, label) in ROWS.items()}
+    got = {row: cell(args.run_dir, label, args.episodes) for row, (_, label) in ROWS.items()}
     print("| row | successes / episodes | % [95 % Wilson] |\n|---|---|---|")
-    for row, o in got.items():
-        if o:
-            k, n = sum(o.values()), len(o)
+    for row, res in got.items():
+        if res["episodes"]:
+            k, n = sum(bool(e["success"]) for e in res["episodes"]), len(res["episodes"])
             lo, hi = wilson_interval(k, n)
             print(f"| {row} | {k}/{n} | {100 * k / n:.0f} [{lo:.0f}, {hi:.0f}] |")
     print(
         "\n| pair | paired episodes | a only / b only | difference (points) | exact McNemar p |\n|---|---|---|---|---|"
     )
     for a, b in PAIRS:
-        both = sorted(set(got[a]) & set(got[b]))
-        if not both:
-            continue
-        a_only = sum(got[a][j] and not got[b][j] for j in both)
-        b_only = sum(got[b][j] and not got[a][j] for j in both)
-        diff = 100 * (a_only - b_only) / len(both)
-        print(f"| {a} vs {b} | {len(both)} | {a_only} / {b_only} | {diff:+.0f} | {mcnemar_exact(a_only, b_only):.3f} |")
+        if got[a]["episodes"] and got[b]["episodes"]:
+            c = paired_comparison(a, got[a], b, got[b])
+            print(f"| {a} vs {b} | {c.episodes} | {c.only_a} / {c.only_b} | {c.difference:+.0f} | {c.p_value:.3f} |")
 
 
 if __name__ == "__main__":
