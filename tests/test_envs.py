@@ -314,12 +314,40 @@ def test_every_layout_has_reachable_stand_poses():
         assert 0 not in ids and len(ids) == 1, f"layout {seed}: stand poses not in one free component"
 
 
+def test_the_depth_only_shader_gives_the_minimal_packs_depth_bit_for_bit():
+    """Both packs in the same states along an oracle place episode (the hidden target marker, the
+    held object and its release in view): every depth pixel equal (workbench/scenes/sensors.py)."""
+    from workbench.scenes.experts import make_expert
+
+    envs = {s: make_env("place", layout_seed=3, depth_resolution=32, depth_shader=s) for s in ("depth-only", "minimal")}
+    try:
+        obs = {s: e.reset(seed=200_000_001)[0] for s, e in envs.items()}
+        expert = make_expert("place", seed=1)
+        expert.reset(envs["depth-only"].unwrapped, seed=1)
+        success = False
+        for _ in range(300):
+            for key in ("head_depth", "hand_depth"):
+                assert torch.equal(obs["depth-only"][key], obs["minimal"][key]), key
+            if success:
+                break
+            action = expert.act(envs["depth-only"].unwrapped)
+            steps = {s: e.step(action) for s, e in envs.items()}
+            obs = {s: out[0] for s, out in steps.items()}
+            success = bool(steps["depth-only"][4]["success"].item())
+        assert success  # the whole episode, to the release
+        assert (obs["depth-only"]["head_depth"] < 4.0).any()  # the cameras saw the scene, not only "no hit"
+    finally:
+        for e in envs.values():
+            e.close()
+
+
 @pytest.mark.parametrize(
     "kwargs, name",
     [
         (dict(layout_seed=-1), "layout_seed"),
         (dict(depth_resolution=0), "depth_resolution"),
         (dict(num_targets=0), "num_targets"),
+        (dict(depth_shader="default"), "depth_shader"),
     ],
 )
 def test_bad_arguments_name_the_argument(kwargs, name):

@@ -48,6 +48,7 @@ from workbench.scenes.builder import (
     yaw_to_quat,
 )
 from workbench.scenes.layout import HomeLayout, Receptacle, generate_layout
+from workbench.scenes.sensors import depth_shader_config
 from workbench.system.checks import check_positive
 
 TORSO_JOINT = "torso_lift_joint"
@@ -97,6 +98,7 @@ class HomeEnv(BaseEnv):
         grasp_mode: str = "magic",
         num_distractors: int | None = None,
         exact_resets: bool = True,
+        depth_shader: str = "depth-only",
         **kwargs,
     ):
         check_positive("layout_seed", layout_seed, 0, allow_none=False)
@@ -119,7 +121,9 @@ class HomeEnv(BaseEnv):
         self._reward_now = 0.0
         self._target_xyz = np.zeros(3)
         self._target_receptacle = 0
-        sensor_configs = dict(width=self.depth_resolution, height=self.depth_resolution)
+        sensor_configs = dict(
+            width=self.depth_resolution, height=self.depth_resolution, shader_config=depth_shader_config(depth_shader)
+        )
         sensor_configs.update(kwargs.pop("sensor_configs", {}) or {})
         kwargs.setdefault("sim_backend", "physx_cpu")
         kwargs.setdefault("render_backend", "sapien_cpu")

@@ -2,13 +2,48 @@
 
 The range scan is Fetch's real base laser, taken from PhysX raycasts (no rendering, well under a
 millisecond: docs/benchmarks.md);
-the depth cameras render through SAPIEN (on the CPU through lavapipe, the costly part of a step).
+the depth cameras render through SAPIEN (on the CPU through lavapipe, the costly part of a step)
+with the workbench's own depth-only shader pack (``depth_shader/``). ManiSkill's default pack,
+"minimal", also shades colour: its fragment stage samples a BRDF table and an environment map, and
+the renderer builds both the first time a process takes a picture, which lavapipe does in software
+for seconds before the first observation of every process (every eval or rollout worker, every
+test). The depth-only pack computes the camera-space position as "minimal" does and drops the same
+transparent fragments, so the depth it gives is bit-identical; ``depth_shader="minimal"`` keeps the
+old pack selectable (docs/benchmarks.md, "First observation of a process").
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+import sapien
 import torch
+from mani_skill.render.shaders import PREBUILT_SHADER_CONFIGS, ShaderConfig
+
+#: the project's depth-only camera shader pack (a SAPIEN shader folder)
+DEPTH_ONLY_PACK = Path(__file__).with_name("depth_shader")
+#: depth shader packs a home env renders with: the workbench's own, or ManiSkill's "minimal"
+DEPTH_SHADERS = ("depth-only", "minimal")
+#: the render target the depth is read from: millimetres as 16-bit integers, as "minimal" writes it
+POSITION_FORMAT = "r16g16b16a16sint"
+
+
+def depth_shader_config(name: str) -> ShaderConfig:
+    """ManiSkill's camera shader config for the depth pack ``name`` (one of :data:`DEPTH_SHADERS`)."""
+    if name not in DEPTH_SHADERS:
+        raise ValueError(f"depth_shader must be one of {DEPTH_SHADERS}, got {name!r}")
+    minimal = PREBUILT_SHADER_CONFIGS["minimal"]
+    if name == "minimal":
+        return minimal
+    # ManiSkill sets the picture formats for its own packs only; the position target is read as
+    # "minimal"'s is (the same texture, the same transform)
+    sapien.render.set_picture_format("PositionSegmentation", POSITION_FORMAT)
+    return ShaderConfig(
+        shader_pack=str(DEPTH_ONLY_PACK),
+        texture_names={"PositionSegmentation": ["position", "depth", "segmentation"]},
+        texture_transforms={"PositionSegmentation": minimal.texture_transforms["PositionSegmentation"]},
+    )
 
 
 def range_scan(physx_system, base_pose: np.ndarray) -> np.ndarray:
