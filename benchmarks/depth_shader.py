@@ -22,8 +22,6 @@ import subprocess
 import sys
 import time
 
-import numpy as np
-
 from workbench.system import environment
 
 FIRST_OBS = """
