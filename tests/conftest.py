@@ -6,3 +6,33 @@ the workbench's own processes."""
 from workbench.system import environment
 
 environment.prepare()
+
+#: the modules that take the longest (`pytest --durations=0`; figures in docs/benchmarks.md, "The
+#: test suite"), slowest first. They are marked ``slow`` (``-m "not slow"`` gives a quick loop)
+#: and collected first: pytest-xdist hands whole modules (``--dist loadfile``) to its two workers in
+#: collection order, so starting the longest two at once keeps either worker from being left with a
+#: long module at the end.
+SLOWEST_FIRST = (
+    "test_ui_browser.py",
+    "test_crash.py",
+    "test_rollouts.py",
+    "test_eval.py",
+    "test_numeric.py",
+    "test_skills.py",
+    "test_envs.py",
+    "test_policy.py",
+    "test_experts.py",
+    "test_collect.py",
+)
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "slow: one of the modules in tests/conftest.py's SLOWEST_FIRST")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(SLOWEST_FIRST)}
+    for item in items:
+        if item.path.name in rank:
+            item.add_marker("slow")
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: file order within a module

@@ -12,7 +12,9 @@ import sys
 import time
 from pathlib import Path
 
-from workbench.system.procs import child_pids, pid_running
+from processes import survivors_after
+
+from workbench.system.procs import child_pids
 
 EVAL = [
     "eval",
@@ -66,8 +68,7 @@ def test_eval_workers_killed_mid_run_resume_to_the_uninterrupted_result(tmp_path
     done_before = _records(killed)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    time.sleep(5)
-    assert [w for w in workers if pid_running(w)] == [], "pool workers outlived their parent"
+    assert survivors_after(workers, 5) == [], "pool workers outlived their parent"
     assert not (tmp_path / "killed.json").exists()
     subprocess.run(
         cli + EVAL + ["--workers", "2", "--run-dir", str(killed), "--out", str(tmp_path / "killed.json")],
@@ -81,16 +82,17 @@ def test_eval_workers_killed_mid_run_resume_to_the_uninterrupted_result(tmp_path
 
 
 def test_skills_experiment_killed_mid_table_resumes_to_the_uninterrupted_table(tmp_path):
-    """The experiment machinery (work + cells + table writer) at smoke scale, oracle column only, three
-    of the six modes (the machinery is the same for every row; each row costs its envs)."""
+    """The experiment machinery (work + cells + table writer) at smoke scale, oracle column only, two
+    of the six modes, the two shortest (the machinery is the same for every row; each row costs its
+    envs)."""
     code = (
         "import sys; from pathlib import Path; from workbench.experiments.skills import run_skills; "
         "run_skills(Path(sys.argv[1]), 'smoke', progress=False, methods=('oracle-expert',), "
-        "modes=('nav_to_pick', 'pick', 'place'))"
+        "modes=('pick', 'place'))"
     )
     whole, killed = tmp_path / "whole", tmp_path / "killed"
     subprocess.run([sys.executable, "-c", code, str(whole)], check=True, capture_output=True, timeout=900)
-    kill_after = random.Random(18).randint(1, 4)  # of the 6 cells' records
+    kill_after = random.Random(18).randint(1, 3)  # of the 4 cells' records
     proc = subprocess.Popen(
         [sys.executable, "-c", code, str(killed)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
@@ -147,8 +149,7 @@ def test_rollouts_killed_mid_run_resume_without_losing_or_duplicating_a_decision
     done_before = _rollout_episodes(killed)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    time.sleep(3)
-    assert [w for w in workers if pid_running(w)] == [], "pool workers outlived their parent"
+    assert survivors_after(workers, 3) == [], "pool workers outlived their parent"
     subprocess.run(
         cli + ROLLOUTS + ["--workers", "2", "--run-dir", str(killed), "--resume"],
         check=True,

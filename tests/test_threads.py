@@ -10,6 +10,7 @@ import textwrap
 import time
 
 import pytest
+from processes import survivors_after
 
 from workbench.system import procs, threads
 
@@ -95,6 +96,5 @@ def test_pool_workers_die_within_seconds_of_a_kill_9_of_their_parent(tmp_path):
     assert len(workers) == 2 and all(procs.pid_alive(p) for p in workers)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    time.sleep(5)
-    alive = [p for p in workers if procs.pid_running(p)]
+    alive = survivors_after(workers, 5)
     assert alive == [], f"workers {alive} outlived their parent"
