@@ -1,5 +1,6 @@
-"""kill -9 of `workbench eval --workers 2` at a seeded random point after the first durable write:
-no worker outlives the parent, the resumed run loses nothing and equals an uninterrupted one."""
+"""kill -9 of `workbench eval --workers 2` (and of the skills table and the rollouts) at a seeded
+random point after the first durable write: no worker outlives the parent, the resumed run loses
+nothing and equals an uninterrupted one."""
 
 from __future__ import annotations
 
@@ -70,8 +71,10 @@ def test_eval_workers_killed_mid_run_resume_to_the_uninterrupted_result(tmp_path
     proc.wait()
     assert survivors_after(workers, 5) == [], "pool workers outlived their parent"
     assert not (tmp_path / "killed.json").exists()
+    # the resume in one process: records do not depend on the worker count (test_eval.py), and
+    # two more workers would only import torch and SAPIEN again
     subprocess.run(
-        cli + EVAL + ["--workers", "2", "--run-dir", str(killed), "--out", str(tmp_path / "killed.json")],
+        cli + EVAL + ["--run-dir", str(killed), "--out", str(tmp_path / "killed.json")],
         check=True,
         capture_output=True,
         timeout=600,
@@ -151,7 +154,7 @@ def test_rollouts_killed_mid_run_resume_without_losing_or_duplicating_a_decision
     proc.wait()
     assert survivors_after(workers, 3) == [], "pool workers outlived their parent"
     subprocess.run(
-        cli + ROLLOUTS + ["--workers", "2", "--run-dir", str(killed), "--resume"],
+        cli + ROLLOUTS + ["--run-dir", str(killed), "--resume"],  # in one process, as the eval's resume above
         check=True,
         capture_output=True,
         timeout=600,
