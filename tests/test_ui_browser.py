@@ -186,10 +186,12 @@ def page(app, browser):
     page.close()
 
 
-def native_screenshots(browser, app, paths: dict[str, Path]) -> None:
+def native_screenshots(browser, app, paths: dict[str, Path], then=None) -> None:
     """Screenshots of the page as a user sees it (native size, see :data:`SCREENSHOT_QUERY`), one per tab in ``paths``
     (tab -> file), from a second tab (which is also a second client of the same run). One page
-    load serves every tab: loading the client and its scene is what costs in software WebGL."""
+    load serves every tab: loading the client and its scene is what costs in software WebGL.
+    ``then``, if given, is called with the screenshot page once they are taken, before it closes
+    (to take more from the same load after the run changes)."""
     shot = browser.new_page(viewport={"width": 1400, "height": 900})
     shot.set_default_timeout(WAIT_S * 1000)
     try:
@@ -197,12 +199,18 @@ def native_screenshots(browser, app, paths: dict[str, Path]) -> None:
         shot.get_by_text("Implicit-behaviour workbench").wait_for()
         _wait_canvas(shot)
         shot.wait_for_timeout(1000)  # the first scene messages land
-        for tab, path in paths.items():
-            _tab(shot, tab)
-            shot.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")  # paint
-            shot.screenshot(path=str(path))
+        screenshot_tabs(shot, paths)
+        if then is not None:
+            then(shot)
     finally:
         shot.close()
+
+
+def screenshot_tabs(shot, paths: dict[str, Path]) -> None:
+    for tab, path in paths.items():
+        _tab(shot, tab)
+        shot.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")  # paint
+        shot.screenshot(path=str(path))
 
 
 def _wait_canvas(page, min_width: int = 300) -> None:
@@ -256,7 +264,7 @@ def test_status_banner_paints_before_the_client_and_gives_way_to_its_status_line
     fresh = browser.new_page(viewport={"width": 1400, "height": 900})
     fresh.set_default_timeout(WAIT_S * 1000)
     try:
-        fresh.goto(app.url(), wait_until="commit")
+        fresh.goto(app.url() + INTERACTIVE_QUERY, wait_until="commit")
         _, painted_ms = fresh.evaluate(BANNER_PAINT_JS, WAIT_S * 1000)
         assert painted_ms > 0, f"the banner was never painted in {WAIT_S} s"
         fresh.locator("#root").get_by_text(str(app.run_dir)).first.wait_for()  # viser's own status line ...
@@ -392,29 +400,35 @@ def test_an_episode_opened_from_a_results_file_replays_to_its_outcome(app, page,
 def test_screenshot_and_untrained_run(app, page, browser):
     ARTIFACTS.mkdir(exist_ok=True)
     tabs = ("Candidates", "Scene", "Depth", "Returns", "Jobs", "Export")  # every tab as a user sees it
-    for tab in tabs:
+    for tab in (*tabs, "untrained"):
         (ARTIFACTS / f"ui_{tab.lower()}.png").unlink(missing_ok=True)
-    native_screenshots(browser, app, {tab: ARTIFACTS / f"ui_{tab.lower()}.png" for tab in tabs})
-    assert all((ARTIFACTS / f"ui_{tab.lower()}.png").stat().st_size > 0 for tab in tabs)
-    # a folder outside runs/ is refused; an untrained one inside opens with the pipeline button
-    page.get_by_text("Run folder").first.click()
-    app.open_run("/etc")
-    assert "outside" in app.run_msg.content
-    app.open_run(str(app.runs_root / "empty"))
-    _wait(
-        lambda: not app.session.agent_ready and app.session.state.t == 0 and app.session.env is not None,
-        what="the untrained run",
-    )
-    _tab(page, "Candidates")
-    page.get_by_text("No trained policy in this run").first.wait_for()
-    _tab(page, "Jobs")
-    page.get_by_role("button", name="Run smoke pipeline").wait_for()
-    # without a policy the oracle expert drives: the status line says so and Step moves the robot
-    page.get_by_text("driven by the oracle expert").first.wait_for()
-    before = app.session.state.base_pose.copy()
-    _tab(page, "Scene")
-    page.get_by_role("button", name="Step", exact=True).click()
-    _wait(lambda: app.session.state.t == 8, what="an oracle-driven Step")
-    assert np.abs(app.session.state.base_pose - before).max() > 1e-3, "the oracle expert did not move the robot"
-    assert app.session.decision is None  # no policy: no candidates
-    native_screenshots(browser, app, {"Candidates": ARTIFACTS / "ui_untrained.png"})
+
+    def untrained(shot):
+        # a folder outside runs/ is refused; an untrained one inside opens with the pipeline button
+        page.get_by_text("Run folder").first.click()
+        app.open_run("/etc")
+        assert "outside" in app.run_msg.content
+        app.open_run(str(app.runs_root / "empty"))
+        _wait(
+            lambda: not app.session.agent_ready and app.session.state.t == 0 and app.session.env is not None,
+            what="the untrained run",
+        )
+        _tab(page, "Candidates")
+        page.get_by_text("No trained policy in this run").first.wait_for()
+        _tab(page, "Jobs")
+        page.get_by_role("button", name="Run smoke pipeline").wait_for()
+        # without a policy the oracle expert drives: the status line says so and Step moves the robot
+        page.get_by_text("driven by the oracle expert").first.wait_for()
+        before = app.session.state.base_pose.copy()
+        _tab(page, "Scene")
+        page.get_by_role("button", name="Step", exact=True).click()
+        _wait(lambda: app.session.state.t == 8, what="an oracle-driven Step")
+        assert np.abs(app.session.state.base_pose - before).max() > 1e-3, "the oracle expert did not move the robot"
+        assert app.session.decision is None  # no policy: no candidates
+        # the screenshot page is a client of the same server: it follows the run it switched to
+        _tab(shot, "Candidates")
+        shot.get_by_text("No trained policy in this run").first.wait_for()
+        screenshot_tabs(shot, {"Candidates": ARTIFACTS / "ui_untrained.png"})
+
+    native_screenshots(browser, app, {tab: ARTIFACTS / f"ui_{tab.lower()}.png" for tab in tabs}, then=untrained)
+    assert all((ARTIFACTS / f"ui_{tab.lower()}.png").stat().st_size > 0 for tab in (*tabs, "untrained"))
