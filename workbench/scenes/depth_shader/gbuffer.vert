@@ -1,6 +1,6 @@
 #version 450
-// The workbench's depth-only camera shader (vertex stage): camera-space position and segmentation
-// of every vertex, nothing else. The position is computed as SAPIEN's "minimal" pack computes it
+// The workbench's depth-only camera shader (vertex stage): camera-space position, texture
+// coordinate (the fragment stage reads the albedo's alpha) and segmentation of every vertex. The position is computed as SAPIEN's "minimal" pack computes it
 // (modelView first, then the vertex), so the rasterised depth carries the same bits; see
 // workbench/scenes/sensors.py for why the project renders with its own pack.
 
