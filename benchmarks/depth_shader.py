@@ -62,8 +62,9 @@ def compare_bits(task: str, steps: int, seed: int) -> dict:
 
         expert = make_expert(task, seed=seed)
     expert.reset(envs["depth-only"].unwrapped, seed=seed)
-    differing, pixels, render_s = 0, 0, {s: 0.0 for s in envs}
+    differing, pixels, rendered, render_s = 0, 0, 0, {s: 0.0 for s in envs}
     for _ in range(steps):
+        rendered += 1
         for s, e in envs.items():
             t = time.perf_counter()
             render_depth(e.unwrapped)
@@ -78,11 +79,12 @@ def compare_bits(task: str, steps: int, seed: int) -> dict:
         obs = {s: e.step(action)[0] for s, e in envs.items()}
     for e in envs.values():
         e.close()
-    n = max(1, steps)
+    # per step rendered: an oracle episode may end before ``steps``
     return {
         "differing_pixels": differing,
         "pixels": pixels,
-        **{f"render_ms_{s}": 1000 * v / n for s, v in render_s.items()},
+        "steps": rendered,
+        **{f"render_ms_{s}": 1000 * v / rendered for s, v in render_s.items()},
     }
 
 
@@ -104,7 +106,8 @@ def main() -> None:
         print(
             f"{task}: first observation {row['first_obs_s_depth-only']:.2f} s depth-only, "
             f"{row['first_obs_s_minimal']:.2f} s minimal; both cameras {row['render_ms_depth-only']:.1f} / "
-            f"{row['render_ms_minimal']:.1f} ms a step; {row['differing_pixels']} of {row['pixels']} depth pixels differ"
+            f"{row['render_ms_minimal']:.1f} ms a step ({row['steps']} steps); {row['differing_pixels']} of "
+            f"{row['pixels']} depth pixels differ"
         )
     if args.json:
         with open(args.json, "w") as f:
