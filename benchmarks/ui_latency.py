@@ -56,21 +56,9 @@ from pathlib import Path
 import numpy as np
 
 from workbench.panels.boot_page import BANNER_ID, BANNER_PAINT_JS
+from workbench.panels.headless import CHROMIUM, CHROMIUM_FLAGS
 from workbench.system import environment
 
-FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--use-gl=angle",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-]
 TARGET_MS = 200.0
 WAIT_MS = 300_000  # page waits; a loaded machine renders WebGL in software
 
@@ -122,7 +110,7 @@ def first_paint(run: Path, browser: bool, dpr: float | None) -> None:
         from playwright.sync_api import sync_playwright
 
         pw = sync_playwright().start()
-        b = pw.chromium.launch(executable_path="/usr/bin/chromium", args=FLAGS, headless=True)
+        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS, headless=True)
         page = b.new_page(viewport={"width": 1400, "height": 900})
         page.set_default_timeout(WAIT_MS)
     t0, t0_wall = time.perf_counter(), time.time()
@@ -247,7 +235,7 @@ def main() -> None:
         from playwright.sync_api import sync_playwright
 
         with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path="/usr/bin/chromium", args=FLAGS)
+            browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
             page = browser.new_page(viewport={"width": 1400, "height": 900})
             page.set_default_timeout(WAIT_MS)
             page.add_init_script(OBSERVER_JS)

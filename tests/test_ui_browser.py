@@ -29,20 +29,8 @@ import numpy as np
 import pytest
 from spec_keys import with_spec_keys
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--use-gl=angle",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-]
+from workbench.panels.headless import CHROMIUM, CHROMIUM_FLAGS
+
 ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
 RES = 32  # depth resolution of the tiny run (the env renders what the policy was trained on)
 WAIT_S = 240  # every wait for the page; generous: a loaded 2-core machine renders WebGL in software

@@ -18,41 +18,17 @@ from dataclasses import dataclass, field
 from workbench.vocabulary import MODES, TASKS
 
 # ----------------------------------------------------------------------------- collect
-#: scale -> CollectConfig values. ``perturb``: DART bursts of this std on the experts' actions
-#: (clean demos teach a policy no recovery); the cpu policies read no images, so cpu collects
-#: state only.
+#: the demos' DART bursts and expert variations, the same at every scale. ``perturb``: DART bursts
+#: of this std on the experts' actions (clean demos teach a policy no recovery; docs/findings.md,
+#: "DART bursts on the demonstrations" and "Approach offsets off by default").
+DEMO_VARIATION: dict = dict(perturb=0.3, approach_offset=0.0, hold_turn_scale=0.15, carry_arm_scale=0.5)
+#: scale -> CollectConfig values; the cpu policies read no images, so cpu collects state only.
 COLLECT_PRESETS: dict[str, dict] = {
-    "smoke": dict(
-        per_mode=2,
-        num_layouts=2,
-        shard_size=1,
-        depth=True,
-        perturb=0.3,
-        approach_offset=0.0,
-        hold_turn_scale=0.15,
-        carry_arm_scale=0.5,
-    ),
-    "cpu": dict(
-        per_mode=100,
-        num_layouts=50,
-        shard_size=5,
-        depth=False,
-        perturb=0.3,
-        approach_offset=0.0,
-        hold_turn_scale=0.15,
-        carry_arm_scale=0.5,
-    ),
-    "paper": dict(
-        per_mode=6400,
-        num_layouts=1000,
-        shard_size=20,
-        depth=True,
-        perturb=0.3,
-        approach_offset=0.0,
-        hold_turn_scale=0.15,
-        carry_arm_scale=0.5,
-    ),
+    "smoke": dict(per_mode=2, num_layouts=2, shard_size=1, depth=True, **DEMO_VARIATION),
+    "cpu": dict(per_mode=100, num_layouts=50, shard_size=5, depth=False, **DEMO_VARIATION),
+    "paper": dict(per_mode=6400, num_layouts=1000, shard_size=20, depth=True, **DEMO_VARIATION),
 }
+
 
 # ----------------------------------------------------------------------------- policy
 #: scale -> (FlowPolicyConfig values, PolicyTrainConfig values) over the dataclass defaults. The

@@ -9,7 +9,8 @@
 * :mod:`~workbench.panels.episodes`    evaluated episodes opened in the scene and replayed;
 * :mod:`~workbench.panels.jobs`        the Jobs tab over :mod:`workbench.system.jobs` (background ``workbench <verb>``
   processes, persisted under <run>/jobs) and their curves (:mod:`~workbench.panels.curves`);
-* :mod:`~workbench.panels.export`      PNG / SVG / PDF figures and the standalone scene HTML under <run>/exports.
+* :mod:`~workbench.panels.export`      PNG / SVG / PDF figures and the standalone scene HTML under <run>/exports;
+* :mod:`~workbench.panels.headless`    the headless Chromium the browser tests and UI benchmarks open the page in.
 
 Threading: the env belongs to one worker thread (:class:`~workbench.panels.session.SceneSession`); GUI
 callbacks only queue commands for it, so no callback blocks the page for a simulation step.
