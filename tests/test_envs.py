@@ -169,6 +169,26 @@ def test_holding_blocks_success(place_env):
     assert float(r[0]) == 0 and bool(info["is_grasped"][0])
 
 
+def test_a_restored_snapshot_holds_the_object_again_where_it_was(place_env):
+    """Branching (workbench/runners/branches.py): let go after a snapshot, restore, and the world,
+    the grasp, the task's count and the step count are back."""
+    place_env.reset(seed=3)
+    u = place_env.unwrapped
+    for _ in range(5):
+        place_env.step(np.r_[0.2, 0, 0.3, 0, 0, 0, 0, 0, 0, -1.0].astype(np.float32))
+    snap = u.snapshot()
+    obj, qpos, elapsed = u.object_world().copy(), u.agent.robot.get_qpos().clone(), int(u.elapsed_steps[0])
+    for _ in range(10):
+        place_env.step(RELEASE)
+    assert not u.is_holding() and np.linalg.norm(u.object_world() - obj) > 1e-3
+    u.restore(snap)
+    assert u.is_holding() and np.allclose(u.object_world(), obj, atol=1e-6)
+    assert torch.allclose(u.agent.robot.get_qpos(), qpos) and int(u.elapsed_steps[0]) == elapsed
+    moved = u.object_world().copy()
+    place_env.step(np.r_[0.5, 0, np.zeros(7), -1.0].astype(np.float32))  # driving on: held in the hand
+    assert u.is_holding() and np.linalg.norm(u.object_world() - moved) > 1e-3
+
+
 def test_only_the_path_of_the_next_navigation_is_read(place_env):
     """The pick path is read while the object is not held, the place path while it is; the other
     reads "arrived", and a path is planned afresh when it becomes active, so the path keys say

@@ -178,3 +178,67 @@ def test_the_report_scores_the_rollouts_per_env(run):
         assert np.isnan(f.auc)  # 24 steps: no episode succeeds, so nothing to rank against a failure
     assert _auc(np.array([3.0, 2.0]), np.array([1.0, 0.0])) == 1.0
     assert _auc(np.array([1.0]), np.array([1.0])) == 0.5 and _auc(np.array([0.0]), np.array([1.0])) == 0.0
+
+
+def test_release_decisions_are_branched_with_every_candidate(run, tmp_path):
+    from workbench.models.critic import Critic
+    from workbench.models.critic.refit import rollout_samples
+    from workbench.runners.explore import RolloutConfig, collect_rollouts
+
+    config = RolloutConfig(
+        envs=("place",), episodes=1, explore=0.0, max_steps=16, branch_decisions=2, branch_steps=8, num_layouts=2
+    )
+    collect_rollouts(run, config, out_dir=tmp_path / "ro", progress=False)
+    (ep,) = read_rollouts(tmp_path / "ro")
+    a = ep.arrays
+    b = len(a["branch__t"])
+    assert 1 <= b <= 2 and a["record"]["branched_decisions"] == b
+    # the place starts holding the object, so the first decision is a release decision
+    assert a["branch__t"][0] == 0 and a["ctx__is_grasped"][0, -1, 0] == 1
+    for i, t in enumerate(a["branch__t"]):
+        d = list(a["t"]).index(t)
+        assert np.array_equal(a["branch__candidates"][i], a["candidates"][d])
+        assert np.array_equal(a["branch__ctx__head_depth"][i], a["ctx__head_depth"][d])
+    assert a["branch__success"].shape == a["branch__steps"].shape == (b, 16, 1)
+    assert np.all((1 <= a["branch__steps"]) & (a["branch__steps"] <= 8))
+    keys = Critic.from_checkpoint(run / "critic-uncertainty").config
+    s = rollout_samples([ep], tuple(keys.state_keys) + tuple(keys.depth_keys), 0.99)
+    assert len(s) == 2 + b * 16 and s.branched.sum() == b * 16
+    assert list(s.chosen[s.branched][:16]) == list(range(16))
+    from workbench.reporting.critic_report import rollout_figures
+
+    figs = {
+        f.env: f for f in rollout_figures(Critic.from_checkpoint(run / "critic-uncertainty"), tmp_path / "ro", "cpu")
+    }
+    assert figs["all"].decisions == 2 and figs["place"].branched == b  # branched rows are not decisions
+    rates = [figs["place"].branch_rate_sample, figs["place"].branch_rate_mean, figs["place"].branch_rate_gated]
+    assert all(0.0 <= r <= figs["place"].branch_rate_best <= 1.0 for r in rates)
+
+
+def test_branch_returns_discount_each_continuation_then_average():
+    from workbench.runners.branches import branch_returns
+
+    success = np.array([[[True, False], [True, True]]])
+    steps = np.array([[[3, 8], [1, 5]]])
+    assert np.allclose(branch_returns(success, steps, 0.5), [[0.25 / 2, (1 + 0.0625) / 2]])
+
+
+def test_a_release_window_keeps_the_last_decisions_before_the_first_release():
+    from types import SimpleNamespace
+
+    from workbench.runners.agent import Decision
+    from workbench.runners.branches import ReleaseWindow
+
+    env = SimpleNamespace(unwrapped=SimpleNamespace(snapshot=lambda: {}))
+    agent = SimpleNamespace(execute_horizon=8, step=0)
+    opening, closed = np.zeros((2, 8, 10), np.float32), -np.ones((2, 8, 10), np.float32)
+    opening[1, 5, 9] = 1.0  # the second candidate opens the gripper at its sixth action
+    window = ReleaseWindow(2)
+    for step, (held, cands) in enumerate([(0, opening), (1, closed), (1, opening), (1, opening), (1, opening)]):
+        agent.step = step
+        ctx = {"is_grasped": np.array([[1.0], [float(held)]])}
+        window.offer(env, agent, Decision(ctx, cands, None, 0, "single"), [])
+    assert [s[3] for s in window.snaps] == [3, 4]  # held, some candidate opens; the last two
+    for held in (0, 1):  # let go, then held again: another attempt, not branched
+        window.offer(env, agent, Decision({"is_grasped": np.array([[float(held)]])}, opening, None, 0, "single"), [])
+    assert window.closed and [s[3] for s in window.snaps] == [3, 4]

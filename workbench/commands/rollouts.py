@@ -34,6 +34,13 @@ class RolloutsArgs:
     episode_seed_start: int | None = None
     """First episode seed (default 300,000,000: the rollout block, disjoint from demos, evaluation and the
     200,000,000 development block; give 200,000,000 for held-out rollouts of a critic report)."""
+    branch_decisions: int = 0
+    """Release decisions an episode of a task or place branched from: every candidate run from the saved
+    state, then the policy's own samples (workbench/runners/branches.py; 0: none)."""
+    branch_steps: int = 200
+    """Steps a branch runs at most."""
+    branch_repeats: int = 1
+    """Continuations a branched candidate, each with its own noise seed."""
     out: Path | None = None
     """Output folder (default <run>/rollouts)."""
     workers: int = 1
@@ -60,6 +67,9 @@ def run(args: RolloutsArgs) -> None:
         explore=args.explore,
         max_steps=args.max_steps,
         episode_seed_start=args.episode_seed_start,
+        branch_decisions=args.branch_decisions,
+        branch_steps=args.branch_steps,
+        branch_repeats=args.branch_repeats,
     )
     summary = collect_rollouts(
         args.run_dir,
@@ -78,4 +88,5 @@ def run(args: RolloutsArgs) -> None:
         print(
             f"  {env}: {s['successes']}/{s['episodes']} succeeded, {s['overrides']} of {s['decisions']} decisions "
             f"executed the critic's pick over the policy's sample"
+            + (f", {s['branched']} release decisions branched" if s.get("branched") else "")
         )

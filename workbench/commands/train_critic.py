@@ -53,6 +53,9 @@ class TrainCriticArgs:
     pushdown_weight: float = 1.0
     """``--refit``: weight of the push-down of an unexecuted candidate to the decision's Monte-Carlo
     return (0: none)."""
+    rank_weight: float = 1.0
+    """``--refit``: weight of the ranking loss between the candidates of a branched release decision
+    (``workbench rollouts --branch-decisions``; 0: none)."""
 
 
 def run(args: TrainCriticArgs) -> None:
@@ -66,7 +69,10 @@ def run(args: TrainCriticArgs) -> None:
         from workbench.runners.explore import rollouts_dir
 
         config = RefitConfig(
-            epochs=args.refit_epochs, rollout_fraction=args.rollout_fraction, pushdown_weight=args.pushdown_weight
+            epochs=args.refit_epochs,
+            rollout_fraction=args.rollout_fraction,
+            pushdown_weight=args.pushdown_weight,
+            rank_weight=args.rank_weight,
         )
         refit_critic(
             args.run_dir,

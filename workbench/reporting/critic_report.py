@@ -25,7 +25,13 @@ workbench/runners/explore.py), per env (a sub-task env is one mode; the tasks ar
   the two are compared on the same contexts' distribution);
 * **release correlation** (place and the tasks): Spearman's rank correlation, over episodes, of Q
   of the chunk executed at the release decision (the last decision still holding the object)
-  with minus the release error it led to (the object's xy distance to the target).
+  with minus the release error it led to (the object's xy distance to the target);
+* **branched release decisions** (rollouts with ``--branch-decisions``, workbench/runners/branches.py),
+  where every candidate of one decision was run: the within-decision AUC of Q (candidates whose
+  branches succeeded over those whose branches failed) and the within-decision rank correlation
+  of Q with minus the release error, each averaged over the decisions where it is defined; and
+  the branches' success rate of the candidate each rule picks: the policy's own sample, a uniform
+  pick (the mean candidate), an oracle (the best), the critic's argmax, the gated rule.
 
 The report is one JSON and one Markdown table (``<out>/critic_report.json|.md``); the command
 prints the table. Why these figures and what they measured: docs/findings.md, "Critic report".
@@ -33,6 +39,7 @@ prints the table. Why these figures and what they measured: docs/findings.md, "C
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -76,6 +83,14 @@ class RolloutFigures:
     return_after_sample: float = float("nan")  # mean MC return after the executed policy sample
     releases: int = 0
     release_spearman: float = float("nan")  # rank correlation of Q at the release with -(release error)
+    branched: int = 0  # branched release decisions (workbench/runners/branches.py)
+    branch_auc: float = float("nan")  # mean within-decision AUC of Q, succeeding over failing candidates
+    branch_spearman: float = float("nan")  # mean within-decision rank correlation of Q with -(release error)
+    branch_rate_sample: float = float("nan")  # branch success rate of candidate 0, the policy's own sample
+    branch_rate_mean: float = float("nan")  # ... of the mean candidate (a uniform pick)
+    branch_rate_best: float = float("nan")  # ... of the best candidate (an oracle's pick)
+    branch_rate_argmax: float = float("nan")  # ... of the critic's argmax of Q
+    branch_rate_gated: float = float("nan")  # ... of the gated rule's pick
 
 
 @dataclass
@@ -106,6 +121,23 @@ class CriticReport:
                 f"{r.gated_override_rate:.1%} | {r.return_after_pick:.3f} | {r.return_after_sample:.3f} | "
                 f"{r.releases} | {r.release_spearman:.2f} |"
             )
+        branched = [r for r in self.rollouts if r.branched]
+        if branched:
+            rows += [
+                "",
+                "Branched release decisions (every candidate run from the saved state); the success rate of the "
+                "candidate each rule picks:",
+                "",
+                "| env | decisions | within-decision AUC | within-decision release Spearman | policy's sample | "
+                "uniform pick | best of K | critic's argmax | gated rule |",
+                "|---|---|---|---|---|---|---|---|---|",
+            ]
+            for r in branched:
+                rows.append(
+                    f"| {r.env} | {r.branched} | {r.branch_auc:.2f} | {r.branch_spearman:.2f} | "
+                    f"{r.branch_rate_sample:.2f} | {r.branch_rate_mean:.2f} | {r.branch_rate_best:.2f} | "
+                    f"{r.branch_rate_argmax:.2f} | {r.branch_rate_gated:.2f} |"
+                )
         return "\n".join(rows) + "\n"
 
     def markdown(self) -> str:
@@ -252,9 +284,10 @@ def rollout_figures(
             index, _ = select_candidate(critic, obs, cands, selector="max", generator=gen, pessimism=pessimism)
         q_exec[sl] = q.cpu().numpy()[np.arange(sl.stop - sl.start), s.chosen[sl]]
         gated[sl] = index.cpu().numpy() != 0
+    branches = _branch_scores(critic, episodes, keys, device, pessimism, gen)
     out = []
     for env in [e for e in ROLLOUT_ENVS if e in set(s.env)] + ["all"]:
-        rows = np.ones(len(s), bool) if env == "all" else s.env == env
+        rows = (np.ones(len(s), bool) if env == "all" else s.env == env) & ~s.branched
         eps = [ep for ep in episodes if env in ("all", ep.env)]
         f = RolloutFigures(
             env=env, episodes=len(eps), successes=sum(ep.success for ep in eps), decisions=int(rows.sum())
@@ -277,8 +310,65 @@ def rollout_figures(
         f.releases = len(err)
         if len(err) >= 3 and np.std(err) > 0 and np.std(q_rel) > 0:
             f.release_spearman = float(spearmanr(q_rel, -np.asarray(err)).statistic)
+        _branch_figures(f, [b for b in branches if env in ("all", b["env"])])
         out.append(f)
     return out
+
+
+def _branch_scores(critic, episodes, keys, device: str, pessimism: float, gen) -> list[dict]:
+    """Per branched decision: the critic's Q of its K candidates, the gated rule's pick, each
+    candidate's success rate and mean release error over its branches."""
+    from workbench.models.planning import select_candidate
+
+    out = []
+    for ep in episodes:
+        a = ep.arrays
+        if "branch__t" not in a:
+            continue
+        obs = {k: torch.as_tensor(a[f"branch__ctx__{k}"], dtype=torch.float32, device=device) for k in keys}
+        cands = torch.as_tensor(a["branch__candidates"], dtype=torch.float32, device=device)
+        with torch.no_grad():
+            q, _ = critic.scores(obs, cands, passes=0)
+            gated, _ = select_candidate(critic, obs, cands, selector="max", generator=gen, pessimism=pessimism)
+        with warnings.catch_warnings():  # a candidate none of whose branches let go: NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
+            release = np.nanmean(a["branch__release_xy"], axis=-1) if "branch__release_xy" in a else None
+        for b in range(len(a["branch__t"])):
+            out.append(
+                {
+                    "env": ep.env,
+                    "q": q[b].cpu().numpy(),
+                    "gated": int(gated[b]),
+                    "rate": a["branch__success"][b].mean(axis=-1),
+                    "release": None if release is None else release[b],
+                }
+            )
+    return out
+
+
+def _branch_figures(f: RolloutFigures, branches: list[dict]) -> None:
+    from scipy.stats import spearmanr
+
+    f.branched = len(branches)
+    if not branches:
+        return
+    aucs, rhos = [], []
+    for b in branches:
+        won, lost = b["rate"] > 0.5, b["rate"] < 0.5
+        if won.any() and lost.any():
+            aucs.append(_auc(b["q"][won], b["q"][lost]))
+        r = b["release"]
+        if r is not None:
+            ok = np.isfinite(r)
+            if ok.sum() >= 3 and np.std(r[ok]) > 0 and np.std(b["q"][ok]) > 0:
+                rhos.append(float(spearmanr(b["q"][ok], -r[ok]).statistic))
+    f.branch_auc = float(np.mean(aucs)) if aucs else float("nan")
+    f.branch_spearman = float(np.mean(rhos)) if rhos else float("nan")
+    f.branch_rate_sample = float(np.mean([b["rate"][0] for b in branches]))
+    f.branch_rate_mean = float(np.mean([b["rate"].mean() for b in branches]))
+    f.branch_rate_best = float(np.mean([b["rate"].max() for b in branches]))
+    f.branch_rate_argmax = float(np.mean([b["rate"][int(np.argmax(b["q"]))] for b in branches]))
+    f.branch_rate_gated = float(np.mean([b["rate"][b["gated"]] for b in branches]))
 
 
 def heldout_demos(

@@ -140,6 +140,25 @@ class ChunkAgent:
         self.num_decisions = 0
         self.step = 0
 
+    def context_frames(self) -> list:
+        """The frames of the current context, oldest first (what :meth:`start_from` takes)."""
+        return list(self._buffer)
+
+    def start_from(self, frames: list, chunk: np.ndarray) -> None:
+        """Continue an episode from a saved context (``frames`` of :meth:`context_frames`, taken at
+        a decision) with ``chunk``'s first ``execute_horizon`` actions queued: a branch
+        (workbench/runners/branches.py). The observations after each action follow as in an
+        episode (:meth:`observe`, then :meth:`pop_action`)."""
+        if len(frames) != self.context:
+            raise ValueError(f"start_from: {len(frames)} frames, the policy's context is {self.context}")
+        self.generator.manual_seed(self.seed)
+        self._buffer = deque(frames, maxlen=self.context)
+        self._queue = deque(np.asarray(a, np.float32) for a in np.asarray(chunk)[: self.execute_horizon])
+        self._first = False
+        self.last_decision = None
+        self.num_decisions = 0
+        self.step = 0
+
     def needs_observation(self) -> bool:
         """Whether the observation after the action :meth:`act` just returned will be part of a
         decision context (it will be when the next decision is at most C-1 steps later)."""

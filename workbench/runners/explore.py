@@ -28,7 +28,12 @@ executed by the exploration coin, ``scores`` (D, K) the critic's deterministic Q
 terminal context ``terminal__<key>`` (C, ...) and ``terminal_value`` (the critic's
 uncertainty-weighted V over K policy candidates there, the bootstrap of the Monte-Carlo return);
 and ``record``: the episode record as JSON (:class:`~workbench.runners.rollout.EpisodeRecord`
-plus ``env``, ``rewarded``, ``release_error``: the object's xy distance to the target at the end).
+plus ``env``, ``rewarded``, ``release_error``: the object's xy distance to the target at the end,
+``branched_decisions``). With ``branch_decisions`` > 0, an episode of a rewarded env also holds
+its B branched release decisions (:mod:`workbench.runners.branches`): ``branch__t`` (B,),
+``branch__candidates`` (B, K, H, 10) float16, ``branch__ctx__<key>`` (B, C, ...),
+``branch__success``, ``branch__steps`` and ``branch__release_xy`` (B, K, R): each candidate's R
+continuations (the last one privileged, for the critic report only).
 
 Seeds: episode ``j`` of env number ``i`` (in :data:`ROLLOUT_ENVS` order) has episode seed
 ``ROLLOUT_EPISODE_SEED_START + i * SEED_BLOCK + j`` and layout ``j % num_layouts`` (the run's
@@ -52,6 +57,7 @@ import torch
 
 from workbench.presets import MODE_MAX_STEPS, NUM_CANDIDATES, ROLLOUT_ENVS, ROLLOUT_PRESETS, STEP_LIMITS
 from workbench.runners.agent import ChunkAgent
+from workbench.runners.branches import BranchConfig, ReleaseWindow, run_branches
 from workbench.runners.rollout import AgentActor, run_episode
 from workbench.system.atomic import atomic_path
 from workbench.vocabulary import MODES, SEED_BLOCK, TASKS
@@ -79,8 +85,16 @@ class RolloutConfig:
     """Step limit of every episode; None: a mode's sub-task limit, a task's table limit."""
     seed: int = 0
     """Seeds the agent's noise and the exploration coin (with the episode)."""
+    branch_decisions: int = 0
+    """Release decisions an episode of a rewarded env (a task, or place) branched from: each of
+    their K candidates run from the saved state (:mod:`workbench.runners.branches`; 0: none)."""
+    branch_steps: int = 200
+    """Steps a branch runs at most."""
+    branch_repeats: int = 1
+    """Continuations a branched candidate, each with its own noise seed."""
 
     def __post_init__(self) -> None:
+        BranchConfig(self.branch_decisions, self.branch_steps, self.branch_repeats)  # checks them
         self.envs = tuple(self.envs)
         unknown = [e for e in self.envs if e not in ROLLOUT_ENVS]
         if unknown or not self.envs:
@@ -91,6 +105,10 @@ class RolloutConfig:
             raise ValueError(f"--explore must be in [0, 1], got {self.explore}")
         if self.num_candidates < 2:
             raise ValueError(f"--num-candidates must be >= 2 (the critic picks among them), got {self.num_candidates}")
+
+    @property
+    def branching(self) -> BranchConfig:
+        return BranchConfig(self.branch_decisions, self.branch_steps, self.branch_repeats)
 
     def steps_for(self, env: str) -> int:
         if self.max_steps is not None:
@@ -163,16 +181,27 @@ def check_same_policy(out_dir: Path, run_dir: Path) -> dict:
 class ExploringActor(AgentActor):
     """The chunk agent with the exploration coin of the module docstring, recording every decision."""
 
-    def __init__(self, agent: ChunkAgent, explore: float, keys: Sequence[str], rewarded: bool, mc_passes: int = 8):
+    def __init__(
+        self,
+        agent: ChunkAgent,
+        explore: float,
+        keys: Sequence[str],
+        rewarded: bool,
+        mc_passes: int = 8,
+        branch_decisions: int = 0,
+    ):
         super().__init__(agent, name="rollout")
         self.explore, self.keys, self.rewarded, self.mc_passes = float(explore), tuple(keys), rewarded, mc_passes
+        self.branch_decisions = int(branch_decisions) if rewarded else 0
         self.coin = np.random.default_rng(0)
         self.decisions: list[dict] = []
+        self.window = ReleaseWindow(self.branch_decisions)
 
     def reset(self, env, obs, seed):
         super().reset(env, obs, seed)
         self.coin = np.random.default_rng([int(seed), 7])
         self.decisions = []
+        self.window = ReleaseWindow(self.branch_decisions)
 
     def act(self, env, obs):
         a = self.agent
@@ -183,6 +212,7 @@ class ExploringActor(AgentActor):
             explored = bool(self.coin.random() < self.explore)
             if not explored:
                 decision = replace(decision, chosen=0)
+            self.window.offer(env, a, decision, a.context_frames())
             a.queue(decision)
             self.decisions.append(
                 {
@@ -290,7 +320,12 @@ def _run_share(job) -> int:
     )
     keys = tuple(critic.config.state_keys) + tuple(critic.config.depth_keys)
     actor = ExploringActor(
-        agent, config.explore, keys, rewarded=env_name in TASKS + REWARDED_MODES, mc_passes=critic.config.mc_passes
+        agent,
+        config.explore,
+        keys,
+        rewarded=env_name in TASKS + REWARDED_MODES,
+        mc_passes=critic.config.mc_passes,
+        branch_decisions=config.branch_decisions,
     )
     env = make_env(
         env_name,
@@ -318,8 +353,12 @@ def _run_share(job) -> int:
                 "env": env_name,
                 "rewarded": bool(rec.success and actor.rewarded),
                 "release_error": release_error(env),
+                "branched_decisions": len(actor.window.snaps),
             }
-            write_episode(episode_file(out_dir, env_name, j), _pack(actor, record, terminal))
+            arrays = _pack(actor, record, terminal)
+            # after the record: the branches leave the env wherever their last one ended
+            arrays.update(run_branches(env, policy, actor.window, config.branching, keys, seed=episode_seed))
+            write_episode(episode_file(out_dir, env_name, j), arrays)
     finally:
         env.close()
     return len(todo)
@@ -428,11 +467,15 @@ def read_rollouts(out_dir: Path | str, keys: Sequence[str] | None = None) -> lis
 
 def summarize(out_dir: Path | str) -> dict:
     """Per env: episodes, successes, decisions, executed overrides (the critic's pick executed and
-    not candidate 0) and the episodes' compute."""
+    not candidate 0), branched release decisions and the episodes' compute (branches not counted)."""
     per_env: dict[str, dict] = {}
     for ep in read_rollouts(out_dir, keys=("t", "chosen")):
-        s = per_env.setdefault(ep.env, {"episodes": 0, "successes": 0, "decisions": 0, "overrides": 0, "wall_s": 0.0})
+        s = per_env.setdefault(
+            ep.env,
+            {"episodes": 0, "successes": 0, "decisions": 0, "overrides": 0, "branched": 0, "wall_s": 0.0},
+        )
         a = ep.arrays
+        s["branched"] += int(a["record"].get("branched_decisions", 0))
         s["episodes"] += 1
         s["successes"] += int(ep.success)
         s["decisions"] += int(len(a["t"]))

@@ -291,6 +291,37 @@ class HomeEnv(BaseEnv):
             for _ in range(PHYSICAL_GRASP_SETTLE_STEPS):
                 self.scene.step()
 
+    # ------------------------------------------------------------------ branching
+    def snapshot(self) -> dict:
+        """The episode's state, to branch from with :meth:`restore`: the simulator's (ManiSkill's
+        state dict: bodies, joints, controller targets) and the task's own (the magic grasp, the
+        targets done and the current one, the step count). Branches from one snapshot are not
+        bit-identical to the episode that made it: PhysX keeps contact caches outside the state
+        (docs/findings.md, "Branching from saved states")."""
+        return {
+            "sim": self.get_state_dict(),
+            "held": self._magic_held,
+            "targets_done": self._targets_done,
+            "target": (self._target_receptacle, self._target_xyz.copy()),
+            "target_rng": self._target_rng.bit_generator.state,
+            "elapsed": self._elapsed_steps.clone(),
+        }
+
+    def restore(self, snap: dict) -> None:
+        """Put the episode back where :meth:`snapshot` took ``snap`` (a held object is attached
+        again, with its pose in the hand as it was)."""
+        self._release_magic()
+        self.set_state_dict(snap["sim"])
+        self._targets_done = snap["targets_done"]
+        self._target_receptacle, xyz = snap["target"]
+        self._target_xyz = xyz.copy()
+        self._target_rng.bit_generator.state = snap["target_rng"]
+        self._update_marker()
+        self._reward_now = 0.0
+        self._elapsed_steps[:] = snap["elapsed"]  # else the time limit counts on across branches
+        if snap["held"] is not None:
+            self._attach(snap["held"])
+
     # ------------------------------------------------------------------ state accessors (privileged)
     def base_pose(self) -> np.ndarray:
         return self.agent.robot.get_qpos()[0, self._base_idx].cpu().numpy().astype(np.float64)

@@ -9,9 +9,15 @@ The policy stays frozen; the critic of ``<run>/critic-<aggregation>`` is trained
   last step T-1 (a task, or the place sub-task), ``gamma^(T-t) * V_T`` where a sub-task without
   the task reward succeeded (V_T: the critic's uncertainty-weighted value at its end, recorded
   with the episode), 0 where the episode failed (per control step, the critic's ``step_gamma``);
+* every candidate of the branched release decisions (:mod:`workbench.runners.branches`) with the
+  Monte-Carlo return of its own branches, and (``rank_weight``) a logistic ranking loss on pairs
+  of one decision's candidates whose returns differ: the contrast within one decision, which the
+  regression alone barely fits (its within-decision AUC on its own training branches stayed at
+  0.63-0.65; docs/findings.md, "Branching from saved states");
 * (``pushdown_weight`` > 0, the default; Cal-QL's conservative term) one chunk the decision did
   not execute, pushed down to no more than the decision's Monte-Carlo return: a candidate nobody
-  tried is not worth more than what the agent got from there.
+  tried is not worth more than what the agent got from there (not for branched decisions, whose
+  other candidates were tried).
 
 Each step draws ``batch_size`` samples, ``rollout_fraction`` of them rollout decisions. The result
 is saved as one more checkpoint of the same critic folder (step = the last planning iteration + 1,
@@ -40,6 +46,11 @@ class RefitConfig:
     pushdown_weight: float = 1.0
     """Weight of the push-down of one unexecuted candidate to the decision's Monte-Carlo return
     (0: none; 1 measured best, results/cpu/critic/README.md)."""
+    rank_weight: float = 1.0
+    """Weight of the pairwise ranking loss within branched decisions (a logistic loss on the Q
+    difference of two candidates of one decision whose branches' returns differ; 0: none)."""
+    rank_pairs: int = 64
+    """Candidate pairs of the ranking loss a step."""
     lr: float = 1e-4
     batch_size: int = 256
     seed: int = 0
@@ -51,6 +62,8 @@ class RefitConfig:
             raise ValueError(f"--rollout-fraction must be in (0, 1), got {self.rollout_fraction}")
         if self.pushdown_weight < 0:
             raise ValueError(f"--pushdown-weight must be >= 0, got {self.pushdown_weight}")
+        if self.rank_weight < 0:
+            raise ValueError(f"--rank-weight must be >= 0, got {self.rank_weight}")
 
 
 def mc_returns(arrays: dict, steps: int, success: bool, rewarded: bool, step_gamma: float) -> np.ndarray:
@@ -75,6 +88,8 @@ class RolloutSamples:
     success: np.ndarray  # (N,) bool: the episode succeeded
     scores: np.ndarray  # (N, K) the exploring critic's Q at recording time
     overrode: np.ndarray  # (N,) bool: the critic's pick was executed over the policy's sample
+    branched: np.ndarray  # (N,) bool: a candidate of a branched release decision (its own return)
+    branch_decision: np.ndarray  # (N,) which branched decision a branched row belongs to (-1: none)
 
     def __len__(self) -> int:
         return len(self.returns)
@@ -85,7 +100,9 @@ class RolloutSamples:
 
 
 def rollout_samples(episodes: Sequence, keys: Sequence[str], step_gamma: float) -> RolloutSamples:
-    """Every decision of ``episodes`` (:func:`workbench.runners.explore.read_rollouts`) as one set."""
+    """Every decision of ``episodes`` (:func:`workbench.runners.explore.read_rollouts`) as one set,
+    then every candidate of their branched release decisions (:mod:`workbench.runners.branches`),
+    each as a decision that executed it, with its branches' Monte-Carlo return."""
     eps = [ep for ep in episodes if len(ep.arrays.get("t", ())) > 0]
     if not eps:
         raise ValueError("rollouts: no recorded decision")
@@ -94,17 +111,78 @@ def rollout_samples(episodes: Sequence, keys: Sequence[str], step_gamma: float) 
         raise ValueError(f"rollouts: the recorded contexts lack {missing} (recorded with another critic's keys)")
     cat = np.concatenate
     n = [len(ep.arrays["t"]) for ep in eps]
+    parts = [
+        dict(
+            context={k: cat([ep.arrays[f"ctx__{k}"] for ep in eps]) for k in keys},
+            candidates=cat([ep.arrays["candidates"] for ep in eps]),
+            chosen=cat([ep.arrays["chosen"] for ep in eps]).astype(np.int64),
+            returns=cat([mc_returns(ep.arrays, ep.steps, ep.success, ep.rewarded, step_gamma) for ep in eps]),
+            env=np.repeat(np.array([ep.env for ep in eps]), n),
+            episode=np.repeat(np.arange(len(eps)), n),
+            success=np.repeat(np.array([ep.success for ep in eps]), n),
+            scores=cat([ep.arrays["scores"] for ep in eps]),
+            overrode=cat([ep.arrays["chosen"] != 0 for ep in eps]),
+            branched=np.zeros(sum(n), bool),
+            branch_decision=np.full(sum(n), -1),
+        )
+    ]
+    for e, ep in enumerate(eps):
+        if "branch__t" in ep.arrays:
+            first = sum(len(p["returns"]) for p in parts[1:]) // ep.arrays["branch__success"].shape[1]
+            parts.append(_branch_rows(ep, e, keys, step_gamma, first))
     return RolloutSamples(
-        context={k: cat([ep.arrays[f"ctx__{k}"] for ep in eps]) for k in keys},
-        candidates=cat([ep.arrays["candidates"] for ep in eps]),
-        chosen=cat([ep.arrays["chosen"] for ep in eps]).astype(np.int64),
-        returns=cat([mc_returns(ep.arrays, ep.steps, ep.success, ep.rewarded, step_gamma) for ep in eps]),
-        env=np.repeat(np.array([ep.env for ep in eps]), n),
-        episode=np.repeat(np.arange(len(eps)), n),
-        success=np.repeat(np.array([ep.success for ep in eps]), n),
-        scores=cat([ep.arrays["scores"] for ep in eps]),
-        overrode=cat([ep.arrays["chosen"] != 0 for ep in eps]),
+        **{f: cat([p[f] for p in parts]) if f != "context" else _cat_context(parts, keys) for f in parts[0]}
     )
+
+
+def _cat_context(parts: list[dict], keys: Sequence[str]) -> dict[str, np.ndarray]:
+    return {k: np.concatenate([p["context"][k] for p in parts]) for k in keys}
+
+
+def _branch_rows(ep, e: int, keys: Sequence[str], step_gamma: float, first: int) -> dict:
+    """The K candidates of each of an episode's B branched decisions as B x K rows."""
+    from workbench.runners.branches import branch_returns
+
+    a = ep.arrays
+    b, k = a["branch__success"].shape[:2]
+    rows = np.repeat(np.arange(b), k)
+    returns = branch_returns(a["branch__success"], a["branch__steps"], step_gamma)  # (B, K)
+    return dict(
+        context={key: a[f"branch__ctx__{key}"][rows] for key in keys},
+        candidates=a["branch__candidates"][rows],
+        chosen=np.tile(np.arange(k), b).astype(np.int64),
+        returns=returns.reshape(-1),
+        env=np.full(b * k, ep.env),
+        episode=np.full(b * k, e),
+        success=(returns > 0).reshape(-1),
+        scores=np.full((b * k, k), np.nan, np.float32),
+        overrode=np.zeros(b * k, bool),
+        branched=np.ones(b * k, bool),
+        branch_decision=first + rows,
+    )
+
+
+def _ranked_pairs(roll: RolloutSamples) -> np.ndarray | None:
+    """(P, 2) row pairs (better, worse) of every branched decision: two of its candidates whose
+    branches' returns differ; None without any."""
+    out = []
+    for d in np.unique(roll.branch_decision[roll.branch_decision >= 0]):
+        rows = np.nonzero(roll.branch_decision == d)[0]
+        r = roll.returns[rows]
+        hi, lo = np.nonzero(r[:, None] > r[None, :])
+        out.append(np.stack([rows[hi], rows[lo]], 1))
+    out = [p for p in out if len(p)]
+    return np.concatenate(out) if out else None
+
+
+def _rank_loss(critic, roll: RolloutSamples, pairs: np.ndarray, rng, n: int, device) -> torch.Tensor:
+    """Logistic (Bradley-Terry) loss that the better candidate of a pair scores above the worse, in
+    normalised Q units (both candidates of a pair share their context)."""
+    pick = pairs[rng.integers(len(pairs), size=n)]
+    obs = {k: torch.as_tensor(v[pick[:, 0]], dtype=torch.float32, device=device) for k, v in roll.context.items()}
+    chunks = torch.as_tensor(roll.candidates[pick, roll.chosen[pick]], dtype=torch.float32, device=device)
+    q = critic.forward_normalised(obs, chunks)
+    return F.softplus(q[:, 1] - q[:, 0]).mean()
 
 
 def _demo_targets(critic_dir: Path, episodes, index) -> np.ndarray:
@@ -175,6 +253,7 @@ def refit_critic(
     n_demo = config.batch_size - n_roll
     steps = config.epochs * -(-len(roll) // n_roll)
     roll_targets = torch.as_tensor((roll.returns - mean) / std)
+    pairs = _ranked_pairs(roll)
     critic.train()
     losses = []
     for _ in tqdm(range(steps), desc="critic refit", disable=not progress):
@@ -192,10 +271,16 @@ def refit_critic(
             other = (roll.chosen[r_rows] + rng.integers(1, k, size=n_roll)) % k  # any candidate but the executed one
             untried = torch.as_tensor(roll.candidates[r_rows, other], dtype=torch.float32, device=device)
             pred = critic.forward_normalised(r_obs, torch.stack([executed, untried], 1))
-            loss_roll = F.mse_loss(pred[:, 0], target) + config.pushdown_weight * F.relu(pred[:, 1] - target).mean()
+            # a branched row's other candidates have returns of their own: no push-down there
+            push = torch.as_tensor(~roll.branched[r_rows], dtype=pred.dtype, device=device)
+            loss_roll = (
+                F.mse_loss(pred[:, 0], target) + config.pushdown_weight * (F.relu(pred[:, 1] - target) * push).mean()
+            )
         else:
             loss_roll = F.mse_loss(critic.forward_normalised(r_obs, executed[:, None])[:, 0], target)
         loss = loss_demo + loss_roll
+        if pairs is not None and config.rank_weight > 0:
+            loss = loss + config.rank_weight * _rank_loss(critic, roll, pairs, rng, config.rank_pairs, device)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(critic.parameters(), 1.0)
