@@ -97,3 +97,23 @@ def test_a_missing_critic_folder_is_a_one_line_error(run, tmp_path):
     )
     errors = [line for line in out.stderr.splitlines() if not line.startswith("threads:")]
     assert out.returncode == 2 and len(errors) == 1 and errors[0].startswith("workbench: error: --critic")
+
+
+def test_missing_heldout_demos_are_collected_from_the_development_block(tmp_path, monkeypatch):
+    import workbench.data.collect as collect_module
+    from workbench.reporting.critic_report import HELDOUT_SEED_OFFSET, heldout_demos
+
+    seen = []
+
+    def fake_collect(config, progress=True):
+        seen.append(config)
+        traj = tmp_path / "heldout" / "demos" / "trajectory.state_dict.pd_joint_delta_pos.physx_cpu.h5"
+        traj.parent.mkdir(parents=True, exist_ok=True)
+        traj.touch()
+
+    monkeypatch.setattr(collect_module, "collect", fake_collect)
+    path = heldout_demos(tmp_path / "run", tmp_path / "heldout", per_mode=3, scale="smoke", depth=False)
+    (config,) = seen
+    assert path.parent.parent == tmp_path / "heldout" and config.resume
+    assert config.episode_seed_offset == HELDOUT_SEED_OFFSET and config.per_mode == 3
+    assert heldout_demos(tmp_path / "run", tmp_path / "heldout", 3, "smoke", False) == path and len(seen) == 1

@@ -389,8 +389,7 @@ def heldout_demos(
         per_mode=per_mode,
         depth=depth,
         episode_seed_offset=HELDOUT_SEED_OFFSET,
-        resume=True,
-    )
+    )  # collect_demos resumes by itself
     return find_trajectory(heldout_dir)
 
 

@@ -180,6 +180,30 @@ def summary(out: Path) -> None:
         print(
             f"within-decision Q AUC (always vs never succeeding) over {len(aucs)} decisions: mean {np.mean(aucs):.2f}"
         )
+    # Does the candidate decide the outcome? Two continuations of one candidate agree more often
+    # than two draws at the decision's mean rate only if it does.
+    agree, chance, opened, held = [], [], [], []
+    for r in recs:
+        for b in r["branches"]:
+            s = np.array([[o["success"] for o in runs] for runs in b["outcomes"]], float)
+            p = s.mean()
+            if 0 < p < 1 and s.shape[1] >= 2:
+                agree.append(float((s[:, 0] == s[:, 1]).mean()))
+                chance.append(p * p + (1 - p) * (1 - p))
+            op = np.array(b["opens"])
+            if op.any() and (~op).any():
+                opened.append(s[op].mean())
+                held.append(s[~op].mean())
+    if agree:
+        print(
+            f"decisions with mixed outcomes: {len(agree)}; a candidate's two continuations agree "
+            f"{np.mean(agree):.2f} of the time, {np.mean(chance):.2f} if the candidate did not matter"
+        )
+    if opened:
+        print(
+            f"decisions where some candidates open the gripper and some hold: {len(opened)}; success "
+            f"after opening {np.mean(opened):.2f}, after holding {np.mean(held):.2f}"
+        )
 
 
 def main() -> None:
