@@ -174,24 +174,20 @@ def page(app, browser):
     page.close()
 
 
-def native_screenshots(browser, app, paths: dict[str, Path], then=None) -> None:
-    """Screenshots of the page as a user sees it (native size, see :data:`SCREENSHOT_QUERY`), one per tab in ``paths``
-    (tab -> file), from a second tab (which is also a second client of the same run). One page
-    load serves every tab: loading the client and its scene is what costs in software WebGL.
-    ``then``, if given, is called with the screenshot page once they are taken, before it closes
-    (to take more from the same load after the run changes)."""
+@pytest.fixture(scope="module")
+def shot(app, browser):
+    """The page the screenshots are taken from, as a user sees it (native size, see
+    :data:`SCREENSHOT_QUERY`): a second client of the same run, loaded once for every screenshot
+    of the module, at the first test that asks for it (loading the client and its scene is what
+    costs in software WebGL: 10-20 s a load on these cores)."""
     shot = browser.new_page(viewport={"width": 1400, "height": 900})
     shot.set_default_timeout(WAIT_S * 1000)
-    try:
-        shot.goto(app.url() + SCREENSHOT_QUERY)
-        shot.get_by_text("Implicit-behaviour workbench").wait_for()
-        _wait_canvas(shot)
-        shot.wait_for_timeout(1000)  # the first scene messages land
-        screenshot_tabs(shot, paths)
-        if then is not None:
-            then(shot)
-    finally:
-        shot.close()
+    shot.goto(app.url() + SCREENSHOT_QUERY)
+    shot.get_by_text("Implicit-behaviour workbench").wait_for()
+    _wait_canvas(shot)
+    shot.wait_for_timeout(1000)  # the first scene messages land
+    yield shot
+    shot.close()
 
 
 def screenshot_tabs(shot, paths: dict[str, Path]) -> None:
@@ -315,7 +311,7 @@ def test_export_writes_files(app, page):
     page.get_by_text("fig_scene.html").first.wait_for()
 
 
-def test_return_map_colours_follow_the_iteration_slider(app, page, browser):
+def test_return_map_colours_follow_the_iteration_slider(app, page, shot):
     panel = app.returns_panel
     # the tiny run's targets sit near 0 or near 1, where the default log scale clips the small ones
     panel.map_scale.value = "linear"
@@ -340,7 +336,7 @@ def test_return_map_colours_follow_the_iteration_slider(app, page, browser):
     page.get_by_text("6 demos (layout 0) at planning iteration 2; one linear colour scale").first.wait_for()
     _wait(lambda: np.array_equal(panel.map_colors(), at_top), what="the map's colours back at the last iteration")
     assert (panel.rmap.vmin, panel.rmap.vmax) == (lo, hi)  # one colour scale for every iteration
-    native_screenshots(browser, app, {"Returns": ARTIFACTS / "ui_return_map.png"})
+    screenshot_tabs(shot, {"Returns": ARTIFACTS / "ui_return_map.png"})
     # the same view exported for papers
     _tab(page, "Export")
     page.get_by_role("button", name="Return map → PNG / SVG / PDF / HTML").click()
@@ -355,7 +351,7 @@ def test_return_map_colours_follow_the_iteration_slider(app, page, browser):
     assert html.count("<svg") == len(panel.rmap.iterations) and 'type="range"' in html
 
 
-def test_an_episode_opened_from_a_results_file_replays_to_its_outcome(app, page, browser):
+def test_an_episode_opened_from_a_results_file_replays_to_its_outcome(app, page, shot):
     """Episodes tab: a results.json of the run, one of its episodes opened in the scene, stepped
     through (candidates per decision) and replayed to the end: the recorded outcome and end state."""
     from workbench.runners.evaluation import EvalSpec, evaluate_method
@@ -382,41 +378,41 @@ def test_an_episode_opened_from_a_results_file_replays_to_its_outcome(app, page,
     assert panel.report["matches"], panel.report
     assert panel.report["steps"] == (record["steps"], record["steps"])
     page.get_by_text("matches the record").first.wait_for()
-    native_screenshots(browser, app, {"Episodes": ARTIFACTS / "ui_episodes.png"})
+    screenshot_tabs(shot, {"Episodes": ARTIFACTS / "ui_episodes.png"})
 
 
-def test_screenshot_and_untrained_run(app, page, browser):
+def test_screenshot_and_untrained_run(app, page, shot):
     ARTIFACTS.mkdir(exist_ok=True)
     tabs = ("Candidates", "Scene", "Depth", "Returns", "Jobs", "Export")  # every tab as a user sees it
     for tab in (*tabs, "untrained"):
         (ARTIFACTS / f"ui_{tab.lower()}.png").unlink(missing_ok=True)
 
-    def untrained(shot):
-        # a folder outside runs/ is refused; an untrained one inside opens with the pipeline button
-        page.get_by_text("Run folder").first.click()
-        app.open_run("/etc")
-        assert "outside" in app.run_msg.content
-        app.open_run(str(app.runs_root / "empty"))
-        _wait(
-            lambda: not app.session.agent_ready and app.session.state.t == 0 and app.session.env is not None,
-            what="the untrained run",
-        )
-        _tab(page, "Candidates")
-        page.get_by_text("No trained policy in this run").first.wait_for()
-        _tab(page, "Jobs")
-        page.get_by_role("button", name="Run smoke pipeline").wait_for()
-        # without a policy the oracle expert drives: the status line says so and Step moves the robot
-        page.get_by_text("driven by the oracle expert").first.wait_for()
-        before = app.session.state.base_pose.copy()
-        _tab(page, "Scene")
-        page.get_by_role("button", name="Step", exact=True).click()
-        _wait(lambda: app.session.state.t == 8, what="an oracle-driven Step")
-        assert np.abs(app.session.state.base_pose - before).max() > 1e-3, "the oracle expert did not move the robot"
-        assert app.session.decision is None  # no policy: no candidates
-        # the screenshot page is a client of the same server: it follows the run it switched to
-        _tab(shot, "Candidates")
-        shot.get_by_text("No trained policy in this run").first.wait_for()
-        screenshot_tabs(shot, {"Candidates": ARTIFACTS / "ui_untrained.png"})
+    screenshot_tabs(shot, {tab: ARTIFACTS / f"ui_{tab.lower()}.png" for tab in tabs})
+    # the untrained run, from the same screenshot page
+    # a folder outside runs/ is refused; an untrained one inside opens with the pipeline button
+    page.get_by_text("Run folder").first.click()
+    app.open_run("/etc")
+    assert "outside" in app.run_msg.content
+    app.open_run(str(app.runs_root / "empty"))
+    _wait(
+        lambda: not app.session.agent_ready and app.session.state.t == 0 and app.session.env is not None,
+        what="the untrained run",
+    )
+    _tab(page, "Candidates")
+    page.get_by_text("No trained policy in this run").first.wait_for()
+    _tab(page, "Jobs")
+    page.get_by_role("button", name="Run smoke pipeline").wait_for()
+    # without a policy the oracle expert drives: the status line says so and Step moves the robot
+    page.get_by_text("driven by the oracle expert").first.wait_for()
+    before = app.session.state.base_pose.copy()
+    _tab(page, "Scene")
+    page.get_by_role("button", name="Step", exact=True).click()
+    _wait(lambda: app.session.state.t == 8, what="an oracle-driven Step")
+    assert np.abs(app.session.state.base_pose - before).max() > 1e-3, "the oracle expert did not move the robot"
+    assert app.session.decision is None  # no policy: no candidates
+    # the screenshot page is a client of the same server: it follows the run it switched to
+    _tab(shot, "Candidates")
+    shot.get_by_text("No trained policy in this run").first.wait_for()
+    screenshot_tabs(shot, {"Candidates": ARTIFACTS / "ui_untrained.png"})
 
-    native_screenshots(browser, app, {tab: ARTIFACTS / f"ui_{tab.lower()}.png" for tab in tabs}, then=untrained)
     assert all((ARTIFACTS / f"ui_{tab.lower()}.png").stat().st_size > 0 for tab in (*tabs, "untrained"))
