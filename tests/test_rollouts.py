@@ -242,3 +242,18 @@ def test_a_release_window_keeps_the_last_decisions_before_the_first_release():
     for held in (0, 1):  # let go, then held again: another attempt, not branched
         window.offer(env, agent, Decision({"is_grasped": np.array([[float(held)]])}, opening, None, 0, "single"), [])
     assert window.closed and [s[3] for s in window.snaps] == [3, 4]
+
+
+def test_rollouts_recorded_before_branching_existed_still_resume(run, tmp_path):
+    import shutil
+
+    from workbench.runners.explore import collect_rollouts, preset_config
+
+    work = tmp_path / "ro"
+    shutil.copytree(run / "rollouts", work)
+    manifest = json.loads((work / "manifest.json").read_text())
+    manifest["config"] = {k: v for k, v in manifest["config"].items() if not k.startswith("branch_")}
+    (work / "manifest.json").write_text(json.dumps(manifest))
+    config = preset_config(run, "smoke", envs=("place", "nav-place"), episodes=2, max_steps=24)
+    summary = collect_rollouts(run, config, out_dir=work, resume=True, progress=False)
+    assert summary["episodes"] == 4 and summary["wall_s_this_call"] < 30  # nothing run again

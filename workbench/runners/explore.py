@@ -48,7 +48,7 @@ import json
 import multiprocessing as mp
 import time
 import zipfile
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Sequence
 
@@ -393,7 +393,10 @@ def collect_rollouts(
         if not resume:
             raise FileExistsError(f"{out_dir}: rollouts exist; pass --resume to continue them or use another --out")
         old = check_same_policy(out_dir, run_dir)
-        if old.get("config") != json.loads(json.dumps(manifest["config"])) or old.get("critic") != manifest["critic"]:
+        # rollouts recorded before branching existed carry no branch settings: they had none
+        before = {f.name: f.default for f in fields(RolloutConfig) if f.name.startswith("branch_")}
+        old_config = {**before, **old.get("config", {})}
+        if old_config != json.loads(json.dumps(manifest["config"])) or old.get("critic") != manifest["critic"]:
             raise ValueError(
                 f"{manifest_path}: cannot resume, the rollout settings or the critic changed "
                 "(use a new --out or the old settings)"
