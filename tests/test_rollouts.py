@@ -230,17 +230,17 @@ def test_a_release_window_keeps_the_last_decisions_before_the_first_release():
     from workbench.runners.branches import ReleaseWindow
 
     env = SimpleNamespace(unwrapped=SimpleNamespace(snapshot=lambda: {}))
-    agent = SimpleNamespace(execute_horizon=8, step=0)
+    agent = SimpleNamespace(execute_horizon=8, step=0, context_frames=lambda: [])
     opening, closed = np.zeros((2, 8, 10), np.float32), -np.ones((2, 8, 10), np.float32)
     opening[1, 5, 9] = 1.0  # the second candidate opens the gripper at its sixth action
     window = ReleaseWindow(2)
     for step, (held, cands) in enumerate([(0, opening), (1, closed), (1, opening), (1, opening), (1, opening)]):
         agent.step = step
         ctx = {"is_grasped": np.array([[1.0], [float(held)]])}
-        window.offer(env, agent, Decision(ctx, cands, None, 0, "single"), [])
+        window.offer(env, agent, Decision(ctx, cands, None, 0, "single"))
     assert [s[3] for s in window.snaps] == [3, 4]  # held, some candidate opens; the last two
     for held in (0, 1):  # let go, then held again: another attempt, not branched
-        window.offer(env, agent, Decision({"is_grasped": np.array([[float(held)]])}, opening, None, 0, "single"), [])
+        window.offer(env, agent, Decision({"is_grasped": np.array([[float(held)]])}, opening, None, 0, "single"))
     assert window.closed and [s[3] for s in window.snaps] == [3, 4]
 
 

@@ -63,8 +63,8 @@ class ReleaseWindow:
         self.closed = False
         self._held_before = False
 
-    def offer(self, env, agent: ChunkAgent, decision: Decision, frames: list) -> None:
-        """Called at every decision before its chunk runs (``frames``: the agent's context frames)."""
+    def offer(self, env, agent: ChunkAgent, decision: Decision) -> None:
+        """Called at every decision before its chunk runs."""
         if self.closed or self.size == 0:
             return
         held = bool(np.asarray(decision.context["is_grasped"])[-1].reshape(-1)[0] > 0.5)
@@ -73,7 +73,7 @@ class ReleaseWindow:
             return
         self._held_before = held
         if held and opens_gripper(decision.candidates, agent.execute_horizon).any():
-            self.snaps.append((env.unwrapped.snapshot(), list(frames), decision, int(agent.step)))
+            self.snaps.append((env.unwrapped.snapshot(), agent.context_frames(), decision, int(agent.step)))
 
 
 def run_branches(env, policy, window: ReleaseWindow, config: BranchConfig, keys, seed: int) -> dict[str, np.ndarray]:
@@ -112,21 +112,23 @@ def run_branches(env, policy, window: ReleaseWindow, config: BranchConfig, keys,
     return out
 
 
-def follow(env, policy, snap: dict, frames: list, chunk: np.ndarray, steps: int, seed: int) -> tuple[bool, int, float]:
-    """Restore ``snap``, execute ``chunk`` and then the policy's own samples (one a decision,
-    ``seed``-ed) until the env reports success or ``steps`` steps ran: (success, steps run, the
-    object's xy distance to the target where it was first let go, NaN if never). The distance is
-    privileged state, kept for the critic report; no learner reads it."""
+def follow(
+    env, policy, snap: dict, frames: list, chunk: np.ndarray, steps: int, seed: int, num_candidates: int = 1
+) -> tuple[bool, int, float]:
+    """Restore ``snap``, execute ``chunk`` and then the policy's own samples (candidate 0 of
+    ``num_candidates`` a decision, ``seed``-ed) until the env reports success or ``steps`` steps
+    ran: (success, steps run, the object's xy distance to the target where it was first let go,
+    NaN if never). The distance is privileged state, kept for the critic report; no learner reads it."""
     u = env.unwrapped
     u.restore(snap)
-    agent = ChunkAgent(policy, None, selector="single", num_candidates=1, seed=seed)
+    agent = ChunkAgent(policy, None, selector="single", num_candidates=num_candidates, seed=seed)
     agent.start_from(frames, chunk)
     released = float("nan")
     for n in range(1, steps + 1):
         obs, _, _, _, info = env.step(agent.pop_action())
         agent.observe(obs)
         if np.isnan(released) and not u.is_holding():
-            released = float(np.linalg.norm(u.object_world()[:2] - u.target_world()[:2]))
+            released = u.object_to_target_xy()
         if bool(np.asarray(info["success"]).reshape(-1)[0]):
             return True, n, released
     return False, steps, released

@@ -212,7 +212,7 @@ class ExploringActor(AgentActor):
             explored = bool(self.coin.random() < self.explore)
             if not explored:
                 decision = replace(decision, chosen=0)
-            self.window.offer(env, a, decision, a.context_frames())
+            self.window.offer(env, a, decision)
             a.queue(decision)
             self.decisions.append(
                 {
@@ -292,9 +292,7 @@ def read_episode(path: Path, keys: Sequence[str] | None = None) -> dict | None:
 def release_error(env) -> float | None:
     """Metres (xy) between the object and the target at the episode's end, None while it is held."""
     u = env.unwrapped
-    if u.is_holding():
-        return None
-    return round(float(np.linalg.norm(u.object_world()[:2] - u.target_world()[:2])), 4)
+    return None if u.is_holding() else round(u.object_to_target_xy(), 4)
 
 
 def _run_share(job) -> int:

@@ -335,6 +335,10 @@ class HomeEnv(BaseEnv):
     def target_world(self) -> np.ndarray:
         return self._target_xyz.copy()
 
+    def object_to_target_xy(self) -> float:
+        """Metres (horizontal) between the object and the current target."""
+        return float(np.linalg.norm(self.object_world()[:2] - self.target_world()[:2]))
+
     def finger_center(self) -> np.ndarray:
         a = self.agent
         return ((a.finger1_link.pose.p + a.finger2_link.pose.p) / 2)[0].cpu().numpy().astype(np.float64)

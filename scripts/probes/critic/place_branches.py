@@ -29,6 +29,8 @@ import torch
 
 from workbench.runners.actors import load_critic, load_policy
 from workbench.runners.agent import ChunkAgent
+from workbench.runners.branches import follow as branch_follow
+from workbench.runners.branches import opens_gripper
 from workbench.scenes.make import make_env
 from workbench.system.atomic import atomic_write_json
 
@@ -41,33 +43,11 @@ def snapshot(env, agent: ChunkAgent) -> dict:
     return {"env": env.unwrapped.snapshot(), "frames": agent.context_frames()}
 
 
-def xy_error(u) -> float:
-    return float(np.linalg.norm(u.object_world()[:2] - u.target_world()[:2]))
-
-
-def follow(env, policy, snap: dict, chunk: np.ndarray, steps: int, horizon: int, k: int, seed: int) -> dict:
-    """Execute ``chunk`` from ``snap``, then the policy's own samples (noise seeded by ``seed``),
-    until success or ``steps``."""
-    u = env.unwrapped
-    u.restore(snap["env"])
-    agent = ChunkAgent(policy, None, selector="single", num_candidates=k, seed=seed)
-    agent.start_from(snap["frames"], chunk[:horizon])
-    release_err, success, n = None, False, 0
-    while n < steps:
-        n += 1
-        obs, _, _, _, info = env.step(agent.pop_action())
-        agent.observe(obs)
-        if release_err is None and not u.is_holding():
-            release_err = xy_error(u)
-        success = bool(info["success"][0])
-        if success:
-            break
-    return {
-        "success": success,
-        "steps": n,
-        "release_xy": release_err,
-        "end": [round(float(v), 5) for v in u.object_world()],
-    }
+def follow(env, policy, snap: dict, chunk: np.ndarray, steps: int, k: int, seed: int) -> dict:
+    """``chunk`` from ``snap``, then the policy's own samples (candidate 0 of ``k`` a decision,
+    noise seeded by ``seed``): :func:`workbench.runners.branches.follow`, as a record."""
+    success, n, released = branch_follow(env, policy, snap["env"], snap["frames"], chunk, steps, seed, k)
+    return {"success": success, "steps": n, "release_xy": None if np.isnan(released) else released}
 
 
 def run_episode(env, policy, critic, j: int, a) -> dict:
@@ -83,17 +63,22 @@ def run_episode(env, policy, critic, j: int, a) -> dict:
     while steps < MAX_STEPS:
         agent.observe(obs)
         if not agent._queue:
-            near = u.is_holding() and xy_error(u) < NEAR_TARGET_XY
+            near = u.is_holding() and u.object_to_target_xy() < NEAR_TARGET_XY
             snap = snapshot(env, agent) if near and released_at is None else None
             d = agent.decide_if_needed()
             if snap is not None:
-                snap.update(step=steps, decision=d, xy=xy_error(u), z=float(u.object_world()[2] - u.target_world()[2]))
+                snap.update(
+                    step=steps,
+                    decision=d,
+                    xy=u.object_to_target_xy(),
+                    z=float(u.object_world()[2] - u.target_world()[2]),
+                )
                 saved.append(snap)
         held_before = u.is_holding()
         obs, _, term, trunc, info = env.step(agent.pop_action())
         steps += 1
         if held_before and not u.is_holding() and saved and released_at is None and saved[-1]["step"] >= steps - 8:
-            released_at, release_xy = len(saved) - 1, xy_error(u)
+            released_at, release_xy = len(saved) - 1, u.object_to_target_xy()
         success = bool(info["success"][0])
         if success or bool(term) or bool(trunc):
             break
@@ -116,7 +101,7 @@ def run_episode(env, policy, critic, j: int, a) -> dict:
             d = snap["decision"]
             outcomes = [
                 [
-                    follow(env, policy, snap, d.candidates[c], a.follow, horizon, a.k, seed=1_000 * j + r)
+                    follow(env, policy, snap, d.candidates[c][:horizon], a.follow, a.k, seed=1_000 * j + r)
                     for r in range(a.repeats)
                 ]
                 for c in range(len(d.candidates))
@@ -127,7 +112,7 @@ def run_episode(env, policy, critic, j: int, a) -> dict:
                     "xy": round(snap["xy"], 4),
                     "z_above_target": round(snap["z"], 4),
                     "q": [round(float(q), 5) for q in d.scores],
-                    "opens": [bool((d.candidates[c][:horizon, 9] >= 0).any()) for c in range(len(d.candidates))],
+                    "opens": opens_gripper(d.candidates, horizon).tolist(),
                     "outcomes": outcomes,
                 }
             )

@@ -88,11 +88,15 @@ class RolloutSamples:
     success: np.ndarray  # (N,) bool: the episode succeeded
     scores: np.ndarray  # (N, K) the exploring critic's Q at recording time
     overrode: np.ndarray  # (N,) bool: the critic's pick was executed over the policy's sample
-    branched: np.ndarray  # (N,) bool: a candidate of a branched release decision (its own return)
-    branch_decision: np.ndarray  # (N,) which branched decision a branched row belongs to (-1: none)
+    branch_decision: np.ndarray  # (N,) the branched release decision a row is a candidate of (-1: none)
 
     def __len__(self) -> int:
         return len(self.returns)
+
+    @property
+    def branched(self) -> np.ndarray:
+        """(N,) bool: a candidate of a branched release decision (with its own return)."""
+        return self.branch_decision >= 0
 
     @property
     def executed(self) -> np.ndarray:
@@ -122,14 +126,14 @@ def rollout_samples(episodes: Sequence, keys: Sequence[str], step_gamma: float) 
             success=np.repeat(np.array([ep.success for ep in eps]), n),
             scores=cat([ep.arrays["scores"] for ep in eps]),
             overrode=cat([ep.arrays["chosen"] != 0 for ep in eps]),
-            branched=np.zeros(sum(n), bool),
             branch_decision=np.full(sum(n), -1),
         )
     ]
+    branched = 0  # decisions so far
     for e, ep in enumerate(eps):
         if "branch__t" in ep.arrays:
-            first = sum(len(p["returns"]) for p in parts[1:]) // ep.arrays["branch__success"].shape[1]
-            parts.append(_branch_rows(ep, e, keys, step_gamma, first))
+            parts.append(_branch_rows(ep, e, keys, step_gamma, first=branched))
+            branched += len(ep.arrays["branch__t"])
     return RolloutSamples(
         **{f: cat([p[f] for p in parts]) if f != "context" else _cat_context(parts, keys) for f in parts[0]}
     )
@@ -157,7 +161,6 @@ def _branch_rows(ep, e: int, keys: Sequence[str], step_gamma: float, first: int)
         success=(returns > 0).reshape(-1),
         scores=np.full((b * k, k), np.nan, np.float32),
         overrode=np.zeros(b * k, bool),
-        branched=np.ones(b * k, bool),
         branch_decision=first + rows,
     )
 
@@ -272,7 +275,7 @@ def refit_critic(
             untried = torch.as_tensor(roll.candidates[r_rows, other], dtype=torch.float32, device=device)
             pred = critic.forward_normalised(r_obs, torch.stack([executed, untried], 1))
             # a branched row's other candidates have returns of their own: no push-down there
-            push = torch.as_tensor(~roll.branched[r_rows], dtype=pred.dtype, device=device)
+            push = torch.as_tensor(roll.branch_decision[r_rows] < 0, dtype=pred.dtype, device=device)
             loss_roll = (
                 F.mse_loss(pred[:, 0], target) + config.pushdown_weight * (F.relu(pred[:, 1] - target) * push).mean()
             )
