@@ -26,7 +26,7 @@ EVAL = [
     "--seeds",
     "1",
     "--episodes",
-    "6",
+    "4",
     "--num-layouts",
     "2",
     "--no-progress",
@@ -50,7 +50,7 @@ def test_eval_workers_killed_mid_run_resume_to_the_uninterrupted_result(tmp_path
     )
     killed = tmp_path / "killed"
     killed.mkdir()
-    kill_after = random.Random(16).randint(1, 4)  # records on disk when the kill comes
+    kill_after = random.Random(16).randint(1, 3)  # records on disk when the kill comes (of 4)
     proc = subprocess.Popen(
         cli + EVAL + ["--workers", "2", "--run-dir", str(killed), "--out", str(tmp_path / "killed.json")],
         stdout=subprocess.DEVNULL,

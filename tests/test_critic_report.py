@@ -4,12 +4,11 @@ critic's own return file), its MC-dropout std and the held-out spread of Q over 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 from eval_fixtures import make_tiny_run, synthetic_episodes
+from in_process import run_cli
 
 from workbench.data.demos import write_episodes
 from workbench.models.critic import Critic
@@ -47,22 +46,7 @@ def run(tmp_path_factory):
 
 
 def test_the_report_gives_every_mode_its_targets_noise_and_spread(run):
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "workbench.cli",
-            "critic-report",
-            "--run-dir",
-            str(run),
-            "--heldout",
-            str(run / "heldout"),
-            "--no-progress",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    out = run_cli("critic-report", "--run-dir", str(run), "--heldout", str(run / "heldout"), "--no-progress")
     assert out.returncode == 0, out.stderr[-2000:]
     report = json.loads((run / "critic-report" / "critic-uncertainty" / "critic_report.json").read_text())
     modes = {m["mode"]: m for m in report["modes"]}
@@ -80,21 +64,7 @@ def test_the_report_gives_every_mode_its_targets_noise_and_spread(run):
 
 
 def test_a_missing_critic_folder_is_a_one_line_error(run, tmp_path):
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "workbench.cli",
-            "critic-report",
-            "--run-dir",
-            str(run),
-            "--critic",
-            str(tmp_path / "nope"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    out = run_cli("critic-report", "--run-dir", str(run), "--critic", str(tmp_path / "nope"))
     errors = [line for line in out.stderr.splitlines() if not line.startswith("threads:")]
     assert out.returncode == 2 and len(errors) == 1 and errors[0].startswith("workbench: error: --critic")
 

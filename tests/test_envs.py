@@ -3,12 +3,10 @@ drawer, chained targets, layout splits and bad input."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 import torch
+from in_process import run_cli
 
 import workbench.scenes  # noqa: F401  (registers the envs)
 from workbench.obs_spec import STATE_DIMS, STATE_SPEC
@@ -381,12 +379,7 @@ def test_unknown_task_is_a_one_line_error():
 
 
 def test_scene_cli_rejects_bad_input_with_one_line_error():
-    proc = subprocess.run(
-        [sys.executable, "-m", "workbench.cli", "scene", "--layout-seed", "-3"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    proc = run_cli("scene", "--layout-seed", "-3")
     assert proc.returncode != 0
     lines = [line for line in proc.stderr.strip().splitlines() if line.strip()]
     assert lines[-1].startswith("workbench: error:") and "--layout-seed" in lines[-1]

@@ -166,25 +166,6 @@ def test_cli_exit_zero(run_dir, tmp_path):
     assert main(["eval", "--run-dir", str(tmp_path / "nope"), "--task", TASK, "--out", str(out)]) == 2
 
 
-def test_parallel_workers_give_the_serial_records(run_dir, depth_env, tmp_path):
-    serial = evaluate_method(
-        spec("random", label="serial"),
-        run_dir,
-        out=tmp_path / "s.json",
-        progress=False,
-        num_candidates=4,
-        env=depth_env,
-    )
-    par = evaluate_method(
-        spec("random", label="parallel"), run_dir, out=tmp_path / "p.json", progress=False, num_candidates=4, workers=2
-    )
-    strip = lambda rs: [{k: v for k, v in r.items() if k != "wall_s"} for r in rs]  # noqa: E731
-    assert strip(par["episodes"]) == strip(serial["episodes"])
-    # the workers ran the episodes: the invocation's wall time covers them (it was 0 when only the parent was timed)
-    assert par["wall_s"] >= max(r["wall_s"] for r in par["episodes"]) > 0
-    assert par["episodes_wall_s"] == round(sum(r["wall_s"] for r in par["episodes"]), 2)
-
-
 def test_video_writes_one_mp4_per_episode(run_dir, tmp_path):
     res = evaluate_method(
         spec("single", seeds=[0], max_steps=6, label="video"),

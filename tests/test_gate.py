@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import socket
-import subprocess
-import sys
 import urllib.error
 import urllib.request
 
 import pytest
+from in_process import run_cli
 
 from workbench.panels.gate import COOKIE, TokenGate, is_loopback, new_token
 
@@ -65,10 +64,8 @@ def test_loopback_addresses():
     assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.5") and not is_loopback("example.org")
 
 
-def _serve(*flags, timeout=60):
-    return subprocess.run(
-        [sys.executable, "-m", "workbench.cli", "serve", *flags], capture_output=True, text=True, timeout=timeout
-    )
+def _serve(*flags):
+    return run_cli("serve", *flags)
 
 
 def test_serve_refuses_a_public_host_without_opt_in_and_a_busy_port(tmp_path):

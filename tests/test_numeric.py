@@ -47,10 +47,16 @@ def tiny(tmp_path_factory):
 
 
 def test_the_same_ours_episode_gives_identical_records_at_one_and_two_workers(tiny, tmp_path):
+    """The one test of ``evaluate_method``'s worker pool (a pool costs two imports of torch and
+    ManiSkill): records, numeric fingerprint and wall-time accounting."""
     run, _ = tiny
     one = evaluate_method(SPEC, tmp_path / "one", policy_run_dir=run, progress=False, workers=1)
     two = evaluate_method(SPEC, tmp_path / "two", policy_run_dir=run, progress=False, workers=2)
-    assert _records(one) == _records(two)
+    strip = lambda rs: [{k: v for k, v in r.items() if k != "wall_s"} for r in rs]  # noqa: E731
+    assert strip(two["episodes"]) == strip(one["episodes"])
+    # the workers ran the episodes: the invocation's wall time covers them (it was 0 when only the parent was timed)
+    assert two["wall_s"] >= max(r["wall_s"] for r in two["episodes"]) > 0
+    assert two["episodes_wall_s"] == round(sum(r["wall_s"] for r in two["episodes"]), 2)
     assert one["actor"]["numeric"]["id"] == two["actor"]["numeric"]["id"]
     assert one["actor"]["numeric"]["threads"] == numeric.EPISODE_THREADS
     assert one["actor"]["numeric"]["weights"] == two["actor"]["numeric"]["weights"]

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 
 import numpy as np
 import pytest
 from eval_fixtures import make_tiny_run, synthetic_episodes
+from in_process import run_cli
 
 from workbench.data.demos import write_episodes
 from workbench.models.critic.refit import mc_returns
@@ -19,10 +19,8 @@ TRAJ = "demos/trajectory.depth.pd_joint_delta_pos.physx_cpu.h5"
 ROLLOUTS = ["rollouts", "--envs", "place", "nav-place", "--episodes", "2", "--max-steps", "24", "--no-progress"]
 
 
-def cli(*args: str, timeout: int = 300) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "workbench.cli", *args], capture_output=True, text=True, timeout=timeout
-    )
+def cli(*args: str) -> subprocess.CompletedProcess:
+    return run_cli(*args)
 
 
 def errors(out: subprocess.CompletedProcess) -> list[str]:

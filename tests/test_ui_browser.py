@@ -14,7 +14,10 @@ frame of the scene took 1-5 s on 2 shared cores (load 8-10), which made every Pl
 viser's ``?fixedDpr=0.25`` (a quarter-resolution WebGL drawing buffer; the page, its layout and
 its CSS sizes are unchanged; measured: clicks 0.6 s), and every wait is a generous explicit wait
 for the condition itself (``WAIT_S``), never a sleep. The screenshots are taken by a second page
-at native size, its 3D view at half resolution (``?fixedDpr=0.5``), one page load for every tab.
+at native size, its 3D view at half resolution (``?fixedDpr=0.5``), one page load for every tab;
+that load is also the one the banner test watches, and the page is frozen between screenshots
+(an open page redraws its scene at every scene update: measured, Chromium's CPU in this module
+fell from about 104 s to 83-88 s with the two changes; docs/benchmarks.md, "The test suite").
 """
 
 from __future__ import annotations
@@ -175,26 +178,54 @@ def page(app, browser):
 
 
 @pytest.fixture(scope="module")
-def shot(app, browser):
+def shot_load(app, browser):
     """The page the screenshots are taken from, as a user sees it (native size, see
-    :data:`SCREENSHOT_QUERY`): a second client of the same run, loaded once for every screenshot
-    of the module, at the first test that asks for it (loading the client and its scene is what
-    costs in software WebGL: 10-20 s a load on these cores)."""
+    :data:`SCREENSHOT_QUERY`): a second client of the same run, loaded once for the whole module
+    (loading the client and its scene is what costs in software WebGL: 10-20 s of CPU a load on
+    these cores). Its load is also the one the banner test watches, from the first response
+    (``commit``) on: the banner's paint time (-1: never painted), then viser's own status line
+    naming the run, then the banner gone. Frozen once loaded (:func:`_set_frozen`)."""
+    from workbench.panels.boot_page import BANNER_ID, BANNER_PAINT_JS
+
     shot = browser.new_page(viewport={"width": 1400, "height": 900})
     shot.set_default_timeout(WAIT_S * 1000)
-    shot.goto(app.url() + SCREENSHOT_QUERY)
+    shot.goto(app.url() + SCREENSHOT_QUERY, wait_until="commit")
+    _, painted_ms = shot.evaluate(BANNER_PAINT_JS, WAIT_S * 1000)
+    shot.locator("#root").get_by_text(str(app.run_dir)).first.wait_for()  # viser's own status line ...
+    shot.locator(f"#{BANNER_ID}").wait_for(state="detached")  # ... and the banner is gone
     shot.get_by_text("Implicit-behaviour workbench").wait_for()
     _wait_canvas(shot)
     shot.wait_for_timeout(1000)  # the first scene messages land
-    yield shot
+    _set_frozen(shot, True)
+    yield shot, painted_ms
     shot.close()
 
 
+@pytest.fixture(scope="module")
+def shot(shot_load):
+    return shot_load[0]
+
+
+def _set_frozen(page, frozen: bool) -> None:
+    """Freeze a page between its uses (Chromium's page lifecycle, over CDP): a frozen page runs no
+    script and draws no frame, where an open one redraws its software-WebGL scene at every scene
+    update, a core's share taken from the tests beside it; its websocket messages wait and are
+    handled when it thaws."""
+    cdp = page.context.new_cdp_session(page)
+    cdp.send("Page.setWebLifecycleState", {"state": "frozen" if frozen else "active"})
+    cdp.detach()
+
+
 def screenshot_tabs(shot, paths: dict[str, Path]) -> None:
-    for tab, path in paths.items():
-        _tab(shot, tab)
-        shot.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")  # paint
-        shot.screenshot(path=str(path))
+    """Thaw the screenshot page, shoot every tab, freeze it again."""
+    _set_frozen(shot, False)
+    try:
+        for tab, path in paths.items():
+            _tab(shot, tab)
+            shot.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")  # paint
+            shot.screenshot(path=str(path))
+    finally:
+        _set_frozen(shot, True)
 
 
 def _wait_canvas(page, min_width: int = 300) -> None:
@@ -237,24 +268,19 @@ def test_page_loads_with_scene(app, page):
     assert max(widths) > 300
 
 
-def test_status_banner_paints_before_the_client_and_gives_way_to_its_status_line(app, browser):
-    from workbench.panels.boot_page import BANNER_ID, BANNER_PAINT_JS, STATUS_FILE, plain_status
+def test_status_banner_paints_before_the_client_and_gives_way_to_its_status_line(app, shot_load):
+    """The page as served holds the banner and the status file; a page watched from its first
+    response paints the banner, then viser's status line replaces it (the ``shot_load`` fixture
+    waited for both: it fails if either never comes)."""
+    from workbench.panels.boot_page import BANNER_ID, STATUS_FILE, plain_status
 
     with urllib.request.urlopen(app.url(), timeout=30) as r:  # the page as served: the banner is in it
         assert f'id="{BANNER_ID}"' in r.read().decode()
     with urllib.request.urlopen(f"{app.url()}/{STATUS_FILE}", timeout=30) as r:
         served = json.loads(r.read())
     assert served == {"status": plain_status(app.status.content), "run": str(app.run_dir)}
-    fresh = browser.new_page(viewport={"width": 1400, "height": 900})
-    fresh.set_default_timeout(WAIT_S * 1000)
-    try:
-        fresh.goto(app.url() + INTERACTIVE_QUERY, wait_until="commit")
-        _, painted_ms = fresh.evaluate(BANNER_PAINT_JS, WAIT_S * 1000)
-        assert painted_ms > 0, f"the banner was never painted in {WAIT_S} s"
-        fresh.locator("#root").get_by_text(str(app.run_dir)).first.wait_for()  # viser's own status line ...
-        fresh.locator(f"#{BANNER_ID}").wait_for(state="detached")  # ... and the banner is gone
-    finally:
-        fresh.close()
+    _, painted_ms = shot_load
+    assert painted_ms > 0, f"the banner was never painted in {WAIT_S} s"
 
 
 def test_step_changes_candidates(app, page):
@@ -411,6 +437,7 @@ def test_screenshot_and_untrained_run(app, page, shot):
     assert np.abs(app.session.state.base_pose - before).max() > 1e-3, "the oracle expert did not move the robot"
     assert app.session.decision is None  # no policy: no candidates
     # the screenshot page is a client of the same server: it follows the run it switched to
+    _set_frozen(shot, False)
     _tab(shot, "Candidates")
     shot.get_by_text("No trained policy in this run").first.wait_for()
     screenshot_tabs(shot, {"Candidates": ARTIFACTS / "ui_untrained.png"})
