@@ -1,0 +1,186 @@
+"""Does a pick without a critic help? The medoid of the K candidates against the policy's own sample.
+
+Runs Nav-Open-Pick-Nav-Place on development episodes with K = 16 candidates a decision and
+executes the medoid: the candidate whose summed L2 distance to the other 15 (whole chunks, in the
+normalised action space) is smallest, that is the centre of the largest cluster of samples, a
+vote among the policy's own samples. Why: the branches from saved release decisions
+(``place_branches.py``) found that which candidate runs barely decides a place; if the failures
+come from the spread of the samples rather than from a wrong mode, the consensus chunk should
+fail less often than one sample. The paired baseline is ``place_branches.py``'s own-sample run
+on the same episodes: the same seeds, the same K = 16 draws (candidate 0), so the two runs agree
+up to the first decision whose medoid is not candidate 0.
+
+    .venv/bin/python scripts/probes/critic/consensus_pick.py --run-dir runs/verify --out runs/consensus --episodes 0 20
+    .venv/bin/python scripts/probes/critic/consensus_pick.py --out runs/consensus --baseline runs/branches --summary
+
+Needs the committed agent (``workbench restore --archive results/cpu/tables-cpu3-so-far --run-dir
+runs/verify``). Episode j: training house j % 47, seed 200,000,000 + j (never the tables'). One
+JSON an episode under ``--out``; a killed run resumes. Results: results/cpu/critic/README.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from math import comb
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from workbench.runners.actors import load_policy
+from workbench.runners.agent import ChunkAgent, Decision
+from workbench.scenes.home_env import PLACE_TOLERANCE_XY
+from workbench.scenes.make import make_env
+from workbench.system.atomic import atomic_write_json
+
+TASK, MAX_STEPS, LAYOUTS, SEED_START = "nav-open-pick-nav-place", 2700, 47, 200_000_000
+NEAR_TARGET_XY = 0.6  # m: a release this close to the target is the place's (not a drop on the way)
+
+
+def medoid(candidates: torch.Tensor) -> int:
+    """Index of the candidate (K, H, A) with the smallest summed L2 distance to the others."""
+    flat = candidates.reshape(candidates.shape[0], -1)
+    return int(torch.cdist(flat, flat).sum(1).argmin())
+
+
+class MedoidAgent(ChunkAgent):
+    """A :class:`ChunkAgent` that executes the medoid of its K candidates (no critic)."""
+
+    def _select(self, context, obs, candidates: torch.Tensor, selector: str) -> Decision:
+        own = super()._select(context, obs, candidates, "single")
+        return dataclasses.replace(own, chosen=medoid(candidates[0]), selector="medoid")
+
+
+def run_episode(env, policy, j: int, k: int, rule: str, execute_horizon: int | None = None) -> dict:
+    t0 = time.time()
+    u = env.unwrapped
+    obs, _ = env.reset(seed=SEED_START + j, options={"layout_seed": j % LAYOUTS})
+    agent_cls = MedoidAgent if rule == "medoid" else ChunkAgent
+    agent = agent_cls(policy, None, selector="single", num_candidates=k, seed=j)
+    agent.reset(obs, seed=j)
+    if execute_horizon is not None:
+        agent.set_execute_horizon(execute_horizon)
+    success, steps, decisions, overrides = False, 0, 0, 0
+    release_xy = None  # the object's distance to the target when it first leaves the gripper
+    while steps < MAX_STEPS:
+        agent.observe(obs)
+        d = agent.decide_if_needed()
+        if d is not None:
+            decisions += 1
+            overrides += int(d.chosen != 0)
+        held = u.is_holding()
+        obs, _, term, trunc, info = env.step(agent.pop_action())
+        steps += 1
+        if release_xy is None and held and not u.is_holding() and u.object_to_target_xy() < NEAR_TARGET_XY:
+            release_xy = round(float(u.object_to_target_xy()), 4)
+        success = bool(info["success"][0])
+        if success or bool(term) or bool(trunc):
+            break
+    return {
+        "episode": j,
+        "layout": j % LAYOUTS,
+        "episode_seed": SEED_START + j,
+        "rule": rule,
+        "k": k,
+        "execute_horizon": agent.execute_horizon,
+        "release_xy": release_xy,
+        "success": success,
+        "steps": steps,
+        "targets_done": int(info["targets_done"][0]),
+        "decisions": decisions,
+        "overrides": overrides,
+        "end": [round(float(v), 5) for v in u.object_world()],
+        "wall_s": round(time.time() - t0, 1),
+    }
+
+
+def mcnemar_p(b: int, c: int) -> float:
+    """Exact two-sided McNemar p over ``b`` + ``c`` discordant pairs."""
+    n = b + c
+    if n == 0:
+        return 1.0
+    tail = sum(comb(n, i) for i in range(min(b, c) + 1)) / 2**n
+    return min(1.0, 2 * tail)
+
+
+def release_line(label: str, recs: list[dict]) -> str:
+    """The release errors (m) of the records that released the object near the target."""
+    xy = np.array([r["release_xy"] for r in recs if r.get("release_xy") is not None])
+    if not len(xy):
+        return f"{label}: no release near the target"
+    q = np.percentile(xy, [10, 50, 90])
+    return (
+        f"{label}: {len(xy)} releases near the target, error 10/50/90 % {q[0]:.3f} / {q[1]:.3f} / {q[2]:.3f} m, "
+        f"{(xy > PLACE_TOLERANCE_XY).mean():.2f} beyond the {PLACE_TOLERANCE_XY} m tolerance"
+    )
+
+
+def summary(out: Path, baseline: Path | None) -> None:
+    recs = {r["episode"]: r for r in (json.loads(p.read_text()) for p in sorted(out.glob("ep*.json")))}
+    if not recs:
+        sys.exit(f"{out}: no ep*.json (run the probe first)")
+    n_ok = sum(r["success"] for r in recs.values())
+    over = sum(r["overrides"] for r in recs.values()) / max(1, sum(r["decisions"] for r in recs.values()))
+    print(f"{len(recs)} episodes, {n_ok} successes with the {next(iter(recs.values()))['rule']} pick")
+    print(f"the pick was not the policy's own sample (candidate 0) at {over:.2f} of the decisions")
+    print(release_line("this run", list(recs.values())))
+    if baseline is None:
+        return
+    base = {r["episode"]: r for r in (json.loads(p.read_text()) for p in sorted(baseline.glob("ep*.json")))}
+    print(release_line(str(baseline), list(base.values())))
+    both = sorted(set(recs) & set(base))
+    b = sum(recs[e]["success"] and not base[e]["success"] for e in both)
+    c = sum(base[e]["success"] and not recs[e]["success"] for e in both)
+    print(
+        f"paired with {baseline} on {len(both)} episodes: own sample {sum(base[e]['success'] for e in both)}, "
+        f"this pick {sum(recs[e]['success'] for e in both)}; discordant {b} for this pick, {c} for the own "
+        f"sample, exact McNemar p {mcnemar_p(b, c):.2f}"
+    )
+    for e in both:
+        if recs[e]["success"] != base[e]["success"]:
+            print(f"  episode {e}: own sample {base[e]['success']}, this pick {recs[e]['success']}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--run-dir", type=Path, default=Path("runs/verify"))
+    ap.add_argument("--out", type=Path, default=Path("runs/consensus"))
+    ap.add_argument("--episodes", type=int, nargs=2, default=(0, 20), metavar=("FIRST", "END"))
+    ap.add_argument("--stride", type=int, default=1, help="every STRIDE-th episode (two processes: 2)")
+    ap.add_argument("--offset", type=int, default=0, help="first episode offset within the stride")
+    ap.add_argument("--k", type=int, default=16)
+    ap.add_argument("--rule", choices=("medoid", "single"), default="medoid")
+    ap.add_argument(
+        "--execute-horizon", type=int, default=None, help="actions run of each chunk (default: the agent's)"
+    )
+    ap.add_argument("--baseline", type=Path, default=None, help="the own-sample run to pair with (--summary)")
+    ap.add_argument("--summary", action="store_true", help="print the comparison from --out and exit")
+    a = ap.parse_args()
+    if a.summary:
+        return summary(a.out, a.baseline)
+    torch.set_num_threads(1)
+    try:
+        policy = load_policy(a.run_dir, "cpu")
+    except FileNotFoundError as exc:
+        sys.exit(str(exc))
+    a.out.mkdir(parents=True, exist_ok=True)
+    env = make_env(TASK, obs_mode="state_dict")
+    for j in range(a.episodes[0] + a.offset, a.episodes[1], a.stride):
+        path = a.out / f"ep{j:04d}.json"
+        if path.exists():
+            continue
+        rec = run_episode(env, policy, j, a.k, a.rule, a.execute_horizon)
+        atomic_write_json(path, rec)
+        print(
+            f"ep {j}: {a.rule} {'ok' if rec['success'] else 'FAIL'} ({rec['steps']} steps, "
+            f"{rec['overrides']}/{rec['decisions']} not the own sample), {rec['wall_s']} s",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
