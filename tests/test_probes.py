@@ -52,7 +52,7 @@ for path in sys.argv[1:]:
     except BaseException as exc:
         code = repr(exc)
     sys.path[:] = saved_path
-    print(json.dumps({"path": path, "code": code, "out": out.getvalue()[-2000:]}), flush=True)
+    print(json.dumps({"path": path, "code": code, "out": out.getvalue()[:2000]}), flush=True)
 """
 
 
