@@ -25,12 +25,12 @@ import dataclasses
 import json
 import sys
 import time
-from math import comb
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from workbench.reporting.rates import mcnemar_exact
 from workbench.runners.actors import load_policy
 from workbench.runners.agent import ChunkAgent, Decision
 from workbench.scenes.home_env import PLACE_TOLERANCE_XY
@@ -98,15 +98,6 @@ def run_episode(env, policy, j: int, k: int, rule: str, execute_horizon: int | N
     }
 
 
-def mcnemar_p(b: int, c: int) -> float:
-    """Exact two-sided McNemar p over ``b`` + ``c`` discordant pairs."""
-    n = b + c
-    if n == 0:
-        return 1.0
-    tail = sum(comb(n, i) for i in range(min(b, c) + 1)) / 2**n
-    return min(1.0, 2 * tail)
-
-
 def release_line(label: str, recs: list[dict]) -> str:
     """The release errors (m) of the records that released the object near the target."""
     xy = np.array([r["release_xy"] for r in recs if r.get("release_xy") is not None])
@@ -138,7 +129,7 @@ def summary(out: Path, baseline: Path | None) -> None:
     print(
         f"paired with {baseline} on {len(both)} episodes: own sample {sum(base[e]['success'] for e in both)}, "
         f"this pick {sum(recs[e]['success'] for e in both)}; discordant {b} for this pick, {c} for the own "
-        f"sample, exact McNemar p {mcnemar_p(b, c):.2f}"
+        f"sample, exact McNemar p {mcnemar_exact(b, c):.2f}"
     )
     for e in both:
         if recs[e]["success"] != base[e]["success"]:
