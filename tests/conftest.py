@@ -9,9 +9,9 @@ environment.prepare()
 
 #: the modules that take the longest (`pytest --durations=0`; figures in docs/benchmarks.md, "The
 #: test suite"), slowest first. They are marked ``slow`` (``-m "not slow"`` gives a quick loop)
-#: and collected first: pytest-xdist hands whole modules (``--dist loadfile``) to its two workers in
-#: collection order, so starting the longest two at once keeps either worker from being left with a
-#: long module at the end.
+#: and collected first. Under ``make test`` pytest-xdist 3 hands whole modules (``--dist loadfile``)
+#: to its workers ordered by their number of tests, not by this order (its default
+#: ``--loadscope-reorder``); this order holds in one process and with ``--no-loadscope-reorder``.
 SLOWEST_FIRST = (
     "test_ui_browser.py",
     "test_crash.py",
