@@ -1,9 +1,9 @@
 """``workbench ARGV`` run inside the test process, for the tests of a verb's behaviour.
 
 A subprocess of the CLI imports torch, ManiSkill and SAPIEN again: about 5 s of CPU a call,
-most of what a short verb costs on these 2 cores (docs/benchmarks.md, "The test suite"). The crash
-tests, the thread tests and the numeric-path tests keep real subprocesses: they test the process
-itself (a kill, its thread line, its environment at import).
+most of what a short verb costs on these 2 cores (docs/benchmarks.md, "The test suite"). What
+tests the process itself keeps a real one: the crash tests' killed runs and resumes (their
+uninterrupted references run here), the thread line, the environment at import, the numeric paths.
 """
 
 from __future__ import annotations

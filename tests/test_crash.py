@@ -1,6 +1,8 @@
 """kill -9 of `workbench eval --workers 2` (and of the skills table and the rollouts) at a seeded
 random point after the first durable write: no worker outlives the parent, the resumed run loses
-nothing and equals an uninterrupted one."""
+nothing and equals an uninterrupted one. The killed run and its resume are real processes; the
+uninterrupted reference runs in the test process (tests/in_process.py), since its records do not
+depend on the process (that is what the comparison checks)."""
 
 from __future__ import annotations
 
@@ -13,8 +15,10 @@ import sys
 import time
 from pathlib import Path
 
+from in_process import run_cli
 from processes import survivors_after
 
+from workbench.experiments.skills import run_skills
 from workbench.system.procs import child_pids
 
 EVAL = [
@@ -42,12 +46,10 @@ def test_eval_workers_killed_mid_run_resume_to_the_uninterrupted_result(tmp_path
     cli = [sys.executable, "-m", "workbench.cli"]
     whole = tmp_path / "whole"
     whole.mkdir()
-    subprocess.run(
-        cli + EVAL + ["--run-dir", str(whole), "--out", str(tmp_path / "whole.json")],
-        check=True,
-        capture_output=True,
-        timeout=600,
-    )
+    # the uninterrupted reference in this process (tests/in_process.py): the oracle's records do
+    # not depend on the process or its threads, and the kill and the resume below are real processes
+    ran = run_cli(*EVAL, "--run-dir", str(whole), "--out", str(tmp_path / "whole.json"))
+    assert ran.returncode == 0, ran.stderr[-2000:]
     killed = tmp_path / "killed"
     killed.mkdir()
     kill_after = random.Random(16).randint(1, 3)  # records on disk when the kill comes (of 4)
@@ -94,7 +96,9 @@ def test_skills_experiment_killed_mid_table_resumes_to_the_uninterrupted_table(t
         "modes=('pick', 'place'))"
     )
     whole, killed = tmp_path / "whole", tmp_path / "killed"
-    subprocess.run([sys.executable, "-c", code, str(whole)], check=True, capture_output=True, timeout=900)
+    run_skills(
+        whole, "smoke", progress=False, methods=("oracle-expert",), modes=("pick", "place")
+    )  # the reference, here
     kill_after = random.Random(18).randint(1, 3)  # of the 4 cells' records
     proc = subprocess.Popen(
         [sys.executable, "-c", code, str(killed)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
@@ -135,7 +139,8 @@ def test_rollouts_killed_mid_run_resume_without_losing_or_duplicating_a_decision
     cli = [sys.executable, "-m", "workbench.cli"]
     whole = make_tiny_run(tmp_path / "whole", ("uncertainty",))
     killed = make_tiny_run(tmp_path / "killed", ("uncertainty",))
-    subprocess.run(cli + ROLLOUTS + ["--run-dir", str(whole)], check=True, capture_output=True, timeout=600)
+    ran = run_cli(*ROLLOUTS, "--run-dir", str(whole))  # the reference in this process (one torch thread an episode)
+    assert ran.returncode == 0, ran.stderr[-2000:]
     kill_after = random.Random(40).randint(1, 2)
     proc = subprocess.Popen(
         cli + ROLLOUTS + ["--workers", "2", "--run-dir", str(killed)],
