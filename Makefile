@@ -16,9 +16,11 @@ run: setup
 	$(VENV)/bin/workbench serve --run-dir $(RUN) --port $(PORT)
 
 # The suite in one process per core (pytest-xdist; a test file stays on one worker, so its
-# module fixtures are built once), the 15 slowest tests listed at the end.
+# module fixtures are built once), the slowest modules first (tests/conftest.py's order; xdist would
+# otherwise order them by their number of tests and start the longest last), the 15 slowest tests
+# listed at the end.
 test: setup
-	$(PY) -m pytest -q -x -n auto --dist loadfile --durations=15 tests
+	$(PY) -m pytest -q -x -n auto --dist loadfile --no-loadscope-reorder --durations=15 tests
 
 # Style: ruff's lint and its format check (configured in pyproject.toml); .ci/run runs it first.
 lint: setup

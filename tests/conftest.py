@@ -9,20 +9,21 @@ environment.prepare()
 
 #: the modules that take the longest (`pytest --durations=0`; figures in docs/benchmarks.md, "The
 #: test suite"), slowest first. They are marked ``slow`` (``-m "not slow"`` gives a quick loop)
-#: and collected first. Under ``make test`` pytest-xdist 3 hands whole modules (``--dist loadfile``)
-#: to its workers ordered by their number of tests, not by this order (its default
-#: ``--loadscope-reorder``); this order holds in one process and with ``--no-loadscope-reorder``.
+#: and collected first: ``make test`` runs pytest-xdist with ``--dist loadfile
+#: --no-loadscope-reorder``, which hands whole modules to its two workers in collection order, so
+#: the longest two start at once and no worker is left with a long module at the end (xdist's
+#: default orders them by their number of tests, which started the crash tests last).
 SLOWEST_FIRST = (
     "test_ui_browser.py",
     "test_crash.py",
-    "test_rollouts.py",
     "test_eval.py",
-    "test_numeric.py",
-    "test_skills.py",
     "test_envs.py",
-    "test_policy.py",
     "test_experts.py",
+    "test_skills.py",
+    "test_numeric.py",
+    "test_policy.py",
     "test_collect.py",
+    "test_planning.py",
 )
 
 
