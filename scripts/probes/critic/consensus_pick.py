@@ -1,6 +1,6 @@
 """Does a pick without a critic help? The medoid of the K candidates against the policy's own sample.
 
-Runs Nav-Open-Pick-Nav-Place on development episodes with K = 16 candidates a decision and
+Runs a task (``--task``; default Nav-Open-Pick-Nav-Place) on development episodes with K = 16 candidates a decision and
 executes the medoid: the candidate whose summed L2 distance to the other 15 (whole chunks, in the
 normalised action space) is smallest, that is the centre of the largest cluster of samples, a
 vote among the policy's own samples. Why: the branches from saved release decisions
@@ -8,10 +8,13 @@ vote among the policy's own samples. Why: the branches from saved release decisi
 come from the spread of the samples rather than from a wrong mode, the consensus chunk should
 fail less often than one sample. The paired baseline is ``place_branches.py``'s own-sample run
 on the same episodes: the same seeds, the same K = 16 draws (candidate 0), so the two runs agree
-up to the first decision whose medoid is not candidate 0.
+up to the first decision whose medoid is not candidate 0. Every record keeps where the object
+left the gripper (its distance to the target) and its offset from the fingers while held, to
+measure the place's precision (``--rule single``, any ``--execute-horizon``).
 
     .venv/bin/python scripts/probes/critic/consensus_pick.py --run-dir runs/verify --out runs/consensus --episodes 0 20
     .venv/bin/python scripts/probes/critic/consensus_pick.py --out runs/consensus --baseline runs/branches --summary
+    .venv/bin/python scripts/probes/critic/consensus_pick.py --task nav-place --rule single --k 1 --out runs/offset-nav-place
 
 Needs the committed agent (``workbench restore --archive results/cpu/tables-cpu3-so-far --run-dir
 runs/verify``). Episode j: training house j % 47, seed 200,000,000 + j (never the tables'). One
@@ -30,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from workbench.presets import MODE_MAX_STEPS, STEP_LIMITS
 from workbench.reporting.rates import mcnemar_exact
 from workbench.runners.actors import load_policy
 from workbench.runners.agent import ChunkAgent, Decision
@@ -37,7 +41,9 @@ from workbench.scenes.home_env import PLACE_TOLERANCE_XY
 from workbench.scenes.make import make_env
 from workbench.system.atomic import atomic_write_json
 
-TASK, MAX_STEPS, LAYOUTS, SEED_START = "nav-open-pick-nav-place", 2700, 47, 200_000_000
+LAYOUTS, SEED_START = 47, 200_000_000
+#: the tasks' step limits, and the place sub-task's (its release after a start that already holds)
+MAX_STEPS = {**STEP_LIMITS, "place": MODE_MAX_STEPS}
 NEAR_TARGET_XY = 0.6  # m: a release this close to the target is the place's (not a drop on the way)
 
 
@@ -55,7 +61,7 @@ class MedoidAgent(ChunkAgent):
         return dataclasses.replace(own, chosen=medoid(candidates[0]), selector="medoid")
 
 
-def run_episode(env, policy, j: int, k: int, rule: str, execute_horizon: int | None = None) -> dict:
+def run_episode(env, policy, j: int, k: int, rule: str, max_steps: int, execute_horizon: int | None = None) -> dict:
     t0 = time.time()
     u = env.unwrapped
     obs, _ = env.reset(seed=SEED_START + j, options={"layout_seed": j % LAYOUTS})
@@ -66,7 +72,8 @@ def run_episode(env, policy, j: int, k: int, rule: str, execute_horizon: int | N
         agent.set_execute_horizon(execute_horizon)
     success, steps, decisions, overrides = False, 0, 0, 0
     release_xy = None  # the object's distance to the target when it first leaves the gripper
-    while steps < MAX_STEPS:
+    in_hand = None  # the last held object's offset from the finger centre before the release
+    while steps < max_steps:
         agent.observe(obs)
         d = agent.decide_if_needed()
         if d is not None:
@@ -77,6 +84,8 @@ def run_episode(env, policy, j: int, k: int, rule: str, execute_horizon: int | N
         steps += 1
         if release_xy is None and held and not u.is_holding() and u.object_to_target_xy() < NEAR_TARGET_XY:
             release_xy = round(float(u.object_to_target_xy()), 4)
+        if held and u.is_holding():  # the object in the hand, relative to the fingers (world frame)
+            in_hand = np.asarray(u.object_world(), float) - np.asarray(u.finger_center(), float)
         success = bool(info["success"][0])
         if success or bool(term) or bool(trunc):
             break
@@ -88,6 +97,7 @@ def run_episode(env, policy, j: int, k: int, rule: str, execute_horizon: int | N
         "k": k,
         "execute_horizon": agent.execute_horizon,
         "release_xy": release_xy,
+        "in_hand_offset": None if in_hand is None else [round(float(v), 4) for v in in_hand],
         "success": success,
         "steps": steps,
         "targets_done": int(info["targets_done"][0]),
@@ -143,6 +153,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, nargs=2, default=(0, 20), metavar=("FIRST", "END"))
     ap.add_argument("--stride", type=int, default=1, help="every STRIDE-th episode (two processes: 2)")
     ap.add_argument("--offset", type=int, default=0, help="first episode offset within the stride")
+    ap.add_argument("--task", choices=tuple(MAX_STEPS), default="nav-open-pick-nav-place")
     ap.add_argument("--k", type=int, default=16)
     ap.add_argument("--rule", choices=("medoid", "single"), default="medoid")
     ap.add_argument(
@@ -159,12 +170,12 @@ def main() -> None:
     except FileNotFoundError as exc:
         sys.exit(str(exc))
     a.out.mkdir(parents=True, exist_ok=True)
-    env = make_env(TASK, obs_mode="state_dict")
+    env = make_env(a.task, obs_mode="state_dict")
     for j in range(a.episodes[0] + a.offset, a.episodes[1], a.stride):
         path = a.out / f"ep{j:04d}.json"
         if path.exists():
             continue
-        rec = run_episode(env, policy, j, a.k, a.rule, a.execute_horizon)
+        rec = {"task": a.task, **run_episode(env, policy, j, a.k, a.rule, MAX_STEPS[a.task], a.execute_horizon)}
         atomic_write_json(path, rec)
         print(
             f"ep {j}: {a.rule} {'ok' if rec['success'] else 'FAIL'} ({rec['steps']} steps, "
