@@ -72,7 +72,7 @@ def run_episode(env, policy, j: int, k: int, rule: str, max_steps: int, execute_
         agent.set_execute_horizon(execute_horizon)
     success, steps, decisions, overrides = False, 0, 0, 0
     release_xy = None  # the object's distance to the target when it first leaves the gripper
-    in_hand = None  # the last held object's offset from the finger centre before the release
+    in_hand = None  # the held object's offset from the finger centre, last before that release
     while steps < max_steps:
         agent.observe(obs)
         d = agent.decide_if_needed()
@@ -84,7 +84,7 @@ def run_episode(env, policy, j: int, k: int, rule: str, max_steps: int, execute_
         steps += 1
         if release_xy is None and held and not u.is_holding() and u.object_to_target_xy() < NEAR_TARGET_XY:
             release_xy = round(float(u.object_to_target_xy()), 4)
-        if held and u.is_holding():  # the object in the hand, relative to the fingers (world frame)
+        if release_xy is None and held and u.is_holding():  # in the hand, relative to the fingers (world)
             in_hand = np.asarray(u.object_world(), float) - np.asarray(u.finger_center(), float)
         success = bool(info["success"][0])
         if success or bool(term) or bool(trunc):
