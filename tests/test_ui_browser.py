@@ -16,8 +16,8 @@ its CSS sizes are unchanged; measured: clicks 0.6 s), and every wait is a genero
 for the condition itself (``WAIT_S``), never a sleep. The screenshots are taken by a second page
 at native size, its 3D view at half resolution (``?fixedDpr=0.5``), one page load for every tab;
 that load is also the one the banner test watches, and the page is frozen between screenshots
-(an open page redraws its scene at every scene update: measured, Chromium's CPU in this module
-fell from about 104 s to 83-88 s with the two changes; docs/benchmarks.md, "The test suite").
+(an open page redraws its scene at every scene update; what the two save: docs/benchmarks.md,
+"The test suite").
 """
 
 from __future__ import annotations
