@@ -1,13 +1,12 @@
 """Branches from the agent's release decisions: every one of the K candidates run from one saved state.
 
 Why: the rollouts' executed chunks tell the critic where success lies along a task, not which of
-one decision's K samples is better, and its ranking within a decision stayed at chance (the
-within-decision AUC of the committed critic, 0.45, results/cpu/critic/README.md). Branching gives
-that contrast directly: at a release decision the state is saved, and each candidate is executed
-from it, followed by the policy's own samples, until the task's reward or ``steps`` steps; its
-outcome is the label of that (context, chunk). On the development block, at the decision that
-released the object in a failed episode, the best of K candidates succeeded in every branch while
-the mean candidate succeeded in 0.59 (same README): the headroom a critic's pick can take.
+one decision's K samples is better, and its ranking within a decision stayed at chance. Branching
+gives that contrast directly: at a release decision the state is saved, and each candidate is
+executed from it, followed by the policy's own samples, until the task's reward or ``steps``
+steps; its outcome is the label of that (context, chunk). What it measured (at the place the
+candidate barely decides the outcome): results/cpu/critic/README.md, "Branching from saved release
+decisions".
 
 A **release decision** is read from what the agent sees, no label and no privileged state: the
 object is held (the ``is_grasped`` observation of the decision's newest frame) and at least one of
@@ -28,9 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from workbench.action_spec import GRIPPER_INDEX
 from workbench.runners.agent import ChunkAgent, Decision
-
-GRIPPER = 9  # the gripper's index in an action: >= 0 opens
 
 
 @dataclass
@@ -50,8 +48,9 @@ class BranchConfig:
 
 
 def opens_gripper(candidates: np.ndarray, horizon: int) -> np.ndarray:
-    """(K,) whether each candidate (K, H, 10) opens the gripper within its first ``horizon`` actions."""
-    return (np.asarray(candidates)[:, :horizon, GRIPPER] >= 0).any(axis=1)
+    """(K,) whether each candidate (K, H, 10) opens the gripper (a command >= 0, the action spec)
+    within its first ``horizon`` actions."""
+    return (np.asarray(candidates)[:, :horizon, GRIPPER_INDEX] >= 0).any(axis=1)
 
 
 class ReleaseWindow:
