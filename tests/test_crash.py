@@ -90,15 +90,13 @@ def test_skills_experiment_killed_mid_table_resumes_to_the_uninterrupted_table(t
     """The experiment machinery (work + cells + table writer) at smoke scale, oracle column only, two
     of the six modes, the two shortest (the machinery is the same for every row; each row costs its
     envs)."""
-    code = (
+    table_args = dict(progress=False, methods=("oracle-expert",), modes=("pick", "place"))
+    code = (  # the same table in a process of its own, to kill and to resume
         "import sys; from pathlib import Path; from workbench.experiments.skills import run_skills; "
-        "run_skills(Path(sys.argv[1]), 'smoke', progress=False, methods=('oracle-expert',), "
-        "modes=('pick', 'place'))"
+        f"run_skills(Path(sys.argv[1]), 'smoke', **{table_args!r})"
     )
     whole, killed = tmp_path / "whole", tmp_path / "killed"
-    run_skills(
-        whole, "smoke", progress=False, methods=("oracle-expert",), modes=("pick", "place")
-    )  # the reference, here
+    run_skills(whole, "smoke", **table_args)  # the uninterrupted reference, in this process
     kill_after = random.Random(18).randint(1, 3)  # of the 4 cells' records
     proc = subprocess.Popen(
         [sys.executable, "-c", code, str(killed)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL

@@ -9,7 +9,7 @@ import subprocess
 import numpy as np
 import pytest
 from eval_fixtures import make_tiny_run, synthetic_episodes
-from in_process import run_cli
+from in_process import run_cli as cli
 
 from workbench.data.demos import write_episodes
 from workbench.models.critic.refit import mc_returns
@@ -17,10 +17,6 @@ from workbench.runners.explore import read_episode, read_rollouts
 
 TRAJ = "demos/trajectory.depth.pd_joint_delta_pos.physx_cpu.h5"
 ROLLOUTS = ["rollouts", "--envs", "place", "nav-place", "--episodes", "2", "--max-steps", "24", "--no-progress"]
-
-
-def cli(*args: str) -> subprocess.CompletedProcess:
-    return run_cli(*args)
 
 
 def errors(out: subprocess.CompletedProcess) -> list[str]:
