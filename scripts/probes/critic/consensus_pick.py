@@ -41,7 +41,9 @@ from workbench.scenes.home_env import PLACE_TOLERANCE_XY
 from workbench.scenes.make import make_env
 from workbench.system.atomic import atomic_write_json
 
-LAYOUTS, SEED_START = 47, 200_000_000
+sys.path.insert(0, str(Path(__file__).parent))  # the sibling place_branches.py
+from place_branches import LAYOUTS, SEED_START, add_episode_arguments  # noqa: E402
+
 #: the tasks' step limits, and the place sub-task's (its release after a start that already holds)
 MAX_STEPS = {**STEP_LIMITS, "place": MODE_MAX_STEPS}
 NEAR_TARGET_XY = 0.6  # m: a release this close to the target is the place's (not a drop on the way)
@@ -148,13 +150,8 @@ def summary(out: Path, baseline: Path | None) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--run-dir", type=Path, default=Path("runs/verify"))
-    ap.add_argument("--out", type=Path, default=Path("runs/consensus"))
-    ap.add_argument("--episodes", type=int, nargs=2, default=(0, 20), metavar=("FIRST", "END"))
-    ap.add_argument("--stride", type=int, default=1, help="every STRIDE-th episode (two processes: 2)")
-    ap.add_argument("--offset", type=int, default=0, help="first episode offset within the stride")
+    add_episode_arguments(ap, "runs/consensus")
     ap.add_argument("--task", choices=tuple(MAX_STEPS), default="nav-open-pick-nav-place")
-    ap.add_argument("--k", type=int, default=16)
     ap.add_argument("--rule", choices=("medoid", "single"), default="medoid")
     ap.add_argument(
         "--execute-horizon", type=int, default=None, help="actions run of each chunk (default: the agent's)"

@@ -191,14 +191,20 @@ def summary(out: Path) -> None:
         )
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_episode_arguments(ap: argparse.ArgumentParser, out: str) -> None:
+    """The options of the development-block probes that run episodes: the agent's run folder,
+    one JSON an episode under ``--out``, the episodes and their split over processes, K."""
     ap.add_argument("--run-dir", type=Path, default=Path("runs/verify"))
-    ap.add_argument("--out", type=Path, default=Path("runs/branches"))
+    ap.add_argument("--out", type=Path, default=Path(out))
     ap.add_argument("--episodes", type=int, nargs=2, default=(0, 20), metavar=("FIRST", "END"))
     ap.add_argument("--stride", type=int, default=1, help="every STRIDE-th episode (two processes: 2)")
     ap.add_argument("--offset", type=int, default=0, help="first episode offset within the stride")
     ap.add_argument("--k", type=int, default=16)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_episode_arguments(ap, "runs/branches")
     ap.add_argument("--last", type=int, default=4, help="decisions branched, up to the releasing one")
     ap.add_argument("--follow", type=int, default=200, help="steps a branch runs at most")
     ap.add_argument("--repeats", type=int, default=2, help="continuations a candidate (other noise seeds)")
