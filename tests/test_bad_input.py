@@ -196,6 +196,11 @@ CASES = [
     ("collect-workers-0", ["collect", "--run-dir", f"{E}/new3", "--workers", "0"], "--workers must be >= 1"),
     ("collect-bad-mode", ["collect", "--run-dir", f"{E}/new4", "--modes", "fly"], "--modes: unknown mode 'fly'"),
     ("collect-perturb-2", ["collect", "--run-dir", f"{E}/new5", "--perturb", "2"], "--perturb must be in [0, 1]"),
+    (
+        "collect-hold-offset-wide",
+        ["collect", "--run-dir", f"{E}/new6", "--hold-offset-std", "0.5"],
+        "--hold-offset-std must be in [0, 0.03] m",
+    ),
     ("collect-finished", ["collect", "--run-dir", f"{E}/good", "--depth", "False"], "the collection is finished"),
     ("train-missing-run", ["train-policy", "--run-dir", f"{E}/nope"], "no such folder"),
     ("train-run-is-file", ["train-policy", "--run-dir", f"{E}/a_file"], "is a file, expected a run folder"),

@@ -15,8 +15,18 @@ import pytest
 from workbench.data.collect import CollectConfig, collect
 from workbench.data.demos import find_trajectory, load_behavior_labels, load_episodes
 from workbench.data.episodes import LABEL_KEY
+from workbench.scenes.home_env import HOLD_OFFSET_OPTION
 
-CFG = dict(modes=("nav_to_place",), per_mode=2, num_layouts=2, shard_size=1, workers=1, depth_resolution=32)
+# with a held-offset start variation: the replay test then shows the reset option travels in the json
+CFG = dict(
+    modes=("nav_to_place",),
+    per_mode=2,
+    num_layouts=2,
+    shard_size=1,
+    workers=1,
+    depth_resolution=32,
+    hold_offset_std=0.02,
+)
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +77,10 @@ def test_round_trip_loader_has_no_labels(killed_then_resumed):
 
 
 def test_replay_with_maniskill_tool(killed_then_resumed):
+    """ManiSkill's replay tool reproduces the demos, their start variation (a reset option) included."""
     _, path, _, _ = killed_then_resumed
+    episodes = json.loads(path.with_suffix(".json").read_text())["episodes"]
+    assert all(e["reset_kwargs"]["options"][HOLD_OFFSET_OPTION] == 0.02 for e in episodes)
     code = (
         "import workbench.scenes.experts; from mani_skill.trajectory import replay_trajectory as r; "
         f"r.main(r.parse_args(['--traj-path', {str(path)!r}, '--count', '1', '-o', 'state_dict']))"

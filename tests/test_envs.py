@@ -10,9 +10,10 @@ from in_process import run_cli
 
 import workbench.scenes  # noqa: F401  (registers the envs)
 from workbench.obs_spec import STATE_DIMS, STATE_SPEC
-from workbench.scenes.layout import TRAIN_LAYOUTS, UNSEEN_LAYOUTS, generate_layout
+from workbench.scenes.home_env import HOLD_OFFSET_MAX, HOLD_OFFSET_OPTION, OPEN_DRAWER_OPTION
+from workbench.scenes.layout import DRAWER_TRAVEL, TRAIN_LAYOUTS, UNSEEN_LAYOUTS, generate_layout
 from workbench.scenes.make import make_env
-from workbench.scenes.tasks import SUBTASK_ENV_IDS, TASK_ENV_IDS
+from workbench.scenes.tasks import OPEN_MIN, SUBTASK_ENV_IDS, TASK_ENV_IDS
 
 ZERO = np.zeros(10, np.float32)
 RELEASE = np.r_[np.zeros(9), 1.0].astype(np.float32)
@@ -185,6 +186,30 @@ def test_a_restored_snapshot_holds_the_object_again_where_it_was(place_env):
     moved = u.object_world().copy()
     place_env.step(np.r_[0.5, 0, np.zeros(7), -1.0].astype(np.float32))  # driving on: held in the hand
     assert u.is_holding() and np.linalg.norm(u.object_world() - moved) > 1e-3
+
+
+def test_start_variations_change_only_the_grip_and_the_drawer(place_env):
+    """The reset options that widen the place starts (the hand-over of a learned pick, the drawer
+    the longest task leaves open) move the held object off the finger centre and open the drawer,
+    draw from their own generator (the rest of the start is the same) and stay rigid in the hand."""
+
+    def start(options):
+        place_env.reset(seed=4, options=options)
+        u = place_env.unwrapped
+        offset = u.gripper_rotation().T @ (u.object_world() - u.finger_center())
+        return u, offset, u.base_pose().copy(), u.target_world(), u.drawer_opening()
+
+    u, offset, base, target, drawer = start({})
+    assert np.linalg.norm(offset) < 1e-4 and drawer == 0.0
+    u, moved, base2, target2, drawer2 = start({HOLD_OFFSET_OPTION: 0.02, OPEN_DRAWER_OPTION: 1.0})
+    assert 0.005 < np.linalg.norm(moved) <= HOLD_OFFSET_MAX + 1e-6
+    assert OPEN_MIN - 1e-6 <= drawer2 <= DRAWER_TRAVEL + 1e-6
+    assert np.array_equal(base, base2) and np.array_equal(target, target2) and u.is_holding()
+    for _ in range(5):
+        place_env.step(np.r_[0.3, 0, 0.2, 0, 0, 0, 0, 0, 0, -1.0].astype(np.float32))
+    assert np.allclose(u.gripper_rotation().T @ (u.object_world() - u.finger_center()), moved, atol=2e-3)
+    with pytest.raises(ValueError, match=HOLD_OFFSET_OPTION):
+        place_env.reset(seed=4, options={HOLD_OFFSET_OPTION: 0.5})
 
 
 def test_only_the_path_of_the_next_navigation_is_read(place_env):

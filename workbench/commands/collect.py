@@ -53,6 +53,13 @@ class CollectArgs:
     carry_arm_scale: Optional[float] = None
     """Fraction of the DART burst on the arm while a navigation expert holds the tuck, so the demos
     show the arm pulled back into the tuck while driving (default: the preset's)."""
+    hold_offset_std: Optional[float] = None
+    """Std (m, each axis of the gripper frame) of the held object's offset from the finger centre
+    in the nav_to_place and place starts, where a learned pick leaves it (default 0: snapped to
+    the fingers; docs/findings.md, "The place's hand-over")."""
+    open_drawer_share: Optional[float] = None
+    """Share of the place starts with the drawer left open, as the longest task leaves it
+    (default 0: shut)."""
     seed: int = 0
     """Expert noise seed."""
     episode_seed_offset: int = 0
@@ -84,6 +91,8 @@ def run(args: CollectArgs) -> None:
             approach_offset=args.approach_offset,
             hold_turn_scale=args.hold_turn_scale,
             carry_arm_scale=args.carry_arm_scale,
+            hold_offset_std=args.hold_offset_std,
+            open_drawer_share=args.open_drawer_share,
             seed=args.seed,
             episode_seed_offset=args.episode_seed_offset,
         )

@@ -70,6 +70,10 @@ class CollectConfig:
     approach_offset: float = 0.0  # m: radius of the manipulation pre-pose offsets (NoiseConfig)
     hold_turn_scale: float = 0.0  # fraction of the turn-rate burst while the base holds its yaw (NoiseConfig)
     carry_arm_scale: float = 0.0  # fraction of the arm burst while a navigation expert holds the tuck (NoiseConfig)
+    # start variations of the modes that begin holding (reset options, so each demo's json keeps
+    # them and the replay tool reproduces it; workbench.scenes.home_env.HOLD_OFFSET_OPTION)
+    hold_offset_std: float = 0.0  # m: the held object's offset from the fingers (nav_to_place, place)
+    open_drawer_share: float = 0.0  # share of place starts with the drawer left open
     # added to every episode seed: 0 for training demos; a development block (200,000,000 and up,
     # disjoint from the training seeds and the tables' 100,000,000 + j) gives held-out demos
     episode_seed_offset: int = 0
@@ -78,6 +82,7 @@ class CollectConfig:
 def preset_config(run_dir: Path, scale: str = "smoke", **overrides) -> CollectConfig:
     """The collection of ``scale``'s preset (:data:`COLLECT_PRESETS`) with ``overrides`` (CollectConfig
     fields; None keeps the preset's). Modes default to all six (tasks with ``full_task``)."""
+    from workbench.scenes.home_env import HOLD_OFFSET_STD_MAX
     from workbench.scenes.tasks import BEHAVIOR_MODES, TASK_ENV_IDS
 
     check_scale(scale)
@@ -103,8 +108,10 @@ def preset_config(run_dir: Path, scale: str = "smoke", **overrides) -> CollectCo
         ("approach_offset", 0.2, " m"),
         ("hold_turn_scale", 1.0, ""),
         ("carry_arm_scale", 1.0, ""),
+        ("hold_offset_std", HOLD_OFFSET_STD_MAX, " m"),
+        ("open_drawer_share", 1.0, ""),
     ):
-        if not 0.0 <= values[name] <= hi:
+        if not 0.0 <= values.get(name, 0.0) <= hi:
             raise ValueError(f"CollectConfig.{name} must be in [0, {hi:g}]{unit}, got {values[name]}")
     return CollectConfig(run_dir=Path(run_dir), **values)
 
@@ -171,13 +178,28 @@ def _policy(kind: str, cfg: dict, seed: int):
     return make_expert(kind, noise, seed)
 
 
+def start_options(kind: str, cfg: dict) -> dict:
+    """The start-variation reset options of a ``kind`` demo under ``cfg`` (only those set, so a
+    collection without them records the same reset_kwargs as before they existed)."""
+    from workbench.scenes.home_env import HOLD_OFFSET_OPTION, OPEN_DRAWER_OPTION
+
+    out = {}
+    if kind in ("nav_to_place", "place") and cfg.get("hold_offset_std", 0.0) > 0:
+        out[HOLD_OFFSET_OPTION] = float(cfg["hold_offset_std"])
+    if kind == "place" and cfg.get("open_drawer_share", 0.0) > 0:
+        out[OPEN_DRAWER_OPTION] = float(cfg["open_drawer_share"])
+    return out
+
+
 def run_expert(env, kind: str, layout_seed: int, episode_seed: int, cfg: dict, record: bool = False) -> dict:
     """Run the expert (or oracle composition) of ``kind`` once; returns the executed actions, the
     expert's clean labels (``expert_actions``; they differ only under a perturbation), skills,
     success, and with ``record`` the observations and rewards (a state dataset needs no replay)."""
     from workbench.scenes.experts.base import act_labelled
 
-    reset_kwargs = dict(seed=int(episode_seed), options={"layout_seed": int(layout_seed), "episode": kind})
+    reset_kwargs = dict(
+        seed=int(episode_seed), options={"layout_seed": int(layout_seed), "episode": kind, **start_options(kind, cfg)}
+    )
     obs, _ = env.reset(**reset_kwargs)
     frames = [_obs_numpy(obs)] if record else None
     pol = _policy(kind, cfg, cfg["seed"])

@@ -68,6 +68,19 @@ PLACE_TOLERANCE_Z = 0.03  # m above the resting height
 REST_SPEED = 0.05  # m/s: "resting"
 #: physics steps that establish the contact of a physical grasp in a start state that holds
 PHYSICAL_GRASP_SETTLE_STEPS = 5
+#: Reset options that widen the starts holding the object toward the states the chain of learned
+#: skills hands over (absent by default, so the committed demos replay unchanged; each is drawn
+#: from the episode's own variation generator, so the rest of the start is the same with or
+#: without them). ``hold_offset_std``: std (m, each axis of the gripper frame) of the held
+#: object's offset from the finger centre, where a learned pick leaves it (the sub-task starts
+#: otherwise snap it to the fingers). ``open_drawer_share``: the share of place starts with the
+#: drawer left open, as the longest task leaves it. Evidence: docs/findings.md, "The place's
+#: hand-over".
+HOLD_OFFSET_OPTION = "hold_offset_std"
+OPEN_DRAWER_OPTION = "open_drawer_share"
+#: the largest held offset a start draws (m; a magic grasp attaches within MAGIC_GRASP_DIST)
+HOLD_OFFSET_MAX = 0.045
+HOLD_OFFSET_STD_MAX = 0.03  # m: the widest std the option takes
 
 
 def _hold_rigidly(body, held: bool) -> None:
@@ -77,6 +90,14 @@ def _hold_rigidly(body, held: bool) -> None:
         groups = list(shape.collision_groups)
         groups[2] = groups[2] | FINGER_COLLISION_BIT if held else groups[2] & ~FINGER_COLLISION_BIT
         shape.set_collision_groups(groups)
+
+
+def start_option(options: dict, key: str, high: float) -> float:
+    """The start-variation reset option ``key`` (0 when absent), checked to lie in [0, high]."""
+    value = float(options.get(key, 0.0))
+    if not 0.0 <= value <= high:
+        raise ValueError(f"reset option {key!r} must be in [0, {high:g}], got {value}")
+    return value
 
 
 class HomeEnv(BaseEnv):
@@ -188,6 +209,9 @@ class HomeEnv(BaseEnv):
         self._reward_now = 0.0
         rng = np.random.default_rng(int(self._episode_seed[0]))
         self._target_rng = np.random.default_rng(int(self._episode_seed[0]) + 1)
+        # the start variations' own draws (HOLD_OFFSET_OPTION, OPEN_DRAWER_OPTION): drawing them
+        # from ``rng`` would move every later draw of the start (distractors, targets)
+        self._variation_rng = np.random.default_rng([int(self._episode_seed[0]), 2])
         # park the distractors on random receptacles first, then let the task place the rest
         self._distractor_slots = []
         self._sample_episode(rng, options)
@@ -272,10 +296,13 @@ class HomeEnv(BaseEnv):
                     break
             self.set_object_pose(p, float(rng.uniform(-np.pi, np.pi)), actor)
 
-    def hold_object(self) -> None:
-        """Put the object in the closed gripper (start states that begin holding)."""
+    def hold_object(self, offset: np.ndarray | None = None) -> None:
+        """Put the object in the closed gripper (start states that begin holding): at the finger
+        centre, or ``offset`` (m, gripper frame) from it."""
         self.agent.robot.set_qpos(self.agent.robot.get_qpos())
         tcp = self.finger_center()
+        if offset is not None:
+            tcp = tcp + self.gripper_rotation() @ np.asarray(offset, np.float64)
         self.set_object_pose(tcp, float(self.base_pose()[2]))
         qpos = self.agent.robot.get_qpos().clone()
         width = float(min(self.object_spec.size[0], self.object_spec.size[1]))
@@ -290,6 +317,29 @@ class HomeEnv(BaseEnv):
             # the experts already see the object held (otherwise they open the hand and drop it)
             for _ in range(PHYSICAL_GRASP_SETTLE_STEPS):
                 self.scene.step()
+
+    def start_holding(self, options: dict) -> None:
+        """:meth:`hold_object` for a start, with the offset of ``options[HOLD_OFFSET_OPTION]``."""
+        std = start_option(options, HOLD_OFFSET_OPTION, HOLD_OFFSET_STD_MAX)
+        if std == 0.0:
+            return self.hold_object()
+        offset = self._variation_rng.normal(0.0, std, 3)
+        norm = float(np.linalg.norm(offset))
+        self.hold_object(offset * min(1.0, HOLD_OFFSET_MAX / max(norm, 1e-12)))
+
+    def start_drawer(self, options: dict, opening_range: tuple[float, float]) -> None:
+        """Close the drawer, or with the probability ``options[OPEN_DRAWER_OPTION]`` leave it open
+        by a uniform draw from ``opening_range`` (m)."""
+        share = start_option(options, OPEN_DRAWER_OPTION, 1.0)
+        opening = 0.0
+        if share > 0.0 and self._variation_rng.random() < share:
+            opening = float(self._variation_rng.uniform(*opening_range))
+        self.set_drawer(opening)
+
+    def gripper_rotation(self) -> np.ndarray:
+        """(3, 3) rotation of the gripper link (the ``tcp`` link) in the world."""
+        pose = self.agent.tcp.pose
+        return sapien.Pose(pose.p[0].cpu().numpy(), pose.q[0].cpu().numpy()).to_transformation_matrix()[:3, :3]
 
     # ------------------------------------------------------------------ branching
     def snapshot(self) -> dict:

@@ -23,6 +23,12 @@ place               target stand pose + START_NOISE, holding  object resting at 
 
 START_NOISE (+-0.08 m, +-0.12 rad) is wider than NAV_TOL (0.05 m, 0.08 rad), and "any free pose"
 covers wherever the previous mode ended, so every end state lies inside the next start set.
+Two things the chain hands over to the place lay outside its starts: a learned pick leaves the
+object a few centimetres from the finger centre (the starts snap it there), and the longest task
+leaves the drawer open (the place starts shut it). The reset options ``hold_offset_std`` (the
+nav_to_place and place starts, and Nav-Place) and ``open_drawer_share`` (the place starts) widen
+the starts to cover both (``workbench.scenes.home_env.HOLD_OFFSET_OPTION``); they are absent unless
+a collection asks for them (``workbench collect --hold-offset-std --open-drawer-share``).
 
 :func:`mode_success` is the one definition of "this mode is done": a sub-task env ends its
 episode on it, and the oracle-BC plan hands over to the next skill on it. Its reference
@@ -44,6 +50,7 @@ from mani_skill.utils.registration import register_env
 
 from workbench.presets import MODE_MAX_STEPS
 from workbench.scenes.home_env import ARM_TUCKED, PLACE_TOLERANCE_XY, wrap_angle
+from workbench.scenes.layout import DRAWER_TRAVEL
 from workbench.scenes.tasks import (
     ARM_TOL,
     LIFT,
@@ -215,7 +222,7 @@ class SubPickFromDrawerEnv(SubTaskEnv):
     def _sample_episode(self, rng, options):
         dst = int(rng.integers(len(self.layout.receptacles)))
         cab = self.layout.cabinet
-        opening = float(rng.uniform(OPEN_MIN, 0.35))
+        opening = float(rng.uniform(OPEN_MIN, DRAWER_TRAVEL))
         self.set_drawer(0.0)
         p = self.object_in_drawer(rng)
         p[:2] += cab.front * opening  # rides in the tray as the drawer opens
@@ -252,10 +259,10 @@ class SubPlaceEnv(SubTaskEnv):
 
     def _sample_episode(self, rng, options):
         _, dst = self._two_receptacles(rng)
-        self.set_drawer(0.0)
+        self.start_drawer(options, (OPEN_MIN, DRAWER_TRAVEL))  # shut unless OPEN_DRAWER_OPTION
         self.set_target(dst, rng)
         self.set_robot(noisy(self.place_stand_pose(), rng), ARM_TUCKED)
-        self.hold_object()
+        self.start_holding(options)
         self.start = ModeStart("place", targets_goal=self.num_targets)
 
     def failure_reason(self, ever_grasped):

@@ -193,7 +193,7 @@ class NavPlaceEnv(RearrangeEnv):
         self.set_drawer(0.0)
         self.set_robot(self._free_pose(rng), ARM_TUCKED)
         self.set_target(dst, rng)
-        self.hold_object()
+        self.start_holding(options)  # at the finger centre unless HOLD_OFFSET_OPTION
 
 
 @register_env("workbench/NavPickNavPlace-v0", max_episode_steps=MAX_STEPS)
