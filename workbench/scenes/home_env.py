@@ -323,6 +323,8 @@ class HomeEnv(BaseEnv):
         std = start_option(options, HOLD_OFFSET_OPTION, HOLD_OFFSET_STD_MAX)
         if std == 0.0:
             return self.hold_object()
+        if self.grasp_mode != "magic":  # fingers hold a physical grasp only where they close on it
+            raise ValueError(f"reset option {HOLD_OFFSET_OPTION!r} needs grasp_mode='magic', got {self.grasp_mode!r}")
         offset = self._variation_rng.normal(0.0, std, 3)
         norm = float(np.linalg.norm(offset))
         self.hold_object(offset * min(1.0, HOLD_OFFSET_MAX / max(norm, 1e-12)))

@@ -37,7 +37,7 @@ from workbench.presets import MODE_MAX_STEPS, STEP_LIMITS
 from workbench.reporting.rates import mcnemar_exact
 from workbench.runners.actors import load_policy
 from workbench.runners.agent import ChunkAgent, Decision
-from workbench.scenes.home_env import PLACE_TOLERANCE_XY
+from workbench.scenes.home_env import HOLD_OFFSET_OPTION, OPEN_DRAWER_OPTION, PLACE_TOLERANCE_XY
 from workbench.scenes.make import make_env
 from workbench.system.atomic import atomic_write_json
 
@@ -63,10 +63,20 @@ class MedoidAgent(ChunkAgent):
         return dataclasses.replace(own, chosen=medoid(candidates[0]), selector="medoid")
 
 
-def run_episode(env, policy, j: int, k: int, rule: str, max_steps: int, execute_horizon: int | None = None) -> dict:
+def run_episode(
+    env,
+    policy,
+    j: int,
+    k: int,
+    rule: str,
+    max_steps: int,
+    execute_horizon: int | None = None,
+    start: dict | None = None,
+) -> dict:
+    """One development episode; ``start``: the start-variation reset options (HOLD_OFFSET_OPTION, ...)."""
     t0 = time.time()
     u = env.unwrapped
-    obs, _ = env.reset(seed=SEED_START + j, options={"layout_seed": j % LAYOUTS})
+    obs, _ = env.reset(seed=SEED_START + j, options={"layout_seed": j % LAYOUTS, **(start or {})})
     agent_cls = MedoidAgent if rule == "medoid" else ChunkAgent
     agent = agent_cls(policy, None, selector="single", num_candidates=k, seed=j)
     agent.reset(obs, seed=j)
@@ -156,6 +166,8 @@ def main() -> None:
     ap.add_argument(
         "--execute-horizon", type=int, default=None, help="actions run of each chunk (default: the agent's)"
     )
+    ap.add_argument("--hold-offset-std", type=float, default=0.0, help="the start's held offset (reset option)")
+    ap.add_argument("--open-drawer-share", type=float, default=0.0, help="place starts with the drawer open")
     ap.add_argument("--baseline", type=Path, default=None, help="the own-sample run to pair with (--summary)")
     ap.add_argument("--summary", action="store_true", help="print the comparison from --out and exit")
     a = ap.parse_args()
@@ -172,7 +184,12 @@ def main() -> None:
         path = a.out / f"ep{j:04d}.json"
         if path.exists():
             continue
-        rec = {"task": a.task, **run_episode(env, policy, j, a.k, a.rule, MAX_STEPS[a.task], a.execute_horizon)}
+        start = {HOLD_OFFSET_OPTION: a.hold_offset_std, OPEN_DRAWER_OPTION: a.open_drawer_share}
+        rec = {
+            "task": a.task,
+            "start_options": start,
+            **run_episode(env, policy, j, a.k, a.rule, MAX_STEPS[a.task], a.execute_horizon, start),
+        }
         atomic_write_json(path, rec)
         print(
             f"ep {j}: {a.rule} {'ok' if rec['success'] else 'FAIL'} ({rec['steps']} steps, "

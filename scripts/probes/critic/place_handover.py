@@ -120,7 +120,7 @@ def run_episode(env, policy, j: int, a) -> dict | None:
         drawer_opening=round(u.drawer_opening(), 4),
         arms={},
     )
-    for arm in ARMS:
+    for arm in a.arms:
         rec["arms"][arm] = [run_arm(env, policy, snap, arm, a.follow, seed=j * 100 + r) for r in range(a.repeats)]
     rec["wall_s"] = round(time.time() - t0, 1)
     return rec
@@ -138,7 +138,8 @@ def summary(out: Path) -> None:
         f"{np.round(off.std(0), 4).tolist()}; drawer opening median {np.median([r['drawer_opening'] for r in reached]):.3f} m"
     )
     ok = {}
-    for arm in ARMS:
+    arms = [arm for arm in ARMS if all(arm in r["arms"] for r in reached)]
+    for arm in arms:
         runs = [x for r in reached for x in r["arms"][arm]]
         ok[arm] = np.array([[x["success"] for x in r["arms"][arm]] for r in reached])
         xy = np.array([x["release_xy"] for x in runs if x["release_xy"] is not None])
@@ -148,7 +149,7 @@ def summary(out: Path) -> None:
             f"{q[0] * 100:.1f} / {q[1] * 100:.1f} / {q[2] * 100:.1f} cm, "
             f"{(xy > PLACE_TOLERANCE_XY).mean() if len(xy) else np.nan:.2f} beyond {PLACE_TOLERANCE_XY} m"
         )
-    for arm in ARMS[1:]:
+    for arm in arms[1:] if arms[:1] == ["as-is"] else []:
         b = int((ok[arm] & ~ok["as-is"]).sum())
         c = int((ok["as-is"] & ~ok[arm]).sum())
         print(
@@ -161,6 +162,7 @@ def main() -> None:
     add_episode_arguments(ap, "runs/handover")
     ap.add_argument("--repeats", type=int, default=3, help="runs an arm (noise seeds shared across arms)")
     ap.add_argument("--follow", type=int, default=800, help="steps an arm runs at most")
+    ap.add_argument("--arms", nargs="+", choices=ARMS, default=list(ARMS), help="the arms run (default all four)")
     ap.add_argument("--summary", action="store_true", help="print the table from --out and exit")
     a = ap.parse_args()
     if a.summary:
