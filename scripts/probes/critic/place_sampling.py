@@ -70,7 +70,9 @@ def main() -> None:
         rec = run_episode(env, policy, j, a.k, "single", MAX_STEPS[a.task])
         rec.update(task=a.task, noise_scale=a.noise_scale, integration_steps=policy.config.integration_steps)
         atomic_write_json(path, rec)
-        print(f"ep {j}: {'ok' if rec['success'] else 'FAIL'} release {rec['release_xy']} ({rec['wall_s']} s)", flush=True)
+        print(
+            f"ep {j}: {'ok' if rec['success'] else 'FAIL'} release {rec['release_xy']} ({rec['wall_s']} s)", flush=True
+        )
 
 
 if __name__ == "__main__":
