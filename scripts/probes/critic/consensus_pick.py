@@ -35,14 +35,13 @@ import torch
 
 from workbench.presets import MODE_MAX_STEPS, STEP_LIMITS
 from workbench.reporting.rates import mcnemar_exact
-from workbench.runners.actors import load_policy
 from workbench.runners.agent import ChunkAgent, Decision
 from workbench.scenes.home_env import HOLD_OFFSET_OPTION, OPEN_DRAWER_OPTION, PLACE_TOLERANCE_XY
 from workbench.scenes.make import make_env
 from workbench.system.atomic import atomic_write_json
 
 sys.path.insert(0, str(Path(__file__).parent))  # the sibling place_branches.py
-from place_branches import LAYOUTS, SEED_START, add_episode_arguments  # noqa: E402
+from place_branches import LAYOUTS, SEED_START, add_episode_arguments, load_policy_or_exit, pending_episodes  # noqa: E402
 
 #: the tasks' step limits, and the place sub-task's (its release after a start that already holds)
 MAX_STEPS = {**STEP_LIMITS, "place": MODE_MAX_STEPS}
@@ -173,17 +172,9 @@ def main() -> None:
     a = ap.parse_args()
     if a.summary:
         return summary(a.out, a.baseline)
-    torch.set_num_threads(1)
-    try:
-        policy = load_policy(a.run_dir, "cpu")
-    except FileNotFoundError as exc:
-        sys.exit(str(exc))
-    a.out.mkdir(parents=True, exist_ok=True)
+    policy = load_policy_or_exit(a.run_dir)
     env = make_env(a.task, obs_mode="state_dict")
-    for j in range(a.episodes[0] + a.offset, a.episodes[1], a.stride):
-        path = a.out / f"ep{j:04d}.json"
-        if path.exists():
-            continue
+    for j, path in pending_episodes(a, a.out):
         start = {HOLD_OFFSET_OPTION: a.hold_offset_std, OPEN_DRAWER_OPTION: a.open_drawer_share}
         rec = {
             "task": a.task,

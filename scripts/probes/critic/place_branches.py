@@ -202,6 +202,26 @@ def add_episode_arguments(ap: argparse.ArgumentParser, out: str) -> None:
     ap.add_argument("--k", type=int, default=16)
 
 
+def load_policy_or_exit(run_dir: Path):
+    """The run's policy for a probe's episodes (one torch thread, as the evaluation's workers), or
+    exit with the one-line reason it is missing."""
+    torch.set_num_threads(1)
+    try:
+        return load_policy(run_dir, "cpu")
+    except FileNotFoundError as exc:
+        sys.exit(str(exc))
+
+
+def pending_episodes(a: argparse.Namespace, out: Path):
+    """The episodes of ``a`` (``--episodes``, ``--stride``, ``--offset``) that have no record under
+    ``out`` yet, as (j, the record's path): what a killed run still has to do."""
+    out.mkdir(parents=True, exist_ok=True)
+    for j in range(a.episodes[0] + a.offset, a.episodes[1], a.stride):
+        path = out / f"ep{j:04d}.json"
+        if not path.exists():
+            yield j, path
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_episode_arguments(ap, "runs/branches")
@@ -218,12 +238,8 @@ def main() -> None:
         critic = load_critic(a.run_dir, "uncertainty", "cpu")
     except FileNotFoundError as exc:
         sys.exit(str(exc))
-    a.out.mkdir(parents=True, exist_ok=True)
     env = make_env(TASK, obs_mode="state_dict")
-    for j in range(a.episodes[0] + a.offset, a.episodes[1], a.stride):
-        path = a.out / f"ep{j:04d}.json"
-        if path.exists():
-            continue
+    for j, path in pending_episodes(a, a.out):
         rec = run_episode(env, policy, critic, j, a)
         atomic_write_json(path, rec)
         n_b = sum(o["success"] for b in rec["branches"] for runs in b["outcomes"] for o in runs)

@@ -39,18 +39,25 @@ from pathlib import Path
 
 import numpy as np
 import sapien
-import torch
 
 from workbench.action_spec import ACTION_DIM, GRIPPER_INDEX
 from workbench.reporting.rates import mcnemar_exact
-from workbench.runners.actors import load_policy
 from workbench.runners.agent import ChunkAgent
 from workbench.scenes.home_env import PLACE_TOLERANCE_XY
 from workbench.scenes.make import make_env
 from workbench.system.atomic import atomic_write_json
 
 sys.path.insert(0, str(Path(__file__).parent))  # the sibling place_branches.py
-from place_branches import LAYOUTS, MAX_STEPS, NEAR_TARGET_XY, SEED_START, TASK, add_episode_arguments  # noqa: E402
+from place_branches import (  # noqa: E402
+    LAYOUTS,
+    MAX_STEPS,
+    NEAR_TARGET_XY,
+    SEED_START,
+    TASK,
+    add_episode_arguments,
+    load_policy_or_exit,
+    pending_episodes,
+)
 
 ARMS = ("as-is", "snap", "shut", "snap+shut")
 
@@ -167,17 +174,9 @@ def main() -> None:
     a = ap.parse_args()
     if a.summary:
         return summary(a.out)
-    torch.set_num_threads(1)
-    try:
-        policy = load_policy(a.run_dir, "cpu")
-    except FileNotFoundError as exc:
-        sys.exit(str(exc))
-    a.out.mkdir(parents=True, exist_ok=True)
+    policy = load_policy_or_exit(a.run_dir)
     env = make_env(TASK, obs_mode="state_dict")
-    for j in range(a.episodes[0] + a.offset, a.episodes[1], a.stride):
-        path = a.out / f"ep{j:04d}.json"
-        if path.exists():
-            continue
+    for j, path in pending_episodes(a, a.out):
         rec = run_episode(env, policy, j, a)
         atomic_write_json(path, rec)
         arms = " ".join(f"{k} {sum(x['success'] for x in v)}" for k, v in rec.get("arms", {}).items())

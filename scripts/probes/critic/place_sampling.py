@@ -27,13 +27,12 @@ from pathlib import Path
 import torch
 
 from workbench.models.policy import model as policy_model
-from workbench.runners.actors import load_policy
 from workbench.scenes.make import make_env
 from workbench.system.atomic import atomic_write_json
 
 sys.path.insert(0, str(Path(__file__).parent))  # the sibling probes
 from consensus_pick import MAX_STEPS, run_episode  # noqa: E402
-from place_branches import add_episode_arguments  # noqa: E402
+from place_branches import add_episode_arguments, load_policy_or_exit, pending_episodes  # noqa: E402
 
 
 def scale_sampling_noise(scale: float) -> None:
@@ -52,21 +51,13 @@ def main() -> None:
     ap.add_argument("--noise-scale", type=float, default=1.0, help="x0 = scale * N(0, I)")
     ap.add_argument("--steps", type=int, default=None, help="integration steps (default: the policy's)")
     a = ap.parse_args()
-    torch.set_num_threads(1)
-    try:
-        policy = load_policy(a.run_dir, "cpu")
-    except FileNotFoundError as exc:
-        sys.exit(str(exc))
+    policy = load_policy_or_exit(a.run_dir)
     if a.steps is not None:
         policy.config.integration_steps = a.steps
     scale_sampling_noise(a.noise_scale)
     out = a.out / f"{a.task}_s{a.noise_scale:g}_n{policy.config.integration_steps}"
-    out.mkdir(parents=True, exist_ok=True)
     env = make_env(a.task, obs_mode="state_dict")
-    for j in range(a.episodes[0] + a.offset, a.episodes[1], a.stride):
-        path = out / f"ep{j:04d}.json"
-        if path.exists():
-            continue
+    for j, path in pending_episodes(a, out):
         rec = run_episode(env, policy, j, a.k, "single", MAX_STEPS[a.task])
         rec.update(task=a.task, noise_scale=a.noise_scale, integration_steps=policy.config.integration_steps)
         atomic_write_json(path, rec)
