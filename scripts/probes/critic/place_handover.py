@@ -1,7 +1,7 @@
 """What makes the chain's place imprecise? The hand-over state, changed one factor at a time.
 
-The demos release the object 0.3 cm (median) from the target, the policy 2.7 cm in Nav-Place and 8.3 cm at the end of Nav-Open-Pick-Nav-Place
-(``consensus_pick.py``). Two things the longest task's place meets differ from every place demo
+The demos release the object 0.3 cm (median) from the target, the policy 2.7 cm in Nav-Place and
+8.3 cm at the end of Nav-Open-Pick-Nav-Place (``consensus_pick.py``). Two things the longest task's place meets differ from every place demo
 (``SubPlaceEnv`` starts with the object snapped to the fingers and the drawer shut): the chain's
 pick leaves the object 2-5 cm from the fingers, and the drawer it opened is still open, so
 ``drawer_opening`` and the handle keys read values no place demo had. This probe separates them.
@@ -38,7 +38,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import sapien
 
 from workbench.action_spec import ACTION_DIM, GRIPPER_INDEX
 from workbench.reporting.rates import mcnemar_exact
@@ -64,9 +63,7 @@ ARMS = ("as-is", "snap", "shut", "snap+shut")
 
 def grip_frame_offset(u) -> list[float]:
     """The held object's centre minus the finger centre, in the gripper link's frame (m)."""
-    tcp = u.agent.tcp.pose
-    rot = sapien.Pose(tcp.p[0].cpu().numpy(), tcp.q[0].cpu().numpy()).to_transformation_matrix()[:3, :3]
-    return [round(float(v), 4) for v in rot.T @ (u.object_world() - u.finger_center())]
+    return [round(float(v), 4) for v in u.gripper_rotation().T @ (u.object_world() - u.finger_center())]
 
 
 def hold_step(env):
