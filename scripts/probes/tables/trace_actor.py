@@ -7,8 +7,9 @@ target, whether it is held, and the action's base command, largest arm delta and
 Needs a run folder with the method's weights, e.g. ``workbench restore --archive
 results/cpu/tables-cpu3-so-far --run-dir runs/tables-cpu3`` (policy, critics and Skill
 Transformers; ``oracle-bc``'s skills are not archived: trace_oracle_bc.py says how to train them).
-Episode j of the tables: training house j % 47, start seed 100,000,000 + j. Made
-results/cpu/probes-tables/trace_skill-transformer_nav-place_ep0.txt.
+Episode j: training house j % 47, start seed ``--episode-seed-start`` + j (default 200,000,000 + j, the
+development block: diagnose there, never on the tables' episodes). Made, on the tables' episode 0
+(``--episode-seed-start 100000000``, before that rule), results/cpu/probes-tables/trace_skill-transformer_nav-place_ep0.txt.
 """
 
 from __future__ import annotations
@@ -24,18 +25,27 @@ from workbench.runners.actors import ActorOptions, build_actor
 from workbench.scenes.home_env import ARM_TUCKED, wrap_angle
 from workbench.scenes.make import make_env
 
+#: episodes for diagnosis: seeds disjoint from the tables' (vocabulary.EVAL_EPISODE_SEED_START)
+DEV_SEED_START = 200_000_000
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--run-dir", type=Path, required=True, help="run folder with the method's weights")
     ap.add_argument("method")
     ap.add_argument("task")
-    ap.add_argument("episode", type=int, help="episode index j of the tables")
+    ap.add_argument("episode", type=int, help="episode index j (house j %% --num-layouts)")
+    ap.add_argument(
+        "--episode-seed-start",
+        type=int,
+        default=DEV_SEED_START,
+        help="start seed of episode 0 (default: the development block; the tables' episodes start at 100,000,000)",
+    )
     ap.add_argument("--max-steps", type=int, default=900)
     ap.add_argument("--num-layouts", type=int, default=47, help="the run's training houses (layouts_of_run)")
     a = ap.parse_args()
     torch.set_num_threads(1)
-    layout, seed = a.episode % a.num_layouts, 100_000_000 + a.episode
+    layout, seed = a.episode % a.num_layouts, a.episode_seed_start + a.episode
     try:
         actor = build_actor(a.method, a.run_dir, a.task, ActorOptions(num_candidates=16))
     except FileNotFoundError as exc:
