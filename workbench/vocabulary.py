@@ -32,6 +32,9 @@ SCALES: tuple[str, ...] = ("smoke", "cpu", "paper")
 SEED_BLOCK = 1_000_000
 #: First episode seed of every evaluation (above all training blocks).
 EVAL_EPISODE_SEED_START = 100_000_000
+#: First episode seed of the development block: episodes to diagnose on (held-out demos, probes),
+#: disjoint from the tables' evaluation episodes, which nobody diagnoses on.
+DEV_EPISODE_SEED_START = 200_000_000
 
 Task = Literal[TASKS]
 Mode = Literal[MODES]
@@ -106,6 +109,7 @@ class RunPaths:
 __all__ = [
     "AGGREGATIONS",
     "DEFAULT_RUN_DIR",
+    "DEV_EPISODE_SEED_START",
     "EVAL_EPISODE_SEED_START",
     "METHODS",
     "MODES",

@@ -48,9 +48,10 @@ import numpy as np
 import torch
 
 from workbench.system.atomic import atomic_write_json, atomic_write_text
+from workbench.vocabulary import DEV_EPISODE_SEED_START
 
 #: Episode seeds of the held-out demos start here (a development block).
-HELDOUT_SEED_OFFSET = 200_000_000
+HELDOUT_SEED_OFFSET = DEV_EPISODE_SEED_START
 #: Policy samples per held-out context (the decision's K).
 REPORT_CANDIDATES = 16
 

@@ -27,9 +27,10 @@ from pathlib import Path
 
 from workbench.reporting.rates import mcnemar_exact
 from workbench.stages import critic_done as stage_critic_done
+from workbench.vocabulary import DEV_EPISODE_SEED_START
 
 WB = str(Path(sys.executable).with_name("workbench"))
-TASK, MAX_STEPS, LAYOUTS, SEED_START = "nav-open-pick-nav-place", 2700, 47, 200_000_000
+TASK, MAX_STEPS, LAYOUTS, SEED_START = "nav-open-pick-nav-place", 2700, 47, DEV_EPISODE_SEED_START
 #: One critic sample a chunk (the cpu preset's stride is 4): half the next contexts whose K = 16
 #: candidates are sampled (their cost: results/cpu/critic/README.md).
 STRIDE = ("--stride", "8")

@@ -33,8 +33,9 @@ from workbench.runners.branches import follow as branch_follow
 from workbench.runners.branches import opens_gripper
 from workbench.scenes.make import make_env
 from workbench.system.atomic import atomic_write_json
+from workbench.vocabulary import DEV_EPISODE_SEED_START
 
-TASK, MAX_STEPS, LAYOUTS, SEED_START = "nav-open-pick-nav-place", 2700, 47, 200_000_000
+TASK, MAX_STEPS, LAYOUTS, SEED_START = "nav-open-pick-nav-place", 2700, 47, DEV_EPISODE_SEED_START
 NEAR_TARGET_XY = 0.6  # m: decisions closer than this (object held) are saved for branching
 
 

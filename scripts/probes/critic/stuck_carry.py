@@ -51,15 +51,15 @@ from place_branches import LAYOUTS, MAX_STEPS, SEED_START, TASK  # noqa: E402
 STILL_M, FAR_M, DRIVEN_M = 0.05, 1.0, 0.5  # m: a base at rest, far from the place stand, driving again
 
 
-def run_episode(a, actor, other, j: int) -> dict:
-    layout = j % LAYOUTS
-    env = make_env(TASK, layout_seed=layout, obs_mode="state_dict")
-    obs, _ = env.reset(seed=SEED_START + j, options={"layout_seed": layout})
+def run_episode(a, env, actor, own, other, j: int) -> dict:
+    """Episode j with ``actor`` deciding by ``own`` until the switch, by ``other`` after it."""
+    obs, _ = env.reset(seed=SEED_START + j, options={"layout_seed": j % LAYOUTS})
     actor.reset(env, obs, 0)  # the eval's draw: workbench eval seeds every episode's agent with its seed 0
     u, agent = env.unwrapped, actor.agent
-    agent.policy = actor_policy = actor.own_policy
+    agent.policy = own  # the last episode may have ended after a switch
     generator = torch.Generator().manual_seed(0)
-    last, held_xy = None, deque(maxlen=(a.switch_when_stuck or 1) + 1)
+    window = (a.switch_when_stuck or 1) + 1  # base positions: now and N steps before
+    last, base_xy, held_steps = None, deque(maxlen=window), 0
     rec = {"episode": j, "switch_step": None, "arm_to_tuck": None, "steps_to_drive": None}
     switch_xy = None
 
@@ -68,13 +68,13 @@ def run_episode(a, actor, other, j: int) -> dict:
 
     for step in range(a.max_steps):
         xy = np.asarray(u.base_pose()[:2], float)
-        held_xy.append(xy if u.is_holding() else None)
+        base_xy.append(xy)
+        held_steps = held_steps + 1 if u.is_holding() else 0
         stuck = (
             a.switch_when_stuck
             and rec["switch_step"] is None
-            and len(held_xy) == held_xy.maxlen
-            and all(p is not None for p in held_xy)
-            and np.linalg.norm(xy - held_xy[0]) < STILL_M
+            and held_steps >= window
+            and np.linalg.norm(xy - base_xy[0]) < STILL_M
             and to_stand() > FAR_M
         )
         if step == a.switch_step or stuck:
@@ -90,7 +90,7 @@ def run_episode(a, actor, other, j: int) -> dict:
             last = d
             if step >= a.from_step and step % a.every < agent.execute_horizon and u.is_holding():
                 ctx = {k: torch.as_tensor(v, dtype=torch.float32).unsqueeze(0) for k, v in d.context.items()}
-                for name, policy in ((str(a.run_dir), actor_policy), (str(a.other_run_dir), other)):
+                for name, policy in ((str(a.run_dir), own), (str(a.other_run_dir), other)):
                     chunks = policy.sample(ctx, num_samples=16, generator=generator).detach().numpy()[0]
                     base = np.abs(chunks[:, :, :2]).mean(axis=(1, 2))
                     print(
@@ -103,7 +103,6 @@ def run_episode(a, actor, other, j: int) -> dict:
         if bool(info["success"][0]) or bool(term) or bool(trunc):
             break
     rec.update(success=bool(info["success"][0]), steps=step + 1, holding=bool(u.is_holding()), end_stand_m=to_stand())
-    env.close()
     return rec
 
 
@@ -144,15 +143,17 @@ def main() -> None:
         other = load_policy(a.other_run_dir, "cpu")
     except FileNotFoundError as exc:
         sys.exit(str(exc))
-    actor.own_policy = actor.agent.policy
+    own = actor.agent.policy
+    env = make_env(TASK, obs_mode="state_dict")  # each reset loads its episode's house (layout_seed)
     for j in range(a.episodes[0] + a.offset, a.episodes[1], a.stride):
         path = None if a.out is None else a.out / f"ep{j:04d}.json"
         if path is not None and path.exists():
             continue
-        rec = run_episode(a, actor, other, j)
+        rec = run_episode(a, env, actor, own, other, j)
         print(json.dumps(rec), flush=True)
         if path is not None:
             atomic_write_json(path, rec)
+    env.close()
 
 
 if __name__ == "__main__":

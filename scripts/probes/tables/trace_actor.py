@@ -24,9 +24,7 @@ import torch
 from workbench.runners.actors import ActorOptions, build_actor
 from workbench.scenes.home_env import ARM_TUCKED, wrap_angle
 from workbench.scenes.make import make_env
-
-#: episodes for diagnosis: seeds disjoint from the tables' (vocabulary.EVAL_EPISODE_SEED_START)
-DEV_SEED_START = 200_000_000
+from workbench.vocabulary import DEV_EPISODE_SEED_START
 
 
 def main() -> None:
@@ -38,7 +36,7 @@ def main() -> None:
     ap.add_argument(
         "--episode-seed-start",
         type=int,
-        default=DEV_SEED_START,
+        default=DEV_EPISODE_SEED_START,
         help="start seed of episode 0 (default: the development block; the tables' episodes start at 100,000,000)",
     )
     ap.add_argument("--max-steps", type=int, default=900)
