@@ -143,6 +143,8 @@ def run_episode(env, policy, j: int, a) -> dict:
 #: The closed loop's arms: the policy's own sample throughout; at the grasp decisions the candidate
 #: whose grasp lands nearest the finger centre; the one whose grasp lands farthest from it.
 CLOSED_LOOP_ARMS = ("own", "nearest", "farthest")
+#: cm: the summary's bins of the grasp offset's norm (the own grasps' median is ~3 cm)
+OFFSET_BINS_CM = (0, 2, 3, 4, 5, 100)
 
 
 def run_closed_loop(env, policy, j: int, a, arm: str) -> dict:
@@ -215,13 +217,35 @@ def summary_closed_loop(out: Path) -> None:
             f"{q[0]:.1f} / {q[1]:.1f} / {q[2]:.1f} cm; {overrides} of {sum(len(r['picks']) for r in rs)} picks "
             f"overrode the own sample"
         )
-    for arm in CLOSED_LOOP_ARMS[1:]:
-        both = [r for r in recs if arm in r]
+        fails = [r for r in rs if not r["success"]]
+        never = sum(r["grasp"] is None for r in fails)
+        away = sum(r["grasp"] is not None and r["release_xy"] is not None and r["release_xy"] > 0.10 for r in fails)
+        print(
+            f"            failures: never grasped {never}, first release beyond 10 cm {away}, "
+            f"other (released near, or held, at the step limit) {len(fails) - never - away}"
+        )
+    # the dose: success by where the grasp left the object, over every arm's episodes
+    graded = [
+        (np.linalg.norm(r[arm]["grasp"]["offset"]), r[arm]["success"])
+        for r in recs
+        for arm in r
+        if arm in CLOSED_LOOP_ARMS and r[arm]["grasp"]
+    ]
+    if graded:
+        norms, ok = np.array(graded).T
+        cells = []
+        for lo, hi in zip(OFFSET_BINS_CM[:-1], OFFSET_BINS_CM[1:]):
+            inside = (norms * 100 >= lo) & (norms * 100 < hi)
+            span = f">= {lo:g}" if hi == OFFSET_BINS_CM[-1] else f"{lo:g}-{hi:g}"
+            cells.append(f"{span} cm {int(ok[inside].sum())}/{int(inside.sum())}")
+        print(f"  success by grasp offset, every arm: {'; '.join(cells)}")
+    for arm, base in (("nearest", "own"), ("farthest", "own"), ("nearest", "farthest")):
+        both = [r for r in recs if arm in r and base in r]
         if both:
-            b = sum(r[arm]["success"] and not r["own"]["success"] for r in both)
-            c = sum(r["own"]["success"] and not r[arm]["success"] for r in both)
+            b = sum(r[arm]["success"] and not r[base]["success"] for r in both)
+            c = sum(r[base]["success"] and not r[arm]["success"] for r in both)
             print(
-                f"  {arm} against own, {len(both)} paired episodes: {b} only {arm}, {c} only own, "
+                f"  {arm} against {base}, {len(both)} paired episodes: {b} only {arm}, {c} only {base}, "
                 f"exact McNemar p {mcnemar_exact(b, c):.3f}"
             )
 
