@@ -30,8 +30,8 @@ other way). Whether the task then succeeds says whether the grasp a pick chooses
 Needs the committed agent (``workbench restore --archive results/cpu/tables-cpu3-so-far --run-dir
 runs/verify``). Episode j: training house j % 47, seed 200,000,000 + j (never the tables'). One
 JSON an episode under ``--out`` (``ep*.json``, ``cl*.json``); a killed run resumes (the closed
-loop by arm). Results: results/cpu/critic/README.md ("A pick at the grasp moves the offset, not
-the outcome").
+loop by arm). Results: results/cpu/critic/README.md ("A pick at the grasp chooses the offset, and
+the task follows it").
 """
 
 from __future__ import annotations
