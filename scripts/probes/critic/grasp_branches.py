@@ -48,6 +48,7 @@ import numpy as np
 
 from workbench.reporting.rates import mcnemar_exact
 from workbench.runners.agent import ChunkAgent
+from workbench.scenes.home_env import PLACE_TOLERANCE_XY
 from workbench.scenes.make import make_env
 from workbench.system.atomic import atomic_write_json
 
@@ -60,6 +61,7 @@ from place_branches import (  # noqa: E402
     add_episode_arguments,
     load_policy_or_exit,
     pending_episodes,
+    snapshot,
 )
 from place_handover import grip_frame_offset  # noqa: E402
 
@@ -90,6 +92,11 @@ def follow_to_grasp(env, policy, snap: dict, chunk: np.ndarray, steps: int, k: i
     return {"steps": n, "offset": None}
 
 
+def offset_norm(outcome: dict) -> float:
+    """The norm (m) of a :func:`follow_to_grasp` outcome's grasp offset, NaN where it did not grasp."""
+    return np.nan if outcome["offset"] is None else float(np.linalg.norm(outcome["offset"]))
+
+
 def run_episode(env, policy, j: int, a) -> dict:
     t0 = time.time()
     u = env.unwrapped
@@ -101,11 +108,12 @@ def run_episode(env, policy, j: int, a) -> dict:
     while steps < MAX_STEPS:
         agent.observe(obs)
         if agent.actions_left == 0:
-            near = not u.is_holding() and not u.holding_handle() and fingers_to_object(u) < NEAR_OBJECT
-            snap = {"env": u.snapshot(), "frames": agent.context_frames(), "step": steps} if near else None
+            distance = fingers_to_object(u)
+            near = not u.is_holding() and not u.holding_handle() and distance < NEAR_OBJECT
+            snap = {**snapshot(env, agent), "step": steps, "distance": distance} if near else None
             d = agent.decide_if_needed()
             if snap is not None:
-                saved.append({**snap, "decision": d, "distance": fingers_to_object(u)})
+                saved.append({**snap, "decision": d})
         obs, _, term, trunc, _ = env.step(agent.pop_action())
         steps += 1
         if u.is_holding():
@@ -165,17 +173,18 @@ def run_closed_loop(env, policy, j: int, a, arm: str) -> dict:
         if agent.actions_left == 0:
             near = arm != "own" and grasp is None and not u.is_holding() and not u.holding_handle()
             near = near and fingers_to_object(u) < GRASP_REACH
-            snap = {"env": u.snapshot(), "frames": agent.context_frames()} if near else None
+            snap = snapshot(env, agent) if near else None
             d = agent.decide_if_needed()
             if snap is not None:
-                norms = []
-                for c in range(len(d.candidates)):
-                    o = follow_to_grasp(env, policy, snap, d.candidates[c][:horizon], a.follow, a.k, seed=1_000 * j)
-                    norms.append(np.inf if o["offset"] is None else float(np.linalg.norm(o["offset"])))
-                norms = np.array(norms)
+                norms = np.array(
+                    [
+                        offset_norm(follow_to_grasp(env, policy, snap, c[:horizon], a.follow, a.k, seed=1_000 * j))
+                        for c in d.candidates
+                    ]
+                )
                 finite = np.isfinite(norms)
-                far = np.argmax(np.where(finite, norms, -1.0))
-                chosen = 0 if not finite.any() else int(np.argmin(norms) if arm == "nearest" else far)
+                nearest_or_farthest = np.nanargmin if arm == "nearest" else np.nanargmax
+                chosen = int(nearest_or_farthest(norms)) if finite.any() else 0
                 u.restore(snap["env"])
                 agent.queue(replace(d, chosen=chosen), replaces_last=True)
                 picks.append(
@@ -219,9 +228,12 @@ def summary_closed_loop(out: Path) -> None:
         )
         fails = [r for r in rs if not r["success"]]
         never = sum(r["grasp"] is None for r in fails)
-        away = sum(r["grasp"] is not None and r["release_xy"] is not None and r["release_xy"] > 0.10 for r in fails)
+        away = sum(
+            r["grasp"] is not None and r["release_xy"] is not None and r["release_xy"] > PLACE_TOLERANCE_XY
+            for r in fails
+        )
         print(
-            f"            failures: never grasped {never}, first release beyond 10 cm {away}, "
+            f"            failures: never grasped {never}, first release beyond {PLACE_TOLERANCE_XY} m {away}, "
             f"other (released near, or held, at the step limit) {len(fails) - never - away}"
         )
     # the dose: success by where the grasp left the object, over every arm's episodes
@@ -252,12 +264,7 @@ def summary_closed_loop(out: Path) -> None:
 
 def offset_norms(branch: dict) -> np.ndarray:
     """(K, R) norm of each branch's grasp offset (m), NaN where it did not grasp."""
-    return np.array(
-        [
-            [np.nan if o["offset"] is None else float(np.linalg.norm(o["offset"])) for o in runs]
-            for runs in branch["outcomes"]
-        ]
-    )
+    return np.array([[offset_norm(o) for o in runs] for runs in branch["outcomes"]])
 
 
 def summary(out: Path) -> None:
